@@ -1,0 +1,147 @@
+"""Joint-velocity estimators working from encoder angles only (no velocity sensor).
+
+HighGainObserver: the high-gain observer of the paper (Khalil's form), per joint,
+
+    x1' = x2 + (alpha1 / eps) (q - x1)
+    x2' = (alpha2 / eps^2) (q - x1)
+
+Its estimation error obeys e' = A e + [0, q'']^T with A = [[-a1/eps, 1], [-a2/eps^2, 0]]:
+poles at (-a1 +- sqrt(a1^2 - 4 a2)) / (2 eps), so 1/eps sets the bandwidth. Under a
+constant acceleration the velocity estimate lags by alpha1 eps q'' / alpha2 (steady state of
+the error equation) and the position by eps^2 q'' / alpha2.
+
+Discretised at Ts with a first-order hold on q ("foh", default: exact when q is linear between
+samples, stable for every Ts since the discrete poles are exp(p Ts)), or by forward Euler
+("euler", what a hand-coded real-time loop often does; stable only if |1 + p Ts| < 1).
+
+BackwardDifference: v_k = (q_k - q_{k-1}) / Ts, for comparison: no tuning, a Ts/2 lag, and
+quantisation noise amplified by 1/Ts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class HGOGains:
+    eps: float = 0.002
+    """epsilon [s]: 1/eps is the observer bandwidth [rad/s] (Table II: 0.002)."""
+    alpha1: float = 1.0
+    alpha2: float = 1.0
+    method: str = "foh"
+    """Discretisation: "foh" (exact for piecewise-linear q) or "euler"."""
+
+    def __post_init__(self):
+        if not (self.eps > 0 and self.alpha1 > 0 and self.alpha2 > 0):
+            raise ValueError("HGO gains eps, alpha1, alpha2 must be > 0")
+        if self.method not in ("foh", "euler"):
+            raise ValueError(f"unknown HGO discretisation {self.method!r} (use 'foh' or 'euler')")
+
+    def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        A = np.array([[-self.alpha1 / self.eps, 1.0], [-self.alpha2 / self.eps**2, 0.0]])
+        B = np.array([self.alpha1 / self.eps, self.alpha2 / self.eps**2])
+        return A, B
+
+    def discrete_matrices(self, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Gu, Gv) with z_k = Phi z_{k-1} + Gu q_{k-1} + Gv (q_k - q_{k-1}) / Ts."""
+        A, B = self.continuous_matrices()
+        if self.method == "euler":
+            # z_k = z_{k-1} + Ts (A z_{k-1} + B q_k)
+            return np.eye(2) + Ts * A, Ts * B, Ts * Ts * B
+        F = np.zeros((4, 4))
+        F[:2, :2] = A
+        F[:2, 2] = B
+        F[2, 3] = 1.0
+        E = expm(F * Ts)
+        return E[:2, :2].copy(), E[:2, 2].copy(), E[:2, 3].copy()
+
+    def lag_under_constant_acceleration(self, qdd: float) -> float:
+        """Steady-state velocity error q' - x2 [rad/s] of the continuous observer under q'' = const."""
+        return self.alpha1 * self.eps * qdd / self.alpha2
+
+
+@njit(cache=True)
+def hgo_update(Phi, Gu, Gv, inv_Ts, z, q_prev, q, qd_out):
+    """One observer period for every joint. z is (2, n): rows x1 (angle), x2 (velocity)."""
+    for j in range(q.shape[0]):
+        v = (q[j] - q_prev[j]) * inv_Ts
+        z0 = Phi[0, 0] * z[0, j] + Phi[0, 1] * z[1, j] + Gu[0] * q_prev[j] + Gv[0] * v
+        z1 = Phi[1, 0] * z[0, j] + Phi[1, 1] * z[1, j] + Gu[1] * q_prev[j] + Gv[1] * v
+        z[0, j] = z0
+        z[1, j] = z1
+        q_prev[j] = q[j]
+        qd_out[j] = z1
+
+
+@dataclass
+class HighGainObserver:
+    """High-gain velocity observer: gains (frozen) + state (z, last sample). One ``update`` per period."""
+
+    gains: HGOGains
+    Ts: float
+    n: int
+    z: np.ndarray = field(init=False)
+    q_prev: np.ndarray = field(init=False)
+    name: str = "hgo"
+
+    def __post_init__(self):
+        if not self.Ts > 0:
+            raise ValueError("Ts must be > 0")
+        self.Phi, self.Gu, self.Gv = self.gains.discrete_matrices(self.Ts)
+        self._inv_Ts = 1.0 / self.Ts
+        self._qd = np.zeros(self.n)
+        self.reset(np.zeros(self.n))
+
+    def reset(self, q0, qd0=None) -> None:
+        self.z = np.zeros((2, self.n))
+        self.z[0] = q0
+        if qd0 is not None:
+            self.z[1] = qd0
+        self.q_prev = np.array(q0, dtype=float)
+
+    def update(self, q) -> np.ndarray:
+        """Take the newest encoder angles q [rad]; return the velocity estimate [rad/s]."""
+        hgo_update(self.Phi, self.Gu, self.Gv, self._inv_Ts, self.z, self.q_prev, q, self._qd)
+        return self._qd
+
+    def discrete_poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.Phi)
+
+    @property
+    def angle_estimate(self) -> np.ndarray:
+        return self.z[0]
+
+
+@njit(cache=True)
+def backward_difference_update(inv_Ts, q_prev, q, qd_out):
+    for j in range(q.shape[0]):
+        qd_out[j] = (q[j] - q_prev[j]) * inv_Ts
+        q_prev[j] = q[j]
+
+
+@dataclass
+class BackwardDifference:
+    """v_k = (q_k - q_{k-1}) / Ts."""
+
+    Ts: float
+    n: int
+    name: str = "backward_difference"
+
+    def __post_init__(self):
+        if not self.Ts > 0:
+            raise ValueError("Ts must be > 0")
+        self._inv_Ts = 1.0 / self.Ts
+        self._qd = np.zeros(self.n)
+        self.reset(np.zeros(self.n))
+
+    def reset(self, q0, qd0=None) -> None:
+        self.q_prev = np.array(q0, dtype=float)
+
+    def update(self, q) -> np.ndarray:
+        backward_difference_update(self._inv_Ts, self.q_prev, q, self._qd)
+        return self._qd

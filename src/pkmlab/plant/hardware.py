@@ -1,0 +1,73 @@
+"""What sits between the controller and the robot: actuators and sensors (defaults and reasons)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Torque-controlled motor with its drive.
+
+    torque_limit: the drive's peak current limit expressed as torque; commands beyond it are clipped.
+    current_loop_time_constant: the drive's current loop seen as a first-order lag. 0.2 ms is a
+        ~800 Hz current-loop bandwidth, typical of industrial servo drives (0.5-2 kHz); 0 = ideal.
+    delay_samples: computation/communication delay, in control periods; the command computed at
+        t_k is applied from t_{k+1} (one sample, as on a real-time target that writes the output at
+        the next tick).
+    """
+
+    torque_limit: float = 500.0
+    current_loop_time_constant: float = 0.2e-3
+    delay_samples: int = 1
+
+    def __post_init__(self):
+        if not self.torque_limit > 0:
+            raise ValueError("torque_limit must be > 0 N.m")
+        if self.current_loop_time_constant < 0 or self.delay_samples < 0:
+            raise ValueError("current_loop_time_constant and delay_samples must be >= 0")
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    """Incremental/absolute encoder on each motor shaft.
+
+    counts_per_rev: 2^17 (a 17-bit encoder, the common resolution of servo-motor encoders) by default;
+        the measured angle is floor(q / quantum) * quantum, as a counter reads it.
+    noise_counts: standard deviation of additive electrical noise, in counts, before quantisation
+        (0 by default: encoders are digital; set it to study noisy interpolated encoders).
+    """
+
+    counts_per_rev: int = 2**17
+    noise_counts: float = 0.0
+
+    def __post_init__(self):
+        if self.counts_per_rev < 2:
+            raise ValueError("counts_per_rev must be >= 2")
+        if self.noise_counts < 0:
+            raise ValueError("noise_counts must be >= 0")
+
+    @property
+    def quantum(self) -> float:
+        """One count [rad]."""
+        return 2 * math.pi / self.counts_per_rev
+
+
+@njit(cache=True)
+def quantize(q, quantum, noise, q_out):
+    for j in range(q.shape[0]):
+        q_out[j] = math.floor((q[j] + noise[j]) / quantum) * quantum
+
+
+def read_encoders(params: EncoderParams, q_true: np.ndarray, rng: np.random.Generator, out: np.ndarray) -> np.ndarray:
+    noise = (
+        rng.normal(0.0, params.noise_counts * params.quantum, q_true.shape)
+        if params.noise_counts > 0
+        else np.zeros_like(q_true)
+    )
+    quantize(q_true, params.quantum, noise, out)
+    return out

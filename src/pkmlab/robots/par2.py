@@ -1,0 +1,509 @@
+"""PAR2: a planar 2-dof parallel robot, modelled as its equivalent five-bar.
+
+Geometry (plane xOz, z up, gravity along -z). Actuated arm i (i = 1, 2, side
+s_i = -1, +1) turns about a horizontal axis through the pivot A_i = (s_i a, 0).
+Its angle q_i is measured from the horizontal, positive *downwards*, so that the
+elbow is
+
+    B_i = A_i + L (s_i cos q_i, -sin q_i)
+
+(the arms point outwards and down, as on a Delta). A pair of rods of length l
+joins each elbow to the travelling plate; the rod ends on the plate sit at
+C_i = x + (s_i b, 0), x = (x, z) the plate centre. The plate only translates (on
+the real robot the two geared passive arms keep it in the plane xOz). The
+closure equations are |C_i - B_i| = l.
+
+Dynamics, eq. (1)-(2) of Chemori et al. 2013, with the signs derived from the
+Lagrangian of this geometry (see ``mass_matrix`` and ``gravity``)::
+
+    D(q) q'' + C(q, q') q' + G(q) + f(q') = tau
+    D  = I_drv + I_a + I_f + J^T M_p J        I_f = (M_f / 2) L^2
+    C q' = J^T M_p J' q'
+    G  = -g (c_a M_a + M_f / 2) L [cos q1, cos q2]^T + J^T M_p g e_z
+    f  = f_d sign(q') + f_v q'
+
+where M_p here is the whole mass carried by the plate: plate, half of the rods
+(hypothesis H2 of the paper, used here for PAR2 too) and the payload.
+
+Every value of ``Par2Params`` is a *chosen* nominal value: the paper gives no
+dimension and no numeric dynamic parameter of PAR2. The reasons for each value
+are in the field comments and in the README; ``tests/test_par2_choices.py``
+checks them against what the paper does give (20-60 deg joint swing on the
+20 G pick-and-place, torques under the ~500 N.m limit).
+
+Numerics live in ``@njit`` kernels working on a packed parameter vector, so the
+readable methods of :class:`Par2` and the compiled closed loop share one
+implementation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+
+from ..errors import SingularityError, WorkspaceError
+
+G_EARTH = 9.81  # m/s^2, the paper's "1 G"
+
+# Indices of the packed parameter vector (see Par2Params.vector).
+P_A, P_B, P_L, P_LR, P_MP, P_MF, P_MA, P_CA, P_IA, P_IDRV, P_FV, P_FD, P_VS, P_G, P_PAY = range(15)
+N_PARAMS = 15
+
+# Kernel status codes (ruckig style: explicit results, no exceptions in compiled code).
+OK = 0
+UNREACHABLE = 1
+SINGULAR = 2
+
+
+@dataclass(frozen=True)
+class Par2Params:
+    """Nominal geometry and inertial parameters of PAR2 (SI units). All chosen, none measured.
+
+    Copy with changes: ``dataclasses.replace(Par2Params(), payload_mass=0.1)``
+    or ``Par2Params().replace(payload_mass=0.1)``.
+    """
+
+    base_half_width: float = 0.10
+    """a [m]: half the distance between the two actuated pivots. Chosen."""
+    plate_half_width: float = 0.05
+    """b [m]: half the distance between the rod ends on the plate. Chosen."""
+    arm_length: float = 0.28
+    """L [m]: actuated arm length (pivot to elbow). Chosen so that the 20 G cycle swings both joints over about 20-60 deg (Fig. 8)."""
+    rod_length: float = 0.60
+    """l [m]: equivalent rod length (elbow to plate). Chosen: ~2 L as on Delta-like designs, keeps J well conditioned over the cycle."""
+    plate_mass: float = 0.5
+    """M_tp [kg]: travelling plate with its ball joints and gripper. Chosen."""
+    rod_mass: float = 0.20
+    """M_f [kg]: mass of the rod pair of one side; half goes to the elbow, half to the plate (H2). Chosen."""
+    arm_mass: float = 2.0
+    """M_a [kg]: mass of one actuated arm. Chosen (arm built to carry 20 G)."""
+    arm_com_ratio: float = 0.5
+    """c_a [-]: position of the arm's centre of mass along the arm, as a fraction of L (0.5 in eq. 1)."""
+    arm_inertia: float = 0.06
+    """I_a [kg m^2]: arm inertia about its pivot (M_a L^2 / 3 = 0.052 for a uniform bar, plus the hub clamp). Chosen."""
+    drive_inertia: float = 0.20
+    """I_drv [kg m^2]: rotor of the direct-drive torque motor (500 N.m class). Chosen."""
+    viscous_friction: float = 1.5
+    """f_v [N m s/rad]: viscous friction per joint. Chosen."""
+    dry_friction: float = 3.0
+    """f_d [N m]: dry (Coulomb) friction per joint. Chosen."""
+    dry_friction_velocity: float = 0.02
+    """[rad/s]: f_d sign(q') is smoothed as f_d tanh(q'/v) so that RK4 stays stable; v is small against
+    the 5-20 rad/s of a cycle."""
+    gravity: float = G_EARTH
+    """g [m/s^2]: set to 0 for gravity-free checks."""
+    payload_mass: float = 0.0
+    """[kg]: payload carried by the plate."""
+    working_mode: tuple[int, int] = (1, 1)
+    """Inverse-kinematics branch of each leg: +1 = elbow outwards (the robot's working mode), -1 = inwards."""
+    assembly_mode: int = -1
+    """Forward-kinematics branch: -1 = plate below the elbows (the robot's assembly mode), +1 = above."""
+    joint_limits: tuple[float, float] = (math.radians(-15.0), math.radians(95.0))
+    """[rad]: mechanical stops of each actuated joint (same for both). Chosen."""
+
+    def replace(self, **changes) -> "Par2Params":
+        return replace(self, **changes)
+
+    def vector(self) -> np.ndarray:
+        """Pack into the float vector the compiled kernels read."""
+        v = np.empty(N_PARAMS)
+        v[P_A] = self.base_half_width
+        v[P_B] = self.plate_half_width
+        v[P_L] = self.arm_length
+        v[P_LR] = self.rod_length
+        v[P_MP] = self.plate_mass
+        v[P_MF] = self.rod_mass
+        v[P_MA] = self.arm_mass
+        v[P_CA] = self.arm_com_ratio
+        v[P_IA] = self.arm_inertia
+        v[P_IDRV] = self.drive_inertia
+        v[P_FV] = self.viscous_friction
+        v[P_FD] = self.dry_friction
+        v[P_VS] = self.dry_friction_velocity
+        v[P_G] = self.gravity
+        v[P_PAY] = self.payload_mass
+        return v
+
+    @property
+    def carried_mass(self) -> float:
+        """M_p [kg]: mass moving with the plate (plate + half of both rod pairs + payload)."""
+        return self.plate_mass + self.rod_mass + self.payload_mass
+
+    @property
+    def joint_inertia(self) -> float:
+        """I_drv + I_a + I_f [kg m^2]: the constant diagonal of D(q)."""
+        return self.drive_inertia + self.arm_inertia + 0.5 * self.rod_mass * self.arm_length**2
+
+
+# ---------------------------------------------------------------------------
+# Compiled kernels. x = (x, z), q = (q1, q2). Side of leg i: s = -1 (i=0), +1 (i=1).
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _ik(p, x, mode, q_out):
+    """Inverse kinematics into q_out; returns OK or UNREACHABLE."""
+    L = p[P_L]
+    l = p[P_LR]
+    for i in range(2):
+        s = -1.0 if i == 0 else 1.0
+        dx = x[0] - s * (p[P_A] - p[P_B])
+        dz = x[1]
+        R = math.sqrt(dx * dx + dz * dz)
+        if R < 1e-12:
+            return UNREACHABLE
+        k = (R * R + L * L - l * l) / (2.0 * L)
+        c = k / R
+        if c > 1.0 or c < -1.0:
+            return UNREACHABLE
+        phi = math.atan2(dz, s * dx)
+        q_out[i] = -phi - mode[i] * math.acos(c)
+        # wrap to (-pi, pi]
+        q_out[i] = math.atan2(math.sin(q_out[i]), math.cos(q_out[i]))
+    return OK
+
+
+@njit(cache=True)
+def _elbow(p, q, i):
+    s = -1.0 if i == 0 else 1.0
+    L = p[P_L]
+    return s * p[P_A] + L * s * math.cos(q[i]), -L * math.sin(q[i])
+
+
+@njit(cache=True)
+def _fk(p, q, assembly, x_out):
+    """Forward kinematics (intersection of two circles of radius l); returns OK or UNREACHABLE."""
+    b = p[P_B]
+    l = p[P_LR]
+    bx0, bz0 = _elbow(p, q, 0)
+    bx1, bz1 = _elbow(p, q, 1)
+    # centres where the plate centre must lie at distance l from
+    c0x, c0z = bx0 + b, bz0
+    c1x, c1z = bx1 - b, bz1
+    ddx = c1x - c0x
+    ddz = c1z - c0z
+    d = math.sqrt(ddx * ddx + ddz * ddz)
+    h = 0.5 * d
+    if d < 1e-12 or h >= l:
+        return UNREACHABLE
+    w = math.sqrt(l * l - h * h)
+    nx, nz = -ddz / d, ddx / d  # unit normal to c0->c1
+    if nz * assembly < 0.0:
+        nx, nz = -nx, -nz
+    x_out[0] = 0.5 * (c0x + c1x) + w * nx
+    x_out[1] = 0.5 * (c0z + c1z) + w * nz
+    return OK
+
+
+@njit(cache=True)
+def _closure(p, q, x, A, bdiag, T):
+    """Rows of A (r_i^T), diagonal of B (r_i . t_i) and tangents t_i = dB_i/dq_i, so that A x' = B q'."""
+    L = p[P_L]
+    b = p[P_B]
+    for i in range(2):
+        s = -1.0 if i == 0 else 1.0
+        bx, bz = _elbow(p, q, i)
+        rx = x[0] + s * b - bx
+        rz = x[1] - bz
+        tx = -L * s * math.sin(q[i])
+        tz = -L * math.cos(q[i])
+        A[i, 0] = rx
+        A[i, 1] = rz
+        T[i, 0] = tx
+        T[i, 1] = tz
+        bdiag[i] = rx * tx + rz * tz
+
+
+@njit(cache=True)
+def _jacobian(p, q, x, J):
+    """Forward Jacobian J = A^-1 B (x' = J q'); returns OK or SINGULAR."""
+    A = np.empty((2, 2))
+    bd = np.empty(2)
+    T = np.empty((2, 2))
+    _closure(p, q, x, A, bd, T)
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    l2 = p[P_LR] * p[P_LR]
+    if abs(det) < 1e-9 * l2:
+        return SINGULAR
+    inv00 = A[1, 1] / det
+    inv01 = -A[0, 1] / det
+    inv10 = -A[1, 0] / det
+    inv11 = A[0, 0] / det
+    J[0, 0] = inv00 * bd[0]
+    J[0, 1] = inv01 * bd[1]
+    J[1, 0] = inv10 * bd[0]
+    J[1, 1] = inv11 * bd[1]
+    return OK
+
+
+@njit(cache=True)
+def _jacobian_dot(p, q, qd, x, J, Jd):
+    """J' = A^-1 (B' - A' J), from differentiating A x' = B q'. J must hold J(q)."""
+    L = p[P_L]
+    A = np.empty((2, 2))
+    bd = np.empty(2)
+    T = np.empty((2, 2))
+    _closure(p, q, x, A, bd, T)
+    xd0 = J[0, 0] * qd[0] + J[0, 1] * qd[1]
+    xd1 = J[1, 0] * qd[0] + J[1, 1] * qd[1]
+    Ad = np.empty((2, 2))
+    bdd = np.empty(2)
+    for i in range(2):
+        s = -1.0 if i == 0 else 1.0
+        rdx = xd0 - T[i, 0] * qd[i]
+        rdz = xd1 - T[i, 1] * qd[i]
+        Ad[i, 0] = rdx
+        Ad[i, 1] = rdz
+        tdx = -L * s * math.cos(q[i]) * qd[i]
+        tdz = L * math.sin(q[i]) * qd[i]
+        bdd[i] = rdx * T[i, 0] + rdz * T[i, 1] + A[i, 0] * tdx + A[i, 1] * tdz
+    # M = B' - A' J  (B' diagonal)
+    M = np.empty((2, 2))
+    for r in range(2):
+        for c in range(2):
+            M[r, c] = (bdd[r] if r == c else 0.0) - (Ad[r, 0] * J[0, c] + Ad[r, 1] * J[1, c])
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    Jd[0, 0] = (A[1, 1] * M[0, 0] - A[0, 1] * M[1, 0]) / det
+    Jd[0, 1] = (A[1, 1] * M[0, 1] - A[0, 1] * M[1, 1]) / det
+    Jd[1, 0] = (-A[1, 0] * M[0, 0] + A[0, 0] * M[1, 0]) / det
+    Jd[1, 1] = (-A[1, 0] * M[0, 1] + A[0, 0] * M[1, 1]) / det
+
+
+@njit(cache=True)
+def _dynamics_terms(p, q, qd, assembly, D, h):
+    """D(q) and h = C q' + G + f at (q, q'); returns a status code."""
+    x = np.empty(2)
+    st = _fk(p, q, assembly, x)
+    if st != OK:
+        return st
+    J = np.empty((2, 2))
+    st = _jacobian(p, q, x, J)
+    if st != OK:
+        return st
+    Jd = np.empty((2, 2))
+    _jacobian_dot(p, q, qd, x, J, Jd)
+    m = p[P_MP] + p[P_MF] + p[P_PAY]
+    L = p[P_L]
+    ieq = p[P_IDRV] + p[P_IA] + 0.5 * p[P_MF] * L * L
+    g = p[P_G]
+    # Jd q'
+    a0 = Jd[0, 0] * qd[0] + Jd[0, 1] * qd[1]
+    a1 = Jd[1, 0] * qd[0] + Jd[1, 1] * qd[1]
+    arm_g = g * (p[P_CA] * p[P_MA] + 0.5 * p[P_MF]) * L
+    for i in range(2):
+        for j in range(2):
+            D[i, j] = m * (J[0, i] * J[0, j] + J[1, i] * J[1, j])
+        D[i, i] += ieq
+        coriolis = m * (J[0, i] * a0 + J[1, i] * a1)
+        grav = -arm_g * math.cos(q[i]) + m * g * J[1, i]
+        fric = p[P_FV] * qd[i] + p[P_FD] * math.tanh(qd[i] / p[P_VS])
+        h[i] = coriolis + grav + fric
+    return OK
+
+
+@njit(cache=True)
+def _forward_dynamics(p, q, qd, tau, assembly, qdd):
+    """q'' = D^-1 (tau - C q' - G - f); returns a status code."""
+    D = np.empty((2, 2))
+    h = np.empty(2)
+    st = _dynamics_terms(p, q, qd, assembly, D, h)
+    if st != OK:
+        return st
+    r0 = tau[0] - h[0]
+    r1 = tau[1] - h[1]
+    det = D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0]
+    qdd[0] = (D[1, 1] * r0 - D[0, 1] * r1) / det
+    qdd[1] = (-D[1, 0] * r0 + D[0, 0] * r1) / det
+    return OK
+
+
+def _check(status: int, what: str) -> None:
+    if status == UNREACHABLE:
+        raise WorkspaceError(f"PAR2: {what} is outside the workspace (the closure equations have no solution)")
+    if status == SINGULAR:
+        raise SingularityError(f"PAR2: {what} is at a parallel singularity (rods aligned)")
+
+
+def _as_vec(v, n: int, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be a 1-D array of {n} values, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} has a non-finite value: {a}")
+    return a
+
+
+# ---------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Par2:
+    """The PAR2 robot: immutable parameters plus the functions of its model.
+
+    Units: m, rad, s, kg, N.m. Points are 1-D arrays: x = (x, z), q = (q1, q2).
+    """
+
+    params: Par2Params = field(default_factory=Par2Params)
+    name: str = "par2"
+    n_joints: int = 2
+    n_dof: int = 2
+
+    def __post_init__(self):
+        object.__setattr__(self, "_p", self.params.vector())
+        object.__setattr__(self, "_mode", np.asarray(self.params.working_mode, dtype=float))
+
+    @property
+    def p(self) -> np.ndarray:
+        """Packed parameter vector for the compiled kernels (read-only copy semantics: do not mutate)."""
+        return self._p
+
+    def with_params(self, **changes) -> "Par2":
+        return Par2(self.params.replace(**changes))
+
+    # -- kinematics ---------------------------------------------------------
+    def inverse_kinematics(self, x) -> np.ndarray:
+        """Joint angles q [rad] of the plate position x = (x, z) [m], in the working mode of ``params``."""
+        x = _as_vec(x, 2, "x")
+        q = np.empty(2)
+        _check(_ik(self._p, x, self._mode, q), f"point x = ({x[0]:.4f}, {x[1]:.4f}) m")
+        return q
+
+    def forward_kinematics(self, q) -> np.ndarray:
+        """Plate position x = (x, z) [m] of the joint angles q [rad], in the assembly mode of ``params``."""
+        q = _as_vec(q, 2, "q")
+        x = np.empty(2)
+        _check(_fk(self._p, q, float(self.params.assembly_mode), x), f"configuration q = {np.degrees(q)} deg")
+        return x
+
+    def jacobian(self, q) -> np.ndarray:
+        """Forward Jacobian J(q) (2x2), x' = J q'."""
+        q = _as_vec(q, 2, "q")
+        x = self.forward_kinematics(q)
+        J = np.empty((2, 2))
+        _check(_jacobian(self._p, q, x, J), f"configuration q = {np.degrees(q)} deg")
+        return J
+
+    def jacobian_derivative(self, q, qd) -> np.ndarray:
+        """J'(q, q') = dJ/dt (2x2), so that x'' = J q'' + J' q'."""
+        q = _as_vec(q, 2, "q")
+        qd = _as_vec(qd, 2, "qd")
+        x = self.forward_kinematics(q)
+        J = self.jacobian(q)
+        Jd = np.empty((2, 2))
+        _jacobian_dot(self._p, q, qd, x, J, Jd)
+        return Jd
+
+    # -- dynamics -----------------------------------------------------------
+    def _terms(self, q, qd):
+        D = np.empty((2, 2))
+        h = np.empty(2)
+        _check(_dynamics_terms(self._p, q, qd, float(self.params.assembly_mode), D, h), f"configuration q = {np.degrees(q)} deg")
+        return D, h
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """D(q) of eq. (2) [kg m^2]: I_drv + I_a + I_f + J^T M_p J."""
+        q = _as_vec(q, 2, "q")
+        return self._terms(q, np.zeros(2))[0]
+
+    def bias_torque(self, q, qd) -> np.ndarray:
+        """C(q, q') q' + G(q) + f(q') [N.m], everything but D q''."""
+        return self._terms(_as_vec(q, 2, "q"), _as_vec(qd, 2, "qd"))[1]
+
+    def gravity_torque(self, q) -> np.ndarray:
+        """G(q) [N.m]: the joint torques that hold the robot still against gravity."""
+        q = _as_vec(q, 2, "q")
+        no_friction = Par2(self.params.replace(viscous_friction=0.0, dry_friction=0.0))
+        return no_friction._terms(q, np.zeros(2))[1]
+
+    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
+        """tau = D q'' + C q' + G + f [N.m], eq. (1)-(2)."""
+        D, h = self._terms(_as_vec(q, 2, "q"), _as_vec(qd, 2, "qd"))
+        return D @ _as_vec(qdd, 2, "qdd") + h
+
+    def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        """q'' = D^-1 (tau - C q' - G - f) [rad/s^2], eq. (1)."""
+        q = _as_vec(q, 2, "q")
+        qd = _as_vec(qd, 2, "qd")
+        tau = _as_vec(tau, 2, "tau")
+        qdd = np.empty(2)
+        _check(_forward_dynamics(self._p, q, qd, tau, float(self.params.assembly_mode), qdd), f"configuration q = {np.degrees(q)} deg")
+        return qdd
+
+    def kinetic_energy(self, q, qd) -> float:
+        """T = 1/2 q'^T D(q) q' [J]."""
+        qd = _as_vec(qd, 2, "qd")
+        return 0.5 * float(qd @ self.mass_matrix(q) @ qd)
+
+    def plate_acceleration(self, q, qd, qdd) -> np.ndarray:
+        """x'' = J q'' + J' q' [m/s^2]."""
+        return self.jacobian(q) @ _as_vec(qdd, 2, "qdd") + self.jacobian_derivative(q, qd) @ _as_vec(qd, 2, "qd")
+
+    # -- workspace ----------------------------------------------------------
+    @property
+    def workspace(self) -> "Par2Workspace":
+        return Par2Workspace(self)
+
+    def conditioning(self, q) -> float:
+        """Inverse condition number of J(q) in (0, 1]: 0 at a singularity."""
+        s = np.linalg.svd(self.jacobian(q), compute_uv=False)
+        return float(s[-1] / s[0])
+
+
+@dataclass(frozen=True)
+class Par2Workspace:
+    """Points the robot reaches within its joint limits, away from singularities.
+
+    A point is inside when the inverse kinematics has a solution in the working mode, both
+    joints are within ``joint_limits``, and the inverse condition number of J is at least
+    ``min_conditioning`` (0.1 by default: J amplifies a joint-rate error at most 10x
+    more in one direction than in another).
+    """
+
+    robot: Par2
+    min_conditioning: float = 0.1
+    box: tuple[float, float, float, float] = (-0.6, 0.6, -1.35, -0.25)
+    """(x_min, x_max, z_min, z_max) [m]: the box that ``sample`` draws from (contains the workspace)."""
+
+    def contains(self, x) -> bool:
+        try:
+            q = self.robot.inverse_kinematics(x)
+            lo, hi = self.robot.params.joint_limits
+            if np.any(q < lo) or np.any(q > hi):
+                return False
+            if self.robot.conditioning(q) < self.min_conditioning:
+                return False
+            # the FK must give back the same point (same assembly mode)
+            return bool(np.allclose(self.robot.forward_kinematics(q), x, atol=1e-9))
+        except WorkspaceError:
+            return False
+
+    def check(self, x) -> np.ndarray:
+        """Return q = IK(x), or raise WorkspaceError naming x if it is not inside."""
+        if not self.contains(x):
+            x = np.asarray(x, dtype=float)
+            raise WorkspaceError(
+                f"PAR2: point x = ({x[0]:.4f}, {x[1]:.4f}) m is outside the workspace "
+                f"(unreachable, beyond the joint limits or too close to a singularity)"
+            )
+        return self.robot.inverse_kinematics(x)
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n points (n x 2) drawn uniformly from the workspace by rejection in ``box``."""
+        out = np.empty((n, 2))
+        k = 0
+        x0, x1, z0, z1 = self.box
+        for _ in range(1000 * max(n, 1)):
+            if k == n:
+                break
+            x = np.array([rng.uniform(x0, x1), rng.uniform(z0, z1)])
+            if self.contains(x):
+                out[k] = x
+                k += 1
+        if k < n:
+            raise WorkspaceError("PAR2: could not sample the workspace (is it empty with these parameters?)")
+        return out

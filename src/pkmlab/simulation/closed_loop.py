@@ -1,0 +1,142 @@
+"""The digital closed loop: sample -> estimate -> control -> (delay, saturate, lag) -> integrate.
+
+Every control period k (t_k = k Ts):
+  1. the encoders are read (plant.measure), quantised, at t_k;
+  2. the observer turns them into a velocity estimate;
+  3. the controller computes the torque command from the measurement, the estimate and the
+     reference at t_k;
+  4. the plant takes the command and advances to t_{k+1} (its actuators add the delay, the
+     saturation and the current-loop lag).
+A non-finite measurement or command stops the loop safely (no torque is sent) with an explicit
+result code; the log keeps everything up to the stop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..plant.base import PLANT_OK, STATUS_NAMES
+
+RESULT_OK = "ok"
+RESULT_NONFINITE_MEASUREMENT = "non-finite measurement"
+RESULT_NONFINITE_COMMAND = "non-finite command"
+
+
+@dataclass
+class RefSample:
+    """The references of one control period (row views of a Reference)."""
+
+    x: np.ndarray
+    xd: np.ndarray
+    xdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+@dataclass
+class Log:
+    """Signals of one closed-loop run, one row per control period (SI units)."""
+
+    t: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    x_ref: np.ndarray
+    xdd_ref: np.ndarray
+    q_meas: np.ndarray
+    q_true: np.ndarray
+    qd_est: np.ndarray
+    qd_true: np.ndarray
+    tau_cmd: np.ndarray
+    tau_applied: np.ndarray
+    x_true: np.ndarray
+    xdd_true: np.ndarray
+    work: np.ndarray
+    internals: dict[str, np.ndarray] = field(default_factory=dict)
+    result: str = RESULT_OK
+    n_steps: int = 0
+    saturated: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return self.result == RESULT_OK
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat named columns (e.g. q_ref_1, q_ref_2, ...) of the first n_steps rows."""
+        n = self.n_steps
+        cols = {"t": self.t[:n]}
+        for name in ("q_ref", "qd_ref", "x_ref", "xdd_ref", "q_meas", "q_true", "qd_est", "qd_true",
+                     "tau_cmd", "tau_applied", "x_true", "xdd_true"):
+            a = getattr(self, name)[:n]
+            for j in range(a.shape[1]):
+                cols[f"{name}_{j + 1}"] = a[:, j]
+        cols["work"] = self.work[:n]
+        for name, a in self.internals.items():
+            for j in range(a.shape[1]):
+                cols[f"{name}_{j + 1}"] = a[:n, j]
+        return cols
+
+
+def simulate(plant, observer, controller, reference, *, latency_compensation: int = 0, progress=None) -> Log:
+    """Run ``controller`` with ``observer`` on ``plant`` along ``reference`` (a Reference on the
+    control grid, spacing plant.Ts). The plant starts at rest at the first reference sample.
+
+    ``progress``: optional callable(k, n) called every few hundred periods.
+    """
+    N = len(reference)
+    n = plant.n_joints
+    m = reference.x.shape[1]
+    z = lambda k: np.full((N, k), np.nan)  # noqa: E731 - rows past a safe stop stay NaN
+    log = Log(
+        t=reference.t.copy(), q_ref=reference.q, qd_ref=reference.qd, x_ref=reference.x, xdd_ref=reference.xdd,
+        q_meas=z(n), q_true=z(n), qd_est=z(n), qd_true=z(n), tau_cmd=z(n), tau_applied=z(n),
+        x_true=z(m), xdd_true=z(m), work=np.full(N, np.nan),
+    )
+    plant.reset(reference.q[0], reference.qd[0])
+    controller.reset()
+    observer.reset(plant.measure().copy(), reference.qd[0])
+    internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}
+    log.internals = internals
+    Ts = plant.Ts
+    d = int(latency_compensation)
+    for k in range(N):
+        kr = min(k + d, N - 1)
+        ref = RefSample(reference.x[kr], reference.xd[kr], reference.xdd[kr], reference.q[kr], reference.qd[kr],
+                        reference.qdd[kr])
+        state = plant.true_state()
+        q_m = plant.measure()
+        log.q_meas[k] = q_m
+        log.q_true[k] = state.q
+        log.qd_true[k] = state.qd
+        log.tau_applied[k] = state.tau
+        log.x_true[k] = state.x
+        log.xdd_true[k] = state.xdd
+        log.work[k] = state.work
+        if not np.all(np.isfinite(q_m)):
+            log.result = RESULT_NONFINITE_MEASUREMENT
+            log.n_steps = k + 1
+            break
+        qd_hat = observer.update(q_m)
+        log.qd_est[k] = qd_hat
+        q_c = q_m + (d * Ts) * qd_hat if d else q_m
+        u = controller.step(q_c, qd_hat, ref)
+        if not np.all(np.isfinite(u)):
+            log.result = RESULT_NONFINITE_COMMAND
+            log.n_steps = k + 1
+            break
+        log.tau_cmd[k] = u
+        for name, v in controller.signals().items():
+            internals[name][k] = v
+        log.n_steps = k + 1
+        if k == N - 1:
+            break
+        st = plant.step(u)
+        if st != PLANT_OK:
+            log.result = STATUS_NAMES.get(st, f"plant status {st}")
+            break
+        if progress is not None and k % 500 == 0:
+            progress(k, N)
+    log.saturated = bool(plant.saturated)
+    return log

@@ -1,0 +1,60 @@
+"""Sampled references: Cartesian x_d and joint q_d with their derivatives, consistent with each other."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import WorkspaceError
+from .cartesian import CartesianTrajectory
+
+
+@dataclass(frozen=True)
+class Reference:
+    """References on the control grid t (N,): Cartesian (N x m) and joint (N x n) samples.
+
+    Joint references come from the robot's inverse kinematics, q_d' = J^-1 x_d' and
+    q_d'' = J^-1 (x_d'' - J' q_d') (non-redundant, forward Jacobian J), or q_d' = J_m x_d'
+    and q_d'' = J_m x_d'' + J_m' x_d' (inverse Jacobian J_m, redundant robots).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    xdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    def __len__(self) -> int:
+        return self.t.size
+
+
+def joint_reference(robot, traj: CartesianTrajectory, t: np.ndarray) -> Reference:
+    """Sample ``traj`` at t and map it to the joints of ``robot``.
+
+    Raises WorkspaceError naming the first sample (time and point) outside the robot's workspace.
+    """
+    x, xd, xdd = traj.sample(t)
+    n = robot.n_joints
+    q = np.empty((t.size, n))
+    qd = np.empty_like(q)
+    qdd = np.empty_like(q)
+    ws = robot.workspace
+    for k in range(t.size):
+        if not ws.contains(x[k]):
+            pt = ", ".join(f"{v:.4f}" for v in x[k])
+            raise WorkspaceError(
+                f"{robot.name}: the trajectory leaves the workspace at t = {t[k]:.4f} s, point ({pt}) m"
+            )
+        q[k] = robot.inverse_kinematics(x[k])
+        if hasattr(robot, "inverse_jacobian"):
+            Jm = robot.inverse_jacobian(x[k])
+            qd[k] = Jm @ xd[k]
+            qdd[k] = Jm @ xdd[k] + robot.inverse_jacobian_derivative(x[k], xd[k]) @ xd[k]
+        else:
+            J = robot.jacobian(q[k])
+            qd[k] = np.linalg.solve(J, xd[k])
+            qdd[k] = np.linalg.solve(J, xdd[k] - robot.jacobian_derivative(q[k], qd[k]) @ qd[k])
+    return Reference(t, x, xd, xdd, q, qd, qdd)
