@@ -20,8 +20,8 @@ app = typer.Typer(
     "Chemori, Sartori Natal & Pierrot (2013). Start with `pkmlab list`, then "
     "`pkmlab run par2-20g --out results/par2` or `pkmlab reproduce --out results`.",
 )
-err = Console(stderr=True)
-out = Console()
+err = Console(stderr=True, soft_wrap=True)
+out = Console(soft_wrap=True)
 
 
 def _progress(total: int):
@@ -29,7 +29,7 @@ def _progress(total: int):
                     TimeElapsedColumn(), console=err, transient=False, disable=not err.is_terminal and False)
 
 
-def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool) -> list[dict]:
+def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool, overrides=None) -> list[dict]:
     from .experiments import outputs, scenarios
     from .experiments.report import HEADER
 
@@ -51,7 +51,7 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool)
 
             tick.count = 0
             t0 = time.perf_counter()
-            res = sc.run(target, tick)
+            res = sc.run(target, tick, **(overrides or {}))
             bar.advance(task)
             res["name"] = sc.name
             res["seconds"] = time.perf_counter() - t0
@@ -84,10 +84,20 @@ def run(
     scenario: str = typer.Argument(..., help="Scenario name (see `pkmlab list`)."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Output directory (must not exist or be empty)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+    peak_acceleration_g: float = typer.Option(None, "--peak-acceleration-g", help="Override the peak Cartesian acceleration [G] (the PAR2 stroke scales with it)."),
+    payload_kg: float = typer.Option(None, "--payload-kg", help="Override the payload carried by the plate [kg] (the controllers are not told)."),
+    cycles: int = typer.Option(None, "--cycles", help="Override the number of pick-and-place cycles."),
 ):
     """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md."""
+    if peak_acceleration_g is not None and not peak_acceleration_g > 0:
+        _fail(ValueError(f"--peak-acceleration-g must be > 0, got {peak_acceleration_g}"))
+    if payload_kg is not None and payload_kg < 0:
+        _fail(ValueError(f"--payload-kg must be >= 0, got {payload_kg}"))
+    if cycles is not None and cycles < 1:
+        _fail(ValueError(f"--cycles must be >= 1, got {cycles}"))
+    overrides = {"peak_acceleration_g": peak_acceleration_g, "payload_kg": payload_kg, "n_cycles": cycles}
     try:
-        res = _run_scenarios([scenario], out_dir, force, combined=False)
+        res = _run_scenarios([scenario], out_dir, force, combined=False, overrides=overrides)
     except PkmlabError as e:
         _fail(e)
     r = res[0]

@@ -58,11 +58,11 @@ def write_json(obj, path: Path) -> None:
     path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
 
 
-def run_par2_20g(out_dir: Path, progress) -> dict:
+def run_par2_20g(out_dir: Path, progress, **overrides) -> dict:
     from . import par2_20g
     from .report import HEADER, par2_section
 
-    exp = par2_20g.Par2Experiment()
+    exp = par2_20g.Par2Experiment().replace(**{k: v for k, v in overrides.items() if v is not None})
     res = par2_20g.run(exp, progress)
     paper = paper_results()["par2-20g"]
     for name, log in res["logs"].items():
@@ -72,6 +72,7 @@ def run_par2_20g(out_dir: Path, progress) -> dict:
     metrics = {
         "scenario": "par2-20g",
         "robot": "par2",
+        "payload_kg": exp.payload_kg,
         "peak_acceleration_g": exp.peak_acceleration_g,
         "controllers": res["metrics"],
         "paper": paper,

@@ -12,14 +12,14 @@ class Scenario:
     robot: str
     reproduces: str
     description: str
-    run: Callable  # run(out_dir: Path, progress) -> {"metrics", "section", "figures"}
+    run: Callable  # run(out_dir: Path, progress, **overrides) -> {"metrics", "section", "figures"}
     n_runs: int  # closed-loop runs it performs (for the progress bar)
 
 
-def _par2_20g(out_dir, progress):
+def _par2_20g(out_dir, progress, **overrides):
     from .outputs import run_par2_20g
 
-    return run_par2_20g(out_dir, progress)
+    return run_par2_20g(out_dir, progress, **overrides)
 
 
 SCENARIOS: dict[str, Scenario] = {

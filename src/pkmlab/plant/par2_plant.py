@@ -17,47 +17,65 @@ from .integrate import axpy, rk4_combine
 
 
 @njit(cache=True)
-def par2_derivative(p, mode, y, u, tc, dy):
+def par2_derivative(p, mode, y, tau, dy):
+    """dy = f(y) for y = [q, q', tau, work] with the motor torque tau given (the current loop is
+    integrated exactly, see par2_advance)."""
     qdd = np.empty(2)
-    st = _forward_dynamics(p, y[0:2], y[2:4], y[4:6], mode, qdd)
+    st = _forward_dynamics(p, y[0:2], y[2:4], tau, mode, qdd)
     if st != OK:
         return st
     dy[0] = y[2]
     dy[1] = y[3]
     dy[2] = qdd[0]
     dy[3] = qdd[1]
-    if tc > 0.0:
-        dy[4] = (u[0] - y[4]) / tc
-        dy[5] = (u[1] - y[5]) / tc
-    else:
-        dy[4] = 0.0
-        dy[5] = 0.0
-    dy[6] = y[4] * y[2] + y[5] * y[3]  # power of the motor torques
+    dy[4] = 0.0
+    dy[5] = 0.0
+    dy[6] = tau[0] * y[2] + tau[1] * y[3]  # power of the motor torques
     return OK
 
 
 @njit(cache=True)
+def _motor_torque(u, tau0, tc, t, out):
+    """First-order current loop under a held command: tau(t) = u + (tau0 - u) exp(-t / tc), exact."""
+    f = math.exp(-t / tc) if tc > 0.0 else 0.0
+    for i in range(u.shape[0]):
+        out[i] = u[i] + (tau0[i] - u[i]) * f
+
+
+@njit(cache=True)
 def par2_advance(p, mode, y, u, tc, dt, nsub, k1, k2, k3, k4, yt):
-    """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status."""
+    """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status.
+
+    The motor torque follows its closed form at every RK4 stage time, so the only
+    integration error is RK4's on the mechanics."""
+    tau0 = y[4:6].copy()
+    tau = np.empty(2)
+    t = 0.0
     for _ in range(nsub):
-        st = par2_derivative(p, mode, y, u, tc, k1)
+        _motor_torque(u, tau0, tc, t, tau)
+        st = par2_derivative(p, mode, y, tau, k1)
         if st != OK:
             return st
         axpy(y, 0.5 * dt, k1, yt)
-        st = par2_derivative(p, mode, yt, u, tc, k2)
+        _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
+        st = par2_derivative(p, mode, yt, tau, k2)
         if st != OK:
             return st
         axpy(y, 0.5 * dt, k2, yt)
-        st = par2_derivative(p, mode, yt, u, tc, k3)
+        st = par2_derivative(p, mode, yt, tau, k3)
         if st != OK:
             return st
         axpy(y, dt, k3, yt)
-        st = par2_derivative(p, mode, yt, u, tc, k4)
+        _motor_torque(u, tau0, tc, t + dt, tau)
+        st = par2_derivative(p, mode, yt, tau, k4)
         if st != OK:
             return st
         st = rk4_combine(y, dt, k1, k2, k3, k4)
         if st != OK:
             return st
+        t += dt
+        y[4] = tau[0]
+        y[5] = tau[1]
     return OK
 
 
@@ -142,8 +160,6 @@ class Par2Plant:
             self._queue.append(cmd)
             cmd = self._queue.pop(0)
         tc = self.actuator.current_loop_time_constant
-        if tc == 0.0:
-            self.y[4:6] = cmd
         k1, k2, k3, k4, yt = self._scratch
         st = par2_advance(self._p, self._mode, self.y, cmd, tc, self.Ts / self.substeps,
                       self.substeps, k1, k2, k3, k4, yt)

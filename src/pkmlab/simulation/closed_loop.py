@@ -79,11 +79,15 @@ class Log:
         return cols
 
 
-def simulate(plant, observer, controller, reference, *, latency_compensation: int = 0, progress=None) -> Log:
+def simulate(plant, observer, controller, reference, *, q0=None, latency_compensation: int = 0, progress=None) -> Log:
     """Run ``controller`` with ``observer`` on ``plant`` along ``reference`` (a Reference on the
     control grid, spacing plant.Ts). The plant starts at rest at the first reference sample.
 
-    ``progress``: optional callable(k, n) called every few hundred periods.
+    ``q0``: start the plant at rest at these joint angles instead (e.g. off the reference).
+    ``latency_compensation``: d > 0 gives the controller the reference d periods ahead and the
+    measurement extrapolated d periods (q + d Ts q'_hat), to offset a known actuation delay
+    (off by default, as in the paper).
+    ``progress``: optional callable(k, n) called every 500 periods.
     """
     N = len(reference)
     n = plant.n_joints
@@ -94,7 +98,10 @@ def simulate(plant, observer, controller, reference, *, latency_compensation: in
         q_meas=z(n), q_true=z(n), qd_est=z(n), qd_true=z(n), tau_cmd=z(n), tau_applied=z(n),
         x_true=z(m), xdd_true=z(m), work=np.full(N, np.nan),
     )
-    plant.reset(reference.q[0], reference.qd[0])
+    if q0 is None:
+        plant.reset(reference.q[0], reference.qd[0])
+    else:
+        plant.reset(np.asarray(q0, dtype=float), np.zeros(n))
     controller.reset()
     observer.reset(plant.measure().copy(), reference.qd[0])
     internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}

@@ -1,0 +1,71 @@
+"""par2-20g: the paper's comparison (Table III) and the chosen parameters against what the paper gives."""
+
+import numpy as np
+import pytest
+
+from pkmlab.experiments import par2_20g
+from pkmlab.experiments.metrics import joint_metrics
+from pkmlab.robots import Par2
+
+
+@pytest.fixture(scope="module")
+def result():
+    exp = par2_20g.Par2Experiment(estimator_study_bits=(10, 17, 20))
+    return exp, par2_20g.run(exp)
+
+
+def test_chosen_geometry_swings_joints_over_20_to_60_deg(result):
+    _, res = result
+    lo, hi = res["reference_info"]["joint_swing_deg"]
+    assert 17 < lo < 25 and 55 < hi < 63
+
+
+def test_20g_needs_torques_under_the_limit_with_margin(result):
+    exp, res = result
+    ref, r = res["reference"], Par2()
+    tau = np.array([r.inverse_dynamics(ref.q[k], ref.qd[k], ref.qdd[k]) for k in range(0, len(ref), 5)])
+    assert 100 < np.max(np.abs(tau)) < 0.8 * exp.actuator.torque_limit
+
+
+def test_dual_mode_beats_pd_as_in_table_iii(result):
+    exp, res = result
+    pd, dm = res["metrics"]["pd"], res["metrics"]["dual_mode"]
+    width = lambda r: r[1] - r[0]  # noqa: E731
+    assert width(dm["stop_point_errors_deg"]) <= 0.5 * width(pd["stop_point_errors_deg"])
+    assert max(map(abs, dm["error_peaks_deg"])) < max(map(abs, pd["error_peaks_deg"]))
+    for m in (pd, dm):
+        assert m["result"] == "ok"
+        assert not m["saturated"] and m["torque_peak_nm"] < exp.actuator.torque_limit
+
+
+def test_plate_reaches_20g_within_2_percent_under_dual_mode(result):
+    _, res = result
+    assert res["metrics"]["dual_mode"]["peak_acceleration_g"] == pytest.approx(20.0, rel=0.02)
+
+
+def test_estimator_study_covers_both_estimators(result):
+    _, res = result
+    rows = res["estimator_study"]
+    assert {r["estimator"] for r in rows} == {"hgo", "backward_difference"}
+    lo = {r["estimator"]: r["velocity_rms_error"] for r in rows if r["counts_per_rev"] == 2**10}
+    hi = {r["estimator"]: r["velocity_rms_error"] for r in rows if r["counts_per_rev"] == 2**20}
+    # coarse encoder: the differentiator amplifies the quantisation; fine encoder: the HGO's lag dominates
+    assert lo["hgo"] < lo["backward_difference"]
+    assert hi["backward_difference"] < hi["hgo"]
+
+
+def test_metrics_definition():
+    class L:  # a two-sample log
+        n_steps = 2
+        q_ref = np.zeros((2, 2))
+        q_meas = np.radians([[1.0, -2.0], [0.5, 0.0]])
+        tau_applied = np.array([[10.0, -20.0], [0.0, 0.0]])
+        tau_cmd = tau_applied
+        xdd_true = np.array([[9.81, 0.0], [0.0, 0.0]])
+        saturated = False
+        result = "ok"
+
+    m = joint_metrics(L(), np.array([False, True]), 500.0)
+    assert m["error_peaks_deg"] == pytest.approx([-1.0, 2.0])
+    assert m["stop_point_errors_deg"] == pytest.approx([-0.5, 0.0])
+    assert m["torque_peak_nm"] == 20.0 and m["peak_acceleration_g"] == pytest.approx(1.0)
