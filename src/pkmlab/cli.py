@@ -127,7 +127,7 @@ def _summary(r: dict) -> None:
     m = r["metrics"]
     for name, c in m["controllers"].items():
         keys = [k for k in ("rmse_deg", "rmse_mm") if k in c]
-        extra = f"stop {c['stop_point_errors_deg']}" if "stop_point_errors_deg" in c else ""
+        extra = ("stop [{:+.2f}, {:+.2f}] deg".format(*c["stop_point_errors_deg"]) if "stop_point_errors_deg" in c else "")
         out.print(
             f"  {m['scenario']:<12} {name:<22} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
             f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}",

@@ -61,6 +61,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
+from .validation import as_vec as _as_vec
 from ..errors import ConfigError, ConvergenceError, SingularityError, WorkspaceError
 
 G_EARTH = 9.81  # m/s^2, the paper's "1 G"
@@ -566,18 +567,25 @@ def inverse_jacobian_dot_kernel(p, x, q, xd, Jmd):
 
 
 @njit(cache=True)
+def _gram(Jm):
+    """J_m^T J_m (3 x 3)."""
+    S = np.zeros((3, 3))
+    for r in range(3):
+        for c in range(3):
+            s = 0.0
+            for i in range(Jm.shape[0]):
+                s += Jm[i, r] * Jm[i, c]
+            S[r, c] = s
+    return S
+
+
+@njit(cache=True)
 def pinv_transpose_kernel(Jm, H):
     """H = (J_m^T)^+ = J_m (J_m^T J_m)^-1 (n x 3); J_m^T H = I_3 (H = J_m^-T for n = 3).
 
     Returns OK or SINGULAR (J_m not of full column rank: parallel singularity)."""
     n = Jm.shape[0]
-    S = np.zeros((3, 3))
-    for r in range(3):
-        for c in range(3):
-            s = 0.0
-            for i in range(n):
-                s += Jm[i, r] * Jm[i, c]
-            S[r, c] = s
+    S = _gram(Jm)
     e = np.zeros(3)
     col = np.empty(3)
     for c in range(3):
@@ -599,13 +607,7 @@ def conditioning_kernel(Jm):
 
     Closed-form eigenvalues of the symmetric 3x3 J_m^T J_m (trigonometric method)."""
     n = Jm.shape[0]
-    S = np.zeros((3, 3))
-    for r in range(3):
-        for c in range(3):
-            s = 0.0
-            for i in range(n):
-                s += Jm[i, r] * Jm[i, c]
-            S[r, c] = s
+    S = _gram(Jm)
     p1 = S[0, 1] ** 2 + S[0, 2] ** 2 + S[1, 2] ** 2
     qm = (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0
     if qm <= 0.0:
@@ -696,6 +698,19 @@ def friction_kernel(p, qd, out):
 
 
 @njit(cache=True)
+def _leg_motion(p, x, xd, q, Jm, Jmd):
+    """q = IK(x), J_m(x) and J_m'(x, x') into the given arrays; returns OK, UNREACHABLE or SINGULAR."""
+    st = ik_kernel(p, x, q)
+    if st != OK:
+        return st
+    st = inverse_jacobian_kernel(p, x, q, Jm)
+    if st != OK:
+        return st
+    inverse_jacobian_dot_kernel(p, x, q, xd, Jmd)
+    return OK
+
+
+@njit(cache=True)
 def forward_dynamics_kernel(p, x, xd, tau, full, xdd):
     """Plate acceleration xdd [m/s^2] under the motor torques tau [N m].
 
@@ -705,15 +720,11 @@ def forward_dynamics_kernel(p, x, xd, tau, full, xdd):
     """
     n = int(p[P_N])
     q = np.empty(n)
-    st = ik_kernel(p, x, q)
-    if st != OK:
-        return st
     Jm = np.empty((n, 3))
-    st = inverse_jacobian_kernel(p, x, q, Jm)
+    Jmd = np.empty((n, 3))
+    st = _leg_motion(p, x, xd, q, Jm, Jmd)
     if st != OK:
         return st
-    Jmd = np.empty((n, 3))
-    inverse_jacobian_dot_kernel(p, x, q, xd, Jmd)
     w = np.empty(n)
     for i in range(n):
         w[i] = tau[i] - p[P_ITOT] * (Jmd[i, 0] * xd[0] + Jmd[i, 1] * xd[1] + Jmd[i, 2] * xd[2])
@@ -745,15 +756,11 @@ def inverse_dynamics_kernel(p, x, xd, xdd, full, tau):
     """
     n = int(p[P_N])
     q = np.empty(n)
-    st = ik_kernel(p, x, q)
-    if st != OK:
-        return st
     Jm = np.empty((n, 3))
-    st = inverse_jacobian_kernel(p, x, q, Jm)
+    Jmd = np.empty((n, 3))
+    st = _leg_motion(p, x, xd, q, Jm, Jmd)
     if st != OK:
         return st
-    Jmd = np.empty((n, 3))
-    inverse_jacobian_dot_kernel(p, x, q, xd, Jmd)
     H = np.empty((n, 3))
     st = pinv_transpose_kernel(Jm, H)
     if st != OK:
@@ -797,14 +804,6 @@ def state_derivative_kernel(p, s, tau, full, ds):
 # Public API
 # ---------------------------------------------------------------------------
 
-
-def _as_vec(v, n: int, name: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must be a 1-D array of {n} values, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} has a non-finite value: {a}")
-    return a
 
 
 def _fmt_x(x) -> str:

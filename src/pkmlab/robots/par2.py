@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
+from .validation import as_vec as _as_vec
 from ..errors import SingularityError, WorkspaceError
 
 G_EARTH = 9.81  # m/s^2, the paper's "1 G"
@@ -326,14 +327,6 @@ def _check(status: int, what: str) -> None:
     if status == SINGULAR:
         raise SingularityError(f"PAR2: {what} is at a parallel singularity (rods aligned)")
 
-
-def _as_vec(v, n: int, name: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must be a 1-D array of {n} values, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} has a non-finite value: {a}")
-    return a
 
 
 # ---------------------------------------------------------------------------
