@@ -79,14 +79,11 @@ class Log:
         return cols
 
 
-def simulate(plant, observer, controller, reference, *, q0=None, latency_compensation: int = 0, progress=None) -> Log:
+def simulate(plant, observer, controller, reference, *, q0=None, progress=None) -> Log:
     """Run ``controller`` with ``observer`` on ``plant`` along ``reference`` (a Reference on the
     control grid, spacing plant.Ts). The plant starts at rest at the first reference sample.
 
     ``q0``: start the plant at rest at these joint angles instead (e.g. off the reference).
-    ``latency_compensation``: d > 0 gives the controller the reference d periods ahead and the
-    measurement extrapolated d periods (q + d Ts q'_hat), to offset a known actuation delay
-    (off by default, as in the paper).
     ``progress``: optional callable(k, n) called every 500 periods.
     """
     N = len(reference)
@@ -106,12 +103,9 @@ def simulate(plant, observer, controller, reference, *, q0=None, latency_compens
     observer.reset(plant.measure().copy(), reference.qd[0])
     internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}
     log.internals = internals
-    Ts = plant.Ts
-    d = int(latency_compensation)
     for k in range(N):
-        kr = min(k + d, N - 1)
-        ref = RefSample(reference.x[kr], reference.xd[kr], reference.xdd[kr], reference.q[kr], reference.qd[kr],
-                        reference.qdd[kr])
+        ref = RefSample(reference.x[k], reference.xd[k], reference.xdd[k], reference.q[k], reference.qd[k],
+                        reference.qdd[k])
         state = plant.true_state()
         q_m = plant.measure()
         log.q_meas[k] = q_m
@@ -127,8 +121,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, latency_compens
             break
         qd_hat = observer.update(q_m)
         log.qd_est[k] = qd_hat
-        q_c = q_m + (d * Ts) * qd_hat if d else q_m
-        u = controller.step(q_c, qd_hat, ref)
+        u = controller.step(q_m, qd_hat, ref)
         if not np.all(np.isfinite(u)):
             log.result = RESULT_NONFINITE_COMMAND
             log.n_steps = k + 1
