@@ -24,9 +24,9 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(soft_wrap=True)
 
 
-def _progress(total: int):
+def _progress():
     return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err, transient=False, disable=not err.is_terminal and False)
+                    TimeElapsedColumn(), console=err)
 
 
 def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool, overrides=None) -> list[dict]:
@@ -36,20 +36,21 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool,
     chosen = [scenarios.get(n) for n in names]
     total = sum(s.n_runs for s in chosen)
     results = []
-    with outputs.staged_dir(out_dir, force) as tmp, _progress(total) as bar:
+    with outputs.staged_dir(out_dir, force) as tmp, _progress() as bar:
         task = bar.add_task("starting (the first run compiles the numerical kernels)", total=total)
         for sc in chosen:
             target = tmp / sc.name if combined else tmp
             target.mkdir(exist_ok=True)
 
-            def tick(label, sc=sc):
-                bar.update(task, description=f"{sc.name}: {label}")
-                bar.advance(task, 0)
-                tick.count += 1
-                if tick.count > 1:
-                    bar.advance(task)
+            started = [0]
 
-            tick.count = 0
+            def tick(label, sc=sc, started=started):
+                """Called as each closed-loop run starts: the previous one is then done."""
+                if started[0]:
+                    bar.advance(task)
+                started[0] += 1
+                bar.update(task, description=f"{sc.name}: {label}")
+
             t0 = time.perf_counter()
             res = sc.run(target, tick, **(overrides or {}))
             bar.advance(task)

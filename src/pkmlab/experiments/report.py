@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 
 def _rng(v) -> str:
     return f"[{v[0]:+.2f}, {v[1]:+.2f}]"
@@ -60,7 +62,7 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
         b = next(r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference")
         bv = "HGO" if h["velocity_rms_error"] < b["velocity_rms_error"] else "BD"
         bt = "HGO" if h["dual_mode_rmse_deg"] < b["dual_mode_rmse_deg"] else "BD"
-        L.append(f"| 2^{int(round(__import__('math').log2(c)))} | {h['velocity_rms_error']:.3f} | {b['velocity_rms_error']:.3f} | "
+        L.append(f"| 2^{int(round(math.log2(c)))} | {h['velocity_rms_error']:.3f} | {b['velocity_rms_error']:.3f} | "
                  f"{h['dual_mode_rmse_deg']:.3f} | {b['dual_mode_rmse_deg']:.3f} | {_rng(h['dual_mode_stop_point_errors_deg'])} | "
                  f"{_rng(b['dual_mode_stop_point_errors_deg'])} | {bv} | {bt} |")
     L.append("")
