@@ -11,7 +11,7 @@ helpers for the arithmetic:
 import numpy as np
 from numba import njit
 
-NONFINITE = 3
+from .base import PLANT_NONFINITE as NONFINITE
 
 
 @njit(cache=True)

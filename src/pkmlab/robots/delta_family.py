@@ -805,7 +805,6 @@ def state_derivative_kernel(p, s, tau, full, ds):
 # ---------------------------------------------------------------------------
 
 
-
 def _fmt_x(x) -> str:
     return f"point x = ({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f}) m"
 
