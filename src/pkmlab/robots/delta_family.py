@@ -665,6 +665,53 @@ def workspace_kernel(p, X, cond_out):
 
 
 @njit(cache=True)
+def joint_motion_kernel(p, X, Xd, Xdd, min_cond, Q, Qd, Qdd):
+    """Joint motion of a sampled plate motion: for each row k of X, Xd, Xdd (N x 3, [m, m/s, m/s^2])
+
+        q = IK(x),   q' = J_m x',   q'' = J_m x'' + J_m' x'        -> rows k of Q, Qd, Qdd (N x n)
+
+    after the checks of ``workspace_kernel`` at the threshold min_cond: reachable, every q_i within
+    [P_QMIN, P_QMAX], inverse conditioning of J_m >= min_cond, and the FK of q giving x back (the
+    robot's assembly mode; kept so that the result is exactly that of ``DeltaFamilyWorkspace.contains``,
+    it costs about as much as the rest). Comparisons are written so that NaN fails them.
+    Returns -1 if every row passed, else the index of the first row that did not (rows from it on
+    are not written).
+    """
+    n = int(p[P_N])
+    q = np.empty(n)
+    Jm = np.empty((n, 3))
+    Jmd = np.empty((n, 3))
+    xf = np.empty(3)
+    dummy = np.zeros(3)
+    qmin = p[P_QMIN]
+    qmax = p[P_QMAX]
+    for k in range(X.shape[0]):
+        x = X[k]
+        if ik_kernel(p, x, q) != OK:
+            return k
+        for i in range(n):
+            if not (qmin <= q[i] <= qmax):
+                return k
+        if inverse_jacobian_kernel(p, x, q, Jm) != OK:
+            return k
+        if not (conditioning_kernel(Jm) >= min_cond):
+            return k
+        if fk_kernel(p, q, dummy, False, xf) != OK or not (
+                abs(xf[0] - x[0]) + abs(xf[1] - x[1]) + abs(xf[2] - x[2]) <= 1e-9):
+            return k
+        xd = Xd[k]
+        xdd = Xdd[k]
+        if inverse_jacobian_dot_kernel(p, x, q, xd, Jmd) != OK:
+            return k
+        for i in range(n):
+            Q[k, i] = q[i]
+            Qd[k, i] = Jm[i, 0] * xd[0] + Jm[i, 1] * xd[1] + Jm[i, 2] * xd[2]
+            Qdd[k, i] = (Jm[i, 0] * xdd[0] + Jm[i, 1] * xdd[1] + Jm[i, 2] * xdd[2]
+                         + Jmd[i, 0] * xd[0] + Jmd[i, 1] * xd[1] + Jmd[i, 2] * xd[2])
+    return -1
+
+
+@njit(cache=True)
 def _mass_solve(p, Jm, rhs, xdd):
     """xdd = (M_tot I_3 + I_tot J_m^T J_m)^-1 rhs."""
     n = Jm.shape[0]
@@ -975,10 +1022,54 @@ class DeltaFamily:
         friction_kernel(self._p, qd, out)
         return out
 
+    # -- sampled motions ----------------------------------------------------
+    def joint_motion(self, X, Xd, Xdd, t=None, min_conditioning: float | None = None):
+        """Joint motion (Q, Qd, Qdd) (N x n) [rad, rad/s, rad/s^2] of the plate motion X, Xd, Xdd (N x 3):
+        q = IK(x), q' = J_m x', q'' = J_m x'' + J_m' x', every sample checked against the workspace
+        (``joint_motion_kernel``, compiled: ~1.5 us per sample for R4).
+
+        min_conditioning: the workspace threshold (default ``workspace.min_conditioning``). t (N,) [s],
+        optional: only to name the time of a bad sample in the error. Raises WorkspaceError naming
+        the first sample outside the workspace (its index or time, its point and why), or
+        SingularityError (a WorkspaceError) if that sample is too close to a singularity.
+        """
+        X, Xd, Xdd = (np.ascontiguousarray(np.asarray(a, dtype=float)) for a in (X, Xd, Xdd))
+        for name, a in (("X", X), ("Xd", Xd), ("Xdd", Xdd)):
+            if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != X.shape[0]:
+                raise ValueError(f"{name} must be N x 3 with the same N as X {X.shape}, got shape {a.shape}")
+        if not (np.all(np.isfinite(Xd)) and np.all(np.isfinite(Xdd))):
+            raise ValueError(f"{self.name}: non-finite plate velocity or acceleration in the motion")
+        if t is not None:
+            t = np.asarray(t, dtype=float).reshape(-1)
+            if t.size != X.shape[0]:
+                raise ValueError(f"t has {t.size} samples for {X.shape[0]} points")
+        ws = self.workspace
+        mc = ws.min_conditioning if min_conditioning is None else float(min_conditioning)
+        N, n = X.shape[0], self.n_joints
+        Q, Qd, Qdd = np.empty((N, n)), np.empty((N, n)), np.empty((N, n))
+        k = joint_motion_kernel(self._p, X, Xd, Xdd, mc, Q, Qd, Qdd)
+        if k >= 0:
+            c = float(ws.conditioning_map(X[k:k + 1])[0]) if np.all(np.isfinite(X[k])) else math.nan
+            pt = ", ".join(f"{v:.4f}" for v in X[k])
+            where = f"at t = {t[k]:.4f} s" if t is not None else f"at sample {k}"
+            msg = (f"{self.name}: the trajectory leaves the workspace {where}, point ({pt}) m "
+                   f"({_why_outside(c, mc)})")
+            raise (SingularityError if 0.0 <= c < mc else WorkspaceError)(msg)
+        return Q, Qd, Qdd
+
     # -- workspace ----------------------------------------------------------
     @property
     def workspace(self) -> "DeltaFamilyWorkspace":
         return DeltaFamilyWorkspace(self)
+
+
+def _why_outside(c: float, min_conditioning: float) -> str:
+    """Reason a point is outside, from its ``workspace_kernel`` code c."""
+    if not np.isfinite(c):
+        return "not a finite point"
+    return {-1.0: "unreachable", -2.0: "beyond the joint limits",
+            -3.0: "in the other assembly mode: the plate is not below the elbows"}.get(
+        c, f"too close to a singularity: conditioning {c:.3f} < {min_conditioning}")
 
 
 @dataclass(frozen=True)
@@ -1024,9 +1115,7 @@ class DeltaFamilyWorkspace:
         c = self.conditioning_map(x[None, :])[0]
         if c >= self.min_conditioning:
             return self.robot.inverse_kinematics(x)
-        why = {-1.0: "unreachable", -2.0: "beyond the joint limits",
-               -3.0: "in the other assembly mode: the plate is not below the elbows"}.get(
-            c, f"too close to a singularity: conditioning {c:.3f} < {self.min_conditioning}")
+        why = _why_outside(c, self.min_conditioning)
         raise WorkspaceError(f"{self.robot.name}: {_fmt_x(x)} is outside the workspace ({why})")
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -1088,8 +1177,8 @@ __all__ = [
     "DeltaFamilyParams", "R4Params", "DeltaParams", "DeltaFamily", "DeltaFamilyWorkspace", "R4", "Delta",
     "cylinder_grid", "worst_conditioning_over_cylinder",
     "ik_kernel", "fk_kernel", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
-    "conditioning_kernel", "workspace_kernel", "forward_dynamics_kernel", "inverse_dynamics_kernel",
-    "state_derivative_kernel", "arm_gravity_kernel", "friction_kernel",
+    "conditioning_kernel", "workspace_kernel", "joint_motion_kernel", "forward_dynamics_kernel",
+    "inverse_dynamics_kernel", "state_derivative_kernel", "arm_gravity_kernel", "friction_kernel",
     "OK", "UNREACHABLE", "SINGULAR", "NOT_CONVERGED", "INCONSISTENT",
     "R4_CYLINDER", "DELTA_PICK_PLACE_Z", "FK_STEP_TOL", "FK_RESIDUAL_TOL", "FK_MAX_ITER", "G_EARTH",
 ]

@@ -32,11 +32,18 @@ class Reference:
 
 
 def joint_reference(robot, traj: CartesianTrajectory, t: np.ndarray) -> Reference:
-    """Sample ``traj`` at t and map it to the joints of ``robot``.
+    """Sample ``traj`` (a CartesianTrajectory, VerticalOscillation or anything with ``sample``) at t
+    and map it to the joints of ``robot``.
 
+    Robots with a compiled ``joint_motion`` (the Delta family) map all samples in one call (~1.5 us per
+    sample, with the same workspace checks); the others (PAR2) go sample by sample in Python.
     Raises WorkspaceError naming the first sample (time and point) outside the robot's workspace.
     """
+    t = np.asarray(t, dtype=float)
     x, xd, xdd = traj.sample(t)
+    if hasattr(robot, "joint_motion"):
+        q, qd, qdd = robot.joint_motion(x, xd, xdd, t=t)
+        return Reference(t, x, xd, xdd, q, qd, qdd)
     n = robot.n_joints
     q = np.empty((t.size, n))
     qd = np.empty_like(q)
