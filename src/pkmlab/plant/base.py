@@ -30,7 +30,8 @@ STATUS_NAMES = {
 @dataclass
 class PlantState:
     """True state at the current sample (SI): joint angles/velocities, applied torques, plate
-    position and acceleration, and the work done by the motor torques since reset."""
+    position and acceleration, the work done by the motor torques since reset (and the plate
+    velocity where the plant integrates it)."""
 
     q: np.ndarray
     qd: np.ndarray
@@ -38,6 +39,8 @@ class PlantState:
     x: np.ndarray
     xdd: np.ndarray
     work: float
+    xd: np.ndarray | None = None
+    """plate velocity [m/s], where the plant's state has it (Delta family)."""
 
 
 class Plant(Protocol):

@@ -1,0 +1,230 @@
+"""The simulated Delta-family robot (R4, Delta): the full model with what eq. (3) neglects,
+actuators and encoders.
+
+The robot's state is Cartesian, y = [x (3), x' (3), tau (n), work] (the plate position fixes
+every joint through the IK, so (x, x') is a minimal state even for the redundant R4). The
+plate moves by ``forward_dynamics_kernel(full=True)``: eq. (3) plus joint friction (H1), arm
+and plate gravity (H3) and the payload in M_tot. The motor torques follow a first-order
+current loop under the held command, integrated in closed form at each RK4 stage time
+(``par2_plant._motor_torque``), so RK4's only error is on the mechanics. ``work`` integrates
+tau^T q' = tau^T J_m x' (the power the motors deliver), for the energy balance.
+
+The controller meets the plant only through its I/O: torque commands in (one sample of delay,
+saturation, the current loop), quantised encoder angles out (q = IK(x), then the counter's
+floor). No velocity sensor, no Cartesian sensor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ..robots.delta_family import (
+    OK,
+    DeltaFamily,
+    forward_dynamics_kernel,
+    ik_kernel,
+    inverse_dynamics_kernel,
+    inverse_jacobian_kernel,
+)
+from .base import PLANT_OK, PlantState
+from .hardware import ActuatorParams, EncoderParams, read_encoders
+from .integrate import axpy, rk4_combine
+from .par2_plant import _motor_torque
+
+R4_TORQUE_LIMIT = 127.0
+"""[N m] peak torque of each R4 motor (paper)."""
+
+
+@njit(cache=True)
+def delta_derivative(p, y, tau, q, Jm, dy):
+    """dy = f(y) for y = [x, x', tau, work] under the motor torques tau (the current loop is
+    integrated exactly in delta_advance, so d tau/dt is not used). q, Jm: scratch (n,), (n, 3)."""
+    n = tau.shape[0]
+    xdd = dy[3:6]
+    st = forward_dynamics_kernel(p, y[0:3], y[3:6], tau, True, xdd)
+    if st != OK:
+        return st
+    # power of the motor torques, tau^T J_m x'
+    ik_kernel(p, y[0:3], q)
+    inverse_jacobian_kernel(p, y[0:3], q, Jm)
+    pw = 0.0
+    for i in range(n):
+        pw += tau[i] * (Jm[i, 0] * y[3] + Jm[i, 1] * y[4] + Jm[i, 2] * y[5])
+    dy[0] = y[3]
+    dy[1] = y[4]
+    dy[2] = y[5]
+    for i in range(n):
+        dy[6 + i] = 0.0
+    dy[6 + n] = pw
+    return OK
+
+
+@njit(cache=True)
+def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, Jm):
+    """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status."""
+    n = u.shape[0]
+    for i in range(n):
+        tau0[i] = y[6 + i]
+    t = 0.0
+    for _ in range(nsub):
+        _motor_torque(u, tau0, tc, t, tau)
+        st = delta_derivative(p, y, tau, q, Jm, k1)
+        if st != OK:
+            return st
+        axpy(y, 0.5 * dt, k1, yt)
+        _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
+        st = delta_derivative(p, yt, tau, q, Jm, k2)
+        if st != OK:
+            return st
+        axpy(y, 0.5 * dt, k2, yt)
+        st = delta_derivative(p, yt, tau, q, Jm, k3)
+        if st != OK:
+            return st
+        axpy(y, dt, k3, yt)
+        _motor_torque(u, tau0, tc, t + dt, tau)
+        st = delta_derivative(p, yt, tau, q, Jm, k4)
+        if st != OK:
+            return st
+        st = rk4_combine(y, dt, k1, k2, k3, k4)
+        if st != OK:
+            return st
+        t += dt
+        for i in range(n):
+            y[6 + i] = tau[i]
+    return OK
+
+
+@njit(cache=True)
+def delta_outputs(p, y, q_out, qd_out, xdd_out, Jm):
+    """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y."""
+    st = ik_kernel(p, y[0:3], q_out)
+    if st != OK:
+        return st
+    st = inverse_jacobian_kernel(p, y[0:3], q_out, Jm)
+    if st != OK:
+        return st
+    n = q_out.shape[0]
+    for i in range(n):
+        qd_out[i] = Jm[i, 0] * y[3] + Jm[i, 1] * y[4] + Jm[i, 2] * y[5]
+    return forward_dynamics_kernel(p, y[0:3], y[3:6], y[6:6 + n], True, xdd_out)
+
+
+@njit(cache=True)
+def delta_hold_torque(p, x, tau_out):
+    """Motor torques that hold the plate still at x against gravity: H (M_tot g e_z) + G_q."""
+    z = np.zeros(3)
+    return inverse_dynamics_kernel(p, x, z, z, True, tau_out)
+
+
+def r4_actuator() -> ActuatorParams:
+    """R4's drives: 127 N m peak (paper), the same current loop and delay as PAR2's (chosen)."""
+    return ActuatorParams(torque_limit=R4_TORQUE_LIMIT)
+
+
+def r4_encoder() -> EncoderParams:
+    """R4's encoders: 2^20 counts/rev (chosen). A direct-drive robot at 100 G needs finer
+    encoders than a geared one: through the FK a count is ~1.5 um of plate motion, which the
+    numerical differentiation at 10 kHz turns into ~15 mm/s of velocity noise; at 2^17 it would
+    be ~0.12 m/s, as large as the velocity errors being corrected."""
+    return EncoderParams(counts_per_rev=2**20)
+
+
+@dataclass
+class DeltaFamilyPlant:
+    """A Delta-family robot as the controller meets it: torque commands in, encoder angles out.
+
+    The true robot (``robot``: its parameters, payload included, are the plant's truth) is
+    integrated by RK4 with ``substeps`` sub-steps per control period Ts (zero-order hold of the
+    command), behind one sample of delay, saturation and the current loop (``actuator``).
+    Encoders per ``encoder``; the noise (if any) is drawn from ``seed``.
+    """
+
+    robot: DeltaFamily
+    Ts: float = 1e-4
+    substeps: int = 4
+    actuator: ActuatorParams = field(default_factory=r4_actuator)
+    encoder: EncoderParams = field(default_factory=r4_encoder)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.substeps < 4:
+            raise ValueError("the plant needs at least 4 RK4 sub-steps per control period")
+        if not self.Ts > 0:
+            raise ValueError("Ts must be > 0")
+        n = self.robot.n_joints
+        self.n_joints = n
+        self.n_dof = 3
+        self._p = self.robot.p
+        self._scratch = [np.empty(7 + n) for _ in range(5)]
+        self._tau_scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)))
+        self._q = np.empty(n)
+        self._qd = np.empty(n)
+        self._xdd = np.empty(3)
+        self._Jm = np.empty((n, 3))
+        self._q_meas = np.empty(n)
+        self.reset_cartesian(self.robot.forward_kinematics(np.full(n, 0.3)))
+
+    @property
+    def torque_limit(self) -> float:
+        return self.actuator.torque_limit
+
+    def reset_cartesian(self, x0, xd0=None) -> None:
+        """Start at plate position x0 [m] (velocity xd0, default rest), the drives holding it."""
+        n = self.n_joints
+        self.t = 0.0
+        self.rng = np.random.default_rng(self.seed)
+        self.y = np.zeros(7 + n)
+        self.y[0:3] = x0
+        if xd0 is not None:
+            self.y[3:6] = xd0
+        st = delta_hold_torque(self._p, self.y[0:3].copy(), self.y[6:6 + n])
+        if st != OK:
+            self.robot.workspace.check(self.y[0:3])  # raises the specific error
+        self._queue = [self.y[6:6 + n].copy() for _ in range(self.actuator.delay_samples)]
+        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._Jm)
+        self.saturated = False
+
+    def reset(self, q0, qd0=None) -> None:
+        """Plant Protocol: start at the joint angles q0 (FK) with velocity qd0 (least squares
+        x' = J_m^+ q0', exact for consistent joint velocities)."""
+        x0 = self.robot.forward_kinematics(q0)
+        xd0 = None if qd0 is None else np.linalg.lstsq(self.robot.inverse_jacobian(x0), qd0, rcond=None)[0]
+        self.reset_cartesian(x0, xd0)
+
+    def measure(self) -> np.ndarray:
+        return read_encoders(self.encoder, self._q, self.rng, self._q_meas)
+
+    def step(self, u) -> int:
+        lim = self.actuator.torque_limit
+        u = np.asarray(u, dtype=float)
+        if np.any(np.abs(u) >= lim):
+            self.saturated = True
+        cmd = np.clip(u, -lim, lim)
+        if self._queue:
+            self._queue.append(cmd)
+            cmd = self._queue.pop(0)
+        k1, k2, k3, k4, yt = self._scratch
+        tau0, tau, q, Jm = self._tau_scratch
+        st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,
+                           self.substeps, k1, k2, k3, k4, yt, tau0, tau, q, Jm)
+        self.t += self.Ts
+        if st == PLANT_OK:
+            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._Jm)
+        self.status = st
+        return st
+
+    def true_state(self) -> PlantState:
+        y, n = self.y, self.n_joints
+        return PlantState(self._q.copy(), self._qd.copy(), y[6:6 + n].copy(), y[0:3].copy(), self._xdd.copy(),
+                          float(y[6 + n]), y[3:6].copy())
+
+    @property
+    def plate_velocity(self) -> np.ndarray:
+        return self.y[3:6].copy()
+
+
+__all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
+           "delta_derivative", "delta_hold_torque"]

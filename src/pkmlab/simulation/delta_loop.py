@@ -1,0 +1,202 @@
+"""The closed loop of a Delta-family robot, compiled: plant sub-steps, encoders, FK and
+differentiation, controller, actuators and logging in one numba loop.
+
+It composes the same kernels the Python objects call one period at a time
+(``DeltaFamilyPlant.step``, ``FKDifferentiator.update``, ``DualSpace*.step``), in the order
+of ``simulate`` (see closed_loop.py), so both give the same signals (tested); this one runs
+a 10 kHz R4 period in microseconds instead of the Python loop's tens of microseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..control.dual_space import N_STATE, dual_space_step
+from ..estimation.cartesian import fk_differentiator_update
+from ..plant.base import PLANT_NONFINITE, PLANT_OK, STATUS_NAMES
+from ..plant.delta_plant import delta_advance, delta_outputs
+from ..plant.hardware import quantize
+from ..robots.delta_family import OK, fk_kernel
+from .closed_loop import (
+    RESULT_ESTIMATOR_FAILED,
+    RESULT_NONFINITE_COMMAND,
+    RESULT_NONFINITE_MEASUREMENT,
+    RESULT_OK,
+    RESULT_SINGULAR_CONTROL,
+    Log,
+)
+
+LOOP_NONFINITE_MEASUREMENT = 10
+LOOP_NONFINITE_COMMAND = 11
+LOOP_ESTIMATOR_FAILED = 12
+LOOP_SINGULAR_CONTROL = 13
+
+
+@njit(cache=True)
+def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, delay, quantum, noise, a_filt, y,
+                      Xr, Xdr, Xddr, Qr, Qdr, Qddr,
+                      L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int):
+    """Run len(Xr) control periods from the plant state y (7 + n,), updated in place.
+
+    noise (N or 1, n): encoder noise [rad] per period (one row of zeros: none). The L_* arrays
+    (N rows) receive the log. Returns (code, n_steps, saturated): code 0 = ok, plant statuses
+    1-3, LOOP_* otherwise."""
+    N = Xr.shape[0]
+    n = Qr.shape[1]
+    k1 = np.empty(7 + n)
+    k2 = np.empty(7 + n)
+    k3 = np.empty(7 + n)
+    k4 = np.empty(7 + n)
+    yt = np.empty(7 + n)
+    tau0 = np.empty(n)
+    taus = np.empty(n)
+    qs = np.empty(n)
+    Js = np.empty((n, 3))
+    q = np.empty(n)
+    qd = np.empty(n)
+    xdd = np.empty(3)
+    Jo = np.empty((n, 3))
+    qm = np.empty(n)
+    u = np.empty(n)
+    cmd = np.empty(n)
+    Jc = np.empty((n, 3))
+    Hc = np.empty((n, 3))
+    xe = np.empty(3)
+    xde = np.empty(3)
+    xprev = np.empty(3)
+    dl = max(delay, 1)
+    queue = np.empty((dl, n))
+    for j in range(dl):
+        for i in range(n):
+            queue[j, i] = y[6 + i]  # the drives start holding the plate
+    head = 0
+    saturated = False
+    st = delta_outputs(p_true, y, q, qd, xdd, Jo)
+    if st != OK:
+        return st, 0, saturated
+    noisy = noise.shape[0] == N
+    inv_Ts = 1.0 / Ts
+    for k in range(N):
+        r = k if noisy else 0
+        quantize(q, quantum, noise[r], qm)
+        for i in range(n):
+            L_qm[k, i] = qm[i]
+            L_q[k, i] = q[i]
+            L_qd[k, i] = qd[i]
+            L_tau[k, i] = y[6 + i]
+        for c in range(3):
+            L_x[k, c] = y[c]
+            L_xd[k, c] = y[3 + c]
+            L_xdd[k, c] = xdd[c]
+        L_work[k] = y[6 + n]
+        finite = True
+        for i in range(n):
+            if not np.isfinite(qm[i]):
+                finite = False
+        if not finite:
+            return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
+        if k == 0:  # observer reset on the first sample (cold-start FK), then its first update
+            st = fk_kernel(p_model, qm, xprev, False, xe)
+            if st != OK:
+                return LOOP_ESTIMATOR_FAILED, k + 1, saturated
+            for c in range(3):
+                xde[c] = Xdr[0, c]
+        st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev)
+        if st != OK:
+            return LOOP_ESTIMATOR_FAILED, k + 1, saturated
+        for c in range(3):
+            L_xe[k, c] = xe[c]
+            L_xde[k, c] = xde[c]
+        st = dual_space_step(kind, p_model, gains, cstate, qm, xe, xde, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k],
+                             Qddr[k], Ts, Jc, Hc, u)
+        if st != OK:
+            return LOOP_SINGULAR_CONTROL, k + 1, saturated
+        for i in range(n):
+            if not np.isfinite(u[i]):
+                finite = False
+            L_u[k, i] = u[i]
+        if not finite:
+            return LOOP_NONFINITE_COMMAND, k + 1, saturated
+        for j in range(L_int.shape[1]):
+            L_int[k, j] = cstate[j]
+        if k == N - 1:
+            break
+        for i in range(n):
+            v = u[i]
+            if abs(v) >= lim:
+                saturated = True
+            v = min(max(v, -lim), lim)
+            if delay > 0:
+                cmd[i] = queue[head, i]
+                queue[head, i] = v
+            else:
+                cmd[i] = v
+        if delay > 0:
+            head = (head + 1) % delay
+        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt, tau0, taus, qs, Js)
+        if st == PLANT_OK:
+            st = delta_outputs(p_true, y, q, qd, xdd, Jo)
+        if st != PLANT_OK:
+            return st, k + 1, saturated
+    return OK, N, saturated
+
+
+_RESULTS = {
+    0: RESULT_OK,
+    LOOP_NONFINITE_MEASUREMENT: RESULT_NONFINITE_MEASUREMENT,
+    LOOP_NONFINITE_COMMAND: RESULT_NONFINITE_COMMAND,
+    LOOP_ESTIMATOR_FAILED: RESULT_ESTIMATOR_FAILED,
+    LOOP_SINGULAR_CONTROL: RESULT_SINGULAR_CONTROL,
+}
+
+
+def simulate_delta(plant, observer, controller, reference) -> Log:
+    """The compiled equivalent of ``simulate(plant, observer, controller, reference)`` for a
+    DeltaFamilyPlant, an FKDifferentiator and a dual-space controller (or DeltaJointPD).
+
+    The plant starts at rest at the first reference point, holding it against gravity; the
+    plant object is left in its final state. Same Log as ``simulate`` (x_est, xd_est filled).
+    """
+    N = len(reference)
+    n = plant.n_joints
+    if reference.q.shape[1] != n:
+        raise ValueError(f"reference has {reference.q.shape[1]} joints, the plant {n}")
+    if plant.actuator.delay_samples > 64:
+        raise ValueError("delay_samples above 64 control periods is not supported")
+    plant.reset_cartesian(reference.x[0], reference.xd[0])
+    controller.reset()
+    enc = plant.encoder
+    if enc.noise_counts > 0:
+        noise = plant.rng.normal(0.0, enc.noise_counts * enc.quantum, (N, n))
+    else:
+        noise = np.zeros((1, n))
+    nan = lambda *s: np.full(s, np.nan)  # noqa: E731 - rows past a safe stop stay NaN
+    log = Log(
+        t=reference.t.copy(), q_ref=reference.q, qd_ref=reference.qd, x_ref=reference.x, xdd_ref=reference.xdd,
+        xd_ref=reference.xd, q_meas=nan(N, n), q_true=nan(N, n), qd_true=nan(N, n), tau_cmd=nan(N, n),
+        tau_applied=nan(N, n), x_true=nan(N, 3), xd_true=nan(N, 3), xdd_true=nan(N, 3), work=nan(N),
+        x_est=nan(N, 3), xd_est=nan(N, 3),
+    )
+    sig = controller.signals()
+    n_int = sum(np.size(v) for v in sig.values())
+    L_int = nan(N, max(n_int, 1))
+    cstate = controller.state
+    a = observer.params.smoothing(observer.Ts) if hasattr(observer, "params") else 0.0
+    code, n_steps, sat = delta_closed_loop(
+        plant.robot.p, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
+        plant.actuator.current_loop_time_constant, plant.actuator.torque_limit, plant.actuator.delay_samples,
+        enc.quantum, noise, a, plant.y, reference.x, reference.xd, reference.xdd, reference.q, reference.qd,
+        reference.qdd, log.q_meas, log.q_true, log.qd_true, log.x_true, log.xd_true, log.xdd_true, log.x_est,
+        log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int)
+    if n_int:
+        (name,) = sig.keys()
+        log.internals = {name: L_int}
+    log.n_steps = int(n_steps)
+    log.saturated = bool(sat)
+    plant.saturated = bool(sat)
+    plant.status = code if code < 10 else plant.status
+    log.result = _RESULTS.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
+    if code == PLANT_NONFINITE:
+        log.result = STATUS_NAMES[PLANT_NONFINITE]
+    return log
