@@ -24,10 +24,9 @@ from numba import njit
 from ..robots.delta_family import (
     OK,
     DeltaFamily,
-    forward_dynamics_kernel,
-    ik_kernel,
     inverse_dynamics_kernel,
-    inverse_jacobian_kernel,
+    plant_dynamics_kernel,
+    plant_kinetic_energy_kernel,
 )
 from .base import PLANT_OK, PlantState
 from .hardware import ActuatorParams, EncoderParams, read_encoders
@@ -39,20 +38,16 @@ R4_TORQUE_LIMIT = 127.0
 
 
 @njit(cache=True)
-def delta_derivative(p, y, tau, q, Jm, dy):
+def delta_derivative(p, y, tau, q, qd, dy):
     """dy = f(y) for y = [x, x', tau, work] under the motor torques tau (the current loop is
-    integrated exactly in delta_advance, so d tau/dt is not used). q, Jm: scratch (n,), (n, 3)."""
+    integrated exactly in delta_advance, so d tau/dt is not used). q, qd: scratch (n,)."""
     n = tau.shape[0]
-    xdd = dy[3:6]
-    st = forward_dynamics_kernel(p, y[0:3], y[3:6], tau, True, xdd)
+    st = plant_dynamics_kernel(p, y[0:3], y[3:6], tau, q, qd, dy[3:6])
     if st != OK:
         return st
-    # power of the motor torques, tau^T J_m x'
-    ik_kernel(p, y[0:3], q)
-    inverse_jacobian_kernel(p, y[0:3], q, Jm)
-    pw = 0.0
+    pw = 0.0  # power of the motor torques, tau^T q'
     for i in range(n):
-        pw += tau[i] * (Jm[i, 0] * y[3] + Jm[i, 1] * y[4] + Jm[i, 2] * y[5])
+        pw += tau[i] * qd[i]
     dy[0] = y[3]
     dy[1] = y[4]
     dy[2] = y[5]
@@ -63,7 +58,7 @@ def delta_derivative(p, y, tau, q, Jm, dy):
 
 
 @njit(cache=True)
-def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, Jm):
+def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, qd):
     """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status."""
     n = u.shape[0]
     for i in range(n):
@@ -71,21 +66,21 @@ def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, Jm):
     t = 0.0
     for _ in range(nsub):
         _motor_torque(u, tau0, tc, t, tau)
-        st = delta_derivative(p, y, tau, q, Jm, k1)
+        st = delta_derivative(p, y, tau, q, qd, k1)
         if st != OK:
             return st
         axpy(y, 0.5 * dt, k1, yt)
         _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
-        st = delta_derivative(p, yt, tau, q, Jm, k2)
+        st = delta_derivative(p, yt, tau, q, qd, k2)
         if st != OK:
             return st
         axpy(y, 0.5 * dt, k2, yt)
-        st = delta_derivative(p, yt, tau, q, Jm, k3)
+        st = delta_derivative(p, yt, tau, q, qd, k3)
         if st != OK:
             return st
         axpy(y, dt, k3, yt)
         _motor_torque(u, tau0, tc, t + dt, tau)
-        st = delta_derivative(p, yt, tau, q, Jm, k4)
+        st = delta_derivative(p, yt, tau, q, qd, k4)
         if st != OK:
             return st
         st = rk4_combine(y, dt, k1, k2, k3, k4)
@@ -98,18 +93,16 @@ def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, Jm):
 
 
 @njit(cache=True)
-def delta_outputs(p, y, q_out, qd_out, xdd_out, Jm):
+def delta_outputs(p, y, q_out, qd_out, xdd_out):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y."""
-    st = ik_kernel(p, y[0:3], q_out)
-    if st != OK:
-        return st
-    st = inverse_jacobian_kernel(p, y[0:3], q_out, Jm)
-    if st != OK:
-        return st
     n = q_out.shape[0]
-    for i in range(n):
-        qd_out[i] = Jm[i, 0] * y[3] + Jm[i, 1] * y[4] + Jm[i, 2] * y[5]
-    return forward_dynamics_kernel(p, y[0:3], y[3:6], y[6:6 + n], True, xdd_out)
+    return plant_dynamics_kernel(p, y[0:3], y[3:6], y[6:6 + n], q_out, qd_out, xdd_out)
+
+
+def plant_kinetic_energy(robot: DeltaFamily, x, xd) -> float:
+    """Kinetic energy [J] of the plant's model (thin-rod forearms) at (x, x')."""
+    return float(plant_kinetic_energy_kernel(robot.p, np.asarray(x, float), np.asarray(xd, float),
+                                             np.empty(robot.n_joints)))
 
 
 @njit(cache=True)
@@ -159,11 +152,10 @@ class DeltaFamilyPlant:
         self.n_dof = 3
         self._p = self.robot.p
         self._scratch = [np.empty(7 + n) for _ in range(5)]
-        self._tau_scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)))
+        self._tau_scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty(n))
         self._q = np.empty(n)
         self._qd = np.empty(n)
         self._xdd = np.empty(3)
-        self._Jm = np.empty((n, 3))
         self._q_meas = np.empty(n)
         self.reset_cartesian(self.robot.forward_kinematics(np.full(n, 0.3)))
 
@@ -184,7 +176,7 @@ class DeltaFamilyPlant:
         if st != OK:
             self.robot.workspace.check(self.y[0:3])  # raises the specific error
         self._queue = [self.y[6:6 + n].copy() for _ in range(self.actuator.delay_samples)]
-        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._Jm)
+        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
         self.saturated = False
 
     def reset(self, q0, qd0=None) -> None:
@@ -207,12 +199,12 @@ class DeltaFamilyPlant:
             self._queue.append(cmd)
             cmd = self._queue.pop(0)
         k1, k2, k3, k4, yt = self._scratch
-        tau0, tau, q, Jm = self._tau_scratch
+        tau0, tau, q, qd = self._tau_scratch
         st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,
-                           self.substeps, k1, k2, k3, k4, yt, tau0, tau, q, Jm)
+                           self.substeps, k1, k2, k3, k4, yt, tau0, tau, q, qd)
         self.t += self.Ts
         if st == PLANT_OK:
-            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._Jm)
+            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
         self.status = st
         return st
 
@@ -227,4 +219,4 @@ class DeltaFamilyPlant:
 
 
 __all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
-           "delta_derivative", "delta_hold_torque"]
+           "delta_derivative", "delta_hold_torque", "plant_kinetic_energy"]

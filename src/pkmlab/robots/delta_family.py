@@ -848,6 +848,122 @@ def state_derivative_kernel(p, s, tau, full, ds):
 
 
 # ---------------------------------------------------------------------------
+# The plant's dynamics: thin-rod forearms instead of H2's lumped halves
+# ---------------------------------------------------------------------------
+#
+# A thin rigid rod between the elbow B_i and the plate attachment C_i has the velocity field
+# v(s) = (1 - s) v_B + s v_C and the acceleration field a(s) = (1 - s) a_B + s a_C (s in [0, 1]),
+# so its inertial virtual power is exactly
+#     m [ a_B . dv_B / 3 + (a_B . dv_C + a_C . dv_B) / 6 + a_C . dv_C / 3 ]
+# and its kinetic energy m (|v_B|^2 + v_B . v_C + |v_C|^2) / 6. With v_B = t_i q_i', q_i' = J_i x'
+# (J_i: row i of J_m), v_C = x', a_B = t_i q_i'' - e_i q_i'^2 (t_i' = -e_i q_i', e_i = B_i - A_i),
+# q_i'' = J_i x'' + J_i' x', the virtual power of the whole robot in the plate's coordinates gives
+#
+#   [M_p I + I_j sum J_i^T J_i + sum R_i] x'' = sum J_i^T (tau_i - I_j J_i' x' - tau_f,i - G_q,i)
+#                                               - sum c_i - M_tot g e_z
+#   R_i = (m/3) L^2 J_i^T J_i + (m/3) I + (m/6) (t_i J_i + J_i^T t_i^T)
+#   c_i = (m/3) J_i^T (t_i . b_i) + (m/6) b_i,   b_i = t_i (J_i' x') - e_i q_i'^2
+#
+# with M_p = M_tot - n m/2 (plate, extra hardware, payload), I_j = I_act + I_arm, m = M_forearm.
+# H2's lumped model is the same with R_i = (m/2) (L^2 J_i^T J_i + I) and c_i = (m/2) L^2 J_i^T J_i' x';
+# the rods carry (m/6) (t_i J_i - I)^T (t_i J_i - I) less inertia, a pose- and direction-dependent
+# difference that eq. (3)-(5) (and so the controllers) neglect. Gravity is the same in both (a
+# rod's weight acts at its middle: half at each end). ``tests/test_delta_family.py`` checks the
+# power balance of this model.
+
+
+@njit(cache=True)
+def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
+    """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
+
+    Also writes q = IK(x) and q' = J_m x' (n,). Allocation-free. Returns OK, UNREACHABLE or SINGULAR.
+    """
+    n = int(p[P_N])
+    st = ik_kernel(p, x, q)
+    if st != OK:
+        return st
+    m = p[P_MF]
+    mp = p[P_MTOT] - 0.5 * n * m
+    # symmetric 3x3 mass matrix (a..f) and right-hand side (r0..r2)
+    a00 = mp
+    a11 = mp
+    a22 = mp
+    a01 = 0.0
+    a02 = 0.0
+    a12 = 0.0
+    r0 = 0.0
+    r1 = 0.0
+    r2 = -p[P_MTOT] * p[P_G]
+    for i in range(n):
+        rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg(p, x, q[i], i)
+        bt = rx * tx + ry * ty + rz * tz
+        if abs(bt) < SINGULAR_TOL * L * lf:
+            return SINGULAR
+        j0 = rx / bt
+        j1 = ry / bt
+        j2 = rz / bt
+        w = j0 * xd[0] + j1 * xd[1] + j2 * xd[2]
+        qd[i] = w
+        # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
+        rdx = xd[0] - tx * w
+        rdy = xd[1] - ty * w
+        rdz = xd[2] - tz * w
+        btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
+        jdx = (rdx * xd[0] + rdy * xd[1] + rdz * xd[2]) / bt - w * btd / bt
+        Ij = p[P_ITOT] - 0.5 * m * L * L
+        kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
+        a00 += kj * j0 * j0 + m / 3.0 + m / 3.0 * tx * j0
+        a11 += kj * j1 * j1 + m / 3.0 + m / 3.0 * ty * j1
+        a22 += kj * j2 * j2 + m / 3.0 + m / 3.0 * tz * j2
+        a01 += kj * j0 * j1 + m / 6.0 * (tx * j1 + ty * j0)
+        a02 += kj * j0 * j2 + m / 6.0 * (tx * j2 + tz * j0)
+        a12 += kj * j1 * j2 + m / 6.0 * (ty * j2 + tz * j1)
+        bx = tx * jdx - ex * w * w
+        by = ty * jdx - ey * w * w
+        bz = tz * jdx - ez * w * w
+        tb = tx * bx + ty * by + tz * bz
+        g_arm = -p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m) * L * math.cos(q[i])
+        fr = p[P_FV] * w + p[P_FD] * math.tanh(w / p[P_VS])
+        u = tau[i] - Ij * jdx - fr - g_arm - m / 3.0 * tb
+        r0 += j0 * u - m / 6.0 * bx
+        r1 += j1 * u - m / 6.0 * by
+        r2 += j2 * u - m / 6.0 * bz
+    # solve the symmetric system by cofactors
+    c00 = a11 * a22 - a12 * a12
+    c01 = a12 * a02 - a01 * a22
+    c02 = a01 * a12 - a11 * a02
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not abs(det) > 1e-14 * a00 * a11 * a22:
+        return SINGULAR
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    xdd[0] = (c00 * r0 + c01 * r1 + c02 * r2) / det
+    xdd[1] = (c01 * r0 + c11 * r1 + c12 * r2) / det
+    xdd[2] = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    return OK
+
+
+@njit(cache=True)
+def plant_kinetic_energy_kernel(p, x, xd, q):
+    """Kinetic energy [J] of the plant's model: plate, arms + rotors, thin-rod forearms. q: scratch (n,)."""
+    n = int(p[P_N])
+    if ik_kernel(p, x, q) != OK:
+        return np.nan
+    m = p[P_MF]
+    v2 = xd[0] * xd[0] + xd[1] * xd[1] + xd[2] * xd[2]
+    T = 0.5 * (p[P_MTOT] - 0.5 * n * m) * v2
+    for i in range(n):
+        rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg(p, x, q[i], i)
+        bt = rx * tx + ry * ty + rz * tz
+        w = (rx * xd[0] + ry * xd[1] + rz * xd[2]) / bt
+        Ij = p[P_ITOT] - 0.5 * m * L * L
+        vb_vc = (tx * xd[0] + ty * xd[1] + tz * xd[2]) * w
+        T += 0.5 * Ij * w * w + m / 6.0 * (L * L * w * w + vb_vc + v2)
+    return T
+
+
+# ---------------------------------------------------------------------------
 # Public API
 # ---------------------------------------------------------------------------
 

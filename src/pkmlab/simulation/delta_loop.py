@@ -52,11 +52,10 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     tau0 = np.empty(n)
     taus = np.empty(n)
     qs = np.empty(n)
-    Js = np.empty((n, 3))
+    qds = np.empty(n)
     q = np.empty(n)
     qd = np.empty(n)
     xdd = np.empty(3)
-    Jo = np.empty((n, 3))
     qm = np.empty(n)
     u = np.empty(n)
     cmd = np.empty(n)
@@ -72,7 +71,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             queue[j, i] = y[6 + i]  # the drives start holding the plate
     head = 0
     saturated = False
-    st = delta_outputs(p_true, y, q, qd, xdd, Jo)
+    st = delta_outputs(p_true, y, q, qd, xdd)
     if st != OK:
         return st, 0, saturated
     noisy = noise.shape[0] == N
@@ -134,9 +133,9 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
                 cmd[i] = v
         if delay > 0:
             head = (head + 1) % delay
-        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt, tau0, taus, qs, Js)
+        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt, tau0, taus, qs, qds)
         if st == PLANT_OK:
-            st = delta_outputs(p_true, y, q, qd, xdd, Jo)
+            st = delta_outputs(p_true, y, q, qd, xdd)
         if st != PLANT_OK:
             return st, k + 1, saturated
     return OK, N, saturated
