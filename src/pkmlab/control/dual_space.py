@@ -53,15 +53,16 @@ N_STATE = 5  # feedforward: integral of e_c in [0:3]; adaptive: theta_hat in [0:
 # Nominal Cartesian inertia the default gains are placed on: M_tot + I_tot lambda(J_m^T J_m)
 # at the R4 cylinder's centre (0.625 + 0.0109 x ~26 = ~0.9 kg, pkmlab's R4; see DualSpaceFFGains).
 _M_NOM = 0.9
-_W = 300.0
-_I_NOM = 0.003 + 0.005 + 0.5 * 0.065 * 0.30**2  # Table I's I_act + I_arm, plus H2's elbow half-forearm  # [rad/s] closed-loop natural frequency of the Cartesian feedback (~48 Hz)
+_W = 300.0  # [rad/s] closed-loop natural frequency of the Cartesian feedback (~48 Hz)
+_I_NOM = 0.003 + 0.005 + 0.5 * 0.065 * 0.30**2  # Table I's I_act + I_arm, plus H2's elbow half-forearm
 
 
 @dataclass(frozen=True)
 class DualSpaceFFGains:
     """Gains of the dual-space feedforward controller (Fig. 6). The paper gives only K_ffc;
-    the PID is chosen (double pole at -w on ~0.9 kg, w = 300 rad/s: ~6 % phase loss to the
-    0.35 ms of delay, current loop and differentiation lag at 10 kHz)."""
+    the PID is chosen: a double pole at -w on ~0.9 kg with w = 300 rad/s (48 Hz), a bandwidth a
+    direct-drive PKM at 10 kHz sustains (the 0.35 ms of delay, current loop and differentiation
+    lag cost 6 deg of phase there)."""
 
     kp: float = _M_NOM * _W**2
     """K_p [N/m]: 81 kN/m."""
@@ -103,10 +104,11 @@ class DualSpaceAdaptiveGains:
     """[a_2, b_2] [kg m^2] (paper)."""
     delta: float = 1e-4
     """delta of the smooth projection (21) (paper: 1e-4)."""
-    theta0: tuple[float, float] | None = (0.625, _I_NOM)
-    """Initial (M_hat [kg], I_hat [kg m^2]): the nominal model, the feedforward controller's
-    default K_ffc, K_ffj (both controllers start from the same knowledge; chosen). None: the
-    middle of the bounds."""
+    theta0: tuple[float, float] | None = None
+    """Initial (M_hat [kg], I_hat [kg m^2]). None (default): the middle of the bounds, (0.7625,
+    0.012): the paper gives the bounds and nothing else about theta, so the estimate starts
+    equally far from both ends (chosen; starting at the nominal model instead favours the
+    no-payload case and penalises the payload one)."""
 
     def __post_init__(self):
         _check_gains(self, ("kp", "lambda0", "delta"), ("kd", "ki"))
@@ -132,12 +134,13 @@ class DualSpaceAdaptiveGains:
 
 @dataclass(frozen=True)
 class JointPDGains:
-    """Joint PD baseline for the Delta family. Chosen: the Cartesian PD's stiffness seen at one
-    joint, K_p ~ K_p,cart / lambda(J_m^T J_m) (81 kN/m / ~26 rad^2/m^2 x 4 legs / 3 axes)."""
+    """Joint PD baseline for the Delta family. Chosen: the same Cartesian stiffness as the dual-space
+    controllers', K_cart = K_p,joint J_m^T J_m, with J_m^T J_m ~ 22 m^-2 (eigenvalues 18-26 on R4's
+    cylinder axis): 81 kN/m / 22 ~ 3700 N m/rad, and 540 N s/m / 22 ~ 25 N m s/rad."""
 
-    kp: float = 4000.0
+    kp: float = 3700.0
     """[N m/rad]"""
-    kd: float = 27.0
+    kd: float = 25.0
     """[N m s/rad]"""
 
     def __post_init__(self):

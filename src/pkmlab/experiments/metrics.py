@@ -39,3 +39,36 @@ def velocity_rms_error(log: Log) -> float:
     """RMS over both joints of the velocity estimate minus the true velocity [rad/s]."""
     n = log.n_steps
     return float(np.sqrt(np.mean((log.qd_est[:n] - log.qd_true[:n]) ** 2)))
+
+
+def cartesian_metrics(log: Log, mask: np.ndarray, torque_limit: float) -> dict:
+    """Tables IV-V metrics (mm) over the rows in ``mask``, plus torque, acceleration, saturation.
+
+    The error is e_c = x_d - x_meas with x_meas = FK(encoder angles), what the robot reports (as in
+    the paper); rmse_mm is the RMS of its Euclidean norm, sqrt(mean |e_c|^2) ("the errors in all
+    axes equally"); rmse_true_mm uses the plant's true plate position instead.
+    error_peaks_xy_mm: [min, max] over the X and Y errors; error_peaks_z_mm: over Z.
+    torque_peak_nm: max |applied motor torque|; peak_acceleration_g: max |x''| of the true plate.
+    For the adaptive controller: m_tot_hat_kg, i_tot_hat_kgm2 at the last sample.
+    """
+    n = log.n_steps
+    m = mask[:n]
+    e = (log.x_ref[:n] - log.x_est[:n])[m] * 1000.0
+    e_true = (log.x_ref[:n] - log.x_true[:n])[m] * 1000.0
+    out = {
+        "error_peaks_xy_mm": _range(e[:, :2]),
+        "error_peaks_z_mm": _range(e[:, 2]),
+        "rmse_mm": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
+        "rmse_axes_mm": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
+        "rmse_true_mm": float(np.sqrt(np.mean(np.sum(e_true**2, axis=1)))),
+        "torque_peak_nm": float(np.max(np.abs(log.tau_applied[:n][m]))),
+        "torque_command_peak_nm": float(np.max(np.abs(log.tau_cmd[:n][m]))),
+        "peak_acceleration_g": float(np.max(np.linalg.norm(log.xdd_true[:n][m], axis=1)) / G_EARTH),
+        "saturated": bool(log.saturated or np.max(np.abs(log.tau_cmd[:n])) >= torque_limit),
+        "result": log.result,
+    }
+    if "theta_hat" in log.internals:
+        th = log.internals["theta_hat"][n - 1]
+        out["m_tot_hat_kg"] = float(th[0])
+        out["i_tot_hat_kgm2"] = float(th[1])
+    return out

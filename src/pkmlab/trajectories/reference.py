@@ -31,6 +31,30 @@ class Reference:
         return self.t.size
 
 
+@dataclass(frozen=True)
+class HeldStart:
+    """``trajectory`` delayed by ``hold`` seconds, resting at its first point meanwhile (the robot
+    holds its initial position under feedback before the motion starts)."""
+
+    trajectory: object
+    hold: float
+
+    def __post_init__(self):
+        if self.hold < 0:
+            raise ValueError(f"hold must be >= 0 s, got {self.hold}")
+
+    @property
+    def duration(self) -> float:
+        return self.trajectory.duration + self.hold
+
+    @property
+    def dim(self) -> int:
+        return self.trajectory.dim
+
+    def sample(self, t):
+        return self.trajectory.sample(np.maximum(np.asarray(t, dtype=float) - self.hold, 0.0))
+
+
 def joint_reference(robot, traj: CartesianTrajectory, t: np.ndarray) -> Reference:
     """Sample ``traj`` (a CartesianTrajectory, VerticalOscillation or anything with ``sample``) at t
     and map it to the joints of ``robot``.
