@@ -24,6 +24,7 @@ from numba import njit
 from ..robots.delta_family import (
     OK,
     DeltaFamily,
+    ik_kernel,
     inverse_dynamics_kernel,
     plant_dynamics_kernel,
     plant_kinetic_energy_kernel,
@@ -96,6 +97,9 @@ def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, qd):
 def delta_outputs(p, y, q_out, qd_out, xdd_out):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y."""
     n = q_out.shape[0]
+    st = ik_kernel(p, y[0:3], q_out)
+    if st != OK:
+        return st
     return plant_dynamics_kernel(p, y[0:3], y[3:6], y[6:6 + n], q_out, qd_out, xdd_out)
 
 

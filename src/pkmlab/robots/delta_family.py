@@ -76,9 +76,10 @@ INCONSISTENT = 4
 # Packed parameter vector: scalars, then one block of N_LEG values per leg.
 (P_N, P_MTOT, P_ITOT, P_MA, P_CA, P_MF, P_FV, P_FD, P_VS, P_G, P_QMIN, P_QMAX, P_MODE, P_ASSEMBLY) = range(14)
 N_SCALAR = 14
-# Per-leg block: angle around z, pivot radius, pivot height, arm length, forearm length, plate radius.
-LG_ALPHA, LG_RB, LG_H, LG_L, LG_LF, LG_RP = range(6)
-N_LEG = 6
+# Per-leg block: angle around z, pivot radius, pivot height, arm length, forearm length, plate
+# radius, and cos/sin of the angle (precomputed: the 10 kHz loop evaluates the legs ~20 times a period).
+LG_ALPHA, LG_RB, LG_H, LG_L, LG_LF, LG_RP, LG_CA, LG_SA = range(8)
+N_LEG = 8
 
 R4_CYLINDER = (0.30, -0.59, -0.49)
 """(radius, z_min, z_max) [m] of the workspace cylinder R4 must contain (paper: r = 300 mm,
@@ -238,6 +239,8 @@ class DeltaFamilyParams:
         for i in range(n):
             b = N_SCALAR + N_LEG * i
             v[b + LG_ALPHA] = self.leg_angles[i]
+            v[b + LG_CA] = math.cos(self.leg_angles[i])
+            v[b + LG_SA] = math.sin(self.leg_angles[i])
             v[b + LG_RB] = self.base_radius
             v[b + LG_H] = heights[i]
             v[b + LG_L] = self.arm_length
@@ -284,8 +287,8 @@ def _leg(p, x, qi, i):
     Returns r = C_i - B_i, t = dB_i/dq_i and e = B_i - A_i (9 floats) and L, l.
     """
     b = N_SCALAR + N_LEG * i
-    ca = math.cos(p[b + LG_ALPHA])
-    sa = math.sin(p[b + LG_ALPHA])
+    ca = p[b + LG_CA]
+    sa = p[b + LG_SA]
     rb = p[b + LG_RB]
     h = p[b + LG_H]
     L = p[b + LG_L]
@@ -316,8 +319,8 @@ def ik_kernel(p, x, q_out):
     mode = p[P_MODE]
     for i in range(n):
         b = N_SCALAR + N_LEG * i
-        ca = math.cos(p[b + LG_ALPHA])
-        sa = math.sin(p[b + LG_ALPHA])
+        ca = p[b + LG_CA]
+        sa = p[b + LG_SA]
         L = p[b + LG_L]
         lf = p[b + LG_LF]
         off = p[b + LG_RP] - p[b + LG_RB]
@@ -333,8 +336,12 @@ def ik_kernel(p, x, q_out):
         cr = k / R
         if cr > 1.0 or cr < -1.0:
             return UNREACHABLE
-        qi = -math.atan2(c, a) - mode * math.acos(cr)
-        q_out[i] = math.atan2(math.sin(qi), math.cos(qi))  # wrap to (-pi, pi]
+        qi = -math.atan2(c, a) - mode * math.acos(cr)  # in (-2 pi, 2 pi)
+        if qi > math.pi:  # wrap to (-pi, pi]
+            qi -= 2.0 * math.pi
+        elif qi <= -math.pi:
+            qi += 2.0 * math.pi
+        q_out[i] = qi
     return OK
 
 
@@ -342,8 +349,8 @@ def ik_kernel(p, x, q_out):
 def _sphere_centre(p, q, i):
     """P_i = B_i(q_i) - r_plate u_i: the plate centre lies on the sphere (P_i, l_i)."""
     b = N_SCALAR + N_LEG * i
-    ca = math.cos(p[b + LG_ALPHA])
-    sa = math.sin(p[b + LG_ALPHA])
+    ca = p[b + LG_CA]
+    sa = p[b + LG_SA]
     rad = p[b + LG_RB] + p[b + LG_L] * math.cos(q[i]) - p[b + LG_RP]
     return rad * ca, rad * sa, p[b + LG_H] - p[b + LG_L] * math.sin(q[i]), p[b + LG_LF]
 
@@ -873,15 +880,44 @@ def state_derivative_kernel(p, s, tau, full, ds):
 
 
 @njit(cache=True)
+def _leg_closed(p, x, i):
+    """Leg i at plate position x, through the IK without trigonometry: the elbow follows from
+    cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a), phi_2 = -mode acos(k / R) (ik_kernel),
+    by the angle-sum formulas. Returns (status, r, t, e (9 floats), L, l) as _leg."""
+    b = N_SCALAR + N_LEG * i
+    ca = p[b + LG_CA]
+    sa = p[b + LG_SA]
+    L = p[b + LG_L]
+    lf = p[b + LG_LF]
+    off = p[b + LG_RP] - p[b + LG_RB]
+    dx = x[0] + off * ca
+    dy = x[1] + off * sa
+    dz = x[2] - p[b + LG_H]
+    a = dx * ca + dy * sa
+    R = math.sqrt(a * a + dz * dz)
+    if R < 1e-12:
+        return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
+    iR = 1.0 / R
+    cr = (dx * dx + dy * dy + dz * dz + L * L - lf * lf) * (0.5 / L) * iR
+    if cr > 1.0 or cr < -1.0:
+        return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
+    ms2 = p[P_MODE] * math.sqrt(1.0 - cr * cr)
+    cq = (a * cr - dz * ms2) * iR
+    sq = -(dz * cr + a * ms2) * iR
+    ex = L * cq * ca
+    ey = L * cq * sa
+    ez = -L * sq
+    return OK, dx - ex, dy - ey, dz - ez, -L * sq * ca, -L * sq * sa, -L * cq, ex, ey, ez, L, lf
+
+
+@njit(cache=True)
 def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 
-    Also writes q = IK(x) and q' = J_m x' (n,). Allocation-free. Returns OK, UNREACHABLE or SINGULAR.
+    Also writes q' = J_m x' (n,); q (n,) is unused scratch (the legs are solved without angles, see
+    _leg_closed; ik_kernel gives q). Allocation-free. Returns OK, UNREACHABLE or SINGULAR.
     """
     n = int(p[P_N])
-    st = ik_kernel(p, x, q)
-    if st != OK:
-        return st
     m = p[P_MF]
     mp = p[P_MTOT] - 0.5 * n * m
     # symmetric 3x3 mass matrix (a..f) and right-hand side (r0..r2)
@@ -895,13 +931,16 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
     r1 = 0.0
     r2 = -p[P_MTOT] * p[P_G]
     for i in range(n):
-        rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg(p, x, q[i], i)
+        st, rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg_closed(p, x, i)
+        if st != OK:
+            return st
         bt = rx * tx + ry * ty + rz * tz
         if abs(bt) < SINGULAR_TOL * L * lf:
             return SINGULAR
-        j0 = rx / bt
-        j1 = ry / bt
-        j2 = rz / bt
+        ib = 1.0 / bt
+        j0 = rx * ib
+        j1 = ry * ib
+        j2 = rz * ib
         w = j0 * xd[0] + j1 * xd[1] + j2 * xd[2]
         qd[i] = w
         # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
@@ -909,7 +948,7 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
         rdy = xd[1] - ty * w
         rdz = xd[2] - tz * w
         btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        jdx = (rdx * xd[0] + rdy * xd[1] + rdz * xd[2]) / bt - w * btd / bt
+        jdx = (rdx * xd[0] + rdy * xd[1] + rdz * xd[2] - w * btd) * ib
         Ij = p[P_ITOT] - 0.5 * m * L * L
         kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
         a00 += kj * j0 * j0 + m / 3.0 + m / 3.0 * tx * j0
@@ -922,7 +961,7 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
         by = ty * jdx - ey * w * w
         bz = tz * jdx - ez * w * w
         tb = tx * bx + ty * by + tz * bz
-        g_arm = -p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m) * L * math.cos(q[i])
+        g_arm = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m) * tz  # -g (...) L cos q, with t_z = -L cos q
         fr = p[P_FV] * w + p[P_FD] * math.tanh(w / p[P_VS])
         u = tau[i] - Ij * jdx - fr - g_arm - m / 3.0 * tb
         r0 += j0 * u - m / 6.0 * bx
@@ -938,9 +977,10 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
     c11 = a00 * a22 - a02 * a02
     c12 = a01 * a02 - a00 * a12
     c22 = a00 * a11 - a01 * a01
-    xdd[0] = (c00 * r0 + c01 * r1 + c02 * r2) / det
-    xdd[1] = (c01 * r0 + c11 * r1 + c12 * r2) / det
-    xdd[2] = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    idet = 1.0 / det
+    xdd[0] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
+    xdd[1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
+    xdd[2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
     return OK
 
 
