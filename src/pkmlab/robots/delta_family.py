@@ -452,12 +452,17 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
             x_out[0] = sx / n
             x_out[1] = sy / n
             x_out[2] = sz / n + p[P_ASSEMBLY] * 0.9 * sl / n
-    A = np.empty((3, 3))
-    Am = np.empty((3, 3))
-    g = np.empty(3)
-    dlt = np.empty(3)
-    xn = np.empty(3)
-    cost = _fk_cost(p, q, x_out, A, g, True)
+    # one scratch block: the sphere centres (computed once: they depend on q only), A, A + mu I, g, step, x_new
+    w = np.empty(4 * n + 27)
+    C = w[0:4 * n].reshape((n, 4))
+    for i in range(n):
+        C[i, 0], C[i, 1], C[i, 2], C[i, 3] = _sphere_centre(p, q, i)
+    A = w[4 * n:4 * n + 9].reshape((3, 3))
+    Am = w[4 * n + 9:4 * n + 18].reshape((3, 3))
+    g = w[4 * n + 18:4 * n + 21]
+    dlt = w[4 * n + 21:4 * n + 24]
+    xn = w[4 * n + 24:4 * n + 27]
+    cost = _fk_cost(C, x_out, A, g, True)
     mu = 0.0
     for _ in range(FK_MAX_ITER):
         trace = A[0, 0] + A[1, 1] + A[2, 2]
@@ -476,7 +481,7 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
             for r in range(3):
                 xn[r] = x_out[r] - dlt[r]
             small = step < FK_STEP_TOL
-            cost_new = _fk_cost(p, q, xn, A, g, False)
+            cost_new = _fk_cost(C, xn, A, g, False)
             if cost_new <= cost or small:
                 accepted = True
                 break
@@ -486,13 +491,12 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
         for r in range(3):
             x_out[r] = xn[r]
         mu = 0.0 if mu < 1e-12 * trace else 0.1 * mu
-        cost = _fk_cost(p, q, x_out, A, g, True)
+        cost = _fk_cost(C, x_out, A, g, True)
         if small:
             emax = 0.0
             for i in range(n):
-                cx, cy, cz, lf = _sphere_centre(p, q, i)
-                dx, dy, dz = x_out[0] - cx, x_out[1] - cy, x_out[2] - cz
-                emax = max(emax, abs(math.sqrt(dx * dx + dy * dy + dz * dz) - lf))
+                dx, dy, dz = x_out[0] - C[i, 0], x_out[1] - C[i, 1], x_out[2] - C[i, 2]
+                emax = max(emax, abs(math.sqrt(dx * dx + dy * dy + dz * dz) - C[i, 3]))
             if emax > FK_RESIDUAL_TOL:
                 return INCONSISTENT
             return OK
@@ -500,9 +504,10 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
 
 
 @njit(cache=True)
-def _fk_cost(p, q, x, A, g, build):
-    """Sum of squared residuals at x; if build, also A = N^T N and g = N^T e (N: unit normals)."""
-    n = int(p[P_N])
+def _fk_cost(C, x, A, g, build):
+    """Sum of squared residuals |x - P_i| - l_i at x (C: rows P_i, l_i); if build, also A = N^T N
+    and g = N^T e (N: unit normals)."""
+    n = C.shape[0]
     if build:
         for r in range(3):
             g[r] = 0.0
@@ -510,13 +515,13 @@ def _fk_cost(p, q, x, A, g, build):
                 A[r, c] = 0.0
     cost = 0.0
     for i in range(n):
-        cx, cy, cz, lf = _sphere_centre(p, q, i)
-        dx, dy, dz = x[0] - cx, x[1] - cy, x[2] - cz
+        dx, dy, dz = x[0] - C[i, 0], x[1] - C[i, 1], x[2] - C[i, 2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-        e = dist - lf
+        e = dist - C[i, 3]
         cost += e * e
         if build and dist > 0.0:
-            nv0, nv1, nv2 = dx / dist, dy / dist, dz / dist
+            inv = 1.0 / dist
+            nv0, nv1, nv2 = dx * inv, dy * inv, dz * inv
             g[0] += nv0 * e
             g[1] += nv1 * e
             g[2] += nv2 * e
@@ -590,21 +595,40 @@ def _gram(Jm):
 def pinv_transpose_kernel(Jm, H):
     """H = (J_m^T)^+ = J_m (J_m^T J_m)^-1 (n x 3); J_m^T H = I_3 (H = J_m^-T for n = 3).
 
-    Returns OK or SINGULAR (J_m not of full column rank: parallel singularity)."""
+    The symmetric 3 x 3 Gram matrix is inverted by cofactors (allocation-free: the 10 kHz
+    controllers call this every period). Returns OK or SINGULAR (J_m not of full column rank:
+    parallel singularity)."""
     n = Jm.shape[0]
-    S = _gram(Jm)
-    e = np.zeros(3)
-    col = np.empty(3)
-    for c in range(3):
-        e[0] = 0.0
-        e[1] = 0.0
-        e[2] = 0.0
-        e[c] = 1.0
-        st = _solve3(S, e, col)
-        if st != OK:
-            return st
-        for i in range(n):
-            H[i, c] = Jm[i, 0] * col[0] + Jm[i, 1] * col[1] + Jm[i, 2] * col[2]
+    s00 = 0.0
+    s01 = 0.0
+    s02 = 0.0
+    s11 = 0.0
+    s12 = 0.0
+    s22 = 0.0
+    for i in range(n):
+        a, b, c = Jm[i, 0], Jm[i, 1], Jm[i, 2]
+        s00 += a * a
+        s01 += a * b
+        s02 += a * c
+        s11 += b * b
+        s12 += b * c
+        s22 += c * c
+    c00 = s11 * s22 - s12 * s12
+    c01 = s12 * s02 - s01 * s22
+    c02 = s01 * s12 - s11 * s02
+    det = s00 * c00 + s01 * c01 + s02 * c02
+    scale = max(s00, max(s11, s22))
+    if scale == 0.0 or abs(det) <= 1e-14 * scale * scale * scale:
+        return SINGULAR
+    c11 = s00 * s22 - s02 * s02
+    c12 = s01 * s02 - s00 * s12
+    c22 = s00 * s11 - s01 * s01
+    idet = 1.0 / det
+    for i in range(n):
+        a, b, c = Jm[i, 0], Jm[i, 1], Jm[i, 2]
+        H[i, 0] = (a * c00 + b * c01 + c * c02) * idet
+        H[i, 1] = (a * c01 + b * c11 + c * c12) * idet
+        H[i, 2] = (a * c02 + b * c12 + c * c22) * idet
     return OK
 
 
