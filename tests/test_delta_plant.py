@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
-from pkmlab.plant.delta_plant import DeltaFamilyPlant, plant_kinetic_energy
+from pkmlab.plant.delta_plant import DeltaFamilyPlant, plant_acceleration, plant_kinetic_energy
 from pkmlab.plant.hardware import ActuatorParams, EncoderParams
 from pkmlab.robots import R4, Delta
-from pkmlab.robots.delta_family import plant_dynamics_kernel
 
 X0 = {"r4": np.array([0.0, 0.0, -0.54]), "delta": np.array([0.0, 0.0, -0.80])}
 
@@ -46,9 +45,8 @@ def test_rod_model_reduces_to_lumped_model_without_forearm_mass():
     for x in robot.workspace.sample(5, rng):
         xd = rng.normal(0, 2.0, 3)
         tau = rng.normal(0, 20.0, 4)
-        out = np.empty(3)
-        assert plant_dynamics_kernel(robot.p, x, xd, tau, np.empty(4), np.empty(4), out) == 0
-        assert np.allclose(out, robot.forward_dynamics_full(x, xd, tau), rtol=1e-12, atol=1e-9)
+        assert np.allclose(plant_acceleration(robot, x, xd, tau), robot.forward_dynamics_full(x, xd, tau),
+                           rtol=1e-12, atol=1e-9)
 
 
 def test_rods_carry_less_inertia_than_h2():

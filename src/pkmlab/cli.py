@@ -49,6 +49,9 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool,
                 if started[0]:
                     bar.advance(task)
                 started[0] += 1
+                t = bar.tasks[0]
+                if t.completed >= t.total:  # a search took more runs than estimated
+                    bar.update(task, total=t.total + 1)
                 bar.update(task, description=f"{sc.name}: {label}")
 
             t0 = time.perf_counter()

@@ -33,9 +33,9 @@ from ..control.dual_space import (
     JointPDGains,
 )
 from ..estimation.cartesian import FKDifferentiator, FKDifferentiatorParams
-from ..plant.delta_plant import DeltaFamilyPlant, r4_actuator, r4_encoder
+from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration, r4_actuator, r4_encoder
 from ..plant.hardware import ActuatorParams, EncoderParams
-from ..robots.delta_family import DeltaFamily, DeltaFamilyParams, DeltaParams, R4Params, plant_dynamics_kernel
+from ..robots.delta_family import DeltaFamily, DeltaFamilyParams, DeltaParams, R4Params
 from ..simulation.closed_loop import Log
 from ..simulation.delta_loop import simulate_delta
 from ..trajectories import Reference, delta_adept_cycle, joint_reference, r4_pick_and_place, vertical_100g
@@ -225,20 +225,17 @@ def effective_parameters(exp: DeltaExperiment, ref: Reference, stride: int = 5) 
     forearms) on the paper's regressor Y_r = [x_d'', J_m^T q_d''] (19)-(20), the structure the
     controllers assume. What a perfect adaptation would converge to, and a perfect K_ffc sweep find."""
     rob = exp.true_robot.with_params(gravity=0.0, viscous_friction=0.0, dry_friction=0.0)
-    p, n = rob.p, rob.n_joints
-    q, qd, out = np.empty(n), np.empty(n), np.empty(3)
+    n = rob.n_joints
     Y, F = [], []
     for k in range(0, len(ref), stride):
         x, xd, xdd = ref.x[k], ref.xd[k], ref.xdd[k]
         if np.linalg.norm(xdd) < 1.0:
             continue
         H = rob.jacobian_pinv_transpose(x)
-        plant_dynamics_kernel(p, x, xd, np.zeros(n), q, qd, out)
-        a0 = out.copy()
+        a0 = plant_acceleration(rob, x, xd, np.zeros(n))
         Ainv = np.empty((3, 3))  # x'' = a0 + A^-1 f for the Cartesian force f = J_m^T tau (tau = H f)
         for c in range(3):
-            plant_dynamics_kernel(p, x, xd, H[:, c], q, qd, out)
-            Ainv[:, c] = out - a0
+            Ainv[:, c] = plant_acceleration(rob, x, xd, H[:, c]) - a0
         F.append(np.linalg.solve(Ainv, xdd - a0))
         Y.append(np.column_stack([xdd, rob.inverse_jacobian(x).T @ ref.qdd[k]]))
     th = np.linalg.lstsq(np.vstack(Y), np.concatenate(F), rcond=None)[0]

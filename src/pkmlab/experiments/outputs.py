@@ -85,3 +85,135 @@ def run_par2_20g(out_dir: Path, progress, **overrides) -> dict:
                            par2_20g.gains_table(exp), figs)
     (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
     return {"metrics": metrics, "section": section, "figures": figs}
+
+
+# -- Delta family (R4, Delta) ------------------------------------------------
+
+_MEMO: dict[str, dict] = {}
+
+
+def _memo_run(key: str, fn):
+    """Results of identical runs within one process (reproduce runs r4-20g-payload once and reuses it
+    in r4-30g, which needs the feedforward tuned for the payload)."""
+    if key not in _MEMO:
+        _MEMO.clear()  # keep at most one result (its logs are large)
+        _MEMO[key] = fn()
+    return _MEMO[key]
+
+
+def _overrides(overrides: dict) -> dict:
+    return {k: v for k, v in overrides.items() if v is not None}
+
+
+def _delta_metrics(scenario: str, exp, res: dict, paper: dict | None) -> dict:
+    from . import delta_family as D
+
+    out = {
+        "scenario": scenario,
+        "robot": exp.robot_name,
+        "payload_kg": exp.payload_kg,
+        "peak_acceleration_g": exp.peak_acceleration_g,
+        "controllers": res["metrics"],
+        "paper": paper,
+        "reference": res["reference_info"],
+        "truth": res["truth"],
+        "rmse_definition": "sqrt(mean |x_d - x_meas|^2) over the trajectory (t >= settle_time), x_meas = FK(encoders), in mm",
+        "config": D.config_dict(exp),
+    }
+    if "kffc_sweep" in res:
+        out["kffc_sweep"] = res["kffc_sweep"]
+        out["k_ffc_tuned_kg"] = res["k_ffc_tuned"]
+    return out
+
+
+def _write_delta_signals(res: dict, out_dir: Path, scenario: str, decimate: int = 1) -> None:
+    for name, log in res["logs"].items():
+        if decimate > 1:
+            cols = {k: v[::decimate] for k, v in log.columns().items()}
+            table = pa.table(cols)
+        else:
+            table = pa.table(log.columns())
+        meta = {"scenario": scenario, "controller": name, "decimation": decimate,
+                "units": "SI (rad, rad/s, N.m, m, m/s, m/s^2, J)", "x_est": "FK of the encoder angles"}
+        pq.write_table(table.replace_schema_metadata({"pkmlab": json.dumps(meta)}), out_dir / f"signals-{name}.parquet")
+
+
+def _r4_payload_result(progress, **overrides):
+    from . import delta_family as D
+
+    exp = D.r4_20g_payload(**_overrides(overrides))
+    return exp, _memo_run(repr(exp), lambda: D.run_pick_and_place(exp, progress))
+
+
+def run_r4_20g_payload(out_dir: Path, progress, **overrides) -> dict:
+    from . import delta_figures, delta_report
+    from .report import HEADER
+
+    exp, res = _r4_payload_result(progress, **overrides)
+    paper = paper_results()["r4-20g-payload"]
+    _write_delta_signals(res, out_dir, "r4-20g-payload")
+    figs = delta_figures.write_r4_figures(res, exp, out_dir / "figures", "")
+    metrics = _delta_metrics("r4-20g-payload", exp, res, paper)
+    write_json(metrics, out_dir / "metrics.json")
+    section = delta_report.r4_table_section("r4-20g-payload", res, paper, figs, exp)
+    (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
+    return {"metrics": metrics, "section": section, "figures": figs}
+
+
+def run_r4_30g(out_dir: Path, progress, **overrides) -> dict:
+    """r4-30g; the not-retuned feedforward takes the K_ffc tuned in r4-20g-payload (the paper's
+    scenario A, whatever the overrides given here)."""
+    from . import delta_family as D
+    from . import delta_figures, delta_report
+    from .report import HEADER
+
+    exp_a, res_a = _r4_payload_result(progress)
+    exp = D.r4_30g(**_overrides(overrides))
+    res = D.run_pick_and_place(exp, progress, k_ffc_not_retuned=res_a["k_ffc_tuned"])
+    paper = paper_results()["r4-30g"]
+    _write_delta_signals(res, out_dir, "r4-30g")
+    figs = delta_figures.write_r4_figures(res, exp, out_dir / "figures", "")
+    metrics = _delta_metrics("r4-30g", exp, res, paper)
+    metrics["k_ffc_not_retuned_kg"] = res_a["k_ffc_tuned"]
+    metrics["r4_20g_payload_rmse_mm"] = {k: v["rmse_mm"] for k, v in res_a["metrics"].items()}
+    write_json(metrics, out_dir / "metrics.json")
+    section = (delta_report.r4_table_section("r4-30g", res, paper, figs, exp) + "\n\n"
+               + delta_report.r4_change_section(res_a, res))
+    (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
+    return {"metrics": metrics, "section": section, "figures": figs}
+
+
+def run_r4_100g(out_dir: Path, progress, **overrides) -> dict:
+    from . import delta_family as D
+    from . import delta_figures, delta_report
+    from .report import HEADER
+
+    ov = _overrides(overrides)
+    ov.pop("n_cycles", None)  # the 100 G profile has no cycles
+    exp = D.r4_100g(**ov)
+    res = D.run_single(exp, ("dual_space_ff",), progress)
+    paper = paper_results()["r4-100g"]
+    _write_delta_signals(res, out_dir, "r4-100g", decimate=10)
+    figs = delta_figures.write_r4_100g_figures(res, exp, out_dir / "figures", "")
+    metrics = _delta_metrics("r4-100g", exp, res, paper)
+    metrics["signals_decimation"] = 10
+    write_json(metrics, out_dir / "metrics.json")
+    section = delta_report.r4_100g_section(res, paper, figs)
+    (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
+    return {"metrics": metrics, "section": section, "figures": figs}
+
+
+def run_delta_adept(out_dir: Path, progress, **overrides) -> dict:
+    from . import delta_family as D
+    from . import delta_figures, delta_report
+    from .report import HEADER
+
+    exp = D.delta_adept(**_overrides(overrides))
+    res = D.run_single(exp, ("dual_space_ff", "dual_space_adaptive", "pd"), progress)
+    _write_delta_signals(res, out_dir, "delta-adept")
+    figs = delta_figures.write_delta_figures(res, exp, out_dir / "figures", "")
+    metrics = _delta_metrics("delta-adept", exp, res, None)
+    write_json(metrics, out_dir / "metrics.json")
+    section = delta_report.delta_section(res, figs, exp)
+    (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
+    return {"metrics": metrics, "section": section, "figures": figs}

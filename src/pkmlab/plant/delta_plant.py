@@ -29,6 +29,7 @@ from ..robots.delta_family import (
     plant_dynamics_kernel,
     plant_kinetic_energy_kernel,
 )
+from ..errors import SingularityError
 from .base import PLANT_OK, PlantState
 from .hardware import ActuatorParams, EncoderParams, read_encoders
 from .integrate import axpy, rk4_combine
@@ -43,7 +44,7 @@ def delta_derivative(p, y, tau, q, qd, dy):
     """dy = f(y) for y = [x, x', tau, work] under the motor torques tau (the current loop is
     integrated exactly in delta_advance, so d tau/dt is not used). q, qd: scratch (n,)."""
     n = tau.shape[0]
-    st = plant_dynamics_kernel(p, y[0:3], y[3:6], tau, q, qd, dy[3:6])
+    st = plant_dynamics_kernel(p, y, tau, qd, dy, 3)
     if st != OK:
         return st
     pw = 0.0  # power of the motor torques, tau^T q'
@@ -97,10 +98,23 @@ def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, qd):
 def delta_outputs(p, y, q_out, qd_out, xdd_out):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y."""
     n = q_out.shape[0]
-    st = ik_kernel(p, y[0:3], q_out)
+    for i in range(n):
+        q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until ik_kernel below
+    st = plant_dynamics_kernel(p, y, q_out, qd_out, xdd_out, 0)
     if st != OK:
         return st
-    return plant_dynamics_kernel(p, y[0:3], y[3:6], y[6:6 + n], q_out, qd_out, xdd_out)
+    return ik_kernel(p, y, q_out)
+
+
+def plant_acceleration(robot: DeltaFamily, x, xd, tau) -> np.ndarray:
+    """Plate acceleration x'' [m/s^2] of the plant's model (thin-rod forearms, friction, gravity)."""
+    s = np.concatenate([np.asarray(x, float), np.asarray(xd, float)])
+    out = np.empty(3)
+    st = plant_dynamics_kernel(robot.p, s, np.asarray(tau, float), np.empty(robot.n_joints), out, 0)
+    if st != OK:
+        robot.workspace.check(s[0:3])
+        raise SingularityError(f"{robot.name}: the plant is singular at x = {s[0:3]}")
+    return out
 
 
 def plant_kinetic_energy(robot: DeltaFamily, x, xd) -> float:
@@ -223,4 +237,4 @@ class DeltaFamilyPlant:
 
 
 __all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
-           "delta_derivative", "delta_hold_torque", "plant_kinetic_energy"]
+           "delta_derivative", "delta_hold_torque", "plant_kinetic_energy", "plant_acceleration"]

@@ -935,11 +935,13 @@ def _leg_closed(p, x, i):
 
 
 @njit(cache=True)
-def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
+def plant_dynamics_kernel(p, s, tau, qd, out, o):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 
-    Also writes q' = J_m x' (n,); q (n,) is unused scratch (the legs are solved without angles, see
-    _leg_closed; ik_kernel gives q). Allocation-free. Returns OK, UNREACHABLE or SINGULAR.
+    The state s = (x, x') (at least 6 values: x = s[0:3], x' = s[3:6]); writes x'' into out[o:o + 3]
+    and q' = J_m x' into qd (n,). Indices instead of slices, and no allocation: the plant's RK4
+    calls this 16 times per 10 kHz period. The legs are solved without angles (_leg_closed;
+    ik_kernel gives q). Returns OK, UNREACHABLE or SINGULAR.
     """
     n = int(p[P_N])
     m = p[P_MF]
@@ -955,7 +957,7 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
     r1 = 0.0
     r2 = -p[P_MTOT] * p[P_G]
     for i in range(n):
-        st, rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg_closed(p, x, i)
+        st, rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg_closed(p, s, i)
         if st != OK:
             return st
         bt = rx * tx + ry * ty + rz * tz
@@ -965,14 +967,14 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
         j0 = rx * ib
         j1 = ry * ib
         j2 = rz * ib
-        w = j0 * xd[0] + j1 * xd[1] + j2 * xd[2]
+        w = j0 * s[3] + j1 * s[4] + j2 * s[5]
         qd[i] = w
         # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
-        rdx = xd[0] - tx * w
-        rdy = xd[1] - ty * w
-        rdz = xd[2] - tz * w
+        rdx = s[3] - tx * w
+        rdy = s[4] - ty * w
+        rdz = s[5] - tz * w
         btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        jdx = (rdx * xd[0] + rdy * xd[1] + rdz * xd[2] - w * btd) * ib
+        jdx = (rdx * s[3] + rdy * s[4] + rdz * s[5] - w * btd) * ib
         Ij = p[P_ITOT] - 0.5 * m * L * L
         kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
         a00 += kj * j0 * j0 + m / 3.0 + m / 3.0 * tx * j0
@@ -1002,9 +1004,9 @@ def plant_dynamics_kernel(p, x, xd, tau, q, qd, xdd):
     c12 = a01 * a02 - a00 * a12
     c22 = a00 * a11 - a01 * a01
     idet = 1.0 / det
-    xdd[0] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
-    xdd[1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
-    xdd[2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
+    out[o] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
+    out[o + 1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
+    out[o + 2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
     return OK
 
 

@@ -1,0 +1,389 @@
+"""Figures of the Delta-family scenarios (R4 Figs 12-19, the Delta on the Adept cycle).
+
+PNG, SI units (errors in mm), one colour and line style per controller label throughout. The time
+axis starts where the trajectory starts: the samples before ``t0`` (the settle hold at the start
+point, see ``delta_family``) are not drawn and ``t0`` is subtracted, as the paper's figures start at 0.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import _save, plt  # noqa: F401  (importing .figures also sets Agg and the rcParams)
+
+G_EARTH = 9.81
+
+STYLE = {
+    "dual_space_ff": dict(ls="-", color="tab:blue", label="Dual-space FF"),
+    "dual_space_ff_retuned": dict(ls="-.", color="tab:green", label="Dual-space FF, retuned"),
+    "dual_space_adaptive": dict(ls="-", color="tab:red", label="Dual-space adaptive"),
+    "dual_space_adaptive_paper_gains": dict(ls=":", color="tab:orange", label="Adaptive, paper gains"),
+    "pd": dict(ls="--", color="0.45", label="Joint PD"),
+}
+REF_STYLE = dict(ls=":", color="k", label="Reference")
+DEFAULT_LABELS = ("dual_space_ff", "dual_space_ff_retuned", "dual_space_adaptive")
+MOTOR_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:cyan")
+MOTOR_STYLES = ("-", "-", "--", "-.", ":", "--")
+"""Motors that mirror each other (symmetric paths) overlap: the line styles keep both visible."""
+AXES = ("X", "Y", "Z")
+ENVELOPE_BINS = 400
+"""Windows of the min/max bands of Figs 18-19: 50 ms each over the 20 s run, longer than the 22.5 Hz
+carrier's period, so each window's min and max are the oscillation's envelope there."""
+
+
+def _style(label: str) -> dict:
+    return dict(STYLE.get(label, {"label": label}))
+
+
+def _labels(logs: dict, labels) -> list[str]:
+    """The labels to draw: ``labels`` (those present in ``logs``), by default ff / ff_retuned / adaptive
+    (or every log when none of those is present)."""
+    if labels is None:
+        chosen = [k for k in DEFAULT_LABELS if k in logs] or list(logs)
+    else:
+        missing = [k for k in labels if k not in logs]
+        if missing:
+            raise KeyError(f"no log for {missing}; have {sorted(logs)}")
+        chosen = list(labels)
+    if not chosen:
+        raise ValueError("nothing to plot: no logs")
+    return chosen
+
+
+def _window(log, t0: float) -> tuple[slice, np.ndarray]:
+    """(rows of the trajectory: t >= t0 within n_steps, their time shifted to start at 0)."""
+    n = log.n_steps
+    k0 = int(np.searchsorted(log.t[:n], t0 - 1e-12))
+    sl = slice(k0, n)
+    return sl, log.t[sl] - t0
+
+
+def envelope(t: np.ndarray, y: np.ndarray, n_bins: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+    """Min/max decimation for plotting: each of ``n_bins`` windows keeps its minimum and its maximum
+    (in time order), so a line through them draws what the full signal draws at figure resolution."""
+    t, y = np.asarray(t), np.asarray(y)
+    N = y.size
+    if N <= 2 * n_bins:
+        return t, y
+    k = int(np.ceil(N / n_bins))
+    nb = N // k
+    head_t, head_y = t[: nb * k].reshape(nb, k), y[: nb * k].reshape(nb, k)
+    i_min, i_max = np.argmin(head_y, axis=1), np.argmax(head_y, axis=1)
+    first = np.minimum(i_min, i_max)
+    second = np.maximum(i_min, i_max)
+    rows = np.arange(nb)
+    tt = np.column_stack([head_t[rows, first], head_t[rows, second]]).ravel()
+    yy = np.column_stack([head_y[rows, first], head_y[rows, second]]).ravel()
+    if nb * k < N:  # the tail window
+        tail_t, tail_y = t[nb * k:], y[nb * k:]
+        j = sorted({int(np.argmin(tail_y)), int(np.argmax(tail_y))})
+        tt, yy = np.concatenate([tt, tail_t[j]]), np.concatenate([yy, tail_y[j]])
+    return tt, yy
+
+
+def band(t: np.ndarray, y: np.ndarray, n_bins: int = 1000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(window centres, per-window minimum, per-window maximum) of y over ``n_bins`` equal windows:
+    the amplitude envelope of a fast oscillation (Figs 18-19)."""
+    t, y = np.asarray(t), np.asarray(y)
+    k = max(1, int(np.ceil(y.size / n_bins)))
+    nb = int(np.ceil(y.size / k))
+    pad = nb * k - y.size
+    yp = np.concatenate([y, np.full(pad, y[-1])]).reshape(nb, k)
+    tp = np.concatenate([t, np.full(pad, t[-1])]).reshape(nb, k)
+    return tp.mean(axis=1), yp.min(axis=1), yp.max(axis=1)
+
+
+def _band_plot(ax, t, y, color, label, n_bins=1000, alpha=0.35):
+    tc, lo, hi = band(t, y, n_bins)
+    ax.fill_between(tc, lo, hi, color=color, alpha=alpha, lw=0, label=label)
+    ax.plot(tc, lo, color=color, lw=0.7)
+    ax.plot(tc, hi, color=color, lw=0.7)
+
+
+def _top_legend(ax):
+    """The legend in one row above the top panel (the curves fill the panels)."""
+    n = len(ax.get_legend_handles_labels()[1])
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=min(n, 4), frameon=False)
+
+
+def _shade(ax, stop_windows):
+    for a, b in stop_windows:
+        ax.axvspan(a, b, color="0.9", lw=0, zorder=0)
+
+
+def cartesian_tracking(logs: dict, path: Path, t0: float, labels=None) -> Path:
+    """Figs 12 / 15: X, Y, Z [m] of the plate (FK of the encoders) for each controller, and the reference."""
+    chosen = _labels(logs, labels)
+    fig, axs = plt.subplots(3, 1, figsize=(6.5, 5.6), sharex=True)
+    for j, ax in enumerate(axs):
+        for name in chosen:
+            log = logs[name]
+            sl, t = _window(log, t0)
+            ax.plot(t, log.x_est[sl, j], lw=1.1, **_style(name))
+        log = logs[chosen[0]]
+        sl, t = _window(log, t0)
+        ax.plot(t, log.x_ref[sl, j], lw=1.3, **REF_STYLE)
+        ax.set_ylabel(f"{AXES[j]} [m]")
+    _top_legend(axs[0])
+    axs[-1].set_xlabel("t [s]")
+    axs[-1].set_xlim(0, t[-1])
+    return _save(fig, path)
+
+
+def cartesian_errors(logs: dict, path: Path, t0: float, labels=None, stop_windows=()) -> Path:
+    """Figs 13 / 16: e = x_d - x [mm] per axis (x: FK of the encoders, what the robot reports).
+    ``stop_windows`` (trajectory time, s) are shaded."""
+    chosen = _labels(logs, labels)
+    fig, axs = plt.subplots(3, 1, figsize=(6.5, 5.6), sharex=True)
+    t_end = 0.0
+    for j, ax in enumerate(axs):
+        _shade(ax, stop_windows)
+        for name in chosen:
+            log = logs[name]
+            sl, t = _window(log, t0)
+            t_end = max(t_end, float(t[-1]))
+            tt, e = envelope(t, 1000.0 * (log.x_ref[sl, j] - log.x_est[sl, j]), 3000)
+            ax.plot(tt, e, lw=0.9, **_style(name))
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(f"e{AXES[j].lower()} [mm]")
+    _top_legend(axs[0])
+    axs[-1].set_xlabel("t [s]" + ("  (shaded: stop points)" if len(stop_windows) else ""))
+    axs[-1].set_xlim(0, t_end)
+    return _save(fig, path)
+
+
+def motor_torques(logs: dict, path: Path, t0: float, torque_limit: float, labels=None) -> Path:
+    """Figs 14 / 17: applied torque of every motor [N.m], one panel per controller, +-limit drawn."""
+    chosen = _labels(logs, labels)
+    fig, axs = plt.subplots(len(chosen), 1, figsize=(6.5, 1.2 + 1.9 * len(chosen)), sharex=True, squeeze=False)
+    axs = axs[:, 0]
+    t_end = 0.0
+    for ax, name in zip(axs, chosen):
+        log = logs[name]
+        sl, t = _window(log, t0)
+        t_end = max(t_end, float(t[-1]))
+        tau = log.tau_applied[sl]
+        for i in range(tau.shape[1]):
+            tt, u = envelope(t, tau[:, i], 3000)
+            ax.plot(tt, u, lw=0.8, color=MOTOR_COLORS[i % len(MOTOR_COLORS)], ls=MOTOR_STYLES[i % len(MOTOR_STYLES)],
+                    label=f"motor {i + 1}")
+        for s in (1, -1):
+            ax.axhline(s * torque_limit, color="k", lw=0.8, ls="-.", label=f"+-{torque_limit:g} N.m limit" if s > 0 else None)
+        ax.set_ylim(-1.12 * torque_limit, 1.12 * torque_limit)
+        ax.set_ylabel("torque [N.m]")
+        ax.set_title(f"{_style(name)['label']}  (peak |tau| {np.max(np.abs(tau)):.1f} N.m)", fontsize=9)
+    axs[0].legend(loc="lower right", fontsize=7, ncol=min(5, 1 + log.tau_applied.shape[1]))
+    axs[-1].set_xlabel("t [s]")
+    axs[-1].set_xlim(0, t_end)
+    return _save(fig, path)
+
+
+def adaptive_estimates(log, path: Path, t0: float, truth: dict, m_bounds, i_bounds, title: str | None = None) -> Path:
+    """M_hat [kg] and I_hat [kg m^2] of the adaptive controller over time, with the plant's parameter,
+    its effective value along the reference (what a perfect adaptation would reach) and the bounds."""
+    th = log.internals["theta_hat"]
+    sl, t = _window(log, t0)
+    spec = (
+        ("M_hat [kg]", 0, m_bounds, truth.get("m_tot_kg"), truth.get("m_tot_effective_kg")),
+        ("I_hat [kg m^2]", 1, i_bounds, truth.get("i_tot_kgm2"), truth.get("i_tot_effective_kgm2")),
+    )
+    fig, axs = plt.subplots(2, 1, figsize=(6.5, 4.4), sharex=True)
+    for ax, (ylabel, j, (a, b), par, eff) in zip(axs, spec):
+        ax.axhspan(a, b, color="0.93", lw=0, zorder=0)
+        ax.axhline(a, color="0.4", lw=0.8, ls="--", label="adaptation bounds")
+        ax.axhline(b, color="0.4", lw=0.8, ls="--")
+        if par is not None:
+            ax.axhline(par, color="k", lw=1.0, ls=":", label=f"plant parameter {par:.4g}")
+        if eff is not None:
+            ax.axhline(eff, color="tab:green", lw=1.2, ls="-.", label=f"plant effective {eff:.4g}")
+        ax.plot(t, th[sl, j], color="tab:red", lw=1.2, label=f"estimate (end {th[sl, j][-1]:.4g})")
+        ax.set_ylabel(ylabel)
+        lo = min(a, float(np.min(th[sl, j])), *(v for v in (par, eff) if v is not None))
+        hi = max(b, float(np.max(th[sl, j])), *(v for v in (par, eff) if v is not None))
+        pad = 0.08 * (hi - lo)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.legend(loc="best", fontsize=7)
+    if title:
+        axs[0].set_title(title, fontsize=9)
+    axs[-1].set_xlabel("t [s]")
+    axs[-1].set_xlim(0, t[-1])
+    return _save(fig, path)
+
+
+def kffc_sweep(rows: list[dict], path: Path, k_tuned: float, adaptive_rmse: float | None = None,
+               k_not_retuned: float | None = None, not_retuned_rmse: float | None = None) -> Path:
+    """RMSE of the dual-space feedforward against K_ffc [kg]; the tuned (minimising) gain marked, the
+    adaptive controller's RMSE as a horizontal line, and the not-retuned gain (r4-30g) marked."""
+    rows = sorted(rows, key=lambda r: r["k_ffc_kg"])
+    k = np.array([r["k_ffc_kg"] for r in rows])
+    e = np.array([r["rmse_mm"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.0, 3.4))
+    ax.plot(k, e, "o-", color="tab:blue", ms=4, lw=1.1, label="Dual-space FF")
+    e_t = float(e[np.argmin(np.abs(k - k_tuned))])
+    ax.plot([k_tuned], [e_t], "*", color="tab:green", ms=13, zorder=5,
+            label=f"tuned K_ffc = {k_tuned:.3f} kg ({e_t:.3f} mm)")
+    if k_not_retuned is not None:
+        e_n = not_retuned_rmse if not_retuned_rmse is not None else float(np.interp(k_not_retuned, k, e))
+        ax.axvline(k_not_retuned, color="tab:blue", lw=0.8, ls="--")
+        ax.plot([k_not_retuned], [e_n], "s", color="tab:blue", ms=7, mfc="white", zorder=5,
+                label=f"not retuned K_ffc = {k_not_retuned:.3f} kg ({e_n:.3f} mm)")
+    if adaptive_rmse is not None:
+        ax.axhline(adaptive_rmse, color="tab:red", lw=1.2, label=f"Dual-space adaptive ({adaptive_rmse:.3f} mm)")
+    ax.set_xlabel("K_ffc [kg]")
+    ax.set_ylabel("RMSE [mm]")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(loc="best", fontsize=7)
+    return _save(fig, path)
+
+
+def _peak_window(log, sl, t, half_width: float):
+    """Zoom window of +-half_width [s] (trajectory time) around the reference's largest |z - z_start|."""
+    z = log.x_ref[sl, 2]
+    kp = int(np.argmax(np.abs(z - z[0])))
+    tc = float(t[kp])
+    return (tc - half_width, tc + half_width)
+
+
+def vertical_tracking(log, path: Path, t0: float, zoom_s: float = 0.15) -> Path:
+    """Fig. 18: Z [m] over the whole run (the FF's band of min/max per window, the desired envelope
+    dotted), a panel zoomed on ``zoom_s`` seconds around the largest excursion (every sample), and
+    the Z error band [mm]."""
+    sl, t = _window(log, t0)
+    z_ref, z = log.x_ref[sl, 2], log.x_est[sl, 2]
+    ff = _style("dual_space_ff")
+    fig, axs = plt.subplots(3, 1, figsize=(6.5, 6.6), gridspec_kw={"height_ratios": [1.2, 1.2, 0.9]})
+    ax = axs[0]
+    _band_plot(ax, t, z, ff["color"], f"{ff['label']} (min/max band)", ENVELOPE_BINS)
+    tc, lo, hi = band(t, z_ref, ENVELOPE_BINS)
+    ax.plot(tc, lo, ":", color="k", lw=1.0, label="Desired (envelope)")
+    ax.plot(tc, hi, ":", color="k", lw=1.0)
+    a, b = _peak_window(log, sl, t, zoom_s / 2)
+    ax.axvspan(a, b, color="tab:orange", alpha=0.5, lw=0)
+    ax.axvline(0.5 * (a + b), color="tab:orange", lw=1.0, label="zoomed window")
+    ax.set_xlim(0, t[-1])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Z [m]")
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=3, frameon=False)
+    ax = axs[1]
+    m = (t >= a) & (t <= b)
+    ax.plot(t[m], z[m], lw=1.2, **ff)
+    ax.plot(t[m], z_ref[m], lw=1.4, **dict(REF_STYLE, label="Desired"))
+    ax.set_xlim(a, b)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Z [m] (zoom)")
+    ax.legend(loc="upper right", fontsize=7)
+    ax = axs[2]
+    _band_plot(ax, t, 1000.0 * (z_ref - z), ff["color"], None, ENVELOPE_BINS)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlim(0, t[-1])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ez [mm]")
+    return _save(fig, path)
+
+
+def vertical_acceleration(log, path: Path, t0: float, g_lines: float = 100.0) -> Path:
+    """Fig. 19: the true plate's Z acceleration [m/s^2] over the run (min/max band of every sample
+    per window: 200k samples make a light PNG), with the +-``g_lines`` G lines (g = 9.81 m/s^2) and a
+    G scale on the right."""
+    sl, t = _window(log, t0)
+    a = log.xdd_true[sl, 2]
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    _band_plot(ax, t, a, "tab:blue", "plate Z acceleration (true, min/max band)", ENVELOPE_BINS)
+    lim = g_lines * G_EARTH
+    ax.axhline(lim, color="tab:red", lw=1.0, ls="--", label=f"+-{g_lines:g} G")
+    ax.axhline(-lim, color="tab:red", lw=1.0, ls="--")
+    k = int(np.argmax(np.abs(a)))
+    ax.plot([t[k]], [a[k]], "v" if a[k] > 0 else "^", color="k", ms=6,
+            label=f"peak |z''| {abs(a[k]):.0f} m/s^2 ({abs(a[k]) / G_EARTH:.1f} G)")
+    ax.set_xlim(0, t[-1])
+    top = 1.15 * max(lim, float(np.max(np.abs(a))))
+    ax.set_ylim(-top, top)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Z acceleration [m/s^2]")
+    sec = ax.secondary_yaxis("right", functions=(lambda v: v / G_EARTH, lambda v: v * G_EARTH))
+    sec.set_ylabel("[G]")
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=3, frameon=False)
+    return _save(fig, path)
+
+
+# --- per scenario --------------------------------------------------------------------------------
+
+
+def _rel(out: dict, fig_dir: Path) -> dict[str, str]:
+    return {k: str(Path(v).relative_to(fig_dir.parent)) for k, v in out.items()}
+
+
+def _adaptive_figs(result, exp, fig_dir: Path, prefix: str, t0: float) -> dict:
+    out = {}
+    titles = {"dual_space_adaptive": "Dual-space adaptive (pkmlab gains)",
+              "dual_space_adaptive_paper_gains": "Dual-space adaptive, paper's gamma and lambda_0"}
+    for label, key, fname in (("dual_space_adaptive", "adaptation", "adaptive_estimates.png"),
+                              ("dual_space_adaptive_paper_gains", "adaptation_paper_gains",
+                               "adaptive_estimates_paper_gains.png")):
+        if label in result["logs"] and "theta_hat" in result["logs"][label].internals:
+            out[key] = adaptive_estimates(result["logs"][label], fig_dir / f"{prefix}{fname}", t0, result["truth"],
+                                          exp.adaptive.m_tot_bounds, exp.adaptive.i_tot_bounds, titles[label])
+    return out
+
+
+def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "") -> dict[str, str]:
+    """The pick-and-place figures of one R4 scenario. Paper numbering: Figs 12-14 for r4-20g-payload,
+    15-17 for r4-30g (recognised by its retuned feedforward run). Returns name -> path relative to
+    ``fig_dir.parent``: tracking, errors, errors_all, torques, kffc_sweep, adaptation[, adaptation_paper_gains]."""
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    logs, met = result["logs"], result["metrics"]
+    t0 = result["reference_info"]["settle_time_s"]
+    n_track, n_err, n_tau = (15, 16, 17) if "dual_space_ff_retuned" in logs else (12, 13, 14)
+    stops = getattr(result.get("cycle"), "stop_windows", ())
+    main = [k for k in DEFAULT_LABELS if k in logs]
+    out = {
+        "tracking": cartesian_tracking(logs, fig_dir / f"{prefix}fig{n_track}_tracking.png", t0, main),
+        "errors": cartesian_errors(logs, fig_dir / f"{prefix}fig{n_err}_errors.png", t0, main, stops),
+        "errors_all": cartesian_errors(logs, fig_dir / f"{prefix}errors_all_controllers.png", t0, list(logs), stops),
+        "torques": motor_torques(logs, fig_dir / f"{prefix}fig{n_tau}_torques.png", t0, exp.actuator.torque_limit, main),
+    }
+    if result.get("kffc_sweep"):
+        retuned = "dual_space_ff_retuned" in met
+        out["kffc_sweep"] = kffc_sweep(
+            result["kffc_sweep"], fig_dir / f"{prefix}kffc_sweep.png", result["k_ffc_tuned"],
+            adaptive_rmse=met.get("dual_space_adaptive", {}).get("rmse_mm"),
+            k_not_retuned=met["dual_space_ff"]["k_ffc"] if retuned else None,
+            not_retuned_rmse=met["dual_space_ff"]["rmse_mm"] if retuned else None,
+        )
+    out.update(_adaptive_figs(result, exp, fig_dir, prefix, t0))
+    return _rel(out, fig_dir)
+
+
+def write_r4_100g_figures(result: dict, exp, fig_dir: Path, prefix: str = "") -> dict[str, str]:
+    """Figs 18-19 and the motor torques of the 100 G vertical run: tracking, acceleration, torques."""
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    log = result["logs"]["dual_space_ff"]
+    t0 = result["reference_info"]["settle_time_s"]
+    out = {
+        "tracking": vertical_tracking(log, fig_dir / f"{prefix}fig18_vertical_tracking.png", t0),
+        "acceleration": vertical_acceleration(log, fig_dir / f"{prefix}fig19_vertical_acceleration.png", t0),
+        "torques": motor_torques(result["logs"], fig_dir / f"{prefix}torques.png", t0, exp.actuator.torque_limit,
+                                 ["dual_space_ff"]),
+    }
+    return _rel(out, fig_dir)
+
+
+def write_delta_figures(result: dict, exp, fig_dir: Path, prefix: str = "") -> dict[str, str]:
+    """The Delta on the Adept cycle: tracking, errors, torques (all its controllers), adaptation."""
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    logs = result["logs"]
+    t0 = result["reference_info"]["settle_time_s"]
+    labels = list(logs)
+    stops = getattr(result.get("cycle"), "stop_windows", ())
+    out = {
+        "tracking": cartesian_tracking(logs, fig_dir / f"{prefix}tracking.png", t0, labels),
+        "errors": cartesian_errors(logs, fig_dir / f"{prefix}errors.png", t0, labels, stops),
+        "torques": motor_torques(logs, fig_dir / f"{prefix}torques.png", t0, exp.actuator.torque_limit, labels),
+    }
+    out.update(_adaptive_figs(result, exp, fig_dir, prefix, t0))
+    return _rel(out, fig_dir)

@@ -1,0 +1,406 @@
+"""report.md sections of the Delta-family scenarios: R4 Tables IV-V and Figs 12-19, the Delta on the Adept cycle.
+
+Each function returns a markdown string in the style of ``report.par2_section``; figure paths are the
+``write_*_figures`` dicts of ``delta_figures`` (relative to the report's directory), optionally
+prefixed by ``prefix``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .report import _rng
+
+FF, FF_RT, AD, AD_PG, PD = (
+    "dual_space_ff", "dual_space_ff_retuned", "dual_space_adaptive", "dual_space_adaptive_paper_gains", "pd",
+)
+NAMES = {FF: "FF", FF_RT: "FF retuned", AD: "Adaptive", AD_PG: "Adaptive, paper gains", PD: "Joint PD"}
+SCENARIOS = {
+    "r4-20g-payload": dict(title="R4, 3D pick-and-place at 20 G with a 200 g payload", table="IV", figs=(12, 13, 14)),
+    "r4-30g": dict(title="R4, 3D pick-and-place at 30 G without payload", table="V", figs=(15, 16, 17)),
+}
+
+NOT_COMPARABLE = (
+    "Absolute errors are not comparable with the paper's: pkmlab's R4 is a rigid simulated robot "
+    "(no structural modes, no joint play, an exact model structure, a stiffer feedback), so its "
+    "errors come out much smaller than those measured on the real prototype{ratios}. The comparison "
+    "that should carry over is the relative one: which controller wins, and by what ratio."
+)
+
+
+# --- formatting ----------------------------------------------------------------------------------
+
+
+def _mm(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _rng3(v) -> str:
+    return "-" if v is None else f"[{v[0]:+.3f}, {v[1]:+.3f}]"
+
+
+def _yn(v: bool) -> str:
+    return "yes" if v else "no"
+
+
+def _peak(v) -> float:
+    return float(max(abs(v[0]), abs(v[1])))
+
+
+def _pct(a: float, b: float) -> str:
+    """Relative difference (a - b) / b as a signed percentage."""
+    return f"{100.0 * (a - b) / b:+.1f} %"
+
+
+def _img(caption: str, figs: dict, key: str, prefix: str) -> list[str]:
+    return [f"![{caption}]({prefix}{figs[key]})\n"] if key in figs else []
+
+
+def _theta_stats(result: dict, label: str) -> dict | None:
+    """End and mean (over the trajectory, t >= settle) of the adaptive estimates, None if absent."""
+    log = result.get("logs", {}).get(label)
+    if log is None or "theta_hat" not in log.internals:
+        return None
+    n = log.n_steps
+    th = log.internals["theta_hat"][:n]
+    m = log.t[:n] >= result["reference_info"]["settle_time_s"] - 1e-12
+    return {"end": th[n - 1], "mean": th[m].mean(axis=0), "min": th[m].min(axis=0), "max": th[m].max(axis=0)}
+
+
+def _bound_note(v: float, bounds) -> str:
+    a, b = bounds
+    tol = 0.01 * (b - a)
+    if v <= a + tol:
+        return f" (at the lower bound {a:.4g})"
+    if v >= b - tol:
+        return f" (at the upper bound {b:.4g})"
+    return ""
+
+
+def _beats(r: float) -> str:
+    """What a ratio (this RMSE / the other's) says, in words."""
+    if abs(r - 1.0) < 0.005:
+        return f"matches it (ratio {r:.3f}, within 0.5 %)"
+    if r < 1.0:
+        return f"beats it by {100.0 * (1.0 - r):.0f} %"
+    return f"does not beat it: {100.0 * (r - 1.0):.0f} % worse"
+
+
+def _scenario_paper(paper: dict, scenario: str) -> dict:
+    """Accept either the scenario's entry of paper_results() or the whole dict."""
+    return paper[scenario] if scenario in paper else paper
+
+
+# --- R4 pick-and-place (Tables IV-V) --------------------------------------------------------------
+
+
+def _reference_line(info: dict, n_cycles: int | None = None, extra: str = "") -> str:
+    xr, yr, zr = (info[f"{a}_range_m"] for a in "xyz")
+    cyc = f"{n_cycles} cycles, " if n_cycles else ""
+    ct = f"cycle time {info['cycle_time_s']:.3f} s, " if "cycle_time_s" in info else ""
+    return (
+        f"Reference: {cyc}{ct}{info['duration_s']:.3f} s of trajectory after a {info['settle_time_s']:.1f} s hold "
+        f"at the start point; peak acceleration on the control samples {info['peak_acceleration_g_on_samples']:.2f} G; "
+        f"X {xr[0] * 1000:+.0f} to {xr[1] * 1000:+.0f} mm, Y {yr[0] * 1000:+.0f} to {yr[1] * 1000:+.0f} mm, "
+        f"Z {zr[0] * 1000:.0f} to {zr[1] * 1000:.0f} mm; joints swing {info['joint_swing_deg'][0]:.1f} to "
+        f"{info['joint_swing_deg'][1]:.1f} deg.{extra}\n"
+    )
+
+
+def _metrics_rows(cols: list[tuple[str, str, dict | None, dict | None]], truth: dict, bounds, torque_limit,
+                  paper_torque: str, paper_g) -> list[str]:
+    """Table rows. cols: (header, kind "paper"|"pkmlab", metrics or paper dict, theta stats or None)."""
+
+    def row(name, cell):
+        return f"| {name} | " + " | ".join(cell(kind, d, th) for _, kind, d, th in cols) + " |"
+
+    def pk(fn):  # a pkmlab-only cell
+        return lambda kind, d, th: "-" if kind == "paper" or d is None else fn(d, th)
+
+    m_b, i_b = bounds
+    L = [
+        row("Error peaks (X-Y) [mm]", lambda k, d, th: _rng(d["error_peaks_xy_mm"]) if k == "paper" else _rng3(d["error_peaks_xy_mm"])),
+        row("Error peaks (Z) [mm]", lambda k, d, th: _rng(d["error_peaks_z_mm"]) if k == "paper" else _rng3(d["error_peaks_z_mm"])),
+        row("RMSE [mm]", lambda k, d, th: f"{d['rmse_mm']:.2f}" if k == "paper" else _mm(d["rmse_mm"])),
+        row("RMSE X / Y / Z [mm]", pk(lambda d, th: " / ".join(f"{v:.3f}" for v in d["rmse_axes_mm"]))),
+        row("RMSE of the true plate position [mm]", pk(lambda d, th: _mm(d["rmse_true_mm"]))),
+        row(f"Torque peak [N.m] (limit {torque_limit:g})",
+            lambda k, d, th: paper_torque if k == "paper" else f"{d['torque_peak_nm']:.1f}"),
+        row("Saturated", lambda k, d, th: "no" if k == "paper" else _yn(d["saturated"])),
+        row("Achieved peak plate acceleration [G]",
+            lambda k, d, th: f"{paper_g:g}" if k == "paper" else f"{d['peak_acceleration_g']:.2f}"),
+        row("K_ffc [kg]", lambda k, d, th: f"{d['k_ffc']:.3f}" if d is not None and "k_ffc" in d else "-"),
+    ]
+    if any(th is not None for *_, th in cols):
+        L += [
+            row(f"M_hat at the end [kg] (plant: effective {truth['m_tot_effective_kg']:.3f}, parameter {truth['m_tot_kg']:.3f}; "
+                f"bounds [{m_b[0]:.4g}, {m_b[1]:.4g}])",
+                lambda k, d, th: "-" if th is None else f"{th['end'][0]:.3f}"),
+            row("M_hat over the trajectory: mean [min, max] [kg]",
+                lambda k, d, th: "-" if th is None else f"{th['mean'][0]:.3f} [{th['min'][0]:.3f}, {th['max'][0]:.3f}]"),
+            row(f"I_hat at the end [kg m^2] (plant: effective {truth['i_tot_effective_kgm2']:.5f}, parameter "
+                f"{truth['i_tot_kgm2']:.5f}; bounds [{i_b[0]:.4g}, {i_b[1]:.4g}])",
+                lambda k, d, th: "-" if th is None else f"{th['end'][1]:.5f}"),
+        ]
+    return L
+
+
+def _estimate_sentences(result: dict, labels, bounds) -> list[str]:
+    tr = result["truth"]
+    m_eff, i_eff = tr["m_tot_effective_kg"], tr["i_tot_effective_kgm2"]
+    out = []
+    for label in labels:
+        th = _theta_stats(result, label)
+        if th is None:
+            continue
+        m_end, m_mean, i_end = float(th["end"][0]), float(th["mean"][0]), float(th["end"][1])
+        out.append(
+            f"{NAMES[label]}: M_hat ends at {m_end:.3f} kg{_bound_note(m_end, bounds[0])}, {_pct(m_end, m_eff)} from the "
+            f"plant's effective {m_eff:.3f} kg (mean over the trajectory {m_mean:.3f} kg, {_pct(m_mean, m_eff)}); "
+            f"I_hat ends at {i_end:.5f} kg m^2{_bound_note(i_end, bounds[1])}, {_pct(i_end, i_eff)} from the effective "
+            f"{i_eff:.5f} kg m^2."
+        )
+    return out
+
+
+def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, prefix: str = "") -> str:
+    """Table IV (``scenario`` "r4-20g-payload") or V ("r4-30g"): the paper's measured values beside
+    pkmlab's, the acceptance ratios, the estimates against the plant's effective parameters, the
+    reference and the figures."""
+    if scenario not in SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {scenario!r}")
+    sc = SCENARIOS[scenario]
+    paper = _scenario_paper(paper, scenario)
+    met, info, truth = result["metrics"], result["reference_info"], result["truth"]
+    pad, pff = paper["dual_space_adaptive"], paper["dual_space_ff"]
+    ad, ff = met[AD], met[FF]
+    bounds = (tuple(exp.adaptive.m_tot_bounds), tuple(exp.adaptive.i_tot_bounds))
+    n_tr, n_err, n_tau = sc["figs"]
+    L = [f"## {scenario}: {sc['title']} (Table {sc['table']}, Figs {n_tr}-{n_tau})\n"]
+    payload = f" Payload {exp.payload_kg * 1000:.0f} g (paper: {paper.get('payload_kg', 0) * 1000:.0f} g)."
+    L.append(_reference_line(info, exp.n_cycles, payload + " Paper: one cycle about 0.4 s at 20 G, 0.35 s at 30 G."))
+    r_p = [pad["rmse_mm"] / ad["rmse_mm"], pff["rmse_mm"] / ff["rmse_mm"]]
+    L.append(NOT_COMPARABLE.format(ratios=f" (here the paper's RMSE is {r_p[0]:.0f} x pkmlab's for the adaptive, "
+                                          f"{r_p[1]:.0f} x for the feedforward)") + "\n")
+
+    cols = [("Adaptive (paper)", "paper", pad, None), ("Adaptive (pkmlab)", "pkmlab", ad, _theta_stats(result, AD)),
+            ("FF (paper)", "paper", pff, None), ("FF (pkmlab)", "pkmlab", ff, None)]
+    if FF_RT in met:
+        cols.append(("FF retuned (pkmlab)", "pkmlab", met[FF_RT], None))
+    if AD_PG in met:
+        cols.append(("Adaptive, paper gains (pkmlab)", "pkmlab", met[AD_PG], _theta_stats(result, AD_PG)))
+    L.append("| Performance | " + " | ".join(c[0] for c in cols) + " |")
+    L.append("|---" * (len(cols) + 1) + "|")
+    paper_torque = f"smooth, far from limits (Fig. {n_tau}: about +-20-40)"
+    L += _metrics_rows(cols, truth, bounds, paper.get("torque_limit_nm", exp.actuator.torque_limit), paper_torque,
+                       paper.get("peak_acceleration_g", exp.peak_acceleration_g))
+    L.append("")
+
+    L.append("### Acceptance ratios\n")
+    p_ratio = pad["rmse_mm"] / pff["rmse_mm"]
+    r_ad_ff = ad["rmse_mm"] / ff["rmse_mm"]
+    S = []
+    if scenario == "r4-20g-payload":
+        S.append(f"- Adaptive RMSE / tuned FF RMSE: paper {pad['rmse_mm']:.2f} / {pff['rmse_mm']:.2f} = {p_ratio:.2f} "
+                 f"(the adaptive {_beats(p_ratio)}); pkmlab {ad['rmse_mm']:.3f} / {ff['rmse_mm']:.3f} = {r_ad_ff:.2f}: "
+                 f"the adaptive {_beats(r_ad_ff)}.")
+    else:
+        S.append(f"- Adaptive RMSE / not-retuned FF RMSE (K_ffc = {ff['k_ffc']:.3f} kg, tuned at 20 G with payload): paper "
+                 f"{pad['rmse_mm']:.2f} / {pff['rmse_mm']:.2f} = {p_ratio:.2f} (the adaptive {_beats(p_ratio)}); pkmlab "
+                 f"{ad['rmse_mm']:.3f} / {ff['rmse_mm']:.3f} = {r_ad_ff:.2f}: the adaptive {_beats(r_ad_ff)}.")
+        if FF_RT in met:
+            rt = met[FF_RT]
+            S.append(f"- Not-retuned FF RMSE / retuned FF RMSE (K_ffc {ff['k_ffc']:.3f} vs {rt['k_ffc']:.3f} kg): pkmlab "
+                     f"{ff['rmse_mm']:.3f} / {rt['rmse_mm']:.3f} = {ff['rmse_mm'] / rt['rmse_mm']:.2f} "
+                     "(the paper did not run a retuned feedforward at 30 G).")
+            r = ad["rmse_mm"] / rt["rmse_mm"]
+            S.append(f"- Adaptive RMSE / retuned FF RMSE: pkmlab {ad['rmse_mm']:.3f} / {rt['rmse_mm']:.3f} = {r:.2f}: "
+                     f"the adaptive {_beats(r)} (the retuned feedforward is the best any fixed K_ffc does here).")
+    if AD_PG in met:
+        pg = met[AD_PG]
+        r = pg["rmse_mm"] / ff["rmse_mm"]
+        which = "tuned" if scenario == "r4-20g-payload" else "not-retuned"
+        S.append(f"- With the paper's gamma and lambda_0 the adaptive reaches {pg['rmse_mm']:.3f} mm: "
+                 f"{r:.2f} x the {which} FF's RMSE (it {_beats(r)}).")
+    k_t, m_eff = result.get("k_ffc_tuned"), truth["m_tot_effective_kg"]
+    if k_t is not None:
+        S.append(f"- The tuned K_ffc = {k_t:.3f} kg is {_pct(k_t, m_eff)} from the plant's effective mass {m_eff:.3f} kg "
+                 f"(its parameter M_tot = {truth['m_tot_kg']:.3f} kg; paper's tuned K_ffc 0.825 kg with payload, 0.625 kg without).")
+    S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds)]
+    if PD in met:
+        pd = met[PD]
+        S.append(f"- Baseline: the joint PD (no model, no feedforward) tracks with RMSE {pd['rmse_mm']:.3f} mm "
+                 f"(error peaks X-Y {_rng3(pd['error_peaks_xy_mm'])} mm, Z {_rng3(pd['error_peaks_z_mm'])} mm), "
+                 f"{pd['rmse_mm'] / ff['rmse_mm']:.0f} x the FF's RMSE.")
+    L += S
+    L.append("")
+    L += _img("Feedforward RMSE against K_ffc", figs, "kffc_sweep", prefix)
+    L += _img(f"Fig. {n_tr}: Cartesian tracking", figs, "tracking", prefix)
+    L += _img(f"Fig. {n_err}: Cartesian errors", figs, "errors", prefix)
+    L += _img(f"Fig. {n_tau}: motor torques", figs, "torques", prefix)
+    L += _img("Cartesian errors, all controllers", figs, "errors_all", prefix)
+    L += _img("Adaptive estimates", figs, "adaptation", prefix)
+    L += _img("Adaptive estimates, paper gains", figs, "adaptation_paper_gains", prefix)
+    return "\n".join(L)
+
+
+def r4_change_section(result_20: dict, result_30: dict, paper: dict | None = None) -> str:
+    """How each controller's RMSE and error peaks change from 20 G with payload to 30 G without (the
+    paper's Tables IV -> V and pkmlab's), as ratios 30 G / 20 G. ``paper``: paper_results() (loaded
+    when None)."""
+    if paper is None:
+        from .outputs import paper_results
+
+        paper = paper_results()
+    p20, p30 = paper["r4-20g-payload"], paper["r4-30g"]
+    m20, m30 = result_20["metrics"], result_30["metrics"]
+
+    def cell(a: float, b: float, fmt: str) -> str:
+        return f"{a:{fmt}} -> {b:{fmt}} (x{b / a:.2f})"
+
+    # (row name, paper 20, paper 30, pkmlab 20, pkmlab 30)
+    rows = [
+        ("Adaptive", p20["dual_space_adaptive"], p30["dual_space_adaptive"], m20.get(AD), m30.get(AD)),
+        ("FF, K_ffc tuned at 20 G with payload (not retuned at 30 G)", p20["dual_space_ff"], p30["dual_space_ff"],
+         m20.get(FF), m30.get(FF)),
+        ("FF, tuned in each scenario (20 G tuned -> 30 G retuned)", None, None, m20.get(FF), m30.get(FF_RT)),
+        ("Adaptive, paper gains", None, None, m20.get(AD_PG), m30.get(AD_PG)),
+        ("Joint PD", None, None, m20.get(PD), m30.get(PD)),
+    ]
+    L = ["## r4: from 20 G with 200 g payload (Table IV) to 30 G without payload (Table V)\n"]
+    L.append("Each cell: 20 G value -> 30 G value (ratio 30 G / 20 G). Peak = the largest |error| of the axis group. "
+             "The change combines +50 % acceleration and -200 g of moving mass; a feedforward kept at the 20 G gain "
+             "also carries a 200 g mass mismatch.\n")
+    L.append("| Controller | RMSE [mm] (paper) | RMSE [mm] (pkmlab) | peak X-Y [mm] (paper) | peak X-Y [mm] (pkmlab) "
+             "| peak Z [mm] (paper) | peak Z [mm] (pkmlab) |")
+    L.append("|---|---|---|---|---|---|---|")
+    ratios = {}
+    for name, a, b, c, d in rows:
+        if c is None or d is None:
+            continue
+        pr = "-" if a is None else cell(a["rmse_mm"], b["rmse_mm"], ".2f")
+        pxy = "-" if a is None else cell(_peak(a["error_peaks_xy_mm"]), _peak(b["error_peaks_xy_mm"]), ".2f")
+        pz = "-" if a is None else cell(_peak(a["error_peaks_z_mm"]), _peak(b["error_peaks_z_mm"]), ".2f")
+        L.append(f"| {name} | {pr} | {cell(c['rmse_mm'], d['rmse_mm'], '.3f')} | {pxy} | "
+                 f"{cell(_peak(c['error_peaks_xy_mm']), _peak(d['error_peaks_xy_mm']), '.3f')} | {pz} | "
+                 f"{cell(_peak(c['error_peaks_z_mm']), _peak(d['error_peaks_z_mm']), '.3f')} |")
+        ratios[name] = (None if a is None else b["rmse_mm"] / a["rmse_mm"], d["rmse_mm"] / c["rmse_mm"])
+    L.append("")
+    pa = p30["dual_space_adaptive"]["rmse_mm"] / p20["dual_space_adaptive"]["rmse_mm"]
+    pf = p30["dual_space_ff"]["rmse_mm"] / p20["dual_space_ff"]["rmse_mm"]
+    S = [f"In the paper the adaptive's RMSE changes x{pa:.2f} and the not-retuned feedforward's x{pf:.2f}: the "
+         f"adaptive is {'less' if pa < pf else 'more'} sensitive to the change of payload and acceleration."]
+    if AD in m20 and AD in m30 and FF in m20 and FF in m30:
+        ka = m30[AD]["rmse_mm"] / m20[AD]["rmse_mm"]
+        kf = m30[FF]["rmse_mm"] / m20[FF]["rmse_mm"]
+        same = (ka < kf) == (pa < pf)
+        S.append(f"In pkmlab the adaptive's RMSE changes x{ka:.2f} and the not-retuned feedforward's x{kf:.2f}: the adaptive "
+                 f"is {'less' if ka < kf else 'more'} sensitive, {'as in' if same else 'unlike'} the paper"
+                 f"{'' if same else ' (the paper result is not reproduced)'}; the feedforward's growth is "
+                 f"{kf / pf:.1f} x the paper's, the adaptive's {ka / pa:.1f} x.")
+        if FF_RT in m30:
+            kr = m30[FF_RT]["rmse_mm"] / m20[FF]["rmse_mm"]
+            S.append(f"Retuning K_ffc for 30 G leaves a change of x{kr:.2f} (what the higher acceleration costs a "
+                     f"feedforward whose gain is kept optimal); the not-retuned feedforward's further x{kf / kr:.2f} is its "
+                     f"gain mismatch.")
+            r20 = m20[AD]["rmse_mm"] / m20[FF]["rmse_mm"]
+            r30 = m30[AD]["rmse_mm"] / m30[FF_RT]["rmse_mm"]
+            verdict = ("at 30 G it does as well as a retuned feedforward without being retuned"
+                       if r30 <= 1.05 else f"at 30 G it falls {100 * (r30 - 1):.0f} % short of a retuned feedforward")
+            S.append(f"Against the best fixed K_ffc of each scenario the adaptive's RMSE ratio goes from {r20:.2f} (20 G) "
+                     f"to {r30:.2f} (30 G): {verdict}.")
+    L.append(" ".join(S) + "\n")
+    return "\n".join(L)
+
+
+# --- R4 100 G (Figs 18-19) -------------------------------------------------------------------------
+
+
+def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "") -> str:
+    """The feedforward on the 100 G vertical oscillation: achieved acceleration vs 100 G, torque vs the
+    limit, saturation, RMSE and Z error peaks, frequency and duration."""
+    paper = _scenario_paper(paper, "r4-100g")
+    m, info = result["metrics"][FF], result["reference_info"]
+    lim = paper.get("torque_limit_nm", 127)
+    g = paper.get("peak_acceleration_g", 100)
+    zr = info["z_range_m"]
+    ptp = zr[1] - zr[0]
+    L = ["## r4-100g: R4, vertical oscillation up to 100 G, dual-space feedforward (Figs 18-19)\n"]
+    freq = f"{info['frequency_hz']:.2f} Hz carrier, " if "frequency_hz" in info else ""
+    L.append(f"Reference: Z oscillation about {0.5 * (zr[0] + zr[1]) * 1000:.0f} mm, {freq}amplitude swelling from zero "
+             f"to {ptp * 1000:.1f} mm peak-to-peak and back over {info['duration_s']:.2f} s (after a "
+             f"{info['settle_time_s']:.1f} s hold); peak acceleration on the control samples "
+             f"{info['peak_acceleration_g_on_samples']:.2f} G; {info['n_steps']} control samples.\n")
+    L.append("| Quantity | Paper | pkmlab |")
+    L.append("|---|---|---|")
+    L.append(f"| Achieved peak plate acceleration [G] | {g:g} | {m['peak_acceleration_g']:.2f} ({_pct(m['peak_acceleration_g'], g)}) |")
+    L.append(f"| Torque peak [N.m] (limit {lim:g}) | within the limit | {m['torque_peak_nm']:.1f} "
+             f"({100 * m['torque_peak_nm'] / lim:.0f} % of the limit; command {m['torque_command_peak_nm']:.1f}) |")
+    L.append(f"| Saturated | no | {_yn(m['saturated'])} |")
+    L.append(f"| RMSE [mm] | - | {m['rmse_mm']:.3f} |")
+    L.append(f"| Error peaks (Z) [mm] | - | {_rng3(m['error_peaks_z_mm'])} |")
+    L.append(f"| Error peaks (X-Y) [mm] | - | {_rng3(m['error_peaks_xy_mm'])} |")
+    L.append(f"| Z peak-to-peak [m] | {paper.get('z_peak_to_peak_m', 0.10):.2f} | {ptp:.3f} |")
+    L.append(f"| Duration [s] | {paper.get('duration_s', 20):g} | {info['duration_s']:.2f} |")
+    if "frequency_hz" in info:
+        L.append(f"| Frequency [Hz] | about 22.5 (a 5 cm sine at 100 G) | {info['frequency_hz']:.2f} |")
+    L.append(f"| Result | - | {m['result']} |")
+    L.append("")
+    reach = m["peak_acceleration_g"] >= 0.99 * g
+    L.append(f"The plate {'reaches' if reach else 'does not reach'} {g:g} G ({m['peak_acceleration_g']:.2f} G) "
+             f"{'without' if not m['saturated'] else 'with'} saturating the motors, peak torque {m['torque_peak_nm']:.1f} N.m "
+             f"against {lim:g} N.m: the paper's claim that 127 N.m motors suffice for 100 G "
+             f"{'holds' if reach and not m['saturated'] else 'does not hold'} for pkmlab's R4 model. "
+             f"The Z error stays within {_rng3(m['error_peaks_z_mm'])} mm (the paper gives no error figure for this run).\n")
+    L += _img("Fig. 18: vertical tracking", figs, "tracking", prefix)
+    L += _img("Fig. 19: plate acceleration", figs, "acceleration", prefix)
+    L += _img("Motor torques, 100 G", figs, "torques", prefix)
+    return "\n".join(L)
+
+
+# --- the Delta on the Adept cycle -----------------------------------------------------------------
+
+
+def delta_section(result: dict, figs: dict, exp, prefix: str = "") -> str:
+    """The Delta on the Adept cycle at 10 G: the controllers' metrics, torque against the limit, the
+    adaptive estimates against the plant's effective parameters."""
+    met, info, truth = result["metrics"], result["reference_info"], result["truth"]
+    lim = exp.actuator.torque_limit
+    bounds = (tuple(exp.adaptive.m_tot_bounds), tuple(exp.adaptive.i_tot_bounds))
+    labels = [k for k in (FF, AD, PD, FF_RT, AD_PG) if k in met] + [k for k in met if k not in NAMES]
+    L = [f"## delta-adept: the Delta on the Adept cycle at {exp.peak_acceleration_g:g} G (not in the paper)\n"]
+    L.append(_reference_line(info, exp.n_cycles, " The cycle: 25 mm up, 305 mm across, 25 mm down, and back."))
+    L.append("A nominal Delta with the dual-space controllers placed the R4 way (see ``delta_family.delta_gains``); "
+             "the feedforward's K_ffc is the model's M_tot, not tuned. No paper values to compare with.\n")
+    cols = []
+    for k in labels:
+        d = dict(met[k])
+        if k == FF and "k_ffc" not in d:
+            d["k_ffc"] = exp.ff.k_ffc
+        cols.append((NAMES.get(k, k), "pkmlab", d, _theta_stats(result, k)))
+    L.append("| Performance | " + " | ".join(c[0] for c in cols) + " |")
+    L.append("|---" * (len(cols) + 1) + "|")
+    L += _metrics_rows(cols, truth, bounds, lim, "-", exp.peak_acceleration_g)
+    L.append("")
+    S = []
+    if FF in met and AD in met:
+        r = met[AD]["rmse_mm"] / met[FF]["rmse_mm"]
+        S.append(f"- Adaptive RMSE / FF RMSE: {met[AD]['rmse_mm']:.3f} / {met[FF]['rmse_mm']:.3f} = {r:.2f}: the adaptive {_beats(r)}.")
+    if FF in met and PD in met:
+        S.append(f"- Joint PD RMSE {met[PD]['rmse_mm']:.3f} mm: {met[PD]['rmse_mm'] / met[FF]['rmse_mm']:.0f} x the FF's.")
+    worst = max(met, key=lambda k: met[k]["torque_peak_nm"])
+    S.append(f"- Torque peak {met[worst]['torque_peak_nm']:.1f} N.m ({NAMES.get(worst, worst)}) against the "
+             f"{lim:g} N.m limit ({100 * met[worst]['torque_peak_nm'] / lim:.0f} %); saturated: "
+             + ", ".join(f"{NAMES.get(k, k)} {_yn(met[k]['saturated'])}" for k in labels) + ".")
+    if FF in met:
+        k = exp.ff.k_ffc
+        S.append(f"- K_ffc = {k:.3f} kg is {_pct(k, truth['m_tot_effective_kg'])} from the plant's effective mass "
+                 f"{truth['m_tot_effective_kg']:.3f} kg.")
+    S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds)]
+    L += S
+    L.append("")
+    L += _img("Delta: Cartesian tracking", figs, "tracking", prefix)
+    L += _img("Delta: Cartesian errors", figs, "errors", prefix)
+    L += _img("Delta: motor torques", figs, "torques", prefix)
+    L += _img("Delta: adaptive estimates", figs, "adaptation", prefix)
+    return "\n".join(L)

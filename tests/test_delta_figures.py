@@ -1,0 +1,205 @@
+"""Figures and report sections of the Delta-family scenarios, on short real closed-loop runs."""
+
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+import pytest
+
+from pkmlab.experiments import delta_family as D
+from pkmlab.experiments import delta_figures as F
+from pkmlab.experiments import delta_report as R
+from pkmlab.experiments.outputs import paper_results
+from pkmlab.trajectories import joint_reference, vertical_100g
+from pkmlab.trajectories.reference import HeldStart
+
+PNG = b"\x89PNG\r\n\x1a\n"
+SHORT = dict(n_cycles=1, settle_time=0.05)
+
+
+def _is_png(path) -> bool:
+    with open(path, "rb") as f:
+        head = f.read(8)
+    return head == PNG and path.stat().st_size > 2000
+
+
+def _run(exp, ref, plan):
+    logs, metrics = {}, {}
+    for label, ctrl, changes in plan:
+        logs[label] = exp.run_one(ctrl, ref, **changes)
+        metrics[label] = exp.metrics(logs[label])
+    return logs, metrics
+
+
+def _truth(exp, ref):
+    m_eff, i_eff = D.effective_parameters(exp, ref, stride=20)
+    return {"m_tot_kg": exp.true_robot.params.moving_mass, "i_tot_kgm2": exp.true_robot.params.joint_inertia,
+            "m_tot_effective_kg": m_eff, "i_tot_effective_kgm2": i_eff}
+
+
+def _pick_and_place(exp, k_not_retuned=None):
+    """run_pick_and_place's result structure on a one-cycle run with a 3-point K_ffc sweep."""
+    cyc, ref = exp.reference()
+    sweep, k_best = D.kffc_sweep(exp, ref, grid=(0.55, 0.75, 0.95))
+    plan = [("dual_space_ff", "dual_space_ff", {"k_ffc": k_best if k_not_retuned is None else k_not_retuned})]
+    if k_not_retuned is not None:
+        plan.append(("dual_space_ff_retuned", "dual_space_ff", {"k_ffc": k_best}))
+    plan += [("dual_space_adaptive", "dual_space_adaptive", {}),
+             ("dual_space_adaptive_paper_gains", "dual_space_adaptive",
+              {"gamma": D.PAPER_GAMMA, "lambda0": D.PAPER_LAMBDA0}),
+             ("pd", "pd", {})]
+    logs, metrics = _run(exp, ref, plan)
+    metrics["dual_space_ff"]["k_ffc"] = k_best if k_not_retuned is None else k_not_retuned
+    if k_not_retuned is not None:
+        metrics["dual_space_ff_retuned"]["k_ffc"] = k_best
+    return {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref, "kffc_sweep": sweep,
+            "k_ffc_tuned": k_best, "reference_info": D.reference_info(exp, cyc, ref), "truth": _truth(exp, ref)}
+
+
+@pytest.fixture
+def low_dpi():
+    """The tests check that figures are written, not their resolution: render at 50 dpi (faster)."""
+    with matplotlib.rc_context({"savefig.dpi": 50}):
+        yield
+
+
+@pytest.fixture(scope="module")
+def runs():
+    e20, e30 = D.r4_20g_payload(**SHORT), D.r4_30g(**SHORT)
+    r20 = _pick_and_place(e20)
+    r30 = _pick_and_place(e30, k_not_retuned=r20["k_ffc_tuned"])
+    # a 1 s version of the 100 G oscillation (the scenario's is 20 s)
+    e100 = D.r4_100g(settle_time=0.05)
+    cyc = vertical_100g(100.0, 0.10, 1.0)
+    held = HeldStart(cyc, e100.settle_time)
+    ref = joint_reference(e100.model, held, np.arange(0.0, held.duration + e100.Ts / 2, e100.Ts))
+    logs, metrics = _run(e100, ref, [("dual_space_ff", "dual_space_ff", {})])
+    r100 = {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref,
+            "reference_info": D.reference_info(e100, cyc, ref), "truth": _truth(e100, ref)}
+    ed = D.delta_adept(**SHORT)
+    cyc, ref = ed.reference()
+    logs, metrics = _run(ed, ref, [(n, n, {}) for n in ("dual_space_ff", "dual_space_adaptive", "pd")])
+    rd = {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref,
+          "reference_info": D.reference_info(ed, cyc, ref), "truth": _truth(ed, ref)}
+    return {"r20": (r20, e20), "r30": (r30, e30), "r100": (r100, e100), "delta": (rd, ed)}
+
+
+def test_envelope_keeps_extremes_in_time_order():
+    t = np.linspace(0.0, 20.0, 200_001)
+    y = np.sin(2 * np.pi * 22.3 * t) * np.sin(np.pi * t / 20.0) ** 2
+    tt, yy = F.envelope(t, y, 1000)
+    assert tt.size <= 2 * 1000 + 2 and tt.size >= 1000
+    assert np.all(np.diff(tt) >= 0)
+    assert yy.max() == y.max() and yy.min() == y.min()
+    tc, lo, hi = F.band(t, y, 400)
+    assert tc.size == 400 and np.all(lo <= hi)
+    assert hi.max() == y.max() and lo.min() == y.min()
+    # 50 ms windows hold a full 22.3 Hz period: the band's top is the amplitude envelope
+    k = np.argmin(np.abs(tc - 10.0))
+    assert hi[k] == pytest.approx(1.0, abs=1e-3)
+    # short signals are returned as they are
+    tt, yy = F.envelope(t[:100], y[:100], 1000)
+    assert np.array_equal(yy, y[:100])
+
+
+def test_figure_functions_options(runs, tmp_path, low_dpi):
+    """What the scenario sets do not exercise: explicit labels, the default labels, a bad label."""
+    r20, e20 = runs["r20"]
+    t0 = r20["reference_info"]["settle_time_s"]
+    logs = r20["logs"]
+    p = F.cartesian_errors(logs, tmp_path / "b.png", t0, labels=["pd"], stop_windows=r20["cycle"].stop_windows)
+    assert _is_png(p) and p == tmp_path / "b.png"
+    assert F._labels(logs, None) == ["dual_space_ff", "dual_space_adaptive"]
+    assert F._labels({"x": None}, None) == ["x"]
+    with pytest.raises(KeyError):
+        F.cartesian_tracking(logs, tmp_path / "x.png", t0, labels=["no_such_controller"])
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_scenario_figure_sets(runs, tmp_path, low_dpi):
+    """Every figure function, through the per-scenario writers."""
+    fig_dir = tmp_path / "figures"
+    f20 = F.write_r4_figures(*runs["r20"], fig_dir, "r4_20g_payload_")
+    f30 = F.write_r4_figures(*runs["r30"], fig_dir, "r4_30g_")
+    f100 = F.write_r4_100g_figures(*runs["r100"], fig_dir, "r4_100g_")
+    fd = F.write_delta_figures(*runs["delta"], fig_dir, "delta_adept_")
+    assert set(f20) == {"tracking", "errors", "errors_all", "torques", "kffc_sweep", "adaptation", "adaptation_paper_gains"}
+    assert f20["tracking"] == "figures/r4_20g_payload_fig12_tracking.png"
+    assert f20["errors"].endswith("fig13_errors.png") and f20["torques"].endswith("fig14_torques.png")
+    assert f30["tracking"].endswith("r4_30g_fig15_tracking.png") and f30["errors"].endswith("fig16_errors.png")
+    assert f30["torques"].endswith("fig17_torques.png")
+    assert f100["tracking"].endswith("fig18_vertical_tracking.png")
+    assert f100["acceleration"].endswith("fig19_vertical_acceleration.png")
+    assert {"tracking", "errors", "torques", "adaptation"} <= set(fd)
+    all_paths = [*f20.values(), *f30.values(), *f100.values(), *fd.values()]
+    assert len(set(all_paths)) == len(all_paths)  # two scenarios share the directory without clashes
+    for rel in all_paths:
+        assert _is_png(tmp_path / rel), rel
+
+
+def test_r4_table_sections(runs):
+    paper = paper_results()
+    r20, e20 = runs["r20"]
+    r30, e30 = runs["r30"]
+    figs = {"kffc_sweep": "figures/k.png", "tracking": "figures/t.png"}
+    s20 = R.r4_table_section("r4-20g-payload", r20, paper["r4-20g-payload"], figs, e20)
+    m = r20["metrics"]
+    ad, ff = m["dual_space_adaptive"]["rmse_mm"], m["dual_space_ff"]["rmse_mm"]
+    assert "Table IV" in s20
+    assert ("| Performance | Adaptive (paper) | Adaptive (pkmlab) | FF (paper) | FF (pkmlab) | "
+            "Adaptive, paper gains (pkmlab) |") in s20
+    assert "FF retuned" not in s20
+    assert f"| RMSE [mm] | 1.33 | {ad:.3f} | 1.70 | {ff:.3f} | {m['dual_space_adaptive_paper_gains']['rmse_mm']:.3f} |" in s20
+    assert f"paper 1.33 / 1.70 = 0.78" in s20
+    assert f"pkmlab {ad:.3f} / {ff:.3f} = {ad / ff:.2f}" in s20
+    line = next(x for x in s20.splitlines() if x.startswith("- Adaptive RMSE / tuned FF RMSE"))
+    verdict = line.split(f"= {ad / ff:.2f}:")[1]
+    assert ("beats it" if ad / ff < 0.995 else "does not beat" if ad / ff > 1.005 else "matches") in verdict
+    assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} |" in s20
+    assert f"{m['pd']['rmse_mm']:.3f} mm" in s20
+    assert "not comparable" in s20 and "![Feedforward RMSE against K_ffc](figures/k.png)" in s20
+    assert f"{m['dual_space_adaptive']['m_tot_hat_kg']:.3f}" in s20
+    assert f"{r20['reference_info']['cycle_time_s']:.3f} s" in s20
+
+    s30 = R.r4_table_section("r4-30g", r30, paper, {}, e30)  # the whole paper dict is accepted too
+    m = r30["metrics"]
+    assert "Table V" in s30 and "| FF retuned (pkmlab) |" in s30
+    ad, ff, rt = (m[k]["rmse_mm"] for k in ("dual_space_adaptive", "dual_space_ff", "dual_space_ff_retuned"))
+    assert "paper 1.40 / 2.40 = 0.58" in s30
+    assert f"{ad:.3f} / {ff:.3f} = {ad / ff:.2f}" in s30
+    assert f"{ff:.3f} / {rt:.3f} = {ff / rt:.2f}" in s30
+    assert f"{ad:.3f} / {rt:.3f} = {ad / rt:.2f}" in s30
+    assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} | {r30['k_ffc_tuned']:.3f} | - |" in s30
+    with pytest.raises(ValueError):
+        R.r4_table_section("r4-40g", r30, paper, {}, e30)
+
+
+def test_change_100g_and_delta_sections(runs):
+    paper = paper_results()
+    r20, _ = runs["r20"]
+    r30, _ = runs["r30"]
+    s = R.r4_change_section(r20, r30)
+    a20, a30 = r20["metrics"]["dual_space_adaptive"]["rmse_mm"], r30["metrics"]["dual_space_adaptive"]["rmse_mm"]
+    f20, f30 = r20["metrics"]["dual_space_ff"]["rmse_mm"], r30["metrics"]["dual_space_ff"]["rmse_mm"]
+    assert "1.33 -> 1.40 (x1.05)" in s and "1.70 -> 2.40 (x1.41)" in s
+    assert f"{a20:.3f} -> {a30:.3f} (x{a30 / a20:.2f})" in s
+    assert f"{f20:.3f} -> {f30:.3f} (x{f30 / f20:.2f})" in s
+    assert ("as in the paper" if a30 / a20 < f30 / f20 else "unlike the paper") in s
+
+    r100, _ = runs["r100"]
+    m = r100["metrics"]["dual_space_ff"]
+    s = R.r4_100g_section(r100, paper["r4-100g"], {"tracking": "figures/18.png"})
+    assert "Figs 18-19" in s and "(limit 127)" in s
+    assert f"| Achieved peak plate acceleration [G] | 100 | {m['peak_acceleration_g']:.2f}" in s
+    assert f"| RMSE [mm] | - | {m['rmse_mm']:.3f} |" in s
+    assert f"{m['torque_peak_nm']:.1f}" in s and "![Fig. 18: vertical tracking](figures/18.png)" in s
+    assert f"{r100['reference_info']['frequency_hz']:.2f}" in s
+
+    rd, ed = runs["delta"]
+    s = R.delta_section(rd, {}, ed)
+    m = rd["metrics"]
+    assert "| Performance | FF | Adaptive | Joint PD |" in s
+    assert f"(limit {ed.actuator.torque_limit:g})" in s
+    assert (f"| RMSE [mm] | {m['dual_space_ff']['rmse_mm']:.3f} | {m['dual_space_adaptive']['rmse_mm']:.3f} | "
+            f"{m['pd']['rmse_mm']:.3f} |") in s
+    assert f"effective {rd['truth']['m_tot_effective_kg']:.3f} kg" in s
