@@ -66,3 +66,29 @@ def test_unreachable_point_leaves_nothing(tmp_path):
     _one_line_error(r)
     assert "workspace" in r.output and "point (" in r.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_r4_run_writes_tables_iv_outputs(tmp_path):
+    out = tmp_path / "r4"
+    r = runner.invoke(app, ["run", "r4-20g-payload", "--out", str(out), "--cycles", "1"])
+    assert r.exit_code == 0, r.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "r4-20g-payload" and m["robot"] == "r4" and m["payload_kg"] == 0.2
+    for c in ("dual_space_ff", "dual_space_adaptive"):
+        for k in ("error_peaks_xy_mm", "error_peaks_z_mm", "rmse_mm", "torque_peak_nm", "peak_acceleration_g", "saturated"):
+            assert k in m["controllers"][c]
+    assert {"m_tot_hat_kg", "i_tot_hat_kgm2"} <= set(m["controllers"]["dual_space_adaptive"])
+    assert m["controllers"]["dual_space_ff"]["k_ffc"] == m["k_ffc_tuned_kg"]
+    cols = pq.read_table(out / "signals-dual_space_adaptive.parquet").column_names
+    for k in ("t", "x_ref_1", "x_est_3", "x_true_2", "xd_est_1", "tau_applied_4", "theta_hat_1", "theta_hat_2"):
+        assert k in cols
+    for f in ("fig12_tracking", "fig13_errors", "fig14_torques", "kffc_sweep", "adaptive_estimates"):
+        assert (out / "figures" / f"{f}.png").stat().st_size > 10_000
+    report = (out / "report.md").read_text()
+    assert "Table IV" in report and "1.33" in report
+
+
+def test_list_names_every_paper_scenario():
+    r = runner.invoke(app, ["list"])
+    for name in ("par2-20g", "r4-20g-payload", "r4-30g", "r4-100g", "delta-adept"):
+        assert name in r.output

@@ -60,7 +60,7 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool,
             res["name"] = sc.name
             res["seconds"] = time.perf_counter() - t0
             results.append(res)
-        bar.update(task, description="done")
+        bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
             body = "\n\n".join(
                 r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in results
@@ -133,7 +133,7 @@ def _summary(r: dict) -> None:
         keys = [k for k in ("rmse_deg", "rmse_mm") if k in c]
         extra = ("stop [{:+.2f}, {:+.2f}] deg".format(*c["stop_point_errors_deg"]) if "stop_point_errors_deg" in c else "")
         out.print(
-            f"  {m['scenario']:<12} {name:<22} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
+            f"  {m['scenario']:<15} {name:<32} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
             f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}",
             highlight=False,
         )

@@ -82,7 +82,8 @@ def pid_for(mass: float, w: float = 300.0) -> dict:
 def delta_gains() -> tuple[DualSpaceFFGains, DualSpaceAdaptiveGains, JointPDGains]:
     """Gains for the nominal Delta (chosen the R4 way): the same 300 rad/s Cartesian feedback placed on
     the Delta's Cartesian inertia at the Adept cycle's centre, the feedforwards at the model's M_tot and
-    I_tot, adaptation bounds at 0.6-1.6 x the model's values (the R4's span around 0.625 kg)."""
+    I_tot, adaptation bounds at 0.7-1.6 x the model's M_tot and 0.6-1.5 x its I_tot (wider below than
+    R4's 0.84-1.6: the Delta's heavier forearms put its effective mass ~12 % under M_tot)."""
     robot = DeltaFamily(DeltaParams(), name="delta")
     x0 = np.array([0.0, 0.0, -0.80])
     m = nominal_cartesian_mass(robot, x0)
@@ -92,11 +93,12 @@ def delta_gains() -> tuple[DualSpaceFFGains, DualSpaceAdaptiveGains, JointPDGain
     lam = float(np.mean(np.linalg.eigvalsh(Jm.T @ Jm)))
     ff = DualSpaceFFGains(k_ffc=M, k_ffj=I, **pid)
     ad = DualSpaceAdaptiveGains(
-        m_tot_bounds=(0.85 * M, 1.6 * M), i_tot_bounds=(0.75 * I, 1.5 * I), theta0=None, lambda0=LAMBDA0,
-        # gamma placed for the same adaptation speed as R4's: it scales as K_p / |Y_r|^2 (mass) and
-        # K_p / (lambda |Y_r|)^2 (inertia); the Delta's accelerations are 1/2-1/3 of R4's
-        gamma=(PAPER_GAMMA[0] * GAMMA_SCALE * pid["kp"] / 81000.0 * 4.0,
-               PAPER_GAMMA[1] * GAMMA_SCALE * pid["kp"] / 81000.0 * 4.0 * (22.0 / lam) ** 2),
+        m_tot_bounds=(0.7 * M, 1.6 * M), i_tot_bounds=(0.6 * I, 1.5 * I), theta0=None, lambda0=LAMBDA0,
+        # R4's gamma scaled with the stiffness (the error per kg of mismatch goes as 1 / K_p) and, for
+        # the inertia, with the Delta's smaller J_m^T J_m; 4 x more made the estimates swing bound
+        # to bound within each move
+        gamma=(PAPER_GAMMA[0] * GAMMA_SCALE * pid["kp"] / 81000.0,
+               PAPER_GAMMA[1] * GAMMA_SCALE * pid["kp"] / 81000.0 * (22.0 / lam) ** 2),
         **{k: pid[k] for k in ("kp", "kd", "ki")},
     )
     pd = JointPDGains(kp=pid["kp"] / lam, kd=pid["kd"] / lam)
