@@ -31,7 +31,7 @@ from ..robots.delta_family import (
 )
 from ..errors import SingularityError
 from .base import PLANT_OK, PlantState
-from .hardware import ActuatorParams, EncoderParams, read_encoders
+from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from .integrate import axpy, rk4_combine
 from .par2_plant import _motor_torque
 
@@ -161,10 +161,7 @@ class DeltaFamilyPlant:
     seed: int = 0
 
     def __post_init__(self):
-        if self.substeps < 4:
-            raise ValueError("the plant needs at least 4 RK4 sub-steps per control period")
-        if not self.Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_timing(self.Ts, self.substeps)
         n = self.robot.n_joints
         self.n_joints = n
         self.n_dof = 3
@@ -181,6 +178,11 @@ class DeltaFamilyPlant:
     def torque_limit(self) -> float:
         return self.actuator.torque_limit
 
+    @property
+    def saturated(self) -> bool:
+        """Whether a command reached the torque limit since reset."""
+        return self.drives.saturated
+
     def reset_cartesian(self, x0, xd0=None) -> None:
         """Start at plate position x0 [m] (velocity xd0, default rest), the drives holding it."""
         n = self.n_joints
@@ -193,9 +195,8 @@ class DeltaFamilyPlant:
         st = delta_hold_torque(self._p, self.y[0:3].copy(), self.y[6:6 + n])
         if st != OK:
             self.robot.workspace.check(self.y[0:3])  # raises the specific error
-        self._queue = [self.y[6:6 + n].copy() for _ in range(self.actuator.delay_samples)]
+        self.drives = Drives(self.actuator, self.y[6:6 + n])
         self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
-        self.saturated = False
 
     def reset(self, q0, qd0=None) -> None:
         """Plant Protocol: start at the joint angles q0 (FK) with velocity qd0 (least squares
@@ -208,14 +209,7 @@ class DeltaFamilyPlant:
         return read_encoders(self.encoder, self._q, self.rng, self._q_meas)
 
     def step(self, u) -> int:
-        lim = self.actuator.torque_limit
-        u = np.asarray(u, dtype=float)
-        if np.any(np.abs(u) >= lim):
-            self.saturated = True
-        cmd = np.clip(u, -lim, lim)
-        if self._queue:
-            self._queue.append(cmd)
-            cmd = self._queue.pop(0)
+        cmd = self.drives.command(u)
         k1, k2, k3, k4, yt = self._scratch
         tau0, tau, q, qd = self._tau_scratch
         st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,

@@ -71,3 +71,35 @@ def read_encoders(params: EncoderParams, q_true: np.ndarray, rng: np.random.Gene
     )
     quantize(q_true, params.quantum, noise, out)
     return out
+
+
+def check_timing(Ts: float, substeps: int) -> None:
+    """The plants' integration grid: Ts > 0 and at least 4 RK4 sub-steps per control period."""
+    if substeps < 4:
+        raise ValueError("the plant needs at least 4 RK4 sub-steps per control period")
+    if not Ts > 0:
+        raise ValueError("Ts must be > 0")
+
+
+class Drives:
+    """Saturation and computation delay between the controller's command and the current loop.
+
+    ``command(u)`` clips u to +-torque_limit (remembering that it saturated) and returns what the
+    drives apply over the coming period: the command of ``delay_samples`` periods ago (the holding
+    torque given at reset until then)."""
+
+    def __init__(self, params: ActuatorParams, hold: np.ndarray):
+        self.params = params
+        self._queue = [np.array(hold, dtype=float) for _ in range(params.delay_samples)]
+        self.saturated = False
+
+    def command(self, u) -> np.ndarray:
+        lim = self.params.torque_limit
+        u = np.asarray(u, dtype=float)
+        if np.any(np.abs(u) >= lim):
+            self.saturated = True
+        cmd = np.clip(u, -lim, lim)
+        if self._queue:
+            self._queue.append(cmd)
+            cmd = self._queue.pop(0)
+        return cmd

@@ -10,7 +10,7 @@ from numba import njit
 
 from ..robots.par2 import OK, Par2, _fk, _forward_dynamics, _jacobian, _jacobian_dot
 from .base import PLANT_OK, PlantState
-from .hardware import ActuatorParams, EncoderParams, read_encoders
+from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from .integrate import axpy, rk4_combine
 
 # state y = [q1, q2, q1', q2', tau1, tau2, work]
@@ -116,10 +116,7 @@ class Par2Plant:
     seed: int = 0
 
     def __post_init__(self):
-        if self.substeps < 4:
-            raise ValueError("the plant needs at least 4 RK4 sub-steps per control period")
-        if not self.Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_timing(self.Ts, self.substeps)
         self.n_joints = 2
         self.n_dof = 2
         self._p = self.robot.p
@@ -134,6 +131,11 @@ class Par2Plant:
     def torque_limit(self) -> float:
         return self.actuator.torque_limit
 
+    @property
+    def saturated(self) -> bool:
+        """Whether a command reached the torque limit since reset."""
+        return self.drives.saturated
+
     def reset(self, q0, qd0=None) -> None:
         self.t = 0.0
         self.rng = np.random.default_rng(self.seed)
@@ -143,22 +145,14 @@ class Par2Plant:
             self.y[2:4] = qd0
         # start in equilibrium: the drives already hold the robot against gravity
         self.y[4:6] = self.robot.gravity_torque(self.y[0:2])
-        self._queue = [self.y[4:6].copy() for _ in range(self.actuator.delay_samples)]
+        self.drives = Drives(self.actuator, self.y[4:6])
         self.status = par2_outputs(self._p, self._mode, self.y, self._x, self._xdd)
-        self.saturated = False
 
     def measure(self) -> np.ndarray:
         return read_encoders(self.encoder, self.y[0:2], self.rng, self._q_meas)
 
     def step(self, u) -> int:
-        lim = self.actuator.torque_limit
-        u = np.asarray(u, dtype=float)
-        if np.any(np.abs(u) >= lim):
-            self.saturated = True
-        cmd = np.clip(u, -lim, lim)
-        if self._queue:
-            self._queue.append(cmd)
-            cmd = self._queue.pop(0)
+        cmd = self.drives.command(u)
         tc = self.actuator.current_loop_time_constant
         k1, k2, k3, k4, yt = self._scratch
         st = par2_advance(self._p, self._mode, self.y, cmd, tc, self.Ts / self.substeps,

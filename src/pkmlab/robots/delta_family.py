@@ -308,6 +308,27 @@ def _leg(p, x, qi, i):
 
 
 @njit(cache=True)
+def _leg_plane(p, x, i):
+    """Leg i's closure in its plane: d = C_i - A_i = (dx, dy, dz), its radial component a, R = |(a, dz)|
+    and cr = k / R with k = (|d|^2 + L^2 - l^2) / (2 L). Returns (ok, dx, dy, dz, a, R, cr);
+    ok is False where the leg cannot close (|cr| > 1, or R = 0)."""
+    b = N_SCALAR + N_LEG * i
+    ca = p[b + LG_CA]
+    sa = p[b + LG_SA]
+    L = p[b + LG_L]
+    off = p[b + LG_RP] - p[b + LG_RB]
+    dx = x[0] + off * ca
+    dy = x[1] + off * sa
+    dz = x[2] - p[b + LG_H]
+    a = dx * ca + dy * sa
+    R = math.sqrt(a * a + dz * dz)
+    if R < 1e-12:
+        return False, dx, dy, dz, a, R, 0.0
+    cr = (dx * dx + dy * dy + dz * dz + L * L - p[b + LG_LF] ** 2) * (0.5 / L) / R
+    return -1.0 <= cr <= 1.0, dx, dy, dz, a, R, cr
+
+
+@njit(cache=True)
 def ik_kernel(p, x, q_out):
     """Inverse kinematics: q_out[i] [rad] of the plate position x [m], working mode p[P_MODE].
 
@@ -318,25 +339,10 @@ def ik_kernel(p, x, q_out):
     n = int(p[P_N])
     mode = p[P_MODE]
     for i in range(n):
-        b = N_SCALAR + N_LEG * i
-        ca = p[b + LG_CA]
-        sa = p[b + LG_SA]
-        L = p[b + LG_L]
-        lf = p[b + LG_LF]
-        off = p[b + LG_RP] - p[b + LG_RB]
-        dx = x[0] + off * ca
-        dy = x[1] + off * sa
-        dz = x[2] - p[b + LG_H]
-        a = dx * ca + dy * sa
-        c = dz
-        R = math.sqrt(a * a + c * c)
-        if R < 1e-12:
+        ok, dx, dy, dz, a, R, cr = _leg_plane(p, x, i)
+        if not ok:
             return UNREACHABLE
-        k = (dx * dx + dy * dy + dz * dz + L * L - lf * lf) / (2.0 * L)
-        cr = k / R
-        if cr > 1.0 or cr < -1.0:
-            return UNREACHABLE
-        qi = -math.atan2(c, a) - mode * math.acos(cr)  # in (-2 pi, 2 pi)
+        qi = -math.atan2(dz, a) - mode * math.acos(cr)  # in (-2 pi, 2 pi)
         if qi > math.pi:  # wrap to (-pi, pi]
             qi -= 2.0 * math.pi
         elif qi <= -math.pi:
@@ -909,25 +915,17 @@ def _leg_closed(p, x, i):
     cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a), phi_2 = -mode acos(k / R) (ik_kernel),
     by the angle-sum formulas. Returns (status, r, t, e (9 floats), L, l) as _leg."""
     b = N_SCALAR + N_LEG * i
-    ca = p[b + LG_CA]
-    sa = p[b + LG_SA]
     L = p[b + LG_L]
     lf = p[b + LG_LF]
-    off = p[b + LG_RP] - p[b + LG_RB]
-    dx = x[0] + off * ca
-    dy = x[1] + off * sa
-    dz = x[2] - p[b + LG_H]
-    a = dx * ca + dy * sa
-    R = math.sqrt(a * a + dz * dz)
-    if R < 1e-12:
-        return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
-    iR = 1.0 / R
-    cr = (dx * dx + dy * dy + dz * dz + L * L - lf * lf) * (0.5 / L) * iR
-    if cr > 1.0 or cr < -1.0:
+    ok, dx, dy, dz, a, R, cr = _leg_plane(p, x, i)
+    if not ok:
         return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
     ms2 = p[P_MODE] * math.sqrt(1.0 - cr * cr)
+    iR = 1.0 / R
     cq = (a * cr - dz * ms2) * iR
     sq = -(dz * cr + a * ms2) * iR
+    ca = p[b + LG_CA]
+    sa = p[b + LG_SA]
     ex = L * cq * ca
     ey = L * cq * sa
     ez = -L * sq

@@ -193,7 +193,7 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
         log.internals = {name: L_int}
     log.n_steps = int(n_steps)
     log.saturated = bool(sat)
-    plant.saturated = bool(sat)
+    plant.drives.saturated = bool(sat)
     plant.status = code if code < 10 else plant.status
     log.result = _RESULTS.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
     if code == PLANT_NONFINITE:
