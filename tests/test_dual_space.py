@@ -135,3 +135,15 @@ def test_unstable_gains_stop_safely_with_a_plant_status():
     assert not log.ok and log.n_steps < len(ref)
     assert "plant" in log.result
     assert np.all(np.isfinite(log.x_true[:log.n_steps - 1]))
+
+
+def test_compiled_loop_matches_with_encoder_noise(short_ref):
+    """Same noise sequence in both loops: the reset reading, then one draw per period."""
+    from pkmlab.plant.hardware import EncoderParams
+
+    model = R4()
+    enc = EncoderParams(counts_per_rev=2**18, noise_counts=0.7)
+    logs = [run(DeltaFamilyPlant(model, TS, encoder=enc, seed=4), FKDifferentiator(model, TS), _controllers(model)[1],
+                short_ref) for run in (simulate, simulate_delta)]
+    assert np.allclose(logs[0].q_meas, logs[1].q_meas, rtol=0, atol=1e-12)
+    assert np.allclose(logs[0].tau_cmd, logs[1].tau_cmd, rtol=1e-9, atol=1e-9)

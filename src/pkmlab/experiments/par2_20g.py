@@ -14,7 +14,8 @@ from ..estimation import BackwardDifference, HGOGains, HighGainObserver
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..plant.par2_plant import Par2Plant
 from ..robots.par2 import Par2, Par2Params
-from ..simulation.closed_loop import Log, simulate
+from ..simulation.closed_loop import Log
+from ..simulation.par2_loop import simulate_par2
 from ..trajectories import PickAndPlace, Reference, joint_reference, par2_pick_and_place
 from . import figures
 from .metrics import joint_metrics, velocity_rms_error
@@ -80,7 +81,7 @@ class Par2Experiment:
         raise ValueError(f"unknown controller {name!r}")
 
     def run_one(self, controller: str, ref: Reference, estimator: str = "hgo", encoder=None) -> Log:
-        return simulate(self.plant(encoder), self.observer(estimator), self.controller(controller), ref)
+        return simulate_par2(self.plant(encoder), self.observer(estimator), self.controller(controller), ref)
 
 
 CONTROLLERS = ("pd", "dual_mode")

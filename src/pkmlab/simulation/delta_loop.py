@@ -39,7 +39,8 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
                       L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int):
     """Run len(Xr) control periods from the plant state y (7 + n,), updated in place.
 
-    noise (N or 1, n): encoder noise [rad] per period (one row of zeros: none). The L_* arrays
+    noise (N + 1 or 1, n): encoder noise [rad] of the reset reading and of each period (one row of
+    zeros: none). The L_* arrays
     (N rows) receive the log. Returns (code, n_steps, saturated): code 0 = ok, plant statuses
     1-3, LOOP_* otherwise."""
     N = Xr.shape[0]
@@ -74,11 +75,16 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     st = delta_outputs(p_true, y, q, qd, xdd)
     if st != OK:
         return st, 0, saturated
-    noisy = noise.shape[0] == N
+    noisy = noise.shape[0] == N + 1  # row 0: the reading the estimator is reset with, row k + 1: period k
     inv_Ts = 1.0 / Ts
+    quantize(q, quantum, noise[0], qm)
+    st = fk_kernel(p_model, qm, xprev, False, xe)  # estimator reset: cold-start FK, at rest on the reference
+    if st != OK:
+        return LOOP_ESTIMATOR_FAILED, 0, saturated
+    for c in range(3):
+        xde[c] = Xdr[0, c]
     for k in range(N):
-        r = k if noisy else 0
-        quantize(q, quantum, noise[r], qm)
+        quantize(q, quantum, noise[k + 1 if noisy else 0], qm)
         for i in range(n):
             L_qm[k, i] = qm[i]
             L_q[k, i] = q[i]
@@ -95,12 +101,6 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
                 finite = False
         if not finite:
             return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
-        if k == 0:  # observer reset on the first sample (cold-start FK), then its first update
-            st = fk_kernel(p_model, qm, xprev, False, xe)
-            if st != OK:
-                return LOOP_ESTIMATOR_FAILED, k + 1, saturated
-            for c in range(3):
-                xde[c] = Xdr[0, c]
         st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev)
         if st != OK:
             return LOOP_ESTIMATOR_FAILED, k + 1, saturated
@@ -167,7 +167,7 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
     controller.reset()
     enc = plant.encoder
     if enc.noise_counts > 0:
-        noise = plant.rng.normal(0.0, enc.noise_counts * enc.quantum, (N, n))
+        noise = plant.rng.normal(0.0, enc.noise_counts * enc.quantum, (N + 1, n))  # reset reading + N periods
     else:
         noise = np.zeros((1, n))
     nan = lambda *s: np.full(s, np.nan)  # noqa: E731 - rows past a safe stop stay NaN

@@ -1,0 +1,180 @@
+"""The PAR2 closed loop, compiled: plant sub-steps, encoders, velocity observer, controller,
+drives and logging in one numba loop.
+
+It composes the kernels the Python objects call one period at a time (``Par2Plant.step``,
+``HighGainObserver.update`` / ``BackwardDifference.update``, ``JointPD.step`` /
+``DualModeController.step``) in the order of ``simulate`` (closed_loop.py), so both give the
+same signals (tests/test_reference_runs.py, tests/test_par2_loop.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..control.dual_mode import DualModeController, dual_mode_step
+from ..control.pd import JointPD, pd_step
+from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
+from ..plant.base import PLANT_OK, STATUS_NAMES
+from ..plant.hardware import quantize
+from ..plant.par2_plant import Par2Plant, par2_advance, par2_outputs
+from .closed_loop import RESULT_NONFINITE_COMMAND, RESULT_NONFINITE_MEASUREMENT, RESULT_OK, Log
+
+CTRL_PD = 0
+CTRL_DUAL_MODE = 1
+OBS_HGO = 0
+OBS_BD = 1
+LOOP_NONFINITE_MEASUREMENT = 10
+LOOP_NONFINITE_COMMAND = 11
+
+# packed gains: PD (kp, kd); Dual Mode (lam, K, d, alpha, m_theta, l_arm, gamma_1..4)
+DM_LAM, DM_K, DM_D, DM_ALPHA, DM_MTHETA, DM_LARM = range(6)
+DM_GAMMA = 6
+
+
+@njit(cache=True)
+def par2_control_step(kind, g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau):
+    """One period of controller ``kind`` (CTRL_PD or CTRL_DUAL_MODE) from its packed gains g."""
+    if kind == CTRL_PD:
+        pd_step(g[0], g[1], q, qd_hat, q_d, qd_d, tau)
+    else:
+        dual_mode_step(g[DM_LAM], g[DM_K], g[DM_D], g[DM_ALPHA], g[DM_GAMMA:DM_GAMMA + 4], g[DM_MTHETA], g[DM_LARM],
+                       a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau)
+
+
+@njit(cache=True)
+def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub, tc, lim, delay, quantum, noise,
+                     y, Qr, Qdr, Qddr, L_qm, L_q, L_qd, L_qde, L_x, L_xdd, L_u, L_tau, L_work, L_int):
+    """Run len(Qr) periods from the plant state y = [q, q', tau, work] (7,), updated in place.
+
+    obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. Returns
+    (code, n_steps, saturated): code 0 ok, plant statuses 1-3, LOOP_* otherwise."""
+    N = Qr.shape[0]
+    k1 = np.empty(7)
+    k2 = np.empty(7)
+    k3 = np.empty(7)
+    k4 = np.empty(7)
+    yt = np.empty(7)
+    x = np.empty(2)
+    xdd = np.empty(2)
+    qm = np.empty(2)
+    qd_hat = np.empty(2)
+    u = np.empty(2)
+    cmd = np.empty(2)
+    z = np.empty((2, 2))
+    q_prev = np.empty(2)
+    dl = max(delay, 1)
+    queue = np.empty((dl, 2))
+    for j in range(dl):
+        queue[j, 0] = y[4]
+        queue[j, 1] = y[5]
+    head = 0
+    saturated = False
+    st = par2_outputs(p, mode, y, x, xdd)
+    if st != PLANT_OK:
+        return st, 0, saturated
+    noisy = noise.shape[0] == N + 1  # row 0: the reading the observer is reset with, row k + 1: period k
+    inv_Ts = 1.0 / Ts
+    quantize(y[0:2], quantum, noise[0], qm)
+    for i in range(2):  # observer reset, at rest on the reference
+        z[0, i] = qm[i]
+        z[1, i] = Qdr[0, i]
+        q_prev[i] = qm[i]
+    for k in range(N):
+        quantize(y[0:2], quantum, noise[k + 1 if noisy else 0], qm)
+        for i in range(2):
+            L_qm[k, i] = qm[i]
+            L_q[k, i] = y[i]
+            L_qd[k, i] = y[2 + i]
+            L_tau[k, i] = y[4 + i]
+            L_x[k, i] = x[i]
+            L_xdd[k, i] = xdd[i]
+        L_work[k] = y[6]
+        if not (np.isfinite(qm[0]) and np.isfinite(qm[1])):
+            return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
+        if obs == OBS_HGO:
+            hgo_update(Phi, Gu, Gv, inv_Ts, z, q_prev, qm, qd_hat)
+        else:
+            backward_difference_update(inv_Ts, q_prev, qm, qd_hat)
+        L_qde[k, 0] = qd_hat[0]
+        L_qde[k, 1] = qd_hat[1]
+        par2_control_step(kind, g, a_nom, theta, Ts, qm, qd_hat, Qr[k], Qdr[k], Qddr[k], u)
+        if not (np.isfinite(u[0]) and np.isfinite(u[1])):
+            return LOOP_NONFINITE_COMMAND, k + 1, saturated
+        L_u[k, 0] = u[0]
+        L_u[k, 1] = u[1]
+        for j in range(L_int.shape[1]):
+            L_int[k, j] = a_nom[j] + theta[j]
+        if k == N - 1:
+            break
+        for i in range(2):
+            v = u[i]
+            if abs(v) >= lim:
+                saturated = True
+            v = min(max(v, -lim), lim)
+            if delay > 0:
+                cmd[i] = queue[head, i]
+                queue[head, i] = v
+            else:
+                cmd[i] = v
+        if delay > 0:
+            head = (head + 1) % delay
+        st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt)
+        if st == PLANT_OK:
+            st = par2_outputs(p, mode, y, x, xdd)
+        if st != PLANT_OK:
+            return st, k + 1, saturated
+    return PLANT_OK, N, saturated
+
+
+def controller_arguments(controller) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """(kind, packed gains, a_nom, theta state) of a JointPD or DualModeController."""
+    if isinstance(controller, JointPD):
+        return CTRL_PD, np.array([controller.gains.kp, controller.gains.kd]), np.zeros(0), np.zeros(0)
+    if isinstance(controller, DualModeController):
+        g = controller.gains
+        packed = np.array([g.lam, g.K, g.d, g.alpha, g.m_theta, controller.model.arm_length, *g.gamma])
+        return CTRL_DUAL_MODE, packed, controller._a_nom, controller.theta
+    raise TypeError(f"simulate_par2 runs JointPD or DualModeController, not {type(controller).__name__}; "
+                    "use simulate() for other controllers")
+
+
+def simulate_par2(plant: Par2Plant, observer, controller, reference) -> Log:
+    """The compiled equivalent of ``simulate(plant, observer, controller, reference)`` for PAR2.
+
+    The plant starts at rest at the first reference sample, holding against gravity (as
+    ``simulate``); the controller's state is left as the run ends."""
+    N = len(reference)
+    plant.reset(reference.q[0], reference.qd[0])
+    controller.reset()
+    kind, g, a_nom, theta = controller_arguments(controller)
+    if isinstance(observer, HighGainObserver):
+        obs, Phi, Gu, Gv = OBS_HGO, observer.Phi, observer.Gu, observer.Gv
+    elif isinstance(observer, BackwardDifference):
+        obs, Phi, Gu, Gv = OBS_BD, np.zeros((2, 2)), np.zeros(2), np.zeros(2)
+    else:
+        raise TypeError(f"simulate_par2 runs the HGO or the backward difference, not {type(observer).__name__}")
+    enc = plant.encoder
+    # the Python loop reads the encoders once to reset the observer, then once per period
+    noise = plant.rng.normal(0.0, enc.noise_counts * enc.quantum, (N + 1, 2)) if enc.noise_counts > 0 else np.zeros((1, 2))
+    nan = lambda *s: np.full(s, np.nan)  # noqa: E731 - rows past a safe stop stay NaN
+    log = Log(
+        t=reference.t.copy(), q_ref=reference.q, qd_ref=reference.qd, x_ref=reference.x, xdd_ref=reference.xdd,
+        xd_ref=reference.xd, q_meas=nan(N, 2), q_true=nan(N, 2), qd_true=nan(N, 2), tau_cmd=nan(N, 2),
+        tau_applied=nan(N, 2), x_true=nan(N, 2), xdd_true=nan(N, 2), work=nan(N), qd_est=nan(N, 2),
+    )
+    L_int = nan(N, a_nom.size) if a_nom.size else nan(N, 0)
+    act = plant.actuator
+    code, n_steps, sat = par2_closed_loop(
+        plant._p, plant._mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, plant.Ts, plant.substeps,
+        act.current_loop_time_constant, act.torque_limit, act.delay_samples, enc.quantum, noise, plant.y,
+        reference.q, reference.qd, reference.qdd, log.q_meas, log.q_true, log.qd_true, log.qd_est, log.x_true,
+        log.xdd_true, log.tau_cmd, log.tau_applied, log.work, L_int)
+    if a_nom.size:
+        log.internals = {"a_hat": L_int}
+    log.n_steps = int(n_steps)
+    log.saturated = bool(sat)
+    plant.drives.saturated = bool(sat)
+    log.result = {0: RESULT_OK, LOOP_NONFINITE_MEASUREMENT: RESULT_NONFINITE_MEASUREMENT,
+                  LOOP_NONFINITE_COMMAND: RESULT_NONFINITE_COMMAND}.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
+    return log
