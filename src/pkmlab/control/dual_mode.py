@@ -91,61 +91,61 @@ class DualModeGains:
             raise ValueError("gamma must be 4 non-negative values")
 
 
+# packed gains read by dual_mode_step: (lam, K, d, alpha, m_theta, l_arm, gamma_1..4)
+DM_LAM, DM_K, DM_D, DM_ALPHA, DM_MTHETA, DM_LARM, DM_GAMMA = range(7)
+
+
+def pack_gains(gains: DualModeGains, model: DualModeModel) -> np.ndarray:
+    return np.array([gains.lam, gains.K, gains.d, gains.alpha, gains.m_theta, model.arm_length, *gains.gamma])
+
+
 @njit(cache=True)
-def dual_mode_step(lam, K, d, alpha, gamma, m_theta, l_arm, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau_out):
-    """One period of eq. (6)-(12) for 2 joints. Updates theta in place, writes tau_out."""
-    n = 2
-    s = np.empty(n)
-    qdr = np.empty(n)
-    qddr = np.empty(n)
-    for j in range(n):
-        e = q[j] - q_d[j]
-        ed = qd_hat[j] - qd_d[j]
-        s[j] = ed + lam * e
-        qdr[j] = qd_d[j] - lam * e
-        qddr[j] = qdd_d[j] - lam * ed
-    # regressor (16), as 2 x 4
-    Y = np.zeros((n, 4))
-    Y[0, 0] = qddr[0]
-    Y[1, 1] = qddr[1]
-    Y[0, 2] = qdr[0]
-    Y[1, 2] = qdr[1]
-    Y[0, 3] = -l_arm * math.cos(q[0])
-    Y[1, 3] = -l_arm * math.cos(q[1])
-    ns = 0.0
-    for j in range(n):
-        ns += (alpha * s[j]) ** 2
-    ns = math.sqrt(ns)
-    for j in range(n):
-        ya = 0.0
-        for i in range(4):
-            ya += Y[j, i] * (a_nom[i] + theta[i])
-        tau_out[j] = ya - d * alpha * s[j] / (ns + 1.0) - K * s[j]
-    # adaptation (9)-(12)
-    u = np.empty(4)  # Gamma Y^T s
-    for i in range(4):
-        acc = 0.0
-        for j in range(n):
-            acc += Y[j, i] * s[j]
-        u[i] = gamma[i] * acc
-    nt2 = 0.0
-    tu = 0.0
-    for i in range(4):
-        nt2 += theta[i] * theta[i]
-        tu += theta[i] * u[i]
+def dual_mode_step(g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau_out):
+    """One period of eq. (6)-(12) for the 2 joints, from the packed gains g (``pack_gains``).
+    Updates theta in place, writes tau_out. Allocation-free (scalars for the 2 x 4 regressor)."""
+    lam, K, d, alpha, m_theta, l_arm = g[DM_LAM], g[DM_K], g[DM_D], g[DM_ALPHA], g[DM_MTHETA], g[DM_LARM]
+    e0 = q[0] - q_d[0]
+    e1 = q[1] - q_d[1]
+    ed0 = qd_hat[0] - qd_d[0]
+    ed1 = qd_hat[1] - qd_d[1]
+    s0 = ed0 + lam * e0
+    s1 = ed1 + lam * e1
+    qdr0 = qd_d[0] - lam * e0
+    qdr1 = qd_d[1] - lam * e1
+    # regressor (16): Y = [[q''_1r, 0, q'_1r, -l cos q1], [0, q''_2r, q'_2r, -l cos q2]]
+    y00 = qdd_d[0] - lam * ed0
+    y11 = qdd_d[1] - lam * ed1
+    y03 = -l_arm * math.cos(q[0])
+    y13 = -l_arm * math.cos(q[1])
+    ns = math.sqrt((alpha * s0) ** 2 + (alpha * s1) ** 2)
+    a0 = a_nom[0] + theta[0]
+    a1 = a_nom[1] + theta[1]
+    a2 = a_nom[2] + theta[2]
+    a3 = a_nom[3] + theta[3]
+    tau_out[0] = y00 * a0 + qdr0 * a2 + y03 * a3 - d * alpha * s0 / (ns + 1.0) - K * s0
+    tau_out[1] = y11 * a1 + qdr1 * a2 + y13 * a3 - d * alpha * s1 / (ns + 1.0) - K * s1
+    # adaptation (9)-(12): u = Gamma Y^T s, theta' = -sigma theta - u
+    u0 = g[DM_GAMMA] * (y00 * s0)
+    u1 = g[DM_GAMMA + 1] * (y11 * s1)
+    u2 = g[DM_GAMMA + 2] * (qdr0 * s0 + qdr1 * s1)
+    u3 = g[DM_GAMMA + 3] * (y03 * s0 + y13 * s1)
+    t0, t1, t2, t3 = theta[0], theta[1], theta[2], theta[3]
+    nt2 = t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
+    tu = t0 * u0 + t1 * u1 + t2 * u2 + t3 * u3
     sigma = 0.0
     if nt2 > 0.0 and math.sqrt(nt2) >= m_theta:
         sigma_eq = -tu / nt2
         if sigma_eq >= 0.0:
             sigma = sigma_eq
-    nt2 = 0.0
-    for i in range(4):
-        theta[i] += Ts * (-sigma * theta[i] - u[i])
-        nt2 += theta[i] * theta[i]
-    nt = math.sqrt(nt2)
-    if nt > m_theta:
+    theta[0] = t0 + Ts * (-sigma * t0 - u0)
+    theta[1] = t1 + Ts * (-sigma * t1 - u1)
+    theta[2] = t2 + Ts * (-sigma * t2 - u2)
+    theta[3] = t3 + Ts * (-sigma * t3 - u3)
+    nt = math.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2 + theta[3] ** 2)
+    if nt > m_theta:  # the discrete step can overshoot the ball by O(Ts^2): project back
+        f = m_theta / nt
         for i in range(4):
-            theta[i] *= m_theta / nt
+            theta[i] *= f
 
 
 @dataclass
@@ -162,7 +162,7 @@ class DualModeController:
         if not self.Ts > 0:
             raise ValueError("Ts must be > 0")
         self._a_nom = self.model.nominal_parameters()
-        self._gamma = np.asarray(self.gains.gamma, dtype=float)
+        self._g = pack_gains(self.gains, self.model)
         self._tau = np.zeros(2)
         self.reset()
 
@@ -176,9 +176,7 @@ class DualModeController:
 
     def step(self, q, qd_hat, ref) -> np.ndarray:
         """q [rad] measured, qd_hat [rad/s] estimated, ref with q, qd, qdd; returns tau [N.m]."""
-        g = self.gains
-        dual_mode_step(g.lam, g.K, g.d, g.alpha, self._gamma, g.m_theta, self.model.arm_length, self._a_nom,
-                       self.theta, self.Ts, q, qd_hat, ref.q, ref.qd, ref.qdd, self._tau)
+        dual_mode_step(self._g, self._a_nom, self.theta, self.Ts, q, qd_hat, ref.q, ref.qd, ref.qdd, self._tau)
         return self._tau
 
     def signals(self) -> dict[str, np.ndarray]:

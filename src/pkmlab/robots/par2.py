@@ -168,19 +168,26 @@ def _ik(p, x, mode, q_out):
 
 
 @njit(cache=True)
-def _elbow(p, q, i):
+def _leg(p, q, i):
+    """Leg i at arm angle q_i: side s (-1 left, +1 right), cos q_i, sin q_i and the elbow (bx, bz)."""
     s = -1.0 if i == 0 else 1.0
     L = p[P_L]
-    return s * p[P_A] + L * s * math.cos(q[i]), -L * math.sin(q[i])
+    c = math.cos(q[i])
+    sn = math.sin(q[i])
+    return s, c, sn, s * p[P_A] + L * s * c, -L * sn
 
 
 @njit(cache=True)
-def _fk(p, q, assembly, x_out):
-    """Forward kinematics (intersection of two circles of radius l); returns OK or UNREACHABLE."""
+def _elbow(p, q, i):
+    _, _, _, bx, bz = _leg(p, q, i)
+    return bx, bz
+
+
+@njit(cache=True)
+def _fk_elbows(p, bx0, bz0, bx1, bz1, assembly):
+    """Plate centre from the two elbows (intersection of two circles of radius l): (status, x, z)."""
     b = p[P_B]
     l = p[P_LR]
-    bx0, bz0 = _elbow(p, q, 0)
-    bx1, bz1 = _elbow(p, q, 1)
     # centres where the plate centre must lie at distance l from
     c0x, c0z = bx0 + b, bz0
     c1x, c1z = bx1 - b, bz1
@@ -189,135 +196,152 @@ def _fk(p, q, assembly, x_out):
     d = math.sqrt(ddx * ddx + ddz * ddz)
     h = 0.5 * d
     if d < 1e-12 or h >= l:
-        return UNREACHABLE
+        return UNREACHABLE, 0.0, 0.0
     w = math.sqrt(l * l - h * h)
     nx, nz = -ddz / d, ddx / d  # unit normal to c0->c1
     if nz * assembly < 0.0:
         nx, nz = -nx, -nz
-    x_out[0] = 0.5 * (c0x + c1x) + w * nx
-    x_out[1] = 0.5 * (c0z + c1z) + w * nz
-    return OK
+    return OK, 0.5 * (c0x + c1x) + w * nx, 0.5 * (c0z + c1z) + w * nz
 
 
 @njit(cache=True)
-def _closure(p, q, x, A, bdiag, T):
-    """Rows of A (r_i^T), diagonal of B (r_i . t_i) and tangents t_i = dB_i/dq_i, so that A x' = B q'."""
+def _fk(p, q, assembly, x_out):
+    """Forward kinematics into x_out; returns OK or UNREACHABLE."""
+    bx0, bz0 = _elbow(p, q, 0)
+    bx1, bz1 = _elbow(p, q, 1)
+    st, x0, x1 = _fk_elbows(p, bx0, bz0, bx1, bz1, assembly)
+    if st == OK:
+        x_out[0] = x0
+        x_out[1] = x1
+    return st
+
+
+@njit(cache=True)
+def _closure_leg(p, s, c, sn, bx, bz, x0, x1):
+    """Row i of the closure A x' = B q': r_i = (rx, rz), tangent t_i = dB_i/dq_i = (tx, tz), B_ii = r_i . t_i."""
     L = p[P_L]
-    b = p[P_B]
-    for i in range(2):
-        s = -1.0 if i == 0 else 1.0
-        bx, bz = _elbow(p, q, i)
-        rx = x[0] + s * b - bx
-        rz = x[1] - bz
-        tx = -L * s * math.sin(q[i])
-        tz = -L * math.cos(q[i])
-        A[i, 0] = rx
-        A[i, 1] = rz
-        T[i, 0] = tx
-        T[i, 1] = tz
-        bdiag[i] = rx * tx + rz * tz
+    rx = x0 + s * p[P_B] - bx
+    rz = x1 - bz
+    tx = -L * s * sn
+    tz = -L * c
+    return rx, rz, tx, tz, rx * tx + rz * tz
+
+
+@njit(cache=True)
+def _jacobian_scalars(p, r0x, r0z, b0, r1x, r1z, b1):
+    """J = A^-1 B (x' = J q') from the closure rows: (status, J00, J01, J10, J11, det A)."""
+    det = r0x * r1z - r0z * r1x
+    if abs(det) < 1e-9 * p[P_LR] * p[P_LR]:
+        return SINGULAR, 0.0, 0.0, 0.0, 0.0, det
+    return OK, r1z / det * b0, -r0z / det * b1, -r1x / det * b0, r0x / det * b1, det
+
+
+@njit(cache=True)
+def _jacobian_dot_scalars(p, s0, c0, sn0, r0x, r0z, t0x, t0z, s1, c1, sn1, r1x, r1z, t1x, t1z, det,
+                          J00, J01, J10, J11, qd0, qd1):
+    """J' = A^-1 (B' - A' J), from differentiating A x' = B q': (Jd00, Jd01, Jd10, Jd11)."""
+    L = p[P_L]
+    xd0 = J00 * qd0 + J01 * qd1
+    xd1 = J10 * qd0 + J11 * qd1
+    a00 = xd0 - t0x * qd0  # rows of A' (r_i')
+    a01 = xd1 - t0z * qd0
+    a10 = xd0 - t1x * qd1
+    a11 = xd1 - t1z * qd1
+    bd0 = a00 * t0x + a01 * t0z + r0x * (-L * s0 * c0 * qd0) + r0z * (L * sn0 * qd0)  # B_ii'
+    bd1 = a10 * t1x + a11 * t1z + r1x * (-L * s1 * c1 * qd1) + r1z * (L * sn1 * qd1)
+    m00 = bd0 - (a00 * J00 + a01 * J10)  # M = B' - A' J
+    m01 = 0.0 - (a00 * J01 + a01 * J11)
+    m10 = 0.0 - (a10 * J00 + a11 * J10)
+    m11 = bd1 - (a10 * J01 + a11 * J11)
+    return ((r1z * m00 - r0z * m10) / det, (r1z * m01 - r0z * m11) / det,
+            (-r1x * m00 + r0x * m10) / det, (-r1x * m01 + r0x * m11) / det)
+
+
+@njit(cache=True)
+def _kinematics(p, q, qd, assembly):
+    """Everything the dynamics needs at (q, q'), without arrays: (status, x0, x1, J (4), J' (4), cos q (2))."""
+    s0, c0, sn0, bx0, bz0 = _leg(p, q, 0)
+    s1, c1, sn1, bx1, bz1 = _leg(p, q, 1)
+    st, x0, x1 = _fk_elbows(p, bx0, bz0, bx1, bz1, assembly)
+    if st != OK:
+        return st, x0, x1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, c0, c1
+    r0x, r0z, t0x, t0z, b0 = _closure_leg(p, s0, c0, sn0, bx0, bz0, x0, x1)
+    r1x, r1z, t1x, t1z, b1 = _closure_leg(p, s1, c1, sn1, bx1, bz1, x0, x1)
+    st, J00, J01, J10, J11, det = _jacobian_scalars(p, r0x, r0z, b0, r1x, r1z, b1)
+    if st != OK:
+        return st, x0, x1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, c0, c1
+    Jd00, Jd01, Jd10, Jd11 = _jacobian_dot_scalars(p, s0, c0, sn0, r0x, r0z, t0x, t0z, s1, c1, sn1, r1x, r1z, t1x,
+                                                   t1z, det, J00, J01, J10, J11, qd[0], qd[1])
+    return OK, x0, x1, J00, J01, J10, J11, Jd00, Jd01, Jd10, Jd11, c0, c1
 
 
 @njit(cache=True)
 def _jacobian(p, q, x, J):
-    """Forward Jacobian J = A^-1 B (x' = J q'); returns OK or SINGULAR."""
-    A = np.empty((2, 2))
-    bd = np.empty(2)
-    T = np.empty((2, 2))
-    _closure(p, q, x, A, bd, T)
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    l2 = p[P_LR] * p[P_LR]
-    if abs(det) < 1e-9 * l2:
-        return SINGULAR
-    inv00 = A[1, 1] / det
-    inv01 = -A[0, 1] / det
-    inv10 = -A[1, 0] / det
-    inv11 = A[0, 0] / det
-    J[0, 0] = inv00 * bd[0]
-    J[0, 1] = inv01 * bd[1]
-    J[1, 0] = inv10 * bd[0]
-    J[1, 1] = inv11 * bd[1]
-    return OK
+    """Forward Jacobian J = A^-1 B (x' = J q') at (q, x = FK(q)); returns OK or SINGULAR."""
+    s0, c0, sn0, bx0, bz0 = _leg(p, q, 0)
+    s1, c1, sn1, bx1, bz1 = _leg(p, q, 1)
+    r0x, r0z, t0x, t0z, b0 = _closure_leg(p, s0, c0, sn0, bx0, bz0, x[0], x[1])
+    r1x, r1z, t1x, t1z, b1 = _closure_leg(p, s1, c1, sn1, bx1, bz1, x[0], x[1])
+    st, J[0, 0], J[0, 1], J[1, 0], J[1, 1], _ = _jacobian_scalars(p, r0x, r0z, b0, r1x, r1z, b1)
+    return st
 
 
 @njit(cache=True)
 def _jacobian_dot(p, q, qd, x, J, Jd):
-    """J' = A^-1 (B' - A' J), from differentiating A x' = B q'. J must hold J(q)."""
-    L = p[P_L]
-    A = np.empty((2, 2))
-    bd = np.empty(2)
-    T = np.empty((2, 2))
-    _closure(p, q, x, A, bd, T)
-    xd0 = J[0, 0] * qd[0] + J[0, 1] * qd[1]
-    xd1 = J[1, 0] * qd[0] + J[1, 1] * qd[1]
-    Ad = np.empty((2, 2))
-    bdd = np.empty(2)
-    for i in range(2):
-        s = -1.0 if i == 0 else 1.0
-        rdx = xd0 - T[i, 0] * qd[i]
-        rdz = xd1 - T[i, 1] * qd[i]
-        Ad[i, 0] = rdx
-        Ad[i, 1] = rdz
-        tdx = -L * s * math.cos(q[i]) * qd[i]
-        tdz = L * math.sin(q[i]) * qd[i]
-        bdd[i] = rdx * T[i, 0] + rdz * T[i, 1] + A[i, 0] * tdx + A[i, 1] * tdz
-    # M = B' - A' J  (B' diagonal)
-    M = np.empty((2, 2))
-    for r in range(2):
-        for c in range(2):
-            M[r, c] = (bdd[r] if r == c else 0.0) - (Ad[r, 0] * J[0, c] + Ad[r, 1] * J[1, c])
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    Jd[0, 0] = (A[1, 1] * M[0, 0] - A[0, 1] * M[1, 0]) / det
-    Jd[0, 1] = (A[1, 1] * M[0, 1] - A[0, 1] * M[1, 1]) / det
-    Jd[1, 0] = (-A[1, 0] * M[0, 0] + A[0, 0] * M[1, 0]) / det
-    Jd[1, 1] = (-A[1, 0] * M[0, 1] + A[0, 0] * M[1, 1]) / det
+    """J' = A^-1 (B' - A' J) at (q, q', x = FK(q)). J must hold J(q)."""
+    s0, c0, sn0, bx0, bz0 = _leg(p, q, 0)
+    s1, c1, sn1, bx1, bz1 = _leg(p, q, 1)
+    r0x, r0z, t0x, t0z, b0 = _closure_leg(p, s0, c0, sn0, bx0, bz0, x[0], x[1])
+    r1x, r1z, t1x, t1z, b1 = _closure_leg(p, s1, c1, sn1, bx1, bz1, x[0], x[1])
+    det = r0x * r1z - r0z * r1x
+    Jd[0, 0], Jd[0, 1], Jd[1, 0], Jd[1, 1] = _jacobian_dot_scalars(
+        p, s0, c0, sn0, r0x, r0z, t0x, t0z, s1, c1, sn1, r1x, r1z, t1x, t1z, det, J[0, 0], J[0, 1], J[1, 0], J[1, 1],
+        qd[0], qd[1])
 
 
 @njit(cache=True)
-def _dynamics_terms(p, q, qd, assembly, D, h):
-    """D(q) and h = C q' + G + f at (q, q'); returns a status code."""
-    x = np.empty(2)
-    st = _fk(p, q, assembly, x)
+def _dynamics_scalars(p, q, qd, assembly):
+    """D(q) and h = C q' + G + f at (q, q') as scalars: (status, D00, D01, D10, D11, h0, h1)."""
+    st, x0, x1, J00, J01, J10, J11, Jd00, Jd01, Jd10, Jd11, c0, c1 = _kinematics(p, q, qd, assembly)
     if st != OK:
-        return st
-    J = np.empty((2, 2))
-    st = _jacobian(p, q, x, J)
-    if st != OK:
-        return st
-    Jd = np.empty((2, 2))
-    _jacobian_dot(p, q, qd, x, J, Jd)
+        return st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     m = p[P_MP] + p[P_MF] + p[P_PAY]
     L = p[P_L]
     ieq = p[P_IDRV] + p[P_IA] + 0.5 * p[P_MF] * L * L
     g = p[P_G]
-    # Jd q'
-    a0 = Jd[0, 0] * qd[0] + Jd[0, 1] * qd[1]
-    a1 = Jd[1, 0] * qd[0] + Jd[1, 1] * qd[1]
+    a0 = Jd00 * qd[0] + Jd01 * qd[1]  # J' q'
+    a1 = Jd10 * qd[0] + Jd11 * qd[1]
     arm_g = g * (p[P_CA] * p[P_MA] + 0.5 * p[P_MF]) * L
-    for i in range(2):
-        for j in range(2):
-            D[i, j] = m * (J[0, i] * J[0, j] + J[1, i] * J[1, j])
-        D[i, i] += ieq
-        coriolis = m * (J[0, i] * a0 + J[1, i] * a1)
-        grav = -arm_g * math.cos(q[i]) + m * g * J[1, i]
-        fric = p[P_FV] * qd[i] + p[P_FD] * math.tanh(qd[i] / p[P_VS])
-        h[i] = coriolis + grav + fric
-    return OK
+    D00 = m * (J00 * J00 + J10 * J10) + ieq
+    D01 = m * (J00 * J01 + J10 * J11)
+    D10 = m * (J01 * J00 + J11 * J10)
+    D11 = m * (J01 * J01 + J11 * J11) + ieq
+    h0 = (m * (J00 * a0 + J10 * a1) + (-arm_g * c0 + m * g * J10)
+          + (p[P_FV] * qd[0] + p[P_FD] * math.tanh(qd[0] / p[P_VS])))
+    h1 = (m * (J01 * a0 + J11 * a1) + (-arm_g * c1 + m * g * J11)
+          + (p[P_FV] * qd[1] + p[P_FD] * math.tanh(qd[1] / p[P_VS])))
+    return OK, D00, D01, D10, D11, h0, h1
+
+
+@njit(cache=True)
+def _dynamics_terms(p, q, qd, assembly, D, h):
+    """D(q) and h = C q' + G + f at (q, q') into D (2 x 2), h (2,); returns a status code."""
+    st, D[0, 0], D[0, 1], D[1, 0], D[1, 1], h[0], h[1] = _dynamics_scalars(p, q, qd, assembly)
+    return st
 
 
 @njit(cache=True)
 def _forward_dynamics(p, q, qd, tau, assembly, qdd):
-    """q'' = D^-1 (tau - C q' - G - f); returns a status code."""
-    D = np.empty((2, 2))
-    h = np.empty(2)
-    st = _dynamics_terms(p, q, qd, assembly, D, h)
+    """q'' = D^-1 (tau - C q' - G - f); returns a status code. Allocation-free (the plant's RK4
+    calls it 16 times per control period)."""
+    st, D00, D01, D10, D11, h0, h1 = _dynamics_scalars(p, q, qd, assembly)
     if st != OK:
         return st
-    r0 = tau[0] - h[0]
-    r1 = tau[1] - h[1]
-    det = D[0, 0] * D[1, 1] - D[0, 1] * D[1, 0]
-    qdd[0] = (D[1, 1] * r0 - D[0, 1] * r1) / det
-    qdd[1] = (-D[1, 0] * r0 + D[0, 0] * r1) / det
+    r0 = tau[0] - h0
+    r1 = tau[1] - h1
+    det = D00 * D11 - D01 * D10
+    qdd[0] = (D11 * r0 - D01 * r1) / det
+    qdd[1] = (-D10 * r0 + D00 * r1) / det
     return OK
 
 

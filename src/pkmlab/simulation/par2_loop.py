@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..control.dual_mode import DualModeController, dual_mode_step
+from ..control.dual_mode import DualModeController, dual_mode_step, pack_gains
 from ..control.pd import JointPD, pd_step
 from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
@@ -27,9 +27,7 @@ OBS_BD = 1
 LOOP_NONFINITE_MEASUREMENT = 10
 LOOP_NONFINITE_COMMAND = 11
 
-# packed gains: PD (kp, kd); Dual Mode (lam, K, d, alpha, m_theta, l_arm, gamma_1..4)
-DM_LAM, DM_K, DM_D, DM_ALPHA, DM_MTHETA, DM_LARM = range(6)
-DM_GAMMA = 6
+# packed gains: PD (kp, kd); Dual Mode: control.dual_mode.pack_gains
 
 
 @njit(cache=True)
@@ -38,8 +36,7 @@ def par2_control_step(kind, g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, ta
     if kind == CTRL_PD:
         pd_step(g[0], g[1], q, qd_hat, q_d, qd_d, tau)
     else:
-        dual_mode_step(g[DM_LAM], g[DM_K], g[DM_D], g[DM_ALPHA], g[DM_GAMMA:DM_GAMMA + 4], g[DM_MTHETA], g[DM_LARM],
-                       a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau)
+        dual_mode_step(g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, tau)
 
 
 @njit(cache=True)
@@ -132,9 +129,7 @@ def controller_arguments(controller) -> tuple[int, np.ndarray, np.ndarray, np.nd
     if isinstance(controller, JointPD):
         return CTRL_PD, np.array([controller.gains.kp, controller.gains.kd]), np.zeros(0), np.zeros(0)
     if isinstance(controller, DualModeController):
-        g = controller.gains
-        packed = np.array([g.lam, g.K, g.d, g.alpha, g.m_theta, controller.model.arm_length, *g.gamma])
-        return CTRL_DUAL_MODE, packed, controller._a_nom, controller.theta
+        return CTRL_DUAL_MODE, pack_gains(controller.gains, controller.model), controller._a_nom, controller.theta
     raise TypeError(f"simulate_par2 runs JointPD or DualModeController, not {type(controller).__name__}; "
                     "use simulate() for other controllers")
 
