@@ -221,15 +221,16 @@ def kffc_sweep(exp: DeltaExperiment, ref: Reference, grid=KFFC_GRID, tick=None) 
     return [{"k_ffc_kg": k, "rmse_mm": v} for k, v in sorted(seen.items())], float(best)
 
 
-def effective_parameters(exp: DeltaExperiment, ref: Reference, stride: int = 5) -> tuple[float, float]:
+def effective_parameters(exp: DeltaExperiment, ref: Reference, samples: int = 2000) -> tuple[float, float]:
     """The plant's true effective (M_tot [kg], I_tot [kg m^2]) along ``ref``: the least-squares fit of
     the force the plant needs for the reference's accelerations (gravity- and friction-free, thin-rod
     forearms) on the paper's regressor Y_r = [x_d'', J_m^T q_d''] (19)-(20), the structure the
-    controllers assume. What a perfect adaptation would converge to, and a perfect K_ffc sweep find."""
+    controllers assume. What a perfect adaptation would converge to, and a perfect K_ffc sweep find.
+    ``samples`` evenly spaced samples suffice for two parameters (a 20 s run has 200 000)."""
     rob = exp.true_robot.with_params(gravity=0.0, viscous_friction=0.0, dry_friction=0.0)
     n = rob.n_joints
     Y, F = [], []
-    for k in range(0, len(ref), stride):
+    for k in range(0, len(ref), max(1, len(ref) // samples)):
         x, xd, xdd = ref.x[k], ref.xd[k], ref.xdd[k]
         if np.linalg.norm(xdd) < 1.0:
             continue
@@ -273,9 +274,11 @@ def _run_set(exp, ref, plan, tick) -> tuple[dict, dict]:
     return logs, metrics
 
 
-def run_pick_and_place(exp: DeltaExperiment, progress=None, k_ffc_not_retuned: float | None = None) -> dict:
+def run_pick_and_place(exp: DeltaExperiment, progress=None, k_ffc_not_retuned: float | None = None,
+                       ff_as_given: bool = False) -> dict:
     """The R4 pick-and-place scenarios. With ``k_ffc_not_retuned`` (r4-30g) the feedforward runs with
-    that gain, and a retuned feedforward is added; otherwise (r4-20g-payload) it runs tuned."""
+    that gain, and a retuned feedforward is added; otherwise (r4-20g-payload) it runs tuned.
+    ``ff_as_given`` adds "dual_space_ff_as_given", the feedforward with exp.ff's own K_ffc (a gains file's)."""
     tick = progress or (lambda label: None)
     cyc, ref = exp.reference()
     sweep, k_best = kffc_sweep(exp, ref, tick=tick)
@@ -285,6 +288,8 @@ def run_pick_and_place(exp: DeltaExperiment, progress=None, k_ffc_not_retuned: f
     else:
         plan.append(("dual_space_ff", "dual_space_ff", {"k_ffc": k_ffc_not_retuned}))
         plan.append(("dual_space_ff_retuned", "dual_space_ff", {"k_ffc": k_best}))
+    if ff_as_given:
+        plan.append(("dual_space_ff_as_given", "dual_space_ff", {}))
     plan += [
         ("dual_space_adaptive", "dual_space_adaptive", {}),
         ("dual_space_adaptive_paper_gains", "dual_space_adaptive", {"gamma": PAPER_GAMMA, "lambda0": PAPER_LAMBDA0}),
@@ -294,6 +299,8 @@ def run_pick_and_place(exp: DeltaExperiment, progress=None, k_ffc_not_retuned: f
     metrics["dual_space_ff"]["k_ffc"] = k_ffc_not_retuned if k_ffc_not_retuned is not None else k_best
     if "dual_space_ff_retuned" in metrics:
         metrics["dual_space_ff_retuned"]["k_ffc"] = k_best
+    if ff_as_given:
+        metrics["dual_space_ff_as_given"]["k_ffc"] = exp.ff.k_ffc
     return {
         "metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref, "kffc_sweep": sweep, "k_ffc_tuned": k_best,
         "reference_info": reference_info(exp, cyc, ref), **_truth(exp, ref),

@@ -307,7 +307,7 @@ def _leg(p, x, qi, i):
     return rx, ry, rz, tx, ty, tz, ex, ey, ez, L, p[b + LG_LF]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _leg_plane(p, x, i):
     """Leg i's closure in its plane: d = C_i - A_i = (dx, dy, dz), its radial component a, R = |(a, dz)|
     and cr = k / R with k = (|d|^2 + L^2 - l^2) / (2 L). Returns (ok, dx, dy, dz, a, R, cr);
@@ -909,7 +909,7 @@ def state_derivative_kernel(p, s, tau, full, ds):
 # power balance of this model.
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _leg_closed(p, x, i):
     """Leg i at plate position x, through the IK without trigonometry: the elbow follows from
     cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a), phi_2 = -mode acos(k / R) (ik_kernel),
@@ -932,7 +932,7 @@ def _leg_closed(p, x, i):
     return OK, dx - ex, dy - ey, dz - ez, -L * sq * ca, -L * sq * sa, -L * cq, ex, ey, ez, L, lf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_dynamics_kernel(p, s, tau, qd, out, o):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 

@@ -345,7 +345,19 @@ def _forward_dynamics(p, q, qd, tau, assembly, qdd):
     return OK
 
 
-def _check(status: int, what: str) -> None:
+def _at_x(x) -> str:
+    return f"point x = ({x[0]:.4f}, {x[1]:.4f}) m"
+
+
+def _at_q(q) -> str:
+    return f"configuration q = {np.degrees(q)} deg"
+
+
+def _check(status: int, where, value) -> None:
+    """Raise the error of a non-OK kernel status, naming ``where(value)`` (formatted only then)."""
+    if status == OK:
+        return
+    what = where(value)
     if status == UNREACHABLE:
         raise WorkspaceError(f"PAR2: {what} is outside the workspace (the closure equations have no solution)")
     if status == SINGULAR:
@@ -387,14 +399,14 @@ class Par2:
         """Joint angles q [rad] of the plate position x = (x, z) [m], in the working mode of ``params``."""
         x = _as_vec(x, 2, "x")
         q = np.empty(2)
-        _check(_ik(self._p, x, self._mode, q), f"point x = ({x[0]:.4f}, {x[1]:.4f}) m")
+        _check(_ik(self._p, x, self._mode, q), _at_x, x)
         return q
 
     def forward_kinematics(self, q) -> np.ndarray:
         """Plate position x = (x, z) [m] of the joint angles q [rad], in the assembly mode of ``params``."""
         q = _as_vec(q, 2, "q")
         x = np.empty(2)
-        _check(_fk(self._p, q, float(self.params.assembly_mode), x), f"configuration q = {np.degrees(q)} deg")
+        _check(_fk(self._p, q, float(self.params.assembly_mode), x), _at_q, q)
         return x
 
     def jacobian(self, q) -> np.ndarray:
@@ -402,7 +414,7 @@ class Par2:
         q = _as_vec(q, 2, "q")
         x = self.forward_kinematics(q)
         J = np.empty((2, 2))
-        _check(_jacobian(self._p, q, x, J), f"configuration q = {np.degrees(q)} deg")
+        _check(_jacobian(self._p, q, x, J), _at_q, q)
         return J
 
     def jacobian_derivative(self, q, qd) -> np.ndarray:
@@ -419,7 +431,7 @@ class Par2:
     def _terms(self, q, qd):
         D = np.empty((2, 2))
         h = np.empty(2)
-        _check(_dynamics_terms(self._p, q, qd, float(self.params.assembly_mode), D, h), f"configuration q = {np.degrees(q)} deg")
+        _check(_dynamics_terms(self._p, q, qd, float(self.params.assembly_mode), D, h), _at_q, q)
         return D, h
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -448,7 +460,7 @@ class Par2:
         qd = _as_vec(qd, 2, "qd")
         tau = _as_vec(tau, 2, "tau")
         qdd = np.empty(2)
-        _check(_forward_dynamics(self._p, q, qd, tau, float(self.params.assembly_mode), qdd), f"configuration q = {np.degrees(q)} deg")
+        _check(_forward_dynamics(self._p, q, qd, tau, float(self.params.assembly_mode), qdd), _at_q, q)
         return qdd
 
     def kinetic_energy(self, q, qd) -> float:
