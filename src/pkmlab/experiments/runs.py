@@ -200,5 +200,11 @@ def run_point(scenario: str, point: dict, seed: int = 0, controllers: tuple[str,
 
 
 def _row(scenario, point, seed, controller, metrics, n_steps, seconds) -> dict:
-    return {"scenario": scenario, **{k: float(v) for k, v in point.items()}, "seed": int(seed),
-            "controller": controller, **_flatten(metrics), "n_steps": int(n_steps), "wall_s": float(seconds)}
+    """The point's values, then the metrics; a metric named like a parameter (peak_acceleration_g: the
+    achieved one) gets the suffix _achieved so that the asked value stays in its column."""
+    row = {"scenario": scenario, **{k: float(v) for k, v in point.items()}, "seed": int(seed), "controller": controller}
+    for k, v in _flatten(metrics).items():
+        row[f"{k}_achieved" if k in point else k] = v
+    row["n_steps"] = int(n_steps)
+    row["wall_s"] = float(seconds)
+    return row

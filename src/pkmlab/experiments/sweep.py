@@ -1,0 +1,625 @@
+"""Parameter sweeps: many ``runs.run_point`` evaluations, on all local cores or on a Dask cluster.
+
+A sweep is a scenario, a list of parameter axes and a seed (``SweepSpec``). An axis is written
+
+  NAME=START:STOP:COUNT   a grid axis, numpy.linspace(START, STOP, COUNT) (both ends included)
+  NAME=V1,V2,V3           a grid axis of explicit values
+  NAME=~LOW:HIGH          a random range: uniform in [LOW, HIGH), drawn for each of the --samples points
+  NAME=uniform:LOW:HIGH   the same (quote '~' on a command line: bash turns an unquoted =~0 into =$PWD)
+
+Grid axes combine as a Cartesian product (the first axis varies slowest). With random ranges,
+``samples`` random draws are taken from ``numpy.random.default_rng(seed)`` (one row of draws per
+sample, the ranges in the order given), and each random sample is combined with every grid point:
+``samples x (product of the grid sizes)`` points, the sample varying slowest. Integer parameters
+(n_cycles, encoder_bits) are rounded to integers, so the table records what was run. Each point gets
+its own seed, ``SeedSequence([seed, point_index])``, passed to ``run_point`` (encoder noise).
+
+The output directory holds ``sweep.parquet`` (one row per point and controller: the point, its
+``point_index`` and seed, the controller, every metric as a column, ``result``, ``error``,
+``n_steps``, ``wall_s``), ``sweep.json`` (the spec, timing and throughput) and ``figures/``.
+While a sweep runs, each finished point is written to ``DIR/.partial/`` (one JSON-lines file per
+point, written to a temporary name and renamed); an interrupted sweep keeps them and
+``run_sweep(..., resume=True)`` runs only the missing points. The final table is sorted by
+``point_index`` then ``controller``, so it does not depend on the backend or on the order in which
+points finished; only ``wall_s`` (timing) differs between two runs of the same spec.
+
+A point whose run raises a ``PkmlabError`` (e.g. a trajectory that leaves the workspace at high G)
+becomes one row per controller with ``result = "error"``, the message in ``error`` and no metrics.
+Bad values (a negative payload, an unknown name) are refused before anything runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import shutil
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import ConfigError, PkmlabError
+
+INTEGER_PARAMS = ("n_cycles", "encoder_bits")
+PARTIAL = ".partial"
+SPEC_FILE = "spec.json"
+
+
+@dataclass(frozen=True)
+class Param:
+    """One axis: ``kind`` is "grid" (linspace), "list" or "random"; ``values`` the grid values, or (low, high)."""
+
+    name: str
+    kind: str
+    values: tuple[float, ...]
+    text: str = ""
+
+    @property
+    def is_grid(self) -> bool:
+        return self.kind in ("grid", "list")
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "values": list(self.values), "text": self.text}
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    scenario: str
+    params: tuple[Param, ...] = ()
+    samples: int = 0
+    seed: int = 0
+
+    @property
+    def grid(self) -> tuple[Param, ...]:
+        return tuple(p for p in self.params if p.is_grid)
+
+    @property
+    def random(self) -> tuple[Param, ...]:
+        return tuple(p for p in self.params if not p.is_grid)
+
+    def as_dict(self) -> dict:
+        """What identifies the sweep (what --resume compares): not the backend."""
+        return {"scenario": self.scenario, "params": [p.as_dict() for p in self.params],
+                "samples": self.samples, "seed": self.seed}
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(f"--param {what}: {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"--param {what}: {text!r} is not a finite number")
+    return v
+
+
+def parse_param(text: str) -> Param:
+    """``NAME=START:STOP:COUNT`` (linspace), ``NAME=V1,V2,...`` or ``NAME=~LOW:HIGH`` (uniform random)."""
+    name, sep, rhs = text.partition("=")
+    name, rhs = name.strip(), rhs.strip()
+    if not sep or not name or not rhs:
+        raise ConfigError(f"--param {text!r}: write NAME=START:STOP:COUNT, NAME=V1,V2,... or NAME=~LOW:HIGH")
+    if rhs.startswith(("/", "~/")) or (os.sep in rhs and not rhs.startswith("~")):
+        raise ConfigError(f"--param {text!r}: the shell expanded '~' into a path: quote the argument "
+                          f"(--param '{name}=~LOW:HIGH') or write {name}=uniform:LOW:HIGH")
+    if rhs.startswith(("~", "uniform:")):
+        parts = rhs.removeprefix("~").removeprefix("uniform:").split(":")
+        if len(parts) != 2:
+            raise ConfigError(f"--param {text!r}: a random range is NAME=~LOW:HIGH (or NAME=uniform:LOW:HIGH)")
+        lo, hi = (_number(p, text) for p in parts)
+        if not hi > lo:
+            raise ConfigError(f"--param {text!r}: HIGH must be > LOW")
+        return Param(name, "random", (lo, hi), text)
+    if ":" in rhs:
+        parts = rhs.split(":")
+        if len(parts) != 3:
+            raise ConfigError(f"--param {text!r}: a grid axis is NAME=START:STOP:COUNT")
+        start, stop = _number(parts[0], text), _number(parts[1], text)
+        try:
+            count = int(parts[2])
+        except ValueError:
+            raise ConfigError(f"--param {text!r}: COUNT must be an integer, got {parts[2]!r}") from None
+        if count < 1:
+            raise ConfigError(f"--param {text!r}: COUNT must be >= 1")
+        return Param(name, "grid", tuple(float(v) for v in np.linspace(start, stop, count)), text)
+    values = tuple(_number(p.strip(), text) for p in rhs.split(","))
+    return Param(name, "list", values, text)
+
+
+def make_spec(scenario: str, params: list[str] | tuple[str, ...] = (), samples: int = 0, seed: int = 0) -> SweepSpec:
+    """Parse and check the axes against ``runs.param_names(scenario)``; ConfigError (one line) if wrong."""
+    from .runs import experiment, param_names
+
+    known = param_names(scenario)  # raises ConfigError for an unknown scenario
+    parsed = tuple(parse_param(p) if isinstance(p, str) else p for p in params)
+    seen = set()
+    for p in parsed:
+        if p.name not in known:
+            raise ConfigError(f"{scenario}: unknown parameter {p.name!r}; known: {', '.join(known)}")
+        if p.name in seen:
+            raise ConfigError(f"--param {p.name} given twice")
+        seen.add(p.name)
+    if samples < 0:
+        raise ConfigError(f"--samples must be >= 0, got {samples}")
+    if seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
+    has_random = any(not p.is_grid for p in parsed)
+    if has_random and samples < 1:
+        raise ConfigError("random ranges (NAME=~LOW:HIGH) need --samples N >= 1")
+    if samples and not has_random:
+        raise ConfigError("--samples needs at least one random range (NAME=~LOW:HIGH)")
+    spec = SweepSpec(scenario, parsed, int(samples), int(seed))
+    for p in parsed:  # each value on its own, so that a bad value is named; the combinations run later
+        for v in p.values:
+            experiment(scenario, {p.name: _cast(p.name, v)})
+    return spec
+
+
+def _cast(name: str, v: float):
+    return int(round(v)) if name in INTEGER_PARAMS else float(v)
+
+
+def points(spec: SweepSpec) -> list[dict]:
+    """Every point of the sweep, in ``point_index`` order (see the module docstring)."""
+    grid = spec.grid
+    shape = [len(p.values) for p in grid]
+    grid_points = [{p.name: _cast(p.name, p.values[i]) for p, i in zip(grid, idx)} for idx in np.ndindex(*shape)]
+    if not spec.random:
+        return grid_points
+    rng = np.random.default_rng(spec.seed)
+    lo = np.array([p.values[0] for p in spec.random])
+    hi = np.array([p.values[1] for p in spec.random])
+    draws = rng.uniform(lo, hi, size=(spec.samples, len(spec.random)))
+    out = []
+    for row in draws:
+        sample = {p.name: _cast(p.name, v) for p, v in zip(spec.random, row)}
+        # keep the order of the axes as given
+        for g in grid_points:
+            merged = {**g, **sample}
+            out.append({p.name: merged[p.name] for p in spec.params})
+    return out
+
+
+def point_seed(seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, np.uint32)[0])
+
+
+# -- one point (runs in a worker) -----------------------------------------------
+
+
+def run_indexed_point(scenario: str, index: int, point: dict, seed: int) -> tuple[int, list[dict]]:
+    """``run_point`` with the point's index; a PkmlabError becomes one error row per controller."""
+    from .runs import CONTROLLERS, run_point
+
+    try:
+        rows = run_point(scenario, point, seed=seed)
+        for r in rows:
+            r["error"] = None
+            _unshadow(r, point)
+    except PkmlabError as e:
+        rows = [{"scenario": scenario, **{k: float(v) for k, v in point.items()}, "seed": int(seed),
+                 "controller": c, "result": "error", "error": f"{type(e).__name__}: {e}"}
+                for c in CONTROLLERS[scenario]]
+    for r in rows:
+        r["point_index"] = int(index)
+    return index, rows
+
+
+SHADOWED = ("peak_acceleration_g",)
+"""Metrics named like a parameter. run_point names the metric <name>_achieved when the point sets the
+parameter; a sweep table always does, so that its columns do not depend on which parameters are swept."""
+
+
+def _unshadow(row: dict, point: dict) -> None:
+    for k in SHADOWED:
+        if k not in point and k in row and "torque_peak_nm" in row:
+            row[f"{k}_achieved"] = row.pop(k)
+
+
+def _worker_init() -> None:
+    # Ctrl-C goes to the whole process group: the parent handles it, the workers keep quiet
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# -- the output directory ---------------------------------------------------------
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _partial_name(index: int) -> str:
+    return f"point-{index:07d}.jsonl"
+
+
+def _read_partial(pdir: Path) -> dict[int, list[dict]]:
+    done = {}
+    for f in pdir.glob("point-*.jsonl"):
+        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        if rows:
+            done[int(f.stem.split("-")[1])] = rows
+    return done
+
+
+def _prepare_dir(out: Path, spec: SweepSpec, resume: bool, force: bool) -> dict[int, list[dict]]:
+    """Check/prepare ``out``; return the points already finished (resume)."""
+    from .outputs import check_out_dir
+
+    out = Path(out)
+    pdir = out / PARTIAL
+    want = spec.as_dict()
+    if resume:
+        if not out.is_dir():
+            raise ConfigError(f"--resume: {out} does not exist; run the sweep without --resume first")
+        spec_file = pdir / SPEC_FILE
+        if not spec_file.exists() and (out / "sweep.json").exists():
+            have = json.loads((out / "sweep.json").read_text()).get("spec")
+        elif spec_file.exists():
+            have = json.loads(spec_file.read_text())
+        else:
+            raise ConfigError(f"--resume: {out} holds no sweep ({PARTIAL}/{SPEC_FILE} or sweep.json missing)")
+        if have != want:
+            diff = [k for k in want if have.get(k) != want.get(k)] if isinstance(have, dict) else ["all"]
+            raise ConfigError(f"--resume: {out} holds a different sweep ({', '.join(diff)} differ: "
+                              f"{_describe(have)} there, {_describe(want)} asked); use the same arguments, "
+                              f"another --out, or --force to start over")
+        if not pdir.is_dir():
+            # a finished sweep whose partial files were removed: rebuild them from its table
+            pdir.mkdir()
+            _atomic_write(pdir / SPEC_FILE, json.dumps(want, indent=1))
+            if (out / "sweep.parquet").exists():
+                rows = pq.read_table(out / "sweep.parquet").to_pylist()
+                by_point: dict[int, list[dict]] = {}
+                for r in rows:
+                    by_point.setdefault(int(r["point_index"]), []).append({k: v for k, v in r.items() if v is not None or k == "error"})
+                for i, rs in by_point.items():
+                    _atomic_write(pdir / _partial_name(i), "".join(json.dumps(r) + "\n" for r in rs))
+        for stale in pdir.glob(".tmp-*"):
+            stale.unlink()
+        return _read_partial(pdir)
+    if not force and (pdir / SPEC_FILE).exists():
+        n = len(list(pdir.glob("point-*.jsonl")))
+        raise ConfigError(f"--out {out} holds an unfinished sweep ({n} points done); pass --resume to continue it "
+                          f"or --force to start over")
+    check_out_dir(out, force)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    pdir.mkdir()
+    _atomic_write(pdir / SPEC_FILE, json.dumps(want, indent=1))
+    return {}
+
+
+def _describe(spec) -> str:
+    if not isinstance(spec, dict):
+        return "?"
+    ps = " ".join(p.get("text") or p.get("name", "?") for p in spec.get("params", []))
+    # no square brackets: the CLI prints errors with rich, which would read them as markup
+    return f"'{spec.get('scenario')} {ps} samples={spec.get('samples')} seed={spec.get('seed')}'"
+
+
+LEADING = ("point_index", "seed", "scenario", "controller")
+TRAILING = ("result", "error", "n_steps", "wall_s")
+
+
+def assemble(spec: SweepSpec, done: dict[int, list[dict]]) -> pa.Table:
+    """The sweep table: rows sorted by point_index then controller, a fixed column order."""
+    rows = sorted((r for rs in done.values() for r in rs), key=lambda r: (r["point_index"], r["controller"]))
+    cols = [p.name for p in spec.params] + list(LEADING)
+    seen = set(cols) | set(TRAILING)
+    for r in rows:
+        for k in r:
+            if k not in seen:
+                seen.add(k)
+                cols.append(k)
+    cols += list(TRAILING)
+    types = {}
+    for c in cols:
+        vals = [r.get(c) for r in rows if r.get(c) is not None]
+        if c in ("scenario", "controller", "result", "error"):
+            types[c] = pa.string()
+        elif c in ("point_index", "seed", "n_steps"):
+            types[c] = pa.int64()
+        elif vals and all(isinstance(v, bool) for v in vals):
+            types[c] = pa.bool_()
+        else:
+            types[c] = pa.float64()
+    data = {c: pa.array([r.get(c) for r in rows], type=types[c]) for c in cols}
+    return pa.table(data)
+
+
+def _write_table(table: pa.Table, path: Path, meta: dict) -> None:
+    table = table.replace_schema_metadata({"pkmlab": json.dumps(meta)})
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+# -- backends ----------------------------------------------------------------------
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return os.cpu_count() or 1
+
+
+def _run_local(tasks, on_done, workers: int, started: list):
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    # forkserver/spawn: a fresh interpreter per worker (no forked numba or thread state); each worker
+    # loads the compiled kernels from numba's on-disk cache (~1-2 s), the same cache as the parent's
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    started.append(time.perf_counter())
+    try:
+        pending = {pool.submit(run_indexed_point, *t) for t in tasks}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in finished:
+                on_done(*f.result())
+    except BaseException:
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:  # stop the runs in flight now rather than wait for them
+            p.terminate()
+        raise
+    pool.shutdown(wait=True)
+
+
+def _run_dask(tasks, on_done, workers: int | None, scheduler: str | None, started: list):
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ConfigError(f"--scheduler {scheduler}: cannot connect ({e})") from None
+    else:
+        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    started.append(time.perf_counter())
+    futures = []
+    try:
+        futures = [client.submit(run_indexed_point, *t, pure=False) for t in tasks]
+        for f in as_completed(futures):
+            on_done(*f.result())
+    except BaseException:
+        client.cancel(futures)
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# -- the sweep ---------------------------------------------------------------------
+
+
+def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler: str | None = None,
+              workers: int | None = None, resume: bool = False, force: bool = False, progress=None,
+              figures: bool = True) -> pa.Table:
+    """Run the sweep into ``out_dir`` (see the module docstring) and return its table.
+
+    ``progress(done, total)`` is called with point counts once before the first point and after each
+    finished point has been written to ``.partial`` (raising from it interrupts the sweep the way
+    Ctrl-C does: the points written so far are kept for ``resume=True``).
+    """
+    from .. import __version__
+
+    if backend not in ("local", "dask"):
+        raise ConfigError(f"--backend must be local or dask, got {backend!r}")
+    if scheduler and backend != "dask":
+        raise ConfigError("--scheduler needs --backend dask")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    out = Path(out_dir)
+    pts = points(spec)
+    t0 = time.perf_counter()
+    done = _prepare_dir(out, spec, resume, force)
+    done = {i: rs for i, rs in done.items() if i < len(pts)}
+    n_resumed = len(done)
+    todo = [(spec.scenario, i, p, point_seed(spec.seed, i)) for i, p in enumerate(pts) if i not in done]
+    pdir = out / PARTIAL
+    if progress:
+        progress(len(done), len(pts))
+
+    def on_done(index: int, rows: list[dict]) -> None:
+        _atomic_write(pdir / _partial_name(index), "".join(json.dumps(r) + "\n" for r in rows))
+        done[index] = rows
+        if progress:
+            progress(len(done), len(pts))
+
+    started: list[float] = []
+    n_workers = 0
+    if todo:
+        if backend == "local":
+            n_workers = min(workers or default_workers(), len(todo))
+            _run_local(todo, on_done, n_workers, started)
+        else:
+            n_workers = workers or (None if scheduler else 2)
+            _run_dask(todo, on_done, workers, scheduler, started)
+    t_end = time.perf_counter()
+    table = assemble(spec, done)
+    new_rows = [r for t in todo for r in done[t[1]]]
+    n_runs = sum(1 for r in new_rows if r.get("result") != "error")
+    busy = sum(r.get("wall_s") or 0.0 for r in new_rows)
+    elapsed = t_end - t0
+    compute = t_end - started[0] if started else 0.0
+    info = {
+        "spec": spec.as_dict(),
+        "scenario": spec.scenario,
+        "params": [p.text or p.name for p in spec.params],
+        "seed": spec.seed,
+        "samples": spec.samples,
+        "backend": backend,
+        "scheduler": scheduler,
+        "workers": n_workers,
+        "pkmlab_version": __version__,
+        "n_points": len(pts),
+        "n_rows": table.num_rows,
+        "n_points_run": len(todo),
+        "n_points_resumed": n_resumed,
+        "n_points_failed": len({r["point_index"] for rs in done.values() for r in rs if r.get("result") == "error"}),
+        "timing": {
+            "elapsed_s": elapsed,
+            "startup_s": (started[0] - t0) if started else 0.0,
+            "compute_s": compute,
+            "sum_run_wall_s": busy,
+            "parallel_efficiency": busy / (compute * n_workers) if compute > 0 and n_workers else None,
+        },
+        "throughput": {
+            "runs_per_s": n_runs / compute if compute > 0 else None,
+            "points_per_s": len(todo) / compute if compute > 0 else None,
+            "runs_per_s_with_startup": n_runs / elapsed if todo and elapsed > 0 else None,
+        },
+        "columns": table.column_names,
+    }
+    _write_table(table, out / "sweep.parquet", info["spec"])
+    if figures:
+        info["figures"] = [p.name for p in plot_sweep(table, spec, out / "figures")]
+    _atomic_write(out / "sweep.json", json.dumps(info, indent=2) + "\n")
+    shutil.rmtree(pdir, ignore_errors=True)  # complete: sweep.parquet holds it all (and --resume reads it)
+    return table
+
+
+# -- figures -----------------------------------------------------------------------
+
+
+def rmse_column(table: pa.Table) -> str:
+    for c in ("rmse_mm", "rmse_deg"):
+        if c in table.column_names:
+            return c
+    raise ConfigError("the sweep table has no rmse_mm or rmse_deg column (did every point fail?)")
+
+
+def _styles(scenario: str) -> dict:
+    from . import delta_figures, figures
+
+    return figures.STYLE if scenario == "par2-20g" else delta_figures.STYLE
+
+
+def _columns(table: pa.Table, names) -> dict[str, np.ndarray]:
+    return {n: np.array(table.column(n).to_pylist(), dtype=object if n in ("controller", "result") else float)
+            for n in names}
+
+
+def plot_sweep(table: pa.Table, spec: SweepSpec, fig_dir: Path) -> list[Path]:
+    """RMSE against each swept parameter (one line per controller: mean over the other parameters,
+    min-max band) and, with two or more grid axes, a heatmap per controller over the first two."""
+    from .figures import _save, plt
+
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    swept = [p for p in spec.params if len(set(p.values)) > 1 or not p.is_grid]
+    if not swept or table.num_rows == 0:
+        return []
+    try:
+        ycol = rmse_column(table)
+    except ConfigError:
+        return []
+    unit = "mm" if ycol.endswith("mm") else "deg"
+    c = _columns(table, [p.name for p in swept] + [ycol, "controller"])
+    y = c[ycol]
+    ok = np.isfinite(y)
+    from .runs import CONTROLLERS
+
+    present = set(c["controller"])
+    ctrls = [k for k in CONTROLLERS.get(spec.scenario, ()) if k in present] + sorted(
+        present - set(CONTROLLERS.get(spec.scenario, ())))
+    style = _styles(spec.scenario)
+    written = []
+    for p in swept:
+        x = c[p.name]
+        fig, ax = plt.subplots(figsize=(6.5, 4.0))
+        for ctrl in ctrls:
+            sel = ok & (c["controller"] == ctrl)
+            if not sel.any():
+                continue
+            xs, ys = x[sel], y[sel]
+            st = dict(style.get(ctrl, {"label": ctrl}))
+            vals = np.unique(xs)
+            if p.is_grid or len(vals) <= 25:
+                centres = vals
+                groups = [ys[xs == v] for v in vals]
+            else:  # random: bins of equal width, the draws as dots
+                edges = np.linspace(p.values[0], p.values[1], 13)
+                k = np.clip(np.digitize(xs, edges) - 1, 0, len(edges) - 2)
+                keep = [b for b in range(len(edges) - 1) if (k == b).any()]
+                centres = np.array([0.5 * (edges[b] + edges[b + 1]) for b in keep])
+                groups = [ys[k == b] for b in keep]
+                ax.plot(xs, ys, ".", ms=2, alpha=0.35, color=st.get("color"))
+            mean = np.array([g.mean() for g in groups])
+            lo = np.array([g.min() for g in groups])
+            hi = np.array([g.max() for g in groups])
+            ax.plot(centres, mean, marker="o", ms=3, lw=1.3, **st)
+            if any(len(g) > 1 for g in groups):
+                ax.fill_between(centres, lo, hi, color=st.get("color"), alpha=0.18, lw=0)
+        finite = y[ok]
+        if len(finite) and finite.min() > 0 and finite.max() / finite.min() > 20:
+            ax.set_yscale("log")
+        others = [q.name for q in swept if q is not p]
+        ax.set_xlabel(p.name + ("  (random, binned)" if not p.is_grid else ""))
+        ax.set_ylabel(f"RMSE [{unit}]")
+        ax.set_title(f"{spec.scenario}: RMSE against {p.name}"
+                     + (f"\n(mean over {', '.join(others)}; band: min-max)" if others else ""), fontsize=9)
+        ax.legend(loc="best", fontsize=8)
+        written.append(_save(fig, fig_dir / f"rmse_vs_{_safe(p.name)}.png"))
+    grid = [p for p in spec.grid if len(set(p.values)) > 1]
+    if len(grid) >= 2:
+        a, b = grid[0], grid[1]
+        xa, xb = np.array(sorted(set(a.values))), np.array(sorted(set(b.values)))
+        xa = np.unique([_cast(a.name, v) for v in xa]).astype(float)
+        xb = np.unique([_cast(b.name, v) for v in xb]).astype(float)
+        for ctrl in ctrls:
+            Z = np.full((len(xb), len(xa)), np.nan)
+            for i, vb in enumerate(xb):
+                for j, va in enumerate(xa):
+                    sel = ok & (c["controller"] == ctrl) & (c[a.name] == va) & (c[b.name] == vb)
+                    if sel.any():
+                        Z[i, j] = y[sel].mean()
+            if not np.isfinite(Z).any():
+                continue
+            fig, ax = plt.subplots(figsize=(6.0, 4.2))
+            from matplotlib.colors import LogNorm
+
+            zf = Z[np.isfinite(Z)]
+            norm = LogNorm(zf.min(), zf.max()) if zf.min() > 0 and zf.max() / zf.min() > 20 else None
+            m = ax.pcolormesh(_edges(xa), _edges(xb), Z, shading="flat", cmap="viridis", norm=norm)
+            fig.colorbar(m, ax=ax, label=f"RMSE [{unit}]" + (" (mean over the others)" if len(swept) > 2 else ""))
+            if Z.size <= 100:
+                for i in range(len(xb)):
+                    for j in range(len(xa)):
+                        if np.isfinite(Z[i, j]):
+                            light = m.norm(Z[i, j]) > 0.6  # viridis: yellow-green at the top
+                            ax.text(xa[j], xb[i], f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=6,
+                                    color="k" if light else "w")
+            ax.set_xlabel(a.name)
+            ax.set_ylabel(b.name)
+            ax.grid(False)
+            ax.set_title(f"{spec.scenario}: {style.get(ctrl, {}).get('label', ctrl)}, RMSE [{unit}]", fontsize=9)
+            written.append(_save(fig, fig_dir / f"heatmap_{_safe(a.name)}_{_safe(b.name)}_{ctrl}.png"))
+    return written
+
+
+def _edges(v: np.ndarray) -> np.ndarray:
+    if len(v) == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def _safe(name: str) -> str:
+    return name.replace(".", "_").replace("[", "").replace("]", "")
