@@ -32,7 +32,7 @@ def _run(exp, ref, plan):
 
 
 def _truth(exp, ref):
-    m_eff, i_eff = D.effective_parameters(exp, ref, stride=20)
+    m_eff, i_eff = D.effective_parameters(exp, ref, samples=500)
     return {"m_tot_kg": exp.true_robot.params.moving_mass, "i_tot_kgm2": exp.true_robot.params.joint_inertia,
             "m_tot_effective_kg": m_eff, "i_tot_effective_kgm2": i_eff}
 

@@ -58,11 +58,31 @@ def write_json(obj, path: Path) -> None:
     path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
 
 
-def run_par2_20g(out_dir: Path, progress, **overrides) -> dict:
+def _gains_file(scenario: str, exp, gains: dict | None):
+    """``exp`` with the gains of a `pkmlab run --gains` file applied (None: unchanged)."""
+    from .tune import apply_gains_file
+
+    return apply_gains_file(scenario, exp, gains)
+
+
+def _record_gains(metrics: dict, scenario: str, exp, gains: dict | None) -> None:
+    if gains:
+        from .tune import gains_record
+
+        metrics["gains_file"] = gains_record(scenario, exp, gains)
+
+
+def _ff_as_given(gains: dict | None) -> bool:
+    """A gains file sets the feedforward's K_ffc: run it as given beside the K_ffc-swept one."""
+    return bool(gains) and "dual_space_ff.k_ffc" in gains["gains"]
+
+
+def run_par2_20g(out_dir: Path, progress, gains=None, **overrides) -> dict:
     from . import par2_20g
     from .report import HEADER, par2_section
 
     exp = par2_20g.Par2Experiment().replace(**{k: v for k, v in overrides.items() if v is not None})
+    exp = _gains_file("par2-20g", exp, gains)
     res = par2_20g.run(exp, progress)
     paper = paper_results()["par2-20g"]
     for name, log in res["logs"].items():
@@ -80,6 +100,7 @@ def run_par2_20g(out_dir: Path, progress, **overrides) -> dict:
         "estimator_study": res["estimator_study"],
         "gains": {row[0]: {"paper": row[1], "pkmlab": row[2]} for row in par2_20g.gains_table(exp)},
     }
+    _record_gains(metrics, "par2-20g", exp, gains)
     write_json(metrics, out_dir / "metrics.json")
     section = par2_section(res["metrics"], paper, res["reference_info"], res["estimator_study"],
                            par2_20g.gains_table(exp), figs)
@@ -138,44 +159,46 @@ def _write_delta_signals(res: dict, out_dir: Path, scenario: str, decimate: int 
         pq.write_table(table.replace_schema_metadata({"pkmlab": json.dumps(meta)}), out_dir / f"signals-{name}.parquet")
 
 
-def _r4_payload_result(progress, **overrides):
+def _r4_payload_result(progress, gains=None, ff_as_given=False, **overrides):
     from . import delta_family as D
 
-    exp = D.r4_20g_payload(**_overrides(overrides))
-    return exp, _memo_run(repr(exp), lambda: D.run_pick_and_place(exp, progress))
+    exp = _gains_file("r4-20g-payload", D.r4_20g_payload(**_overrides(overrides)), gains)
+    return exp, _memo_run(repr((exp, ff_as_given)), lambda: D.run_pick_and_place(exp, progress, ff_as_given=ff_as_given))
 
 
-def run_r4_20g_payload(out_dir: Path, progress, **overrides) -> dict:
+def run_r4_20g_payload(out_dir: Path, progress, gains=None, **overrides) -> dict:
     from . import delta_figures, delta_report
     from .report import HEADER
 
-    exp, res = _r4_payload_result(progress, **overrides)
+    exp, res = _r4_payload_result(progress, gains, _ff_as_given(gains), **overrides)
     paper = paper_results()["r4-20g-payload"]
     _write_delta_signals(res, out_dir, "r4-20g-payload")
     figs = delta_figures.write_r4_figures(res, exp, out_dir / "figures", "")
     metrics = _delta_metrics("r4-20g-payload", exp, res, paper)
+    _record_gains(metrics, "r4-20g-payload", exp, gains)
     write_json(metrics, out_dir / "metrics.json")
     section = delta_report.r4_table_section("r4-20g-payload", res, paper, figs, exp)
     (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
     return {"metrics": metrics, "section": section, "figures": figs}
 
 
-def run_r4_30g(out_dir: Path, progress, **overrides) -> dict:
+def run_r4_30g(out_dir: Path, progress, gains=None, **overrides) -> dict:
     """r4-30g; the not-retuned feedforward takes the K_ffc tuned in r4-20g-payload (the paper's
-    scenario A, whatever the overrides given here)."""
+    scenario A, whatever the overrides given here; a gains file applies to both)."""
     from . import delta_family as D
     from . import delta_figures, delta_report
     from .report import HEADER
 
-    exp_a, res_a = _r4_payload_result(progress)
-    exp = D.r4_30g(**_overrides(overrides))
-    res = D.run_pick_and_place(exp, progress, k_ffc_not_retuned=res_a["k_ffc_tuned"])
+    exp_a, res_a = _r4_payload_result(progress, gains)
+    exp = _gains_file("r4-30g", D.r4_30g(**_overrides(overrides)), gains)
+    res = D.run_pick_and_place(exp, progress, k_ffc_not_retuned=res_a["k_ffc_tuned"], ff_as_given=_ff_as_given(gains))
     paper = paper_results()["r4-30g"]
     _write_delta_signals(res, out_dir, "r4-30g")
     figs = delta_figures.write_r4_figures(res, exp, out_dir / "figures", "")
     metrics = _delta_metrics("r4-30g", exp, res, paper)
     metrics["k_ffc_not_retuned_kg"] = res_a["k_ffc_tuned"]
     metrics["r4_20g_payload_rmse_mm"] = {k: v["rmse_mm"] for k, v in res_a["metrics"].items()}
+    _record_gains(metrics, "r4-30g", exp, gains)
     write_json(metrics, out_dir / "metrics.json")
     section = (delta_report.r4_table_section("r4-30g", res, paper, figs, exp) + "\n\n"
                + delta_report.r4_change_section(res_a, res))
@@ -183,36 +206,38 @@ def run_r4_30g(out_dir: Path, progress, **overrides) -> dict:
     return {"metrics": metrics, "section": section, "figures": figs}
 
 
-def run_r4_100g(out_dir: Path, progress, **overrides) -> dict:
+def run_r4_100g(out_dir: Path, progress, gains=None, **overrides) -> dict:
     from . import delta_family as D
     from . import delta_figures, delta_report
     from .report import HEADER
 
     ov = _overrides(overrides)
     ov.pop("n_cycles", None)  # the 100 G profile has no cycles
-    exp = D.r4_100g(**ov)
+    exp = _gains_file("r4-100g", D.r4_100g(**ov), gains)
     res = D.run_single(exp, ("dual_space_ff",), progress)
     paper = paper_results()["r4-100g"]
     _write_delta_signals(res, out_dir, "r4-100g", decimate=10)
     figs = delta_figures.write_r4_100g_figures(res, exp, out_dir / "figures", "")
     metrics = _delta_metrics("r4-100g", exp, res, paper)
     metrics["signals_decimation"] = 10
+    _record_gains(metrics, "r4-100g", exp, gains)
     write_json(metrics, out_dir / "metrics.json")
     section = delta_report.r4_100g_section(res, paper, figs)
     (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")
     return {"metrics": metrics, "section": section, "figures": figs}
 
 
-def run_delta_adept(out_dir: Path, progress, **overrides) -> dict:
+def run_delta_adept(out_dir: Path, progress, gains=None, **overrides) -> dict:
     from . import delta_family as D
     from . import delta_figures, delta_report
     from .report import HEADER
 
-    exp = D.delta_adept(**_overrides(overrides))
+    exp = _gains_file("delta-adept", D.delta_adept(**_overrides(overrides)), gains)
     res = D.run_single(exp, ("dual_space_ff", "dual_space_adaptive", "pd"), progress)
     _write_delta_signals(res, out_dir, "delta-adept")
     figs = delta_figures.write_delta_figures(res, exp, out_dir / "figures", "")
     metrics = _delta_metrics("delta-adept", exp, res, None)
+    _record_gains(metrics, "delta-adept", exp, gains)
     write_json(metrics, out_dir / "metrics.json")
     section = delta_report.delta_section(res, figs, exp)
     (out_dir / "report.md").write_text(HEADER + "\n" + section + "\n")

@@ -42,7 +42,7 @@ _GAIN_FIELD = {
     "delta": {"dual_space_ff": "ff", "dual_space_adaptive": "adaptive", "pd": "pd"},
 }
 
-_GAIN_KEY = re.compile(r"^(?P<ctrl>[a-z_]+)\.(?P<field>[a-z_0-9]+)(\[(?P<index>\d+)\])?$")
+_GAIN_KEY = re.compile(r"^(?P<ctrl>[a-z_]+)\.(?P<field>[A-Za-z_0-9]+)(\[(?P<index>\d+)\])?$")
 
 
 def param_names(scenario: str) -> list[str]:

@@ -1,0 +1,374 @@
+"""Gain tuning: CMA-ES over one controller's gains, minimising the mean tracking RMSE over task points.
+
+The search runs in log space, x_i = ln(g_i / g0_i) with g0 the scenario's current gains (every
+searched gain must be > 0), so a step means a ratio and gains of different units and magnitudes
+are searched alike; x is bounded to +-ln(100) (at most a factor 100 either way from the start).
+
+Task points: payloads x peak accelerations (x n_cycles if given), each a ``runs.run_point`` of
+the one controller. Objective of a candidate: the mean over the points of rmse_deg (PAR2) or
+rmse_mm (Delta family). A candidate is infeasible if any of its runs saturates the torque, stops
+(result != "ok"), raises (a gain the controller refuses, a failed solve) or gives a non-finite
+metric; its objective is then PENALTY (1 + n_bad / n_points) plus the mean RMSE of its good
+points, above every feasible candidate (a feasible RMSE is a fraction of the workspace, far
+below PENALTY), graded so that CMA-ES still moves towards feasibility.
+
+Budget: N closed-loop runs. The start gains are the first candidate (so the best found is never
+worse than the start); then CMA-ES generations until the budget is spent (a last, partial
+generation is sampled but not told). A candidate costs len(points) runs. Runs are pure functions
+of (scenario, point, gains, seed), evaluated in a process pool and gathered in order, so the
+result depends on --seed only, not on the number of workers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError, PkmlabError
+from . import runs
+
+DEFAULT_PARAMS = {
+    "dual_mode": ("lam", "K", "d", "gamma[0]", "gamma[1]", "gamma[2]", "gamma[3]"),
+    # the adaptive's own gains: its PID is the feedforward's (tuning it too mostly buys stiffness, which the
+    # rigid simulated robot rewards without limit: K_p went 33 x up in a trial); add kp, kd, ki with --params
+    "dual_space_adaptive": ("lambda0", "gamma[0]", "gamma[1]"),
+    "dual_space_ff": ("kp", "kd", "ki", "k_ffc"),
+    "pd": ("kp", "kd"),
+}
+DEFAULT_PAYLOADS = (0.0, 0.2, 0.4)
+PENALTY = 1e6
+LOG_BOUND = math.log(100.0)
+SIGMA0 = 0.5
+"""Initial CMA-ES step in log space (a factor e^0.5 = 1.65)."""
+
+_RUN_ERRORS = (PkmlabError, ValueError, ArithmeticError, np.linalg.LinAlgError)
+
+
+def metric_name(scenario: str) -> str:
+    return "rmse_deg" if scenario == "par2-20g" else "rmse_mm"
+
+
+def robot_of(scenario: str) -> str:
+    from .scenarios import get
+
+    return get(scenario).robot
+
+
+def gain_values(scenario: str, exp, keys) -> dict[str, float]:
+    """The current values of gains named "<controller>.<field>[i]" in ``exp``."""
+    table = runs._gain_fields(scenario)
+    out = {}
+    for key in keys:
+        m = runs._GAIN_KEY.match(key)
+        if not m or m["ctrl"] not in table or not hasattr(getattr(exp, table[m["ctrl"]]), m["field"]):
+            raise ConfigError(f"{scenario}: unknown gain {key!r}")
+        v = getattr(getattr(exp, table[m["ctrl"]]), m["field"])
+        if m["index"] is not None:
+            if not isinstance(v, tuple) or int(m["index"]) >= len(v):
+                raise ConfigError(f"{scenario}: {m['ctrl']}.{m['field']} is not a tuple with an element {m['index']}")
+            v = v[int(m["index"])]
+        elif isinstance(v, tuple):
+            raise ConfigError(f"{scenario}: {key} is a tuple: give {key}[0], {key}[1], ...")
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise ConfigError(f"{scenario}: {key} is not a number ({v!r})")
+        out[key] = float(v)
+    return out
+
+
+def task_points(scenario: str, payloads=None, accelerations=None, n_cycles: int | None = None) -> list[dict]:
+    """payloads x accelerations (x n_cycles): defaults 0, 0.2, 0.4 kg at the scenario's acceleration."""
+    base = runs.experiment(scenario, {})
+    payloads = DEFAULT_PAYLOADS if payloads is None else tuple(payloads)
+    accelerations = (base.peak_acceleration_g,) if accelerations is None else tuple(accelerations)
+    if not payloads or not accelerations:
+        raise ConfigError("--payloads and --accelerations need at least one value each")
+    for p in payloads:
+        if not (math.isfinite(p) and p >= 0):
+            raise ConfigError(f"payloads must be finite and >= 0 kg, got {p}")
+    for a in accelerations:
+        if not (math.isfinite(a) and a > 0):
+            raise ConfigError(f"accelerations must be finite and > 0 G, got {a}")
+    if n_cycles is not None and n_cycles < 1:
+        raise ConfigError(f"--cycles must be >= 1, got {n_cycles}")
+    pts = []
+    for a, p in itertools.product(accelerations, payloads):
+        pt = {"payload_kg": float(p), "peak_acceleration_g": float(a)}
+        if n_cycles is not None:
+            pt["n_cycles"] = int(n_cycles)
+        pts.append(pt)
+    return pts
+
+
+def _param_keys(scenario: str, controller: str, params) -> list[str]:
+    if controller not in runs.CONTROLLERS.get(scenario, ()):
+        runs._check_scenario(scenario)
+        raise ConfigError(f"{scenario} has no controller {controller!r}; its controllers: "
+                          f"{', '.join(runs.CONTROLLERS[scenario])}")
+    if not params:
+        if controller not in DEFAULT_PARAMS:
+            raise ConfigError(f"no default parameters for {controller}; give --params")
+        params = DEFAULT_PARAMS[controller]
+    keys = []
+    for p in params:
+        p = p.strip()
+        key = p if "." in p else f"{controller}.{p}"
+        if not key.startswith(controller + "."):
+            raise ConfigError(f"--params {p}: not a gain of {controller} (tune one controller at a time)")
+        if key in keys:
+            raise ConfigError(f"--params: {key} given twice")
+        keys.append(key)
+    return keys
+
+
+def _evaluate(scenario: str, controller: str, gains: dict, point: dict, seed: int) -> dict:
+    """One closed-loop run (worker side): the controller's metrics row, or a failed row."""
+    try:
+        row = runs.run_point(scenario, {**point, **gains}, seed=seed, controllers=(controller,))[0]
+    except _RUN_ERRORS as e:
+        row = {"scenario": scenario, **point, "seed": seed, "controller": controller,
+               "result": f"error: {type(e).__name__}: {e}"}
+    return {k: v for k, v in row.items() if "." not in k}  # gains are in the candidate, not in each row
+
+
+def _feasible(row: dict, metric: str) -> bool:
+    v = row.get(metric)
+    return (row.get("result") == "ok" and not row.get("saturated", True) and isinstance(v, float)
+            and math.isfinite(v) and math.isfinite(row.get("torque_peak_nm", math.nan)))
+
+
+def objective(rows: list[dict], metric: str) -> tuple[float, bool]:
+    """(objective, feasible) of one candidate's rows (see the module docstring)."""
+    good = [r[metric] for r in rows if _feasible(r, metric)]
+    n_bad = len(rows) - len(good)
+    mean_good = float(np.mean(good)) if good else 0.0
+    if n_bad == 0:
+        return min(mean_good, PENALTY), True
+    return PENALTY * (1.0 + n_bad / len(rows)) + min(mean_good, PENALTY / 10), False
+
+
+class _Serial:
+    """An executor-like object that runs in this process (workers = 1)."""
+
+    def map(self, fn, *its):
+        return map(fn, *its)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def _noop(i):
+    return i
+
+
+def _pool(workers: int):
+    """A process pool of ``workers`` started now (workers = 1: this process). On Linux the workers are
+    forked, before the caller starts any thread (a progress bar): they inherit the imported modules,
+    and need no `if __name__ == "__main__"` guard in the calling script; elsewhere they are spawned."""
+    if workers == 1:
+        return _Serial()
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+    list(pool.map(_noop, range(workers)))  # start them all now
+    return pool
+
+
+def tune(scenario: str, controller: str, budget: int, params=None, points: list[dict] | None = None,
+         seed: int = 0, workers: int | None = None, progress: Callable | None = None) -> dict:
+    """Search ``controller``'s gains in ``scenario``; returns the result document (see `pkmlab tune`).
+
+    ``progress(done_runs, total_runs, best_objective)`` is called once the workers have started (done_runs
+    = 0; start a progress bar's thread then, not before) and after each closed-loop run."""
+    runs._check_scenario(scenario)
+    keys = _param_keys(scenario, controller, params)
+    for k in keys:
+        if not runs._GAIN_KEY.match(k):
+            raise ConfigError(f"--params {k}: not a gain name (write <controller>.<field> or <controller>.<field>[i])")
+    points = points if points is not None else task_points(scenario)
+    if not points:
+        raise ConfigError("no task points")
+    metric = metric_name(scenario)
+    seed = int(seed)
+    if seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    n_candidates = int(budget) // len(points)
+    if n_candidates < 2:
+        raise ConfigError(f"--budget {budget} is too small: each candidate costs {len(points)} runs (one per task "
+                          f"point); give at least {2 * len(points)}")
+    # the start gains, checked here (names, values, points) so bad input fails before any run
+    for pt in points:
+        exp = runs.experiment(scenario, pt)
+    g0 = gain_values(scenario, exp, keys)
+    bad = [k for k, v in g0.items() if not v > 0]
+    if bad:
+        raise ConfigError(f"{', '.join(bad)} start at {', '.join(str(g0[k]) for k in bad)}: a log-space search "
+                          f"needs gains > 0 (leave them out of --params)")
+    x0 = np.log(np.array([g0[k] for k in keys]))
+
+    import cma
+
+    opts = {"seed": seed + 1, "bounds": [-LOG_BOUND, LOG_BOUND], "verbose": -9, "verb_log": 0,
+            "verb_disp": 0, "verb_filenameprefix": os.devnull}
+    es = cma.CMAEvolutionStrategy(np.zeros(len(keys)), SIGMA0, opts)
+    total_runs = n_candidates * len(points)
+    done = [0]
+    best = {"objective": math.inf}
+    history = []
+
+    def gains_of(x) -> dict:
+        return {k: float(v) for k, v in zip(keys, np.exp(x0 + np.asarray(x)))}
+
+    def run_candidates(pool, xs) -> list[tuple[float, bool, list[dict]]]:
+        cand = [gains_of(x) for x in xs]
+        jobs = [(g, pt) for g in cand for pt in points]
+        rows_flat = []
+        for row in pool.map(_evaluate, itertools.repeat(scenario), itertools.repeat(controller),
+                            [g for g, _ in jobs], [pt for _, pt in jobs], itertools.repeat(seed)):
+            rows_flat.append(row)
+            done[0] += 1
+            if progress:
+                progress(done[0], total_runs, best["objective"])
+        out = []
+        for i, g in enumerate(cand):
+            rows = rows_flat[i * len(points):(i + 1) * len(points)]
+            f, ok = objective(rows, metric)
+            out.append((f, ok, rows))
+            history.append(f)
+            if f < best["objective"]:
+                best.update(objective=f, feasible=ok, gains=g, rows=rows)
+        if progress:
+            progress(done[0], total_runs, best["objective"])
+        return out
+
+    generations = 0
+    with _pool(workers) as pool:
+        if progress:
+            progress(0, total_runs, best["objective"])
+        (f0, ok0, rows0), = run_candidates(pool, [np.zeros(len(keys))])
+        left = n_candidates - 1
+        while left > 0:
+            xs = es.ask()
+            if len(xs) > left:  # a partial last generation: sampled, evaluated, not told
+                run_candidates(pool, xs[:left])
+                left = 0
+                break
+            res = run_candidates(pool, xs)
+            es.tell(xs, [f for f, _, _ in res])
+            generations += 1
+            left -= len(xs)
+    return {
+        "scenario": scenario,
+        "controller": controller,
+        "gains": best["gains"],
+        "gains_before": g0,
+        "points": points,
+        "objective": {
+            "metric": metric,
+            "definition": f"mean over the points of {metric}; a saturating or failed run makes the candidate "
+                          f"infeasible: PENALTY (1 + n_bad / n_points) + mean {metric} of the good points, "
+                          f"PENALTY = {PENALTY:g}",
+            "before": f0, "after": best["objective"], "feasible_before": ok0, "feasible_after": best["feasible"],
+        },
+        "metrics_before": rows0,
+        "metrics_after": best["rows"],
+        "budget": int(budget),
+        "evaluations": done[0],
+        "candidates": n_candidates,
+        "runs_per_candidate": len(points),
+        "seed": seed,
+        "workers": workers,
+        "cma": {
+            "package_version": cma.__version__.split()[0],
+            "space": "x = ln(gain / gain_before), bounded",
+            "bounds": [-LOG_BOUND, LOG_BOUND],
+            "sigma0": SIGMA0,
+            "popsize": int(es.popsize),
+            "generations_told": generations,
+            "seed": seed + 1,
+            "final_sigma": float(es.sigma),
+            "best_x": [float(math.log(best["gains"][k] / g0[k])) for k in keys],
+            "objective_history": history,
+        },
+    }
+
+
+def write_result(doc: dict, path: Path, force: bool = False) -> None:
+    """Write the result JSON atomically (a staged file renamed into place)."""
+    path = Path(path)
+    if path.exists() and (path.is_dir() or not force):
+        raise ConfigError(f"--out {path} exists; choose another file or pass --force to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def load_gains_file(path: Path, scenario: str) -> dict:
+    """Read a `pkmlab tune` result (or any JSON with "gains": {"<controller>.<field>": value}) for
+    ``scenario``; returns {"path", "scenario", "controller", "gains"}. Raises ConfigError in one line."""
+    path = Path(path)
+    runs._check_scenario(scenario)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--gains {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"--gains {path}: cannot read it ({e})") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"--gains {path}: not valid JSON ({e.msg}, line {e.lineno})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("gains"), dict) or not doc["gains"]:
+        raise ConfigError(f'--gains {path}: expected a JSON object with a non-empty "gains" object '
+                          f'({{"<controller>.<field>": value}}, as `pkmlab tune` writes)')
+    gains = doc["gains"]
+    for k, v in gains.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise ConfigError(f"--gains {path}: {k} must be a finite number, got {v!r}")
+    src = doc.get("scenario")
+    if src is not None:
+        if src not in runs.CONTROLLERS:
+            raise ConfigError(f"--gains {path}: tuned on an unknown scenario {src!r}")
+        if robot_of(src) != robot_of(scenario):
+            raise ConfigError(f"--gains {path}: tuned on {src} (robot {robot_of(src)}), which is not {scenario}'s "
+                              f"robot ({robot_of(scenario)})")
+    ctrls = sorted({k.split(".", 1)[0] for k in gains})
+    controller = doc.get("controller")
+    if controller is not None and ctrls != [controller]:
+        raise ConfigError(f"--gains {path}: its controller is {controller!r} but its gains name {', '.join(ctrls)}")
+    for c in ctrls:
+        if c not in runs.CONTROLLERS[scenario]:
+            raise ConfigError(f"--gains {path}: {scenario} does not run {c!r} (it runs "
+                              f"{', '.join(runs.CONTROLLERS[scenario])})")
+    runs.apply_gains(scenario, runs.experiment(scenario, {}), gains)  # names and values, or ConfigError
+    return {"path": str(path), "scenario": src, "controller": controller or ",".join(ctrls),
+            "gains": {k: float(v) for k, v in gains.items()}}
+
+
+def apply_gains_file(scenario: str, exp, spec: dict | None):
+    """``exp`` with the gains of a loaded gains file (``load_gains_file``) applied; None: unchanged."""
+    if not spec:
+        return exp
+    return runs.apply_gains(scenario, exp, spec["gains"])
+
+
+def gains_record(scenario: str, exp, spec: dict) -> dict:
+    """What metrics.json records of a gains file: the file, and each gain as the run used it."""
+    return {"path": spec["path"], "tuned_on": spec["scenario"], "controller": spec["controller"],
+            "file": spec["gains"], "used": gain_values(scenario, exp, spec["gains"])}
+
+
+__all__ = ["DEFAULT_PARAMS", "tune", "task_points", "load_gains_file", "apply_gains_file", "gains_record",
+           "write_result", "objective", "gain_values"]

@@ -1,0 +1,135 @@
+"""`pkmlab tune`: CMA-ES gain search, its result file, and `pkmlab run --gains` applying it."""
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from pkmlab.cli import app
+from pkmlab.errors import ConfigError
+from pkmlab.experiments import tune as T
+
+runner = CliRunner()
+
+# the Delta on one Adept cycle: ~0.1 s a run (compiled loop)
+SMALL = ["tune", "delta-adept", "--controller", "dual_space_adaptive", "--payloads", "0", "--cycles", "1",
+         "--seed", "3", "--workers", "2"]
+
+
+def _one_line_error(r):
+    assert r.exit_code == 2, r.output
+    lines = [x for x in r.output.splitlines() if x.strip() and "━" not in x]
+    assert len(lines) == 1 and lines[0].startswith("error:"), r.output
+    assert "Traceback" not in r.output
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    path = tmp_path_factory.mktemp("tune") / "gains.json"
+    r = runner.invoke(app, SMALL + ["--budget", "14", "--out", str(path)])
+    assert r.exit_code == 0, r.output
+    return path, json.loads(path.read_text())
+
+
+def test_small_tune_keeps_or_improves_and_never_saturates(tuned):
+    _, doc = tuned
+    assert doc["scenario"] == "delta-adept" and doc["controller"] == "dual_space_adaptive"
+    assert doc["evaluations"] == doc["candidates"] * doc["runs_per_candidate"] <= doc["budget"] == 14
+    assert set(doc["gains"]) == {f"dual_space_adaptive.{k}" for k in T.DEFAULT_PARAMS["dual_space_adaptive"]}
+    o = doc["objective"]
+    assert o["feasible_before"] and o["feasible_after"] and o["after"] <= o["before"] < 1.0
+    for rows in (doc["metrics_before"], doc["metrics_after"]):
+        assert len(rows) == len(doc["points"]) == 1
+        assert all(r["result"] == "ok" and not r["saturated"] and math.isfinite(r["rmse_mm"]) for r in rows)
+    assert o["after"] == pytest.approx(sum(r["rmse_mm"] for r in doc["metrics_after"]) / len(doc["metrics_after"]))
+    assert len(doc["cma"]["objective_history"]) == doc["candidates"]
+    assert min(doc["cma"]["objective_history"]) == o["after"]
+
+
+def test_result_file_round_trips_into_run(tuned, tmp_path):
+    path, doc = tuned
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["run", "delta-adept", "--gains", str(path), "--cycles", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["gains_file"]["path"] == str(path) and m["gains_file"]["used"] == doc["gains"]
+    ad = m["config"]["adaptive"]
+    assert ad["lambda0"] == doc["gains"]["dual_space_adaptive.lambda0"] != T.runs.experiment("delta-adept", {}).adaptive.lambda0
+    assert ad["gamma"][1] == doc["gains"]["dual_space_adaptive.gamma[1]"]
+    # the same run as the tuner's final candidate (one cycle, no payload, same seed)
+    assert m["controllers"]["dual_space_adaptive"]["rmse_mm"] == pytest.approx(doc["metrics_after"][0]["rmse_mm"], rel=1e-9)
+
+
+def test_same_seed_same_result_whatever_the_workers():
+    pts = T.task_points("r4-30g", [0.0], None, 1)
+    a = T.tune("r4-30g", "pd", 6, points=pts, seed=1, workers=1)
+    b = T.tune("r4-30g", "pd", 6, points=pts, seed=1, workers=2)
+    assert a["gains"] == b["gains"] and a["cma"]["objective_history"] == b["cma"]["objective_history"]
+
+
+def test_infeasible_is_worse_than_any_feasible():
+    ok = {"result": "ok", "saturated": False, "rmse_mm": 5e4, "torque_peak_nm": 10.0}
+    sat = {"result": "ok", "saturated": True, "rmse_mm": 0.01, "torque_peak_nm": 127.0}
+    failed = {"result": "error: SafetyStop: non-finite command"}
+    nan = {"result": "ok", "saturated": False, "rmse_mm": float("nan"), "torque_peak_nm": 10.0}
+    f_ok, feasible = T.objective([ok, ok], "rmse_mm")
+    assert feasible and f_ok == 5e4
+    for rows in ([ok, sat], [failed, ok], [nan, ok], [sat, failed]):
+        f, feasible = T.objective(rows, "rmse_mm")
+        assert not feasible and f > f_ok
+    assert T.objective([sat, failed], "rmse_mm")[0] > T.objective([ok, sat], "rmse_mm")[0]  # graded
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, "no such file"),
+    ("{not json", "not valid JSON"),
+    ('{"gains": {}}', "non-empty"),
+    ('{"gains": {"dual_space_adaptive.kq": 1.0}}', "no gain 'kq'"),
+    ('{"gains": {"dual_mode.lam": 60.0}}', "does not run 'dual_mode'"),
+    ('{"scenario": "par2-20g", "gains": {"pd.kp": 3000}}', "robot par2"),
+    ('{"gains": {"pd.kp": "big"}}', "finite number"),
+])
+def test_bad_gains_file_one_line_error_nothing_written(tmp_path, content, words):
+    f = tmp_path / "g.json"
+    if content is not None:
+        f.write_text(content)
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["run", "delta-adept", "--gains", str(f), "--out", str(out)])
+    _one_line_error(r)
+    assert words in r.output and not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == (["g.json"] if content is not None else [])
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--controller", "dual_mode", "--budget", "10"], "no controller 'dual_mode'"),
+    (["--controller", "pd", "--budget", "1"], "too small"),
+    (["--controller", "pd", "--budget", "10", "--params", "dual_space_ff.kp"], "not a gain of pd"),
+    (["--controller", "pd", "--budget", "10", "--params", "kq"], "kq"),
+    (["--controller", "pd", "--budget", "10", "--payloads", "0,x"], "comma-separated"),
+    (["--controller", "pd", "--budget", "10", "--accelerations", "-3"], "> 0 G"),
+])
+def test_bad_tune_input_one_line_error_nothing_written(tmp_path, args, words):
+    out = tmp_path / "t.json"
+    r = runner.invoke(app, ["tune", "delta-adept", "--cycles", "1", "--out", str(out)] + args)
+    _one_line_error(r)
+    assert words in r.output and not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_existing_out_file_refused(tuned):
+    path, _ = tuned
+    before = path.read_text()
+    r = runner.invoke(app, SMALL + ["--budget", "4", "--out", str(path)])
+    _one_line_error(r)
+    assert path.read_text() == before
+
+
+def test_load_gains_file_checks_robot_and_controller(tuned, tmp_path):
+    path, doc = tuned
+    with pytest.raises(ConfigError, match="robot delta"):
+        T.load_gains_file(path, "r4-30g")
+    r4 = tmp_path / "r4.json"
+    r4.write_text(json.dumps({**doc, "scenario": "r4-30g"}))
+    assert T.load_gains_file(r4, "r4-20g-payload")["gains"] == doc["gains"]  # same robot, same controller
+    with pytest.raises(ConfigError, match="r4-100g does not run 'dual_space_adaptive'"):
+        T.load_gains_file(r4, "r4-100g")
