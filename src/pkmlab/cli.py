@@ -265,6 +265,63 @@ def sweep(
             out.print(f"  {name:<22} {ycol} min {min(v):.3f}  mean {sum(v) / len(v):.3f}  max {max(v):.3f}", highlight=False)
 
 
+@app.command()
+def bench(
+    json_path: Path = typer.Option(None, "--json", help="Also write the figures to this JSON file."),
+    quick: bool = typer.Option(False, "--quick", help="Skip the reproduce timings (cold + warm, about a minute)."),
+):
+    """Measure the numerical core on this machine: closed-loop speed, controller step latency, batch
+    throughput over all cores, reproduce time (cold and warm). Medians over repeats, with spreads."""
+    from . import bench as B
+
+    parts = ("closed_loop", "controller_step", "batch") + (() if quick else ("reproduce",))
+    with _progress() as bar:
+        task = bar.add_task("starting", total=len(parts))
+        started = [0]
+
+        def tick(label):
+            if started[0]:
+                bar.advance(task)
+            started[0] += 1
+            bar.update(task, description=label)
+
+        res = B.run_bench(parts, tick)
+        bar.update(task, completed=len(parts), description="done")
+    if json_path is not None:
+        B.write_json(res, json_path)
+    _print_bench(res)
+
+
+def _print_bench(res: dict) -> None:
+    from rich.table import Table
+
+    if "closed_loop" in res:
+        t = Table(title="closed loop (compiled, everything included; median of repeats [min-max])")
+        for c in ("scenario", "controller", "periods", "us / period", "steps/s", "x real time"):
+            t.add_column(c)
+        for name, r in res["closed_loop"].items():
+            sp = r["realtime_factor_spread"]
+            t.add_row(name, r["controller"], str(r["control_periods"]), f"{r['us_per_step']:.2f}",
+                      f"{r['steps_per_s']:,.0f}", f"{r['realtime_factor']:.0f} [{sp['min']:.0f}-{sp['max']:.0f}]")
+        out.print(t)
+    if "controller_step_us" in res:
+        t = Table(title="controller step from Python, observer included [us]")
+        for c in ("controller", "p50", "p99", "p99 [min-max]"):
+            t.add_column(c)
+        for name, r in res["controller_step_us"].items():
+            sp = r["p99_spread"]
+            t.add_row(name, f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{sp['min']:.2f}-{sp['max']:.2f}")
+        out.print(t)
+    if "batch" in res:
+        b = res["batch"]
+        out.print(f"batch: {b['batch_size']} runs of {b['scenario']} ({b['controller']}) over {b['workers']} processes: "
+                  f"{b['robot_steps_per_s']:,.0f} robot steps/s vs {b['single_run_steps_per_s']:,.0f} one run at a time "
+                  f"(x{b['speedup']:.2f})", highlight=False)
+    if "reproduce_s" in res:
+        r = res["reproduce_s"]
+        out.print(f"pkmlab reproduce: cold (compiling) {r['cold']:.1f} s, warm {r['warm']:.1f} s", highlight=False)
+
+
 def _summary(r: dict) -> None:
     m = r["metrics"]
     for name, c in m["controllers"].items():

@@ -78,8 +78,8 @@ INCONSISTENT = 4
 N_SCALAR = 14
 # Per-leg block: angle around z, pivot radius, pivot height, arm length, forearm length, plate
 # radius, and cos/sin of the angle (precomputed: the 10 kHz loop evaluates the legs ~20 times a period).
-LG_ALPHA, LG_RB, LG_H, LG_L, LG_LF, LG_RP, LG_CA, LG_SA = range(8)
-N_LEG = 8
+LG_ALPHA, LG_RB, LG_H, LG_L, LG_LF, LG_RP, LG_CA, LG_SA, LG_OFF, LG_K0, LG_I2L = range(11)
+N_LEG = 11  # the last five are derived: cos, sin of the angle, r_plate - R_base, L^2 - l^2, 1 / (2 L)
 
 R4_CYLINDER = (0.30, -0.59, -0.49)
 """(radius, z_min, z_max) [m] of the workspace cylinder R4 must contain (paper: r = 300 mm,
@@ -241,6 +241,9 @@ class DeltaFamilyParams:
             v[b + LG_ALPHA] = self.leg_angles[i]
             v[b + LG_CA] = math.cos(self.leg_angles[i])
             v[b + LG_SA] = math.sin(self.leg_angles[i])
+            v[b + LG_OFF] = self.plate_radius - self.base_radius
+            v[b + LG_K0] = self.arm_length**2 - self.forearm_length**2
+            v[b + LG_I2L] = 0.5 / self.arm_length
             v[b + LG_RB] = self.base_radius
             v[b + LG_H] = heights[i]
             v[b + LG_L] = self.arm_length
@@ -310,22 +313,22 @@ def _leg(p, x, qi, i):
 @njit(cache=True, error_model="numpy")
 def _leg_plane(p, x, i):
     """Leg i's closure in its plane: d = C_i - A_i = (dx, dy, dz), its radial component a, R = |(a, dz)|
-    and cr = k / R with k = (|d|^2 + L^2 - l^2) / (2 L). Returns (ok, dx, dy, dz, a, R, cr);
+    and cr = k / R with k = (|d|^2 + L^2 - l^2) / (2 L). Returns (ok, dx, dy, dz, a, 1 / R, cr);
     ok is False where the leg cannot close (|cr| > 1, or R = 0)."""
     b = N_SCALAR + N_LEG * i
     ca = p[b + LG_CA]
     sa = p[b + LG_SA]
-    L = p[b + LG_L]
-    off = p[b + LG_RP] - p[b + LG_RB]
+    off = p[b + LG_OFF]
     dx = x[0] + off * ca
     dy = x[1] + off * sa
     dz = x[2] - p[b + LG_H]
     a = dx * ca + dy * sa
     R = math.sqrt(a * a + dz * dz)
     if R < 1e-12:
-        return False, dx, dy, dz, a, R, 0.0
-    cr = (dx * dx + dy * dy + dz * dz + L * L - p[b + LG_LF] ** 2) * (0.5 / L) / R
-    return -1.0 <= cr <= 1.0, dx, dy, dz, a, R, cr
+        return False, dx, dy, dz, a, 0.0, 0.0
+    iR = 1.0 / R
+    cr = (dx * dx + dy * dy + dz * dz + p[b + LG_K0]) * p[b + LG_I2L] * iR
+    return -1.0 <= cr <= 1.0, dx, dy, dz, a, iR, cr
 
 
 @njit(cache=True)
@@ -339,7 +342,7 @@ def ik_kernel(p, x, q_out):
     n = int(p[P_N])
     mode = p[P_MODE]
     for i in range(n):
-        ok, dx, dy, dz, a, R, cr = _leg_plane(p, x, i)
+        ok, dx, dy, dz, a, iR, cr = _leg_plane(p, x, i)
         if not ok:
             return UNREACHABLE
         qi = -math.atan2(dz, a) - mode * math.acos(cr)  # in (-2 pi, 2 pi)
@@ -917,11 +920,10 @@ def _leg_closed(p, x, i):
     b = N_SCALAR + N_LEG * i
     L = p[b + LG_L]
     lf = p[b + LG_LF]
-    ok, dx, dy, dz, a, R, cr = _leg_plane(p, x, i)
+    ok, dx, dy, dz, a, iR, cr = _leg_plane(p, x, i)
     if not ok:
         return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
     ms2 = p[P_MODE] * math.sqrt(1.0 - cr * cr)
-    iR = 1.0 / R
     cq = (a * cr - dz * ms2) * iR
     sq = -(dz * cr + a * ms2) * iR
     ca = p[b + LG_CA]
