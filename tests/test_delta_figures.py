@@ -123,7 +123,7 @@ def test_scenario_figure_sets(runs, tmp_path, low_dpi):
     f30 = F.write_r4_figures(*runs["r30"], fig_dir, "r4_30g_")
     f100 = F.write_r4_100g_figures(*runs["r100"], fig_dir, "r4_100g_")
     fd = F.write_delta_figures(*runs["delta"], fig_dir, "delta_adept_")
-    assert set(f20) == {"tracking", "errors", "errors_all", "torques", "kffc_sweep", "adaptation", "adaptation_paper_gains"}
+    assert set(f20) == {"tracking", "errors", "torques", "kffc_sweep", "adaptation", "adaptation_paper_gains"}
     assert f20["tracking"] == "figures/r4_20g_payload_fig12_tracking.png"
     assert f20["errors"].endswith("fig13_errors.png") and f20["torques"].endswith("fig14_torques.png")
     assert f30["tracking"].endswith("r4_30g_fig15_tracking.png") and f30["errors"].endswith("fig16_errors.png")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -30,37 +31,56 @@ def _progress():
                     TimeElapsedColumn(), console=err)
 
 
-def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool, overrides=None) -> list[dict]:
+def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool, overrides=None,
+                   workers: int = 1) -> list[dict]:
+    """Run the scenarios into a staged out_dir, over ``workers`` processes (groups kept whole), with one
+    progress bar ticking as each closed-loop run starts."""
+    import multiprocessing
+    import queue as queue_mod
+    from concurrent.futures import ProcessPoolExecutor
+
     from .experiments import outputs, scenarios
     from .experiments.report import HEADER
 
     chosen = [scenarios.get(n) for n in names]
     total = sum(s.n_runs for s in chosen)
-    results = []
+    plan = scenarios.plan_groups(names, workers)
     with outputs.staged_dir(out_dir, force) as tmp, _progress() as bar:
         task = bar.add_task("starting (the first run compiles the numerical kernels)", total=total)
-        for sc in chosen:
-            target = tmp / sc.name if combined else tmp
-            target.mkdir(exist_ok=True)
+        started = {n: 0 for n in names}
 
-            started = [0]
+        def on_message(name, label):
+            if label is None:  # the scenario finished: its last run is done
+                bar.advance(task)
+                return
+            if started[name]:
+                bar.advance(task)
+            started[name] += 1
+            t = bar.tasks[0]
+            if t.completed >= t.total:  # a search took more runs than estimated
+                bar.update(task, total=t.total + 1)
+            bar.update(task, description=f"{name}: {label}")
 
-            def tick(label, sc=sc, started=started):
-                """Called as each closed-loop run starts: the previous one is then done."""
-                if started[0]:
-                    bar.advance(task)
-                started[0] += 1
-                t = bar.tasks[0]
-                if t.completed >= t.total:  # a search took more runs than estimated
-                    bar.update(task, total=t.total + 1)
-                bar.update(task, description=f"{sc.name}: {label}")
+        if len(plan) == 1:
+            class _Direct:
+                def put(self, msg):
+                    on_message(*msg)
 
-            t0 = time.perf_counter()
-            res = sc.run(target, tick, **(overrides or {}))
-            bar.advance(task)
-            res["name"] = sc.name
-            res["seconds"] = time.perf_counter() - t0
-            results.append(res)
+            results = scenarios.run_group(plan[0], tmp, combined, overrides or {}, _Direct())
+        else:
+            ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+            with ctx.Manager() as manager, ProcessPoolExecutor(len(plan), mp_context=ctx) as pool:
+                q = manager.Queue()
+                futures = [pool.submit(scenarios.run_group, group, tmp, combined, overrides or {}, q) for group in plan]
+                while not all(f.done() for f in futures):
+                    try:
+                        on_message(*q.get(timeout=0.1))
+                    except queue_mod.Empty:
+                        pass
+                while not q.empty():
+                    on_message(*q.get())
+                results = [r for f in futures for r in f.result()]  # raises a worker's error here
+            results.sort(key=lambda r: names.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
             body = "\n\n".join(
@@ -179,13 +199,16 @@ def tune(
 def reproduce(
     out_dir: Path = typer.Option(Path("pkmlab-results"), "--out", "-o", help="Output directory."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+    workers: int = typer.Option(None, "--workers", help="Processes to share the scenarios among (default: all cores)."),
 ):
     """Run every paper scenario and write DIR/report.md: our results beside the paper's, with figures."""
+    if workers is not None and workers < 1:
+        _fail(ValueError(f"--workers must be >= 1, got {workers}"))
     from .experiments.scenarios import SCENARIOS
 
     try:
         t0 = time.perf_counter()
-        res = _run_scenarios(list(SCENARIOS), out_dir, force, combined=True)
+        res = _run_scenarios(list(SCENARIOS), out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
     except PkmlabError as e:
         _fail(e)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")

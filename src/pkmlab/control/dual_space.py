@@ -172,32 +172,32 @@ def _projected_rate(theta, phi, gamma, a, b, delta):
 
 
 @njit(cache=True)
-def dual_space_step(kind, p, g, state, q, x, xd, xr, xdr, xddr, qr, qdr, qddr, Ts, Jm, H, tau):
+def dual_space_step(kind, p, g, state, q, z, xr, xdr, xddr, qr, qdr, qddr, Ts, Jm, H, tau):
     """One control period of controller ``kind`` (CTRL_PD, CTRL_FF, CTRL_ADAPTIVE).
 
     p: the controller's kinematic model (packed DeltaFamilyParams); g: packed gains; state
-    (N_STATE,): updated in place. q [rad] measured; x, xd [m, m/s] estimated; references
+    (N_STATE,): updated in place. q [rad] measured; z = [x, x'] (6,) [m, m/s] estimated; references
     xr, xdr, xddr (3,) and qr, qdr, qddr (n,). Jm, H (n x 3): scratch. Writes tau [N m];
     returns OK or the kinematics' SINGULAR status.
     """
     n = q.shape[0]
-    st = inverse_jacobian_kernel(p, x, q, Jm)
+    st = inverse_jacobian_kernel(p, z, q, Jm)  # reads z[0:3]
     if st != OK:
         return st
     if kind == CTRL_PD:
         for i in range(n):
-            qd = Jm[i, 0] * xd[0] + Jm[i, 1] * xd[1] + Jm[i, 2] * xd[2]
+            qd = Jm[i, 0] * z[3] + Jm[i, 1] * z[4] + Jm[i, 2] * z[5]
             tau[i] = g[PD_KP] * (qr[i] - q[i]) + g[PD_KD] * (qdr[i] - qd)
         return OK
     st = pinv_transpose_kernel(Jm, H)
     if st != OK:
         return st
-    e0 = xr[0] - x[0]
-    e1 = xr[1] - x[1]
-    e2 = xr[2] - x[2]
-    ed0 = xdr[0] - xd[0]
-    ed1 = xdr[1] - xd[1]
-    ed2 = xdr[2] - xd[2]
+    e0 = xr[0] - z[0]
+    e1 = xr[1] - z[1]
+    e2 = xr[2] - z[2]
+    ed0 = xdr[0] - z[3]
+    ed1 = xdr[1] - z[4]
+    ed2 = xdr[2] - z[5]
     if kind == CTRL_FF:
         state[0] += e0 * Ts
         state[1] += e1 * Ts
@@ -269,8 +269,8 @@ class _DualSpaceBase:
     def step(self, q, z, ref) -> np.ndarray:
         """Torques [N m] for the measured q [rad], the estimate z = [x, x'] [m, m/s] and the
         references of this period. Returns NaN (and sets ``status``) at a singular pose."""
-        self.status = dual_space_step(self.kind, self._p, self._g, self.state, q, z[0:3], z[3:6], ref.x, ref.xd,
-                                      ref.xdd, ref.q, ref.qd, ref.qdd, self.Ts, self._Jm, self._H, self._tau)
+        self.status = dual_space_step(self.kind, self._p, self._g, self.state, q, z, ref.x, ref.xd, ref.xdd, ref.q,
+                                      ref.qd, ref.qdd, self.Ts, self._Jm, self._H, self._tau)
         if self.status != OK:
             self._tau[:] = np.nan
         return self._tau

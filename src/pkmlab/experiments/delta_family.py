@@ -60,7 +60,9 @@ development machine (adaptive RMSE / tuned feedforward RMSE, r4-20g-payload | r4
 gamma x1, lambda_0 100 (paper): 1.42 | 2.52;  x5, 100: 1.37 | 1.65;  x5, 300: 1.01 | 1.14;
 x1, 1000: 1.00 | 1.23;  x3, 1000: 0.92 | 1.06;  x5, 1000: 0.89 | 1.00;  x5, 2000: 1.44 | 1.80."""
 
-KFFC_GRID = tuple(np.round(np.arange(0.525, 1.0001, 0.05), 4))
+KFFC_GRID = tuple(np.round(np.linspace(0.525, 1.0, 6), 4))
+"""[kg] the K_ffc sweep's coarse grid over the adaptive bounds (0.095 kg apart), refined by a bounded
+scalar search around its best point."""
 
 
 def r4_adaptive_gains(gamma_scale: float = GAMMA_SCALE, lambda0: float = LAMBDA0) -> DualSpaceAdaptiveGains:

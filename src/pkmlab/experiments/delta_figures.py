@@ -331,7 +331,7 @@ def _adaptive_figs(result, exp, fig_dir: Path, prefix: str, t0: float) -> dict:
 def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "") -> dict[str, str]:
     """The pick-and-place figures of one R4 scenario. Paper numbering: Figs 12-14 for r4-20g-payload,
     15-17 for r4-30g (recognised by its retuned feedforward run). Returns name -> path relative to
-    ``fig_dir.parent``: tracking, errors, errors_all, torques, kffc_sweep, adaptation[, adaptation_paper_gains]."""
+    ``fig_dir.parent``: tracking, errors, torques, kffc_sweep, adaptation[, adaptation_paper_gains]."""
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     logs, met = result["logs"], result["metrics"]
@@ -342,7 +342,6 @@ def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "") -> dict
     out = {
         "tracking": cartesian_tracking(logs, fig_dir / f"{prefix}fig{n_track}_tracking.png", t0, main),
         "errors": cartesian_errors(logs, fig_dir / f"{prefix}fig{n_err}_errors.png", t0, main, stops),
-        "errors_all": cartesian_errors(logs, fig_dir / f"{prefix}errors_all_controllers.png", t0, list(logs), stops),
         "torques": motor_torques(logs, fig_dir / f"{prefix}fig{n_tau}_torques.png", t0, exp.actuator.torque_limit, main),
     }
     if result.get("kffc_sweep"):

@@ -238,7 +238,6 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     L += _img(f"Fig. {n_tr}: Cartesian tracking", figs, "tracking", prefix)
     L += _img(f"Fig. {n_err}: Cartesian errors", figs, "errors", prefix)
     L += _img(f"Fig. {n_tau}: motor torques", figs, "torques", prefix)
-    L += _img("Cartesian errors, all controllers", figs, "errors_all", prefix)
     L += _img("Adaptive estimates", figs, "adaptation", prefix)
     L += _img("Adaptive estimates, paper gains", figs, "adaptation_paper_gains", prefix)
     return "\n".join(L)

@@ -62,8 +62,9 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     cmd = np.empty(n)
     Jc = np.empty((n, 3))
     Hc = np.empty((n, 3))
-    xe = np.empty(3)
-    xde = np.empty(3)
+    ze = np.empty(6)  # the estimate [x, x'], as the controller reads it
+    xe = ze[0:3]
+    xde = ze[3:6]
     xprev = np.empty(3)
     dl = max(delay, 1)
     queue = np.empty((dl, n))
@@ -107,8 +108,8 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
         for c in range(3):
             L_xe[k, c] = xe[c]
             L_xde[k, c] = xde[c]
-        st = dual_space_step(kind, p_model, gains, cstate, qm, xe, xde, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k],
-                             Qddr[k], Ts, Jc, Hc, u)
+        st = dual_space_step(kind, p_model, gains, cstate, qm, ze, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k], Qddr[k], Ts,
+                             Jc, Hc, u)
         if st != OK:
             return LOOP_SINGULAR_CONTROL, k + 1, saturated
         for i in range(n):
