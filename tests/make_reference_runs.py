@@ -8,6 +8,7 @@ import numpy as np
 
 from pkmlab.experiments import delta_family as D
 from pkmlab.experiments.par2_20g import Par2Experiment
+from pkmlab.trajectories import Reference
 
 FIELDS = ("q_meas", "tau_cmd", "tau_applied", "x_true", "xdd_true")
 STRIDE = 10
@@ -26,6 +27,11 @@ def runs():
         _, ref = exp.reference()
         for name in names:
             yield f"{scen}/{name}", exp.run_one(name, ref), STRIDE
+    # the 100 G oscillation's first second (the hold and ~15 periods of the growing carrier)
+    exp = D.r4_100g()
+    _, ref = exp.reference()
+    ref = Reference(*(getattr(ref, f)[:10000] for f in ("t", "x", "xd", "xdd", "q", "qd", "qdd")))
+    yield "r4-100g/dual_space_ff", exp.run_one("dual_space_ff", ref), STRIDE
 
 
 def main():

@@ -40,11 +40,13 @@ def _stats(values) -> dict:
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
-def bench_closed_loop(repeats: int = 5) -> dict:
+def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
     from .experiments.runs import experiment
 
     out = {}
     for label, (scenario, ctrl) in LOOP_SCENARIOS.items():
+        if scenarios is not None and label not in scenarios:
+            continue
         exp = experiment(scenario, {})
         _, ref = exp.reference()
         exp.run_one(ctrl, ref)  # warm-up (loads the compiled kernels)
@@ -66,7 +68,7 @@ def bench_closed_loop(repeats: int = 5) -> dict:
     return out
 
 
-def bench_controller_step(calls: int = 20000, repeats: int = 3) -> dict:
+def bench_controller_step(calls: int = 20000, repeats: int = 3) -> dict:  # noqa: C901 - one loop per case
     """p50/p99 of observer.update + controller.step from Python, per controller [us]."""
     from .experiments import delta_family as D
     from .experiments.par2_20g import Par2Experiment

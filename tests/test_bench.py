@@ -1,0 +1,35 @@
+"""pkmlab bench: the figures exist, are positive and consistent (not their speed: that is measured, not tested)."""
+
+import json
+
+from typer.testing import CliRunner
+
+from pkmlab import bench
+from pkmlab.cli import _print_bench, app
+
+
+def test_bench_parts_have_the_documented_keys(tmp_path):
+    res = {
+        "closed_loop": bench.bench_closed_loop(repeats=3, scenarios=("delta-adept",)),
+        "controller_step_us": bench.bench_controller_step(calls=500, repeats=1),
+        "batch": bench.bench_batch(batch_size=2, repeats=1),
+    }
+    loop = res["closed_loop"]["delta-adept"]
+    assert loop["control_periods"] > 9000 and loop["steps_per_s"] > 0
+    # real-time factor = simulated time / wall time = periods per second x Ts (medians of an odd count)
+    assert abs(loop["realtime_factor"] - loop["steps_per_s"] * loop["Ts_s"]) < 1e-9 * loop["realtime_factor"]
+    assert abs(loop["us_per_step"] - 1e6 / loop["steps_per_s"]) < 1e-9 * loop["us_per_step"]
+    for name, s in res["controller_step_us"].items():
+        assert 0 < s["p50"] <= s["p99"], name
+    assert set(res["controller_step_us"]) == {"r4/dual_space_ff", "r4/dual_space_adaptive", "r4/pd", "par2/pd", "par2/dual_mode"}
+    b = res["batch"]
+    assert b["batch_size"] == 2 and b["robot_steps_per_s"] > 0 and b["speedup"] > 0
+    path = tmp_path / "b.json"
+    bench.write_json(res, path)
+    assert json.loads(path.read_text())["batch"]["batch_size"] == 2
+    _print_bench(res)  # the table renders
+
+
+def test_bench_rejects_unknown_options():
+    r = CliRunner().invoke(app, ["bench", "--nope"])
+    assert r.exit_code != 0
