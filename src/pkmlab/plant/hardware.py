@@ -81,25 +81,44 @@ def check_timing(Ts: float, substeps: int) -> None:
         raise ValueError("Ts must be > 0")
 
 
+@njit(cache=True)
+def drive_command(u, lim, delay, queue, head, cmd):
+    """The drives' saturation and computation delay, one control period: clip u to +-lim, push it into
+    the ring buffer queue (delay x n, oldest at ``head``) and write into cmd what is applied now, the
+    command of ``delay`` periods ago. Returns (the new head, whether u reached the limit)."""
+    saturated = False
+    for i in range(u.shape[0]):
+        v = u[i]
+        if abs(v) >= lim:
+            saturated = True
+        v = min(max(v, -lim), lim)
+        if delay > 0:
+            cmd[i] = queue[head, i]
+            queue[head, i] = v
+        else:
+            cmd[i] = v
+    if delay > 0:
+        head = (head + 1) % delay
+    return head, saturated
+
+
 class Drives:
     """Saturation and computation delay between the controller's command and the current loop.
 
     ``command(u)`` clips u to +-torque_limit (remembering that it saturated) and returns what the
     drives apply over the coming period: the command of ``delay_samples`` periods ago (the holding
-    torque given at reset until then)."""
+    torque given at reset until then). The compiled loops call the same ``drive_command``."""
 
     def __init__(self, params: ActuatorParams, hold: np.ndarray):
         self.params = params
-        self._queue = [np.array(hold, dtype=float) for _ in range(params.delay_samples)]
+        hold = np.asarray(hold, dtype=float)
+        self._queue = np.tile(hold, (max(params.delay_samples, 1), 1))
+        self._head = 0
+        self._cmd = np.empty_like(hold)
         self.saturated = False
 
     def command(self, u) -> np.ndarray:
-        lim = self.params.torque_limit
-        u = np.asarray(u, dtype=float)
-        if np.any(np.abs(u) >= lim):
-            self.saturated = True
-        cmd = np.clip(u, -lim, lim)
-        if self._queue:
-            self._queue.append(cmd)
-            cmd = self._queue.pop(0)
-        return cmd
+        self._head, sat = drive_command(np.asarray(u, dtype=float), self.params.torque_limit,
+                                        self.params.delay_samples, self._queue, self._head, self._cmd)
+        self.saturated = self.saturated or sat
+        return self._cmd.copy()

@@ -16,7 +16,7 @@ from ..control.dual_space import N_STATE, dual_space_step
 from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_NONFINITE, PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs
-from ..plant.hardware import quantize
+from ..plant.hardware import drive_command, quantize
 from ..robots.delta_family import OK, fk_kernel
 from .closed_loop import (
     RESULT_ESTIMATOR_FAILED,
@@ -122,18 +122,8 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             L_int[k, j] = cstate[j]
         if k == N - 1:
             break
-        for i in range(n):
-            v = u[i]
-            if abs(v) >= lim:
-                saturated = True
-            v = min(max(v, -lim), lim)
-            if delay > 0:
-                cmd[i] = queue[head, i]
-                queue[head, i] = v
-            else:
-                cmd[i] = v
-        if delay > 0:
-            head = (head + 1) % delay
+        head, sat = drive_command(u, lim, delay, queue, head, cmd)
+        saturated = saturated or sat
         st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt, tau0, taus, qs, qds)
         if st == PLANT_OK:
             st = delta_outputs(p_true, y, q, qd, xdd)

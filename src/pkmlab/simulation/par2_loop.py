@@ -16,7 +16,7 @@ from ..control.dual_mode import DualModeController, dual_mode_step, pack_gains
 from ..control.pd import JointPD, pd_step
 from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
-from ..plant.hardware import quantize
+from ..plant.hardware import drive_command, quantize
 from ..plant.par2_plant import Par2Plant, par2_advance, par2_outputs
 from .closed_loop import RESULT_NONFINITE_COMMAND, RESULT_NONFINITE_MEASUREMENT, RESULT_OK, Log
 
@@ -104,18 +104,8 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
             L_int[k, j] = a_nom[j] + theta[j]
         if k == N - 1:
             break
-        for i in range(2):
-            v = u[i]
-            if abs(v) >= lim:
-                saturated = True
-            v = min(max(v, -lim), lim)
-            if delay > 0:
-                cmd[i] = queue[head, i]
-                queue[head, i] = v
-            else:
-                cmd[i] = v
-        if delay > 0:
-            head = (head + 1) % delay
+        head, sat = drive_command(u, lim, delay, queue, head, cmd)
+        saturated = saturated or sat
         st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt)
         if st == PLANT_OK:
             st = par2_outputs(p, mode, y, x, xdd)
