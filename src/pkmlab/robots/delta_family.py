@@ -946,6 +946,9 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o):
     n = int(p[P_N])
     m = p[P_MF]
     mp = p[P_MTOT] - 0.5 * n * m
+    m3 = m / 3.0  # hoisted: a division is ~10x a multiplication, and these repeat for every leg
+    m6 = m / 6.0
+    wg = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m)
     # symmetric 3x3 mass matrix (a..f) and right-hand side (r0..r2)
     a00 = mp
     a11 = mp
@@ -977,22 +980,22 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o):
         jdx = (rdx * s[3] + rdy * s[4] + rdz * s[5] - w * btd) * ib
         Ij = p[P_ITOT] - 0.5 * m * L * L
         kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
-        a00 += kj * j0 * j0 + m / 3.0 + m / 3.0 * tx * j0
-        a11 += kj * j1 * j1 + m / 3.0 + m / 3.0 * ty * j1
-        a22 += kj * j2 * j2 + m / 3.0 + m / 3.0 * tz * j2
-        a01 += kj * j0 * j1 + m / 6.0 * (tx * j1 + ty * j0)
-        a02 += kj * j0 * j2 + m / 6.0 * (tx * j2 + tz * j0)
-        a12 += kj * j1 * j2 + m / 6.0 * (ty * j2 + tz * j1)
+        a00 += kj * j0 * j0 + m3 + m3 * tx * j0
+        a11 += kj * j1 * j1 + m3 + m3 * ty * j1
+        a22 += kj * j2 * j2 + m3 + m3 * tz * j2
+        a01 += kj * j0 * j1 + m6 * (tx * j1 + ty * j0)
+        a02 += kj * j0 * j2 + m6 * (tx * j2 + tz * j0)
+        a12 += kj * j1 * j2 + m6 * (ty * j2 + tz * j1)
         bx = tx * jdx - ex * w * w
         by = ty * jdx - ey * w * w
         bz = tz * jdx - ez * w * w
         tb = tx * bx + ty * by + tz * bz
-        g_arm = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m) * tz  # -g (...) L cos q, with t_z = -L cos q
+        g_arm = wg * tz  # -g (c_a M_arm + M_forearm / 2) L cos q, with t_z = -L cos q
         fr = p[P_FV] * w + p[P_FD] * math.tanh(w / p[P_VS])
-        u = tau[i] - Ij * jdx - fr - g_arm - m / 3.0 * tb
-        r0 += j0 * u - m / 6.0 * bx
-        r1 += j1 * u - m / 6.0 * by
-        r2 += j2 * u - m / 6.0 * bz
+        u = tau[i] - Ij * jdx - fr - g_arm - m3 * tb
+        r0 += j0 * u - m6 * bx
+        r1 += j1 * u - m6 * by
+        r2 += j2 * u - m6 * bz
     # solve the symmetric system by cofactors
     c00 = a11 * a22 - a12 * a12
     c01 = a12 * a02 - a01 * a22
