@@ -319,7 +319,7 @@ def _print_bench(res: dict) -> None:
     from rich.table import Table
 
     if "closed_loop" in res:
-        t = Table(title="closed loop (compiled, everything included; median of repeats [min-max])")
+        t = Table(title="closed loop (compiled, everything included; median of repeats \\[min-max])")
         for c in ("scenario", "controller", "periods", "us / period", "steps/s", "x real time"):
             t.add_column(c)
         for name, r in res["closed_loop"].items():
@@ -329,7 +329,7 @@ def _print_bench(res: dict) -> None:
         out.print(t)
     if "controller_step_us" in res:
         t = Table(title="controller step from Python, observer included [us]")
-        for c in ("controller", "p50", "p99", "p99 [min-max]"):
+        for c in ("controller", "p50", "p99", "p99 \\[min-max]"):
             t.add_column(c)
         for name, r in res["controller_step_us"].items():
             sp = r["p99_spread"]
