@@ -15,7 +15,6 @@ from pkmlab.robots.delta_family import (
     OK,
     Delta,
     DeltaFamily,
-    DeltaFamilyParams,
     R4,
     R4Params,
     cylinder_grid,

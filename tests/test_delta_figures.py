@@ -150,7 +150,7 @@ def test_r4_table_sections(runs):
             "Adaptive, paper gains (pkmlab) |") in s20
     assert "FF retuned" not in s20
     assert f"| RMSE [mm] | 1.33 | {ad:.3f} | 1.70 | {ff:.3f} | {m['dual_space_adaptive_paper_gains']['rmse_mm']:.3f} |" in s20
-    assert f"paper 1.33 / 1.70 = 0.78" in s20
+    assert "paper 1.33 / 1.70 = 0.78" in s20
     assert f"pkmlab {ad:.3f} / {ff:.3f} = {ad / ff:.2f}" in s20
     line = next(x for x in s20.splitlines() if x.startswith("- Adaptive RMSE / tuned FF RMSE"))
     verdict = line.split(f"= {ad / ff:.2f}:")[1]

@@ -81,7 +81,7 @@ def test_estimates_stay_within_bounds_plus_delta():
     z = np.concatenate([x, np.zeros(3)])
     for _ in range(20000):
         ctrl.step(q, z, ref)
-    (a1, b1), (a2, b2) = gains.m_tot_bounds, gains.i_tot_bounds
+    (_, b1), (_, b2) = gains.m_tot_bounds, gains.i_tot_bounds
     m, i = ctrl.theta_hat
     assert b1 - 1e-3 < m <= b1 + gains.delta and b2 - 1e-3 < i <= b2 + gains.delta
 

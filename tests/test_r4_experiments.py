@@ -1,6 +1,5 @@
 """The R4 and Delta experiments: the paper's comparisons (Tables IV-V, Figs 18-19) on the simulated robots."""
 
-import numpy as np
 import pytest
 
 from pkmlab.experiments import delta_family as D

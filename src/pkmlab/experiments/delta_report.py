@@ -7,7 +7,6 @@ prefixed by ``prefix``.
 
 from __future__ import annotations
 
-import numpy as np
 
 from .report import _rng
 

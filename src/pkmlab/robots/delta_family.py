@@ -646,7 +646,6 @@ def conditioning_kernel(Jm):
     """Inverse condition number sigma_min / sigma_max of J_m in [0, 1] (0: singular).
 
     Closed-form eigenvalues of the symmetric 3x3 J_m^T J_m (trigonometric method)."""
-    n = Jm.shape[0]
     S = _gram(Jm)
     p1 = S[0, 1] ** 2 + S[0, 2] ** 2 + S[1, 2] ** 2
     qm = (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..control.dual_space import N_STATE, dual_space_step
+from ..control.dual_space import dual_space_step
 from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_NONFINITE, PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs

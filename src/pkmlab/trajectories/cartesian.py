@@ -30,7 +30,7 @@ class Segment:
     end: np.ndarray
     duration: float
     lift: np.ndarray | None = None
-    law: DoubleS | Cycloidal = field(default_factory=DoubleS)
+    law: DoubleS | Cycloidal | Polynomial7 = field(default_factory=DoubleS)
 
     def __post_init__(self):
         if not self.duration > 0:
