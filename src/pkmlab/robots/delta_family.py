@@ -912,43 +912,25 @@ def state_derivative_kernel(p, s, tau, full, ds):
 
 
 @njit(cache=True, error_model="numpy")
-def _leg_closed(p, x, i):
-    """Leg i at plate position x, through the IK without trigonometry: the elbow follows from
-    cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a), phi_2 = -mode acos(k / R) (ik_kernel),
-    by the angle-sum formulas. Returns (status, r, t, e (9 floats), L, l) as _leg."""
-    b = N_SCALAR + N_LEG * i
-    L = p[b + LG_L]
-    lf = p[b + LG_LF]
-    ok, dx, dy, dz, a, iR, cr = _leg_plane(p, x, i)
-    if not ok:
-        return UNREACHABLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, L, lf
-    ms2 = p[P_MODE] * math.sqrt(1.0 - cr * cr)
-    cq = (a * cr - dz * ms2) * iR
-    sq = -(dz * cr + a * ms2) * iR
-    ca = p[b + LG_CA]
-    sa = p[b + LG_SA]
-    ex = L * cq * ca
-    ey = L * cq * sa
-    ez = -L * sq
-    return OK, dx - ex, dy - ey, dz - ez, -L * sq * ca, -L * sq * sa, -L * cq, ex, ey, ez, L, lf
-
-
-@njit(cache=True, error_model="numpy")
 def plant_dynamics_kernel(p, s, tau, qd, out, o):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 
     The state s = (x, x') (at least 6 values: x = s[0:3], x' = s[3:6]); writes x'' into out[o:o + 3]
-    and q' = J_m x' into qd (n,). Indices instead of slices, and no allocation: the plant's RK4
-    calls this 16 times per 10 kHz period. The legs are solved without angles (_leg_closed;
-    ik_kernel gives q). Returns OK, UNREACHABLE or SINGULAR.
+    and q' = J_m x' into qd (n,). The plant's RK4 calls this 16 times per 10 kHz period, so it is
+    written flat: indices instead of slices, no allocation, the legs solved without angles (the IK
+    of ``_leg_plane``, inlined, with cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a),
+    phi_2 = -mode acos(k / R), by the angle-sum formulas; ik_kernel gives q itself). Inlining the
+    leg helpers took it from 260 to 200 ns. Returns OK, UNREACHABLE or SINGULAR.
     """
     n = int(p[P_N])
     m = p[P_MF]
     mp = p[P_MTOT] - 0.5 * n * m
-    m3 = m / 3.0  # hoisted: a division is ~10x a multiplication, and these repeat for every leg
+    m3 = m / 3.0
     m6 = m / 6.0
     wg = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m)
-    # symmetric 3x3 mass matrix (a..f) and right-hand side (r0..r2)
+    mode, fv, fd, vs, itot = p[P_MODE], p[P_FV], p[P_FD], p[P_VS], p[P_ITOT]
+    x0, x1, x2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5]
+    # symmetric 3x3 mass matrix (a..) and right-hand side (r..)
     a00 = mp
     a11 = mp
     a22 = mp
@@ -959,25 +941,52 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o):
     r1 = 0.0
     r2 = -p[P_MTOT] * p[P_G]
     for i in range(n):
-        st, rx, ry, rz, tx, ty, tz, ex, ey, ez, L, lf = _leg_closed(p, s, i)
-        if st != OK:
-            return st
+        b = N_SCALAR + N_LEG * i
+        ca = p[b + LG_CA]
+        sa = p[b + LG_SA]
+        L = p[b + LG_L]
+        off = p[b + LG_OFF]
+        # the leg's closure in its plane (as _leg_plane)
+        dx = x0 + off * ca
+        dy = x1 + off * sa
+        dz = x2 - p[b + LG_H]
+        a = dx * ca + dy * sa
+        R = math.sqrt(a * a + dz * dz)
+        if R < 1e-12:
+            return UNREACHABLE
+        iR = 1.0 / R
+        cr = (dx * dx + dy * dy + dz * dz + p[b + LG_K0]) * p[b + LG_I2L] * iR
+        if not -1.0 <= cr <= 1.0:
+            return UNREACHABLE
+        ms2 = mode * math.sqrt(1.0 - cr * cr)
+        cq = (a * cr - dz * ms2) * iR
+        sq = -(dz * cr + a * ms2) * iR
+        # elbow offset e = B - A, forearm r = C - B, tangent t = dB/dq
+        ex = L * cq * ca
+        ey = L * cq * sa
+        ez = -L * sq
+        rx = dx - ex
+        ry = dy - ey
+        rz = dz - ez
+        tx = -L * sq * ca
+        ty = -L * sq * sa
+        tz = -L * cq
         bt = rx * tx + ry * ty + rz * tz
-        if abs(bt) < SINGULAR_TOL * L * lf:
+        if abs(bt) < SINGULAR_TOL * L * p[b + LG_LF]:
             return SINGULAR
         ib = 1.0 / bt
         j0 = rx * ib
         j1 = ry * ib
         j2 = rz * ib
-        w = j0 * s[3] + j1 * s[4] + j2 * s[5]
+        w = j0 * v0 + j1 * v1 + j2 * v2
         qd[i] = w
         # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
-        rdx = s[3] - tx * w
-        rdy = s[4] - ty * w
-        rdz = s[5] - tz * w
+        rdx = v0 - tx * w
+        rdy = v1 - ty * w
+        rdz = v2 - tz * w
         btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        jdx = (rdx * s[3] + rdy * s[4] + rdz * s[5] - w * btd) * ib
-        Ij = p[P_ITOT] - 0.5 * m * L * L
+        jdx = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
+        Ij = itot - 0.5 * m * L * L
         kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
         a00 += kj * j0 * j0 + m3 + m3 * tx * j0
         a11 += kj * j1 * j1 + m3 + m3 * ty * j1
@@ -990,7 +999,7 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o):
         bz = tz * jdx - ez * w * w
         tb = tx * bx + ty * by + tz * bz
         g_arm = wg * tz  # -g (c_a M_arm + M_forearm / 2) L cos q, with t_z = -L cos q
-        fr = p[P_FV] * w + p[P_FD] * math.tanh(w / p[P_VS])
+        fr = fv * w + fd * math.tanh(w / vs)
         u = tau[i] - Ij * jdx - fr - g_arm - m3 * tb
         r0 += j0 * u - m6 * bx
         r1 += j1 * u - m6 * by
