@@ -30,9 +30,8 @@ from ..robots.delta_family import (
     plant_kinetic_energy_kernel,
 )
 from ..errors import SingularityError
-from .base import PLANT_OK, PlantState
+from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
-from .integrate import axpy, rk4_combine
 from .par2_plant import _motor_torque
 
 R4_TORQUE_LIMIT = 127.0
@@ -40,54 +39,52 @@ R4_TORQUE_LIMIT = 127.0
 
 
 @njit(cache=True)
-def delta_derivative(p, y, tau, q, qd, dy):
-    """dy = f(y) for y = [x, x', tau, work] under the motor torques tau (the current loop is
-    integrated exactly in delta_advance, so d tau/dt is not used). q, qd: scratch (n,)."""
-    n = tau.shape[0]
-    st = plant_dynamics_kernel(p, y, tau, qd, dy, 3)
-    if st != OK:
-        return st
-    pw = 0.0  # power of the motor torques, tau^T q'
-    for i in range(n):
-        pw += tau[i] * qd[i]
-    dy[0] = y[3]
-    dy[1] = y[4]
-    dy[2] = y[5]
-    for i in range(n):
-        dy[6 + i] = 0.0
-    dy[6 + n] = pw
-    return OK
+def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
+    """nsub RK4 sub-steps of dt on y = [x, x', tau, work] with the command u held; returns the first
+    non-OK status. K (4 (7 + n),): the four stage derivatives, end to end; yt (7 + n,), tau0, tau,
+    qd (n,): scratch.
 
-
-@njit(cache=True)
-def delta_advance(p, y, u, tc, dt, nsub, k1, k2, k3, k4, yt, tau0, tau, q, qd):
-    """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status."""
+    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1), calling the
+    plant's dynamics directly: the call layers it replaces cost ~1 us a period. The motor torque
+    follows the current loop's closed form at each stage time (``_motor_torque``), and the
+    derivative of the work is the motor power tau^T q'."""
     n = u.shape[0]
+    m = y.shape[0]
     for i in range(n):
         tau0[i] = y[6 + i]
     t = 0.0
     for _ in range(nsub):
-        _motor_torque(u, tau0, tc, t, tau)
-        st = delta_derivative(p, y, tau, q, qd, k1)
-        if st != OK:
-            return st
-        axpy(y, 0.5 * dt, k1, yt)
-        _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
-        st = delta_derivative(p, yt, tau, q, qd, k2)
-        if st != OK:
-            return st
-        axpy(y, 0.5 * dt, k2, yt)
-        st = delta_derivative(p, yt, tau, q, qd, k3)
-        if st != OK:
-            return st
-        axpy(y, dt, k3, yt)
-        _motor_torque(u, tau0, tc, t + dt, tau)
-        st = delta_derivative(p, yt, tau, q, qd, k4)
-        if st != OK:
-            return st
-        st = rk4_combine(y, dt, k1, k2, k3, k4)
-        if st != OK:
-            return st
+        for stage in range(4):
+            if stage == 0:
+                _motor_torque(u, tau0, tc, t, tau)
+                src = y
+            else:
+                if stage == 1:
+                    _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
+                elif stage == 3:
+                    _motor_torque(u, tau0, tc, t + dt, tau)
+                c = dt if stage == 3 else 0.5 * dt
+                o = (stage - 1) * m
+                for i in range(m):
+                    yt[i] = y[i] + c * K[o + i]
+                src = yt
+            o = stage * m
+            st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3)
+            if st != OK:
+                return st
+            pw = 0.0
+            for i in range(n):
+                pw += tau[i] * qd[i]
+            K[o] = src[3]
+            K[o + 1] = src[4]
+            K[o + 2] = src[5]
+            for i in range(n):
+                K[o + 6 + i] = 0.0
+            K[o + 6 + n] = pw
+        for i in range(m):
+            y[i] += dt / 6.0 * (K[i] + 2.0 * K[m + i] + 2.0 * K[2 * m + i] + K[3 * m + i])
+            if not np.isfinite(y[i]):
+                return PLANT_NONFINITE
         t += dt
         for i in range(n):
             y[6 + i] = tau[i]
@@ -166,8 +163,8 @@ class DeltaFamilyPlant:
         self.n_joints = n
         self.n_dof = 3
         self._p = self.robot.p
-        self._scratch = [np.empty(7 + n) for _ in range(5)]
-        self._tau_scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty(n))
+        self._K = np.empty(4 * (7 + n))
+        self._scratch = (np.empty(7 + n), np.empty(n), np.empty(n), np.empty(n))
         self._q = np.empty(n)
         self._qd = np.empty(n)
         self._xdd = np.empty(3)
@@ -210,10 +207,9 @@ class DeltaFamilyPlant:
 
     def step(self, u) -> int:
         cmd = self.drives.command(u)
-        k1, k2, k3, k4, yt = self._scratch
-        tau0, tau, q, qd = self._tau_scratch
+        yt, tau0, tau, qd = self._scratch
         st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,
-                           self.substeps, k1, k2, k3, k4, yt, tau0, tau, q, qd)
+                           self.substeps, self._K, yt, tau0, tau, qd)
         self.t += self.Ts
         if st == PLANT_OK:
             st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
@@ -231,4 +227,4 @@ class DeltaFamilyPlant:
 
 
 __all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
-           "delta_derivative", "delta_hold_torque", "plant_kinetic_energy", "plant_acceleration"]
+           "delta_hold_torque", "plant_kinetic_energy", "plant_acceleration"]

@@ -45,14 +45,10 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     1-3, LOOP_* otherwise."""
     N = Xr.shape[0]
     n = Qr.shape[1]
-    k1 = np.empty(7 + n)
-    k2 = np.empty(7 + n)
-    k3 = np.empty(7 + n)
-    k4 = np.empty(7 + n)
+    K = np.empty(4 * (7 + n))
     yt = np.empty(7 + n)
     tau0 = np.empty(n)
     taus = np.empty(n)
-    qs = np.empty(n)
     qds = np.empty(n)
     q = np.empty(n)
     qd = np.empty(n)
@@ -124,7 +120,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             break
         head, sat = drive_command(u, lim, delay, queue, head, cmd)
         saturated = saturated or sat
-        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt, tau0, taus, qs, qds)
+        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds)
         if st == PLANT_OK:
             st = delta_outputs(p_true, y, q, qd, xdd)
         if st != PLANT_OK:
