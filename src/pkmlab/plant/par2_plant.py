@@ -9,29 +9,10 @@ import numpy as np
 from numba import njit
 
 from ..robots.par2 import OK, Par2, _fk, _forward_dynamics, _jacobian, _jacobian_dot
-from .base import PLANT_OK, PlantState
+from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
-from .integrate import axpy, rk4_combine
 
 # state y = [q1, q2, q1', q2', tau1, tau2, work]
-
-
-@njit(cache=True)
-def par2_derivative(p, mode, y, tau, dy):
-    """dy = f(y) for y = [q, q', tau, work] with the motor torque tau given (the current loop is
-    integrated exactly, see par2_advance)."""
-    qdd = np.empty(2)
-    st = _forward_dynamics(p, y[0:2], y[2:4], tau, mode, qdd)
-    if st != OK:
-        return st
-    dy[0] = y[2]
-    dy[1] = y[3]
-    dy[2] = qdd[0]
-    dy[3] = qdd[1]
-    dy[4] = 0.0
-    dy[5] = 0.0
-    dy[6] = tau[0] * y[2] + tau[1] * y[3]  # power of the motor torques
-    return OK
 
 
 @njit(cache=True)
@@ -43,36 +24,52 @@ def _motor_torque(u, tau0, tc, t, out):
 
 
 @njit(cache=True)
-def par2_advance(p, mode, y, u, tc, dt, nsub, k1, k2, k3, k4, yt):
-    """nsub RK4 sub-steps of dt with the command u held; returns the first non-OK status.
+def par2_advance(p, mode, y, u, tc, dt, nsub, K, yt, tau0, tau, qv, qdv, qdd):
+    """nsub RK4 sub-steps of dt on y = [q, q', tau, work] with the command u held; returns the first
+    non-OK status. K (28,): the four stage derivatives end to end; yt (7,), tau0, tau, qv, qdv,
+    qdd (2,): scratch.
 
-    The motor torque follows its closed form at every RK4 stage time, so the only
-    integration error is RK4's on the mechanics."""
-    tau0 = y[4:6].copy()
-    tau = np.empty(2)
+    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1) calling the
+    forward dynamics directly, without allocation. The motor torque follows the current loop's
+    closed form at every stage time, so the only integration error is RK4's on the mechanics; the
+    work's derivative is the motor power tau^T q'."""
+    tau0[0] = y[4]
+    tau0[1] = y[5]
     t = 0.0
     for _ in range(nsub):
-        _motor_torque(u, tau0, tc, t, tau)
-        st = par2_derivative(p, mode, y, tau, k1)
-        if st != OK:
-            return st
-        axpy(y, 0.5 * dt, k1, yt)
-        _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
-        st = par2_derivative(p, mode, yt, tau, k2)
-        if st != OK:
-            return st
-        axpy(y, 0.5 * dt, k2, yt)
-        st = par2_derivative(p, mode, yt, tau, k3)
-        if st != OK:
-            return st
-        axpy(y, dt, k3, yt)
-        _motor_torque(u, tau0, tc, t + dt, tau)
-        st = par2_derivative(p, mode, yt, tau, k4)
-        if st != OK:
-            return st
-        st = rk4_combine(y, dt, k1, k2, k3, k4)
-        if st != OK:
-            return st
+        for stage in range(4):
+            if stage == 0:
+                _motor_torque(u, tau0, tc, t, tau)
+                src = y
+            else:
+                if stage == 1:
+                    _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
+                elif stage == 3:
+                    _motor_torque(u, tau0, tc, t + dt, tau)
+                c = dt if stage == 3 else 0.5 * dt
+                o = (stage - 1) * 7
+                for i in range(7):
+                    yt[i] = y[i] + c * K[o + i]
+                src = yt
+            qv[0] = src[0]
+            qv[1] = src[1]
+            qdv[0] = src[2]
+            qdv[1] = src[3]
+            st = _forward_dynamics(p, qv, qdv, tau, mode, qdd)
+            if st != OK:
+                return st
+            o = stage * 7
+            K[o] = src[2]
+            K[o + 1] = src[3]
+            K[o + 2] = qdd[0]
+            K[o + 3] = qdd[1]
+            K[o + 4] = 0.0
+            K[o + 5] = 0.0
+            K[o + 6] = tau[0] * src[2] + tau[1] * src[3]  # power of the motor torques
+        for i in range(7):
+            y[i] += dt / 6.0 * (K[i] + 2.0 * K[7 + i] + 2.0 * K[14 + i] + K[21 + i])
+            if not np.isfinite(y[i]):
+                return PLANT_NONFINITE
         t += dt
         y[4] = tau[0]
         y[5] = tau[1]
@@ -121,7 +118,8 @@ class Par2Plant:
         self.n_dof = 2
         self._p = self.robot.p
         self._mode = float(self.robot.params.assembly_mode)
-        self._scratch = [np.empty(7) for _ in range(5)]
+        self._K = np.empty(28)
+        self._scratch = (np.empty(7), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2))
         self._q_meas = np.empty(2)
         self._x = np.empty(2)
         self._xdd = np.empty(2)
@@ -154,9 +152,8 @@ class Par2Plant:
     def step(self, u) -> int:
         cmd = self.drives.command(u)
         tc = self.actuator.current_loop_time_constant
-        k1, k2, k3, k4, yt = self._scratch
-        st = par2_advance(self._p, self._mode, self.y, cmd, tc, self.Ts / self.substeps,
-                      self.substeps, k1, k2, k3, k4, yt)
+        st = par2_advance(self._p, self._mode, self.y, cmd, tc, self.Ts / self.substeps, self.substeps, self._K,
+                          *self._scratch)
         self.t += self.Ts
         if st == PLANT_OK:
             st = par2_outputs(self._p, self._mode, self.y, self._x, self._xdd)

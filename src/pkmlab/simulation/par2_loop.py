@@ -47,11 +47,13 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
     obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. Returns
     (code, n_steps, saturated): code 0 ok, plant statuses 1-3, LOOP_* otherwise."""
     N = Qr.shape[0]
-    k1 = np.empty(7)
-    k2 = np.empty(7)
-    k3 = np.empty(7)
-    k4 = np.empty(7)
+    K = np.empty(28)
     yt = np.empty(7)
+    tau0 = np.empty(2)
+    taus = np.empty(2)
+    qv = np.empty(2)
+    qdv = np.empty(2)
+    qdds = np.empty(2)
     x = np.empty(2)
     xdd = np.empty(2)
     qm = np.empty(2)
@@ -106,7 +108,7 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
             break
         head, sat = drive_command(u, lim, delay, queue, head, cmd)
         saturated = saturated or sat
-        st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, k1, k2, k3, k4, yt)
+        st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qv, qdv, qdds)
         if st == PLANT_OK:
             st = par2_outputs(p, mode, y, x, xdd)
         if st != PLANT_OK:
