@@ -18,16 +18,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..robots.delta_family import OK, DeltaFamily, fk_kernel
+from ..robots.delta_family import OK, DeltaFamily, fk_solve
 
 
 @njit(cache=True)
-def fk_differentiator_update(p, q, inv_Ts, a, x_est, xd_est, x_prev):
+def fk_differentiator_update(p, q, inv_Ts, a, x_est, xd_est, x_prev, C, A, Am, g, dlt, xn):
     """One period: x_est <- FK(q) warm-started at x_est, xd_est <- filtered backward difference.
-    x_prev: scratch (3,). Returns the FK status (x_est, xd_est untouched unless OK)."""
+    x_prev (3,) and the rest (fk_solve's): scratch. Returns the FK status (x_est, xd_est untouched
+    unless OK)."""
     for r in range(3):
         x_prev[r] = x_est[r]
-    st = fk_kernel(p, q, x_prev, True, x_est)
+    st = fk_solve(p, q, x_prev, True, x_est, C, A, Am, g, dlt, xn)
     if st != OK:
         for r in range(3):
             x_est[r] = x_prev[r]
@@ -75,6 +76,8 @@ class FKDifferentiator:
         self.x = np.zeros(3)
         self.xd = np.zeros(3)
         self._x_prev = np.zeros(3)
+        n = robot.n_joints
+        self._fk_scratch = (np.empty((n, 4)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3))
         self._z = np.zeros(6)
         self.status = OK
         self.name = "fk_differentiator"
@@ -86,7 +89,8 @@ class FKDifferentiator:
         self.status = OK
 
     def update(self, q) -> np.ndarray:
-        self.status = fk_differentiator_update(self._p, q, self._inv_Ts, self._a, self.x, self.xd, self._x_prev)
+        self.status = fk_differentiator_update(self._p, q, self._inv_Ts, self._a, self.x, self.xd, self._x_prev,
+                                               *self._fk_scratch)
         if self.status != OK:
             self._z[:] = np.nan
         else:

@@ -427,7 +427,17 @@ def _solve3(A, rhs, out):
 
 @njit(cache=True)
 def fk_kernel(p, q, x_guess, use_guess, x_out):
-    """Forward kinematics: plate position x_out [m] of the joint angles q [rad].
+    """Forward kinematics: plate position x_out [m] of the joint angles q [rad] (see fk_solve)."""
+    n = int(p[P_N])
+    return fk_solve(p, q, x_guess, use_guess, x_out, np.empty((n, 4)), np.empty((3, 3)), np.empty((3, 3)),
+                    np.empty(3), np.empty(3), np.empty(3))
+
+
+@njit(cache=True)
+def fk_solve(p, q, x_guess, use_guess, x_out, C, A, Am, g, dlt, xn):
+    """Forward kinematics: plate position x_out [m] of the joint angles q [rad], with the caller's
+    scratch (C (n, 4): sphere centres and radii; A, Am (3, 3); g, dlt, xn (3,)), so that the 10 kHz
+    estimator allocates nothing.
 
     n = 3: closed form (three-sphere intersection, assembly mode p[P_ASSEMBLY]); x_guess unused.
     n >= 4: least squares on the n distance residuals e_i = |x - P_i| - l_i (Levenberg-Marquardt,
@@ -461,16 +471,8 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
             x_out[0] = sx / n
             x_out[1] = sy / n
             x_out[2] = sz / n + p[P_ASSEMBLY] * 0.9 * sl / n
-    # one scratch block: the sphere centres (computed once: they depend on q only), A, A + mu I, g, step, x_new
-    w = np.empty(4 * n + 27)
-    C = w[0:4 * n].reshape((n, 4))
-    for i in range(n):
+    for i in range(n):  # the sphere centres, once: they depend on q only
         C[i, 0], C[i, 1], C[i, 2], C[i, 3] = _sphere_centre(p, q, i)
-    A = w[4 * n:4 * n + 9].reshape((3, 3))
-    Am = w[4 * n + 9:4 * n + 18].reshape((3, 3))
-    g = w[4 * n + 18:4 * n + 21]
-    dlt = w[4 * n + 21:4 * n + 24]
-    xn = w[4 * n + 24:4 * n + 27]
     cost = _fk_cost(C, x_out, A, g, True)
     mu = 0.0
     for _ in range(FK_MAX_ITER):
@@ -1369,7 +1371,7 @@ def worst_conditioning_over_cylinder(robot: DeltaFamily, radius: float, z_min: f
 __all__ = [
     "DeltaFamilyParams", "R4Params", "DeltaParams", "DeltaFamily", "DeltaFamilyWorkspace", "R4", "Delta",
     "cylinder_grid", "worst_conditioning_over_cylinder",
-    "ik_kernel", "fk_kernel", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
+    "ik_kernel", "fk_kernel", "fk_solve", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
     "conditioning_kernel", "workspace_kernel", "joint_motion_kernel", "forward_dynamics_kernel",
     "inverse_dynamics_kernel", "state_derivative_kernel", "arm_gravity_kernel", "friction_kernel",
     "OK", "UNREACHABLE", "SINGULAR", "NOT_CONVERGED", "INCONSISTENT",

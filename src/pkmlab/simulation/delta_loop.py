@@ -62,6 +62,12 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     xe = ze[0:3]
     xde = ze[3:6]
     xprev = np.empty(3)
+    fC = np.empty((n, 4))  # fk_solve's scratch
+    fA = np.empty((3, 3))
+    fAm = np.empty((3, 3))
+    fg = np.empty(3)
+    fd = np.empty(3)
+    fx = np.empty(3)
     dl = max(delay, 1)
     queue = np.empty((dl, n))
     for j in range(dl):
@@ -98,7 +104,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
                 finite = False
         if not finite:
             return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
-        st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev)
+        st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev, fC, fA, fAm, fg, fd, fx)
         if st != OK:
             return LOOP_ESTIMATOR_FAILED, k + 1, saturated
         for c in range(3):
