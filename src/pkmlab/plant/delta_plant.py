@@ -39,23 +39,49 @@ R4_TORQUE_LIMIT = 127.0
 
 
 @njit(cache=True)
+def _state_derivative(p, src, tau, qd, K, o):
+    """K[o:o + 7 + n] = dy/dt of the state src = [x, x', tau, work] under the motor torques tau:
+    (x', x'', 0, tau^T q') (the current loop is integrated in closed form, so d tau/dt is not used).
+    delta_advance has the same lines inlined in its stage loop (a call there costs ~10 % of a
+    period); tests/test_delta_plant.py checks both through the power balance and the stored runs."""
+    n = tau.shape[0]
+    st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3)
+    if st != OK:
+        return st
+    pw = 0.0
+    for i in range(n):
+        pw += tau[i] * qd[i]
+    K[o] = src[3]
+    K[o + 1] = src[4]
+    K[o + 2] = src[5]
+    for i in range(n):
+        K[o + 6 + i] = 0.0
+    K[o + 6 + n] = pw
+    return OK
+
+
+@njit(cache=True)
 def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
     """nsub RK4 sub-steps of dt on y = [x, x', tau, work] with the command u held; returns the first
-    non-OK status. K (4 (7 + n),): the four stage derivatives, end to end; yt (7 + n,), tau0, tau,
+    non-OK status. K (4 (7 + n),): the four stage derivatives end to end, whose first block must
+    hold f(y) on entry (``delta_outputs`` leaves it there: with a current loop, tc > 0, the first
+    stage of a period is the state the previous one ended on, under the same torques; with tc = 0
+    the torque steps to u at the boundary and the stage is evaluated); yt (7 + n,), tau0, tau,
     qd (n,): scratch.
 
-    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1), calling the
-    plant's dynamics directly: the call layers it replaces cost ~1 us a period. The motor torque
-    follows the current loop's closed form at each stage time (``_motor_torque``), and the
+    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1). The motor
+    torque follows the current loop's closed form at each stage time (``_motor_torque``), and the
     derivative of the work is the motor power tau^T q'."""
     n = u.shape[0]
     m = y.shape[0]
     for i in range(n):
         tau0[i] = y[6 + i]
     t = 0.0
-    for _ in range(nsub):
+    for sub in range(nsub):
         for stage in range(4):
             if stage == 0:
+                if sub == 0 and tc > 0.0:
+                    continue  # K[0:m] = f(y) already: the torques are continuous across the period boundary
                 _motor_torque(u, tau0, tc, t, tau)
                 src = y
             else:
@@ -68,6 +94,7 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
                 for i in range(m):
                     yt[i] = y[i] + c * K[o + i]
                 src = yt
+            # k_s = (x', x'', 0, tau^T q'), written in place (a helper call here costs ~10 % of the period)
             o = stage * m
             st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3)
             if st != OK:
@@ -92,14 +119,18 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
 
 
 @njit(cache=True)
-def delta_outputs(p, y, q_out, qd_out, xdd_out):
-    """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y."""
+def delta_outputs(p, y, q_out, qd_out, xdd_out, K):
+    """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y; leaves
+    f(y) in K[0:7 + n] for the next ``delta_advance``."""
     n = q_out.shape[0]
     for i in range(n):
         q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until ik_kernel below
-    st = plant_dynamics_kernel(p, y, q_out, qd_out, xdd_out, 0)
+    st = _state_derivative(p, y, q_out, qd_out, K, 0)
     if st != OK:
         return st
+    xdd_out[0] = K[3]
+    xdd_out[1] = K[4]
+    xdd_out[2] = K[5]
     return ik_kernel(p, y, q_out)
 
 
@@ -193,7 +224,7 @@ class DeltaFamilyPlant:
         if st != OK:
             self.robot.workspace.check(self.y[0:3])  # raises the specific error
         self.drives = Drives(self.actuator, self.y[6:6 + n])
-        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
+        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K)
 
     def reset(self, q0, qd0=None) -> None:
         """Plant Protocol: start at the joint angles q0 (FK) with velocity qd0 (least squares
@@ -212,7 +243,7 @@ class DeltaFamilyPlant:
                            self.substeps, self._K, yt, tau0, tau, qd)
         self.t += self.Ts
         if st == PLANT_OK:
-            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd)
+            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K)
         self.status = st
         return st
 

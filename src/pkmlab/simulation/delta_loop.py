@@ -75,7 +75,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             queue[j, i] = y[6 + i]  # the drives start holding the plate
     head = 0
     saturated = False
-    st = delta_outputs(p_true, y, q, qd, xdd)
+    st = delta_outputs(p_true, y, q, qd, xdd, K)
     if st != OK:
         return st, 0, saturated
     noisy = noise.shape[0] == N + 1  # row 0: the reading the estimator is reset with, row k + 1: period k
@@ -128,7 +128,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
         saturated = saturated or sat
         st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds)
         if st == PLANT_OK:
-            st = delta_outputs(p_true, y, q, qd, xdd)
+            st = delta_outputs(p_true, y, q, qd, xdd, K)
         if st != PLANT_OK:
             return st, k + 1, saturated
     return OK, N, saturated
