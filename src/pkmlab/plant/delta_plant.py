@@ -108,10 +108,12 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
             for i in range(n):
                 K[o + 6 + i] = 0.0
             K[o + 6 + n] = pw
+        check = 0.0
         for i in range(m):
             y[i] += dt / 6.0 * (K[i] + 2.0 * K[m + i] + 2.0 * K[2 * m + i] + K[3 * m + i])
-            if not np.isfinite(y[i]):
-                return PLANT_NONFINITE
+            check += y[i]
+        if not np.isfinite(check):  # a NaN or an infinity anywhere in y makes the sum non-finite
+            return PLANT_NONFINITE
         t += dt
         for i in range(n):
             y[6 + i] = tau[i]

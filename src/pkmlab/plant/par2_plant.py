@@ -66,10 +66,12 @@ def par2_advance(p, mode, y, u, tc, dt, nsub, K, yt, tau0, tau, qv, qdv, qdd):
             K[o + 4] = 0.0
             K[o + 5] = 0.0
             K[o + 6] = tau[0] * src[2] + tau[1] * src[3]  # power of the motor torques
+        check = 0.0
         for i in range(7):
             y[i] += dt / 6.0 * (K[i] + 2.0 * K[7 + i] + 2.0 * K[14 + i] + K[21 + i])
-            if not np.isfinite(y[i]):
-                return PLANT_NONFINITE
+            check += y[i]
+        if not np.isfinite(check):  # a NaN or an infinity anywhere in y makes the sum non-finite
+            return PLANT_NONFINITE
         t += dt
         y[4] = tau[0]
         y[5] = tau[1]
