@@ -24,6 +24,7 @@ from numba import njit
 from ..robots.delta_family import (
     OK,
     DeltaFamily,
+    N_W,
     ik_kernel,
     inverse_dynamics_kernel,
     plant_dynamics_kernel,
@@ -39,13 +40,13 @@ R4_TORQUE_LIMIT = 127.0
 
 
 @njit(cache=True)
-def _state_derivative(p, src, tau, qd, K, o):
+def _state_derivative(p, src, tau, qd, K, o, W):
     """K[o:o + 7 + n] = dy/dt of the state src = [x, x', tau, work] under the motor torques tau:
     (x', x'', 0, tau^T q') (the current loop is integrated in closed form, so d tau/dt is not used).
     delta_advance has the same lines inlined in its stage loop (a call there costs ~10 % of a
     period); tests/test_delta_plant.py checks both through the power balance and the stored runs."""
     n = tau.shape[0]
-    st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3)
+    st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3, W)
     if st != OK:
         return st
     pw = 0.0
@@ -61,13 +62,13 @@ def _state_derivative(p, src, tau, qd, K, o):
 
 
 @njit(cache=True)
-def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
+def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
     """nsub RK4 sub-steps of dt on y = [x, x', tau, work] with the command u held; returns the first
     non-OK status. K (4 (7 + n),): the four stage derivatives end to end, whose first block must
     hold f(y) on entry (``delta_outputs`` leaves it there: with a current loop, tc > 0, the first
     stage of a period is the state the previous one ended on, under the same torques; with tc = 0
     the torque steps to u at the boundary and the stage is evaluated); yt (7 + n,), tau0, tau,
-    qd (n,): scratch.
+    qd (n,), W (N_W, n): scratch.
 
     One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1). The motor
     torque follows the current loop's closed form at each stage time (``_motor_torque``), and the
@@ -96,7 +97,7 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
                 src = yt
             # k_s = (x', x'', 0, tau^T q'), written in place (a helper call here costs ~10 % of the period)
             o = stage * m
-            st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3)
+            st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3, W)
             if st != OK:
                 return st
             pw = 0.0
@@ -121,13 +122,13 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd):
 
 
 @njit(cache=True)
-def delta_outputs(p, y, q_out, qd_out, xdd_out, K):
+def delta_outputs(p, y, q_out, qd_out, xdd_out, K, W):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y; leaves
     f(y) in K[0:7 + n] for the next ``delta_advance``."""
     n = q_out.shape[0]
     for i in range(n):
         q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until ik_kernel below
-    st = _state_derivative(p, y, q_out, qd_out, K, 0)
+    st = _state_derivative(p, y, q_out, qd_out, K, 0, W)
     if st != OK:
         return st
     xdd_out[0] = K[3]
@@ -140,7 +141,8 @@ def plant_acceleration(robot: DeltaFamily, x, xd, tau) -> np.ndarray:
     """Plate acceleration x'' [m/s^2] of the plant's model (thin-rod forearms, friction, gravity)."""
     s = np.concatenate([np.asarray(x, float), np.asarray(xd, float)])
     out = np.empty(3)
-    st = plant_dynamics_kernel(robot.p, s, np.asarray(tau, float), np.empty(robot.n_joints), out, 0)
+    n = robot.n_joints
+    st = plant_dynamics_kernel(robot.p, s, np.asarray(tau, float), np.empty(n), out, 0, np.empty((N_W, n)))
     if st != OK:
         robot.workspace.check(s[0:3])
         raise SingularityError(f"{robot.name}: the plant is singular at x = {s[0:3]}")
@@ -197,6 +199,7 @@ class DeltaFamilyPlant:
         self.n_dof = 3
         self._p = self.robot.p
         self._K = np.empty(4 * (7 + n))
+        self._W = np.empty((N_W, n))
         self._scratch = (np.empty(7 + n), np.empty(n), np.empty(n), np.empty(n))
         self._q = np.empty(n)
         self._qd = np.empty(n)
@@ -226,7 +229,7 @@ class DeltaFamilyPlant:
         if st != OK:
             self.robot.workspace.check(self.y[0:3])  # raises the specific error
         self.drives = Drives(self.actuator, self.y[6:6 + n])
-        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K)
+        self.status = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K, self._W)
 
     def reset(self, q0, qd0=None) -> None:
         """Plant Protocol: start at the joint angles q0 (FK) with velocity qd0 (least squares
@@ -242,10 +245,10 @@ class DeltaFamilyPlant:
         cmd = self.drives.command(u)
         yt, tau0, tau, qd = self._scratch
         st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,
-                           self.substeps, self._K, yt, tau0, tau, qd)
+                           self.substeps, self._K, yt, tau0, tau, qd, self._W)
         self.t += self.Ts
         if st == PLANT_OK:
-            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K)
+            st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K, self._W)
         self.status = st
         return st
 

@@ -81,6 +81,13 @@ N_SCALAR = 14
 LG_ALPHA, LG_RB, LG_H, LG_L, LG_LF, LG_RP, LG_CA, LG_SA, LG_OFF, LG_K0, LG_I2L = range(11)
 N_LEG = 11  # the last five are derived: cos, sin of the angle, r_plate - R_base, L^2 - l^2, 1 / (2 L)
 
+
+def soa_base(n: int) -> int:
+    """Start of the field-by-field copy of the per-leg values in the packed vector: field f of leg i
+    is at soa_base(n) + f n + i."""
+    return N_SCALAR + N_LEG * n
+
+
 R4_CYLINDER = (0.30, -0.59, -0.49)
 """(radius, z_min, z_max) [m] of the workspace cylinder R4 must contain (paper: r = 300 mm,
 h = 100 mm; centred on z = -0.54 m, the height of the paper's Fig. 12 and 18-19)."""
@@ -219,9 +226,11 @@ class DeltaFamilyParams:
         return self.actuator_inertia + self.arm_inertia + 0.5 * self.forearm_mass * self.arm_length**2
 
     def vector(self) -> np.ndarray:
-        """Pack into the float vector the compiled kernels read (N_SCALAR + N_LEG n values)."""
+        """Pack into the float vector the compiled kernels read: N_SCALAR values, a block of N_LEG per
+        leg, then the same per-leg values field by field (n contiguous values per field, from
+        soa_base(n)), which the plant's dynamics read in loops the compiler vectorises."""
         n = self.n_legs
-        v = np.empty(N_SCALAR + N_LEG * n)
+        v = np.empty(N_SCALAR + 2 * N_LEG * n)
         v[P_N] = n
         v[P_MTOT] = self.moving_mass
         v[P_ITOT] = self.joint_inertia
@@ -249,6 +258,10 @@ class DeltaFamilyParams:
             v[b + LG_L] = self.arm_length
             v[b + LG_LF] = self.forearm_length
             v[b + LG_RP] = self.plate_radius
+        S = soa_base(n)
+        for f in range(N_LEG):
+            for i in range(n):
+                v[S + f * n + i] = v[N_SCALAR + N_LEG * i + f]
         return v
 
 
@@ -913,26 +926,91 @@ def state_derivative_kernel(p, s, tau, full, ds):
 # power balance of this model.
 
 
+# rows of the plant kernel's per-leg scratch W (N_W x n)
+W_J0, W_J1, W_J2, W_TX, W_TY, W_TZ, W_EX, W_EY, W_EZ, W_JDX, W_W, W_R, W_CR, W_BT = range(14)
+N_W = 14
+
+
 @njit(cache=True, error_model="numpy")
-def plant_dynamics_kernel(p, s, tau, qd, out, o):
+def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 
     The state s = (x, x') (at least 6 values: x = s[0:3], x' = s[3:6]); writes x'' into out[o:o + 3]
-    and q' = J_m x' into qd (n,). The plant's RK4 calls this 16 times per 10 kHz period, so it is
-    written flat: indices instead of slices, no allocation, the legs solved without angles (the IK
-    of ``_leg_plane``, inlined, with cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a),
-    phi_2 = -mode acos(k / R), by the angle-sum formulas; ik_kernel gives q itself). Inlining the
-    leg helpers took it from 260 to 200 ns. Returns OK, UNREACHABLE or SINGULAR.
+    and q' = J_m x' into qd (n,); W (N_W, n): scratch. The plant's RK4 calls this 15-16 times per
+    10 kHz period, so it is written for speed: indices instead of slices, no allocation, the legs'
+    geometry in one branch-free loop over the field-by-field parameters (which the compiler
+    vectorises), then the checks, then the sums in leg order. The legs are solved without angles:
+    the IK of ``_leg_plane``, with cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a),
+    phi_2 = -mode acos(k / R), by the angle-sum formulas (ik_kernel gives q itself).
+    Returns OK, UNREACHABLE or SINGULAR.
     """
     n = int(p[P_N])
+    S = N_SCALAR + N_LEG * n
     m = p[P_MF]
+    mode = p[P_MODE]
+    x0, x1, x2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5]
+    # 1. every leg's closure, forearm, tangent, J_m row and J_m' x' (no branch: checked below)
+    for i in range(n):
+        ca = p[S + LG_CA * n + i]
+        sa = p[S + LG_SA * n + i]
+        L = p[S + LG_L * n + i]
+        off = p[S + LG_OFF * n + i]
+        dx = x0 + off * ca
+        dy = x1 + off * sa
+        dz = x2 - p[S + LG_H * n + i]
+        a = dx * ca + dy * sa
+        R = math.sqrt(a * a + dz * dz)
+        iR = 1.0 / R
+        cr = (dx * dx + dy * dy + dz * dz + p[S + LG_K0 * n + i]) * p[S + LG_I2L * n + i] * iR
+        ms2 = mode * math.sqrt(1.0 - cr * cr)
+        cq = (a * cr - dz * ms2) * iR
+        sq = -(dz * cr + a * ms2) * iR
+        ex = L * cq * ca  # elbow offset e = B - A, forearm r = C - B, tangent t = dB/dq
+        ey = L * cq * sa
+        ez = -L * sq
+        rx = dx - ex
+        ry = dy - ey
+        rz = dz - ez
+        tx = -L * sq * ca
+        ty = -L * sq * sa
+        tz = -L * cq
+        bt = rx * tx + ry * ty + rz * tz
+        ib = 1.0 / bt
+        j0 = rx * ib
+        j1 = ry * ib
+        j2 = rz * ib
+        w = j0 * v0 + j1 * v1 + j2 * v2
+        # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
+        rdx = v0 - tx * w
+        rdy = v1 - ty * w
+        rdz = v2 - tz * w
+        btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
+        W[W_J0, i] = j0
+        W[W_J1, i] = j1
+        W[W_J2, i] = j2
+        W[W_TX, i] = tx
+        W[W_TY, i] = ty
+        W[W_TZ, i] = tz
+        W[W_EX, i] = ex
+        W[W_EY, i] = ey
+        W[W_EZ, i] = ez
+        W[W_JDX, i] = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
+        W[W_W, i] = w
+        W[W_R, i] = R
+        W[W_CR, i] = cr
+        W[W_BT, i] = bt
+    # 2. the legs' statuses, in leg order
+    for i in range(n):
+        if W[W_R, i] < 1e-12 or not -1.0 <= W[W_CR, i] <= 1.0:
+            return UNREACHABLE
+        if abs(W[W_BT, i]) < SINGULAR_TOL * p[S + LG_L * n + i] * p[S + LG_LF * n + i]:
+            return SINGULAR
+    # 3. the symmetric 3x3 mass matrix (a..) and the right-hand side (r..), summed in leg order
     mp = p[P_MTOT] - 0.5 * n * m
     m3 = m / 3.0
     m6 = m / 6.0
     wg = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m)
-    mode, fv, fd, vs, itot = p[P_MODE], p[P_FV], p[P_FD], p[P_VS], p[P_ITOT]
-    x0, x1, x2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5]
-    # symmetric 3x3 mass matrix (a..) and right-hand side (r..)
+    fv, fd, vs, itot = p[P_FV], p[P_FD], p[P_VS], p[P_ITOT]
     a00 = mp
     a11 = mp
     a22 = mp
@@ -943,51 +1021,13 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o):
     r1 = 0.0
     r2 = -p[P_MTOT] * p[P_G]
     for i in range(n):
-        b = N_SCALAR + N_LEG * i
-        ca = p[b + LG_CA]
-        sa = p[b + LG_SA]
-        L = p[b + LG_L]
-        off = p[b + LG_OFF]
-        # the leg's closure in its plane (as _leg_plane)
-        dx = x0 + off * ca
-        dy = x1 + off * sa
-        dz = x2 - p[b + LG_H]
-        a = dx * ca + dy * sa
-        R = math.sqrt(a * a + dz * dz)
-        if R < 1e-12:
-            return UNREACHABLE
-        iR = 1.0 / R
-        cr = (dx * dx + dy * dy + dz * dz + p[b + LG_K0]) * p[b + LG_I2L] * iR
-        if not -1.0 <= cr <= 1.0:
-            return UNREACHABLE
-        ms2 = mode * math.sqrt(1.0 - cr * cr)
-        cq = (a * cr - dz * ms2) * iR
-        sq = -(dz * cr + a * ms2) * iR
-        # elbow offset e = B - A, forearm r = C - B, tangent t = dB/dq
-        ex = L * cq * ca
-        ey = L * cq * sa
-        ez = -L * sq
-        rx = dx - ex
-        ry = dy - ey
-        rz = dz - ez
-        tx = -L * sq * ca
-        ty = -L * sq * sa
-        tz = -L * cq
-        bt = rx * tx + ry * ty + rz * tz
-        if abs(bt) < SINGULAR_TOL * L * p[b + LG_LF]:
-            return SINGULAR
-        ib = 1.0 / bt
-        j0 = rx * ib
-        j1 = ry * ib
-        j2 = rz * ib
-        w = j0 * v0 + j1 * v1 + j2 * v2
+        L = p[S + LG_L * n + i]
+        j0, j1, j2 = W[W_J0, i], W[W_J1, i], W[W_J2, i]
+        tx, ty, tz = W[W_TX, i], W[W_TY, i], W[W_TZ, i]
+        ex, ey, ez = W[W_EX, i], W[W_EY, i], W[W_EZ, i]
+        jdx = W[W_JDX, i]
+        w = W[W_W, i]
         qd[i] = w
-        # J_i' x' (inverse_jacobian_dot_kernel's formula, contracted with x')
-        rdx = v0 - tx * w
-        rdy = v1 - ty * w
-        rdz = v2 - tz * w
-        btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        jdx = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
         Ij = itot - 0.5 * m * L * L
         kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
         a00 += kj * j0 * j0 + m3 + m3 * tx * j0

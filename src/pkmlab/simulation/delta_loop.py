@@ -17,7 +17,7 @@ from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_NONFINITE, PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs
 from ..plant.hardware import drive_command, quantize
-from ..robots.delta_family import OK, fk_kernel
+from ..robots.delta_family import N_W, OK, fk_kernel
 from .closed_loop import (
     RESULT_ESTIMATOR_FAILED,
     RESULT_NONFINITE_COMMAND,
@@ -46,6 +46,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     N = Xr.shape[0]
     n = Qr.shape[1]
     K = np.empty(4 * (7 + n))
+    Wp = np.empty((N_W, n))
     yt = np.empty(7 + n)
     tau0 = np.empty(n)
     taus = np.empty(n)
@@ -75,7 +76,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             queue[j, i] = y[6 + i]  # the drives start holding the plate
     head = 0
     saturated = False
-    st = delta_outputs(p_true, y, q, qd, xdd, K)
+    st = delta_outputs(p_true, y, q, qd, xdd, K, Wp)
     if st != OK:
         return st, 0, saturated
     noisy = noise.shape[0] == N + 1  # row 0: the reading the estimator is reset with, row k + 1: period k
@@ -126,9 +127,9 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             break
         head, sat = drive_command(u, lim, delay, queue, head, cmd)
         saturated = saturated or sat
-        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds)
+        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds, Wp)
         if st == PLANT_OK:
-            st = delta_outputs(p_true, y, q, qd, xdd, K)
+            st = delta_outputs(p_true, y, q, qd, xdd, K, Wp)
         if st != PLANT_OK:
             return st, k + 1, saturated
     return OK, N, saturated
