@@ -16,6 +16,7 @@ floor). No velocity sensor, no Cartesian sensor.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,6 @@ from ..robots.delta_family import (
 from ..errors import SingularityError
 from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
-from .par2_plant import _motor_torque
 
 R4_TORQUE_LIMIT = 127.0
 """[N m] peak torque of each R4 motor (paper)."""
@@ -70,7 +70,8 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
     the torque steps to u at the boundary and the stage is evaluated); yt (7 + n,), tau0, tau,
     qd (n,), W (N_W, n): scratch.
 
-    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1). The motor
+    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1), with what it
+    calls inlined (calls between compiled functions cost tens of ns, 16 times a period). The motor
     torque follows the current loop's closed form at each stage time (``_motor_torque``), and the
     derivative of the work is the motor power tau^T q'."""
     n = u.shape[0]
@@ -80,16 +81,16 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
     t = 0.0
     for sub in range(nsub):
         for stage in range(4):
+            if stage == 0 and sub == 0 and tc > 0.0:
+                continue  # K[0:m] = f(y) already: the torques are continuous across the period boundary
+            if stage != 2:  # the current loop's closed form at the stage time (_motor_torque, inlined)
+                ts = t if stage == 0 else (t + 0.5 * dt if stage == 1 else t + dt)
+                f = math.exp(-ts / tc) if tc > 0.0 else 0.0
+                for i in range(n):
+                    tau[i] = u[i] + (tau0[i] - u[i]) * f
             if stage == 0:
-                if sub == 0 and tc > 0.0:
-                    continue  # K[0:m] = f(y) already: the torques are continuous across the period boundary
-                _motor_torque(u, tau0, tc, t, tau)
                 src = y
             else:
-                if stage == 1:
-                    _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
-                elif stage == 3:
-                    _motor_torque(u, tau0, tc, t + dt, tau)
                 c = dt if stage == 3 else 0.5 * dt
                 o = (stage - 1) * m
                 for i in range(m):
