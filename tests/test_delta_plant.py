@@ -83,3 +83,14 @@ def test_starts_holding_against_gravity_and_saturates():
     plant.step(np.full(4, 500.0))
     plant.step(np.zeros(4))
     assert plant.saturated and np.allclose(plant.true_state().tau, 127.0)
+
+
+@pytest.mark.parametrize("make", [R4, Delta], ids=["r4", "delta"])
+def test_plant_joint_angles_are_the_ik_of_the_plate(make):
+    """The plant takes q from its legs' tangents (no acos): the IK's angles, to rounding."""
+    robot = make()
+    plant = DeltaFamilyPlant(robot)
+    for x in robot.workspace.sample(50, np.random.default_rng(7)):
+        plant.reset_cartesian(x, np.array([0.3, -0.2, 0.5]))
+        assert np.allclose(plant.true_state().q, robot.inverse_kinematics(x), rtol=0, atol=1e-14)
+        assert np.allclose(plant.true_state().qd, robot.inverse_jacobian(x) @ [0.3, -0.2, 0.5], rtol=1e-12)

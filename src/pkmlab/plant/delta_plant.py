@@ -25,7 +25,14 @@ from numba import njit
 from ..robots.delta_family import (
     OK,
     DeltaFamily,
+    LG_CA,
+    LG_SA,
+    N_LEG,
+    N_SCALAR,
     N_W,
+    W_TX,
+    W_TY,
+    W_TZ,
     ik_kernel,
     inverse_dynamics_kernel,
     plant_dynamics_kernel,
@@ -125,17 +132,22 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
 @njit(cache=True)
 def delta_outputs(p, y, q_out, qd_out, xdd_out, K, W):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y; leaves
-    f(y) in K[0:7 + n] for the next ``delta_advance``."""
+    f(y) in K[0:7 + n] for the next ``delta_advance``. q comes from the legs' tangents the dynamics
+    just computed, t = L (-sin q u, -cos q) (the IK's angle, to ~1e-16 rad, without its acos)."""
     n = q_out.shape[0]
     for i in range(n):
-        q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until ik_kernel below
+        q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until the angles below
     st = _state_derivative(p, y, q_out, qd_out, K, 0, W)
     if st != OK:
         return st
     xdd_out[0] = K[3]
     xdd_out[1] = K[4]
     xdd_out[2] = K[5]
-    return ik_kernel(p, y, q_out)
+    S = N_SCALAR + N_LEG * n  # soa_base(n)
+    for i in range(n):
+        sin_q = -(W[W_TX, i] * p[S + LG_CA * n + i] + W[W_TY, i] * p[S + LG_SA * n + i])
+        q_out[i] = math.atan2(sin_q, -W[W_TZ, i])  # both scaled by L > 0
+    return OK
 
 
 def plant_acceleration(robot: DeltaFamily, x, xd, tau) -> np.ndarray:
