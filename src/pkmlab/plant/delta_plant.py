@@ -33,7 +33,6 @@ from ..robots.delta_family import (
     W_TX,
     W_TY,
     W_TZ,
-    ik_kernel,
     inverse_dynamics_kernel,
     plant_dynamics_kernel,
     plant_kinetic_energy_kernel,
