@@ -931,7 +931,7 @@ W_J0, W_J1, W_J2, W_TX, W_TY, W_TZ, W_EX, W_EY, W_EZ, W_JDX, W_W, W_R, W_CR, W_B
 N_W = 14
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
     """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
 
