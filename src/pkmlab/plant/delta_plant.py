@@ -49,8 +49,9 @@ R4_TORQUE_LIMIT = 127.0
 def _state_derivative(p, src, tau, qd, K, o, W):
     """K[o:o + 7 + n] = dy/dt of the state src = [x, x', tau, work] under the motor torques tau:
     (x', x'', 0, tau^T q') (the current loop is integrated in closed form, so d tau/dt is not used).
-    delta_advance has the same lines inlined in its stage loop (a call there costs ~10 % of a
-    period); tests/test_delta_plant.py checks both through the power balance and the stored runs."""
+    delta_advance has the same lines written out in its stage loop: a call there costs ~10 % of a
+    period, and numba's IR inlining of this helper measured slower still. tests/test_delta_plant.py
+    checks both through the power balance and the stored runs."""
     n = tau.shape[0]
     st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3, W)
     if st != OK:
