@@ -3,11 +3,11 @@ actuators and encoders.
 
 The robot's state is Cartesian, y = [x (3), x' (3), tau (n), work] (the plate position fixes
 every joint through the IK, so (x, x') is a minimal state even for the redundant R4). The
-plate moves by ``forward_dynamics_kernel(full=True)``: eq. (3) plus joint friction (H1), arm
-and plate gravity (H3) and the payload in M_tot. The motor torques follow a first-order
-current loop under the held command, integrated in closed form at each RK4 stage time
-(``par2_plant._motor_torque``), so RK4's only error is on the mechanics. ``work`` integrates
-tau^T q' = tau^T J_m x' (the power the motors deliver), for the energy balance.
+plate moves by ``plant_dynamics_kernel``: the rigid-body dynamics with thin-rod forearms (what
+H2 lumps), joint friction (H1), arm, rod and plate gravity (H3) and the payload. The motor
+torques follow a first-order current loop under the held command, in closed form at each RK4
+stage time, so RK4's only error is on the mechanics. ``work`` integrates tau^T q' (the power
+the motors deliver), for the energy balance.
 
 The controller meets the plant only through its I/O: torque commands in (one sample of delay,
 saturation, the current loop), quantised encoder angles out (q = IK(x), then the counter's

@@ -14,7 +14,7 @@ from numba import njit
 
 from ..control.dual_space import dual_space_step
 from ..estimation.cartesian import fk_differentiator_update
-from ..plant.base import PLANT_NONFINITE, PLANT_OK, STATUS_NAMES
+from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs
 from ..plant.hardware import drive_command, quantize
 from ..robots.delta_family import N_W, OK, fk_kernel
@@ -190,6 +190,4 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
     plant.drives.saturated = bool(sat)
     plant.status = code if code < 10 else plant.status
     log.result = _RESULTS.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
-    if code == PLANT_NONFINITE:
-        log.result = STATUS_NAMES[PLANT_NONFINITE]
     return log
