@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from pkmlab.errors import ConfigError
+
 from pkmlab.estimation import BackwardDifference, HGOGains, HighGainObserver
 
 TS = 0.5e-3
@@ -16,7 +18,10 @@ def test_paper_hgo_is_stable_at_ts(method):
 
 def test_euler_hgo_unstable_when_ts_too_large_but_foh_stays_stable():
     g = dict(eps=0.002, alpha1=1, alpha2=1)
-    assert np.max(np.abs(HighGainObserver(HGOGains(**g, method="euler"), 5e-3, 1).discrete_poles())) > 1.0
+    euler = HGOGains(**g, method="euler")
+    assert np.max(np.abs(np.linalg.eigvals(euler.discrete_matrices(5e-3)[0]))) > 1.0
+    with pytest.raises(ConfigError, match="unstable"):  # refused at construction, before any run
+        HighGainObserver(euler, 5e-3, 1)
     assert np.max(np.abs(HighGainObserver(HGOGains(**g, method="foh"), 5e-3, 1).discrete_poles())) < 1.0
 
 

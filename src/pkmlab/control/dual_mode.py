@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from ..validation import check_fields, check_period, check_values
+
 DEG = math.pi / 180.0
 
 
@@ -58,6 +60,14 @@ class DualModeModel:
     arm_length: float = 0.28
     """l [m]: arm length (geometry is known well)."""
     gravity: float = 9.81
+    """g [m/s^2] (>= 0: along -z by convention)."""
+
+    def __post_init__(self):
+        """Every value finite; arm_length > 0; inertias, friction, masses and gravity >= 0."""
+        check_fields(self, positive=("arm_length",),
+                     nonnegative=("motor_inertia", "arm_inertia", "viscous_friction", "arm_mass", "forearm_mass",
+                                  "gravity"),
+                     units=dict(arm_length="m", gravity="m/s^2"))
 
     def nominal_parameters(self) -> np.ndarray:
         """a_nom of eq. (17)."""
@@ -85,10 +95,10 @@ class DualModeGains:
     """M_theta: bound on ||a_hat - a_nom|| (Table II: 0.25)."""
 
     def __post_init__(self):
-        if not (self.lam > 0 and self.K > 0 and self.d >= 0 and self.alpha > 0 and self.m_theta > 0):
-            raise ValueError("Dual Mode gains must satisfy lam, K, alpha, m_theta > 0 and d >= 0")
-        if len(self.gamma) != 4 or min(self.gamma) < 0:
-            raise ValueError("gamma must be 4 non-negative values")
+        """lam, K, alpha, m_theta finite > 0; d finite >= 0; gamma 4 finite values >= 0."""
+        check_fields(self, positive=("lam", "K", "alpha", "m_theta"), nonnegative=("d",),
+                     units=dict(lam="1/s", K="N.m.s/rad", alpha="s/rad", d="N.m"))
+        check_values(self, "gamma", self.gamma, length=4, minimum=0.0)
 
 
 # packed gains read by dual_mode_step: (lam, K, d, alpha, m_theta, l_arm, gamma_1..4)
@@ -159,8 +169,7 @@ class DualModeController:
     name: str = "dual_mode"
 
     def __post_init__(self):
-        if not self.Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_period(self, self.Ts)
         self._a_nom = self.model.nominal_parameters()
         self._g = pack_gains(self.gains, self.model)
         self._tau = np.zeros(2)

@@ -39,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from ..robots.delta_family import OK, DeltaFamily, inverse_jacobian_kernel, pinv_transpose_kernel
+from ..validation import check_bounds, check_fields, check_period, check_values, fail, fmt
 
 CTRL_PD = 0
 CTRL_FF = 1
@@ -77,7 +78,9 @@ class DualSpaceFFGains:
     (Table I and H2 on pkmlab's R4: 0.0109 kg m^2)."""
 
     def __post_init__(self):
-        _check_gains(self, ("kp",), ("ki", "kd", "k_ffc", "k_ffj"))
+        """kp finite > 0; ki, kd, k_ffc, k_ffj finite >= 0."""
+        check_fields(self, positive=("kp",), nonnegative=("ki", "kd", "k_ffc", "k_ffj"),
+                     units=dict(kp="N/m", ki="N/(m s)", kd="N s/m", k_ffc="kg", k_ffj="kg m^2"))
 
     def vector(self) -> np.ndarray:
         return np.array([self.kp, self.ki, self.kd, self.k_ffc, self.k_ffj])
@@ -111,13 +114,20 @@ class DualSpaceAdaptiveGains:
     no-payload case and penalises the payload one)."""
 
     def __post_init__(self):
-        _check_gains(self, ("kp", "lambda0", "delta"), ("kd", "ki"))
-        for name in ("m_tot_bounds", "i_tot_bounds"):
-            a, b = getattr(self, name)
-            if not 0 <= a < b:
-                raise ValueError(f"{name} must be (a, b) with 0 <= a < b, got {(a, b)}")
-        if any(g < 0 for g in self.gamma):
-            raise ValueError(f"gamma must be >= 0, got {self.gamma}")
+        """kp, lambda0, delta finite > 0; kd, ki finite >= 0; gamma 2 finite values >= 0; each of
+        m_tot_bounds, i_tot_bounds (a, b) finite with 0 <= a < b; theta0 None or 2 finite values,
+        each inside its bounds [a, b]."""
+        check_fields(self, positive=("kp", "lambda0", "delta"), nonnegative=("kd", "ki"),
+                     units=dict(kp="N/m", kd="N s/m", ki="N/(m s)", lambda0="1/s"))
+        check_values(self, "gamma", self.gamma, length=2, minimum=0.0)
+        bounds = (check_bounds(self, "m_tot_bounds", self.m_tot_bounds, minimum=0.0, unit="kg"),
+                  check_bounds(self, "i_tot_bounds", self.i_tot_bounds, minimum=0.0, unit="kg m^2"))
+        if self.theta0 is not None:
+            th = check_values(self, "theta0", self.theta0, length=2)
+            for v, (a, b), what in zip(th, bounds, ("M_hat in m_tot_bounds", "I_hat in i_tot_bounds")):
+                if not a <= v <= b:
+                    raise fail(self, "theta0", f"(M_hat, I_hat) inside the bounds ({what} = "
+                               f"[{fmt(a)}, {fmt(b)}])", self.theta0)
 
     @property
     def initial_estimate(self) -> tuple[float, float]:
@@ -144,21 +154,11 @@ class JointPDGains:
     """[N m s/rad]"""
 
     def __post_init__(self):
-        _check_gains(self, ("kp",), ("kd",))
+        """kp finite > 0, kd finite >= 0."""
+        check_fields(self, positive=("kp",), nonnegative=("kd",), units=dict(kp="N m/rad", kd="N m s/rad"))
 
     def vector(self) -> np.ndarray:
         return np.array([self.kp, self.kd])
-
-
-def _check_gains(g, positive, nonnegative) -> None:
-    for name in positive:
-        v = getattr(g, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{type(g).__name__}.{name} must be a finite value > 0, got {v}")
-    for name in nonnegative:
-        v = getattr(g, name)
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{type(g).__name__}.{name} must be a finite value >= 0, got {v}")
 
 
 @njit(cache=True)
@@ -245,8 +245,7 @@ class _DualSpaceBase:
     name: str
 
     def __init__(self, gains, robot: DeltaFamily, Ts: float):
-        if not Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_period(type(self).__name__, Ts)
         self.gains = gains
         self.robot = robot
         self.Ts = Ts

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..validation import check_fields, check_int
+
 DEG = math.pi / 180.0
 
 
@@ -22,8 +24,8 @@ class PDGains:
     comparison isolates what the Dual Mode adds: its model, its adaptation, its VS term."""
 
     def __post_init__(self):
-        if not (self.kp > 0 and self.kd >= 0):
-            raise ValueError("PD gains must satisfy kp > 0, kd >= 0")
+        """kp finite > 0, kd finite >= 0."""
+        check_fields(self, positive=("kp",), nonnegative=("kd",), units=dict(kp="N.m/rad", kd="N.m.s/rad"))
 
 
 @njit(cache=True)
@@ -41,6 +43,7 @@ class JointPD:
     name: str = "pd"
 
     def __post_init__(self):
+        check_int(self, "n", self.n, 1)
         self._tau = np.zeros(self.n)
 
     def reset(self) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from ..robots.delta_family import OK, DeltaFamily, fk_solve
+from ..validation import check_nonnegative, check_period, fail, fmt
 
 
 @njit(cache=True)
@@ -46,8 +47,9 @@ class FKDifferentiatorParams:
     plain numerical derivative)."""
 
     def __post_init__(self):
-        if self.velocity_cutoff_hz < 0 or not math.isfinite(self.velocity_cutoff_hz):
-            raise ValueError(f"velocity_cutoff_hz must be a finite value >= 0, got {self.velocity_cutoff_hz}")
+        """velocity_cutoff_hz finite >= 0 (below the Nyquist frequency of the control period: checked by
+        FKDifferentiator, which knows Ts)."""
+        check_nonnegative(self, "velocity_cutoff_hz", self.velocity_cutoff_hz, "Hz")
 
     def smoothing(self, Ts: float) -> float:
         """a = exp(-2 pi f_c Ts) (0 without filter)."""
@@ -65,8 +67,14 @@ class FKDifferentiator:
     cartesian = True  # the closed loop logs z as (x_est, xd_est)
 
     def __init__(self, robot: DeltaFamily, Ts: float, params: FKDifferentiatorParams | None = None):
-        if not Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_period(self, Ts)
+        params = params or FKDifferentiatorParams()
+        # the low-pass a = exp(-2 pi f_c Ts) is stable for every f_c >= 0, but a cutoff at or above the
+        # Nyquist frequency 1 / (2 Ts) is not one a sampled filter can have
+        if not params.velocity_cutoff_hz < 0.5 / Ts:
+            raise fail("FKDifferentiatorParams", "velocity_cutoff_hz", f"a cutoff below the Nyquist frequency "
+                       f"1 / (2 Ts) = {0.5 / Ts:.6g} Hz of Ts = {fmt(Ts)} s (or 0: no filter)",
+                       params.velocity_cutoff_hz)
         self.robot = robot
         self.Ts = Ts
         self.params = params or FKDifferentiatorParams()

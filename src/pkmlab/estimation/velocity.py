@@ -20,11 +20,14 @@ quantisation noise amplified by 1/Ts.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 from scipy.linalg import expm
+
+from ..validation import Found, check_int, check_period, check_positive, fail, fmt, is_number
 
 
 @dataclass(frozen=True)
@@ -37,10 +40,28 @@ class HGOGains:
     """Discretisation: "foh" (exact for piecewise-linear q) or "euler"."""
 
     def __post_init__(self):
-        if not (self.eps > 0 and self.alpha1 > 0 and self.alpha2 > 0):
-            raise ValueError("HGO gains eps, alpha1, alpha2 must be > 0")
+        """eps finite > 0; alpha1, alpha2 finite > 0 (s^2 + alpha1 s + alpha2 Hurwitz: the continuous
+        observer is stable); method "foh" or "euler" (the discrete stability depends on Ts: checked
+        by HighGainObserver)."""
+        check_positive(self, "eps", self.eps, "s")
+        for name in ("alpha1", "alpha2"):
+            if not (is_number(getattr(self, name)) and math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise fail(self, name, "a finite value > 0 (alpha1, alpha2 > 0 make the continuous observer "
+                           "Hurwitz)", getattr(self, name))
         if self.method not in ("foh", "euler"):
-            raise ValueError(f"unknown HGO discretisation {self.method!r} (use 'foh' or 'euler')")
+            raise fail(self, "method", "a known HGO discretisation, 'foh' or 'euler'", self.method)
+
+    def euler_max_Ts(self) -> float:
+        """Largest Ts [s] (excluded) at which the forward-Euler discretisation is stable.
+
+        Its poles are 1 + p Ts for the continuous poles p = mu / eps, mu^2 + alpha1 mu + alpha2 = 0;
+        |1 + p Ts| < 1 iff Ts < -2 Re(p) / |p|^2. Complex mu (alpha1^2 < 4 alpha2): Ts < eps alpha1 /
+        alpha2; real mu: the fastest pole decides, Ts < eps (alpha1 - sqrt(alpha1^2 - 4 alpha2)) / alpha2.
+        (For the paper's alpha1 = alpha2 = 1: Ts < eps.)"""
+        disc = self.alpha1**2 - 4.0 * self.alpha2
+        if disc < 0:
+            return self.eps * self.alpha1 / self.alpha2
+        return self.eps * (self.alpha1 - math.sqrt(disc)) / self.alpha2
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         A = np.array([[-self.alpha1 / self.eps, 1.0], [-self.alpha2 / self.eps**2, 0.0]])
@@ -90,9 +111,19 @@ class HighGainObserver:
     name: str = "hgo"
 
     def __post_init__(self):
-        if not self.Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_period(self, self.Ts)
+        check_int(self, "n", self.n, 1)
         self.Phi, self.Gu, self.Gv = self.gains.discrete_matrices(self.Ts)
+        if not all(np.all(np.isfinite(m)) for m in (self.Phi, self.Gu, self.Gv)):
+            raise fail(self, "Ts", f"a discretisation with finite matrices (eps = {fmt(self.gains.eps)} s against "
+                       f"Ts: eps too small?)", self.Ts)
+        mag = np.abs(np.linalg.eigvals(self.Phi))
+        if self.gains.method == "euler" and (self.Ts >= self.gains.euler_max_Ts() or mag.max() >= 1.0):
+            raise fail(self, "Ts", f"Ts < {self.gains.euler_max_Ts():.6g} s for a stable forward-Euler HGO "
+                       f"(|1 + p Ts| < 1 for both continuous poles p, with eps = {fmt(self.gains.eps)} s, alpha1 = "
+                       f"{fmt(self.gains.alpha1)}, alpha2 = {fmt(self.gains.alpha2)}; or use method='foh')",
+                       Found(f"{fmt(self.Ts)}: unstable, discrete poles of magnitude "
+                             f"{', '.join(f'{m:.4g}' for m in mag)}"))
         self._inv_Ts = 1.0 / self.Ts
         self._qd = np.zeros(self.n)
         self.reset(np.zeros(self.n))
@@ -133,8 +164,8 @@ class BackwardDifference:
     name: str = "backward_difference"
 
     def __post_init__(self):
-        if not self.Ts > 0:
-            raise ValueError("Ts must be > 0")
+        check_period(self, self.Ts)
+        check_int(self, "n", self.n, 1)
         self._inv_Ts = 1.0 / self.Ts
         self._qd = np.zeros(self.n)
         self.reset(np.zeros(self.n))

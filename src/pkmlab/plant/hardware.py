@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from ..validation import check_int, check_nonnegative, check_period, check_positive, fail
 
 
 @dataclass(frozen=True)
@@ -26,10 +29,10 @@ class ActuatorParams:
     delay_samples: int = 1
 
     def __post_init__(self):
-        if not self.torque_limit > 0:
-            raise ValueError("torque_limit must be > 0 N.m")
-        if self.current_loop_time_constant < 0 or self.delay_samples < 0:
-            raise ValueError("current_loop_time_constant and delay_samples must be >= 0")
+        """torque_limit finite > 0, current_loop_time_constant finite >= 0, delay_samples an integer >= 0."""
+        check_positive(self, "torque_limit", self.torque_limit, "N.m")
+        check_nonnegative(self, "current_loop_time_constant", self.current_loop_time_constant, "s")
+        check_int(self, "delay_samples", self.delay_samples, 0)
 
 
 @dataclass(frozen=True)
@@ -46,10 +49,9 @@ class EncoderParams:
     noise_counts: float = 0.0
 
     def __post_init__(self):
-        if self.counts_per_rev < 2:
-            raise ValueError("counts_per_rev must be >= 2")
-        if self.noise_counts < 0:
-            raise ValueError("noise_counts must be >= 0")
+        """counts_per_rev an integer >= 2, noise_counts finite >= 0."""
+        check_int(self, "counts_per_rev", self.counts_per_rev, 2)
+        check_nonnegative(self, "noise_counts", self.noise_counts, "counts")
 
     @property
     def quantum(self) -> float:
@@ -75,10 +77,10 @@ def read_encoders(params: EncoderParams, q_true: np.ndarray, rng: np.random.Gene
 
 def check_timing(Ts: float, substeps: int) -> None:
     """The plants' integration grid: Ts > 0 and at least 4 RK4 sub-steps per control period."""
-    if substeps < 4:
-        raise ValueError("the plant needs at least 4 RK4 sub-steps per control period")
-    if not Ts > 0:
-        raise ValueError("Ts must be > 0")
+    if not (isinstance(substeps, numbers.Integral) and substeps >= 4):
+        raise fail("plant", "substeps", "an integer >= 4 (the plant needs at least 4 RK4 sub-steps per control "
+                   "period)", substeps)
+    check_period("plant", Ts)
 
 
 @njit(cache=True)

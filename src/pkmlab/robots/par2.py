@@ -46,6 +46,8 @@ from numba import njit
 
 from .validation import as_vec as _as_vec
 from ..errors import SingularityError, WorkspaceError
+from ..validation import (check_bounds, check_choice, check_fields, check_in_range, check_sequence, cos_range,
+                          fail)
 
 G_EARTH = 9.81  # m/s^2, the paper's "1 G"
 
@@ -104,6 +106,50 @@ class Par2Params:
     """Forward-kinematics branch: -1 = plate below the elbows (the robot's assembly mode), +1 = above."""
     joint_limits: tuple[float, float] = (math.radians(-15.0), math.radians(95.0))
     """[rad]: mechanical stops of each actuated joint (same for both). Chosen."""
+
+    def __post_init__(self):
+        """Refuse values without a meaning (ConfigError naming the field, what was expected and
+        what was found):
+
+        * every float field finite; base_half_width a, arm_length L, rod_length l,
+          dry_friction_velocity > 0; plate_half_width b >= 0 (b = 0: the classic five-bar whose
+          rods meet at one joint); masses, inertias, frictions and gravity >= 0 (gravity is along
+          -z by convention: g < 0 would hang the robot upside down; 0 = gravity-free);
+          arm_com_ratio in [0, 1] (a fraction of L);
+        * not inertia-free: I_drv + I_a + M_f L^2 / 2 = 0 with no carried mass leaves
+          D(q) = 0;
+        * working_mode two entries in {-1, +1}, assembly_mode in {-1, +1};
+        * joint_limits (low, high) with -pi <= low < high <= pi (the IK wraps to (-pi, pi]);
+        * assembly: the plate must close on the robot's symmetry axis x = 0 at some joint angle
+          q in [low, high] (q1 = q2 = q). There the two rod circles are centred at
+          x = -+(a - b + L cos q), so they meet iff 0 < |a - b + L cos q| < l for some such q
+          (equality: rods aligned, a singular pose). PAR2 is symmetric and its cycles are
+          centred on the axis; a geometry that cannot reach its axis is refused (this is the
+          rule, not a search for asymmetric poses elsewhere).
+        """
+        o = self
+        check_fields(o, positive=("base_half_width", "arm_length", "rod_length", "dry_friction_velocity"),
+                     nonnegative=("plate_half_width", "plate_mass", "rod_mass", "arm_mass", "arm_inertia",
+                                  "drive_inertia", "viscous_friction", "dry_friction", "gravity", "payload_mass"),
+                     units=dict(base_half_width="m", arm_length="m", rod_length="m", plate_half_width="m",
+                                dry_friction_velocity="rad/s", gravity="m/s^2"))
+        check_in_range(o, "arm_com_ratio", self.arm_com_ratio, 0.0, 1.0)
+        if self.joint_inertia == 0.0 and self.carried_mass == 0.0:
+            raise fail(o, "drive_inertia", "a robot with some inertia (drive_inertia + arm_inertia + rod_mass L^2 / 2 "
+                       "> 0 or a carried mass > 0; else D(q) = 0)", self.drive_inertia)
+        for i, m in enumerate(check_sequence(o, "working_mode", self.working_mode, 2)):
+            check_choice(o, f"working_mode[{i}]", m, (-1, 1))
+        check_choice(o, "assembly_mode", self.assembly_mode, (-1, 1))
+        lo, hi = check_bounds(o, "joint_limits", self.joint_limits, -math.pi, math.pi, "rad")
+        c_lo, c_hi = cos_range(lo, hi)
+        offset = self.base_half_width - self.plate_half_width
+        e_lo, e_hi = offset + self.arm_length * c_lo, offset + self.arm_length * c_hi
+        closest = 0.0 if e_lo <= 0.0 <= e_hi else min(abs(e_lo), abs(e_hi))
+        if not closest < self.rod_length:
+            raise fail(o, "rod_length", f"a geometry that can close on the axis x = 0 within the joint limits: "
+                       f"rod_length > min over q in joint_limits of |base_half_width - plate_half_width + "
+                       f"arm_length cos q| (here {closest:.6g} m)",
+                       self.rod_length)
 
     def replace(self, **changes) -> "Par2Params":
         return replace(self, **changes)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..plant.base import PLANT_OK, STATUS_NAMES
+from ..validation import check_reference
 
 RESULT_OK = "ok"
 RESULT_NONFINITE_MEASUREMENT = "non-finite measurement"
@@ -101,7 +102,12 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None) 
 
     ``q0``: start the plant at rest at these joint angles instead (e.g. off the reference).
     ``progress``: optional callable(k, n) called every 500 periods.
+
+    Raises ConfigError before the loop if the reference is not on the plant's control grid
+    (np.diff(reference.t) != plant.Ts, within a relative 1e-9), has a non-finite value, or does
+    not have the plant's number of joints (``pkmlab.validation.check_reference``).
     """
+    check_reference(reference, plant.Ts, plant.n_joints)
     N = len(reference)
     n = plant.n_joints
     m = reference.x.shape[1]

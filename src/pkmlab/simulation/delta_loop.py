@@ -17,7 +17,9 @@ from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs
 from ..plant.hardware import drive_command, quantize
+from ..errors import ConfigError
 from ..robots.delta_family import N_W, OK, fk_kernel
+from ..validation import check_reference
 from .closed_loop import (
     RESULT_ESTIMATOR_FAILED,
     RESULT_NONFINITE_COMMAND,
@@ -150,11 +152,14 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
 
     The plant starts at rest at the first reference point, holding it against gravity; the
     plant object is left in its final state. Same Log as ``simulate`` (x_est, xd_est filled).
+    The reference is checked as by ``simulate`` (ConfigError off the plant's control grid or
+    non-finite).
     """
+    check_reference(reference, plant.Ts)
     N = len(reference)
     n = plant.n_joints
     if reference.q.shape[1] != n:
-        raise ValueError(f"reference has {reference.q.shape[1]} joints, the plant {n}")
+        raise ConfigError(f"reference has {reference.q.shape[1]} joints, the plant {n}")
     if plant.actuator.delay_samples > 64:
         raise ValueError("delay_samples above 64 control periods is not supported")
     plant.reset_cartesian(reference.x[0], reference.xd[0])

@@ -18,6 +18,7 @@ from ..estimation.velocity import BackwardDifference, HighGainObserver, backward
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.hardware import drive_command, quantize
 from ..plant.par2_plant import Par2Plant, par2_advance, par2_outputs
+from ..validation import check_reference
 from .closed_loop import RESULT_NONFINITE_COMMAND, RESULT_NONFINITE_MEASUREMENT, RESULT_OK, Log
 
 CTRL_PD = 0
@@ -130,7 +131,9 @@ def simulate_par2(plant: Par2Plant, observer, controller, reference) -> Log:
     """The compiled equivalent of ``simulate(plant, observer, controller, reference)`` for PAR2.
 
     The plant starts at rest at the first reference sample, holding against gravity (as
-    ``simulate``); the controller's state is left as the run ends."""
+    ``simulate``); the controller's state is left as the run ends. The reference is checked as
+    by ``simulate`` (ConfigError off the plant's control grid or non-finite)."""
+    check_reference(reference, plant.Ts, 2)
     N = len(reference)
     plant.reset(reference.q[0], reference.qd[0])
     controller.reset()
