@@ -1,0 +1,416 @@
+"""Key numba's on-disk cache to the source of every kernel module, so that no run uses a stale kernel.
+
+numba's cache (``@njit(cache=True)``) checks a cached function against its own file only: a compiled
+loop that calls or inlines a kernel of another module keeps the old callee after that module is edited.
+This module, imported first by ``pkmlab/__init__.py`` (before any kernel module, hence before any
+``@njit`` decoration), computes a SHA-256 over
+
+* the bytes of every *kernel module* of the package (a ``.py`` file with an ``import numba`` /
+  ``from numba ...`` statement) and of every pkmlab module they import, transitively (the constants
+  that the kernels freeze at compile time, e.g. ``plant/base.py``'s status codes, live there),
+  each with its relative path;
+* numba's version (its ``.dist-info`` name) and the Python version,
+
+and points numba's cache at a folder named by that hash:
+
+* ``$NUMBA_CACHE_DIR/pkmlab-<hash16>`` if the user set ``NUMBA_CACHE_DIR`` (used as the parent);
+* ``$XDG_CACHE_HOME/pkmlab/numba-<hash16>`` (default ``~/.cache/pkmlab/numba-<hash16>``) otherwise;
+* ``<tempdir>/pkmlab-<uid>/numba-<hash16>`` when neither is writable.
+
+Any edit of a kernel module (or of a module it imports) gives a new, empty folder, so everything is
+recompiled; editing anything else (``cli.py``, the experiments) keeps the cache. numba reads
+``NUMBA_CACHE_DIR`` into ``numba.core.config.CACHE_DIR`` when it is first imported, and its
+``UserProvidedCacheLocator`` reads ``config.CACHE_DIR`` when a ``cache=True`` function is decorated;
+so the variable is set for a later ``import numba`` (and for child processes), and
+``config.CACHE_DIR`` is set directly when numba was imported before pkmlab. numba's cache directory is
+process-wide: other ``cache=True`` code run in the same process caches into the same folder.
+
+A folder created here holds a marker file (``.pkmlab-kernel-cache``, touched at most daily while in
+use); when a new folder is created, sibling folders with exactly this naming pattern and a marker
+untouched for more than 30 days are removed. Nothing else is ever deleted.
+
+Cost at import: a walk of the package, a read of its ``.py`` files (~50, 0.6 MB) and a hash of the
+kernel sources, about 3 ms (plus loading hashlib, which numba needs anyway); numba is not imported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+
+__all__ = ["CACHE_DIR", "SOURCE_HASH", "cache_dir", "kernel_sources", "kernels_cached", "source_hash"]
+
+PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+PACKAGE_NAME = "pkmlab"
+HASH_LEN = 16
+PREFIX_DEFAULT = "numba-"  # <user cache>/pkmlab/numba-<hash16>, <tempdir>/pkmlab-<uid>/numba-<hash16>
+PREFIX_USER = "pkmlab-"  # $NUMBA_CACHE_DIR/pkmlab-<hash16>
+MARKER = ".pkmlab-kernel-cache"
+PRUNE_AGE_S = 30 * 86400.0
+_TOUCH_EVERY_S = 86400.0
+# The folder chosen here and the user's own NUMBA_CACHE_DIR, exported so that a child process that
+# inherits our NUMBA_CACHE_DIR does not take it for the user's parent folder.
+_ENV_CHOSEN = "PKMLAB_NUMBA_CACHE_DIR"
+_ENV_USER = "PKMLAB_USER_NUMBA_CACHE_DIR"
+_HEX = frozenset("0123456789abcdef")
+
+
+# ---------------------------------------------------------------------------
+# The hash
+# ---------------------------------------------------------------------------
+
+
+def _read_sources(root: str) -> dict[str, bytes]:
+    """Every .py file under root: {relative posix path: bytes} (no __pycache__, no hidden folders)."""
+    out: dict[str, bytes] = {}
+    stack = [("", root)]
+    while stack:
+        rel_dir, path = stack.pop()
+        with os.scandir(path) as it:
+            for e in it:
+                name = e.name
+                if e.is_dir(follow_symlinks=False):
+                    if name != "__pycache__" and not name.startswith("."):
+                        stack.append((rel_dir + name + "/", e.path))
+                elif name.endswith(".py"):
+                    with open(e.path, "rb") as f:
+                        out[rel_dir + name] = f.read()
+    return out
+
+
+def _statements(data: bytes):
+    """The stripped lines of a source that start with ``import`` or ``from`` (no tokenizer, no regex:
+    only the lines holding the word ``import`` are looked at)."""
+    i = data.find(b"import")
+    while i != -1:
+        start = data.rfind(b"\n", 0, i) + 1
+        end = data.find(b"\n", i)
+        if end == -1:
+            end = len(data)
+        s = data[start:end].strip()
+        if s.startswith((b"import ", b"from ")):
+            yield s
+        i = data.find(b"import", end)
+
+
+def _is_kernel_module(data: bytes) -> bool:
+    """True when the source imports numba (``import numba``, ``from numba import njit``, ...)."""
+    if b"numba" not in data:
+        return False
+    for s in _statements(data):
+        words = s.split(None, 2)
+        if len(words) > 1 and (words[1] == b"numba" or words[1].startswith((b"numba.", b"numba,"))):
+            return True
+    return False
+
+
+def _module_file(parts: list[str], files) -> str | None:
+    """The file of module ``parts`` (relative to the package root), if it is one of ``files``."""
+    if not parts:
+        return "__init__.py" if "__init__.py" in files else None
+    base = "/".join(parts)
+    for cand in (base + ".py", base + "/__init__.py"):
+        if cand in files:
+            return cand
+    return None
+
+
+def _package_parts(rel: str) -> list[str]:
+    """The package (as path parts relative to the root) that module file ``rel`` belongs to."""
+    return rel.split("/")[:-1]
+
+
+def _add_module(parts: list[str], files, found: set[str]) -> str | None:
+    """Add the file of module ``parts`` and the ``__init__.py`` of the packages on the way (imported
+    too) to ``found``; return the module's file (None if not a package file)."""
+    for i in range(len(parts)):
+        init = "/".join(parts[:i] + ["__init__.py"])
+        if init in files:
+            found.add(init)
+    f = _module_file(parts, files)
+    if f is not None:
+        found.add(f)
+    return f
+
+
+def _imported_files(rel: str, data: bytes, files) -> set[str]:
+    """pkmlab files imported by module ``rel``: relative and absolute imports at any indentation
+    (function-local ones too), with the ``__init__.py`` of every package on the way. A name imported
+    from a package (``from . import x``) counts when it is a submodule, if it is on the statement's
+    first line."""
+    found: set[str] = set()
+    pkg = _package_parts(rel)
+    for s in _statements(data):
+        words = s.split()
+        if len(words) < 2:
+            continue
+        w1 = words[1]
+        if words[0] == b"from":
+            if w1.startswith(b"."):
+                mod = w1.decode("ascii", "replace")
+                rest = mod.lstrip(".")
+                up = len(mod) - len(rest) - 1
+                if up > len(pkg):
+                    continue
+                parts = pkg[: len(pkg) - up] + (rest.split(".") if rest else [])
+            elif w1 == b"pkmlab" or w1.startswith(b"pkmlab."):
+                parts = w1.decode("ascii", "replace").split(".")[1:]
+            else:
+                continue
+            f = _add_module(parts, files, found)
+            if f is not None and f.endswith("__init__.py") and len(words) > 3:
+                names = b" ".join(words[3:]).replace(b"(", b" ").replace(b")", b" ")
+                for name in names.split(b","):
+                    name = name.split()
+                    if name:
+                        _add_module(parts + [name[0].decode("ascii", "replace")], files, found)
+        elif b"pkmlab" in s:  # import pkmlab.x.y [as z], ...
+            for item in b" ".join(words[1:]).split(b","):
+                item = item.split()
+                if item and (item[0] == b"pkmlab" or item[0].startswith(b"pkmlab.")):
+                    _add_module(item[0].decode("ascii", "replace").split(".")[1:], files, found)
+    found.discard(rel)
+    return found
+
+
+def kernel_sources(root: str = PACKAGE_DIR, _files: dict[str, bytes] | None = None) -> list[str]:
+    """The files the hash covers (relative paths, sorted): the kernel modules under ``root`` and the
+    package modules they import, transitively."""
+    files = _read_sources(root) if _files is None else _files
+    todo = [rel for rel, data in files.items() if _is_kernel_module(data)]
+    todo += [init for rel in list(todo) for init in _parent_inits(rel, files)]
+    seen: set[str] = set()
+    while todo:
+        rel = todo.pop()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        todo.extend(_imported_files(rel, files[rel], files) - seen)
+    return sorted(seen)
+
+
+def _parent_inits(rel: str, files) -> list[str]:
+    parts = _package_parts(rel)
+    out = []
+    for i in range(len(parts) + 1):
+        init = "/".join(parts[:i] + ["__init__.py"])
+        if init in files and init != rel:
+            out.append(init)
+    return out
+
+
+def _numba_id() -> str:
+    """numba's version without importing numba: the name of its .dist-info folder (else a hash of
+    numba/_version.py, else its location)."""
+    mod = sys.modules.get("numba")
+    init = getattr(mod, "__file__", None) if mod is not None else None
+    if not init:
+        from importlib.machinery import PathFinder
+
+        spec = PathFinder.find_spec("numba")
+        init = spec.origin if spec is not None else None
+    if not init:
+        return "numba:missing"
+    pkg = os.path.dirname(os.path.abspath(init))
+    site = os.path.dirname(pkg)
+    try:
+        names = sorted(n for n in os.listdir(site)
+                       if n.startswith("numba-") and n[6:7].isdigit() and n.endswith(".dist-info"))
+    except OSError:
+        names = []
+    if names:
+        return ",".join(names)
+    try:
+        with open(os.path.join(pkg, "_version.py"), "rb") as f:
+            return "numba:_version.py:" + hashlib.sha256(f.read()).hexdigest()
+    except OSError:
+        return "numba:" + pkg
+
+
+def source_hash(root: str = PACKAGE_DIR) -> str:
+    """SHA-256 (hex) over the kernel sources under ``root`` (see ``kernel_sources``), numba's version
+    and the Python version."""
+    return _hash(root)[0]
+
+
+def _hash(root: str) -> tuple[str, list[str], str]:
+    files = _read_sources(root)
+    rels = kernel_sources(root, files)
+    numba_id = _numba_id()
+    h = hashlib.sha256()
+    h.update(b"pkmlab-kernel-cache-v1\0")
+    h.update(sys.version.encode() + b"\0" + sys.implementation.cache_tag.encode() + b"\0")
+    h.update(numba_id.encode() + b"\0")
+    for rel in rels:
+        data = files[rel]
+        h.update(rel.encode() + b"\0" + str(len(data)).encode() + b"\0")
+        h.update(data)
+    return h.hexdigest(), rels, numba_id
+
+
+# ---------------------------------------------------------------------------
+# The folder
+# ---------------------------------------------------------------------------
+
+
+def _user_cache_home() -> str:
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if xdg and os.path.isabs(xdg):
+        return xdg
+    if os.name == "nt" and os.environ.get("LOCALAPPDATA"):
+        return os.environ["LOCALAPPDATA"]
+    return os.path.join(os.path.expanduser("~"), ".cache")
+
+
+def _temp_parent() -> str:
+    import tempfile
+
+    uid = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    return os.path.join(tempfile.gettempdir(), f"pkmlab-{uid}")
+
+
+def _user_numba_cache_dir() -> str:
+    """The NUMBA_CACHE_DIR the user set ('' for none), seeing through one inherited from a parent
+    pkmlab process."""
+    env = os.environ
+    user = env.get("NUMBA_CACHE_DIR", "")
+    if user and user == env.get(_ENV_CHOSEN):
+        user = env.get(_ENV_USER, "")
+    return user
+
+
+def _is_ours(name: str, prefix: str) -> bool:
+    return (len(name) == len(prefix) + HASH_LEN and name.startswith(prefix)
+            and set(name[len(prefix):]) <= _HEX)
+
+
+def _prepare(folder: str, info: str) -> bool:
+    """Make ``folder`` (a hash folder) usable: create it with its marker, or touch the marker. False
+    if it cannot be written."""
+    marker = os.path.join(folder, MARKER)
+    try:
+        st = os.stat(marker)
+    except OSError:
+        st = None
+    if st is not None:
+        if time.time() - st.st_mtime > _TOUCH_EVERY_S:
+            try:
+                os.utime(marker)
+            except OSError:
+                pass
+        return os.access(folder, os.W_OK | os.X_OK)
+    created = not os.path.isdir(folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return False
+        with open(marker, "w", encoding="utf-8") as f:
+            f.write(info)
+    except OSError:
+        return False
+    if created:
+        _prune(folder)
+    return True
+
+
+def _prune(current: str) -> None:
+    """Remove the siblings of ``current`` that this module created (exact naming pattern and marker
+    file) and that have not been used for PRUNE_AGE_S."""
+    parent, name = os.path.split(current)
+    prefix = name[: len(name) - HASH_LEN]
+    now = time.time()
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return
+    for e in entries:
+        if e.path == current or not _is_ours(e.name, prefix):
+            continue
+        try:
+            if not e.is_dir(follow_symlinks=False):
+                continue
+            if now - os.lstat(os.path.join(e.path, MARKER)).st_mtime <= PRUNE_AGE_S:
+                continue
+        except OSError:  # no marker: not ours, keep it
+            continue
+        import shutil
+
+        shutil.rmtree(e.path, ignore_errors=True)
+
+
+def _choose(hash16: str, info: str) -> str | None:
+    user = _user_numba_cache_dir()
+    if user:
+        folder = os.path.join(os.path.abspath(os.path.expanduser(user)), PREFIX_USER + hash16)
+    else:
+        folder = os.path.join(_user_cache_home(), "pkmlab", PREFIX_DEFAULT + hash16)
+    if _prepare(folder, info):
+        return folder
+    folder = os.path.join(_temp_parent(), PREFIX_DEFAULT + hash16)  # imports tempfile: only here
+    return folder if _prepare(folder, info) else None
+
+
+def _configure() -> tuple[str, str | None, list[str]]:
+    full, rels, numba_id = _hash(PACKAGE_DIR)
+    hash16 = full[:HASH_LEN]
+    info = (f"pkmlab numba kernel cache (created by {__name__}; safe to delete)\n"
+            f"sha256 {full}\npython {sys.version.split()[0]} ({sys.implementation.cache_tag})\n"
+            f"{numba_id}\nsource {PACKAGE_DIR}\nfiles:\n" + "".join(f"  {r}\n" for r in rels))
+    user = _user_numba_cache_dir()
+    folder = _choose(hash16, info)
+    if folder is None:
+        import warnings
+
+        warnings.warn("pkmlab: no writable folder for numba's kernel cache; numba falls back to its "
+                      "own cache, which can serve stale kernels after an edit", RuntimeWarning, stacklevel=2)
+        return full, None, rels
+    os.environ[_ENV_USER] = user
+    os.environ[_ENV_CHOSEN] = folder
+    os.environ["NUMBA_CACHE_DIR"] = folder  # read by numba at its first import (also by child processes)
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # numba already imported: its UserProvidedCacheLocator reads config.CACHE_DIR
+        config.CACHE_DIR = folder  # when each cache=True function is decorated
+    return full, folder, rels
+
+
+try:
+    SOURCE_HASH, CACHE_DIR, _SOURCES = _configure()
+except Exception as exc:  # never break `import pkmlab` (e.g. imported from a zip: no folder to walk)
+    import warnings
+
+    warnings.warn(f"pkmlab: could not key numba's kernel cache to the sources ({exc!r}); numba's own "
+                  "cache can serve stale kernels after an edit", RuntimeWarning, stacklevel=2)
+    SOURCE_HASH, CACHE_DIR, _SOURCES = None, None, []
+
+
+def cache_dir() -> str | None:
+    """The folder numba caches pkmlab's kernels in (None if none was writable)."""
+    return CACHE_DIR
+
+
+def _numba_subfolders() -> list[str]:
+    """The subfolders numba uses in CACHE_DIR for pkmlab's kernel modules (numba's
+    ``_CacheLocator.get_suitable_cache_subpath``: '<dir name>_<sha1 of the dir path>')."""
+    dirs = {os.path.dirname(os.path.join(PACKAGE_DIR, rel)) for rel in _SOURCES}
+    out = []
+    for d in sorted(dirs):
+        d = os.path.abspath(d)
+        out.append(os.path.join(CACHE_DIR, os.path.basename(d) + "_" + hashlib.sha1(d.encode()).hexdigest()))
+    return out
+
+
+def kernels_cached() -> bool:
+    """True when the cache folder of the current source hash already holds compiled pkmlab kernels
+    (an index file ``*.nbi``), i.e. this run will not compile them all from scratch."""
+    if CACHE_DIR is None:
+        return False
+    for sub in _numba_subfolders():
+        try:
+            with os.scandir(sub) as it:
+                if any(e.name.endswith(".nbi") for e in it):
+                    return True
+        except OSError:
+            continue
+    return False
