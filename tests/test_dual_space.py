@@ -100,28 +100,79 @@ def test_cartesian_force_reaches_the_plate_through_H():
     assert np.allclose(tau, np.linalg.pinv(Jm.T) @ (0.7 * a), rtol=1e-10)  # the minimum-norm torques
 
 
-def test_singular_measurement_is_a_safe_stop():
-    """A pose where J_m is singular gives NaN torques and a status, and the loop stops with a reason."""
+def _stretched_leg0_pose(model):
+    """A plate position with leg 0 fully stretched (|C_0 - A_0| = L + l) and the joint angles that go with it:
+    arm 0 points straight at its plate attachment, so r_0 . t_0 = 0 (serial singularity: J_m's row 0 is
+    r_0^T / (r_0 . t_0)). The other legs are regular (their IK)."""
+    p = model.params
+    L, l, off = p.arm_length, p.forearm_length, p.plate_radius - p.base_radius
+    a = -0.55  # radial component of C_0 - A_0 (leg 0 along +x): the plate on the far side, legs 1-3 reachable
+    x = np.array([a - off, 0.0, -np.sqrt((L + l) ** 2 - a**2)])
+    d = x + [off, 0.0, 0.0]  # C_0 - A_0
+    assert np.linalg.norm(d) == pytest.approx(L + l)
+    q = np.empty(4)
+    # legs 1-3: the closure |C_i - B_i(q_i)| = l solved in the leg plane (a cos q - z sin q = k), checked
+    for i in (1, 2, 3):
+        alpha = p.leg_angles[i]
+        u = np.array([np.cos(alpha), np.sin(alpha), 0.0])
+        di = x + off * u
+        ai, zi = di @ u, di[2]
+        R = np.hypot(ai, zi)
+        k = (di @ di + L**2 - l**2) / (2 * L)
+        q[i] = -np.arctan2(zi, ai) - p.working_mode * np.arccos(k / R)
+        B = p.base_radius * u + L * (np.cos(q[i]) * u - np.sin(q[i]) * np.array([0.0, 0.0, 1.0]))
+        assert np.linalg.norm(x + p.plate_radius * u - B) == pytest.approx(l, rel=1e-12)
+    q[0] = -np.arctan2(d[2], d[0])  # arm 0 along d: B_0 - A_0 = L d / |d|
+    B0 = np.array([p.base_radius, 0.0, 0.0]) + L * np.array([np.cos(q[0]), 0.0, -np.sin(q[0])])
+    assert np.allclose(B0 - [p.base_radius, 0.0, 0.0], L * d / np.linalg.norm(d), atol=1e-12)
+    assert np.linalg.norm(x + [p.plate_radius, 0.0, 0.0] - B0) == pytest.approx(l, rel=1e-12)
+    return x, q
+
+
+@pytest.mark.parametrize("make", [
+    lambda m: DualSpaceFeedforward(DualSpaceFFGains(), m, TS),
+    lambda m: DualSpaceAdaptive(DualSpaceAdaptiveGains(), m, TS),
+    lambda m: DeltaJointPD(JointPDGains(), m, TS),
+], ids=["ff", "adaptive", "pd"])
+def test_singular_measurement_is_a_safe_stop(make):
+    """A consistent pose where J_m really is singular (leg 0 stretched) gives the SINGULAR status and NaN torques
+    from the real controllers' kernel; and the closed loop, meeting such a pose, stops with the reason."""
+    from pkmlab.robots.delta_family import SINGULAR
+
     model = R4()
-    ctrl = DualSpaceFeedforward(DualSpaceFFGains(), model, TS)
-    x = np.array([0.0, 0.0, -0.54])
-    q = model.inverse_kinematics(x)
-    # arm 0 pointing straight at its plate attachment: serial singularity for leg 0
-    bad = x.copy()
-    tau = ctrl.step(q + [np.pi / 2, 0, 0, 0], np.concatenate([bad, np.zeros(3)]),
-                    RefSample(x, np.zeros(3), np.zeros(3), q, np.zeros(4), np.zeros(4)))
-    assert ctrl.status != 0 or np.all(np.isfinite(tau))
+    x, q = _stretched_leg0_pose(model)
+    ctrl = make(model)
+    ref = RefSample(x, np.zeros(3), np.array([0.0, 0.0, 50.0]), q, np.zeros(4), np.ones(4))
+    tau = ctrl.step(q, np.concatenate([x, np.zeros(3)]), ref)
+    assert ctrl.status == SINGULAR
+    assert np.all(np.isnan(tau))
+    # a regular pose right after: the status clears and the torques are finite again
+    x1 = np.array([0.0, 0.0, -0.54])
+    q1 = model.inverse_kinematics(x1)
+    tau = ctrl.step(q1, np.concatenate([x1, np.zeros(3)]), RefSample(x1, np.zeros(3), np.zeros(3), q1, np.zeros(4),
+                                                                      np.zeros(4)))
+    assert ctrl.status == 0 and np.all(np.isfinite(tau))
 
-    class SingularController(DualSpaceFeedforward):
-        def step(self, q, z, ref):
-            self.status = 2
-            self._tau[:] = np.nan
-            return self._tau
-
+    # the loop: the real controller, fed (by a stand-in estimator) a plate position that makes leg 0 singular at
+    # the measured angles: C_0 on the line of arm 0, |C_0 - A_0| = L + l
     exp = D.r4_30g(settle_time=0.01)
     _, ref = exp.reference()
-    log = simulate(exp.plant(), exp.observer(), SingularController(DualSpaceFFGains(), model, TS), ref)
+    p = model.params
+
+    class SingularEstimate:
+        cartesian = True
+
+        def reset(self, q, qd):
+            pass
+
+        def update(self, q):
+            e0 = np.array([np.cos(q[0]), 0.0, -np.sin(q[0])])  # unit vector along arm 0
+            x_bad = np.array([p.base_radius - p.plate_radius, 0.0, 0.0]) + (p.arm_length + p.forearm_length) * e0
+            return np.concatenate([x_bad, np.zeros(3)])
+
+    log = simulate(exp.plant(), SingularEstimate(), make(model), ref)
     assert log.result == RESULT_SINGULAR_CONTROL and log.n_steps == 1
+    assert np.all(np.isnan(log.tau_cmd[0]))
 
 
 def test_unstable_gains_stop_safely_with_a_plant_status():
