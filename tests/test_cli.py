@@ -74,11 +74,11 @@ def test_r4_run_writes_tables_iv_outputs(tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "r4-20g-payload" and m["robot"] == "r4" and m["payload_kg"] == 0.2
-    for c in ("dual_space_ff", "dual_space_adaptive"):
+    for c in ("dual_space_ff_tuned", "dual_space_adaptive"):
         for k in ("error_peaks_xy_mm", "error_peaks_z_mm", "rmse_mm", "torque_peak_nm", "peak_acceleration_g", "saturated"):
             assert k in m["controllers"][c]
     assert {"m_tot_hat_kg", "i_tot_hat_kgm2"} <= set(m["controllers"]["dual_space_adaptive"])
-    assert m["controllers"]["dual_space_ff"]["k_ffc"] == m["k_ffc_tuned_kg"]
+    assert m["controllers"]["dual_space_ff_tuned"]["k_ffc"] == m["k_ffc_tuned_kg"]
     cols = pq.read_table(out / "signals-dual_space_adaptive.parquet").column_names
     for k in ("t", "x_ref_1", "x_est_3", "x_true_2", "xd_est_1", "tau_applied_4", "theta_hat_1", "theta_hat_2"):
         assert k in cols

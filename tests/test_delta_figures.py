@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+import re
+
 import matplotlib
 import numpy as np
 import pytest
 
-from pkmlab.experiments import delta_family as D
+import pkmlab
 from pkmlab.experiments import delta_figures as F
+from pkmlab.experiments import figures as FF
 from pkmlab.experiments import delta_report as R
-from pkmlab.experiments.outputs import paper_results
-from pkmlab.trajectories import joint_reference, vertical_100g
-from pkmlab.trajectories.reference import HeldStart
+from pkmlab.experiments.comparison import by_role, paper_results
+from pkmlab.scenarios import Scenario
 
 PNG = b"\x89PNG\r\n\x1a\n"
-SHORT = dict(n_cycles=1, settle_time=0.05)
 
 
 def _is_png(path) -> bool:
@@ -23,37 +24,14 @@ def _is_png(path) -> bool:
     return head == PNG and path.stat().st_size > 2000
 
 
-def _run(exp, ref, plan):
-    logs, metrics = {}, {}
-    for label, ctrl, changes in plan:
-        logs[label] = exp.run_one(ctrl, ref, **changes)
-        metrics[label] = exp.metrics(logs[label])
-    return logs, metrics
+SHORT_SETS = ["trajectory.cycles=1", "protocol.settle_time_s=0.05"]
 
 
-def _truth(exp, ref):
-    m_eff, i_eff = D.effective_parameters(exp, ref, samples=500)
-    return {"m_tot_kg": exp.true_robot.params.moving_mass, "i_tot_kgm2": exp.true_robot.params.joint_inertia,
-            "m_tot_effective_kg": m_eff, "i_tot_effective_kgm2": i_eff}
-
-
-def _pick_and_place(exp, k_not_retuned=None):
-    """run_pick_and_place's result structure on a one-cycle run with a 3-point K_ffc sweep."""
-    cyc, ref = exp.reference()
-    sweep, k_best = D.kffc_sweep(exp, ref, grid=(0.55, 0.75, 0.95))
-    plan = [("dual_space_ff", "dual_space_ff", {"k_ffc": k_best if k_not_retuned is None else k_not_retuned})]
-    if k_not_retuned is not None:
-        plan.append(("dual_space_ff_retuned", "dual_space_ff", {"k_ffc": k_best}))
-    plan += [("dual_space_adaptive", "dual_space_adaptive", {}),
-             ("dual_space_adaptive_paper_gains", "dual_space_adaptive",
-              {"gamma": D.PAPER_GAMMA, "lambda0": D.PAPER_LAMBDA0}),
-             ("pd", "pd", {})]
-    logs, metrics = _run(exp, ref, plan)
-    metrics["dual_space_ff"]["k_ffc"] = k_best if k_not_retuned is None else k_not_retuned
-    if k_not_retuned is not None:
-        metrics["dual_space_ff_retuned"]["k_ffc"] = k_best
-    return {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref, "kffc_sweep": sweep,
-            "k_ffc_tuned": k_best, "reference_info": D.reference_info(exp, cyc, ref), "truth": _truth(exp, ref)}
+def _result(name, sets):
+    """A built-in scenario through the pipeline, as the figure and report sections read it."""
+    r = pkmlab.run(Scenario.builtin(name).override(sets))
+    d, exp = by_role(r)
+    return d, exp
 
 
 @pytest.fixture
@@ -65,22 +43,14 @@ def low_dpi():
 
 @pytest.fixture(scope="module")
 def runs():
-    e20, e30 = D.r4_20g_payload(**SHORT), D.r4_30g(**SHORT)
-    r20 = _pick_and_place(e20)
-    r30 = _pick_and_place(e30, k_not_retuned=r20["k_ffc_tuned"])
+    grid = ["steps.kffc_sweep.params.grid=[0.55, 0.75, 0.95]"]
+    r20, e20 = _result("r4-20g-payload", SHORT_SETS + grid)
+    # r4-30g's not-retuned feedforward at the K_ffc tuned above (the built-in takes the full r4-20g-payload's)
+    r30, e30 = _result("r4-30g", SHORT_SETS + grid + [
+        f"controllers.dual_space_ff_not_retuned.gains.k_ffc={r20['k_ffc_tuned']}", "comparison.change_from=\"\""])
     # a 1 s version of the 100 G oscillation (the scenario's is 20 s)
-    e100 = D.r4_100g(settle_time=0.05)
-    cyc = vertical_100g(100.0, 0.10, 1.0)
-    held = HeldStart(cyc, e100.settle_time)
-    ref = joint_reference(e100.model, held, np.arange(0.0, held.duration + e100.Ts / 2, e100.Ts))
-    logs, metrics = _run(e100, ref, [("dual_space_ff", "dual_space_ff", {})])
-    r100 = {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref,
-            "reference_info": D.reference_info(e100, cyc, ref), "truth": _truth(e100, ref)}
-    ed = D.delta_adept(**SHORT)
-    cyc, ref = ed.reference()
-    logs, metrics = _run(ed, ref, [(n, n, {}) for n in ("dual_space_ff", "dual_space_adaptive", "pd")])
-    rd = {"metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref,
-          "reference_info": D.reference_info(ed, cyc, ref), "truth": _truth(ed, ref)}
+    r100, e100 = _result("r4-100g", ["protocol.settle_time_s=0.05", "trajectory.params.duration=1.0"])
+    rd, ed = _result("delta-adept", SHORT_SETS)
     return {"r20": (r20, e20), "r30": (r30, e30), "r100": (r100, e100), "delta": (rd, ed)}
 
 
@@ -117,12 +87,15 @@ def test_figure_functions_options(runs, tmp_path, low_dpi):
 
 
 def test_scenario_figure_sets(runs, tmp_path, low_dpi):
-    """Every figure function, through the per-scenario writers."""
+    """Every figure function, through the per-scenario writers; what the real runs' figures show."""
     fig_dir = tmp_path / "figures"
-    f20 = F.write_r4_figures(*runs["r20"], fig_dir, "r4_20g_payload_")
-    f30 = F.write_r4_figures(*runs["r30"], fig_dir, "r4_30g_")
-    f100 = F.write_r4_100g_figures(*runs["r100"], fig_dir, "r4_100g_")
-    fd = F.write_delta_figures(*runs["delta"], fig_dir, "delta_adept_")
+    with FF.capture_figures() as figs:
+        f20 = F.write_r4_figures(*runs["r20"], fig_dir, "r4_20g_payload_")
+        f30 = F.write_r4_figures(*runs["r30"], fig_dir, "r4_30g_")
+        f100 = F.write_r4_100g_figures(*runs["r100"], fig_dir, "r4_100g_")
+        fd = F.write_delta_figures(*runs["delta"], fig_dir, "delta_adept_", formats=("pdf",))
+        by_name = {p.name: f for p, f in figs}
+        _check_real_figures(by_name, runs)
     assert set(f20) == {"tracking", "errors", "torques", "kffc_sweep", "adaptation", "adaptation_paper_gains"}
     assert f20["tracking"] == "figures/r4_20g_payload_fig12_tracking.png"
     assert f20["errors"].endswith("fig13_errors.png") and f20["torques"].endswith("fig14_torques.png")
@@ -135,6 +108,37 @@ def test_scenario_figure_sets(runs, tmp_path, low_dpi):
     assert len(set(all_paths)) == len(all_paths)  # two scenarios share the directory without clashes
     for rel in all_paths:
         assert _is_png(tmp_path / rel), rel
+        pdf = (tmp_path / rel).with_suffix(".pdf")
+        if "delta_adept_" in rel:  # formats=("pdf",) for this one only
+            assert pdf.read_bytes()[:5] == b"%PDF-" and pdf.stat().st_size < 1_000_000, rel
+        else:
+            assert not pdf.exists(), rel
+
+
+def _check_real_figures(figs: dict, runs):
+    """The Delta's plane motion: its Y error and Y position panels are noted as identically ~0, not
+    autoscaled to the 1e-13 mm of rounding noise; the R4's 3D motion keeps every axis; labels are
+    readable; the 100 G torques have a panel per motor and a zoom."""
+    for name in ("delta_adept_errors.png", "delta_adept_tracking.png"):
+        ax_x, ax_y, ax_z = figs[name].axes
+        assert any(FF.NEAR_ZERO_TAG in t.get_text() for t in ax_y.texts), name
+        assert np.diff(ax_y.get_ylim())[0] == pytest.approx(np.diff(ax_x.get_ylim())[0], rel=0.05)
+        assert not ax_x.texts and not ax_z.texts
+    for name in ("r4_20g_payload_fig13_errors.png", "r4_20g_payload_fig12_tracking.png"):
+        assert not any(ax.texts for ax in figs[name].axes), name
+    for name, fig in figs.items():
+        for ax in fig.axes:
+            leg = ax.get_legend()
+            for t in (leg.get_texts() if leg else []):
+                assert "_" not in re.sub(r"\$[^$]*\$", "", t.get_text()), (name, t.get_text())
+    tau = figs["r4_100g_torques.png"]
+    n_motors = runs["r100"][0]["logs"]["dual_space_ff"].tau_applied.shape[1]
+    assert len(tau.axes) == n_motors + 1
+    zoom = tau.axes[-1]
+    assert [ln.get_label() for ln in zoom.lines if ln.get_label().startswith("motor")] == [
+        f"motor {i + 1}" for i in range(n_motors)]
+    f_hz = runs["r100"][0]["reference_info"]["frequency_hz"]
+    assert np.diff(zoom.get_xlim())[0] == pytest.approx(3 / f_hz, rel=0.05)
 
 
 def test_r4_table_sections(runs):
@@ -161,7 +165,8 @@ def test_r4_table_sections(runs):
     assert f"{m['dual_space_adaptive']['m_tot_hat_kg']:.3f}" in s20
     assert f"{r20['reference_info']['cycle_time_s']:.3f} s" in s20
 
-    s30 = R.r4_table_section("r4-30g", r30, paper, {}, e30)  # the whole paper dict is accepted too
+    # the whole paper dict is accepted too; the table and figure numbers are the caller's (the scenario's)
+    s30 = R.r4_table_section("r4-30g", r30, paper, {}, e30, table="V", fig_numbers=(15, 16, 17))
     m = r30["metrics"]
     assert "Table V" in s30 and "| FF retuned (pkmlab) |" in s30
     ad, ff, rt = (m[k]["rmse_mm"] for k in ("dual_space_adaptive", "dual_space_ff", "dual_space_ff_retuned"))
@@ -170,15 +175,13 @@ def test_r4_table_sections(runs):
     assert f"{ff:.3f} / {rt:.3f} = {ff / rt:.2f}" in s30
     assert f"{ad:.3f} / {rt:.3f} = {ad / rt:.2f}" in s30
     assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} | {r30['k_ffc_tuned']:.3f} | - |" in s30
-    with pytest.raises(ValueError):
-        R.r4_table_section("r4-40g", r30, paper, {}, e30)
 
 
 def test_change_100g_and_delta_sections(runs):
     paper = paper_results()
     r20, _ = runs["r20"]
     r30, _ = runs["r30"]
-    s = R.r4_change_section(r20, r30)
+    s = R.r4_change_section(r20, r30, paper)
     a20, a30 = r20["metrics"]["dual_space_adaptive"]["rmse_mm"], r30["metrics"]["dual_space_adaptive"]["rmse_mm"]
     f20, f30 = r20["metrics"]["dual_space_ff"]["rmse_mm"], r30["metrics"]["dual_space_ff"]["rmse_mm"]
     assert "1.33 -> 1.40 (x1.05)" in s and "1.70 -> 2.40 (x1.41)" in s
@@ -190,7 +193,7 @@ def test_change_100g_and_delta_sections(runs):
     m = r100["metrics"]["dual_space_ff"]
     s = R.r4_100g_section(r100, paper["r4-100g"], {"tracking": "figures/18.png"})
     assert "Figs 18-19" in s and "(limit 127)" in s
-    assert f"| Achieved peak plate acceleration [G] | 100 | {m['peak_acceleration_g']:.2f}" in s
+    assert f"| Achieved peak plate acceleration [G] (asked 100) | 100 | {m['peak_acceleration_g']:.2f}" in s
     assert f"| RMSE [mm] | - | {m['rmse_mm']:.3f} |" in s
     assert f"{m['torque_peak_nm']:.1f}" in s and "![Fig. 18: vertical tracking](figures/18.png)" in s
     assert f"{r100['reference_info']['frequency_hz']:.2f}" in s

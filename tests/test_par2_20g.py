@@ -1,17 +1,24 @@
 """par2-20g: the paper's comparison (Table III) and the chosen parameters against what the paper gives."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
-from pkmlab.experiments import par2_20g
+import pkmlab
 from pkmlab.experiments.metrics import joint_metrics
 from pkmlab.robots import Par2
+from pkmlab.scenarios import Scenario
 
 
 @pytest.fixture(scope="module")
 def result():
-    exp = par2_20g.Par2Experiment(estimator_study_bits=(10, 17, 20))
-    return exp, par2_20g.run(exp)
+    """The built-in par2-20g through the pipeline, its estimator study at three resolutions."""
+    sc = Scenario.builtin("par2-20g").override(["steps.estimators.params.encoder_bits=[10, 17, 20]"])
+    r = pkmlab.run(sc)
+    res = {"reference_info": r.reference_info, "reference": r.reference, "metrics": r.metrics,
+           "estimator_study": r.steps["estimators"]["rows"]}
+    return SimpleNamespace(actuator=r.resolved.actuator), res
 
 
 def test_chosen_geometry_swings_joints_over_20_to_60_deg(result):

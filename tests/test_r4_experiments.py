@@ -1,20 +1,31 @@
 """The R4 and Delta experiments: the paper's comparisons (Tables IV-V, Figs 18-19) on the simulated robots."""
 
+import numpy as np
 import pytest
 
+import pkmlab
 from pkmlab.experiments import delta_family as D
+from pkmlab.experiments.comparison import by_role
 
 LIMIT = 127.0
 
 
+def _run(name, sets=()):
+    """A built-in scenario through the pipeline, keyed by the paper's roles (dual_space_ff is the
+    feedforward compared with the paper's: tuned in r4-20g-payload, not retuned in r4-30g)."""
+    from pkmlab.scenarios import Scenario
+
+    return by_role(pkmlab.run(Scenario.builtin(name).override(list(sets))))[0]
+
+
 @pytest.fixture(scope="module")
 def scen_a():
-    return D.run_pick_and_place(D.r4_20g_payload())
+    return _run("r4-20g-payload")
 
 
 @pytest.fixture(scope="module")
 def scen_b(scen_a):
-    return D.run_pick_and_place(D.r4_30g(), k_ffc_not_retuned=scen_a["k_ffc_tuned"])
+    return _run("r4-30g")  # takes the K_ffc tuned in scen_a's run (kept by the pipeline), not retuned
 
 
 def _rmse(res, name):
@@ -65,12 +76,39 @@ def test_table_v_not_retuning_costs_the_feedforward_and_not_the_adaptive(scen_b)
     assert ad <= 1.1 * ff_re  # the adaptive stays within 10 % of the retuned feedforward
 
 
+def _last_cycle_mass_estimate(exp, res, log):
+    """M_hat over the last cycle of the run (the estimate swings within each move: its mean is what converges)."""
+    ref = res["reference"]
+    t0 = exp.settle_time + res["cycle"].cycle_time * (exp.n_cycles - 1)
+    return log.internals["theta_hat"][:log.n_steps][ref.t[:log.n_steps] >= t0, 0]
+
+
 def test_adaptive_estimate_of_the_moving_mass(scen_a, scen_b):
-    for res in (scen_a, scen_b):
+    """M_hat converges to the plant's effective moving mass, and is not merely pinned at a bound near it: at 30 G
+    the effective mass (~0.56 kg) is only ~0.03 kg above the lower bound 0.525 kg, and the estimate touches the
+    bound on the low swings of a move (its final sample may sit there), so the last sample cannot tell the two
+    apart. Over the last cycle: the mean estimate is within 7 % of the effective mass and at least 0.02 kg inside
+    both bounds, the estimate sits at a bound less than a third of the time, and the same holds when the
+    adaptation starts from either bound instead of the middle."""
+    for exp, res in ((D.r4_20g_payload(), scen_a), (D.r4_30g(), scen_b)):
         m = res["metrics"]["dual_space_adaptive"]
-        assert m["m_tot_hat_kg"] == pytest.approx(res["truth"]["m_tot_effective_kg"], rel=0.10)
-        lo, hi = D.r4_20g_payload().adaptive.i_tot_bounds
+        m_eff = res["truth"]["m_tot_effective_kg"]
+        a, b = exp.adaptive.m_tot_bounds
+        lo, hi = exp.adaptive.i_tot_bounds
         assert lo - 1e-4 <= m["i_tot_hat_kgm2"] <= hi + 1e-4
+        assert a - exp.adaptive.delta <= m["m_tot_hat_kg"] <= b + exp.adaptive.delta
+        i_mid = 0.5 * (lo + hi)
+        logs = {"middle": res["logs"]["dual_space_adaptive"]}
+        for name, m0 in (("lower bound", a), ("upper bound", b)):
+            logs[name] = exp.run_one("dual_space_adaptive", res["reference"], theta0=(m0, i_mid))
+        for name, log in logs.items():
+            assert log.ok, name
+            est = _last_cycle_mass_estimate(exp, res, log)
+            mean = float(np.mean(est))
+            assert mean == pytest.approx(m_eff, rel=0.07), (exp.peak_acceleration_g, name)
+            assert a + 0.02 < mean < b - 0.02, (exp.peak_acceleration_g, name)
+            at_bound = np.mean((est <= a + 1e-3) | (est >= b - 1e-3))
+            assert at_bound < 1 / 3, (exp.peak_acceleration_g, name, at_bound)
 
 
 def test_dual_space_controllers_beat_the_joint_pd(scen_a, scen_b):
@@ -79,7 +117,7 @@ def test_dual_space_controllers_beat_the_joint_pd(scen_a, scen_b):
 
 
 def test_r4_100g_reaches_100_g_without_saturation():
-    res = D.run_single(D.r4_100g(), ("dual_space_ff",))
+    res = _run("r4-100g")
     m = res["metrics"]["dual_space_ff"]
     assert res["reference_info"]["z_range_m"][1] - res["reference_info"]["z_range_m"][0] == pytest.approx(0.10, rel=1e-3)
     assert m["result"] == "ok" and m["peak_acceleration_g"] >= 99.0
@@ -88,8 +126,7 @@ def test_r4_100g_reaches_100_g_without_saturation():
 
 
 def test_delta_adept_cycle_with_dual_space_controllers():
-    exp = D.delta_adept()
-    res = D.run_single(exp, ("dual_space_ff", "dual_space_adaptive", "pd"))
+    res = _run("delta-adept")
     assert res["reference_info"]["peak_acceleration_g_on_samples"] == pytest.approx(10.0, rel=1e-3)
     for name, m in res["metrics"].items():
         assert m["result"] == "ok" and not m["saturated"], name

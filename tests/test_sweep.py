@@ -62,11 +62,11 @@ def test_parse_errors(text, words):
 
 
 def test_spec_checks_names_values_and_samples():
-    with pytest.raises(ConfigError, match="unknown parameter 'payload'.*known: payload_kg"):
+    with pytest.raises(ConfigError, match="unknown parameter 'payload' .did you mean 'payload_kg'"):
         sw.make_spec(SCENARIO, ["payload=0,1"])
     with pytest.raises(ConfigError, match="unknown scenario"):
         sw.make_spec("par3-99g", [])
-    with pytest.raises(ConfigError, match="payload must be >= 0"):
+    with pytest.raises(ConfigError, match="protocol.payload_kg: expected a value >= 0, found -1"):
         sw.make_spec(SCENARIO, ["payload_kg=-1,0"])
     with pytest.raises(ConfigError, match="given twice"):
         sw.make_spec(SCENARIO, ["payload_kg=0", "payload_kg=1"])

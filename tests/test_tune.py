@@ -32,13 +32,28 @@ def tuned(tmp_path_factory):
     return path, json.loads(path.read_text())
 
 
-def test_small_tune_keeps_or_improves_and_never_saturates(tuned):
+def test_small_tune_improves_and_never_saturates(tuned):
+    """The start gains are the first candidate, so "after <= before" holds by construction; what can fail: the
+    search moves the gains and strictly improves the objective (this seeded search on this task finds ~14 %
+    better; 5 % is asked), and the reported before/after are what the start and the best gains really give
+    when run again."""
     _, doc = tuned
     assert doc["scenario"] == "delta-adept" and doc["controller"] == "dual_space_adaptive"
     assert doc["evaluations"] == doc["candidates"] * doc["runs_per_candidate"] <= doc["budget"] == 14
     assert set(doc["gains"]) == {f"dual_space_adaptive.{k}" for k in T.DEFAULT_PARAMS["dual_space_adaptive"]}
     o = doc["objective"]
-    assert o["feasible_before"] and o["feasible_after"] and o["after"] <= o["before"] < 1.0
+    assert o["feasible_before"] and o["feasible_after"] and o["before"] < 1.0
+    assert o["after"] < 0.95 * o["before"]
+    assert set(doc["gains_before"]) == set(doc["gains"])
+    assert max(abs(math.log(doc["gains"][k] / doc["gains_before"][k])) for k in doc["gains"]) > 0.05
+    assert doc["cma"]["objective_history"][0] == o["before"]
+    # re-evaluated: the start gains and the best gains, each run again at the task point with the same seed
+    (pt,) = doc["points"]
+    for gains, rows, value in ((doc["gains_before"], doc["metrics_before"], o["before"]),
+                               (doc["gains"], doc["metrics_after"], o["after"])):
+        again = T.runs.run_point("delta-adept", {**pt, **gains}, seed=doc["seed"], controllers=("dual_space_adaptive",))
+        assert again[0]["rmse_mm"] == pytest.approx(rows[0]["rmse_mm"], rel=1e-12)
+        assert rows[0]["rmse_mm"] == value  # one point: the objective is its RMSE
     for rows in (doc["metrics_before"], doc["metrics_after"]):
         assert len(rows) == len(doc["points"]) == 1
         assert all(r["result"] == "ok" and not r["saturated"] and math.isfinite(r["rmse_mm"]) for r in rows)
@@ -54,8 +69,11 @@ def test_result_file_round_trips_into_run(tuned, tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads((out / "metrics.json").read_text())
     assert m["gains_file"]["path"] == str(path) and m["gains_file"]["used"] == doc["gains"]
-    ad = m["config"]["adaptive"]
-    assert ad["lambda0"] == doc["gains"]["dual_space_adaptive.lambda0"] != T.runs.experiment("delta-adept", {}).adaptive.lambda0
+    import tomllib
+
+    ran = tomllib.loads((out / "scenario.toml").read_text())
+    ad = next(c for c in ran["controllers"] if c["name"] == "dual_space_adaptive")["gains"]
+    assert ad["lambda0"] == doc["gains"]["dual_space_adaptive.lambda0"] != T.runs.gains_of("delta-adept", "dual_space_adaptive").lambda0
     assert ad["gamma"][1] == doc["gains"]["dual_space_adaptive.gamma[1]"]
     # the same run as the tuner's final candidate (one cycle, no payload, same seed)
     assert m["controllers"]["dual_space_adaptive"]["rmse_mm"] == pytest.approx(doc["metrics_after"][0]["rmse_mm"], rel=1e-9)
@@ -85,7 +103,7 @@ def test_infeasible_is_worse_than_any_feasible():
     (None, "no such file"),
     ("{not json", "not valid JSON"),
     ('{"gains": {}}', "non-empty"),
-    ('{"gains": {"dual_space_adaptive.kq": 1.0}}', "no gain 'kq'"),
+    ('{"gains": {"dual_space_adaptive.kq": 1.0}}', "unknown key 'kq'"),
     ('{"gains": {"dual_mode.lam": 60.0}}', "does not run 'dual_mode'"),
     ('{"scenario": "par2-20g", "gains": {"pd.kp": 3000}}', "robot par2"),
     ('{"gains": {"pd.kp": "big"}}', "finite number"),

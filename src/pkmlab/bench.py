@@ -41,25 +41,29 @@ def _stats(values) -> dict:
 
 
 def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
-    from .experiments.runs import experiment
+    """One controller's closed loop of each scenario, through the pipeline (``pipeline.closed_loop``:
+    the plant, observer and controller built from the scenario, then the compiled loop)."""
+    from .experiments.pipeline import build, closed_loop
+    from .experiments.runs import scenario_of
 
     out = {}
     for label, (scenario, ctrl) in LOOP_SCENARIOS.items():
         if scenarios is not None and label not in scenarios:
             continue
-        exp = experiment(scenario, {})
-        _, ref = exp.reference()
-        exp.run_one(ctrl, ref)  # warm-up (loads the compiled kernels)
+        b = build(scenario_of(scenario))
+        rc = next(c for c in b.resolved.controllers if c.name == ctrl)
+        b.reference()
+        closed_loop(b, rc)  # warm-up (loads the compiled kernels)
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            log = exp.run_one(ctrl, ref)
+            log = closed_loop(b, rc)
             times.append(time.perf_counter() - t0)
         n = log.n_steps
         sps = [n / t for t in times]
-        sim_time = n * exp.Ts
+        sim_time = n * b.Ts
         out[label] = {
-            "controller": ctrl, "control_periods": n, "Ts_s": exp.Ts, "substeps": exp.substeps,
+            "controller": ctrl, "control_periods": n, "Ts_s": b.Ts, "substeps": b.scenario.plant.substeps,
             "steps_per_s": float(np.median(sps)), "steps_per_s_spread": _stats(sps),
             "us_per_step": float(np.median(times) / n * 1e6),
             "realtime_factor": float(sim_time / np.median(times)),
@@ -70,24 +74,23 @@ def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
 
 def bench_controller_step(calls: int = 20000, repeats: int = 3) -> dict:  # noqa: C901 - one loop per case
     """p50/p99 of observer.update + controller.step from Python, per controller [us]."""
-    from .experiments import delta_family as D
-    from .experiments.par2_20g import Par2Experiment
+    from .experiments.pipeline import build, make_controller, make_observer, make_plant
+    from .experiments.runs import scenario_of
     from .simulation.closed_loop import RefSample
 
     out = {}
     cases = []
-    exp = D.r4_30g()
-    _, ref = exp.reference()
-    for name in ("dual_space_ff", "dual_space_adaptive", "pd"):
-        cases.append((f"r4/{name}", exp, ref, name))
-    pexp = Par2Experiment()
-    _, pref = pexp.reference()
-    for name in ("pd", "dual_mode"):
-        cases.append((f"par2/{name}", pexp, pref, name))
-    for label, e, r, name in cases:
-        ctrl = e.controller(name)
-        obs = e.observer()
-        plant = e.plant()
+    for robot, scenario, names in (("r4", "r4-30g", ("dual_space_ff_retuned", "dual_space_adaptive", "pd")),
+                                   ("par2", "par2-20g", ("pd", "dual_mode"))):
+        b = build(scenario_of(scenario))
+        for name in names:
+            rc = next(c for c in b.resolved.controllers if c.name == name)
+            cases.append((f"{robot}/{rc.kind.kind}", b, rc))
+    for label, b, rc in cases:
+        r = b.reference()
+        ctrl = make_controller(b, rc)
+        obs = make_observer(b, rc)
+        plant = make_plant(b)
         plant.reset(r.q[0], r.qd[0])
         ctrl.reset()
         q = plant.measure().copy()
@@ -164,7 +167,57 @@ def bench_reproduce(warm_repeats: int = 2) -> dict:
     return {"cold": cold, "warm": float(np.median(warm)), "warm_spread": _stats(warm)}
 
 
-def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), progress=None) -> dict:
+_CLOSED_LOOP_JSON = ("import json, sys; from pkmlab.bench import bench_closed_loop; "
+                     "print(json.dumps(bench_closed_loop(repeats=int(sys.argv[1]))))")
+
+
+def _closed_loop_in(src: Path | None, repeats: int, env: dict) -> dict:
+    """bench_closed_loop of the pkmlab at ``src`` (a folder holding the ``pkmlab`` package; None: this
+    one), in a fresh process."""
+    env = dict(env)
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
+    r = subprocess.run([sys.executable, "-c", _CLOSED_LOOP_JSON, str(repeats)], env=env, capture_output=True,
+                       text=True, check=False)
+    if r.returncode != 0:
+        raise RuntimeError(f"the closed-loop benchmark of {src or 'this pkmlab'} failed: {r.stderr.strip()[-400:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def bench_compare(baseline, rounds: int = 3, repeats: int = 3) -> dict:
+    """The closed loops of this pkmlab and of ``baseline`` (another pkmlab's source: a checkout, or its
+    ``src`` folder), side by side: ``rounds`` alternating fresh processes each (this, baseline, this,
+    ...), each the median of ``repeats`` runs; the medians over the rounds and their ratio
+    (baseline / this: > 1 means this one is faster). Both sides warm their own kernel caches first."""
+    base = Path(baseline)
+    src = base / "src" if (base / "src" / "pkmlab").is_dir() else base
+    if not (src / "pkmlab" / "bench.py").is_file():
+        from .errors import ConfigError
+
+        raise ConfigError(f"--baseline {baseline}: not a pkmlab source tree (no pkmlab/bench.py under it or its src/)")
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_CACHE_DIR", "PKMLAB_"))}
+    here = Path(__file__).resolve().parent.parent
+    sides = {"this": (here, dict(os.environ)), "baseline": (src, clean)}
+    for s, env in sides.values():  # compile / load each side's kernels once
+        _closed_loop_in(s, 1, env)
+    runs = {k: [] for k in sides}
+    for _ in range(rounds):
+        for k, (s, env) in sides.items():
+            runs[k].append(_closed_loop_in(s, repeats, env))
+    out = {"baseline": str(src), "rounds": rounds, "repeats": repeats, "scenarios": {}}
+    for label in runs["this"][0]:
+        if label not in runs["baseline"][0]:
+            continue
+        this = [r[label]["us_per_step"] for r in runs["this"]]
+        old = [r[label]["us_per_step"] for r in runs["baseline"]]
+        out["scenarios"][label] = {"controller": runs["this"][0][label]["controller"],
+                                   "us_per_step_this": float(np.median(this)), "us_per_step_baseline": float(np.median(old)),
+                                   "this_spread": _stats(this), "baseline_spread": _stats(old),
+                                   "ratio_baseline_over_this": float(np.median(old) / np.median(this))}
+    return out
+
+
+def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), progress=None, baseline=None) -> dict:
     tick = progress or (lambda label: None)
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     if "closed_loop" in parts:
@@ -179,6 +232,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "reproduce" in parts:
         tick("reproduce (cold, then warm)")
         res["reproduce_s"] = bench_reproduce()
+    if baseline is not None:
+        tick(f"closed loop against {baseline}")
+        res["compare"] = bench_compare(baseline)
     return res
 
 

@@ -12,12 +12,13 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-from .errors import PkmlabError
+from .errors import ConfigError, PkmlabError
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: no "<bool>" placeholders after flags
     help="pkmlab: simulate and control parallel robots at very high accelerations, and reproduce "
     "Chemori, Sartori Natal & Pierrot (2013). Start with `pkmlab list`, then "
     "`pkmlab run par2-20g --out results/par2` or `pkmlab reproduce --out results`.",
@@ -31,28 +32,98 @@ def _progress():
                     TimeElapsedColumn(), console=err)
 
 
-def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool, overrides=None,
-                   workers: int = 1) -> list[dict]:
-    """Run the scenarios into a staged out_dir, over ``workers`` processes (groups kept whole), with one
-    progress bar ticking as each closed-loop run starts."""
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _start_label() -> str:
+    from ._kernel_cache import kernels_cached
+
+    return "starting" if kernels_cached() else "starting (the first run compiles the numerical kernels, about 20 s)"
+
+
+def _groups(scenarios: list, workers: int) -> list[list]:
+    """Share the scenarios among ``workers`` processes. A scenario that needs another's result (its
+    comparison's change_from, a gain "@other/step") runs in the same process, after it, so that the
+    other's result is computed once; groups go to the least loaded process by estimated time."""
+    by_name = {s.name: s for s in scenarios}
+    parent = {}
+    for s in scenarios:
+        deps = [s.comparison.change_from] + [v[1:].split("/")[0] for c in s.controllers for v in c.gains.values()
+                                            if isinstance(v, str) and v.startswith("@") and "/" in v]
+        parent[s.name] = next((d for d in deps if d in by_name), s.name)
+    groups: dict[str, list] = {}
+    for s in scenarios:
+        root = s.name
+        while parent[root] != root:
+            root = parent[root]
+        groups.setdefault(root, []).append(s)
+    order = {s.name: i for i, s in enumerate(scenarios)}
+    bins: list[list] = [[] for _ in range(max(1, workers))]
+    load = [0.0] * len(bins)
+    from .experiments import pipeline as P
+
+    def cost(g):
+        return sum(P.estimate(P.build(s))["seconds"] for s in g)
+
+    for g in sorted(groups.values(), key=lambda g: -cost(g)):
+        i = load.index(min(load))
+        bins[i] += g
+        load[i] += cost(g)
+    return [sorted(b, key=lambda s: order[s.name]) for b in bins if b]
+
+
+def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: dict | None = None) -> list[dict]:
+    """Run ``scenarios`` in order (in a worker process or this one), each into root/<name> (combined)
+    or root; each closed-loop run start is reported as (name, label) on ``queue``."""
+    from .experiments import pipeline as P
+    from .experiments import writer as W
+
+    out = []
+    for sc in scenarios:
+        target = Path(root) / sc.name if combined else Path(root)
+        target.mkdir(exist_ok=True)
+        t0 = time.perf_counter()
+        result = P.run(sc, lambda label, name=sc.name: queue.put((name, label)), yes=yes)
+        res = W.write_run(result, target, extra)
+        res.update(name=sc.name, seconds=time.perf_counter() - t0, code=result.code, unfinished=result.unfinished,
+                   seed=sc.protocol.seed, toml=sc.to_toml())
+        queue.put((sc.name, None))
+        out.append(res)
+    return out
+
+
+def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
+                   workers: int = 1, extra: dict | None = None) -> list[dict]:
+    """Run the scenarios into a staged out_dir (nothing is left half-written; see rundir), over
+    ``workers`` processes (which die with this one), with one progress bar ticking as each
+    closed-loop run starts; then the manifest."""
     import multiprocessing
     import queue as queue_mod
     from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing.managers import SyncManager
 
-    from .experiments import outputs, scenarios
+    from . import _process
+    from .experiments import pipeline as P
+    from .experiments import rundir
     from .experiments.report import HEADER
 
-    chosen = [scenarios.get(n) for n in names]
-    total = sum(s.n_runs for s in chosen)
-    plan = scenarios.plan_groups(names, workers)
-    with outputs.staged_dir(out_dir, force) as tmp, _progress() as bar:
-        task = bar.add_task("starting (the first run compiles the numerical kernels)", total=total)
-        started = {n: 0 for n in names}
+    builts = [P.build(s) for s in scenarios]  # every value checked before anything is created
+    for b in builts:
+        P.check_size(b, yes)
+    total = sum(P.estimate(b)["closed_loop_runs"] for b in builts)
+    started_at = time.time()
+    with _process.terminate_on_sigterm(), rundir.staged_run_dir(out_dir, force) as tmp, _progress() as bar:
+        task = bar.add_task(_start_label(), total=total)
+        started = {s.name: 0 for s in scenarios}
 
         def on_message(name, label):
             if label is None:  # the scenario finished: its last run is done
                 bar.advance(task)
                 return
+            if name not in started:  # a related scenario run inside a group (r4-30g's r4-20g-payload)
+                started[name] = 0
+                bar.update(task, total=bar.tasks[0].total + 1)
             if started[name]:
                 bar.advance(task)
             started[name] += 1
@@ -61,17 +132,21 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool,
                 bar.update(task, total=t.total + 1)
             bar.update(task, description=f"{name}: {label}")
 
+        plan = _groups(scenarios, workers) if workers > 1 and len(scenarios) > 1 else [scenarios]
         if len(plan) == 1:
             class _Direct:
                 def put(self, msg):
                     on_message(*msg)
 
-            results = scenarios.run_group(plan[0], tmp, combined, overrides or {}, _Direct())
+            results = _run_group(plan[0], tmp, combined, yes, _Direct(), extra)
         else:
             ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-            with ctx.Manager() as manager, ProcessPoolExecutor(len(plan), mp_context=ctx) as pool:
+            manager = SyncManager(ctx=ctx)
+            manager.start(_process.die_with_parent)
+            pool = ProcessPoolExecutor(len(plan), mp_context=ctx, initializer=_process.pool_initializer)
+            try:
                 q = manager.Queue()
-                futures = [pool.submit(scenarios.run_group, group, tmp, combined, overrides or {}, q) for group in plan]
+                futures = [pool.submit(_run_group, group, tmp, combined, yes, q) for group in plan]
                 while not all(f.done() for f in futures):
                     try:
                         on_message(*q.get(timeout=0.1))
@@ -80,59 +155,348 @@ def _run_scenarios(names: list[str], out_dir: Path, force: bool, combined: bool,
                 while not q.empty():
                     on_message(*q.get())
                 results = [r for f in futures for r in f.result()]  # raises a worker's error here
-            results.sort(key=lambda r: names.index(r["name"]))
+            except BaseException:
+                _process.shutdown_pool(pool)
+                raise
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+                manager.shutdown()
+            order = [s.name for s in scenarios]
+            results.sort(key=lambda r: order.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
-            body = "\n\n".join(
-                r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in results
-            )
+            body = "\n\n".join(r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in results)
             (tmp / "report.md").write_text(HEADER + "\n" + body + "\n")
+        toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
+        rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
+                              {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
+                              ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}})
     return results
 
 
-def _fail(e: Exception) -> None:
+def _fail(e: Exception, code: int = 2) -> None:
     err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False)
-    raise typer.Exit(2)
+    raise typer.Exit(code)
+
+
+def _version(value: bool):
+    if value:
+        from . import __version__
+
+        out.print(f"pkmlab {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print pkmlab's version and exit.")):
+    pass
 
 
 @app.command("list")
 def list_scenarios():
-    """List the scenarios, one line each, with what they reproduce."""
-    from .experiments.scenarios import SCENARIOS
+    """List the built-in scenarios, one line each, with what they reproduce."""
+    from .scenarios import Scenario, builtin_names
 
-    for s in SCENARIOS.values():
+    for name in builtin_names():
+        s = Scenario.builtin(name)
         out.print(f"[bold]{s.name:<16}[/] {s.reproduces:<22} {s.description}", highlight=False)
 
 
 @app.command()
-def run(
-    scenario: str = typer.Argument(..., help="Scenario name (see `pkmlab list`)."),
-    out_dir: Path = typer.Option(..., "--out", "-o", help="Output directory (must not exist or be empty)."),
-    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
-    peak_acceleration_g: float = typer.Option(None, "--peak-acceleration-g", help="Override the peak Cartesian acceleration [G] (the PAR2 stroke scales with it)."),
-    payload_kg: float = typer.Option(None, "--payload-kg", help="Override the payload carried by the plate [kg] (the controllers are not told)."),
-    cycles: int = typer.Option(None, "--cycles", help="Override the number of pick-and-place cycles."),
-    gains_file: Path = typer.Option(None, "--gains", help="Apply the gains in FILE (a `pkmlab tune` result) to the scenario's controllers."),
-):
-    """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md."""
-    if peak_acceleration_g is not None and not peak_acceleration_g > 0:
-        _fail(ValueError(f"--peak-acceleration-g must be > 0, got {peak_acceleration_g}"))
-    if payload_kg is not None and payload_kg < 0:
-        _fail(ValueError(f"--payload-kg must be >= 0, got {payload_kg}"))
-    if cycles is not None and cycles < 1:
-        _fail(ValueError(f"--cycles must be >= 1, got {cycles}"))
-    overrides = {"peak_acceleration_g": peak_acceleration_g, "payload_kg": payload_kg, "n_cycles": cycles}
-    try:
-        if gains_file is not None:
-            from .experiments.tune import load_gains_file
+def show(scenario: str = typer.Argument(..., metavar="SCENARIO|FILE", help="A built-in scenario name or a scenario file."),
+         set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="KEY.PATH=VALUE override, repeatable.")):
+    """Print a scenario as TOML (the resolved file, with any --set applied): copy it to start your own."""
+    from .scenarios import load
 
-            overrides["gains"] = load_gains_file(gains_file, scenario)
-        res = _run_scenarios([scenario], out_dir, force, combined=False, overrides=overrides)
+    try:
+        sc = load(scenario)
+        if set_:
+            sc = sc.override(set_)
     except PkmlabError as e:
         _fail(e)
+    sys.stdout.write(sc.to_toml())
+
+
+def _scenario(name: str | None, config: Path | None, sets, legacy: dict, gains_file: Path | None):
+    from .scenarios import Scenario, load
+
+    if (name is None) == (config is None):
+        raise ConfigError("give a scenario name (see `pkmlab list`) or --config FILE, not both" if name else
+                          "give a scenario name (see `pkmlab list`) or --config FILE")
+    sc = Scenario.from_toml(config) if config is not None else load(name)
+    assignments = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={_toml_value(v)}" for k, v in legacy.items() if v is not None]
+    assignments += list(sets or ())
+    extra = {}
+    if gains_file is not None:
+        from .experiments.tune import load_gains_file
+
+        spec = load_gains_file(gains_file, sc)
+        assignments += gains_assignments(sc, spec)
+        extra["gains_file"] = {"path": spec["path"], "tuned_on": spec["scenario"], "controller": spec["controller"],
+                               "file": spec["gains"]}
+    sc = sc.override(assignments) if assignments else sc
+    if gains_file is not None:
+        extra["gains_file"]["used"] = {k: _gain_value(sc, k) for k in spec["gains"]}
+    return sc, extra
+
+
+def _gain_value(sc, key: str):
+    """The value a scenario's controller runs for "<controller>.<field>[i]" (by name, else by kind)."""
+    ctrl, _, rest = key.partition(".")
+    field, _, idx = rest.partition("[")
+    c = next((c for c in sc.controllers if c.name == ctrl), None) or next(c for c in sc.controllers if c.kind == ctrl)
+    v = c.gains.get(field)
+    return float(v[int(idx.rstrip("]"))]) if idx else float(v)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, float) and v != v:
+        return "nan"
+    if isinstance(v, float) and v in (float("inf"), float("-inf")):
+        return "inf" if v > 0 else "-inf"
+    return repr(v)
+
+
+def gains_assignments(sc, spec: dict) -> list[str]:
+    """A `pkmlab tune` file's gains as --set assignments: "<controller>.<field>[i]" applies to the
+    scenario's controller of that name, else to every controller of that kind."""
+    values: dict[tuple[str, str], object] = {}
+    for key, value in spec["gains"].items():
+        ctrl, _, rest = key.partition(".")
+        field, _, idx = rest.partition("[")
+        targets = [c for c in sc.controllers if c.name == ctrl] or [c for c in sc.controllers if c.kind == ctrl]
+        for c in targets:
+            if not idx:
+                values[(c.name, field)] = float(value)
+                continue
+            cur = values.get((c.name, field))
+            if cur is None:
+                cur = list(c.gains.get(field) or [])
+                if not cur:  # the dataclass default (the scenario leaves it out)
+                    from .scenarios import registry as R
+
+                    cur = list(getattr(R.controller(_family(sc), c.kind).gains(), field))
+            cur[int(idx.rstrip("]"))] = float(value)
+            values[(c.name, field)] = cur
+    return [f"controllers.{name}.gains.{field}={v!r}" for (name, field), v in values.items()]
+
+
+def _family(sc) -> str:
+    from .scenarios import resolve
+
+    return resolve(sc).family
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(None, metavar="[SCENARIO|FILE]", help="Built-in scenario name (see `pkmlab list`) or a scenario file (.toml)."),
+    out_dir: Path = typer.Option(..., "--out", "-o", metavar="DIR", help="Output folder (must not exist or be empty; --force replaces a pkmlab run folder)."),
+    config: Path = typer.Option(None, "--config", "-c", metavar="FILE", help="Scenario file (TOML) to run, instead of a built-in name."),
+    set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Override any field: KEY.PATH=VALUE, repeatable, e.g. --set trajectory.peak_acceleration_g=25 --set controllers.dual_mode.gains.lam=80."),
+    force: bool = typer.Option(False, "--force", help="Replace --out if it is a pkmlab run folder (never anything else)."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the estimated memory or time is above the limits."),
+    peak_acceleration_g: float = typer.Option(None, "--peak-acceleration-g", metavar="G", help="Shorthand for --set trajectory.peak_acceleration_g=G [G]."),
+    payload_kg: float = typer.Option(None, "--payload-kg", metavar="KG", help="Shorthand for --set protocol.payload_kg=KG (the controllers are not told)."),
+    cycles: int = typer.Option(None, "--cycles", metavar="N", help="Shorthand for --set trajectory.cycles=N."),
+    gains_file: Path = typer.Option(None, "--gains", metavar="FILE", help="Apply the gains in FILE (a `pkmlab tune` result) to the scenario's controllers."),
+    formats: str = typer.Option(None, "--format", metavar="pdf,svg", help="Also write every figure in these formats (shorthand for --set outputs.figure_formats=[...]); PNG is always written."),
+):
+    """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md, manifest.json.
+
+    Exit codes: 0 every controller's run finished; 3 one did not (see report.md); 2 bad input."""
+    legacy = {"trajectory.peak_acceleration_g": peak_acceleration_g, "protocol.payload_kg": payload_kg,
+              "trajectory.cycles": cycles}
+    if formats is not None:
+        fmts = ["png"] + [f.strip().lower() for f in formats.split(",") if f.strip() and f.strip().lower() != "png"]
+        set_ = list(set_ or ()) + ["outputs.figure_formats=[" + ", ".join(f'"{f}"' for f in fmts) + "]"]
+    try:
+        sc, extra = _scenario(scenario, config, set_, legacy, gains_file)
+        res = _run_scenarios([sc], out_dir, force, combined=False, yes=yes, extra=extra)
+    except PkmlabError as e:
+        _fail(e)
+    except KeyboardInterrupt:
+        err.print("interrupted: nothing was written", highlight=False)
+        raise typer.Exit(130)
     r = res[0]
-    out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/")
+    out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/, manifest.json")
     _summary(r)
+    if r["code"] != "ok":
+        err.print("[bold red]not finished:[/] " + "; ".join(f"{k}: {v}" for k, v in r["unfinished"].items()), highlight=False)
+        raise typer.Exit(3)
+
+
+DEFAULT_TORQUE_LIMITS = {"par2": 500.0, "r4": 127.0, "delta": 150.0}
+
+
+def _robot_and_limit(source: str):
+    """(robot model, motor torque limit or None) of a preset name, a built-in scenario, a scenario file
+    or a robot file (a TOML file with a [robot] table as in a scenario)."""
+    import tomllib
+
+    from .scenarios import Scenario, builtin_names, registry as R
+    from .scenarios.schema import RobotSpec, _from_pydantic, _robot
+
+    if source in R.ROBOT_PRESETS:
+        sc_robot = RobotSpec(preset=source)
+        fam, name, params = _robot(SimpleScenario(sc_robot, source))
+        return R.ROBOT_FAMILIES[fam].make(params, name), DEFAULT_TORQUE_LIMITS.get(source)
+    if source in builtin_names():
+        from .scenarios import resolve
+
+        res = resolve(Scenario.builtin(source))
+        return res.robot, res.actuator.torque_limit
+    path = Path(source)
+    if not path.is_file():
+        raise ConfigError(f"{source}: not a robot ({', '.join(R.ROBOT_PRESETS)}), a built-in scenario "
+                          f"({', '.join(builtin_names())}) or a file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: cannot read it ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    if "trajectory" in data:
+        from .scenarios import resolve
+
+        res = resolve(Scenario.from_toml(path))
+        return res.robot, res.actuator.torque_limit
+    if "robot" not in data or not isinstance(data["robot"], dict):
+        raise ConfigError(f"{path}: expected a [robot] table (preset, or family with params), as in a scenario")
+    from pydantic import ValidationError
+
+    try:
+        spec = RobotSpec.model_validate(data["robot"])
+    except ValidationError as e:
+        raise _from_pydantic(e, str(path)) from None
+    from .scenarios.tables import ScenarioError
+
+    try:
+        fam, name, params = _robot(SimpleScenario(spec, path.stem))
+    except ScenarioError as e:
+        raise e.located(str(path)) from None
+    limit = data.get("torque_limit_nm", DEFAULT_TORQUE_LIMITS.get(spec.preset or ""))
+    return R.ROBOT_FAMILIES[fam].make(params, name), limit
+
+
+class SimpleScenario:
+    """What ``schema._robot`` reads of a scenario: its robot section and its name."""
+
+    def __init__(self, robot, name):
+        self.robot, self.name = robot, name
+
+
+def _floats_n(option: str, text: str | None, n: int) -> tuple[float, ...] | None:
+    v = _floats(option, text)
+    if v is not None and len(v) != n:
+        _fail(ConfigError(f"{option} takes {n} comma-separated numbers, got {text!r}"))
+    return None if v is None else tuple(v)
+
+
+@app.command()
+def robot(
+    source: str = typer.Argument(..., metavar="ROBOT|SCENARIO|FILE", help="A built-in robot (par2, r4, delta), a built-in scenario, or a TOML file with a [robot] table (or a whole scenario)."),
+    acceleration_g: float = typer.Option(20.0, "--acceleration-g", metavar="G", help="Peak Cartesian acceleration the torque check is for [G], in the worst direction at each point."),
+    torque_limit: float = typer.Option(None, "--torque-limit", metavar="NM", help="Motor torque limit [N.m] (default: the scenario's, or the built-in robot's)."),
+    radius: float = typer.Option(None, "--radius", metavar="M", help="Delta family: the region's cylinder radius [m]."),
+    z_range: str = typer.Option(None, "--z-range", metavar="ZMIN,ZMAX", help="The region's height range [m] (Delta family: the cylinder; five-bar: the rectangle)."),
+    centre: str = typer.Option(None, "--centre", metavar="X,Y", help="Delta family: the cylinder's axis [m] (default 0,0)."),
+    x_range: str = typer.Option(None, "--x-range", metavar="XMIN,XMAX", help="Five-bar: the region's x range [m]."),
+    figure: Path = typer.Option(None, "--figure", metavar="FILE", help="Write the conditioning map there (.png, .pdf or .svg)."),
+    json_path: Path = typer.Option(None, "--json", metavar="FILE", help="Also write the summary as JSON."),
+):
+    """Design summary of a robot over a region of its workspace: workspace check, worst conditioning,
+    the peak motor torque an acceleration needs, joint swing, Cartesian mass; and a conditioning map.
+    Without a region option, the robot's default region (the paper's for R4, PAR2's cycle, ...)."""
+    import json as _json
+
+    from .robots import design as DS
+
+    try:
+        rob, limit = _robot_and_limit(source)
+        limit = torque_limit if torque_limit is not None else limit
+        zr = _floats_n("--z-range", z_range, 2)
+        region = None
+        if any(v is not None for v in (radius, zr, centre, x_range)):
+            base = DS.default_region(rob)
+            if isinstance(base, DS.Cylinder):
+                if x_range is not None:
+                    raise ConfigError("--x-range is for five-bar robots; a Delta-family region is --radius, --z-range, --centre")
+                z0, z1 = zr if zr is not None else (base.centre[2] - base.height / 2, base.centre[2] + base.height / 2)
+                region = DS.Cylinder.from_z_range(radius if radius is not None else base.radius, z0, z1,
+                                                  _floats_n("--centre", centre, 2) or (base.centre[0], base.centre[1]),
+                                                  name="given")
+            else:
+                if radius is not None or centre is not None:
+                    raise ConfigError("--radius and --centre are for the Delta family; a five-bar region is --x-range, --z-range")
+                region = DS.Rectangle(_floats_n("--x-range", x_range, 2) or base.x_range, zr or base.z_range, name="given")
+        summary = DS.design_summary(rob, region, acceleration_g, torque_limit=limit)
+        out.print(DS.format_summary(summary), highlight=False)
+        if figure is not None:
+            path = DS.conditioning_map_figure(rob, region or DS.default_region(rob), figure)
+            out.print(f"wrote {path}", highlight=False)
+        if json_path is not None:
+            json_path.write_text(_json.dumps(summary, indent=2) + "\n")
+            out.print(f"wrote {json_path}", highlight=False)
+    except PkmlabError as e:
+        _fail(e)
+    except OSError as e:
+        _fail(ConfigError(f"cannot write the output: {e}"))
+
+
+@app.command()
+def check(
+    run_dir: Path = typer.Argument(..., metavar="DIR", help="A run folder written by pkmlab."),
+    rerun: bool = typer.Option(False, "--rerun", help="Also rerun its scenario and check the signals are bit-identical."),
+):
+    """Verify a run folder against its manifest (every file's SHA-256); with --rerun, reproduce it."""
+    from .experiments import rundir
+
+    try:
+        problems = rundir.verify_run_dir(run_dir)
+        man = rundir.read_manifest(run_dir)
+    except PkmlabError as e:
+        _fail(e)
+    if problems:
+        for p in problems:
+            err.print(f"[bold red]{escape(p)}[/]", highlight=False)
+        raise typer.Exit(1)
+    out.print(f"{run_dir}: {len(man['files'])} files match the manifest (pkmlab {man['pkmlab']['version']})")
+    if rerun:
+        try:
+            bad = _rerun(run_dir, man)
+        except PkmlabError as e:
+            _fail(e)
+        if bad:
+            for p in bad:
+                err.print(f"[bold red]{escape(p)}[/]", highlight=False)
+            raise typer.Exit(1)
+        out.print("rerun: every signal is bit-identical")
+
+
+def _rerun(run_dir: Path, man: dict) -> list[str]:
+    import pyarrow.parquet as pq
+
+    from .experiments import pipeline as P
+    from .scenarios import Scenario
+
+    if "# ---- " in man["scenario_toml"]:
+        raise ConfigError(f"{run_dir}: a combined reproduce folder; check --rerun one scenario's folder of a `pkmlab run`")
+    sc = Scenario.from_text(man["scenario_toml"], f"{run_dir}/manifest.json")
+    result = P.run(sc, yes=True)
+    dec = sc.outputs.signals_decimation
+    bad = []
+    for name, r in result.runs.items():
+        path = Path(run_dir) / f"signals-{name}.parquet"
+        stored = pq.read_table(path)
+        cols = r.log.columns()
+        for k in stored.column_names:
+            a = stored.column(k).to_numpy()
+            b = cols[k][::dec] if k in cols else None
+            if b is None or a.shape != b.shape or not (a.view("u8") == b.astype(float).view("u8")).all():
+                bad.append(f"{path.name}: column {k} differs")
+                break
+    return bad
 
 
 def _floats(option: str, text: str | None) -> list[float] | None:
@@ -146,8 +510,8 @@ def _floats(option: str, text: str | None) -> list[float] | None:
 
 @app.command()
 def tune(
-    scenario: str = typer.Argument(..., help="Scenario name (see `pkmlab list`)."),
-    controller: str = typer.Option(..., "--controller", "-c", help="The controller whose gains are tuned, e.g. dual_mode, dual_space_adaptive, dual_space_ff, pd."),
+    scenario: str = typer.Argument(..., metavar="SCENARIO", help="Scenario name (see `pkmlab list`)."),
+    controller: str = typer.Option(..., "--controller", "-c", metavar="NAME", help="The scenario's controller whose gains are tuned (its name in the scenario, see `pkmlab show`), e.g. dual_mode, dual_space_adaptive, dual_space_ff_retuned, pd."),
     budget: int = typer.Option(..., "--budget", "-b", help="Closed-loop runs to spend; each candidate costs one run per task point."),
     out_file: Path = typer.Option(..., "--out", "-o", help="Result JSON file: the tuned gains, objective and metrics before/after."),
     params: str = typer.Option(None, "--params", help="Comma-separated gains to search, e.g. dual_space_adaptive.kp,dual_space_adaptive.gamma[0] (default: the controller's main gains)."),
@@ -157,6 +521,7 @@ def tune(
     seed: int = typer.Option(0, "--seed", help="Seed of CMA-ES and of the runs; the result depends on it only."),
     workers: int = typer.Option(None, "--workers", help="Worker processes (default: all cores)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
+    set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
 ):
     """Tune one controller's gains by CMA-ES (log space) for the mean tracking RMSE over task points;
     saturating or failed runs are infeasible. Apply the result with `pkmlab run SCENARIO --gains FILE`."""
@@ -177,8 +542,11 @@ def tune(
     try:
         if out_file.exists() and (out_file.is_dir() or not force):
             raise T.ConfigError(f"--out {out_file} exists; choose another file or pass --force to replace it")
-        points = T.task_points(scenario, pay, acc, cycles) if scenario in T.runs.CONTROLLERS else None
-        doc = T.tune(scenario, controller, budget, params=params.split(",") if params else None, points=points,
+        from .scenarios import load
+
+        sc = load(scenario).override(list(set_)) if set_ else scenario
+        points = T.task_points(sc, pay, acc, cycles)
+        doc = T.tune(sc, controller, budget, params=params.split(",") if params else None, points=points,
                      seed=seed, workers=workers, progress=progress)
         T.write_result(doc, out_file, force=force)
     except PkmlabError as e:
@@ -186,40 +554,52 @@ def tune(
         _fail(e)
     bar.stop()
     o = doc["objective"]
+    if doc["interrupted"]:
+        err.print(f"interrupted after {doc['evaluations']} runs: the best gains found so far are in {out_file}", highlight=False)
     out.print(f"wrote {out_file} ({time.perf_counter() - t0:.1f} s): {doc['candidates']} candidates x "
-              f"{doc['runs_per_candidate']} task points = {doc['evaluations']} runs on {doc['workers']} workers; "
+              f"{_plural(doc['runs_per_candidate'], 'task point')} = {doc['evaluations']} runs on {_plural(doc['workers'], 'worker')}; "
               f"mean {o['metric']} {o['before']:.4g} -> {o['after']:.4g}"
               + ("" if o["feasible_after"] else " (no feasible candidate: every one saturated or failed)"),
               highlight=False)
     for k, v in doc["gains"].items():
         out.print(f"  {k:<36} {doc['gains_before'][k]:<12.5g} -> {v:.5g}", highlight=False)
+    if doc["interrupted"]:
+        raise typer.Exit(130)
 
 
 @app.command()
 def reproduce(
-    out_dir: Path = typer.Option(Path("pkmlab-results"), "--out", "-o", help="Output directory."),
-    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out directory."),
+    out_dir: Path = typer.Option(Path("pkmlab-results"), "--out", "-o", help="Output folder."),
+    force: bool = typer.Option(False, "--force", help="Replace --out if it is a pkmlab run folder (never anything else)."),
     workers: int = typer.Option(None, "--workers", help="Processes to share the scenarios among (default: all cores)."),
 ):
-    """Run every paper scenario and write DIR/report.md: our results beside the paper's, with figures."""
+    """Run every built-in scenario and write DIR/report.md: our results beside the paper's, with figures."""
     if workers is not None and workers < 1:
         _fail(ValueError(f"--workers must be >= 1, got {workers}"))
-    from .experiments.scenarios import SCENARIOS
+    from .scenarios import Scenario, builtin_names
 
     try:
         t0 = time.perf_counter()
-        res = _run_scenarios(list(SCENARIOS), out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
+        scs = [Scenario.builtin(n) for n in builtin_names()]
+        res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
     except PkmlabError as e:
         _fail(e)
+    except KeyboardInterrupt:
+        err.print("interrupted: nothing was written", highlight=False)
+        raise typer.Exit(130)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:
         _summary(r)
+    if any(r["code"] != "ok" for r in res):
+        raise typer.Exit(3)
 
 
 @app.command()
 def sweep(
-    scenario: str = typer.Argument(..., help="Scenario name (see `pkmlab list`)."),
-    param: list[str] = typer.Option(None, "--param", "-p", help="An axis, repeatable: NAME=START:STOP:COUNT (linspace), NAME=V1,V2,... or 'NAME=~LOW:HIGH' (uniform random, quoted: bash expands an unquoted ~0) or NAME=uniform:LOW:HIGH, --samples draws, each combined with every grid point. Names: payload_kg, peak_acceleration_g, n_cycles, mass_error, inertia_error, encoder_bits, encoder_noise_counts, <controller>.<gain>[i]."),
+    scenario: str = typer.Argument(..., metavar="SCENARIO|FILE", help="Built-in scenario name (see `pkmlab list`) or a scenario file."),
+    param: list[str] = typer.Option(None, "--param", "-p", metavar="NAME=VALUES", help="An axis, repeatable: NAME=START:STOP:COUNT (linspace), NAME=V1,V2,... or 'NAME=~LOW:HIGH' (uniform random, quoted: bash expands an unquoted ~0) or NAME=uniform:LOW:HIGH, --samples draws, each combined with every grid point. NAME: any dotted scenario path, as --set takes (e.g. protocol.payload_kg, controllers.dual_mode.gains.lam), or a short name: payload_kg, peak_acceleration_g, n_cycles, mass_error, inertia_error, encoder_bits, encoder_noise_counts, <controller>.<gain>[i]."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the sweep is above the size or time limits."),
+    set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
     samples: int = typer.Option(0, "--samples", "-n", help="Number of random draws of the ~LOW:HIGH ranges."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random draws and of each point's seed."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Output directory: sweep.parquet, sweep.json, figures/."),
@@ -233,13 +613,14 @@ def sweep(
     from rich.progress import TimeRemainingColumn
 
     from .experiments import sweep as sw
-    from .experiments.runs import CONTROLLERS
+    from .experiments.runs import controllers_of
 
     try:
-        spec = sw.make_spec(scenario, list(param or ()), samples=samples, seed=seed)
+        spec = sw.make_spec(scenario, list(param or ()), samples=samples, seed=seed, yes=yes, workers=workers,
+                            overrides=tuple(set_ or ()))
     except PkmlabError as e:
         _fail(e)
-    n_ctrl = len(CONTROLLERS[scenario])
+    n_ctrl = len(controllers_of(spec.scenario))
     bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("runs"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
                    TimeRemainingColumn(), console=err)
@@ -272,8 +653,8 @@ def sweep(
 
     info = _json.loads((out_dir / "sweep.json").read_text())
     rate = info["throughput"]["runs_per_s"]
-    out.print(f"wrote {out_dir} ({time.perf_counter() - t0:.1f} s, {info['n_points']} points, {table.num_rows} rows"
-              + (f", {info['n_points_run']} run now at {rate:.1f} runs/s on {info['workers']} workers" if rate else "")
+    out.print(f"wrote {out_dir} ({time.perf_counter() - t0:.1f} s, {_plural(info['n_points'], 'point')}, {_plural(table.num_rows, 'row')}"
+              + (f", {info['n_points_run']} run now at {rate:.1f} runs/s on {_plural(info['workers'], 'worker')}" if rate else "")
               + (f", {info['n_points_resumed']} resumed" if info["n_points_resumed"] else "")
               + (f", {info['n_points_failed']} failed (see the error column)" if info["n_points_failed"] else "")
               + f"): sweep.parquet, sweep.json, figures/ ({len(info.get('figures', []))} PNG)", highlight=False)
@@ -282,24 +663,35 @@ def sweep(
     except PkmlabError:
         return
     ctrl, y = table.column("controller").to_pylist(), table.column(ycol).to_pylist()
+    res = table.column("result").to_pylist() if "result" in table.column_names else ["ok"] * len(ctrl)
+    sat = table.column("saturated").to_pylist() if "saturated" in table.column_names else [False] * len(ctrl)
     for name in dict.fromkeys(ctrl):
-        v = [b for a, b in zip(ctrl, y) if a == name and b is not None and b == b]
+        rows = [(b, r, s) for a, b, r, s in zip(ctrl, y, res, sat) if a == name]
+        v = [b for b, r, s in rows if r == "ok" and b is not None and b == b]
+        bad = sum(1 for _, r, _ in rows if r != "ok")
+        ns = sum(1 for _, r, s in rows if r == "ok" and s)
+        note = (f"  ({bad} not finished, left out)" if bad else "") + (f"  ({ns} saturated)" if ns else "")
         if v:
-            out.print(f"  {name:<22} {ycol} min {min(v):.3f}  mean {sum(v) / len(v):.3f}  max {max(v):.3f}", highlight=False)
+            out.print(f"  {name:<30} {ycol} min {min(v):.3f}  mean {sum(v) / len(v):.3f}  max {max(v):.3f}  "
+                      f"over {_plural(len(v), 'finished run')}{note}", highlight=False)
+        else:
+            out.print(f"  {name:<30} no run finished{note}", highlight=False)
 
 
 @app.command()
 def bench(
     json_path: Path = typer.Option(None, "--json", help="Also write the figures to this JSON file."),
     quick: bool = typer.Option(False, "--quick", help="Skip the reproduce timings (cold + warm, about a minute)."),
+    baseline: Path = typer.Option(None, "--baseline", metavar="DIR", help="Also time the closed loops of another pkmlab source tree (e.g. a checkout of an earlier commit) side by side with this one, in alternating fresh processes."),
 ):
     """Measure the numerical core on this machine: closed-loop speed, controller step latency, batch
     throughput over all cores, reproduce time (cold and warm). Medians over repeats, with spreads."""
     from . import bench as B
 
     parts = ("closed_loop", "controller_step", "batch") + (() if quick else ("reproduce",))
+    n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
-        task = bar.add_task("starting", total=len(parts))
+        task = bar.add_task("starting", total=n_parts)
         started = [0]
 
         def tick(label):
@@ -308,8 +700,12 @@ def bench(
             started[0] += 1
             bar.update(task, description=label)
 
-        res = B.run_bench(parts, tick)
-        bar.update(task, completed=len(parts), description="done")
+        try:
+            res = B.run_bench(parts, tick, baseline)
+        except PkmlabError as e:
+            bar.stop()
+            _fail(e)
+        bar.update(task, completed=n_parts, description="done")
     if json_path is not None:
         B.write_json(res, json_path)
     _print_bench(res)
@@ -340,6 +736,15 @@ def _print_bench(res: dict) -> None:
         out.print(f"batch: {b['batch_size']} runs of {b['scenario']} ({b['controller']}) over {b['workers']} processes: "
                   f"{b['robot_steps_per_s']:,.0f} robot steps/s vs {b['single_run_steps_per_s']:,.0f} one run at a time "
                   f"(x{b['speedup']:.2f})", highlight=False)
+    if "compare" in res:
+        cmp = res["compare"]
+        t = Table(title=f"closed loop, this pkmlab vs {cmp['baseline']} (medians of {cmp['rounds']} alternating rounds) [us / period]")
+        for col in ("scenario", "controller", "this", "baseline", "baseline / this"):
+            t.add_column(col)
+        for name, r in cmp["scenarios"].items():
+            t.add_row(name, r["controller"], f"{r['us_per_step_this']:.2f}", f"{r['us_per_step_baseline']:.2f}",
+                      f"{r['ratio_baseline_over_this']:.3f}")
+        out.print(t)
     if "reproduce_s" in res:
         r = res["reproduce_s"]
         out.print(f"pkmlab reproduce: cold (compiling) {r['cold']:.1f} s, warm {r['warm']:.1f} s", highlight=False)
@@ -350,9 +755,10 @@ def _summary(r: dict) -> None:
     for name, c in m["controllers"].items():
         keys = [k for k in ("rmse_deg", "rmse_mm") if k in c]
         extra = ("stop [{:+.2f}, {:+.2f}] deg".format(*c["stop_point_errors_deg"]) if "stop_point_errors_deg" in c else "")
+        flags = ("  SATURATED" if c.get("saturated") else "") + ("" if c.get("finished", True) else f"  NOT FINISHED: {c['result']}")
         out.print(
             f"  {m['scenario']:<15} {name:<32} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
-            f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}",
+            f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}{flags}",
             highlight=False,
         )
 
@@ -361,8 +767,14 @@ def main() -> None:
     try:
         app()
     except PkmlabError as e:  # errors raised outside a command body
-        err.print(f"error: {e}")
+        err.print(f"error: {escape(str(e))}", highlight=False)
         sys.exit(2)
+    except Exception as e:  # a bug: one line, the traceback only on request
+        if os.environ.get("PKMLAB_DEBUG"):
+            raise
+        err.print(f"error: internal error, a bug in pkmlab: {type(e).__name__}: {escape(str(e))} "
+                  "(set PKMLAB_DEBUG=1 to see the traceback, and please report it)", highlight=False)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

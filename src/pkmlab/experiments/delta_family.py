@@ -1,6 +1,10 @@
-"""Experiments on the Delta family: R4 (Tables IV-V, Figs 12-19) and the Delta (Adept cycle).
+"""The Delta-family experiments as Python objects (``DeltaExperiment``: the plant, observer,
+controllers and reference one scenario defines), with the gains the built-in scenarios use. The
+scenarios themselves (their runs, derived steps, figures and reports) are data,
+``scenarios/builtin/*.toml``, run by ``experiments.pipeline``; a test checks that both give the
+same signals.
 
-Scenarios:
+The paper's scenarios:
   r4-20g-payload  200 g payload, 20 G pick-and-place: adaptive vs feedforward with K_ffc tuned
                   for this payload (Table IV).
   r4-30g          no payload, 30 G: adaptive vs the same feedforward (not retuned) and vs the
@@ -14,15 +18,15 @@ steered to its initial position first), then the trajectory starts. Metrics cove
 trajectory only (t >= settle_time), so they measure tracking, not the take-over transient.
 
 "Tuned" K_ffc: the value minimising the feedforward's RMSE in that scenario, found by a grid
-over the adaptive bounds [0.525, 1] kg refined by a bounded scalar search (``kffc_sweep``).
+over the adaptive bounds [0.525, 1] kg refined by a bounded scalar search (the scenario's
+"kffc_sweep" step, ``pipeline.kffc_search``).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..control.dual_space import (
     DeltaJointPD,
@@ -33,9 +37,9 @@ from ..control.dual_space import (
     JointPDGains,
 )
 from ..estimation.cartesian import FKDifferentiator, FKDifferentiatorParams
-from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration, r4_actuator, r4_encoder
+from ..plant.delta_plant import DeltaFamilyPlant, r4_actuator, r4_encoder
 from ..plant.hardware import ActuatorParams, EncoderParams
-from ..robots.delta_family import DeltaFamily, DeltaFamilyParams, DeltaParams, R4Params
+from ..robots.delta_family import DeltaFamily, DeltaFamilyParams, delta_params, r4_params
 from ..simulation.closed_loop import Log
 from ..simulation.delta_loop import simulate_delta
 from ..trajectories import Reference, delta_adept_cycle, joint_reference, r4_pick_and_place, vertical_100g
@@ -60,11 +64,6 @@ development machine (adaptive RMSE / tuned feedforward RMSE, r4-20g-payload | r4
 gamma x1, lambda_0 100 (paper): 1.42 | 2.52;  x5, 100: 1.37 | 1.65;  x5, 300: 1.01 | 1.14;
 x1, 1000: 1.00 | 1.23;  x3, 1000: 0.92 | 1.06;  x5, 1000: 0.89 | 1.00;  x5, 2000: 1.44 | 1.80."""
 
-KFFC_GRID = tuple(np.round(np.linspace(0.525, 1.0, 6), 4))
-"""[kg] the K_ffc sweep's coarse grid over the adaptive bounds (0.095 kg apart), refined by a bounded
-scalar search around its best point."""
-
-
 def r4_adaptive_gains(gamma_scale: float = GAMMA_SCALE, lambda0: float = LAMBDA0) -> DualSpaceAdaptiveGains:
     return DualSpaceAdaptiveGains(gamma=(PAPER_GAMMA[0] * gamma_scale, PAPER_GAMMA[1] * gamma_scale), lambda0=lambda0)
 
@@ -86,7 +85,7 @@ def delta_gains() -> tuple[DualSpaceFFGains, DualSpaceAdaptiveGains, JointPDGain
     the Delta's Cartesian inertia at the Adept cycle's centre, the feedforwards at the model's M_tot and
     I_tot, adaptation bounds at 0.7-1.6 x the model's M_tot and 0.6-1.5 x its I_tot (wider below than
     R4's 0.84-1.6: the Delta's heavier forearms put its effective mass ~12 % under M_tot)."""
-    robot = DeltaFamily(DeltaParams(), name="delta")
+    robot = DeltaFamily(delta_params(), name="delta")
     x0 = np.array([0.0, 0.0, -0.80])
     m = nominal_cartesian_mass(robot, x0)
     pid = pid_for(m)
@@ -124,7 +123,7 @@ class DeltaExperiment:
     settle_time: float = 0.3
     """[s] hold at the first point before the trajectory (see the module docstring)."""
     robot: DeltaFamilyParams | None = None
-    """Nominal robot (None: R4Params() or DeltaParams()). The controllers use it as their
+    """Nominal robot (None: r4_params() or delta_params()). The controllers use it as their
     kinematic model; the plant adds the payload."""
     actuator: ActuatorParams = field(default_factory=r4_actuator)
     encoder: EncoderParams = field(default_factory=r4_encoder)
@@ -156,7 +155,7 @@ class DeltaExperiment:
         """The nominal robot: the controllers' kinematic model and the reference planner."""
         if self.robot is not None:
             return DeltaFamily(self.robot, name=self.robot_name)
-        return DeltaFamily(R4Params() if self.robot_name == "r4" else DeltaParams(), name=self.robot_name)
+        return DeltaFamily(r4_params() if self.robot_name == "r4" else delta_params(), name=self.robot_name)
 
     @property
     def true_robot(self) -> DeltaFamily:
@@ -202,132 +201,6 @@ class DeltaExperiment:
         return cartesian_metrics(log, log.t >= self.settle_time - 1e-12, self.actuator.torque_limit)
 
 
-def kffc_sweep(exp: DeltaExperiment, ref: Reference, grid=KFFC_GRID, tick=None) -> tuple[list[dict], float]:
-    """RMSE of the feedforward against K_ffc: the grid, then a bounded scalar search around its best
-    point (to 1 g). Returns (rows sorted by K_ffc, the minimising K_ffc [kg])."""
-    seen: dict[float, float] = {}
-
-    def rmse(k):
-        k = float(k)
-        if k not in seen:
-            if tick:
-                tick(f"K_ffc sweep: {k:.3f} kg")
-            seen[k] = exp.metrics(exp.run_one("dual_space_ff", ref, k_ffc=k))["rmse_mm"]
-        return seen[k]
-
-    vals = [rmse(k) for k in grid]
-    i = int(np.argmin(vals))
-    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    minimize_scalar(rmse, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
-    best = min(seen, key=seen.get)  # the best point evaluated (grid or search)
-    return [{"k_ffc_kg": k, "rmse_mm": v} for k, v in sorted(seen.items())], float(best)
-
-
-def effective_parameters(exp: DeltaExperiment, ref: Reference, samples: int = 2000) -> tuple[float, float]:
-    """The plant's true effective (M_tot [kg], I_tot [kg m^2]) along ``ref``: the least-squares fit of
-    the force the plant needs for the reference's accelerations (gravity- and friction-free, thin-rod
-    forearms) on the paper's regressor Y_r = [x_d'', J_m^T q_d''] (19)-(20), the structure the
-    controllers assume. What a perfect adaptation would converge to, and a perfect K_ffc sweep find.
-    ``samples`` evenly spaced samples suffice for two parameters (a 20 s run has 200 000)."""
-    rob = exp.true_robot.with_params(gravity=0.0, viscous_friction=0.0, dry_friction=0.0)
-    n = rob.n_joints
-    Y, F = [], []
-    for k in range(0, len(ref), max(1, len(ref) // samples)):
-        x, xd, xdd = ref.x[k], ref.xd[k], ref.xdd[k]
-        if np.linalg.norm(xdd) < 1.0:
-            continue
-        H = rob.jacobian_pinv_transpose(x)
-        a0 = plant_acceleration(rob, x, xd, np.zeros(n))
-        Ainv = np.empty((3, 3))  # x'' = a0 + A^-1 f for the Cartesian force f = J_m^T tau (tau = H f)
-        for c in range(3):
-            Ainv[:, c] = plant_acceleration(rob, x, xd, H[:, c]) - a0
-        F.append(np.linalg.solve(Ainv, xdd - a0))
-        Y.append(np.column_stack([xdd, rob.inverse_jacobian(x).T @ ref.qdd[k]]))
-    th = np.linalg.lstsq(np.vstack(Y), np.concatenate(F), rcond=None)[0]
-    return float(th[0]), float(th[1])
-
-
-def reference_info(exp: DeltaExperiment, cyc, ref: Reference) -> dict:
-    m = ref.t >= exp.settle_time - 1e-12
-    x = ref.x[m]
-    info = {
-        "peak_acceleration_g_on_samples": float(np.max(np.linalg.norm(ref.xdd[m], axis=1)) / 9.81),
-        "x_range_m": [float(x[:, 0].min()), float(x[:, 0].max())],
-        "y_range_m": [float(x[:, 1].min()), float(x[:, 1].max())],
-        "z_range_m": [float(x[:, 2].min()), float(x[:, 2].max())],
-        "duration_s": float(ref.t[-1] - exp.settle_time),
-        "settle_time_s": exp.settle_time,
-        "joint_swing_deg": [float(np.degrees(ref.q.min())), float(np.degrees(ref.q.max()))],
-        "n_steps": int(len(ref)),
-    }
-    if hasattr(cyc, "cycle_time"):
-        info["cycle_time_s"] = float(cyc.cycle_time)
-    if hasattr(cyc, "frequency"):
-        info["frequency_hz"] = float(cyc.frequency)
-    return info
-
-
-def _run_set(exp, ref, plan, tick) -> tuple[dict, dict]:
-    logs, metrics = {}, {}
-    for label, ctrl, changes in plan:
-        tick(label)
-        logs[label] = exp.run_one(ctrl, ref, **changes)
-        metrics[label] = exp.metrics(logs[label])
-    return logs, metrics
-
-
-def run_pick_and_place(exp: DeltaExperiment, progress=None, k_ffc_not_retuned: float | None = None,
-                       ff_as_given: bool = False) -> dict:
-    """The R4 pick-and-place scenarios. With ``k_ffc_not_retuned`` (r4-30g) the feedforward runs with
-    that gain, and a retuned feedforward is added; otherwise (r4-20g-payload) it runs tuned.
-    ``ff_as_given`` adds "dual_space_ff_as_given", the feedforward with exp.ff's own K_ffc (a gains file's)."""
-    tick = progress or (lambda label: None)
-    cyc, ref = exp.reference()
-    sweep, k_best = kffc_sweep(exp, ref, tick=tick)
-    plan = []
-    if k_ffc_not_retuned is None:
-        plan.append(("dual_space_ff", "dual_space_ff", {"k_ffc": k_best}))
-    else:
-        plan.append(("dual_space_ff", "dual_space_ff", {"k_ffc": k_ffc_not_retuned}))
-        plan.append(("dual_space_ff_retuned", "dual_space_ff", {"k_ffc": k_best}))
-    if ff_as_given:
-        plan.append(("dual_space_ff_as_given", "dual_space_ff", {}))
-    plan += [
-        ("dual_space_adaptive", "dual_space_adaptive", {}),
-        ("dual_space_adaptive_paper_gains", "dual_space_adaptive", {"gamma": PAPER_GAMMA, "lambda0": PAPER_LAMBDA0}),
-        ("pd", "pd", {}),
-    ]
-    logs, metrics = _run_set(exp, ref, plan, tick)
-    metrics["dual_space_ff"]["k_ffc"] = k_ffc_not_retuned if k_ffc_not_retuned is not None else k_best
-    if "dual_space_ff_retuned" in metrics:
-        metrics["dual_space_ff_retuned"]["k_ffc"] = k_best
-    if ff_as_given:
-        metrics["dual_space_ff_as_given"]["k_ffc"] = exp.ff.k_ffc
-    return {
-        "metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref, "kffc_sweep": sweep, "k_ffc_tuned": k_best,
-        "reference_info": reference_info(exp, cyc, ref), **_truth(exp, ref),
-    }
-
-
-def run_single(exp: DeltaExperiment, names: tuple[str, ...], progress=None) -> dict:
-    """r4-100g (feedforward only) and delta-adept: the named controllers with the experiment's gains."""
-    tick = progress or (lambda label: None)
-    cyc, ref = exp.reference()
-    logs, metrics = _run_set(exp, ref, [(n, n, {}) for n in names], tick)
-    return {
-        "metrics": metrics, "logs": logs, "cycle": cyc, "reference": ref,
-        "reference_info": reference_info(exp, cyc, ref), **_truth(exp, ref),
-    }
-
-
-def _truth(exp: DeltaExperiment, ref: Reference) -> dict:
-    m_eff, i_eff = effective_parameters(exp, ref)
-    return {"truth": {
-        "m_tot_kg": exp.true_robot.params.moving_mass, "i_tot_kgm2": exp.true_robot.params.joint_inertia,
-        "m_tot_effective_kg": m_eff, "i_tot_effective_kgm2": i_eff,
-    }}
-
-
 def r4_20g_payload(**overrides) -> DeltaExperiment:
     return DeltaExperiment(peak_acceleration_g=20.0, payload_kg=0.2).replace(**overrides)
 
@@ -349,9 +222,3 @@ def delta_adept(**overrides) -> DeltaExperiment:
 
 DELTA_TORQUE_LIMIT = 150.0
 """[N m] per motor of the nominal Delta (chosen: a geared servo of the 1 kW class)."""
-
-
-def config_dict(exp: DeltaExperiment) -> dict:
-    d = asdict(exp)
-    d["robot"] = asdict(exp.model.params)
-    return d

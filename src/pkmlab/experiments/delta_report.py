@@ -7,17 +7,21 @@ prefixed by ``prefix``.
 
 from __future__ import annotations
 
+import math
 
-from .report import _rng
+
+from .comparison import fmt_range as _rng
 
 FF, FF_RT, AD, AD_PG, PD = (
     "dual_space_ff", "dual_space_ff_retuned", "dual_space_adaptive", "dual_space_adaptive_paper_gains", "pd",
 )
 NAMES = {FF: "FF", FF_RT: "FF retuned", AD: "Adaptive", AD_PG: "Adaptive, paper gains", PD: "Joint PD"}
-SCENARIOS = {
-    "r4-20g-payload": dict(title="R4, 3D pick-and-place at 20 G with a 200 g payload", table="IV", figs=(12, 13, 14)),
-    "r4-30g": dict(title="R4, 3D pick-and-place at 30 G without payload", table="V", figs=(15, 16, 17)),
-}
+
+def heading(name: str, title: str, acc: float, payload_kg: float | None, table: str | None, figs) -> str:
+    """'## name: title at 25 G with a 300 g payload (Table IV, Figs 12-14)', from the values run."""
+    pay = "" if payload_kg is None else (f" with a {payload_kg * 1000:.0f} g payload" if payload_kg > 0 else " without payload")
+    refs = ([f"Table {table}"] if table else []) + ([f"Figs {figs[0]}-{figs[-1]}"] if figs else [])
+    return f"## {name}: {title} at {acc:g} G{pay}" + (f" ({', '.join(refs)})" if refs else "") + "\n"
 
 NOT_COMPARABLE = (
     "Absolute errors are not comparable with the paper's: pkmlab's R4 is a rigid simulated robot "
@@ -95,7 +99,7 @@ def _scenario_paper(paper: dict, scenario: str) -> dict:
 
 def _reference_line(info: dict, n_cycles: int | None = None, extra: str = "") -> str:
     xr, yr, zr = (info[f"{a}_range_m"] for a in "xyz")
-    cyc = f"{n_cycles} cycles, " if n_cycles else ""
+    cyc = f"{n_cycles} cycle{'s' if n_cycles != 1 else ''}, " if n_cycles else ""
     ct = f"cycle time {info['cycle_time_s']:.3f} s, " if "cycle_time_s" in info else ""
     return (
         f"Reference: {cyc}{ct}{info['duration_s']:.3f} s of trajectory after a {info['settle_time_s']:.1f} s hold "
@@ -144,7 +148,8 @@ def _metrics_rows(cols: list[tuple[str, str, dict | None, dict | None]], truth: 
     return L
 
 
-def _estimate_sentences(result: dict, labels, bounds) -> list[str]:
+def _estimate_sentences(result: dict, labels, bounds, names: dict | None = None) -> list[str]:
+    names = {**NAMES, **(names or {})}
     tr = result["truth"]
     m_eff, i_eff = tr["m_tot_effective_kg"], tr["i_tot_effective_kgm2"]
     out = []
@@ -154,7 +159,7 @@ def _estimate_sentences(result: dict, labels, bounds) -> list[str]:
             continue
         m_end, m_mean, i_end = float(th["end"][0]), float(th["mean"][0]), float(th["end"][1])
         out.append(
-            f"{NAMES[label]}: M_hat ends at {m_end:.3f} kg{_bound_note(m_end, bounds[0])}, {_pct(m_end, m_eff)} from the "
+            f"{names[label]}: M_hat ends at {m_end:.3f} kg{_bound_note(m_end, bounds[0])}, {_pct(m_end, m_eff)} from the "
             f"plant's effective {m_eff:.3f} kg (mean over the trajectory {m_mean:.3f} kg, {_pct(m_mean, m_eff)}); "
             f"I_hat ends at {i_end:.5f} kg m^2{_bound_note(i_end, bounds[1])}, {_pct(i_end, i_eff)} from the effective "
             f"{i_eff:.5f} kg m^2."
@@ -162,20 +167,18 @@ def _estimate_sentences(result: dict, labels, bounds) -> list[str]:
     return out
 
 
-def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, prefix: str = "") -> str:
-    """Table IV (``scenario`` "r4-20g-payload") or V ("r4-30g"): the paper's measured values beside
+def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, prefix: str = "",
+                     title: str = "R4, 3D pick-and-place", table: str = "IV", fig_numbers=(12, 13, 14)) -> str:
+    """Table IV or V (the one with a retuned feedforward): the paper's measured values beside
     pkmlab's, the acceptance ratios, the estimates against the plant's effective parameters, the
-    reference and the figures."""
-    if scenario not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {scenario!r}")
-    sc = SCENARIOS[scenario]
+    reference and the figures. Headings use the values run (``exp``), not the paper's."""
     paper = _scenario_paper(paper, scenario)
     met, info, truth = result["metrics"], result["reference_info"], result["truth"]
     pad, pff = paper["dual_space_adaptive"], paper["dual_space_ff"]
     ad, ff = met[AD], met[FF]
     bounds = (tuple(exp.adaptive.m_tot_bounds), tuple(exp.adaptive.i_tot_bounds))
-    n_tr, n_err, n_tau = sc["figs"]
-    L = [f"## {scenario}: {sc['title']} (Table {sc['table']}, Figs {n_tr}-{n_tau})\n"]
+    n_tr, n_err, n_tau = fig_numbers
+    L = [heading(scenario, title, exp.peak_acceleration_g, exp.payload_kg, table, fig_numbers)]
     payload = f" Payload {exp.payload_kg * 1000:.0f} g (paper: {paper.get('payload_kg', 0) * 1000:.0f} g)."
     L.append(_reference_line(info, exp.n_cycles, payload + " Paper: one cycle about 0.4 s at 20 G, 0.35 s at 30 G."))
     r_p = [pad["rmse_mm"] / ad["rmse_mm"], pff["rmse_mm"] / ff["rmse_mm"]]
@@ -199,7 +202,7 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     p_ratio = pad["rmse_mm"] / pff["rmse_mm"]
     r_ad_ff = ad["rmse_mm"] / ff["rmse_mm"]
     S = []
-    if scenario == "r4-20g-payload":
+    if FF_RT not in met:
         S.append(f"- Adaptive RMSE / tuned FF RMSE: paper {pad['rmse_mm']:.2f} / {pff['rmse_mm']:.2f} = {p_ratio:.2f} "
                  f"(the adaptive {_beats(p_ratio)}); pkmlab {ad['rmse_mm']:.3f} / {ff['rmse_mm']:.3f} = {r_ad_ff:.2f}: "
                  f"the adaptive {_beats(r_ad_ff)}.")
@@ -218,7 +221,7 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     if AD_PG in met:
         pg = met[AD_PG]
         r = pg["rmse_mm"] / ff["rmse_mm"]
-        which = "tuned" if scenario == "r4-20g-payload" else "not-retuned"
+        which = "tuned" if FF_RT not in met else "not-retuned"
         S.append(f"- With the paper's gamma and lambda_0 the adaptive reaches {pg['rmse_mm']:.3f} mm: "
                  f"{r:.2f} x the {which} FF's RMSE (it {_beats(r)}).")
     k_t, m_eff = result.get("k_ffc_tuned"), truth["m_tot_effective_kg"]
@@ -242,15 +245,11 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     return "\n".join(L)
 
 
-def r4_change_section(result_20: dict, result_30: dict, paper: dict | None = None) -> str:
+def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-20g-payload", "r4-30g")) -> str:
     """How each controller's RMSE and error peaks change from 20 G with payload to 30 G without (the
-    paper's Tables IV -> V and pkmlab's), as ratios 30 G / 20 G. ``paper``: paper_results() (loaded
-    when None)."""
-    if paper is None:
-        from .outputs import paper_results
-
-        paper = paper_results()
-    p20, p30 = paper["r4-20g-payload"], paper["r4-30g"]
+    paper's Tables IV -> V and pkmlab's), as ratios 30 G / 20 G. ``paper``: the paper's results,
+    ``keys`` the entries of the two scenarios in it."""
+    p20, p30 = paper[keys[0]], paper[keys[1]]
     m20, m30 = result_20["metrics"], result_30["metrics"]
 
     def cell(a: float, b: float, fmt: str) -> str:
@@ -314,16 +313,20 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict | None = Non
 # --- R4 100 G (Figs 18-19) -------------------------------------------------------------------------
 
 
-def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "") -> str:
-    """The feedforward on the 100 G vertical oscillation: achieved acceleration vs 100 G, torque vs the
-    limit, saturation, RMSE and Z error peaks, frequency and duration."""
+def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", name: str = "r4-100g",
+                    asked_g: float | None = None, torque_limit: float | None = None, robot: str = "R4") -> str:
+    """The feedforward on the vertical oscillation: achieved acceleration vs the one asked, torque vs
+    the limit, saturation, RMSE and Z error peaks, frequency and duration; beside the paper's 100 G
+    run, whose conclusion is drawn only when the run is the paper's (same acceleration and limit)."""
     paper = _scenario_paper(paper, "r4-100g")
     m, info = result["metrics"][FF], result["reference_info"]
-    lim = paper.get("torque_limit_nm", 127)
-    g = paper.get("peak_acceleration_g", 100)
+    lim = torque_limit if torque_limit is not None else paper.get("torque_limit_nm", 127)
+    g_paper = paper.get("peak_acceleration_g", 100)
+    g = asked_g if asked_g is not None else g_paper
+    same_case = g == g_paper and lim == paper.get("torque_limit_nm", 127)
     zr = info["z_range_m"]
     ptp = zr[1] - zr[0]
-    L = ["## r4-100g: R4, vertical oscillation up to 100 G, dual-space feedforward (Figs 18-19)\n"]
+    L = [f"## {name}: {robot}, vertical oscillation up to {g:g} G, dual-space feedforward (Figs 18-19: the paper's {g_paper:g} G)\n"]
     freq = f"{info['frequency_hz']:.2f} Hz carrier, " if "frequency_hz" in info else ""
     L.append(f"Reference: Z oscillation about {0.5 * (zr[0] + zr[1]) * 1000:.0f} mm, {freq}amplitude swelling from zero "
              f"to {ptp * 1000:.1f} mm peak-to-peak and back over {info['duration_s']:.2f} s (after a "
@@ -331,7 +334,7 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "") -> 
              f"{info['peak_acceleration_g_on_samples']:.2f} G; {info['n_steps']} control samples.\n")
     L.append("| Quantity | Paper | pkmlab |")
     L.append("|---|---|---|")
-    L.append(f"| Achieved peak plate acceleration [G] | {g:g} | {m['peak_acceleration_g']:.2f} ({_pct(m['peak_acceleration_g'], g)}) |")
+    L.append(f"| Achieved peak plate acceleration [G] (asked {g:g}) | {g_paper:g} | {m['peak_acceleration_g']:.2f} ({_pct(m['peak_acceleration_g'], g)}) |")
     L.append(f"| Torque peak [N.m] (limit {lim:g}) | within the limit | {m['torque_peak_nm']:.1f} "
              f"({100 * m['torque_peak_nm'] / lim:.0f} % of the limit; command {m['torque_command_peak_nm']:.1f}) |")
     L.append(f"| Saturated | no | {_yn(m['saturated'])} |")
@@ -347,35 +350,44 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "") -> 
     reach = m["peak_acceleration_g"] >= 0.99 * g
     L.append(f"The plate {'reaches' if reach else 'does not reach'} {g:g} G ({m['peak_acceleration_g']:.2f} G) "
              f"{'without' if not m['saturated'] else 'with'} saturating the motors, peak torque {m['torque_peak_nm']:.1f} N.m "
-             f"against {lim:g} N.m: the paper's claim that 127 N.m motors suffice for 100 G "
-             f"{'holds' if reach and not m['saturated'] else 'does not hold'} for pkmlab's R4 model. "
+             f"against {lim:g} N.m"
+             + (f": the paper's claim that 127 N.m motors suffice for 100 G "
+                f"{'holds' if reach and not m['saturated'] else 'does not hold'} for pkmlab's R4 model. " if same_case else
+                f" (this run is not the paper's case of {g_paper:g} G with 127 N.m motors: no conclusion on the paper's claim). ")
+             + 
              f"The Z error stays within {_rng3(m['error_peaks_z_mm'])} mm (the paper gives no error figure for this run).\n")
     L += _img("Fig. 18: vertical tracking", figs, "tracking", prefix)
     L += _img("Fig. 19: plate acceleration", figs, "acceleration", prefix)
-    L += _img("Motor torques, 100 G", figs, "torques", prefix)
+    L += _img(f"Motor torques, {g:g} G", figs, "torques", prefix)
     return "\n".join(L)
 
 
 # --- the Delta on the Adept cycle -----------------------------------------------------------------
 
 
-def delta_section(result: dict, figs: dict, exp, prefix: str = "") -> str:
+def delta_section(result: dict, figs: dict, exp, prefix: str = "", name: str = "delta-adept",
+                  title: str = "the Delta on the Adept cycle", names: dict | None = None, note: str | None = None) -> str:
     """The Delta on the Adept cycle at 10 G: the controllers' metrics, torque against the limit, the
-    adaptive estimates against the plant's effective parameters."""
+    adaptive estimates against the plant's effective parameters. ``names``: role -> the label to show
+    instead of NAMES' (a scenario's own controller names); ``note``: the line under the reference
+    (default: the nominal Delta's)."""
+    names = {**NAMES, **(names or {})}
     met, info, truth = result["metrics"], result["reference_info"], result["truth"]
     lim = exp.actuator.torque_limit
-    bounds = (tuple(exp.adaptive.m_tot_bounds), tuple(exp.adaptive.i_tot_bounds))
+    bounds = ((tuple(exp.adaptive.m_tot_bounds), tuple(exp.adaptive.i_tot_bounds)) if exp.adaptive is not None
+              else ((math.nan, math.nan), (math.nan, math.nan)))
     labels = [k for k in (FF, AD, PD, FF_RT, AD_PG) if k in met] + [k for k in met if k not in NAMES]
-    L = [f"## delta-adept: the Delta on the Adept cycle at {exp.peak_acceleration_g:g} G (not in the paper)\n"]
-    L.append(_reference_line(info, exp.n_cycles, " The cycle: 25 mm up, 305 mm across, 25 mm down, and back."))
-    L.append("A nominal Delta with the dual-space controllers placed the R4 way (see ``delta_family.delta_gains``); "
-             "the feedforward's K_ffc is the model's M_tot, not tuned. No paper values to compare with.\n")
+    L = [heading(name, title, exp.peak_acceleration_g, exp.payload_kg, None, ()).rstrip("\n") + " (not in the paper)\n"]
+    L.append(_reference_line(info, exp.n_cycles))
+    L.append((note if note is not None else
+              "A nominal Delta with the dual-space controllers placed the R4 way (see ``delta_family.delta_gains``); "
+              "the feedforward's K_ffc is the model's M_tot, not tuned. No paper values to compare with.") + "\n")
     cols = []
     for k in labels:
         d = dict(met[k])
         if k == FF and "k_ffc" not in d:
             d["k_ffc"] = exp.ff.k_ffc
-        cols.append((NAMES.get(k, k), "pkmlab", d, _theta_stats(result, k)))
+        cols.append((names.get(k, k), "pkmlab", d, _theta_stats(result, k)))
     L.append("| Performance | " + " | ".join(c[0] for c in cols) + " |")
     L.append("|---" * (len(cols) + 1) + "|")
     L += _metrics_rows(cols, truth, bounds, lim, "-", exp.peak_acceleration_g)
@@ -383,22 +395,23 @@ def delta_section(result: dict, figs: dict, exp, prefix: str = "") -> str:
     S = []
     if FF in met and AD in met:
         r = met[AD]["rmse_mm"] / met[FF]["rmse_mm"]
-        S.append(f"- Adaptive RMSE / FF RMSE: {met[AD]['rmse_mm']:.3f} / {met[FF]['rmse_mm']:.3f} = {r:.2f}: the adaptive {_beats(r)}.")
+        S.append(f"- {names[AD]} RMSE / {names[FF]} RMSE: {met[AD]['rmse_mm']:.3f} / {met[FF]['rmse_mm']:.3f} = {r:.2f}: the adaptive {_beats(r)}.")
     if FF in met and PD in met:
-        S.append(f"- Joint PD RMSE {met[PD]['rmse_mm']:.3f} mm: {met[PD]['rmse_mm'] / met[FF]['rmse_mm']:.0f} x the FF's.")
+        S.append(f"- {names[PD]} RMSE {met[PD]['rmse_mm']:.3f} mm: {met[PD]['rmse_mm'] / met[FF]['rmse_mm']:.0f} x the {names[FF]}'s.")
     worst = max(met, key=lambda k: met[k]["torque_peak_nm"])
-    S.append(f"- Torque peak {met[worst]['torque_peak_nm']:.1f} N.m ({NAMES.get(worst, worst)}) against the "
+    S.append(f"- Torque peak {met[worst]['torque_peak_nm']:.1f} N.m ({names.get(worst, worst)}) against the "
              f"{lim:g} N.m limit ({100 * met[worst]['torque_peak_nm'] / lim:.0f} %); saturated: "
-             + ", ".join(f"{NAMES.get(k, k)} {_yn(met[k]['saturated'])}" for k in labels) + ".")
+             + ", ".join(f"{names.get(k, k)} {_yn(met[k]['saturated'])}" for k in labels) + ".")
     if FF in met:
         k = exp.ff.k_ffc
         S.append(f"- K_ffc = {k:.3f} kg is {_pct(k, truth['m_tot_effective_kg'])} from the plant's effective mass "
                  f"{truth['m_tot_effective_kg']:.3f} kg.")
-    S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds)]
+    S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds, names)]
     L += S
     L.append("")
     L += _img("Delta: Cartesian tracking", figs, "tracking", prefix)
     L += _img("Delta: Cartesian errors", figs, "errors", prefix)
     L += _img("Delta: motor torques", figs, "torques", prefix)
     L += _img("Delta: adaptive estimates", figs, "adaptation", prefix)
+    L += _img(f"Delta: adaptive estimates, {names[AD_PG]}", figs, "adaptation_paper_gains", prefix)
     return "\n".join(L)

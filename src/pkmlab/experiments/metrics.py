@@ -11,7 +11,18 @@ G_EARTH = 9.81
 
 
 def _range(a: np.ndarray) -> list[float]:
+    """[min, max] of ``a``; NaN for no sample (a run stopped before the window)."""
+    if a.size == 0:
+        return [float("nan")] * 2
     return [float(np.min(a)), float(np.max(a))]
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a))) if a.size else float("nan")
+
+
+def _max(a: np.ndarray) -> float:
+    return float(np.max(a)) if a.size else float("nan")
 
 
 def joint_metrics(log: Log, stop_mask: np.ndarray, torque_limit: float) -> dict:
@@ -26,11 +37,11 @@ def joint_metrics(log: Log, stop_mask: np.ndarray, torque_limit: float) -> dict:
     return {
         "error_peaks_deg": _range(e),
         "stop_point_errors_deg": _range(e_stop) if e_stop.size else [float("nan")] * 2,
-        "rmse_deg": float(np.sqrt(np.mean(e**2))),
-        "torque_peak_nm": float(np.max(np.abs(log.tau_applied[:n]))),
-        "torque_command_peak_nm": float(np.max(np.abs(log.tau_cmd[:n]))),
-        "peak_acceleration_g": float(np.max(np.linalg.norm(log.xdd_true[:n], axis=1)) / G_EARTH),
-        "saturated": bool(log.saturated or np.max(np.abs(log.tau_cmd[:n])) >= torque_limit),
+        "rmse_deg": _rms(e**2),
+        "torque_peak_nm": _max(np.abs(log.tau_applied[:n])),
+        "torque_command_peak_nm": _max(np.abs(log.tau_cmd[:n][np.isfinite(log.tau_cmd[:n])])),
+        "peak_acceleration_g": _max(np.linalg.norm(log.xdd_true[:n], axis=1)) / G_EARTH,
+        "saturated": bool(log.saturated or _max(np.abs(log.tau_cmd[:n][np.isfinite(log.tau_cmd[:n])])) >= torque_limit),
         "result": log.result,
     }
 
@@ -58,13 +69,13 @@ def cartesian_metrics(log: Log, mask: np.ndarray, torque_limit: float) -> dict:
     out = {
         "error_peaks_xy_mm": _range(e[:, :2]),
         "error_peaks_z_mm": _range(e[:, 2]),
-        "rmse_mm": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
-        "rmse_axes_mm": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
-        "rmse_true_mm": float(np.sqrt(np.mean(np.sum(e_true**2, axis=1)))),
-        "torque_peak_nm": float(np.max(np.abs(log.tau_applied[:n][m]))),
-        "torque_command_peak_nm": float(np.max(np.abs(log.tau_cmd[:n][m]))),
-        "peak_acceleration_g": float(np.max(np.linalg.norm(log.xdd_true[:n][m], axis=1)) / G_EARTH),
-        "saturated": bool(log.saturated or np.max(np.abs(log.tau_cmd[:n])) >= torque_limit),
+        "rmse_mm": _rms(np.sum(e**2, axis=1)),
+        "rmse_axes_mm": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))] if len(e) else [float("nan")] * 3,
+        "rmse_true_mm": _rms(np.sum(e_true**2, axis=1)),
+        "torque_peak_nm": _max(np.abs(log.tau_applied[:n][m])),
+        "torque_command_peak_nm": _max(np.abs(log.tau_cmd[:n][m][np.isfinite(log.tau_cmd[:n][m])])),
+        "peak_acceleration_g": _max(np.linalg.norm(log.xdd_true[:n][m], axis=1)) / G_EARTH,
+        "saturated": bool(log.saturated or _max(np.abs(log.tau_cmd[:n][np.isfinite(log.tau_cmd[:n])])) >= torque_limit),
         "result": log.result,
     }
     if "theta_hat" in log.internals:

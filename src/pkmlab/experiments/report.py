@@ -5,15 +5,18 @@ from __future__ import annotations
 import math
 
 
-def _rng(v) -> str:
-    return f"[{v[0]:+.2f}, {v[1]:+.2f}]"
+from . import delta_report as DR
+from .comparison import by_role, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
+from .delta_report import heading
 
 
-def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gains: list, figs: dict, prefix: str = "") -> str:
+def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gains: list, figs: dict, prefix: str = "",
+                 heading: str = "## par2-20g: PAR2, 2D pick-and-place at 20 G (Table III, Figs 8-10)\n") -> str:
+    """Table III beside the paper's: PD and Dual Mode (``metrics`` keyed by those roles)."""
     pd, dm = metrics["pd"], metrics["dual_mode"]
     ppd, pdm = paper["pd"], paper["dual_mode"]
     L = []
-    L.append("## par2-20g: PAR2, 2D pick-and-place at 20 G (Table III, Figs 8-10)\n")
+    L.append(heading)
     L.append(
         f"Reference: {info['duration_s']:.2f} s, stroke {info['stroke_m'] * 1000:.0f} mm, lift {info['lift_m'] * 1000:.0f} mm, "
         f"peak acceleration on the control samples {info['peak_acceleration_g_on_samples']:.2f} G, joints swing "
@@ -58,16 +61,20 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append("|---|---|---|---|---|---|---|---|---|")
     cprs = sorted({r["counts_per_rev"] for r in study})
     for c in cprs:
-        h = next(r for r in study if r["counts_per_rev"] == c and r["estimator"] == "hgo")
-        b = next(r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference")
+        h = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "hgo"), None)
+        b = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference"), None)
+        if h is None or b is None:
+            continue
         bv = "HGO" if h["velocity_rms_error"] < b["velocity_rms_error"] else "BD"
-        bt = "HGO" if h["dual_mode_rmse_deg"] < b["dual_mode_rmse_deg"] else "BD"
+        bt = "HGO" if h["rmse_deg"] < b["rmse_deg"] else "BD"
         L.append(f"| 2^{int(round(math.log2(c)))} | {h['velocity_rms_error']:.3f} | {b['velocity_rms_error']:.3f} | "
-                 f"{h['dual_mode_rmse_deg']:.3f} | {b['dual_mode_rmse_deg']:.3f} | {_rng(h['dual_mode_stop_point_errors_deg'])} | "
-                 f"{_rng(b['dual_mode_stop_point_errors_deg'])} | {bv} | {bt} |")
+                 f"{h['rmse_deg']:.3f} | {b['rmse_deg']:.3f} | {_rng(h['stop_point_errors_deg'])} | "
+                 f"{_rng(b['stop_point_errors_deg'])} | {bv} | {bt} |")
     L.append("")
-    L.append(f"![velocity estimates]({prefix}{figs['velocity']})\n")
-    L.append(f"![estimators vs encoder resolution]({prefix}{figs['estimators']})\n")
+    if "velocity" in figs:
+        L.append(f"![velocity estimates]({prefix}{figs['velocity']})\n")
+    if "estimators" in figs:
+        L.append(f"![estimators vs encoder resolution]({prefix}{figs['estimators']})\n")
     return "\n".join(L)
 
 
@@ -78,3 +85,160 @@ parameters, so pkmlab's are chosen (see the README, "What is modelled and what w
 The comparison that should carry over is qualitative: which controller wins, and by how much
 relative to the other; absolute figures depend on the chosen robot.
 """
+
+
+# -- any scenario: status, generic tables, and the family sections --------------------------------------
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (list, tuple)) and len(v) == 2:
+        return _rng(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return "-" if v is None else str(v)
+
+
+def status_block(result) -> str:
+    """What happened, first: every run that did not finish, and every saturated one."""
+    L = []
+    for name, why in result.unfinished.items():
+        m = result.runs[name].metrics
+        L.append(f"> **{name} did not finish**: {why} at t = {m.get('stopped_at_s', float('nan')):.4f} s "
+                 f"({m['n_steps_run']} of {m['n_steps_planned']} control periods). Its metrics cover the part "
+                 "that ran and are left out of every ratio.\n")
+    missing = [k for k in result.runs if k not in plottable(result)]
+    if missing:
+        L.append(f"> No figure of {', '.join(missing)}: stopped before the trajectory started.\n")
+    asked = result.scenario.trajectory.peak_acceleration_g
+    for name, r in result.runs.items():
+        got = r.metrics.get("peak_acceleration_g")
+        if r.finished and got is not None and got > 1.05 * asked:
+            why = ("the ripple of its fast adaptive estimates" if r.kind in ("dual_space_adaptive", "dual_mode")
+                   else "its lag, caught up with an overshoot")
+            L.append(f"> **{name}** reached {got:.1f} G, {100 * (got / asked - 1):.0f} % above the {asked:g} G asked: "
+                     f"its tracking error's own acceleration ({why}) adds to the reference's.\n")
+    for name, r in result.runs.items():
+        if r.metrics.get("saturated"):
+            L.append(f"> **{name} saturated** its motors (command peak {r.metrics['torque_command_peak_nm']:.1f} N.m, "
+                     f"limit {result.resolved.actuator.torque_limit:g} N.m).\n")
+    return "\n".join(L)
+
+
+def ratio_lines(result, ratios: list[dict]) -> list[str]:
+    out = []
+    for r in ratios:
+        pk = "not available (" + r.get("note", "missing metric") + ")" if r["pkmlab"] is None else f"{r['pkmlab']:.2f}"
+        pp = "" if r.get("paper") is None else f"; paper {r['paper']:.2f}"
+        out.append(f"- {r['label']}: pkmlab {pk}{pp}.")
+    return out
+
+
+def generic_table(result, keys=None) -> list[str]:
+    """Every controller's main metrics, one column each (any robot, any controller)."""
+    names = list(result.runs)
+    if keys is None:
+        first = result.runs[names[0]].metrics
+        keys = [k for k in ("rmse_deg", "rmse_mm", "error_peaks_deg", "stop_point_errors_deg", "error_peaks_xy_mm",
+                            "error_peaks_z_mm", "rmse_true_mm", "torque_peak_nm", "saturated", "peak_acceleration_g",
+                            "finished", "result") if k in first]
+    L = ["| Metric | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for k in keys:
+        L.append(f"| {k} | " + " | ".join(_fmt(result.runs[n].metrics.get(k)) for n in names) + " |")
+    return L + [""]
+
+
+def _title(result, default: str) -> str:
+    return result.scenario.comparison.title or default
+
+
+def five_bar_section(result, figs: dict, prefix: str = "") -> str:
+
+    sc = result.scenario
+    rl = roles(result)
+    paper = paper_entry(result)
+    cmp = sc.comparison
+    head = heading(sc.name, _title(result, f"{result.resolved.robot_name}, five-bar"), sc.trajectory.peak_acceleration_g,
+                   sc.protocol.payload_kg if sc.protocol.payload_kg else None, cmp.table, cmp.figures)
+    study = next((s["rows"] for s in result.steps.values() if s["kind"] == "estimator_study"), [])
+    if paper and "pd" in rl and "dual_mode" in rl and "pd" in paper and "dual_mode" in paper:
+        met = {"pd": result.runs[rl["pd"]].metrics, "dual_mode": result.runs[rl["dual_mode"]].metrics}
+        section = par2_section(met, paper, result.reference_info, study, gains_table(result, rl), figs, prefix, head)
+        return section
+    L = [head]
+    info = result.reference_info
+    L.append(f"Reference: {info['duration_s']:.2f} s, peak acceleration on the control samples "
+             f"{info['peak_acceleration_g_on_samples']:.2f} G, joints swing {info['joint_swing_deg'][0]:.1f} to "
+             f"{info['joint_swing_deg'][1]:.1f} deg.\n")
+    L += generic_table(result)
+    L += ratio_lines(result, ratios(result))
+    L += [f"![{k}]({prefix}{v})\n" for k, v in figs.items()]
+    return "\n".join(L)
+
+
+def gains_table(result, rl: dict) -> list[tuple[str, str, str]]:
+    """(parameter, paper's Table II, pkmlab) rows for the report, from the gains actually run."""
+    from ..control.dual_mode import DEG
+
+    g, p = result.runs[rl["dual_mode"]].gains, result.runs[rl["pd"]].gains
+    rc = next(c for c in result.resolved.controllers if c.name == rl["dual_mode"])
+    h = rc.estimator_params
+    hgo = f"{h.eps:g} s, {h.alpha1:g}, {h.alpha2:g} ({h.method})" if h is not None and hasattr(h, "eps") else rc.estimator.label
+    return [
+        ("Kp (PD)", "94.5", f"{p.kp:.0f} N.m/rad ({p.kp * DEG:.1f} N.m/deg)"),
+        ("Kd (PD)", "2.1", f"{p.kd:.1f} N.m.s/rad ({p.kd * DEG:.2f} N.m.s/deg)"),
+        ("lambda", "25", f"{g.lam:g} 1/s"),
+        ("K", "2 I", f"{g.K:g} I N.m.s/rad ({g.K * DEG:.2f} per deg)"),
+        ("d", "2.5", f"{g.d:g} N.m"),
+        ("alpha", "0.05", f"{g.alpha:.3g} s/rad ({g.alpha * DEG:.3g} per deg/s)"),
+        ("eps, alpha_HGO1, alpha_HGO2", "0.002, 1, 1", hgo),
+        ("M_theta", "0.25", f"{g.m_theta:g}"),
+        ("gamma", "0.3345", "diag(" + ", ".join(f"{v:g}" for v in g.gamma) + ")"),
+        ("Ts", "0.0005 s", f"{result.scenario.plant.Ts:g} s"),
+        ("n (cycles)", "3", f"{result.scenario.trajectory.cycles}"),
+    ]
+
+
+def _delta_note(result, exp) -> str | None:
+    """The line under the reference of a Delta-family section without paper values: None (the nominal
+    Delta's text) for the built-in Delta run with its model's M_tot as K_ffc, else what the scenario gives."""
+    sc, params = result.scenario, result.resolved.robot_params
+    k_ffc = exp.ff.k_ffc if exp.ff is not None else None
+    if sc.robot.preset == "delta" and not sc.robot.params and k_ffc is not None \
+            and math.isclose(k_ffc, params.moving_mass, rel_tol=1e-9):
+        return None
+    what = "the built-in " + sc.robot.preset if sc.robot.preset else "given in the scenario"
+    ff = "" if k_ffc is None else f"; the feedforward's K_ffc = {k_ffc:.3f} kg (the model's M_tot = {params.moving_mass:.3f} kg)"
+    return (f"Robot {result.resolved.robot_name} ({what}, {params.n_legs} legs), controllers with the scenario's "
+            f"gains{ff}. No paper values to compare with.")
+
+
+def delta_family_section(result, figs: dict, prefix: str = "") -> str:
+
+    sc, cmp = result.scenario, result.scenario.comparison
+    d, exp = by_role(result)
+    paper = paper_entry(result)
+    if result.resolved.trajectory.shape == "oscillation" and "dual_space_ff" in d["metrics"]:
+        robot = "R4" if sc.robot.preset == "r4" else result.resolved.robot_name
+        return DR.r4_100g_section(d, paper or {}, figs, prefix, sc.name, sc.trajectory.peak_acceleration_g,
+                                  result.resolved.actuator.torque_limit, robot)
+    if paper and "dual_space_ff" in d["metrics"] and "dual_space_adaptive" in d["metrics"]:
+        figs_n = tuple(cmp.figures) if len(cmp.figures) == 3 else (12, 13, 14)
+        text = DR.r4_table_section(sc.name, d, paper, figs, exp, prefix, _title(result, "R4, 3D pick-and-place"),
+                                   cmp.table or "", figs_n)
+        if cmp.change_from and cmp.change_from in result.related:
+            other = result.related[cmp.change_from]
+            d20, _ = by_role(other)
+            text += "\n\n" + DR.r4_change_section(d20, d, paper_results(), (other.scenario.comparison.paper, cmp.paper))
+        return text
+    if "dual_space_ff" in d["metrics"] or "dual_space_adaptive" in d["metrics"]:
+        # a controller the scenario names otherwise than its role is shown under its own name
+        names = {role: name for role, name in roles(result).items() if name != role}
+        text = DR.delta_section(d, figs, exp, prefix, sc.name, _title(result, result.resolved.robot_name), names,
+                                _delta_note(result, exp))
+    else:
+        text = "\n".join([DR.heading(sc.name, _title(result, result.resolved.robot_name), sc.trajectory.peak_acceleration_g,
+                                      sc.protocol.payload_kg, None, ())] + generic_table(result)
+                          + [f"![{k}]({prefix}{v})\n" for k, v in figs.items()])
+    extra = ratio_lines(result, ratios(result))
+    return text + ("\n\n" + "\n".join(extra) if extra else "")

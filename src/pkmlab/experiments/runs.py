@@ -1,18 +1,21 @@
 """One closed-loop evaluation of a scenario at a parameter point: the unit of sweeps, tuning and batches.
 
-A parameter point is a flat dict of names to numbers:
+A parameter point is a flat dict of names to numbers. A name is any dotted path of the scenario
+(what ``--set`` takes), e.g. ``protocol.payload_kg``, ``trajectory.params.z``,
+``controllers.dual_mode.gains.lam``, ``plant.encoder.noise_counts``, or one of the short names:
 
   payload_kg, peak_acceleration_g, n_cycles     the task (what the controllers are not told)
   mass_error, inertia_error                     relative errors of the plant's masses and inertias
                                                 against the nominal robot (0.1 = 10 % heavier)
-  encoder_bits, encoder_noise_counts            the sensors
-  <controller>.<gain>                           a gain of one controller, e.g. dual_mode.lam,
-                                                dual_space_ff.k_ffc, dual_space_adaptive.gamma[0]
+  encoder_bits, encoder_noise_counts            the sensors (2^bits counts per revolution)
+  <controller>.<gain>[i]                        a gain of one controller of the scenario, by its
+                                                name, e.g. dual_mode.lam, dual_space_ff.k_ffc,
+                                                dual_space_adaptive.gamma[0]
 
-``run_point(scenario, point)`` runs every controller of the scenario (no K_ffc search, no figures)
-and returns one row per controller: the point, the controller, and every metric as a flat column.
-It is a plain function of its arguments (the seed included), so a sweep gives the same table on
-any backend.
+``run_point(scenario, point)`` runs every controller of the scenario (its derived gains computed once
+at the scenario's own parameters, see ``pipeline.freeze``; no figures) and returns one row per
+controller: the point, the controller, and every metric as a flat column. It is a plain function of
+its arguments (the seed included), so a sweep gives the same table on any backend.
 """
 
 from __future__ import annotations
@@ -20,144 +23,113 @@ from __future__ import annotations
 import math
 import re
 import time
-from dataclasses import replace
 
 from ..errors import ConfigError
+from ..scenarios import Scenario, load, resolve
+from ..scenarios.tables import ScenarioError, closest
 
-TASK_PARAMS = ("payload_kg", "peak_acceleration_g", "n_cycles")
-MODEL_PARAMS = ("mass_error", "inertia_error")
-SENSOR_PARAMS = ("encoder_bits", "encoder_noise_counts")
-
-CONTROLLERS = {
-    "par2-20g": ("pd", "dual_mode"),
-    "r4-20g-payload": ("dual_space_ff", "dual_space_adaptive", "pd"),
-    "r4-30g": ("dual_space_ff", "dual_space_adaptive", "pd"),
-    "r4-100g": ("dual_space_ff",),
-    "delta-adept": ("dual_space_ff", "dual_space_adaptive", "pd"),
+ALIASES = {
+    "payload_kg": "protocol.payload_kg",
+    "peak_acceleration_g": "trajectory.peak_acceleration_g",
+    "n_cycles": "trajectory.cycles",
+    "mass_error": "plant.mass_error",
+    "inertia_error": "plant.inertia_error",
+    "encoder_bits": "plant.encoder.counts_per_rev",
+    "encoder_noise_counts": "plant.encoder.noise_counts",
 }
+INTEGER_PARAMS = ("n_cycles", "encoder_bits", "trajectory.cycles", "plant.encoder.counts_per_rev",
+                  "plant.substeps", "plant.actuator.delay_samples", "protocol.seed")
+SECTIONS = ("robot", "plant", "trajectory", "controllers", "protocol", "outputs")
 
-# the gains dataclass of each controller, by the experiment attribute that holds it
-_GAIN_FIELD = {
-    "par2-20g": {"pd": "pd", "dual_mode": "dual_mode"},
-    "delta": {"dual_space_ff": "ff", "dual_space_adaptive": "adaptive", "pd": "pd"},
-}
-
-_GAIN_KEY = re.compile(r"^(?P<ctrl>[a-z_]+)\.(?P<field>[A-Za-z_0-9]+)(\[(?P<index>\d+)\])?$")
+_GAIN_KEY = re.compile(r"^(?P<ctrl>[A-Za-z][A-Za-z0-9_+-]*)\.(?P<field>[A-Za-z_0-9]+)(\[(?P<index>\d+)\])?$")
 
 
-def param_names(scenario: str) -> list[str]:
-    """The parameter names a sweep of ``scenario`` may vary (gains as <controller>.<field>)."""
+def scenario_of(scenario) -> Scenario:
+    """A Scenario from a built-in name, a file, or a Scenario; its derived gains fixed (``freeze``)."""
+    from .pipeline import freeze
+
+    sc = scenario if isinstance(scenario, Scenario) else load(scenario)
+    return freeze(sc)
+
+
+def controllers_of(scenario) -> tuple[str, ...]:
+    sc = scenario if isinstance(scenario, Scenario) else load(scenario)
+    return tuple(c.name for c in sc.controllers)
+
+
+def path_of(sc: Scenario, name: str) -> str:
+    """The dotted scenario path a point's ``name`` stands for (see the module docstring)."""
+    if name in ALIASES:
+        return ALIASES[name]
+    if name.split(".", 1)[0] in SECTIONS:
+        return name
+    m = _GAIN_KEY.match(name)
+    names = [c.name for c in sc.controllers]
+    if m and m["ctrl"] in names:
+        return f"controllers.{m['ctrl']}.gains.{m['field']}" + (f"[{m['index']}]" if m["index"] else "")
+    hint = closest(name, list(ALIASES) + param_names(sc)) or "see `pkmlab sweep --help`"
+    raise ConfigError(f"{sc.name}: unknown parameter {name!r} ({hint}); a parameter is a short name "
+                      f"({', '.join(ALIASES)}), <controller>.<gain> or any dotted scenario path")
+
+
+def assignment(sc: Scenario, name: str, value) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{sc.name}: parameter {name} must be a finite number, got {value!r}")
+    path = path_of(sc, name)
+    if name == "encoder_bits":
+        bits = int(round(value))
+        if not 1 <= bits <= 40:
+            raise ConfigError(f"{sc.name}: encoder_bits must be in 1..40, got {value!r}")
+        return f"{path}={2 ** bits}"
+    if name in INTEGER_PARAMS or path in INTEGER_PARAMS:
+        return f"{path}={int(round(value))}"
+    return f"{path}={float(value)!r}"
+
+
+def at_point(scenario, point: dict) -> Scenario:
+    """The scenario (derived gains fixed) with the point's values set; ConfigError naming a bad one."""
+    sc = scenario_of(scenario)
+    if not point:
+        return sc
+    assignments = [assignment(sc, k, v) for k, v in point.items()]
+    try:
+        return sc.override(assignments)
+    except ScenarioError as e:
+        raise e.located(f"{sc.name} at {point}") from None
+
+
+def experiment(scenario, point: dict):
+    """Kept for the bench and the tests: the scenario at ``point`` (a Scenario)."""
+    return at_point(scenario, point)
+
+
+def gains_of(scenario, controller: str):
+    """The frozen gains dataclass of ``controller`` in the scenario (at its own parameters)."""
+    res = resolve(scenario_of(scenario))
+    for rc in res.controllers:
+        if rc.name == controller:
+            return rc.gains
+    raise ConfigError(f"no controller {controller!r}; controllers: {', '.join(c.name for c in res.controllers)}")
+
+
+def param_names(scenario) -> list[str]:
+    """The short names and the numeric gains (<controller>.<field>[i]) a sweep may vary; any other
+    dotted path of the scenario works too."""
+    sc = scenario if isinstance(scenario, Scenario) else load(scenario)
+    names = list(ALIASES)
+    res = resolve(sc)
+    if not res.trajectory.cycles:
+        names.remove("n_cycles")
     from dataclasses import fields
 
-    exp = experiment(scenario, {})
-    names = list(TASK_PARAMS + MODEL_PARAMS + SENSOR_PARAMS)
-    for ctrl, attr in _gain_fields(scenario).items():
-        for f in fields(getattr(exp, attr)):
-            v = getattr(getattr(exp, attr), f.name)
+    for rc in res.controllers:
+        for f in fields(rc.gains):
+            v = getattr(rc.gains, f.name)
             if isinstance(v, (int, float)) and not isinstance(v, bool):
-                names.append(f"{ctrl}.{f.name}")
+                names.append(f"{rc.name}.{f.name}")
             elif isinstance(v, tuple) and all(isinstance(e, (int, float)) for e in v):
-                names += [f"{ctrl}.{f.name}[{i}]" for i in range(len(v))]
+                names += [f"{rc.name}.{f.name}[{i}]" for i in range(len(v))]
     return names
-
-
-def _gain_fields(scenario: str) -> dict:
-    return _GAIN_FIELD["par2-20g" if scenario == "par2-20g" else "delta"]
-
-
-def _check_scenario(scenario: str) -> None:
-    if scenario not in CONTROLLERS:
-        raise ConfigError(f"unknown scenario {scenario!r}; known: {', '.join(CONTROLLERS)}")
-
-
-def apply_gains(scenario: str, exp, gains: dict):
-    """``exp`` with gains changed: {"<controller>.<field>[index]": value}. Unknown names raise ConfigError."""
-    table = _gain_fields(scenario)
-    for key, value in gains.items():
-        m = _GAIN_KEY.match(key)
-        if not m or m["ctrl"] not in table:
-            raise ConfigError(f"{scenario}: unknown gain {key!r}; controllers: {', '.join(table)} "
-                              f"(write <controller>.<field>, e.g. {next(iter(table))}.kp)")
-        attr = table[m["ctrl"]]
-        g = getattr(exp, attr)
-        if not hasattr(g, m["field"]):
-            raise ConfigError(f"{scenario}: {m['ctrl']} has no gain {m['field']!r}")
-        old = getattr(g, m["field"])
-        if m["index"] is not None:
-            i = int(m["index"])
-            if not isinstance(old, tuple) or i >= len(old):
-                raise ConfigError(f"{scenario}: {m['ctrl']}.{m['field']} is not a tuple with an element {i}")
-            new = tuple(float(value) if j == i else v for j, v in enumerate(old))
-        else:
-            if isinstance(old, tuple):
-                raise ConfigError(f"{scenario}: {m['ctrl']}.{m['field']} is a tuple: give {key}[0], {key}[1], ...")
-            new = float(value)
-        try:
-            exp = replace(exp, **{attr: replace(g, **{m["field"]: new})})
-        except ValueError as e:
-            raise ConfigError(f"{scenario}: {key} = {value}: {e}") from None
-    return exp
-
-
-def experiment(scenario: str, point: dict):
-    """The scenario's experiment at ``point`` (see the module docstring)."""
-    _check_scenario(scenario)
-    point = dict(point)
-    gains = {k: point.pop(k) for k in list(point) if "." in k}
-    unknown = set(point) - set(TASK_PARAMS + MODEL_PARAMS + SENSOR_PARAMS)
-    if unknown:
-        raise ConfigError(f"{scenario}: unknown parameter(s) {', '.join(sorted(unknown))}; "
-                          f"see `pkmlab sweep --help` for the names")
-    for k, v in point.items():
-        if not (isinstance(v, (int, float)) and math.isfinite(v)):
-            raise ConfigError(f"{scenario}: parameter {k} must be a finite number, got {v!r}")
-    task = {k: point[k] for k in TASK_PARAMS if k in point}
-    if "n_cycles" in task:
-        task["n_cycles"] = int(task["n_cycles"])
-        if scenario == "r4-100g":
-            raise ConfigError("r4-100g has no cycles")
-    try:
-        if scenario == "par2-20g":
-            from .par2_20g import Par2Experiment
-
-            exp = Par2Experiment(**task)
-        else:
-            from . import delta_family as D
-
-            make = {"r4-20g-payload": D.r4_20g_payload, "r4-30g": D.r4_30g, "r4-100g": D.r4_100g,
-                    "delta-adept": D.delta_adept}[scenario]
-            exp = make(**task)
-    except ValueError as e:
-        raise ConfigError(f"{scenario}: {e}") from None
-    exp = _model_errors(scenario, exp, point.get("mass_error", 0.0), point.get("inertia_error", 0.0))
-    if "encoder_bits" in point or "encoder_noise_counts" in point:
-        enc = exp.encoder
-        bits = point.get("encoder_bits")
-        try:
-            enc = replace(enc, counts_per_rev=2 ** int(round(bits)) if bits is not None else enc.counts_per_rev,
-                          noise_counts=float(point.get("encoder_noise_counts", enc.noise_counts)))
-        except ValueError as e:
-            raise ConfigError(f"{scenario}: {e}") from None
-        exp = replace(exp, encoder=enc)
-    return apply_gains(scenario, exp, gains)
-
-
-def _model_errors(scenario: str, exp, mass_error: float, inertia_error: float):
-    """The plant's robot with its masses scaled by (1 + mass_error), its inertias by (1 + inertia_error)."""
-    if mass_error == 0.0 and inertia_error == 0.0:
-        return exp
-    if mass_error <= -1.0 or inertia_error <= -1.0:
-        raise ConfigError("mass_error and inertia_error must be > -1 (a relative error)")
-    km, ki = 1.0 + mass_error, 1.0 + inertia_error
-    if scenario == "par2-20g":
-        r = exp.robot
-        return replace(exp, robot=r.replace(plate_mass=r.plate_mass * km, rod_mass=r.rod_mass * km,
-                                            arm_mass=r.arm_mass * km, arm_inertia=r.arm_inertia * ki,
-                                            drive_inertia=r.drive_inertia * ki))
-    r = exp.model.params  # the controllers use only its geometry: its masses are the plant's
-    return replace(exp, robot=r.replace(plate_mass=r.plate_mass * km, plate_extra_mass=r.plate_extra_mass * km,
-                                        forearm_mass=r.forearm_mass * km, arm_mass=r.arm_mass * km,
-                                        actuator_inertia=r.actuator_inertia * ki, arm_inertia=r.arm_inertia * ki))
 
 
 def _flatten(metrics: dict) -> dict:
@@ -174,28 +146,22 @@ def _flatten(metrics: dict) -> dict:
     return out
 
 
-def run_point(scenario: str, point: dict, seed: int = 0, controllers: tuple[str, ...] | None = None) -> list[dict]:
+def run_point(scenario, point: dict, seed: int = 0, controllers: tuple[str, ...] | None = None) -> list[dict]:
     """Run the scenario's controllers at ``point``; one row per controller (see the module docstring)."""
-    exp = replace(experiment(scenario, point), seed=int(seed))
-    names = controllers or CONTROLLERS[scenario]
-    rows = []
-    if scenario == "par2-20g":
-        from .metrics import joint_metrics, velocity_rms_error
+    from .pipeline import build, check_size, closed_loop, metrics_of
 
-        pp, ref = exp.reference()
-        mask = pp.stop_mask(ref.t)
-        for name in names:
-            t0 = time.perf_counter()
-            log = exp.run_one(name, ref)
-            m = joint_metrics(log, mask, exp.actuator.torque_limit)
-            m["velocity_rms_error_rad_s"] = velocity_rms_error(log)
-            rows.append(_row(scenario, point, seed, name, m, log.n_steps, time.perf_counter() - t0))
-        return rows
-    _, ref = exp.reference()
+    sc = at_point(scenario, {**point, "protocol.seed": int(seed)})
+    b = build(sc)
+    check_size(b, yes=False)
+    names = controllers or tuple(c.name for c in b.resolved.controllers)
+    by_name = {c.name: c for c in b.resolved.controllers}
+    rows = []
     for name in names:
+        if name not in by_name:
+            raise ConfigError(f"{sc.name}: no controller {name!r}; controllers: {', '.join(by_name)}")
         t0 = time.perf_counter()
-        log = exp.run_one(name, ref)
-        rows.append(_row(scenario, point, seed, name, exp.metrics(log), log.n_steps, time.perf_counter() - t0))
+        log = closed_loop(b, by_name[name])
+        rows.append(_row(sc.name, point, seed, name, metrics_of(b, log), log.n_steps, time.perf_counter() - t0))
     return rows
 
 

@@ -36,6 +36,7 @@ import multiprocessing
 import os
 import shutil
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,12 @@ import pyarrow.parquet as pq
 
 from ..errors import ConfigError, PkmlabError
 
-INTEGER_PARAMS = ("n_cycles", "encoder_bits")
+from .runs import INTEGER_PARAMS  # noqa: E402
+
+MAX_POINTS = 1_000_000
+"""A sweep of more points than this is refused (with its size) unless ``yes``."""
+TIME_LIMIT_S = 24 * 3600.0
+"""... and one estimated to take longer than this on this machine's cores."""
 PARTIAL = ".partial"
 SPEC_FILE = "spec.json"
 
@@ -70,10 +76,15 @@ class Param:
 
 @dataclass(frozen=True)
 class SweepSpec:
-    scenario: str
+    scenario: object
+    """The Scenario swept (its derived gains fixed, ``pipeline.freeze``), or a built-in name / file."""
     params: tuple[Param, ...] = ()
     samples: int = 0
     seed: int = 0
+
+    @property
+    def name(self) -> str:
+        return str(getattr(self.scenario, "name", self.scenario))
 
     @property
     def grid(self) -> tuple[Param, ...]:
@@ -85,7 +96,8 @@ class SweepSpec:
 
     def as_dict(self) -> dict:
         """What identifies the sweep (what --resume compares): not the backend."""
-        return {"scenario": self.scenario, "params": [p.as_dict() for p in self.params],
+        toml = self.scenario.to_toml() if hasattr(self.scenario, "to_toml") else None
+        return {"scenario": self.name, "scenario_toml": toml, "params": [p.as_dict() for p in self.params],
                 "samples": self.samples, "seed": self.seed}
 
 
@@ -132,19 +144,26 @@ def parse_param(text: str) -> Param:
     return Param(name, "list", values, text)
 
 
-def make_spec(scenario: str, params: list[str] | tuple[str, ...] = (), samples: int = 0, seed: int = 0) -> SweepSpec:
-    """Parse and check the axes against ``runs.param_names(scenario)``; ConfigError (one line) if wrong."""
-    from .runs import experiment, param_names
+def make_spec(scenario, params: list[str] | tuple[str, ...] = (), samples: int = 0, seed: int = 0,
+              yes: bool = False, workers: int | None = None, overrides=()) -> SweepSpec:
+    """Parse and check the axes (short names, <controller>.<gain> or any dotted scenario path, as
+    ``runs.path_of`` reads them); ConfigError (one line) if wrong, or if the sweep is larger than
+    MAX_POINTS points or estimated longer than TIME_LIMIT_S (unless ``yes``)."""
+    from .runs import at_point, path_of, scenario_of
 
-    known = param_names(scenario)  # raises ConfigError for an unknown scenario
+    from ..scenarios import Scenario, load
+
+    sc = scenario if isinstance(scenario, Scenario) else load(scenario)  # ConfigError for an unknown one
+    if overrides:
+        sc = sc.override(list(overrides))
+    sc = scenario_of(sc)  # derived gains computed once, here, and held over the points
     parsed = tuple(parse_param(p) if isinstance(p, str) else p for p in params)
     seen = set()
     for p in parsed:
-        if p.name not in known:
-            raise ConfigError(f"{scenario}: unknown parameter {p.name!r}; known: {', '.join(known)}")
-        if p.name in seen:
+        path = path_of(sc, p.name)
+        if path in seen:
             raise ConfigError(f"--param {p.name} given twice")
-        seen.add(p.name)
+        seen.add(path)
     if samples < 0:
         raise ConfigError(f"--samples must be >= 0, got {samples}")
     if seed < 0:
@@ -154,11 +173,30 @@ def make_spec(scenario: str, params: list[str] | tuple[str, ...] = (), samples: 
         raise ConfigError("random ranges (NAME=~LOW:HIGH) need --samples N >= 1")
     if samples and not has_random:
         raise ConfigError("--samples needs at least one random range (NAME=~LOW:HIGH)")
-    spec = SweepSpec(scenario, parsed, int(samples), int(seed))
+    spec = SweepSpec(sc, parsed, int(samples), int(seed))
+    n = n_points(spec)
+    if not yes:
+        from .pipeline import build, estimate
+
+        est = estimate(build(sc))
+        cores = workers or default_workers()
+        seconds = n * est["seconds"] / max(1, cores)
+        if n > MAX_POINTS or seconds > TIME_LIMIT_S:
+            raise ConfigError(f"{sc.name}: this sweep has {n:,} points x {len(sc.controllers)} controllers, about "
+                              f"{seconds / 3600:.1f} h on {cores} cores ({est['seconds']:.2f} s a point); above the limits "
+                              f"({MAX_POINTS:,} points, {TIME_LIMIT_S / 3600:.0f} h): check the axes, or pass --yes")
     for p in parsed:  # each value on its own, so that a bad value is named; the combinations run later
-        for v in p.values:
-            experiment(scenario, {p.name: _cast(p.name, v)})
+        for v in (p.values if p.is_grid else p.values[:2]):
+            at_point(sc, {p.name: _cast(p.name, v)})
     return spec
+
+
+def n_points(spec: SweepSpec) -> int:
+    """The number of points of the sweep, without listing them."""
+    n = 1
+    for p in spec.grid:
+        n *= len(p.values)
+    return n * (spec.samples if spec.random else 1)
 
 
 def _cast(name: str, v: float):
@@ -195,7 +233,7 @@ def point_seed(seed: int, index: int) -> int:
 
 def run_indexed_point(scenario: str, index: int, point: dict, seed: int) -> tuple[int, list[dict]]:
     """``run_point`` with the point's index; a PkmlabError becomes one error row per controller."""
-    from .runs import CONTROLLERS, run_point
+    from .runs import controllers_of, run_point
 
     try:
         rows = run_point(scenario, point, seed=seed)
@@ -203,9 +241,9 @@ def run_indexed_point(scenario: str, index: int, point: dict, seed: int) -> tupl
             r["error"] = None
             _unshadow(r, point)
     except PkmlabError as e:
-        rows = [{"scenario": scenario, **{k: float(v) for k, v in point.items()}, "seed": int(seed),
+        rows = [{"scenario": str(getattr(scenario, "name", scenario)), **{k: float(v) for k, v in point.items()}, "seed": int(seed),
                  "controller": c, "result": "error", "error": f"{type(e).__name__}: {e}"}
-                for c in CONTROLLERS[scenario]]
+                for c in controllers_of(scenario)]
     for r in rows:
         r["point_index"] = int(index)
     return index, rows
@@ -251,7 +289,7 @@ def _read_partial(pdir: Path) -> dict[int, list[dict]]:
 
 def _prepare_dir(out: Path, spec: SweepSpec, resume: bool, force: bool) -> dict[int, list[dict]]:
     """Check/prepare ``out``; return the points already finished (resume)."""
-    from .outputs import check_out_dir
+    from .rundir import check_out_dir
 
     out = Path(out)
     pdir = out / PARTIAL
@@ -460,7 +498,7 @@ def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler:
     compute = t_end - started[0] if started else 0.0
     info = {
         "spec": spec.as_dict(),
-        "scenario": spec.scenario,
+        "scenario": spec.name,
         "params": [p.text or p.name for p in spec.params],
         "seed": spec.seed,
         "samples": spec.samples,
@@ -492,6 +530,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler:
         info["figures"] = [p.name for p in plot_sweep(table, spec, out / "figures")]
     _atomic_write(out / "sweep.json", json.dumps(info, indent=2) + "\n")
     shutil.rmtree(pdir, ignore_errors=True)  # complete: sweep.parquet holds it all (and --resume reads it)
+    from .rundir import write_manifest
+
+    write_manifest(out, scenario_toml="", seed=spec.seed, command=list(sys.argv), started=time.time() - elapsed,
+                   ended=time.time(), extra={"sweep": info["spec"]})  # marks the folder as pkmlab's (--force)
     return table
 
 
@@ -512,14 +554,38 @@ def _styles(scenario: str) -> dict:
 
 
 def _columns(table: pa.Table, names) -> dict[str, np.ndarray]:
-    return {n: np.array(table.column(n).to_pylist(), dtype=object if n in ("controller", "result") else float)
-            for n in names}
+    """name -> array of the table's column: text as objects, "saturated" (or any boolean column) as
+    bool (null = False), the rest as float (null = NaN). Names the table lacks are left out."""
+    out = {}
+    for n in names:
+        if n not in table.column_names:
+            continue
+        col = table.column(n)
+        vals = col.to_pylist()
+        if n in ("scenario", "controller", "result", "error") or pa.types.is_string(col.type) \
+                or pa.types.is_large_string(col.type):
+            out[n] = np.array(vals, dtype=object)
+        elif pa.types.is_boolean(col.type) or n == "saturated":
+            out[n] = np.array([bool(v) for v in vals], dtype=bool)
+        else:
+            out[n] = np.array([np.nan if v is None else v for v in vals], dtype=float)
+    return out
 
 
-def plot_sweep(table: pa.Table, spec: SweepSpec, fig_dir: Path) -> list[Path]:
+def plot_sweep(table: pa.Table, spec: SweepSpec, fig_dir: Path, formats=None) -> list[Path]:
     """RMSE against each swept parameter (one line per controller: mean over the other parameters,
-    min-max band) and, with two or more grid axes, a heatmap per controller over the first two."""
-    from .figures import _save, plt
+    min-max band) and, with two or more grid axes, a heatmap per controller over the first two.
+
+    Failed runs (``result`` not "ok", or a non-empty ``error``) are left out of the means, bands
+    and heatmap cells and drawn as red crosses at the bottom of the axes (heatmaps: a red cross in
+    the cell); runs that saturated the torque (``saturated``) are ringed in red (heatmaps: a red
+    frame around the cell); each has a legend entry with its count. ``formats`` (e.g. ("png", "pdf")):
+    also write these formats next to each PNG (default ``figures.FORMATS``). Returns the PNG paths."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch, Rectangle
+
+    from .figures import _save, output_formats, param_label, plt, readable
 
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -531,86 +597,153 @@ def plot_sweep(table: pa.Table, spec: SweepSpec, fig_dir: Path) -> list[Path]:
     except ConfigError:
         return []
     unit = "mm" if ycol.endswith("mm") else "deg"
-    c = _columns(table, [p.name for p in swept] + [ycol, "controller"])
+    c = _columns(table, [p.name for p in swept] + [ycol, "controller", "result", "error", "saturated"])
     y = c[ycol]
-    ok = np.isfinite(y)
-    from .runs import CONTROLLERS
+    n = len(y)
+    failed = np.zeros(n, dtype=bool)
+    if "result" in c:
+        failed |= np.array([r != "ok" for r in c["result"]], dtype=bool)
+    if "error" in c:
+        failed |= np.array([bool(e) for e in c["error"]], dtype=bool)
+    ok = np.isfinite(y) & ~failed
+    saturated = c.get("saturated", np.zeros(n, dtype=bool)) & ok
+    from . import runs
 
+    try:  # the scenario's order of its controllers, then any other (alphabetical)
+        order = (tuple(runs.controllers_of(spec.scenario)) if hasattr(runs, "controllers_of")
+                 else tuple(runs.CONTROLLERS.get(spec.scenario, ())))
+    except (PkmlabError, OSError, KeyError):
+        order = ()
     present = set(c["controller"])
-    ctrls = [k for k in CONTROLLERS.get(spec.scenario, ()) if k in present] + sorted(
-        present - set(CONTROLLERS.get(spec.scenario, ())))
-    style = _styles(spec.scenario)
-    written = []
-    for p in swept:
-        x = c[p.name]
-        fig, ax = plt.subplots(figsize=(6.5, 4.0))
-        for ctrl in ctrls:
-            sel = ok & (c["controller"] == ctrl)
-            if not sel.any():
-                continue
-            xs, ys = x[sel], y[sel]
-            st = dict(style.get(ctrl, {"label": ctrl}))
-            vals = np.unique(xs)
-            if p.is_grid or len(vals) <= 25:
-                centres = vals
-                groups = [ys[xs == v] for v in vals]
-            else:  # random: bins of equal width, the draws as dots
-                edges = np.linspace(p.values[0], p.values[1], 13)
-                k = np.clip(np.digitize(xs, edges) - 1, 0, len(edges) - 2)
-                keep = [b for b in range(len(edges) - 1) if (k == b).any()]
-                centres = np.array([0.5 * (edges[b] + edges[b + 1]) for b in keep])
-                groups = [ys[k == b] for b in keep]
-                ax.plot(xs, ys, ".", ms=2, alpha=0.35, color=st.get("color"))
-            mean = np.array([g.mean() for g in groups])
-            lo = np.array([g.min() for g in groups])
-            hi = np.array([g.max() for g in groups])
-            ax.plot(centres, mean, marker="o", ms=3, lw=1.3, **st)
-            if any(len(g) > 1 for g in groups):
-                ax.fill_between(centres, lo, hi, color=st.get("color"), alpha=0.18, lw=0)
-        finite = y[ok]
-        if len(finite) and finite.min() > 0 and finite.max() / finite.min() > 20:
-            ax.set_yscale("log")
-        others = [q.name for q in swept if q is not p]
-        ax.set_xlabel(p.name + ("  (random, binned)" if not p.is_grid else ""))
-        ax.set_ylabel(f"RMSE [{unit}]")
-        ax.set_title(f"{spec.scenario}: RMSE against {p.name}"
-                     + (f"\n(mean over {', '.join(others)}; band: min-max)" if others else ""), fontsize=9)
-        ax.legend(loc="best", fontsize=8)
-        written.append(_save(fig, fig_dir / f"rmse_vs_{_safe(p.name)}.png"))
-    grid = [p for p in spec.grid if len(set(p.values)) > 1]
-    if len(grid) >= 2:
-        a, b = grid[0], grid[1]
-        xa, xb = np.array(sorted(set(a.values))), np.array(sorted(set(b.values)))
-        xa = np.unique([_cast(a.name, v) for v in xa]).astype(float)
-        xb = np.unique([_cast(b.name, v) for v in xb]).astype(float)
-        for ctrl in ctrls:
-            Z = np.full((len(xb), len(xa)), np.nan)
-            for i, vb in enumerate(xb):
-                for j, va in enumerate(xa):
-                    sel = ok & (c["controller"] == ctrl) & (c[a.name] == va) & (c[b.name] == vb)
-                    if sel.any():
-                        Z[i, j] = y[sel].mean()
-            if not np.isfinite(Z).any():
-                continue
-            fig, ax = plt.subplots(figsize=(6.0, 4.2))
-            from matplotlib.colors import LogNorm
+    ctrls = [k for k in order if k in present] + sorted(present - set(order))
+    style = _styles(spec.name)
 
-            zf = Z[np.isfinite(Z)]
-            norm = LogNorm(zf.min(), zf.max()) if zf.min() > 0 and zf.max() / zf.min() > 20 else None
-            m = ax.pcolormesh(_edges(xa), _edges(xb), Z, shading="flat", cmap="viridis", norm=norm)
-            fig.colorbar(m, ax=ax, label=f"RMSE [{unit}]" + (" (mean over the others)" if len(swept) > 2 else ""))
-            if Z.size <= 100:
+    extra_colors = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+    unknown = [k for k in ctrls if k not in style]
+
+    def st_of(ctrl) -> dict:  # a controller without a style: a readable label, a colour of its own
+        st = dict(style.get(ctrl) or {"label": readable(ctrl)})
+        if "color" not in st:
+            st["color"] = extra_colors[unknown.index(ctrl) % len(extra_colors)]
+        return st
+
+    sat_kw = dict(marker="o", ls="none", ms=8, mfc="none", mec="red", mew=1.3)
+    fail_kw = dict(marker="x", ls="none", ms=7, color="red", mew=1.5)
+
+    def flag_handles(n_sat: int, n_fail: int, cells: bool = False) -> list:
+        h = []
+        if n_sat:
+            h.append(Patch(fill=False, edgecolor="red", lw=1.5, label=f"saturated run(s) ({n_sat} cells)") if cells
+                     else Line2D([], [], **sat_kw, label=f"saturated run ({n_sat})"))
+        if n_fail:
+            h.append(Line2D([], [], **fail_kw, label=(f"failed run(s) ({n_fail} cells, not in the mean)" if cells
+                                                      else f"failed run ({n_fail}, not in mean or band)")))
+        return h
+
+    written = []
+    with output_formats(formats):
+        for p in swept:
+            x = c[p.name]
+            fig, ax = plt.subplots(figsize=(6.5, 4.0))
+            n_sat = n_fail = 0
+            for ctrl in ctrls:
+                is_c = c["controller"] == ctrl
+                st = st_of(ctrl)
+                sel = ok & is_c
+                if sel.any():
+                    xs, ys = x[sel], y[sel]
+                    vals = np.unique(xs)
+                    if p.is_grid or len(vals) <= 25:
+                        centres = vals
+                        groups = [ys[xs == v] for v in vals]
+                    else:  # random: bins of equal width, the draws as dots
+                        edges = np.linspace(p.values[0], p.values[1], 13)
+                        k = np.clip(np.digitize(xs, edges) - 1, 0, len(edges) - 2)
+                        keep = [b for b in range(len(edges) - 1) if (k == b).any()]
+                        centres = np.array([0.5 * (edges[b] + edges[b + 1]) for b in keep])
+                        groups = [ys[k == b] for b in keep]
+                        ax.plot(xs, ys, ".", ms=2, alpha=0.35, color=st.get("color"))
+                    mean = np.array([g.mean() for g in groups])
+                    lo = np.array([g.min() for g in groups])
+                    hi = np.array([g.max() for g in groups])
+                    ax.plot(centres, mean, marker="o", ms=3, lw=1.3, **st)
+                    if any(len(g) > 1 for g in groups):
+                        ax.fill_between(centres, lo, hi, color=st.get("color"), alpha=0.18, lw=0)
+                sat = saturated & is_c
+                if sat.any():
+                    ax.plot(x[sat], y[sat], zorder=6, **sat_kw)
+                    n_sat += int(sat.sum())
+                bad = failed & is_c
+                if bad.any():  # at the bottom of the axes (x in data, y in axes coordinates)
+                    ax.plot(x[bad], np.full(int(bad.sum()), 0.03), transform=ax.get_xaxis_transform(),
+                            clip_on=False, zorder=6, **fail_kw)
+                    n_fail += int(bad.sum())
+            finite = y[ok]
+            if len(finite) and finite.min() > 0 and finite.max() / finite.min() > 20:
+                ax.set_yscale("log")
+            others = [param_label(q.name, unit=False) for q in swept if q is not p]
+            ax.set_xlabel(param_label(p.name) + ("  (random, binned)" if not p.is_grid else ""))
+            ax.set_ylabel(f"RMSE [{unit}]")
+            ax.set_title(f"{spec.name}: RMSE against {param_label(p.name, unit=False)}"
+                         + (f"\n(mean over {', '.join(others)}; band: min-max)" if others else ""), fontsize=9)
+            handles = ax.get_legend_handles_labels()[0] + flag_handles(n_sat, n_fail)
+            if handles:
+                ax.legend(handles=handles, loc="best", fontsize=8)
+            written.append(_save(fig, fig_dir / f"rmse_vs_{_safe(p.name)}.png"))
+        grid = [p for p in spec.grid if len(set(p.values)) > 1]
+        if len(grid) >= 2:  # heatmaps: the mean RMSE of the ok runs per cell of the first two grid axes
+            a, b = grid[0], grid[1]
+            xa, xb = np.array(sorted(set(a.values))), np.array(sorted(set(b.values)))
+            xa = np.unique([_cast(a.name, v) for v in xa]).astype(float)
+            xb = np.unique([_cast(b.name, v) for v in xb]).astype(float)
+            ea, eb = _edges(xa), _edges(xb)
+            for ctrl in ctrls:
+                Z = np.full((len(xb), len(xa)), np.nan)
+                sat_cell = np.zeros(Z.shape, dtype=bool)
+                fail_cell = np.zeros(Z.shape, dtype=bool)
+                for i, vb in enumerate(xb):
+                    for j, va in enumerate(xa):
+                        cell = (c["controller"] == ctrl) & (c[a.name] == va) & (c[b.name] == vb)
+                        if (ok & cell).any():
+                            Z[i, j] = y[ok & cell].mean()
+                        sat_cell[i, j] = (saturated & cell).any()
+                        fail_cell[i, j] = (failed & cell).any()
+                if not np.isfinite(Z).any():
+                    continue
+                fig, ax = plt.subplots(figsize=(6.0, 4.2))
+                zf = Z[np.isfinite(Z)]
+                norm = LogNorm(zf.min(), zf.max()) if zf.min() > 0 and zf.max() / zf.min() > 20 else None
+                m = ax.pcolormesh(ea, eb, Z, shading="flat", cmap="viridis", norm=norm)
+                fig.colorbar(m, ax=ax,
+                             label=f"RMSE [{unit}]" + (" (mean over the others)" if len(swept) > 2 else ""))
+                if Z.size <= 100:
+                    for i in range(len(xb)):
+                        for j in range(len(xa)):
+                            if np.isfinite(Z[i, j]):
+                                light = m.norm(Z[i, j]) > 0.6  # viridis: yellow-green at the top
+                                ax.text(xa[j], xb[i], f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=6,
+                                        color="k" if light else "w")
                 for i in range(len(xb)):
                     for j in range(len(xa)):
-                        if np.isfinite(Z[i, j]):
-                            light = m.norm(Z[i, j]) > 0.6  # viridis: yellow-green at the top
-                            ax.text(xa[j], xb[i], f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=6,
-                                    color="k" if light else "w")
-            ax.set_xlabel(a.name)
-            ax.set_ylabel(b.name)
-            ax.grid(False)
-            ax.set_title(f"{spec.scenario}: {style.get(ctrl, {}).get('label', ctrl)}, RMSE [{unit}]", fontsize=9)
-            written.append(_save(fig, fig_dir / f"heatmap_{_safe(a.name)}_{_safe(b.name)}_{ctrl}.png"))
+                        w, h = ea[j + 1] - ea[j], eb[i + 1] - eb[i]
+                        if sat_cell[i, j]:
+                            ax.add_patch(Rectangle((ea[j] + 0.04 * w, eb[i] + 0.04 * h), 0.92 * w, 0.92 * h,
+                                                   fill=False, edgecolor="red", lw=1.5, zorder=5))
+                        if fail_cell[i, j]:  # the cell's centre when it has no value, else its upper left corner
+                            cx, cy = ((xa[j], xb[i]) if not np.isfinite(Z[i, j])
+                                      else (ea[j] + 0.18 * w, eb[i] + 0.8 * h))
+                            ax.plot([cx], [cy], zorder=6, **fail_kw)
+                ax.set_xlim(ea[0], ea[-1])
+                ax.set_ylim(eb[0], eb[-1])
+                ax.set_xlabel(param_label(a.name))
+                ax.set_ylabel(param_label(b.name))
+                ax.grid(False)
+                handles = flag_handles(int(sat_cell.sum()), int(fail_cell.sum()), cells=True)
+                if handles:
+                    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=7,
+                              frameon=False)
+                ax.set_title(f"{spec.name}: {st_of(ctrl)['label']}, RMSE [{unit}]", fontsize=9)
+                written.append(_save(fig, fig_dir / f"heatmap_{_safe(a.name)}_{_safe(b.name)}_{ctrl}.png"))
     return written
 
 

@@ -34,6 +34,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import ConfigError, PkmlabError
+from ..scenarios import resolve
 from . import runs
 
 DEFAULT_PARAMS = {
@@ -53,42 +54,55 @@ SIGMA0 = 0.5
 _RUN_ERRORS = (PkmlabError, ValueError, ArithmeticError, np.linalg.LinAlgError)
 
 
-def metric_name(scenario: str) -> str:
-    return "rmse_deg" if scenario == "par2-20g" else "rmse_mm"
+def _family(scenario) -> str:
+    return resolve(runs.scenario_of(scenario)).family
 
 
-def robot_of(scenario: str) -> str:
-    from .scenarios import get
-
-    return get(scenario).robot
+def metric_name(scenario) -> str:
+    return "rmse_deg" if _family(scenario) == "five_bar" else "rmse_mm"
 
 
-def gain_values(scenario: str, exp, keys) -> dict[str, float]:
-    """The current values of gains named "<controller>.<field>[i]" in ``exp``."""
-    table = runs._gain_fields(scenario)
+def robot_of(scenario) -> str:
+    return resolve(runs.scenario_of(scenario)).robot_name
+
+
+def _kind_of(scenario, controller: str) -> str:
+    sc = runs.scenario_of(scenario)
+    for c in sc.controllers:
+        if c.name == controller:
+            return c.kind
+    raise ConfigError(f"{sc.name} has no controller {controller!r}; its controllers: "
+                      f"{', '.join(c.name for c in sc.controllers)}")
+
+
+def gain_values(scenario, keys) -> dict[str, float]:
+    """The current values of gains named "<controller>.<field>[i]" in the scenario."""
     out = {}
     for key in keys:
         m = runs._GAIN_KEY.match(key)
-        if not m or m["ctrl"] not in table or not hasattr(getattr(exp, table[m["ctrl"]]), m["field"]):
-            raise ConfigError(f"{scenario}: unknown gain {key!r}")
-        v = getattr(getattr(exp, table[m["ctrl"]]), m["field"])
+        if not m:
+            raise ConfigError(f"--params {key}: not a gain name (write <controller>.<field> or <controller>.<field>[i])")
+        g = runs.gains_of(scenario, m["ctrl"])
+        if not hasattr(g, m["field"]):
+            raise ConfigError(f"{m['ctrl']} has no gain {m['field']!r}")
+        v = getattr(g, m["field"])
         if m["index"] is not None:
             if not isinstance(v, tuple) or int(m["index"]) >= len(v):
-                raise ConfigError(f"{scenario}: {m['ctrl']}.{m['field']} is not a tuple with an element {m['index']}")
+                raise ConfigError(f"{m['ctrl']}.{m['field']} is not a tuple with an element {m['index']}")
             v = v[int(m["index"])]
         elif isinstance(v, tuple):
-            raise ConfigError(f"{scenario}: {key} is a tuple: give {key}[0], {key}[1], ...")
+            raise ConfigError(f"{key} is a tuple: give {key}[0], {key}[1], ...")
         if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise ConfigError(f"{scenario}: {key} is not a number ({v!r})")
+            raise ConfigError(f"{key} is not a number ({v!r})")
         out[key] = float(v)
     return out
 
 
-def task_points(scenario: str, payloads=None, accelerations=None, n_cycles: int | None = None) -> list[dict]:
+def task_points(scenario, payloads=None, accelerations=None, n_cycles: int | None = None) -> list[dict]:
     """payloads x accelerations (x n_cycles): defaults 0, 0.2, 0.4 kg at the scenario's acceleration."""
-    base = runs.experiment(scenario, {})
+    base = runs.scenario_of(scenario)
     payloads = DEFAULT_PAYLOADS if payloads is None else tuple(payloads)
-    accelerations = (base.peak_acceleration_g,) if accelerations is None else tuple(accelerations)
+    accelerations = (base.trajectory.peak_acceleration_g,) if accelerations is None else tuple(accelerations)
     if not payloads or not accelerations:
         raise ConfigError("--payloads and --accelerations need at least one value each")
     for p in payloads:
@@ -108,15 +122,12 @@ def task_points(scenario: str, payloads=None, accelerations=None, n_cycles: int 
     return pts
 
 
-def _param_keys(scenario: str, controller: str, params) -> list[str]:
-    if controller not in runs.CONTROLLERS.get(scenario, ()):
-        runs._check_scenario(scenario)
-        raise ConfigError(f"{scenario} has no controller {controller!r}; its controllers: "
-                          f"{', '.join(runs.CONTROLLERS[scenario])}")
+def _param_keys(scenario, controller: str, params) -> list[str]:
+    kind = _kind_of(scenario, controller)
     if not params:
-        if controller not in DEFAULT_PARAMS:
-            raise ConfigError(f"no default parameters for {controller}; give --params")
-        params = DEFAULT_PARAMS[controller]
+        if kind not in DEFAULT_PARAMS:
+            raise ConfigError(f"no default parameters for {controller} (kind {kind}); give --params")
+        params = DEFAULT_PARAMS[kind]
     keys = []
     for p in params:
         p = p.strip()
@@ -129,12 +140,12 @@ def _param_keys(scenario: str, controller: str, params) -> list[str]:
     return keys
 
 
-def _evaluate(scenario: str, controller: str, gains: dict, point: dict, seed: int) -> dict:
+def _evaluate(scenario, controller: str, gains: dict, point: dict, seed: int) -> dict:
     """One closed-loop run (worker side): the controller's metrics row, or a failed row."""
     try:
         row = runs.run_point(scenario, {**point, **gains}, seed=seed, controllers=(controller,))[0]
     except _RUN_ERRORS as e:
-        row = {"scenario": scenario, **point, "seed": seed, "controller": controller,
+        row = {"scenario": str(getattr(scenario, "name", scenario)), **point, "seed": seed, "controller": controller,
                "result": f"error: {type(e).__name__}: {e}"}
     return {k: v for k, v in row.items() if "." not in k}  # gains are in the candidate, not in each row
 
@@ -174,23 +185,44 @@ def _noop(i):
 
 def _pool(workers: int):
     """A process pool of ``workers`` started now (workers = 1: this process). On Linux the workers are
-    forked, before the caller starts any thread (a progress bar): they inherit the imported modules,
-    and need no `if __name__ == "__main__"` guard in the calling script; elsewhere they are spawned."""
+    forked, before the caller starts any thread (a progress bar): they inherit the imported modules
+    (and the scenario's derived gains, computed before), and need no `if __name__ == "__main__"` guard
+    in the calling script; elsewhere they are spawned. The workers die with this process and ignore
+    Ctrl-C (the parent handles it)."""
     if workers == 1:
         return _Serial()
+    from .._process import pool_initializer
+
     method = "fork" if sys.platform.startswith("linux") else "spawn"
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method),
+                               initializer=pool_initializer, initargs=(_ignore_sigint,))
     list(pool.map(_noop, range(workers)))  # start them all now
     return pool
 
 
-def tune(scenario: str, controller: str, budget: int, params=None, points: list[dict] | None = None,
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _shutdown(pool) -> None:
+    if isinstance(pool, _Serial):
+        return
+    from .._process import shutdown_pool
+
+    shutdown_pool(pool)
+
+
+def tune(scenario, controller: str, budget: int, params=None, points: list[dict] | None = None,
          seed: int = 0, workers: int | None = None, progress: Callable | None = None) -> dict:
-    """Search ``controller``'s gains in ``scenario``; returns the result document (see `pkmlab tune`).
+    """Search ``controller``'s gains in ``scenario`` (a built-in name, a file or a Scenario); returns
+    the result document (see `pkmlab tune`). Ctrl-C (KeyboardInterrupt) ends the search early: the
+    document then holds the best gains found so far and ``"interrupted": true``.
 
     ``progress(done_runs, total_runs, best_objective)`` is called once the workers have started (done_runs
     = 0; start a progress bar's thread then, not before) and after each closed-loop run."""
-    runs._check_scenario(scenario)
+    scenario = runs.scenario_of(scenario)  # derived gains computed here, once, before the workers fork
     keys = _param_keys(scenario, controller, params)
     for k in keys:
         if not runs._GAIN_KEY.match(k):
@@ -211,8 +243,8 @@ def tune(scenario: str, controller: str, budget: int, params=None, points: list[
                           f"point); give at least {2 * len(points)}")
     # the start gains, checked here (names, values, points) so bad input fails before any run
     for pt in points:
-        exp = runs.experiment(scenario, pt)
-    g0 = gain_values(scenario, exp, keys)
+        runs.at_point(scenario, pt)
+    g0 = gain_values(scenario, keys)
     bad = [k for k, v in g0.items() if not v > 0]
     if bad:
         raise ConfigError(f"{', '.join(bad)} start at {', '.join(str(g0[k]) for k in bad)}: a log-space search "
@@ -255,23 +287,36 @@ def tune(scenario: str, controller: str, budget: int, params=None, points: list[
         return out
 
     generations = 0
-    with _pool(workers) as pool:
+    interrupted = False
+    pool = _pool(workers)
+    try:
         if progress:
             progress(0, total_runs, best["objective"])
         (f0, ok0, rows0), = run_candidates(pool, [np.zeros(len(keys))])
         left = n_candidates - 1
-        while left > 0:
-            xs = es.ask()
-            if len(xs) > left:  # a partial last generation: sampled, evaluated, not told
-                run_candidates(pool, xs[:left])
-                left = 0
-                break
-            res = run_candidates(pool, xs)
-            es.tell(xs, [f for f, _, _ in res])
-            generations += 1
-            left -= len(xs)
+        try:
+            while left > 0:
+                xs = es.ask()
+                if len(xs) > left:  # a partial last generation: sampled, evaluated, not told
+                    run_candidates(pool, xs[:left])
+                    left = 0
+                    break
+                res = run_candidates(pool, xs)
+                es.tell(xs, [f for f, _, _ in res])
+                generations += 1
+                left -= len(xs)
+        except KeyboardInterrupt:  # keep the best gains found so far (the start gains were evaluated)
+            interrupted = True
+    except BaseException:
+        _shutdown(pool)
+        raise
+    if interrupted:
+        _shutdown(pool)
+    else:
+        pool.__exit__(None, None, None)
     return {
-        "scenario": scenario,
+        "scenario": scenario.name,
+        "interrupted": interrupted,
         "controller": controller,
         "gains": best["gains"],
         "gains_before": g0,
@@ -317,11 +362,10 @@ def write_result(doc: dict, path: Path, force: bool = False) -> None:
     tmp.replace(path)
 
 
-def load_gains_file(path: Path, scenario: str) -> dict:
+def load_gains_file(path: Path, scenario) -> dict:
     """Read a `pkmlab tune` result (or any JSON with "gains": {"<controller>.<field>": value}) for
     ``scenario``; returns {"path", "scenario", "controller", "gains"}. Raises ConfigError in one line."""
     path = Path(path)
-    runs._check_scenario(scenario)
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
@@ -338,37 +382,24 @@ def load_gains_file(path: Path, scenario: str) -> dict:
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             raise ConfigError(f"--gains {path}: {k} must be a finite number, got {v!r}")
     src = doc.get("scenario")
+    sc = scenario if not isinstance(scenario, str) else runs.load(scenario)
     if src is not None:
-        if src not in runs.CONTROLLERS:
-            raise ConfigError(f"--gains {path}: tuned on an unknown scenario {src!r}")
-        if robot_of(src) != robot_of(scenario):
-            raise ConfigError(f"--gains {path}: tuned on {src} (robot {robot_of(src)}), which is not {scenario}'s "
-                              f"robot ({robot_of(scenario)})")
+        from ..scenarios import builtin_names
+
+        mine = resolve(sc).robot_name
+        if src in builtin_names() and robot_of(src) != mine:
+            raise ConfigError(f"--gains {path}: tuned on {src} (robot {robot_of(src)}), which is not {sc.name}'s "
+                              f"robot ({mine})")
     ctrls = sorted({k.split(".", 1)[0] for k in gains})
     controller = doc.get("controller")
     if controller is not None and ctrls != [controller]:
         raise ConfigError(f"--gains {path}: its controller is {controller!r} but its gains name {', '.join(ctrls)}")
     for c in ctrls:
-        if c not in runs.CONTROLLERS[scenario]:
-            raise ConfigError(f"--gains {path}: {scenario} does not run {c!r} (it runs "
-                              f"{', '.join(runs.CONTROLLERS[scenario])})")
-    runs.apply_gains(scenario, runs.experiment(scenario, {}), gains)  # names and values, or ConfigError
+        if not any(x.name == c or x.kind == c for x in sc.controllers):
+            raise ConfigError(f"--gains {path}: {sc.name} does not run {c!r} (its controllers: "
+                              f"{', '.join(x.name for x in sc.controllers)})")
     return {"path": str(path), "scenario": src, "controller": controller or ",".join(ctrls),
             "gains": {k: float(v) for k, v in gains.items()}}
 
 
-def apply_gains_file(scenario: str, exp, spec: dict | None):
-    """``exp`` with the gains of a loaded gains file (``load_gains_file``) applied; None: unchanged."""
-    if not spec:
-        return exp
-    return runs.apply_gains(scenario, exp, spec["gains"])
-
-
-def gains_record(scenario: str, exp, spec: dict) -> dict:
-    """What metrics.json records of a gains file: the file, and each gain as the run used it."""
-    return {"path": spec["path"], "tuned_on": spec["scenario"], "controller": spec["controller"],
-            "file": spec["gains"], "used": gain_values(scenario, exp, spec["gains"])}
-
-
-__all__ = ["DEFAULT_PARAMS", "tune", "task_points", "load_gains_file", "apply_gains_file", "gains_record",
-           "write_result", "objective", "gain_values"]
+__all__ = ["DEFAULT_PARAMS", "tune", "task_points", "load_gains_file", "write_result", "objective", "gain_values"]

@@ -62,7 +62,8 @@ import numpy as np
 from numba import njit
 
 from .validation import as_vec as _as_vec
-from ..errors import ConfigError, ConvergenceError, SingularityError, WorkspaceError
+from ..errors import ConvergenceError, SingularityError, WorkspaceError
+from ..validation import check_bounds, check_choice, check_fields, check_in_range, check_values, fail
 
 G_EARTH = 9.81  # m/s^2, the paper's "1 G"
 
@@ -118,9 +119,9 @@ SINGULAR_TOL = 1e-9
 class DeltaFamilyParams:
     """Geometry and inertial parameters of one member of the Delta family (SI units).
 
-    The defaults are the nominal R4 (``R4Params()``); ``DeltaParams()`` gives the nominal
+    The defaults are the nominal R4 (``r4_params()``); ``delta_params()`` gives the nominal
     Delta. Every value is chosen unless marked "paper, Table I". Copy with changes:
-    ``R4Params().replace(payload_mass=0.2)``.
+    ``r4_params().replace(payload_mass=0.2)``.
     """
 
     leg_angles: tuple[float, ...] = (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)
@@ -186,27 +187,71 @@ class DeltaFamilyParams:
     """FK branch: -1 = plate below the elbows (the robot's assembly mode), +1 = above."""
 
     def __post_init__(self):
-        n = len(self.leg_angles)
-        if n < 3:
-            raise ConfigError(f"Delta family: needs at least 3 legs, got {n}")
-        for name in ("base_radius", "arm_length", "forearm_length"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(f"Delta family: {name} must be > 0, got {getattr(self, name)}")
-        if self.plate_radius < 0.0:
-            raise ConfigError(f"Delta family: plate_radius must be >= 0, got {self.plate_radius}")
-        if self.leg_heights is not None and len(self.leg_heights) != n:
-            raise ConfigError(f"Delta family: leg_heights has {len(self.leg_heights)} values for {n} legs")
-        lo, hi = self.joint_limits
-        if not lo < hi:
-            raise ConfigError(f"Delta family: joint_limits must be (low, high) with low < high, got {self.joint_limits}")
-        if self.working_mode not in (-1, 1) or self.assembly_mode not in (-1, 1):
-            raise ConfigError("Delta family: working_mode and assembly_mode must be +1 or -1")
-        if not self.dry_friction_velocity > 0.0:
-            raise ConfigError("Delta family: dry_friction_velocity must be > 0")
-        for name in ("plate_mass", "plate_extra_mass", "forearm_mass", "actuator_inertia", "arm_inertia",
-                     "arm_mass", "payload_mass", "viscous_friction", "dry_friction"):
-            if getattr(self, name) < 0.0:
-                raise ConfigError(f"Delta family: {name} must be >= 0, got {getattr(self, name)}")
+        """Refuse values without a meaning (ConfigError naming the field, what was expected and
+        what was found):
+
+        * leg_angles: at least 3 finite values; no two legs at the same angle (mod 2 pi, within
+          1e-9 rad) and the same height (within 1e-9 m): the same leg twice; and not all legs in
+          one vertical plane (every u_i = +-u): J_m would have rank 2 everywhere;
+        * leg_heights: None or n finite values;
+        * every float field finite; base_radius, arm_length, forearm_length,
+          dry_friction_velocity > 0; plate_radius, masses, inertias, frictions, payload and
+          gravity >= 0 (gravity is along -z by convention; 0 = gravity-free);
+          arm_com_ratio in [0, 1] (a fraction of L); not inertia-free (M_tot = I_tot = 0 leaves
+          the mass matrix M_T + J_m^T I_T J_m = 0);
+        * joint_limits (low, high) with -pi <= low < high <= pi (the IK wraps to (-pi, pi]);
+          working_mode and assembly_mode in {-1, +1};
+        * assembly: the plate must close with its centre on the z axis below every pivot. There
+          leg i's closure in its plane reads |A_i C_i|^2 = d^2 + (z - h_i)^2 with
+          d = |base_radius - plate_radius|, and it closes iff |L - l| <= |A_i C_i| <= L + l.
+          Hence d < L + l and, with rho = sqrt((L + l)^2 - d^2), sigma = sqrt(max(0, (L - l)^2 - d^2)),
+          a common z < min h_i exists iff max h_i - min h_i < rho - sigma (strict: on the
+          boundary the arm and forearm are aligned, a serial singularity).
+        """
+        o = self
+        n = len(check_values(o, "leg_angles", self.leg_angles, min_length=3, unit="rad"))
+        if self.leg_heights is not None:
+            check_values(o, "leg_heights", self.leg_heights, length=n, unit="m")
+        check_fields(o, positive=("base_radius", "arm_length", "forearm_length", "dry_friction_velocity"),
+                     nonnegative=("plate_radius", "plate_mass", "plate_extra_mass", "forearm_mass", "actuator_inertia",
+                                  "arm_inertia", "arm_mass", "payload_mass", "viscous_friction", "dry_friction",
+                                  "gravity"),
+                     units=dict(base_radius="m", arm_length="m", forearm_length="m", plate_radius="m",
+                                dry_friction_velocity="rad/s", gravity="m/s^2"))
+        check_in_range(o, "arm_com_ratio", self.arm_com_ratio, 0.0, 1.0)
+        if self.moving_mass == 0.0 and self.joint_inertia == 0.0:
+            raise fail(o, "plate_mass", "a robot with some inertia (moving mass M_tot > 0 or joint inertia "
+                       "I_tot > 0; else the mass matrix is 0)", self.plate_mass)
+        check_bounds(o, "joint_limits", self.joint_limits, -math.pi, math.pi, "rad")
+        check_choice(o, "working_mode", self.working_mode, (-1, 1))
+        check_choice(o, "assembly_mode", self.assembly_mode, (-1, 1))
+        # legs: distinct, not all in one vertical plane
+        h = tuple(self.leg_heights) if self.leg_heights is not None else (0.0,) * n
+        a = self.leg_angles
+        for i in range(n):
+            for j in range(i):
+                da = math.atan2(math.sin(a[i] - a[j]), math.cos(a[i] - a[j]))
+                if abs(da) < 1e-9 and abs(h[i] - h[j]) < 1e-9:
+                    raise fail(o, "leg_angles", f"distinct legs (legs {j} and {i} are at the same angle and height)",
+                               self.leg_angles)
+        # smallest eigenvalue of (1/n) sum u_i u_i^T (2 x 2): 0 iff every u_i = +-u
+        sxx = sum(math.cos(x) ** 2 for x in a) / n
+        sxy = sum(math.cos(x) * math.sin(x) for x in a) / n
+        if 0.5 - math.hypot(sxx - 0.5, sxy) < 1e-12:
+            raise fail(o, "leg_angles", "legs not all in one vertical plane (J_m would have rank 2)",
+                       self.leg_angles)
+        # assembly on the axis
+        L, l = self.arm_length, self.forearm_length
+        d = abs(self.base_radius - self.plate_radius)
+        if not d < L + l:
+            raise fail(o, "forearm_length", f"a plate that can close on the z axis: |base_radius - plate_radius| < "
+                       f"arm_length + forearm_length (here {d:.6g} m >= {L + l:.6g} m)", l)
+        rho = math.sqrt((L + l) ** 2 - d * d)
+        sigma = math.sqrt(max(0.0, (L - l) ** 2 - d * d))
+        spread = max(h) - min(h)
+        if not spread < rho - sigma:
+            raise fail(o, "leg_heights", f"pivot heights that let the plate close on the z axis below every "
+                       f"pivot: max - min < {rho - sigma:.6g} m (here {spread:.6g} m)", self.leg_heights)
 
     def replace(self, **changes) -> "DeltaFamilyParams":
         return replace(self, **changes)
@@ -265,13 +310,25 @@ class DeltaFamilyParams:
         return v
 
 
-def R4Params() -> DeltaFamilyParams:
-    """Nominal R4 (n = 4, redundantly actuated). Table I values plus the chosen geometry."""
-    return DeltaFamilyParams()
+def r4_params(**changes) -> DeltaFamilyParams:
+    """Nominal R4 parameters (n = 4, redundantly actuated): Table I values plus the chosen geometry,
+    with ``changes`` (fields of DeltaFamilyParams) applied, e.g. ``r4_params(forearm_length=0.9)``."""
+    return DeltaFamilyParams().replace(**changes)
 
 
-def DeltaParams() -> DeltaFamilyParams:
-    """Nominal industrial-size Delta (n = 3). Every value chosen (not a model of any product)."""
+def delta_params(**changes) -> DeltaFamilyParams:
+    """Nominal industrial-size Delta parameters (n = 3), with ``changes`` applied. Every value chosen
+    (not a model of any product)."""
+    return _delta_nominal().replace(**changes)
+
+
+R4Params = r4_params
+"""Deprecated name of ``r4_params`` (it looked like a class)."""
+DeltaParams = delta_params
+"""Deprecated name of ``delta_params``."""
+
+
+def _delta_nominal() -> DeltaFamilyParams:
     return DeltaFamilyParams(
         leg_angles=(0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0),  # the classic 120 deg layout
         base_radius=0.20,  # 400 mm pivot circle: typical of 1.1-1.3 m reach Delta robots
@@ -1374,12 +1431,12 @@ class DeltaFamilyWorkspace:
 
 def R4(params: DeltaFamilyParams | None = None) -> DeltaFamily:
     """The R4 robot (4 legs, redundantly actuated), nominal parameters unless given."""
-    return DeltaFamily(R4Params() if params is None else params, name="r4")
+    return DeltaFamily(r4_params() if params is None else params, name="r4")
 
 
 def Delta(params: DeltaFamilyParams | None = None) -> DeltaFamily:
     """A nominal industrial-size Delta (3 legs), nominal parameters unless given."""
-    return DeltaFamily(DeltaParams() if params is None else params, name="delta")
+    return DeltaFamily(delta_params() if params is None else params, name="delta")
 
 
 def cylinder_grid(radius: float, z_min: float, z_max: float, n: int, centre=(0.0, 0.0)) -> np.ndarray:
@@ -1409,7 +1466,7 @@ def worst_conditioning_over_cylinder(robot: DeltaFamily, radius: float, z_min: f
 
 
 __all__ = [
-    "DeltaFamilyParams", "R4Params", "DeltaParams", "DeltaFamily", "DeltaFamilyWorkspace", "R4", "Delta",
+    "DeltaFamilyParams", "r4_params", "delta_params", "R4Params", "DeltaParams", "DeltaFamily", "DeltaFamilyWorkspace", "R4", "Delta",
     "cylinder_grid", "worst_conditioning_over_cylinder",
     "ik_kernel", "fk_kernel", "fk_solve", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
     "conditioning_kernel", "workspace_kernel", "joint_motion_kernel", "forward_dynamics_kernel",

@@ -142,6 +142,13 @@ def _check_common(peak_acceleration_g, n_cycles, dwell_time):
         raise ValueError(f"dwell must be a finite duration > 0 s (the gripper's time), got {dwell_time}")
 
 
+def _centre_xy(centre) -> np.ndarray:
+    c = np.asarray(centre, dtype=float).reshape(-1)
+    if c.shape != (2,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"centre must be 2 finite values (x, y) [m], got {centre}")
+    return np.array([c[0], c[1], 0.0])
+
+
 def r4_pick_and_place(
     peak_acceleration_g: float = 20.0,
     n_cycles: int = 2,
@@ -150,13 +157,15 @@ def r4_pick_and_place(
     lift: float = 0.02,
     dwell: float = 0.010,
     law: DoubleS | Cycloidal | Polynomial7 | None = None,
+    centre: tuple[float, float] = (0.0, 0.0),
 ) -> PickAndPlace:
     """The R4 3D pick-and-place of Fig. 11: PICK 1 -> PLACE 1 -> PICK 2 -> PLACE 2 -> PICK 1.
 
     Points (chosen; the paper does not list them), h = ``half_side`` [m]:
     PICK1 = (-h, -h, z), PLACE1 = (+h, +h, z), PICK2 = (+h, -h, z), PLACE2 = (-h, +h, z),
     so that X and Y each span +-h = +-0.1 m as in Fig. 12 (two diagonal moves of 2 sqrt(2) h,
-    two side moves of 2 h). Every move is an arch of height ``lift`` (``Segment`` with lift
+    two side moves of 2 h), about ``centre`` = (x, y) [m] (the robot's axis by default: place the
+    square anywhere in the workspace with it). Every move is an arch of height ``lift`` (``Segment`` with lift
     e_z): Z goes between z = -0.55 m and z + lift = -0.53 m, as in Fig. 12.
 
     Timing: each move gets the duration T_i = sqrt(peak_i / a) that makes its own peak
@@ -178,8 +187,9 @@ def r4_pick_and_place(
     if not (math.isfinite(lift) and lift >= 0):
         raise ValueError(f"lift must be a finite height >= 0 m, got {lift}")
     h = float(half_side)
-    pick1, place1 = np.array([-h, -h, z]), np.array([h, h, z])
-    pick2, place2 = np.array([h, -h, z]), np.array([-h, h, z])
+    c = _centre_xy(centre)
+    pick1, place1 = np.array([-h, -h, z]) + c, np.array([h, h, z]) + c
+    pick2, place2 = np.array([h, -h, z]) + c, np.array([-h, h, z]) + c
     return _cycle_of_arches([pick1, place1, pick2, place2], np.array([0.0, 0.0, lift]), law or Polynomial7(),
                             peak_acceleration_g, int(n_cycles), dwell)
 
@@ -192,6 +202,7 @@ def delta_adept_cycle(
     height: float = 0.025,
     dwell: float = 0.010,
     law: DoubleS | Cycloidal | Polynomial7 | None = None,
+    centre: tuple[float, float] = (0.0, 0.0),
 ) -> PickAndPlace:
     """The industry's standard "Adept cycle" (25 mm up, 305 mm across, 25 mm down, and back) for the Delta.
 
@@ -201,7 +212,7 @@ def delta_adept_cycle(
     rounder corners (the plate leaves and lands along a slant, not vertically). z [m] is the
     bottom of the cycle (default DELTA_PICK_PLACE_Z = -0.80 m, chosen for the nominal Delta;
     the top is at z + height). Each way is timed for the peak |x''| = peak_acceleration_g * 9.81
-    as in ``r4_pick_and_place`` and followed by a dwell of ``dwell`` [s]; one cycle = there,
+    as in ``r4_pick_and_place`` (``centre`` = (x, y) [m] of the middle of the stroke) and followed by a dwell of ``dwell`` [s]; one cycle = there,
     dwell, back, dwell. With Polynomial7 at 10 G (measured): 0.1545 s per way, cycle 0.3289 s.
     """
     _check_common(peak_acceleration_g, n_cycles, dwell)
@@ -211,6 +222,7 @@ def delta_adept_cycle(
         raise ValueError(f"height must be a finite height >= 0 m, got {height}")
     if not math.isfinite(z):
         raise ValueError(f"z must be finite, got {z}")
-    a, b = np.array([-span / 2, 0.0, z]), np.array([span / 2, 0.0, z])
+    c = _centre_xy(centre)
+    a, b = np.array([-span / 2, 0.0, z]) + c, np.array([span / 2, 0.0, z]) + c
     return _cycle_of_arches([a, b], np.array([0.0, 0.0, height]), law or Polynomial7(),
                             peak_acceleration_g, int(n_cycles), dwell)

@@ -1,0 +1,5 @@
+"""`python -m pkmlab`: the pkmlab command."""
+
+from .cli import main
+
+main()

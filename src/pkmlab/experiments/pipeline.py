@@ -1,0 +1,527 @@
+"""One pipeline for every scenario, whatever its robot: scenario -> reference -> closed loops -> metrics.
+
+``pkmlab.run(scenario)`` (this module's ``run``) builds the nominal robot (the controllers' model
+and the reference planner) and the plant's robot (payload and model errors added), samples the
+reference on the control grid (checking every sample against the workspace, before anything
+runs), estimates the run's memory and time, runs the derived steps the controllers' gains refer to,
+then every controller in its own closed loop, and returns a ``Result``. ``writer.write_run`` turns a
+Result into a run folder.
+
+Protocol (every run): the plant starts at rest at the first reference point, its drives holding it
+against gravity; the controller holds that point for ``protocol.settle_time_s`` (the real robot is
+steered to its initial position first), then the trajectory starts. Cartesian metrics cover the
+trajectory only (t >= settle time); joint metrics (PAR2, Table III) cover the whole run, their stop
+points the trajectory's stop windows.
+
+The compiled loops (``simulate_par2``, ``simulate_delta``) run the built-in plants, observers and
+controllers; any other controller (registered from outside the package) runs in the Python loop
+``simulate``, which gives the same signals for the built-in ones (tested).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from ..control.dual_mode import DualModeController
+from ..control.dual_space import _DualSpaceBase
+from ..control.pd import JointPD
+from ..errors import ConfigError
+from ..estimation import BackwardDifference, HighGainObserver
+from ..estimation.cartesian import FKDifferentiator
+from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration
+from ..plant.par2_plant import Par2Plant
+from ..scenarios import Scenario, resolve
+from ..scenarios.schema import Resolved, ResolvedController
+from ..simulation.closed_loop import Log, simulate
+from ..simulation.delta_loop import simulate_delta
+from ..simulation.par2_loop import simulate_par2
+from ..trajectories import Reference, joint_reference
+from ..trajectories.reference import HeldStart
+from .metrics import G_EARTH, cartesian_metrics, joint_metrics, velocity_rms_error
+
+RUN_OK = "ok"
+RUN_INCOMPLETE = "incomplete"
+
+MEMORY_LIMIT_BYTES = 4e9
+"""A run whose logs are estimated above this is refused unless ``yes`` (``--yes``)."""
+TIME_LIMIT_S = 3600.0
+"""... and one estimated to take longer than this."""
+
+# measured on the 2-core development machine (pkmlab bench), per control period, compiled loops;
+# the Python loop is ~20x slower. Used only for the estimate shown before a run.
+_US_PER_PERIOD = {"five_bar": 4.5, "delta": 5.0}
+_PYTHON_FACTOR = 20.0
+
+
+@dataclass
+class ControllerRun:
+    """One controller's closed loop: its log, its metrics, and whether it finished."""
+
+    name: str
+    kind: str
+    log: Log
+    metrics: dict
+    gains: Any
+    estimator: str
+    seconds: float
+
+    @property
+    def finished(self) -> bool:
+        return self.log.ok
+
+
+@dataclass
+class Result:
+    """What ``run`` returns: the scenario as run, each controller's run, the derived steps'
+    outputs, the reference and what it covers."""
+
+    scenario: Scenario
+    resolved: Resolved
+    runs: dict[str, ControllerRun]
+    steps: dict[str, dict]
+    reference: Reference
+    cycle: Any
+    reference_info: dict
+    truth: dict | None
+    started: float
+    ended: float
+    related: dict[str, "Result"] = field(default_factory=dict)
+
+    @property
+    def code(self) -> str:
+        """"ok" when every controller's run finished, "incomplete" otherwise."""
+        return RUN_OK if all(r.finished for r in self.runs.values()) else RUN_INCOMPLETE
+
+    @property
+    def unfinished(self) -> dict[str, str]:
+        return {k: r.log.result for k, r in self.runs.items() if not r.finished}
+
+    @property
+    def metrics(self) -> dict[str, dict]:
+        return {k: r.metrics for k, r in self.runs.items()}
+
+
+# -- building ------------------------------------------------------------------------------------
+
+@dataclass
+class Built:
+    """The scenario's objects before any closed loop: robots, the cycle and its reference."""
+
+    scenario: Scenario
+    resolved: Resolved
+    model: Any  # the nominal robot: the controllers' kinematic model and the reference planner
+    true_robot: Any  # the plant's robot: payload and model errors included
+    cycle: Any  # a PickAndPlace (stop windows) or a trajectory
+    trajectory: Any
+    held: HeldStart
+    Ts: float
+
+    @property
+    def family(self) -> str:
+        return self.resolved.family
+
+    @property
+    def settle(self) -> float:
+        return self.scenario.protocol.settle_time_s
+
+    @property
+    def n_steps(self) -> int:
+        return int(math.floor((self.held.duration + self.Ts / 2) / self.Ts)) + 1
+
+    def reference(self) -> Reference:
+        if not hasattr(self, "_ref"):
+            t = np.arange(0.0, self.held.duration + self.Ts / 2, self.Ts)
+            self._ref = joint_reference(self.model, self.held, t)
+        return self._ref
+
+
+def _plant_params(res: Resolved, sc: Scenario):
+    """The plant's robot parameters: the nominal ones with the payload and the model errors."""
+    p = res.robot_params
+    km, ki = 1.0 + sc.plant.mass_error, 1.0 + sc.plant.inertia_error
+    if res.family == "five_bar":
+        if km != 1.0 or ki != 1.0:
+            p = p.replace(plate_mass=p.plate_mass * km, rod_mass=p.rod_mass * km, arm_mass=p.arm_mass * km,
+                          arm_inertia=p.arm_inertia * ki, drive_inertia=p.drive_inertia * ki)
+        return p.replace(payload_mass=sc.protocol.payload_kg) if sc.protocol.payload_kg else p
+    if km != 1.0 or ki != 1.0:
+        p = p.replace(plate_mass=p.plate_mass * km, plate_extra_mass=p.plate_extra_mass * km,
+                      forearm_mass=p.forearm_mass * km, arm_mass=p.arm_mass * km,
+                      actuator_inertia=p.actuator_inertia * ki, arm_inertia=p.arm_inertia * ki)
+    return p.replace(payload_mass=p.payload_mass + sc.protocol.payload_kg)
+
+
+def build(scenario: Scenario) -> Built:
+    """The scenario's robots and cycle (cheap: nothing is sampled yet). ConfigError on bad values."""
+    res = resolve(scenario)
+    model = res.robot
+    true_robot = dataclasses.replace(model, params=_plant_params(res, scenario)) if res.family == "delta" else \
+        type(model)(_plant_params(res, scenario))
+    tr = scenario.trajectory
+    args = dict(res.trajectory_params)
+    try:
+        if res.trajectory.cycles:
+            cyc = res.trajectory.make(tr.peak_acceleration_g, tr.cycles, **args)
+        else:
+            cyc = res.trajectory.make(tr.peak_acceleration_g, **args)
+    except ValueError as e:
+        raise ConfigError(f"{scenario.where}: trajectory: {e}") from None
+    traj = getattr(cyc, "trajectory", cyc)
+    dim = model.n_dof if hasattr(model, "n_dof") else 2
+    if traj.dim != dim:
+        raise ConfigError(f"{scenario.where}: trajectory.kind: {tr.kind!r} is {traj.dim}-D, the robot moves in {dim}-D")
+    return Built(scenario, res, model, true_robot, cyc, traj, HeldStart(traj, scenario.protocol.settle_time_s),
+                 scenario.plant.Ts)
+
+
+def estimate(b: Built) -> dict:
+    """Memory [bytes] and time [s] the run needs, from the reference's length (before sampling it)."""
+    n = b.model.n_joints
+    dim = 3 if b.family == "delta" else 2
+    per_sample = 8 * (7 * n + 8 * dim + 4)  # references, measurements, torques, states, estimates, work
+    n_runs = len(b.resolved.controllers) + sum(_step_runs(s) for s in b.resolved.steps.values())
+    compiled = all(_compiled(b, c) for c in b.resolved.controllers)
+    us = _US_PER_PERIOD[b.family] * (1.0 if compiled else _PYTHON_FACTOR)
+    return {
+        "control_periods": b.n_steps,
+        "closed_loop_runs": n_runs,
+        "memory_bytes": float(b.n_steps * per_sample * (len(b.resolved.controllers) + 2)),
+        "seconds": float(b.n_steps * n_runs * us * 1e-6),
+        "trajectory_s": float(b.held.duration),
+    }
+
+
+def _step_runs(step) -> int:
+    if step.kind == "kffc_sweep":
+        return len(step.params.get("grid", [0, 0])) + 10
+    return 2 * len(step.params.get("encoder_bits", []))
+
+
+def check_size(b: Built, yes: bool) -> dict:
+    est = estimate(b)
+    if yes:
+        return est
+    if est["memory_bytes"] > MEMORY_LIMIT_BYTES or est["seconds"] > TIME_LIMIT_S:
+        raise ConfigError(
+            f"{b.scenario.where}: this run would need about {est['memory_bytes'] / 1e9:.1f} GB of memory and "
+            f"{_duration(est['seconds'])} ({est['control_periods']:,} control periods x {est['closed_loop_runs']} "
+            f"closed-loop runs, {est['trajectory_s']:.1f} s of trajectory); above the limits "
+            f"({MEMORY_LIMIT_BYTES / 1e9:.0f} GB, {_duration(TIME_LIMIT_S)}): check the values, or pass --yes "
+            "(run(..., yes=True)) to run it anyway")
+    return est
+
+
+def _duration(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+# -- one closed loop ----------------------------------------------------------------------------
+
+def make_plant(b: Built, seed: int | None = None):
+    sc, res = b.scenario, b.resolved
+    seed = sc.protocol.seed if seed is None else seed
+    cls = Par2Plant if b.family == "five_bar" else DeltaFamilyPlant
+    return cls(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, res.encoder, seed)
+
+
+def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
+    est = rc.estimator
+    if kind is not None and kind != est.kind:
+        from ..scenarios import registry as R
+
+        est = R.estimator(b.family, kind)
+        params = est.params() if est.params is not None else None
+        return est.build(params, b.Ts, b.model)
+    return est.build(rc.estimator_params, b.Ts, b.model)
+
+
+def make_controller(b: Built, rc: ResolvedController, gains=None):
+    return rc.kind.build(gains if gains is not None else rc.gains, rc.model, b.Ts, b.model)
+
+
+def _compiled(b: Built, rc: ResolvedController) -> bool:
+    """Whether the run takes a compiled loop (built-in controller and estimator), for the estimate."""
+    from ..scenarios import registry as R
+
+    return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator)
+
+
+def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str | None = None, encoder=None,
+                seed: int | None = None) -> Log:
+    """One closed-loop run of controller ``rc`` (its gains, or ``gains``) on the scenario's plant."""
+    plant = make_plant(b, seed)
+    if encoder is not None:
+        plant = dataclasses.replace(plant, encoder=encoder) if not isinstance(plant, DeltaFamilyPlant) else \
+            DeltaFamilyPlant(plant.robot, plant.Ts, plant.substeps, plant.actuator, encoder, plant.seed)
+    obs = make_observer(b, rc, estimator)
+    ctrl = make_controller(b, rc, gains)
+    ref = b.reference()
+    if isinstance(plant, Par2Plant) and isinstance(ctrl, (JointPD, DualModeController)) \
+            and isinstance(obs, (HighGainObserver, BackwardDifference)):
+        return simulate_par2(plant, obs, ctrl, ref)
+    if isinstance(plant, DeltaFamilyPlant) and isinstance(ctrl, _DualSpaceBase) and isinstance(obs, FKDifferentiator):
+        return simulate_delta(plant, obs, ctrl, ref)
+    return simulate(plant, obs, ctrl, ref)
+
+
+def metrics_of(b: Built, log: Log) -> dict:
+    """The family's metrics of one run (Table III for the five-bar, Tables IV-V for the Delta family)."""
+    lim = b.resolved.actuator.torque_limit
+    ref = b.reference()
+    if b.family == "five_bar":
+        t = ref.t - b.settle
+        stops = getattr(b.cycle, "stop_mask", None)
+        mask = stops(t) & (t >= 0) if stops else np.zeros(t.shape, bool)
+        m = joint_metrics(log, mask, lim)
+        m["velocity_rms_error_rad_s"] = velocity_rms_error(log)
+    else:
+        m = cartesian_metrics(log, log.t >= b.settle - 1e-12, lim)
+    m["finished"] = bool(log.ok)
+    m["n_steps_run"] = int(log.n_steps)
+    m["n_steps_planned"] = int(len(ref))
+    if not log.ok:
+        m["stopped_at_s"] = float(log.t[max(log.n_steps - 1, 0)])
+    return m
+
+
+# -- derived steps -----------------------------------------------------------------------------
+
+def kffc_search(rmse: Callable[[float], float], grid, tick=None) -> tuple[list[dict], float]:
+    """RMSE of the feedforward against K_ffc: the grid, then a bounded scalar search around its best
+    point (to 1 g). Returns (rows sorted by K_ffc, the minimising K_ffc [kg])."""
+    seen: dict[float, float] = {}
+
+    def f(k):
+        k = float(k)
+        if k not in seen:
+            if tick:
+                tick(f"K_ffc sweep: {k:.3f} kg")
+            seen[k] = rmse(k)
+        return seen[k]
+
+    grid = tuple(float(g) for g in grid)
+    vals = [f(k) for k in grid]
+    i = int(np.nanargmin(vals)) if np.any(np.isfinite(vals)) else 0
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    finite = {k: v for k, v in seen.items() if math.isfinite(v)}
+    if not finite:
+        raise ConfigError("K_ffc sweep: no feedforward run finished at any K_ffc of the grid")
+    best = min(finite, key=finite.get)
+    return [{"k_ffc_kg": k, "rmse_mm": v} for k, v in sorted(seen.items())], float(best)
+
+
+def _run_step(b: Built, step, tick) -> dict:
+    rc = next(c for c in b.resolved.controllers if c.name == step.controller)
+    if step.kind == "kffc_sweep":
+        def rmse(k):
+            log = closed_loop(b, rc, dataclasses.replace(rc.gains, k_ffc=k))
+            m = metrics_of(b, log)
+            return m["rmse_mm"] if log.ok else float("nan")
+
+        rows, best = kffc_search(rmse, step.params.get("grid", (0.525, 1.0)), tick)
+        return {"kind": step.kind, "value": best, "rows": rows, "controller": rc.name}
+    # estimator_study: the controller with each estimator across encoder resolutions
+    rows, logs = [], {}
+    gains = _resolved_gains(b, rc, {})
+    enc0 = b.resolved.encoder
+    for bits in step.params.get("encoder_bits", []):
+        enc = dataclasses.replace(enc0, counts_per_rev=2**bits)
+        for est in step.params.get("estimators", [rc.estimator.kind]):
+            if tick:
+                tick(f"estimators: {est}, 2^{bits} counts/rev")
+            log = closed_loop(b, rc, gains, estimator=est, encoder=enc)
+            m = metrics_of(b, log)
+            rows.append({
+                "estimator": est, "counts_per_rev": 2**bits, "velocity_rms_error": m.get("velocity_rms_error_rad_s"),
+                "controller": rc.name, "rmse_deg": m.get("rmse_deg"), "error_peaks_deg": m.get("error_peaks_deg"),
+                "stop_point_errors_deg": m.get("stop_point_errors_deg"), "peak_acceleration_g": m["peak_acceleration_g"],
+                "saturated": m["saturated"], "result": m["result"],
+            })
+            if enc.counts_per_rev == enc0.counts_per_rev:
+                logs[est] = log
+    return {"kind": step.kind, "rows": rows, "logs": logs, "controller": rc.name}
+
+
+_MEMO: dict[str, Result] = {}
+
+
+def _other(name: str, tick) -> Result:
+    """A built-in scenario's result, run once per process (r4-30g's not-retuned feedforward takes the
+    K_ffc tuned in r4-20g-payload; reproduce runs that one first and it is reused)."""
+    if name not in _MEMO:
+        _MEMO.clear()  # keep at most one result: its logs are large
+        _MEMO[name] = run(Scenario.builtin(name), tick)
+    return _MEMO[name]
+
+
+def _resolved_gains(b: Built, rc: ResolvedController, steps: dict, tick=None, related=None):
+    changes = {}
+    for fieldname, ref in rc.refs.items():
+        target = ref[1:]
+        if "/" in target:
+            other, step = target.split("/", 1)
+            res = _other(other, tick)
+            if related is not None:
+                related[other] = res
+            if step not in res.steps:
+                raise ConfigError(f"{b.scenario.where}: {rc.name}.gains.{fieldname} = {ref!r}: scenario {other!r} has no step {step!r}")
+            changes[fieldname] = res.steps[step]["value"]
+        else:
+            changes[fieldname] = steps[target]["value"]
+    return dataclasses.replace(rc.gains, **changes) if changes else rc.gains
+
+
+def effective_parameters(true_robot, ref: Reference, samples: int = 2000) -> tuple[float, float]:
+    """The plant's true effective (M_tot [kg], I_tot [kg m^2]) along ``ref``: the least-squares fit of
+    the force the plant needs for the reference's accelerations (gravity- and friction-free, thin-rod
+    forearms) on the paper's regressor Y_r = [x_d'', J_m^T q_d''] (19)-(20), the structure the
+    controllers assume. What a perfect adaptation would converge to, and a perfect K_ffc sweep find.
+    ``samples`` evenly spaced samples suffice for two parameters (a 20 s run has 200 000)."""
+    rob = true_robot.with_params(gravity=0.0, viscous_friction=0.0, dry_friction=0.0)
+    n = rob.n_joints
+    Y, F = [], []
+    for k in range(0, len(ref), max(1, len(ref) // samples)):
+        x, xd, xdd = ref.x[k], ref.xd[k], ref.xdd[k]
+        if np.linalg.norm(xdd) < 1.0:
+            continue
+        H = rob.jacobian_pinv_transpose(x)
+        a0 = plant_acceleration(rob, x, xd, np.zeros(n))
+        Ainv = np.empty((3, 3))  # x'' = a0 + A^-1 f for the Cartesian force f = J_m^T tau (tau = H f)
+        for c in range(3):
+            Ainv[:, c] = plant_acceleration(rob, x, xd, H[:, c]) - a0
+        F.append(np.linalg.solve(Ainv, xdd - a0))
+        Y.append(np.column_stack([xdd, rob.inverse_jacobian(x).T @ ref.qdd[k]]))
+    th = np.linalg.lstsq(np.vstack(Y), np.concatenate(F), rcond=None)[0]
+    return float(th[0]), float(th[1])
+
+
+def reference_info(b: Built) -> dict:
+    ref = b.reference()
+    m = ref.t >= b.settle - 1e-12
+    x = ref.x[m]
+    info = {
+        "peak_acceleration_g_asked": float(b.scenario.trajectory.peak_acceleration_g),
+        "peak_acceleration_g_on_samples": float(np.max(np.linalg.norm(ref.xdd[m], axis=1)) / G_EARTH),
+        "duration_s": float(ref.t[-1] - b.settle),
+        "settle_time_s": float(b.settle),
+        "joint_swing_deg": [float(np.degrees(ref.q.min())), float(np.degrees(ref.q.max()))],
+        "n_steps": int(len(ref)),
+    }
+    axes = "xz" if b.family == "five_bar" else "xyz"
+    for j, a in enumerate(axes):
+        info[f"{a}_range_m"] = [float(x[:, j].min()), float(x[:, j].max())]
+    if b.family == "five_bar":
+        info["stroke_m"] = float(np.ptp(x[:, 0]))
+        info["lift_m"] = float(np.ptp(x[:, 1]))
+    if hasattr(b.cycle, "cycle_time"):
+        info["cycle_time_s"] = float(b.cycle.cycle_time)
+        info["n_cycles"] = int(b.cycle.n_cycles)
+    if hasattr(b.cycle, "frequency"):
+        info["frequency_hz"] = float(b.cycle.frequency)
+    return info
+
+
+# -- the pipeline --------------------------------------------------------------------------------
+
+def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, yes: bool = False) -> Result:
+    """Run every controller of ``scenario`` (see the module docstring). ``progress(label)`` is called
+    as each closed-loop run starts. Refuses (ConfigError) a reference that leaves the workspace or
+    passes near a singularity (naming the time and the point), and a run estimated above the memory
+    or time limits unless ``yes``."""
+    if isinstance(scenario, str):
+        from ..scenarios import load
+
+        scenario = load(scenario)
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"run() takes a Scenario (Scenario.builtin(name), Scenario.from_toml(path)), a built-in "
+                          f"scenario name or a .toml file, got {type(scenario).__name__}")
+    tick = progress or (lambda label: None)
+    t0 = time.time()
+    b = build(scenario)
+    check_size(b, yes)
+    try:
+        b.reference()
+    except (ValueError, ArithmeticError) as e:
+        raise ConfigError(f"{scenario.where}: {e}") from None
+    steps: dict[str, dict] = {}
+    related: dict[str, Result] = {}
+    for name, step in b.resolved.steps.items():
+        steps[name] = _run_step(b, step, tick)
+    runs = {}
+    for rc in b.resolved.controllers:
+        gains = _resolved_gains(b, rc, steps, tick, related)
+        tick(rc.name)
+        c0 = time.perf_counter()
+        log = closed_loop(b, rc, gains)
+        m = metrics_of(b, log)
+        for fieldname in rc.refs:
+            m[fieldname] = float(getattr(gains, fieldname))
+        if rc.kind.kind == "dual_space_ff" and "k_ffc" not in m:
+            m["k_ffc"] = float(gains.k_ffc)
+        runs[rc.name] = ControllerRun(rc.name, rc.kind.kind, log, m, gains, rc.estimator.kind, time.perf_counter() - c0)
+    if scenario.comparison.change_from and scenario.comparison.change_from not in related:
+        related[scenario.comparison.change_from] = _other(scenario.comparison.change_from, tick)
+    truth = None
+    if b.family == "delta":
+        ref = b.reference()
+        m_eff, i_eff = effective_parameters(b.true_robot, ref)
+        truth = {"m_tot_kg": b.true_robot.params.moving_mass, "i_tot_kgm2": b.true_robot.params.joint_inertia,
+                 "m_tot_effective_kg": m_eff, "i_tot_effective_kgm2": i_eff}
+    result = Result(scenario, b.resolved, runs, steps, b.reference(), b.cycle, reference_info(b), truth, t0, time.time(),
+                    related)
+    _remember(result)
+    return result
+
+
+def _remember(result: Result) -> None:
+    """Keep an unchanged built-in scenario's result for ``_other`` (r4-30g after r4-20g-payload)."""
+    from ..scenarios import builtin_names
+
+    name = result.scenario.name
+    if name in builtin_names() and name not in _MEMO and result.scenario.to_toml() == Scenario.builtin(name).to_toml():
+        _MEMO.clear()
+        _MEMO[name] = result
+
+
+def freeze(scenario: Scenario, progress: Callable[[str], None] | None = None) -> Scenario:
+    """The scenario with every derived gain ("@step", "@scenario/step") replaced by its value, its steps
+    and cross-scenario comparison dropped: what sweeps and tuning evaluate at each point (the derived
+    values are computed once, at the scenario's own parameters, and then held fixed). Memoised per
+    process."""
+    key = scenario.to_toml()
+    if key in _FROZEN:
+        return _FROZEN[key]
+    b = build(scenario)
+    refs = [rc for rc in b.resolved.controllers if rc.refs]
+    if refs:
+        check_size(b, yes=False)
+    steps: dict[str, dict] = {}
+    d = scenario.to_dict()
+    for rc in refs:
+        needed = {r[1:] for r in rc.refs.values() if "/" not in r}
+        for name in needed - set(steps):
+            steps[name] = _run_step(b, b.resolved.steps[name], progress)
+        gains = _resolved_gains(b, rc, steps, progress)
+        c = next(c for c in d["controllers"] if c["name"] == rc.name)
+        for fieldname in rc.refs:
+            c["gains"][fieldname] = float(getattr(gains, fieldname))
+    d["steps"] = []
+    d["comparison"] = {k: v for k, v in d.get("comparison", {}).items() if k != "change_from"}
+    out = Scenario.from_dict(d, f"{scenario.where} (derived gains fixed)", scenario.folder)
+    _FROZEN[key] = out
+    return out
+
+
+_FROZEN: dict[str, Scenario] = {}

@@ -1,0 +1,705 @@
+"""A scenario: one study as data (a TOML file), typed and validated before anything runs.
+
+A scenario describes, top to bottom of the data flow:
+
+- ``robot``: a built-in ``preset`` ("par2", "r4", "delta"), optionally changed by ``params``, or a
+  ``family`` ("five_bar", "delta") with a full parameter table (``Par2Params`` / ``DeltaFamilyParams``
+  fields, SI units);
+- ``plant``: the simulated robot's control period ``Ts`` [s], RK4 ``substeps``, ``actuator`` and
+  ``encoder`` tables, and the plant's model errors against the nominal robot (``mass_error``,
+  ``inertia_error``: 0.1 = 10 % heavier than the controllers believe);
+- ``trajectory``: its ``kind`` (a registered trajectory), ``peak_acceleration_g``, ``cycles`` and the
+  kind's own parameters (where it sits in the workspace: ``z``, ``centre``, ...);
+- ``controllers``: a list, each with a ``name`` (the label in tables, figures and signal files), a
+  registered ``kind``, its ``gains`` table (a value "@STEP" or "@SCENARIO/STEP" takes the result of a
+  derived step), its own ``model`` where it has one, and its ``estimator`` (kind + parameters);
+- ``protocol``: payload carried by the plate [kg] (unknown to the controllers), hold at the start
+  point before the trajectory [s], random seed;
+- ``steps``: derived steps, by kind: "kffc_sweep" (the feedforward's K_ffc minimising its RMSE),
+  "estimator_study" (a controller with each velocity estimator over encoder resolutions);
+- ``comparison``: which entry of the paper's results to set beside, the paper's table and figure
+  numbers, which paper column each controller stands beside, and ratios to derive;
+- ``outputs``: signal decimation, figure formats.
+
+Python: ``Scenario.from_toml(path)``, ``Scenario.builtin("r4-30g")``, ``scenario.replace(...)``,
+``scenario.override(["trajectory.peak_acceleration_g=25"])``, ``scenario.to_toml()``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
+
+from ..errors import ConfigError, PkmlabError
+from ..plant.hardware import ActuatorParams, EncoderParams
+from ..trajectories.cartesian import G_EARTH
+from . import registry as R
+from .tables import ScenarioError, build, check_error, closest, convert, field_names, is_number, key_text, unknown_key
+
+NAME_RE = r"^[A-Za-z][A-Za-z0-9_.+-]*$"
+STEP_KINDS = ("kffc_sweep", "estimator_study")
+Table = dict[str, Any]
+
+
+class Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+class RobotSpec(Spec):
+    preset: str | None = None
+    family: str | None = None
+    name: str | None = None
+    params: Table = Field(default_factory=dict)
+
+
+class PlantSpec(Spec):
+    model: Literal["rigid"] = "rigid"
+    Ts: float = Field(ge=1e-6, le=0.1)
+    substeps: int = Field(default=4, ge=4, le=1000)  # the plants need >= 4 RK4 sub-steps (hardware.check_timing)
+    actuator: Table = Field(default_factory=dict)
+    encoder: Table = Field(default_factory=dict)
+    mass_error: float = Field(default=0.0, gt=-1.0, le=10.0)
+    inertia_error: float = Field(default=0.0, gt=-1.0, le=10.0)
+
+
+class TrajectorySpec(Spec):
+    kind: str
+    peak_acceleration_g: float = Field(ge=1e-6, le=1000.0)  # below 1e-6 G the timing overflows
+    cycles: int | None = Field(default=None, ge=1, le=10_000)
+    params: Table = Field(default_factory=dict)
+
+
+class EstimatorSpec(Spec):
+    kind: str
+    params: Table = Field(default_factory=dict)
+
+
+class ControllerSpec(Spec):
+    name: str = Field(pattern=NAME_RE, max_length=64)
+    kind: str
+    description: str = ""
+    gains: Table = Field(default_factory=dict)
+    model: Table = Field(default_factory=dict)
+    estimator: EstimatorSpec | None = None
+
+
+class ProtocolSpec(Spec):
+    payload_kg: float = Field(default=0.0, ge=0.0, le=1000.0)
+    settle_time_s: float = Field(default=0.0, ge=0.0, le=60.0)
+    seed: int = Field(default=0, ge=0, lt=2**63)
+
+
+class StepSpec(Spec):
+    name: str = Field(pattern=NAME_RE, max_length=64)
+    kind: Literal["kffc_sweep", "estimator_study"]
+    controller: str
+    params: Table = Field(default_factory=dict)
+
+
+class RatioSpec(Spec):
+    label: str
+    num: str
+    den: str
+
+
+class ComparisonSpec(Spec):
+    paper: str | None = None
+    title: str | None = None
+    table: str | None = None
+    figures: list[int] = Field(default_factory=list)
+    columns: dict[str, str] = Field(default_factory=dict)
+    ratios: list[RatioSpec] = Field(default_factory=list)
+    change_from: str | None = None
+
+
+class OutputSpec(Spec):
+    signals_decimation: int = Field(default=1, ge=1, le=10_000)
+    figure_formats: list[Literal["png", "pdf", "svg"]] = Field(default_factory=lambda: ["png"])
+
+
+class Scenario(Spec):
+    """One study (see the module docstring). Immutable: ``replace`` / ``override`` return new ones."""
+
+    name: str = Field(pattern=NAME_RE, max_length=64)
+    description: str = ""
+    reproduces: str = ""
+    imports: list[str] = Field(default_factory=list)
+    robot: RobotSpec
+    plant: PlantSpec
+    trajectory: TrajectorySpec
+    controllers: list[ControllerSpec] = Field(min_length=1)
+    protocol: ProtocolSpec = Field(default_factory=ProtocolSpec)
+    steps: list[StepSpec] = Field(default_factory=list)
+    comparison: ComparisonSpec = Field(default_factory=ComparisonSpec)
+    outputs: OutputSpec = Field(default_factory=OutputSpec)
+    _where: str = PrivateAttr(default="")
+    _folder: str = PrivateAttr(default="")  # the scenario file's folder: its ``imports`` are searched there
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "<scenario>", folder: Path | None = None) -> "Scenario":
+        """Validate ``data`` (a parsed TOML document); ScenarioError names ``where`` and the key path."""
+        if not isinstance(data, dict):
+            raise ScenarioError("", "a TOML table at the top level", type(data).__name__, where=where)
+        if not data:
+            raise ScenarioError("", "a scenario: name, [robot], [plant], [trajectory] and [[controllers]]", where=where,
+                                hint="the document is empty")
+        if "imports" in data and isinstance(data["imports"], list):
+            try:
+                R.import_modules(data["imports"], folder)
+            except ScenarioError as e:
+                raise e.located(where) from None
+        try:
+            sc = cls.model_validate(data)
+        except ValidationError as e:
+            raise _with_names(_from_pydantic(e, where), data) from None
+        try:
+            resolve(sc)
+        except ScenarioError as e:
+            raise _with_names(e.located(where), data) from None
+        sc._where = where
+        sc._folder = str(folder) if folder is not None else ""
+        return sc
+
+    @classmethod
+    def from_toml(cls, path) -> "Scenario":
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: expected a scenario file, found nothing there (no such file)") from None
+        except IsADirectoryError:
+            raise ConfigError(f"{path}: expected a scenario file, found a folder") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{path}: expected a readable UTF-8 scenario file, cannot read it ({e})") from None
+        return cls.from_text(text, str(path), path.parent.resolve())
+
+    @classmethod
+    def from_text(cls, text: str, where: str = "<scenario>", folder: Path | None = None) -> "Scenario":
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{where}: expected a valid TOML document, found {_toml_error(e)}") from None
+        return cls.from_dict(data, where, folder)
+
+    @classmethod
+    def builtin(cls, name: str) -> "Scenario":
+        if name not in builtin_names():
+            hint = closest(name, builtin_names())
+            raise ConfigError(f"unknown scenario {name!r}: expected a built-in scenario ({', '.join(builtin_names())}) "
+                              "or a scenario file (.toml)" + (f" ({hint})" if hint.startswith("did") else ""))
+        text = resources.files("pkmlab.scenarios").joinpath(f"builtin/{name}.toml").read_text(encoding="utf-8")
+        return cls.from_text(text, f"{name}.toml (built-in)")
+
+    def __eq__(self, other) -> bool:  # the study, not where it was read from
+        return isinstance(other, Scenario) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash(self.to_toml())
+
+    # -- copies ---------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return _strip(self.model_dump(mode="python", exclude_defaults=False))
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+    @property
+    def folder(self) -> Path | None:
+        return Path(self._folder) if self._folder else None
+
+    @property
+    def where(self) -> str:
+        return self._where or self.name
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with top-level sections replaced (dicts or Spec objects), validated again."""
+        d = self.to_dict()
+        for k, v in changes.items():
+            d[k] = v.model_dump() if isinstance(v, BaseModel) else v
+        return Scenario.from_dict(d, self.where, self.folder)
+
+    def override(self, assignments) -> "Scenario":
+        """A copy with ``key.path=value`` assignments applied (Hydra-style dotted paths; a controller
+        or step is selected by its name: ``controllers.dual_mode.gains.lam=80``). Values are TOML
+        values (``25``, ``0.2``, ``[0.1, 0.2]``, ``true``, ``"text"``); a bare word is a string."""
+        d = self.to_dict()
+        where = f"{self.where} with --set"
+        for a in assignments:
+            try:
+                key, value = parse_assignment(a)
+                set_path(d, key, value)
+            except ScenarioError as e:
+                raise e.located(where) from None
+        return Scenario.from_dict(d, where, self.folder)
+
+    def get(self, key: str):
+        """The value at a dotted path (as in ``override``)."""
+        return get_path(self.to_dict(), key)
+
+
+def _strip(v):
+    """model_dump output made TOML-ready: None values left out (TOML has no null)."""
+    if isinstance(v, dict):
+        return {k: _strip(x) for k, x in v.items() if x is not None}
+    if isinstance(v, (list, tuple)):
+        return [_strip(x) for x in v]
+    return v
+
+
+def builtin_names() -> list[str]:
+    order = ["par2-20g", "r4-20g-payload", "r4-30g", "r4-100g", "delta-adept"]
+    names = sorted(p.name[:-5] for p in resources.files("pkmlab.scenarios").joinpath("builtin").iterdir()
+                   if p.name.endswith(".toml"))
+    return [n for n in order if n in names] + [n for n in names if n not in order]
+
+
+def load(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a scenario file (a path ending in .toml, or any existing file)."""
+    if not isinstance(name_or_path, str) or not name_or_path.strip():
+        raise ConfigError("expected a scenario name (see `pkmlab list`) or a .toml file, got an empty string")
+    p = Path(name_or_path)
+    if name_or_path.endswith(".toml") or p.is_file() or "/" in name_or_path:
+        return Scenario.from_toml(p)
+    return Scenario.builtin(name_or_path)
+
+
+# -- errors as one line -----------------------------------------------------------------------------
+
+def _toml_error(e: tomllib.TOMLDecodeError) -> str:
+    """'a syntax error at line 3, column 5: invalid value' from tomllib's 'Invalid value (at line 3, column 5)'."""
+    m = re.fullmatch(r"(.*?)\s*\((at line \d+, column \d+|at end of document)\)", str(e), re.S)
+    what, at = (m[1], m[2]) if m else (str(e), "")
+    what = what[:1].lower() + what[1:]
+    return f"a syntax error {at}: {what}" if at else f"a syntax error: {what}"
+
+
+def _with_names(e: ScenarioError, data: dict) -> ScenarioError:
+    """The error with its controller or step named: ``controllers[4].gains.kp`` -> ``controllers[4] (pd).gains.kp``
+    (the name as the input data gives it, when it is a valid name)."""
+    m = re.match(r"(controllers|steps)\[(\d+)\]", e.path)
+    items = data.get(m[1]) if m else None
+    if not (isinstance(items, list) and int(m[2]) < len(items) and isinstance(items[int(m[2])], dict)):
+        return e
+    name = items[int(m[2])].get("name")
+    if not (isinstance(name, str) and len(name) <= 64 and re.fullmatch(NAME_RE, name)):
+        return e
+    return ScenarioError(f"{m[0]} ({name}){e.path[m.end():]}", e.expected, e.found, where=e.where, hint=e.hint)
+
+
+def _loc(loc) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{key_text(part)}" if out else key_text(part))
+    return out
+
+
+_MODELS = {"": Scenario, "robot": RobotSpec, "plant": PlantSpec, "trajectory": TrajectorySpec, "controllers": ControllerSpec,
+           "protocol": ProtocolSpec, "steps": StepSpec, "comparison": ComparisonSpec, "outputs": OutputSpec,
+           "estimator": EstimatorSpec, "ratios": RatioSpec}
+
+
+def _model_at(loc) -> type[Spec]:
+    m = Scenario
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        nxt = _MODELS.get(part)
+        if nxt is None or part not in m.model_fields:
+            break
+        m = nxt
+    return m
+
+
+def _from_pydantic(e: ValidationError, where: str) -> ScenarioError:
+    errs = e.errors(include_url=False)
+    err = errs[0]
+    loc, typ, found = err["loc"], err["type"], err.get("input")
+    path = _loc(loc)
+    more = f"; {len(errs) - 1} more problem(s) after this one" if len(errs) > 1 else ""
+    if typ == "extra_forbidden":
+        model = _model_at(loc[:-1])
+        valid = list(model.model_fields)
+        hint = f"unknown key {loc[-1]!r}; " + (closest(str(loc[-1]), valid) or "valid: " + ", ".join(valid))
+        return ScenarioError(path, "one of the known keys", None, where=where, hint=hint + more)
+    if typ == "missing":
+        return ScenarioError(path, "a value (this key is required)", None, where=where, hint=more.lstrip("; "))
+    if typ == "finite_number" or (isinstance(found, float) and not math.isfinite(found)):
+        return ScenarioError(path, "a finite number", found, where=where, hint=more.lstrip("; "))
+    ctx = err.get("ctx") or {}
+    if typ in ("dict_type", "model_type", "model_attributes_type"):
+        msg = "a table"
+    elif typ == "string_pattern_mismatch":
+        msg = "a name: a letter, then letters, digits or _ . + -"
+    elif typ == "string_too_long":
+        msg = f"a string of at most {ctx.get('max_length')} characters"
+    elif typ == "too_short":
+        msg = f"a list of at least {ctx.get('min_length')} item(s)"
+    else:
+        msg = re.sub(r"^(Input should be|Value error, )\s*", "", err["msg"])
+        if re.match(r"(greater|less) than", msg):
+            msg = "a value " + msg
+    for words, sign in (("greater than or equal to", ">="), ("less than or equal to", "<="), ("greater than", ">"),
+                        ("less than", "<")):
+        msg = msg.replace(words, sign)
+    return ScenarioError(path, msg, found, where=where, hint=more.lstrip("; "))
+
+
+# -- dotted paths ----------------------------------------------------------------------------------
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    if not isinstance(text, str) or "=" not in text:
+        raise ScenarioError(f"--set {text!r}", "KEY.PATH=VALUE, e.g. trajectory.peak_acceleration_g=25")
+    key, raw = text.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    if not key:
+        raise ScenarioError(f"--set {text!r}", "KEY.PATH=VALUE, found an empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word: a string (e.g. kind=adept_cycle)
+    return key, value
+
+
+def _named(lst: list, name: str):
+    for item in lst:
+        if isinstance(item, dict) and item.get("name") == name:
+            return item
+    return None
+
+
+def _walk(d, parts: list[str], key: str, create: bool):
+    node = d
+    for i, part in enumerate(parts):
+        here = ".".join(parts[:i + 1])
+        if isinstance(node, list):
+            m = re.fullmatch(r"\[?(\d+)\]?", part)
+            item = node[int(m[1])] if m and int(m[1]) < len(node) else _named(node, part)
+            if item is None:
+                names = [x.get("name") for x in node if isinstance(x, dict) and "name" in x]
+                hint = closest(part, names)
+                raise ScenarioError(key, f"a name of the list {'.'.join(parts[:i])} ({', '.join(map(str, names))})", part,
+                                    hint=hint if hint.startswith("did") else "")
+            node = item
+        elif isinstance(node, dict):
+            if part not in node:
+                if not create:
+                    raise ScenarioError(key, "an existing key", None, hint=f"no {here!r}; " + closest(part, list(node)))
+                node[part] = {}
+            node = node[part]
+        else:
+            raise ScenarioError(key, f"a table at {'.'.join(parts[:i])}", node)
+    return node
+
+
+def set_path(d: dict, key: str, value) -> None:
+    parts = [p for p in re.split(r"\.(?![^\[]*\])", key) if p]
+    parts = [q for p in parts for q in re.split(r"(?=\[\d+\]$)", p) if q]
+    if not parts:
+        raise ScenarioError(key, "a dotted key path", key)
+    parent = _walk(d, parts[:-1], key, create=True)
+    last = parts[-1]
+    m = re.fullmatch(r"\[(\d+)\]", last)
+    if m and isinstance(parent, list):
+        i = int(m[1])
+        if i >= len(parent):
+            raise ScenarioError(key, f"an index below {len(parent)}", i)
+        parent[i] = value
+    elif isinstance(parent, dict):
+        parent[last] = value
+    elif isinstance(parent, list):
+        item = _named(parent, last)
+        if item is None:
+            raise ScenarioError(key, "the name of an item of the list", last)
+        raise ScenarioError(key, "a key inside the item (e.g. .gains.kp)", None)
+    else:
+        raise ScenarioError(key, "a table", parent)
+
+
+def get_path(d: dict, key: str):
+    parts = [p for p in re.split(r"\.", key) if p]
+    return _walk(d, parts, key, create=False)
+
+
+# -- resolution: every table built into the model's dataclasses ----------------------------------
+
+@dataclass(frozen=True)
+class ResolvedController:
+    name: str
+    kind: R.ControllerKind
+    gains: Any
+    model: Any
+    estimator: R.EstimatorKind
+    estimator_params: Any
+    refs: dict[str, str] = field(default_factory=dict)  # gain field -> "@step" / "@scenario/step"
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """A scenario with every table turned into the model's frozen dataclasses."""
+
+    family: str
+    robot_name: str
+    robot_params: Any  # Par2Params | DeltaFamilyParams, the nominal robot
+    actuator: ActuatorParams
+    encoder: EncoderParams
+    trajectory: R.TrajectoryKind
+    trajectory_params: dict
+    controllers: tuple[ResolvedController, ...]
+    steps: dict[str, StepSpec]
+
+    @property
+    def robot(self):
+        return R.ROBOT_FAMILIES[self.family].make(self.robot_params, self.robot_name)
+
+
+def _robot(sc: Scenario):
+    r = sc.robot
+    if r.preset is not None:
+        if r.preset not in R.ROBOT_PRESETS:
+            raise ScenarioError("robot.preset", f"a built-in robot ({', '.join(R.ROBOT_PRESETS)})", r.preset,
+                                hint=closest(r.preset, R.ROBOT_PRESETS))
+        pre = R.ROBOT_PRESETS[r.preset]
+        if r.family is not None and r.family != pre.family:
+            raise ScenarioError("robot.family", f"{pre.family!r} (the family of preset {r.preset!r})", r.family)
+        fam = R.ROBOT_FAMILIES[pre.family]
+        params = build(fam.params, r.params, "robot.params", base=pre.params(), label=f"{pre.family} robot")
+        return pre.family, r.name or r.preset, params
+    if r.family is None:
+        raise ScenarioError("robot", "a preset (par2, r4, delta) or a family (five_bar, delta) with its params", None)
+    if r.family not in R.ROBOT_FAMILIES:
+        raise ScenarioError("robot.family", f"one of {', '.join(R.ROBOT_FAMILIES)}", r.family,
+                            hint=closest(r.family, R.ROBOT_FAMILIES))
+    fam = R.ROBOT_FAMILIES[r.family]
+    missing = [k for k in fam.required if k not in r.params]
+    if missing:
+        raise ScenarioError(f"robot.params.{missing[0]}", "a value: a robot without preset lists its whole geometry "
+                            "and masses (" + ", ".join(fam.required) + ")", None)
+    params = build(fam.params, r.params, "robot.params", label=f"{r.family} robot")
+    return r.family, r.name or sc.name, params
+
+
+def _gains(rec: R.ControllerKind, table: dict, path: str):
+    refs, plain = {}, {}
+    names = field_names(rec.gains)
+    for k, v in table.items():
+        if isinstance(v, str) and v.startswith("@"):
+            if k not in names:
+                raise unknown_key(path, k, names)
+            refs[k] = v
+        else:
+            plain[k] = v
+    return build(rec.gains, plain, path, label=f"{rec.kind} gains"), refs
+
+
+def resolve(sc: Scenario) -> Resolved:
+    """Check everything the schema alone cannot: the names (robots, controllers, estimators,
+    trajectories, steps, references between them) and every parameter table's values."""
+    if sc.imports:  # again here: a worker process meets the scenario without its plug-ins imported
+        R.import_modules(sc.imports, sc.folder)
+    family, rname, params = _robot(sc)
+    actuator = build(ActuatorParams, sc.plant.actuator, "plant.actuator", label="actuator")
+    encoder = build(EncoderParams, sc.plant.encoder, "plant.encoder", label="encoder")
+    if sc.protocol.payload_kg > 0 and family == "five_bar":
+        pass  # the plant adds it to the plate mass
+    traj = R.trajectory(family, sc.trajectory.kind, "trajectory.kind")
+    tparams = {}
+    allowed = R.trajectory_params(traj)
+    for k, v in sc.trajectory.params.items():
+        if k not in allowed:
+            raise unknown_key("trajectory.params", k, list(allowed))
+        default = allowed[k].default
+        if isinstance(default, tuple) or (isinstance(v, list) and not is_number(default)):
+            if not isinstance(v, list) or not all(is_number(e) for e in v) or (isinstance(default, tuple) and len(v) != len(default)):
+                n = len(default) if isinstance(default, tuple) else "some"
+                raise ScenarioError(f"trajectory.params.{k}", f"a list of {n} numbers", v)
+            if not all(math.isfinite(e) for e in v):
+                raise ScenarioError(f"trajectory.params.{k}", "finite numbers", v)
+            tparams[k] = tuple(float(e) for e in v)
+        else:
+            tparams[k] = convert(v, float, f"trajectory.params.{k}")
+    if traj.cycles and sc.trajectory.cycles is None:
+        raise ScenarioError("trajectory.cycles", f"a number of cycles (trajectory {traj.kind!r} repeats a cycle)", None)
+    if not traj.cycles and sc.trajectory.cycles is not None:
+        raise ScenarioError("trajectory.cycles", f"no value: trajectory {traj.kind!r} has no cycles", sc.trajectory.cycles)
+    if R.is_builtin(traj):
+        _trajectory_checks(traj.kind, sc.trajectory, {k: tparams.get(k, p.default) for k, p in allowed.items()})
+
+    ctrls, seen = [], set()
+    step_kinds = {s.name: s.kind for s in sc.steps}
+    robot = R.ROBOT_FAMILIES[family].make(params, rname)  # the nominal robot, to build each block once
+    for i, c in enumerate(sc.controllers):
+        path = f"controllers[{i}]"
+        if c.name in seen:
+            raise ScenarioError(f"{path}.name", "a name no other controller of the scenario has", c.name)
+        seen.add(c.name)
+        rec = R.controller(family, c.kind, f"{path}.kind")
+        gains, refs = _gains(rec, c.gains, f"{path}.gains")
+        for k, ref in refs.items():
+            target = ref[1:]
+            if "/" in target:
+                other, step = target.split("/", 1)
+                if other not in builtin_names():
+                    raise ScenarioError(f"{path}.gains.{k}", "@STEP or @SCENARIO/STEP with a built-in scenario", ref,
+                                        hint=closest(other, builtin_names()))
+                theirs = _builtin_steps(other)
+                if theirs.get(step) not in VALUE_STEPS:
+                    valued = [n for n, kind in theirs.items() if kind in VALUE_STEPS]
+                    raise ScenarioError(f"{path}.gains.{k}", f"@{other}/ and the name of a {' or '.join(VALUE_STEPS)} step "
+                                        f"of scenario {other!r} ({', '.join(valued) or 'none'})", ref,
+                                        hint=closest(step, valued) if valued else "")
+            elif step_kinds.get(target) not in VALUE_STEPS:
+                valued = [n for n, kind in step_kinds.items() if kind in VALUE_STEPS]
+                raise ScenarioError(f"{path}.gains.{k}", f"@ and the name of a {' or '.join(VALUE_STEPS)} step of this "
+                                    f"scenario ({', '.join(valued) or 'none'})", ref,
+                                    hint=closest(target, valued) if valued else "")
+        if rec.model is not None:
+            model = build(rec.model, c.model, f"{path}.model", label=f"{rec.kind} model")
+        elif c.model:
+            raise ScenarioError(f"{path}.model", f"no table: controller kind {c.kind!r} has no model of its own", c.model)
+        else:
+            model = None
+        est_kind = c.estimator.kind if c.estimator else rec.estimator
+        est = R.estimator(family, est_kind, f"{path}.estimator.kind")
+        est_table = c.estimator.params if c.estimator else {}
+        if est.params is None:
+            if est_table:
+                raise ScenarioError(f"{path}.estimator.params", f"no parameters ({est_kind!r} has none)", est_table)
+            est_params = None
+        else:
+            est_params = build(est.params, est_table, f"{path}.estimator.params", label=f"{est_kind} parameters")
+        # what only the built objects check (an observer stable at this Ts, a filter below Nyquist, ...)
+        at = f"that work at plant.Ts = {sc.plant.Ts:g} s"
+        _built(lambda: est.build(est_params, sc.plant.Ts, robot), f"{path}.estimator.params", est.params,
+               f"{est_kind} parameters {at}")
+        _built(lambda: rec.build(gains, model, sc.plant.Ts, robot), f"{path}.gains", rec.gains, f"{rec.kind} gains {at}")
+        ctrls.append(ResolvedController(c.name, rec, gains, model, est, est_params, refs, c.description))
+
+    steps = {}
+    for i, s in enumerate(sc.steps):
+        if s.name in steps:
+            raise ScenarioError(f"steps[{i}].name", "a name no other step has", s.name)
+        ctrl = next((c for c in ctrls if c.name == s.controller), None)
+        if ctrl is None:
+            raise ScenarioError(f"steps[{i}].controller", "the name of a controller of the scenario", s.controller,
+                                hint=closest(s.controller, [c.name for c in ctrls]))
+        need = {"kffc_sweep": "dual_space_ff", "estimator_study": None}[s.kind]
+        if need and ctrl.kind.kind != need:
+            raise ScenarioError(f"steps[{i}].controller", f"a {need} controller (step {s.kind})", s.controller)
+        _step_params(s, f"steps[{i}].params", family)
+        steps[s.name] = s
+
+    names = {c.name for c in ctrls}
+    for k, v in sc.comparison.columns.items():
+        if k not in names:
+            raise ScenarioError(f"comparison.columns.{k}", "the name of a controller of the scenario", k,
+                                hint=closest(k, names))
+    for i, r in enumerate(sc.comparison.ratios):
+        for end in ("num", "den"):
+            ref = getattr(r, end)
+            ctrl = ref.split(".", 1)[0]
+            if ctrl != "paper" and ctrl not in names:
+                raise ScenarioError(f"comparison.ratios[{i}].{end}", "CONTROLLER.METRIC or paper.ENTRY.METRIC", ref,
+                                    hint=closest(ctrl, names))
+    if sc.comparison.change_from and sc.comparison.change_from not in builtin_names():
+        raise ScenarioError("comparison.change_from", "a built-in scenario", sc.comparison.change_from)
+    return Resolved(family, rname, params, actuator, encoder, traj, tparams, tuple(ctrls), steps)
+
+
+# The built-in trajectories' own checks (trajectories/), made here so that the message names the key and
+# the file, plus bounds that keep their arithmetic finite: lengths in [1e-9, 100] m, heights in [0, 100] m,
+# durations in (0, 1e6] s.
+TRAJECTORY_RULES = {
+    "par2_pick_and_place": {"move_time": "duration", "cycle_time": "duration"},
+    "r4_pick_and_place": {"half_side": "length", "lift": "height", "dwell": "duration"},
+    "adept_cycle": {"span": "length", "height": "height", "dwell": "duration"},
+    "vertical_oscillation": {"peak_to_peak": "length", "duration": "duration"},
+}
+_RULES = {"length": (1e-9, 100.0, "a length in [1e-09, 100] m"), "height": (0.0, 100.0, "a height in [0, 100] m"),
+          "duration": (0.0, 1e6, "a duration > 0 and <= 1e6 s")}
+PAR2_MAX_TRAJECTORY_S = 120.0
+"""par2_pick_and_place scales its cycles on a 10 us grid of the whole trajectory (memory ~ 6 MB and time ~
+quadratic in its duration: 30 s to build 40 s of trajectory): a longer one is refused before it is built."""
+
+
+def _trajectory_checks(kind: str, spec: TrajectorySpec, p: dict) -> None:
+    for k, rule in TRAJECTORY_RULES.get(kind, {}).items():
+        low, high, what = _RULES[rule]
+        v = p[k]
+        if not ((v > low if rule == "duration" else v >= low) and v <= high):
+            raise ScenarioError(f"trajectory.params.{k}", what, v)
+    if kind == "par2_pick_and_place":
+        if not p["move_time"] < p["cycle_time"] / 2:
+            raise ScenarioError("trajectory.params.move_time", f"a move_time shorter than half the cycle_time "
+                                f"({p['cycle_time'] / 2:.6g} s: each way and its dwell take half a cycle)", p["move_time"])
+        if spec.cycles * p["cycle_time"] > PAR2_MAX_TRAJECTORY_S:
+            raise ScenarioError("trajectory.cycles", f"cycles x cycle_time <= {PAR2_MAX_TRAJECTORY_S:g} s for "
+                                f"{kind} (its scaling samples the whole trajectory every 10 us)",
+                                hint=f"found {spec.cycles} x {p['cycle_time']:g} s")
+    if kind == "vertical_oscillation":  # vertical_100g's own rule, with its numbers
+        w = math.sqrt(spec.peak_acceleration_g * G_EARTH / (0.5 * p["peak_to_peak"]))
+        periods = w * p["duration"] / (2 * math.pi)
+        if int(round((w * p["duration"] / math.pi - 1.0) / 2.0)) < 5:
+            raise ScenarioError("trajectory.params.duration", f"at least 5 carrier periods (a slowly varying amplitude): "
+                                f"the carrier is at {w / (2 * math.pi):.4g} Hz, so a duration of about "
+                                f"{10 * math.pi / w:.3g} s or more (or a larger peak_acceleration_g / smaller "
+                                f"peak_to_peak)", p["duration"], hint=f"{periods:.1f} periods")
+
+
+def _built(make, path: str, cls, expected: str) -> None:
+    try:
+        make()
+    except (PkmlabError, ValueError, TypeError, ArithmeticError) as e:
+        raise check_error(e, path, field_names(cls) if cls is not None else [], expected) from None
+
+
+VALUE_STEPS = ("kffc_sweep",)
+"""The step kinds whose result is a value a gain can take ("@STEP")."""
+
+
+def _builtin_steps(name: str) -> dict[str, str]:
+    """{step name: kind} of a built-in scenario, read from its file (not validated: no recursion)."""
+    text = resources.files("pkmlab.scenarios").joinpath(f"builtin/{name}.toml").read_text(encoding="utf-8")
+    return {s["name"]: s["kind"] for s in tomllib.loads(text).get("steps", [])}
+
+
+STEP_PARAMS = {
+    "kffc_sweep": {"grid": list},
+    "estimator_study": {"encoder_bits": list, "estimators": list},
+}
+
+
+def _step_params(s: StepSpec, path: str, family: str) -> None:
+    allowed = STEP_PARAMS[s.kind]
+    for k, v in s.params.items():
+        if k not in allowed:
+            raise unknown_key(path, k, list(allowed))
+    if s.kind == "kffc_sweep":
+        grid = s.params.get("grid", [0.525, 1.0])
+        if not (isinstance(grid, list) and len(grid) >= 2 and all(is_number(g) and math.isfinite(g) and g >= 0 for g in grid)):
+            raise ScenarioError(f"{path}.grid", "a list of at least 2 finite masses >= 0 [kg]", grid)
+    if s.kind == "estimator_study":
+        bits = s.params.get("encoder_bits", [])
+        if not (isinstance(bits, list) and all(isinstance(b, int) and not isinstance(b, bool) and 2 <= b <= 32 for b in bits)):
+            raise ScenarioError(f"{path}.encoder_bits", "a list of integers in 2..32 (bits per revolution)", bits)
+        ests = s.params.get("estimators", [])
+        if not isinstance(ests, list):
+            raise ScenarioError(f"{path}.estimators", "a list of estimator kinds", ests)
+        for j, e in enumerate(ests):
+            if not isinstance(e, str):
+                raise ScenarioError(f"{path}.estimators[{j}]", "an estimator kind (a string)", e)
+            R.estimator(family, e, f"{path}.estimators[{j}]")
+
+
+def deep_copy(d: dict) -> dict:
+    return copy.deepcopy(d)
