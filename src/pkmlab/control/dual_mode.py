@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from ..validation import check_fields, check_period, check_values
+from ..blocks import ControllerKind
 
 DEG = math.pi / 180.0
 
@@ -190,3 +191,8 @@ class DualModeController:
 
     def signals(self) -> dict[str, np.ndarray]:
         return {"a_hat": self.a_hat}
+
+
+BLOCKS = (ControllerKind("five_bar", "dual_mode", DualModeGains, lambda g, m, Ts, robot: DualModeController(g, m, Ts),
+                         model=DualModeModel, estimator="hgo", description="Dual Mode adaptive controller, eq. (6)-(17)"),)
+"""What a scenario may name here (see pkmlab.blocks)."""

@@ -40,6 +40,7 @@ from numba import njit
 
 from ..robots.delta_family import OK, DeltaFamily, inverse_jacobian_kernel, pinv_transpose_kernel
 from ..validation import check_bounds, check_fields, check_period, check_values, fail, fmt
+from ..blocks import ControllerKind
 
 CTRL_PD = 0
 CTRL_FF = 1
@@ -318,3 +319,15 @@ class DeltaJointPD(_DualSpaceBase):
 
     def __init__(self, gains: JointPDGains, robot: DeltaFamily, Ts: float):
         super().__init__(gains, robot, Ts)
+
+
+BLOCKS = (
+    ControllerKind("delta", "dual_space_ff", DualSpaceFFGains, lambda g, m, Ts, robot: DualSpaceFeedforward(g, robot, Ts),
+                   estimator="fk_difference", description="dual-space feedforward (Fig. 6)"),
+    ControllerKind("delta", "dual_space_adaptive", DualSpaceAdaptiveGains,
+                   lambda g, m, Ts, robot: DualSpaceAdaptive(g, robot, Ts), estimator="fk_difference",
+                   description="dual-space adaptive, eq. (18)-(21)"),
+    ControllerKind("delta", "pd", JointPDGains, lambda g, m, Ts, robot: DeltaJointPD(g, robot, Ts),
+                   estimator="fk_difference", description="joint PD baseline"),
+)
+"""What a scenario may name here (see pkmlab.blocks)."""

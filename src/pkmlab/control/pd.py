@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from ..validation import check_fields, check_int
+from ..blocks import ControllerKind
 
 DEG = math.pi / 180.0
 
@@ -56,3 +57,8 @@ class JointPD:
 
     def signals(self) -> dict[str, np.ndarray]:
         return {}
+
+
+BLOCKS = (ControllerKind("five_bar", "pd", PDGains, lambda g, m, Ts, robot: JointPD(g, 2), estimator="hgo",
+                         description="joint PD (the paper's baseline for PAR2)"),)
+"""What a scenario may name here (see pkmlab.blocks)."""

@@ -20,6 +20,7 @@ from numba import njit
 
 from ..robots.delta_family import OK, DeltaFamily, fk_solve
 from ..validation import check_nonnegative, check_period, fail, fmt
+from ..blocks import EstimatorKind
 
 
 @njit(cache=True)
@@ -105,3 +106,8 @@ class FKDifferentiator:
             self._z[0:3] = self.x
             self._z[3:6] = self.xd
         return self._z
+
+
+BLOCKS = (EstimatorKind("delta", "fk_difference", FKDifferentiatorParams, lambda p, Ts, robot: FKDifferentiator(robot, Ts, p),
+                        "FK of the encoders + backward difference"),)
+"""What a scenario may name here (see pkmlab.blocks)."""

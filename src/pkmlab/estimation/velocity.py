@@ -28,6 +28,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from ..validation import Found, check_int, check_period, check_positive, fail, fmt, is_number
+from ..blocks import EstimatorKind
 
 
 @dataclass(frozen=True)
@@ -176,3 +177,12 @@ class BackwardDifference:
     def update(self, q) -> np.ndarray:
         backward_difference_update(self._inv_Ts, self.q_prev, q, self._qd)
         return self._qd
+
+
+BLOCKS = (
+    EstimatorKind("five_bar", "hgo", HGOGains, lambda p, Ts, robot: HighGainObserver(p, Ts, robot.n_joints),
+                  "High-gain observer"),
+    EstimatorKind("five_bar", "backward_difference", None, lambda p, Ts, robot: BackwardDifference(Ts, robot.n_joints),
+                  "Backward difference"),
+)
+"""What a scenario may name here (see pkmlab.blocks)."""

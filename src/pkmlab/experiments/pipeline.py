@@ -228,11 +228,12 @@ def _duration(s: float) -> str:
 
 # -- one closed loop ----------------------------------------------------------------------------
 
-def make_plant(b: Built, seed: int | None = None):
+def make_plant(b: Built, seed: int | None = None, encoder=None):
+    """The scenario's simulated robot (its ``plant.model``), on the plant's robot (payload, model errors)."""
     sc, res = b.scenario, b.resolved
     seed = sc.protocol.seed if seed is None else seed
-    cls = Par2Plant if b.family == "five_bar" else DeltaFamilyPlant
-    return cls(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, res.encoder, seed)
+    return res.plant.build(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, encoder or res.encoder, seed,
+                           res.plant_params)
 
 
 def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
@@ -260,10 +261,7 @@ def _compiled(b: Built, rc: ResolvedController) -> bool:
 def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str | None = None, encoder=None,
                 seed: int | None = None) -> Log:
     """One closed-loop run of controller ``rc`` (its gains, or ``gains``) on the scenario's plant."""
-    plant = make_plant(b, seed)
-    if encoder is not None:
-        plant = dataclasses.replace(plant, encoder=encoder) if not isinstance(plant, DeltaFamilyPlant) else \
-            DeltaFamilyPlant(plant.robot, plant.Ts, plant.substeps, plant.actuator, encoder, plant.seed)
+    plant = make_plant(b, seed, encoder)
     obs = make_observer(b, rc, estimator)
     ctrl = make_controller(b, rc, gains)
     ref = b.reference()

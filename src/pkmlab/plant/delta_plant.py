@@ -40,6 +40,7 @@ from ..robots.delta_family import (
 from ..errors import SingularityError
 from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
+from ..blocks import PlantKind
 
 R4_TORQUE_LIMIT = 127.0
 """[N m] peak torque of each R4 motor (paper)."""
@@ -277,3 +278,9 @@ class DeltaFamilyPlant:
 
 __all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
            "delta_hold_torque", "plant_kinetic_energy", "plant_acceleration"]
+
+
+BLOCKS = (PlantKind("delta", "rigid",
+                    lambda robot, Ts, nsub, act, enc, seed, params: DeltaFamilyPlant(robot, Ts, nsub, act, enc, seed),
+                    description="rigid Delta family with thin-rod forearms: RK4, drives, quantised encoders"),)
+"""What a scenario may name here (see pkmlab.blocks)."""

@@ -11,6 +11,7 @@ from numba import njit
 from ..robots.par2 import OK, Par2, _fk, _forward_dynamics, _jacobian, _jacobian_dot
 from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
+from ..blocks import PlantKind
 
 # state y = [q1, q2, q1', q2', tau1, tau2, work]
 
@@ -165,3 +166,8 @@ class Par2Plant:
     def true_state(self) -> PlantState:
         y = self.y
         return PlantState(y[0:2].copy(), y[2:4].copy(), y[4:6].copy(), self._x.copy(), self._xdd.copy(), float(y[6]))
+
+
+BLOCKS = (PlantKind("five_bar", "rigid", lambda robot, Ts, nsub, act, enc, seed, params: Par2Plant(robot, Ts, nsub, act, enc, seed),
+                    description="rigid five-bar: RK4, drives (delay, saturation, current loop), quantised encoders"),)
+"""What a scenario may name here (see pkmlab.blocks)."""

@@ -1,8 +1,11 @@
-"""What a scenario file may name: robot presets and families, controllers, estimators, trajectories.
+"""What a scenario file may name: robot presets and families, controllers, estimators, trajectories,
+plant models.
 
-One record per building block, no factories beyond a ``build`` callable per record. Adding a
-controller to pkmlab is one module in ``control/`` plus one ``register_controller`` call here;
-a controller or trajectory defined outside the package registers itself the same way, either
+One record per building block (``pkmlab.blocks``), no factories beyond a ``build`` callable per
+record. pkmlab's own blocks are declared next to their code, in the ``BLOCKS`` tuple of their module
+(``control/``, ``estimation/``, ``plant/``, ``trajectories/``), and collected here: adding a
+controller is one module in ``control/``, a plant variant one module in ``plant/``. A controller or
+trajectory defined outside the package registers itself with the ``register_*`` functions, either
 
 - from a module a scenario names in its ``imports = ["my_module"]`` list (imported before the
   scenario is checked; the scenario file's folder is searched first), or
@@ -18,21 +21,15 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import inspect
+import pkgutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from ..control.dual_mode import DualModeController, DualModeGains, DualModeModel
-from ..control.dual_space import (
-    DeltaJointPD, DualSpaceAdaptive, DualSpaceAdaptiveGains, DualSpaceFeedforward, DualSpaceFFGains, JointPDGains,
-)
-from ..control.pd import JointPD, PDGains
-from ..estimation import BackwardDifference, HGOGains, HighGainObserver
-from ..estimation.cartesian import FKDifferentiator, FKDifferentiatorParams
+from ..blocks import ControllerKind, EstimatorKind, PlantKind, TrajectoryKind
 from ..robots.delta_family import DeltaFamily, DeltaFamilyParams, delta_params, r4_params
 from ..robots.par2 import Par2, Par2Params
-from ..trajectories import delta_adept_cycle, par2_pick_and_place, r4_pick_and_place, vertical_100g
 from .tables import ScenarioError, closest
 
 FAMILIES = ("five_bar", "delta")
@@ -53,51 +50,12 @@ class RobotPreset:
     params: Callable  # () -> params
 
 
-@dataclass(frozen=True)
-class ControllerKind:
-    """A controller a scenario can name: ``build(gains, model, Ts, robot)`` -> an object with
-    reset / step(q, estimate, ref) / signals (see simulation.closed_loop.simulate); ``model`` is
-    the controller's own model dataclass (or None); ``robot`` the nominal robot model."""
-
-    family: str
-    kind: str
-    gains: type
-    build: Callable
-    model: type | None = None
-    estimator: str = ""
-    description: str = ""
-
-
-@dataclass(frozen=True)
-class EstimatorKind:
-    """``build(params, Ts, robot)`` -> an observer with reset / update(q)."""
-
-    family: str
-    kind: str
-    params: type | None
-    build: Callable
-    label: str
-
-
-@dataclass(frozen=True)
-class TrajectoryKind:
-    """``make(peak_acceleration_g, n_cycles, **params)`` -> a PickAndPlace (pick-and-place cycles,
-    with stop windows) or a trajectory with ``sample(t)`` and ``duration``. ``shape`` chooses the
-    figures: "cycle" or "oscillation"."""
-
-    family: str
-    kind: str
-    make: Callable
-    cycles: bool
-    shape: str
-    description: str = ""
-
-
 ROBOT_FAMILIES: dict[str, RobotFamily] = {}
 ROBOT_PRESETS: dict[str, RobotPreset] = {}
 CONTROLLERS: dict[tuple[str, str], ControllerKind] = {}
 ESTIMATORS: dict[tuple[str, str], EstimatorKind] = {}
 TRAJECTORIES: dict[tuple[str, str], TrajectoryKind] = {}
+PLANTS: dict[tuple[str, str], PlantKind] = {}
 
 
 def register_controller(rec: ControllerKind) -> None:
@@ -110,6 +68,31 @@ def register_estimator(rec: EstimatorKind) -> None:
 
 def register_trajectory(rec: TrajectoryKind) -> None:
     TRAJECTORIES[(rec.family, rec.kind)] = rec
+
+
+def register_plant(rec: PlantKind) -> None:
+    PLANTS[(rec.family, rec.kind)] = rec
+
+
+_REGISTER = {ControllerKind: register_controller, EstimatorKind: register_estimator,
+             TrajectoryKind: register_trajectory, PlantKind: register_plant}
+
+
+def register(rec) -> None:
+    """Register any block record (ControllerKind, EstimatorKind, TrajectoryKind, PlantKind)."""
+    try:
+        _REGISTER[type(rec)](rec)
+    except KeyError:
+        raise TypeError(f"not a pkmlab block record: {rec!r}") from None
+
+
+def collect(package) -> None:
+    """Register the ``BLOCKS`` every module of ``package`` declares (pkmlab's own blocks live next to
+    their code: a controller module in control/ lists its ControllerKind records, and so on)."""
+    for info in pkgutil.iter_modules(package.__path__):
+        mod = importlib.import_module(f"{package.__name__}.{info.name}")
+        for rec in getattr(mod, "BLOCKS", ()):
+            register(rec)
 
 
 def trajectory_params(rec: TrajectoryKind) -> dict[str, inspect.Parameter]:
@@ -140,39 +123,12 @@ for _p in (RobotPreset("par2", "five_bar", Par2Params), RobotPreset("r4", "delta
            RobotPreset("delta", "delta", delta_params)):
     ROBOT_PRESETS[_p.name] = _p
 
-register_controller(ControllerKind("five_bar", "pd", PDGains, lambda g, m, Ts, robot: JointPD(g, 2),
-                                   estimator="hgo", description="joint PD (the paper's baseline for PAR2)"))
-register_controller(ControllerKind("five_bar", "dual_mode", DualModeGains,
-                                   lambda g, m, Ts, robot: DualModeController(g, m, Ts), model=DualModeModel,
-                                   estimator="hgo", description="Dual Mode adaptive controller, eq. (6)-(17)"))
-register_controller(ControllerKind("delta", "dual_space_ff", DualSpaceFFGains,
-                                   lambda g, m, Ts, robot: DualSpaceFeedforward(g, robot, Ts), estimator="fk_difference",
-                                   description="dual-space feedforward (Fig. 6)"))
-register_controller(ControllerKind("delta", "dual_space_adaptive", DualSpaceAdaptiveGains,
-                                   lambda g, m, Ts, robot: DualSpaceAdaptive(g, robot, Ts), estimator="fk_difference",
-                                   description="dual-space adaptive, eq. (18)-(21)"))
-register_controller(ControllerKind("delta", "pd", JointPDGains, lambda g, m, Ts, robot: DeltaJointPD(g, robot, Ts),
-                                   estimator="fk_difference", description="joint PD baseline"))
+from .. import control, estimation, plant, trajectories  # noqa: E402
 
-register_estimator(EstimatorKind("five_bar", "hgo", HGOGains, lambda p, Ts, robot: HighGainObserver(p, Ts, 2),
-                                 "High-gain observer"))
-register_estimator(EstimatorKind("five_bar", "backward_difference", None,
-                                 lambda p, Ts, robot: BackwardDifference(Ts, 2), "Backward difference"))
-register_estimator(EstimatorKind("delta", "fk_difference", FKDifferentiatorParams,
-                                 lambda p, Ts, robot: FKDifferentiator(robot, Ts, p),
-                                 "FK of the encoders + backward difference"))
+for _pkg in (control, estimation, plant, trajectories):
+    collect(_pkg)
 
-register_trajectory(TrajectoryKind("five_bar", "par2_pick_and_place", par2_pick_and_place, True, "cycle",
-                                   "2D arch pick-and-place, the paper's PAR2 timing (Figs 8-10)"))
-register_trajectory(TrajectoryKind("delta", "r4_pick_and_place", r4_pick_and_place, True, "cycle",
-                                   "3D pick-and-place of Fig. 11 (4 arches)"))
-register_trajectory(TrajectoryKind("delta", "adept_cycle", delta_adept_cycle, True, "cycle",
-                                   "the 25/305/25 mm Adept cycle"))
-register_trajectory(TrajectoryKind("delta", "vertical_oscillation", vertical_100g, False, "oscillation",
-                                   "vertical sine with a swelling amplitude (Figs 18-19)"))
-
-
-_BUILTIN = {id(r) for r in (*CONTROLLERS.values(), *ESTIMATORS.values(), *TRAJECTORIES.values())}
+_BUILTIN = {id(r) for r in (*CONTROLLERS.values(), *ESTIMATORS.values(), *TRAJECTORIES.values(), *PLANTS.values())}
 
 
 def is_builtin(rec) -> bool:
@@ -234,6 +190,10 @@ def trajectory(family: str, kind: str, path: str = "kind") -> TrajectoryKind:
     return _lookup(TRAJECTORIES, family, kind, "trajectory", path)
 
 
+def plant_kind(family: str, kind: str, path: str = "plant.model") -> PlantKind:
+    return _lookup(PLANTS, family, kind, "plant model", path)
+
+
 def describe() -> dict[str, Any]:
     """Everything registered, for `pkmlab list --blocks` and the docs."""
     load_entry_points()
@@ -242,4 +202,5 @@ def describe() -> dict[str, Any]:
         "controllers": {f"{f}:{k}": r.description for (f, k), r in CONTROLLERS.items()},
         "estimators": {f"{f}:{k}": r.label for (f, k), r in ESTIMATORS.items()},
         "trajectories": {f"{f}:{k}": r.description for (f, k), r in TRAJECTORIES.items()},
+        "plants": {f"{f}:{k}": r.description for (f, k), r in PLANTS.items()},
     }

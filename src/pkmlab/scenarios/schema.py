@@ -62,9 +62,10 @@ class RobotSpec(Spec):
 
 
 class PlantSpec(Spec):
-    model: Literal["rigid"] = "rigid"
+    model: str = "rigid"
     Ts: float = Field(ge=1e-6, le=0.1)
     substeps: int = Field(default=4, ge=4, le=1000)  # the plants need >= 4 RK4 sub-steps (hardware.check_timing)
+    params: Table = Field(default_factory=dict)
     actuator: Table = Field(default_factory=dict)
     encoder: Table = Field(default_factory=dict)
     mass_error: float = Field(default=0.0, gt=-1.0, le=10.0)
@@ -451,6 +452,8 @@ class Resolved:
     family: str
     robot_name: str
     robot_params: Any  # Par2Params | DeltaFamilyParams, the nominal robot
+    plant: R.PlantKind
+    plant_params: Any
     actuator: ActuatorParams
     encoder: EncoderParams
     trajectory: R.TrajectoryKind
@@ -508,6 +511,13 @@ def resolve(sc: Scenario) -> Resolved:
     if sc.imports:  # again here: a worker process meets the scenario without its plug-ins imported
         R.import_modules(sc.imports, sc.folder)
     family, rname, params = _robot(sc)
+    plant = R.plant_kind(family, sc.plant.model, "plant.model")
+    if plant.params is None:
+        if sc.plant.params:
+            raise ScenarioError("plant.params", f"no table: plant model {sc.plant.model!r} has no parameters", sc.plant.params)
+        plant_params = None
+    else:
+        plant_params = build(plant.params, sc.plant.params, "plant.params", label=f"{sc.plant.model} plant")
     actuator = build(ActuatorParams, sc.plant.actuator, "plant.actuator", label="actuator")
     encoder = build(EncoderParams, sc.plant.encoder, "plant.encoder", label="encoder")
     if sc.protocol.payload_kg > 0 and family == "five_bar":
@@ -613,7 +623,7 @@ def resolve(sc: Scenario) -> Resolved:
                                     hint=closest(ctrl, names))
     if sc.comparison.change_from and sc.comparison.change_from not in builtin_names():
         raise ScenarioError("comparison.change_from", "a built-in scenario", sc.comparison.change_from)
-    return Resolved(family, rname, params, actuator, encoder, traj, tparams, tuple(ctrls), steps)
+    return Resolved(family, rname, params, plant, plant_params, actuator, encoder, traj, tparams, tuple(ctrls), steps)
 
 
 # The built-in trajectories' own checks (trajectories/), made here so that the message names the key and

@@ -12,6 +12,7 @@ from scipy.optimize import minimize_scalar
 from ..robots.delta_family import DELTA_PICK_PLACE_Z
 from .cartesian import G_EARTH, CartesianTrajectory, Segment, dwell, scale_to_peak_acceleration
 from .motion_laws import Cycloidal, DoubleS, Polynomial7
+from ..blocks import TrajectoryKind
 
 
 @dataclass(frozen=True)
@@ -226,3 +227,12 @@ def delta_adept_cycle(
     a, b = np.array([-span / 2, 0.0, z]) + c, np.array([span / 2, 0.0, z]) + c
     return _cycle_of_arches([a, b], np.array([0.0, 0.0, height]), law or Polynomial7(),
                             peak_acceleration_g, int(n_cycles), dwell)
+
+
+BLOCKS = (
+    TrajectoryKind("five_bar", "par2_pick_and_place", par2_pick_and_place, True, "cycle",
+                   "2D arch pick-and-place, the paper's PAR2 timing (Figs 8-10)"),
+    TrajectoryKind("delta", "r4_pick_and_place", r4_pick_and_place, True, "cycle", "3D pick-and-place of Fig. 11 (4 arches)"),
+    TrajectoryKind("delta", "adept_cycle", delta_adept_cycle, True, "cycle", "the 25/305/25 mm Adept cycle"),
+)
+"""What a scenario may name here (see pkmlab.blocks)."""

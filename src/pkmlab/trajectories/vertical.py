@@ -22,6 +22,7 @@ from scipy.optimize import minimize_scalar
 
 from ..errors import ConvergenceError
 from .cartesian import G_EARTH
+from ..blocks import TrajectoryKind
 
 _CHUNK = 1_000_000  # samples per block in peak_acceleration (keeps a 20 s / 1e-5 s scan at ~100 MB)
 
@@ -177,3 +178,8 @@ def vertical_100g(
     unit = VerticalOscillation(centre, 1.0, (2 * k + 1) * math.pi / w, w)
     p2p, _ = _middle_extremes(unit)
     return VerticalOscillation(centre, peak_to_peak / p2p, (2 * k + 1) * math.pi / w, w)
+
+
+BLOCKS = (TrajectoryKind("delta", "vertical_oscillation", vertical_100g, False, "oscillation",
+                         "vertical sine with a swelling amplitude (Figs 18-19)"),)
+"""What a scenario may name here (see pkmlab.blocks)."""
