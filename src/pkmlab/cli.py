@@ -457,21 +457,22 @@ def check(
         man = rundir.read_manifest(run_dir)
     except PkmlabError as e:
         _fail(e)
-    if problems:
-        for p in problems:
-            err.print(f"[bold red]{escape(p)}[/]", highlight=False)
-        raise typer.Exit(1)
+    _exit_on(problems)
     out.print(f"{run_dir}: {len(man['files'])} files match the manifest (pkmlab {man['pkmlab']['version']})")
     if rerun:
         try:
-            bad = _rerun(run_dir, man)
+            _exit_on(_rerun(run_dir, man))
         except PkmlabError as e:
             _fail(e)
-        if bad:
-            for p in bad:
-                err.print(f"[bold red]{escape(p)}[/]", highlight=False)
-            raise typer.Exit(1)
         out.print("rerun: every signal is bit-identical")
+
+
+def _exit_on(problems: list[str]) -> None:
+    """Print each problem (one line each) and exit 1, if there is any."""
+    for p in problems:
+        err.print(f"[bold red]{escape(p)}[/]", highlight=False)
+    if problems:
+        raise typer.Exit(1)
 
 
 def _rerun(run_dir: Path, man: dict) -> list[str]:
@@ -538,6 +539,8 @@ def tune(
         desc = f"{scenario} {controller}: best {best:.4g}" if best < T.PENALTY else None
         bar.update(state["task"], completed=done, **({"description": desc} if desc else {}))
 
+    from ._process import terminate_on_sigterm
+
     t0 = time.perf_counter()
     try:
         if out_file.exists() and (out_file.is_dir() or not force):
@@ -546,8 +549,9 @@ def tune(
 
         sc = load(scenario).override(list(set_)) if set_ else scenario
         points = T.task_points(sc, pay, acc, cycles)
-        doc = T.tune(sc, controller, budget, params=params.split(",") if params else None, points=points,
-                     seed=seed, workers=workers, progress=progress)
+        with terminate_on_sigterm():  # SIGTERM stops the workers and writes nothing; Ctrl-C keeps the best so far
+            doc = T.tune(sc, controller, budget, params=params.split(",") if params else None, points=points,
+                         seed=seed, workers=workers, progress=progress)
         T.write_result(doc, out_file, force=force)
     except PkmlabError as e:
         bar.stop()
@@ -637,18 +641,20 @@ def sweep(
         bar.update(state["task"], completed=done * n_ctrl, rate=f"{rate:.1f} runs/s",
                    description=f"{scenario}: {done}/{total} points")
 
+    from ._process import terminate_on_sigterm
+
     t0 = time.perf_counter()
     try:
-        with bar:
+        with terminate_on_sigterm(), bar:
             table = sw.run_sweep(spec, out_dir, backend=backend, scheduler=scheduler, workers=workers,
                                  resume=resume, force=force, progress=progress)
     except PkmlabError as e:
         _fail(e)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit) as e:
         kept = len(list((out_dir / sw.PARTIAL).glob("point-*.jsonl")))
-        err.print(f"interrupted: {kept} finished points kept in {out_dir / sw.PARTIAL}; "
+        err.print(f"interrupted: {_plural(kept, 'finished point')} kept in {out_dir / sw.PARTIAL}; "
                   f"rerun the same command with --resume to finish", highlight=False)
-        raise typer.Exit(130)
+        raise typer.Exit(130 if isinstance(e, KeyboardInterrupt) else (e.code if isinstance(e.code, int) else 143))
     import json as _json
 
     info = _json.loads((out_dir / "sweep.json").read_text())

@@ -398,7 +398,11 @@ def _run_local(tasks, on_done, workers: int, started: list):
     # loads the compiled kernels from numba's on-disk cache (~1-2 s), the same cache as the parent's
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     ctx = multiprocessing.get_context(method)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    from .._process import pool_initializer, shutdown_pool
+
+    # the workers die with this process (kill -9 included) and leave Ctrl-C to it
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=pool_initializer,
+                               initargs=(_worker_init,))
     started.append(time.perf_counter())
     try:
         pending = {pool.submit(run_indexed_point, *t) for t in tasks}
@@ -407,10 +411,7 @@ def _run_local(tasks, on_done, workers: int, started: list):
             for f in finished:
                 on_done(*f.result())
     except BaseException:
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:  # stop the runs in flight now rather than wait for them
-            p.terminate()
+        shutdown_pool(pool)  # stop the runs in flight now rather than wait for them
         raise
     pool.shutdown(wait=True)
 

@@ -323,7 +323,8 @@ def _model_at(loc) -> type[Spec]:
 
 def _from_pydantic(e: ValidationError, where: str) -> ScenarioError:
     errs = e.errors(include_url=False)
-    err = errs[0]
+    # an unknown key first: a misspelt key is also a missing one, and "did you mean" says what to fix
+    err = next((x for x in errs if x["type"] == "extra_forbidden"), errs[0])
     loc, typ, found = err["loc"], err["type"], err.get("input")
     path = _loc(loc)
     more = f"; {len(errs) - 1} more problem(s) after this one" if len(errs) > 1 else ""

@@ -64,7 +64,8 @@ def _show(v: Any) -> str:
 def closest(name: str, valid) -> str:
     """'did you mean ...' text for an unknown ``name`` among ``valid`` ('' if nothing is close)."""
     valid = list(valid)
-    m = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
+    longer = [v for v in valid if len(name) >= 3 and v.startswith(name) and v != name]
+    m = longer if len(longer) == 1 else difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
     if m:
         return f"did you mean {m[0]!r}?"
     return "valid: " + ", ".join(valid) if len(valid) <= 12 else ""
