@@ -194,10 +194,18 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 @app.command("list")
-def list_scenarios():
+def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List what a scenario file can name instead: robots, controllers, estimators, trajectories, plant models (plug-ins included).")):
     """List the built-in scenarios, one line each, with what they reproduce."""
     from .scenarios import Scenario, builtin_names
 
+    if blocks:
+        from .scenarios import registry as R
+
+        for section, items in R.describe().items():
+            out.print(f"[bold]{section}[/]", highlight=False)
+            for k, v in items.items():
+                out.print(f"  {k:<34} {v}", highlight=False)
+        return
     for name in builtin_names():
         s = Scenario.builtin(name)
         out.print(f"[bold]{s.name:<16}[/] {s.reproduces:<22} {s.description}", highlight=False)
@@ -476,26 +484,40 @@ def _exit_on(problems: list[str]) -> None:
 
 
 def _rerun(run_dir: Path, man: dict) -> list[str]:
+    """Rerun the scenario(s) of a run folder's manifest; the signal columns that are not bit-identical."""
+    import re
+
+    from .scenarios import Scenario
+
+    text = man["scenario_toml"]
+    if not text.strip():
+        raise ConfigError(f"{run_dir}: its manifest holds no scenario (a sweep folder?): nothing to rerun")
+    parts = re.split(r"^# ---- (\S+) ----$", text, flags=re.M)
+    if len(parts) > 1:  # a combined reproduce folder: each scenario in its own sub-folder
+        bad = []
+        for name, toml in zip(parts[1::2], parts[2::2]):
+            bad += _rerun_one(Path(run_dir) / name, Scenario.from_text(toml, f"{run_dir}/manifest.json ({name})"))
+        return bad
+    return _rerun_one(Path(run_dir), Scenario.from_text(text, f"{run_dir}/manifest.json"))
+
+
+def _rerun_one(folder: Path, sc) -> list[str]:
     import pyarrow.parquet as pq
 
     from .experiments import pipeline as P
-    from .scenarios import Scenario
 
-    if "# ---- " in man["scenario_toml"]:
-        raise ConfigError(f"{run_dir}: a combined reproduce folder; check --rerun one scenario's folder of a `pkmlab run`")
-    sc = Scenario.from_text(man["scenario_toml"], f"{run_dir}/manifest.json")
     result = P.run(sc, yes=True)
     dec = sc.outputs.signals_decimation
     bad = []
     for name, r in result.runs.items():
-        path = Path(run_dir) / f"signals-{name}.parquet"
+        path = folder / f"signals-{name}.parquet"
         stored = pq.read_table(path)
         cols = r.log.columns()
         for k in stored.column_names:
             a = stored.column(k).to_numpy()
             b = cols[k][::dec] if k in cols else None
             if b is None or a.shape != b.shape or not (a.view("u8") == b.astype(float).view("u8")).all():
-                bad.append(f"{path.name}: column {k} differs")
+                bad.append(f"{path.relative_to(folder.parent)}: column {k} differs")
                 break
     return bad
 
