@@ -69,6 +69,7 @@ def test_result_file_round_trips_into_run(tuned, tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads((out / "metrics.json").read_text())
     assert m["gains_file"]["path"] == str(path) and m["gains_file"]["used"] == doc["gains"]
+    assert f"Gains from `{path}`" in (out / "report.md").read_text()
     import tomllib
 
     ran = tomllib.loads((out / "scenario.toml").read_text())

@@ -172,5 +172,10 @@ def write_run(result: Result, folder: Path, extra: dict | None = None) -> dict:
     write_json(metrics, folder / "metrics.json")
     (folder / "scenario.toml").write_text(result.scenario.to_toml())
     section = report_section(result, figs)
+    if extra and "gains_file" in extra:  # the heading's run used a gains file: say so under it
+        g = extra["gains_file"]
+        used = ", ".join(f"{k} = {v:.6g}" for k, v in g.get("used", g["file"]).items())
+        head, _, rest = section.partition("\n")
+        section = f"{head}\n\nGains from `{g['path']}` (tuned on {g.get('tuned_on') or 'an unnamed scenario'}): {used}.\n{rest}"
     (folder / "report.md").write_text(HEADER + "\n" + section + "\n")
     return {"metrics": metrics, "section": section, "figures": figs}

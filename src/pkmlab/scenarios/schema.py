@@ -639,16 +639,20 @@ TRAJECTORY_RULES = {
 _RULES = {"length": (1e-9, 100.0, "a length in [1e-09, 100] m"), "height": (0.0, 100.0, "a height in [0, 100] m"),
           "duration": (0.0, 1e6, "a duration > 0 and <= 1e6 s")}
 PAR2_MAX_TRAJECTORY_S = 120.0
-"""par2_pick_and_place scales its cycles on a 10 us grid of the whole trajectory (memory ~ 6 MB and time ~
-quadratic in its duration: 30 s to build 40 s of trajectory): a longer one is refused before it is built."""
+"""par2_pick_and_place scales its cycles on a 10 us grid of the whole trajectory (~6 MB per second of
+trajectory, and a time quadratic in its duration: 30 s to build 40 s of trajectory): a longer one is refused
+before it is built (and before pipeline.check_size can estimate it)."""
 
 
 def _trajectory_checks(kind: str, spec: TrajectorySpec, p: dict) -> None:
-    for k, rule in TRAJECTORY_RULES.get(kind, {}).items():
+    rules = {k: r for k, r in TRAJECTORY_RULES.get(kind, {}).items() if is_number(p.get(k))}
+    for k, rule in rules.items():
         low, high, what = _RULES[rule]
         v = p[k]
         if not ((v > low if rule == "duration" else v >= low) and v <= high):
             raise ScenarioError(f"trajectory.params.{k}", what, v)
+    if len(rules) < len(TRAJECTORY_RULES.get(kind, {})):
+        return  # the trajectory's signature changed: its own checks (pipeline.build) stand
     if kind == "par2_pick_and_place":
         if not p["move_time"] < p["cycle_time"] / 2:
             raise ScenarioError("trajectory.params.move_time", f"a move_time shorter than half the cycle_time "
