@@ -488,9 +488,11 @@ def _adaptive_figs(result, exp, fig_dir: Path, prefix: str, t0: float) -> dict:
     return out
 
 
-def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "", formats=None) -> dict[str, str]:
-    """The pick-and-place figures of one R4 scenario. Paper numbering: Figs 12-14 for r4-20g-payload,
-    15-17 for r4-30g (recognised by its retuned feedforward run). Returns name -> PNG path relative to
+def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "", formats=None,
+                     fig_numbers: tuple[int, int, int] | None = None) -> dict[str, str]:
+    """The pick-and-place figures of one R4 scenario, numbered ``fig_numbers`` (tracking, errors, torques:
+    the scenario's comparison, e.g. Figs 12-14 for r4-20g-payload, 15-17 for r4-30g; None: 12-14, or
+    15-17 when the result has a retuned feedforward). Returns name -> PNG path relative to
     ``fig_dir.parent``: tracking, errors, torques, kffc_sweep, adaptation[, adaptation_paper_gains].
     ``formats`` (e.g. ``("png", "pdf")``): also write these formats next to each PNG (default:
     ``figures.FORMATS``)."""
@@ -498,7 +500,7 @@ def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "", formats
     fig_dir.mkdir(parents=True, exist_ok=True)
     logs, met = result["logs"], result["metrics"]
     t0 = result["reference_info"]["settle_time_s"]
-    n_track, n_err, n_tau = (15, 16, 17) if "dual_space_ff_retuned" in logs else (12, 13, 14)
+    n_track, n_err, n_tau = fig_numbers or ((15, 16, 17) if "dual_space_ff_retuned" in logs else (12, 13, 14))
     stops = getattr(result.get("cycle"), "stop_windows", ())
     main = [k for k in DEFAULT_LABELS if k in logs]
     with output_formats(formats):

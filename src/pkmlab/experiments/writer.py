@@ -68,8 +68,9 @@ def _write_figures(result: Result, folder: Path) -> dict[str, str]:
     d, exp = by_role(result, names)
     if result.resolved.trajectory.shape == "oscillation" and "dual_space_ff" in d["logs"]:
         return DF.write_r4_100g_figures(d, exp, fig_dir)
-    if result.scenario.comparison.figures and "dual_space_ff" in d["logs"] and exp.adaptive is not None:
-        return DF.write_r4_figures(d, exp, fig_dir)
+    figs = tuple(result.scenario.comparison.figures)
+    if figs and "dual_space_ff" in d["logs"] and exp.adaptive is not None:
+        return DF.write_r4_figures(d, exp, fig_dir, fig_numbers=figs if len(figs) == 3 else None)
     return DF.write_delta_figures(d, exp, fig_dir)
 
 
