@@ -29,19 +29,12 @@ from typing import Any, Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ..control.dual_mode import DualModeController
-from ..control.dual_space import _DualSpaceBase
-from ..control.pd import JointPD
 from ..errors import ConfigError
-from ..estimation import BackwardDifference, HighGainObserver
-from ..estimation.cartesian import FKDifferentiator
-from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration
-from ..plant.par2_plant import Par2Plant
+from ..plant.delta_plant import plant_acceleration
 from ..scenarios import Scenario, resolve
 from ..scenarios.schema import Resolved, ResolvedController
-from ..simulation.closed_loop import Log, simulate
-from ..simulation.delta_loop import simulate_delta
-from ..simulation.par2_loop import simulate_par2
+from ..simulation.closed_loop import Log
+from ..simulation.dispatch import run_closed_loop
 from ..trajectories import Reference, joint_reference
 from ..trajectories.reference import HeldStart
 from .metrics import G_EARTH, cartesian_metrics, joint_metrics, velocity_rms_error
@@ -264,13 +257,7 @@ def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str 
     plant = make_plant(b, seed, encoder)
     obs = make_observer(b, rc, estimator)
     ctrl = make_controller(b, rc, gains)
-    ref = b.reference()
-    if isinstance(plant, Par2Plant) and isinstance(ctrl, (JointPD, DualModeController)) \
-            and isinstance(obs, (HighGainObserver, BackwardDifference)):
-        return simulate_par2(plant, obs, ctrl, ref)
-    if isinstance(plant, DeltaFamilyPlant) and isinstance(ctrl, _DualSpaceBase) and isinstance(obs, FKDifferentiator):
-        return simulate_delta(plant, obs, ctrl, ref)
-    return simulate(plant, obs, ctrl, ref)
+    return run_closed_loop(plant, obs, ctrl, b.reference())
 
 
 def metrics_of(b: Built, log: Log) -> dict:

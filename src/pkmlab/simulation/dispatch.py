@@ -1,0 +1,34 @@
+"""One entry for a closed-loop run: the compiled loop where one exists for these objects, else the
+Python loop. The compiled loops (``simulate_par2``, ``simulate_delta``) run pkmlab's own plants,
+observers and controllers and give the Python loop's signals (tested); anything else, a user's
+controller for instance, runs in ``closed_loop.simulate``."""
+
+from __future__ import annotations
+
+from ..control.dual_mode import DualModeController
+from ..control.dual_space import _DualSpaceBase
+from ..control.pd import JointPD
+from ..estimation import BackwardDifference, HighGainObserver
+from ..estimation.cartesian import FKDifferentiator
+from ..plant.delta_plant import DeltaFamilyPlant
+from ..plant.par2_plant import Par2Plant
+from .closed_loop import Log, simulate
+from .delta_loop import simulate_delta
+from .par2_loop import simulate_par2
+
+
+def compiled_loop_for(plant, observer, controller):
+    """The compiled loop that runs these objects, or None."""
+    if isinstance(plant, Par2Plant) and isinstance(controller, (JointPD, DualModeController)) \
+            and isinstance(observer, (HighGainObserver, BackwardDifference)):
+        return simulate_par2
+    if isinstance(plant, DeltaFamilyPlant) and isinstance(controller, _DualSpaceBase) \
+            and isinstance(observer, FKDifferentiator):
+        return simulate_delta
+    return None
+
+
+def run_closed_loop(plant, observer, controller, reference) -> Log:
+    """``controller`` with ``observer`` on ``plant`` along ``reference``: compiled where possible."""
+    loop = compiled_loop_for(plant, observer, controller) or simulate
+    return loop(plant, observer, controller, reference)
