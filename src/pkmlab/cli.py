@@ -28,8 +28,9 @@ out = Console(soft_wrap=True)
 
 
 def _progress():
+    # transient: an error line is not preceded by a half-drawn bar (the summary follows a finished run)
     return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err)
+                    TimeElapsedColumn(), console=err, transient=True)
 
 
 def _plural(n: int, word: str) -> str:

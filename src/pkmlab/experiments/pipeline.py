@@ -33,6 +33,7 @@ from ..errors import ConfigError
 from ..plant.delta_plant import plant_acceleration
 from ..scenarios import Scenario, resolve
 from ..scenarios.schema import Resolved, ResolvedController
+from ..scenarios.tables import ScenarioError
 from ..simulation.closed_loop import Log
 from ..simulation.dispatch import run_closed_loop
 from ..trajectories import Reference, joint_reference
@@ -164,8 +165,9 @@ def build(scenario: Scenario) -> Built:
             cyc = res.trajectory.make(tr.peak_acceleration_g, tr.cycles, **args)
         else:
             cyc = res.trajectory.make(tr.peak_acceleration_g, **args)
-    except ValueError as e:
-        raise ConfigError(f"{scenario.where}: trajectory: {e}") from None
+    except (ValueError, TypeError, ArithmeticError) as e:  # a plug-in trajectory's own refusal
+        raise ScenarioError("trajectory.params", f"parameters {tr.kind!r} accepts", None, where=scenario.where,
+                            hint=f"{type(e).__name__}: {e}") from None
     traj = getattr(cyc, "trajectory", cyc)
     dim = model.n_dof if hasattr(model, "n_dof") else 2
     if traj.dim != dim:
@@ -203,10 +205,10 @@ def check_size(b: Built, yes: bool) -> dict:
         return est
     if est["memory_bytes"] > MEMORY_LIMIT_BYTES or est["seconds"] > TIME_LIMIT_S:
         raise ConfigError(
-            f"{b.scenario.where}: this run would need about {est['memory_bytes'] / 1e9:.1f} GB of memory and "
-            f"{_duration(est['seconds'])} ({est['control_periods']:,} control periods x {est['closed_loop_runs']} "
-            f"closed-loop runs, {est['trajectory_s']:.1f} s of trajectory); above the limits "
-            f"({MEMORY_LIMIT_BYTES / 1e9:.0f} GB, {_duration(TIME_LIMIT_S)}): check the values, or pass --yes "
+            f"{b.scenario.where}: expected a run within the limits ({MEMORY_LIMIT_BYTES / 1e9:.0f} GB of memory, "
+            f"{_duration(TIME_LIMIT_S)}), found one that would need about {est['memory_bytes'] / 1e9:.1f} GB of memory "
+            f"and {_duration(est['seconds'])} ({est['control_periods']:,} control periods x {est['closed_loop_runs']} "
+            f"closed-loop runs, {est['trajectory_s']:.1f} s of trajectory): check the values, or pass --yes "
             "(run(..., yes=True)) to run it anyway")
     return est
 

@@ -156,14 +156,19 @@ def load_entry_points() -> None:
 
 def import_modules(names, folder: Path | None, path: str = "imports") -> None:
     """Import the modules a scenario lists (they register their blocks); ``folder`` is searched first."""
-    for i, name in enumerate(names):
-        if folder is not None and str(folder) not in sys.path:
-            sys.path.insert(0, str(folder))
-        try:
-            importlib.import_module(name)
-        except Exception as e:
-            raise ScenarioError(f"{path}[{i}]", "an importable Python module that registers pkmlab blocks", name,
-                                hint=f"{type(e).__name__}: {e}") from None
+    added = folder is not None and str(folder) not in sys.path
+    if added:
+        sys.path.insert(0, str(folder))
+    try:
+        for i, name in enumerate(names):
+            try:
+                importlib.import_module(name)
+            except Exception as e:
+                raise ScenarioError(f"{path}[{i}]", "an importable Python module that registers pkmlab blocks", name,
+                                    hint=f"{type(e).__name__}: {e}") from None
+    finally:
+        if added:  # the modules stay imported; the folder does not stay on everyone's path
+            sys.path.remove(str(folder))
 
 
 def _lookup(table: dict, family: str, kind: str, what: str, path: str):
@@ -173,9 +178,11 @@ def _lookup(table: dict, family: str, kind: str, what: str, path: str):
         return table[(family, kind)]
     valid = [k for f, k in table if f == family]
     other = [f for f, k in table if k == kind]
+    a = "an" if what[0] in "aeiou" else "a"
+    guess = closest(kind, valid)
     hint = (f"{kind!r} is a {other[0]} {what}, not a {family} one" if other
-            else f"unknown {what} {kind!r} for the {family} family; " + (closest(kind, valid) or ", ".join(valid)))
-    raise ScenarioError(path, f"a {what} of the {family} family ({', '.join(valid)})", kind, hint=hint)
+            else f"unknown {what} {kind!r} for the {family} family" + (f"; {guess}" if guess.startswith("did") else ""))
+    raise ScenarioError(path, f"{a} {what} of the {family} family ({', '.join(valid)})", kind, hint=hint)
 
 
 def controller(family: str, kind: str, path: str = "kind") -> ControllerKind:

@@ -629,14 +629,18 @@ def resolve(sc: Scenario) -> Resolved:
 
 # The built-in trajectories' own checks (trajectories/), made here so that the message names the key and
 # the file, plus bounds that keep their arithmetic finite: lengths in [1e-9, 100] m, heights in [0, 100] m,
-# durations in (0, 1e6] s.
+# coordinates in [-100, 100] m, durations in (0, 1e6] s.
 TRAJECTORY_RULES = {
-    "par2_pick_and_place": {"move_time": "duration", "cycle_time": "duration"},
-    "r4_pick_and_place": {"half_side": "length", "lift": "height", "dwell": "duration"},
-    "adept_cycle": {"span": "length", "height": "height", "dwell": "duration"},
-    "vertical_oscillation": {"peak_to_peak": "length", "duration": "duration"},
+    "par2_pick_and_place": {"move_time": "duration", "cycle_time": "duration", "lift_ratio": "ratio", "centre": "point"},
+    "r4_pick_and_place": {"half_side": "length", "lift": "height", "dwell": "duration", "z": "coordinate",
+                          "centre": "point"},
+    "adept_cycle": {"span": "length", "height": "height", "dwell": "duration", "z": "coordinate", "centre": "point"},
+    "vertical_oscillation": {"peak_to_peak": "length", "duration": "duration", "centre": "point"},
 }
 _RULES = {"length": (1e-9, 100.0, "a length in [1e-09, 100] m"), "height": (0.0, 100.0, "a height in [0, 100] m"),
+          "coordinate": (-100.0, 100.0, "a coordinate in [-100, 100] m"),
+          "point": (-100.0, 100.0, "coordinates in [-100, 100] m"),
+          "ratio": (-100.0, 100.0, "a ratio (of the stroke) in [-100, 100]"),
           "duration": (0.0, 1e6, "a duration > 0 and <= 1e6 s")}
 PAR2_MAX_TRAJECTORY_S = 120.0
 """par2_pick_and_place scales its cycles on a 10 us grid of the whole trajectory (~6 MB per second of
@@ -645,12 +649,13 @@ before it is built (and before pipeline.check_size can estimate it)."""
 
 
 def _trajectory_checks(kind: str, spec: TrajectorySpec, p: dict) -> None:
-    rules = {k: r for k, r in TRAJECTORY_RULES.get(kind, {}).items() if is_number(p.get(k))}
+    rules = {k: r for k, r in TRAJECTORY_RULES.get(kind, {}).items()
+             if is_number(p.get(k)) or (isinstance(p.get(k), tuple) and all(map(is_number, p[k])))}
     for k, rule in rules.items():
         low, high, what = _RULES[rule]
-        v = p[k]
-        if not ((v > low if rule == "duration" else v >= low) and v <= high):
-            raise ScenarioError(f"trajectory.params.{k}", what, v)
+        for v in p[k] if isinstance(p[k], tuple) else (p[k],):
+            if not ((v > low if rule == "duration" else v >= low) and v <= high):
+                raise ScenarioError(f"trajectory.params.{k}", what, list(p[k]) if isinstance(p[k], tuple) else v)
     if len(rules) < len(TRAJECTORY_RULES.get(kind, {})):
         return  # the trajectory's signature changed: its own checks (pipeline.build) stand
     if kind == "par2_pick_and_place":
