@@ -176,6 +176,15 @@ def delta_hold_torque(p, x, tau_out):
     return inverse_dynamics_kernel(p, x, z, z, True, tau_out)
 
 
+def _resting_point(robot: DeltaFamily) -> np.ndarray:
+    """A point the robot reaches: the best-conditioned point of its axis (any geometry, uneven bases included)."""
+    pr = robot.params
+    zs = np.linspace(-(pr.arm_length + pr.forearm_length), 0.0, 201)
+    X = np.column_stack([np.zeros_like(zs), np.zeros_like(zs), zs])
+    c = robot.workspace.conditioning_map(X)
+    return X[int(np.argmax(c))]
+
+
 def r4_actuator() -> ActuatorParams:
     """R4's drives: 127 N m peak (paper), the same current loop and delay as PAR2's (chosen)."""
     return ActuatorParams(torque_limit=R4_TORQUE_LIMIT)
@@ -219,7 +228,7 @@ class DeltaFamilyPlant:
         self._qd = np.empty(n)
         self._xdd = np.empty(3)
         self._q_meas = np.empty(n)
-        self.reset_cartesian(self.robot.forward_kinematics(np.full(n, 0.3)))
+        self.reset_cartesian(_resting_point(self.robot))  # a placeholder state: reset() or reset_cartesian() sets the real one
 
     @property
     def torque_limit(self) -> float:

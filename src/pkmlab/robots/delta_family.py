@@ -145,6 +145,11 @@ class DeltaFamilyParams:
     reachable annulus l - L < |A_i C_i| < l + L of every leg with a margin (no singularity)."""
     leg_heights: tuple[float, ...] | None = None
     """h_i [m]: height of each pivot (None: all 0, the base plane is z = 0)."""
+    base_radii: tuple[float, ...] | None = None
+    """R_base,i [m]: radius of each pivot (None: all ``base_radius``). With ``leg_angles`` and
+    ``leg_heights`` it places every pivot anywhere around the axis (an uneven base)."""
+    plate_radii: tuple[float, ...] | None = None
+    """r_plate,i [m]: radius of each forearm attachment on the plate (None: all ``plate_radius``)."""
 
     plate_mass: float = 0.2
     """M_tp [kg]: travelling plate. Paper, Table I."""
@@ -212,6 +217,14 @@ class DeltaFamilyParams:
         n = len(check_values(o, "leg_angles", self.leg_angles, min_length=3, unit="rad"))
         if self.leg_heights is not None:
             check_values(o, "leg_heights", self.leg_heights, length=n, unit="m")
+        if self.base_radii is not None:
+            check_values(o, "base_radii", self.base_radii, length=n, unit="m")
+            if min(self.base_radii) <= 0.0:
+                raise fail(o, "base_radii", "n pivot radii > 0 m", self.base_radii)
+        if self.plate_radii is not None:
+            check_values(o, "plate_radii", self.plate_radii, length=n, unit="m")
+            if min(self.plate_radii) < 0.0:
+                raise fail(o, "plate_radii", "n attachment radii >= 0 m", self.plate_radii)
         check_fields(o, positive=("base_radius", "arm_length", "forearm_length", "dry_friction_velocity"),
                      nonnegative=("plate_radius", "plate_mass", "plate_extra_mass", "forearm_mass", "actuator_inertia",
                                   "arm_inertia", "arm_mass", "payload_mass", "viscous_friction", "dry_friction",
@@ -240,18 +253,22 @@ class DeltaFamilyParams:
         if 0.5 - math.hypot(sxx - 0.5, sxy) < 1e-12:
             raise fail(o, "leg_angles", "legs not all in one vertical plane (J_m would have rank 2)",
                        self.leg_angles)
-        # assembly on the axis
+        # assembly on the axis: leg i closes at heights z with sigma_i <= h_i - z <= rho_i
         L, l = self.arm_length, self.forearm_length
-        d = abs(self.base_radius - self.plate_radius)
+        ds = [abs(rb - rp) for rb, rp in zip(self.leg_base_radii, self.leg_plate_radii)]
+        d = max(ds)
         if not d < L + l:
             raise fail(o, "forearm_length", f"a plate that can close on the z axis: |base_radius - plate_radius| < "
-                       f"arm_length + forearm_length (here {d:.6g} m >= {L + l:.6g} m)", l)
-        rho = math.sqrt((L + l) ** 2 - d * d)
-        sigma = math.sqrt(max(0.0, (L - l) ** 2 - d * d))
-        spread = max(h) - min(h)
-        if not spread < rho - sigma:
-            raise fail(o, "leg_heights", f"pivot heights that let the plate close on the z axis below every "
-                       f"pivot: max - min < {rho - sigma:.6g} m (here {spread:.6g} m)", self.leg_heights)
+                       f"arm_length + forearm_length for every leg (here {d:.6g} m >= {L + l:.6g} m)", l)
+        rho = [math.sqrt((L + l) ** 2 - di * di) for di in ds]
+        sigma = [math.sqrt(max(0.0, (L - l) ** 2 - di * di)) for di in ds]
+        lowest = max(hi - r for hi, r in zip(h, rho))  # z must be above every leg's lowest reach ...
+        highest = min(hi - s for hi, s in zip(h, sigma))  # ... and below every leg's highest
+        if not lowest < highest:
+            spread = max(h) - min(h)
+            raise fail(o, "leg_heights", f"pivot heights and radii that let the plate close on the z axis below "
+                       f"every pivot (the legs' reaches along the axis do not overlap: pivot heights spread "
+                       f"{spread:.6g} m)", self.leg_heights)
 
     def replace(self, **changes) -> "DeltaFamilyParams":
         return replace(self, **changes)
@@ -259,6 +276,16 @@ class DeltaFamilyParams:
     @property
     def n_legs(self) -> int:
         return len(self.leg_angles)
+
+    @property
+    def leg_base_radii(self) -> tuple[float, ...]:
+        """R_base,i of every leg [m]."""
+        return tuple(self.base_radii) if self.base_radii is not None else (self.base_radius,) * self.n_legs
+
+    @property
+    def leg_plate_radii(self) -> tuple[float, ...]:
+        """r_plate,i of every leg [m]."""
+        return tuple(self.plate_radii) if self.plate_radii is not None else (self.plate_radius,) * self.n_legs
 
     @property
     def moving_mass(self) -> float:
@@ -290,19 +317,20 @@ class DeltaFamilyParams:
         v[P_MODE] = self.working_mode
         v[P_ASSEMBLY] = self.assembly_mode
         heights = self.leg_heights if self.leg_heights is not None else (0.0,) * n
+        rbs, rps = self.leg_base_radii, self.leg_plate_radii
         for i in range(n):
             b = N_SCALAR + N_LEG * i
             v[b + LG_ALPHA] = self.leg_angles[i]
             v[b + LG_CA] = math.cos(self.leg_angles[i])
             v[b + LG_SA] = math.sin(self.leg_angles[i])
-            v[b + LG_OFF] = self.plate_radius - self.base_radius
+            v[b + LG_OFF] = rps[i] - rbs[i]
             v[b + LG_K0] = self.arm_length**2 - self.forearm_length**2
             v[b + LG_I2L] = 0.5 / self.arm_length
-            v[b + LG_RB] = self.base_radius
+            v[b + LG_RB] = rbs[i]
             v[b + LG_H] = heights[i]
             v[b + LG_L] = self.arm_length
             v[b + LG_LF] = self.forearm_length
-            v[b + LG_RP] = self.plate_radius
+            v[b + LG_RP] = rps[i]
         S = soa_base(n)
         for f in range(N_LEG):
             for i in range(n):
@@ -1384,7 +1412,7 @@ class DeltaFamilyWorkspace:
         if self.box is not None:
             return self.box
         pr = self.robot.params
-        reach = abs(pr.base_radius - pr.plate_radius) + pr.arm_length + pr.forearm_length
+        reach = max(abs(rb - rp) for rb, rp in zip(pr.leg_base_radii, pr.leg_plate_radii)) + pr.arm_length + pr.forearm_length
         return (-reach, reach, -reach, reach, -(pr.arm_length + pr.forearm_length), 0.0)
 
     def conditioning_map(self, X) -> np.ndarray:

@@ -104,7 +104,7 @@ def trajectory_params(rec: TrajectoryKind) -> dict[str, inspect.Parameter]:
 
 # -- built-in blocks ----------------------------------------------------------------------------
 
-OPTIONAL_ROBOT_FIELDS = ("leg_heights", "gravity", "payload_mass", "dry_friction_velocity", "working_mode",
+OPTIONAL_ROBOT_FIELDS = ("leg_heights", "base_radii", "plate_radii", "gravity", "payload_mass", "dry_friction_velocity", "working_mode",
                         "assembly_mode")
 """Fields a robot given without preset may leave out (their defaults are conventions, not a robot's
 values); every other field must be listed, so that no preset's mass or friction slips in unseen."""
