@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from typer.testing import CliRunner
 
 from pkmlab import bench
@@ -33,3 +35,11 @@ def test_bench_parts_have_the_documented_keys(tmp_path):
 def test_bench_rejects_unknown_options():
     r = CliRunner().invoke(app, ["bench", "--nope"])
     assert r.exit_code != 0
+
+
+def test_baseline_must_be_a_pkmlab_tree(tmp_path):
+    from pkmlab.bench import bench_compare
+    from pkmlab.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not a pkmlab source tree"):
+        bench_compare(tmp_path)
