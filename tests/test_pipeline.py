@@ -94,3 +94,21 @@ def test_size_estimate_refuses_absurd_runs_before_sampling():
         P.check_size(b, yes=False)
     assert not hasattr(b, "_ref")  # nothing was sampled
     assert P.check_size(b, yes=True)["control_periods"] == est["control_periods"]
+
+
+def test_the_metrics_section_chooses_space_and_window():
+    sc = Scenario.builtin("delta-adept").override(["trajectory.cycles=1"])
+    b = P.build(sc)
+    rc = b.resolved.controllers[0]
+    log = P.closed_loop(b, rc)
+    cart = P.metrics_of(b, log)
+    assert "rmse_mm" in cart and "rmse_deg" not in cart
+    bj = P.build(sc.override(['metrics.space="joint"', 'metrics.window="trajectory"']))
+    joint = P.metrics_of(bj, log)
+    bj_run = P.build(sc.override(['metrics.space="joint"', 'metrics.window="run"']))
+    joint_run = P.metrics_of(bj_run, log)
+    assert "rmse_deg" in joint and "rmse_mm" not in joint
+    # the hold at the start point is nearly error-free: over the whole run the RMS error is smaller
+    assert joint_run["rmse_deg"] < joint["rmse_deg"]
+    with pytest.raises(ConfigError, match="metrics.space"):
+        Scenario.builtin("par2-20g").override(['metrics.space="cartesian"'])

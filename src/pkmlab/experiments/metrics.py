@@ -25,22 +25,25 @@ def _max(a: np.ndarray) -> float:
     return float(np.max(a)) if a.size else float("nan")
 
 
-def joint_metrics(log: Log, stop_mask: np.ndarray, torque_limit: float) -> dict:
+def joint_metrics(log: Log, stop_mask: np.ndarray, torque_limit: float, window: np.ndarray | None = None) -> dict:
     """Table III metrics (degrees) plus torque, achieved acceleration and saturation.
 
-    error_peaks_deg: [min, max] of q_d - q_meas over both joints and the whole run;
-    stop_point_errors_deg: the same inside the stop windows; rmse_deg: RMS over both joints.
+    error_peaks_deg: [min, max] of q_d - q_meas over every joint and the whole run (or the rows in
+    ``window``); stop_point_errors_deg: the same inside the stop windows; rmse_deg: RMS over every
+    joint. Torque and acceleration peaks over the same rows; saturation over the whole run.
     """
     n = log.n_steps
+    w = np.ones(n, dtype=bool) if window is None else np.asarray(window[:n], dtype=bool)
     e = np.degrees(log.q_ref[:n] - log.q_meas[:n])
-    e_stop = e[stop_mask[:n]]
+    e_stop = e[stop_mask[:n] & w]
+    e = e[w]
     return {
         "error_peaks_deg": _range(e),
         "stop_point_errors_deg": _range(e_stop) if e_stop.size else [float("nan")] * 2,
         "rmse_deg": _rms(e**2),
-        "torque_peak_nm": _max(np.abs(log.tau_applied[:n])),
-        "torque_command_peak_nm": _max(np.abs(log.tau_cmd[:n][np.isfinite(log.tau_cmd[:n])])),
-        "peak_acceleration_g": _max(np.linalg.norm(log.xdd_true[:n], axis=1)) / G_EARTH,
+        "torque_peak_nm": _max(np.abs(log.tau_applied[:n][w])),
+        "torque_command_peak_nm": _max(np.abs(log.tau_cmd[:n][w][np.isfinite(log.tau_cmd[:n][w])])),
+        "peak_acceleration_g": _max(np.linalg.norm(log.xdd_true[:n][w], axis=1)) / G_EARTH,
         "saturated": bool(log.saturated or _max(np.abs(log.tau_cmd[:n][np.isfinite(log.tau_cmd[:n])])) >= torque_limit),
         "result": log.result,
     }

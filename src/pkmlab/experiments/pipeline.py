@@ -263,17 +263,21 @@ def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str 
 
 
 def metrics_of(b: Built, log: Log) -> dict:
-    """The family's metrics of one run (Table III for the five-bar, Tables IV-V for the Delta family)."""
-    lim = b.resolved.actuator.torque_limit
+    """The scenario's metrics of one run (``[metrics]``: joint, as Table III, or Cartesian, as Tables
+    IV-V; over the whole run or the trajectory)."""
+    res = b.resolved
+    lim = res.actuator.torque_limit
     ref = b.reference()
-    if b.family == "five_bar":
+    window = log.t >= b.settle - 1e-12 if res.metrics_window == "trajectory" else np.ones(log.t.shape, bool)
+    if res.metrics_space == "joint":
         t = ref.t - b.settle
         stops = getattr(b.cycle, "stop_mask", None)
         mask = stops(t) & (t >= 0) if stops else np.zeros(t.shape, bool)
-        m = joint_metrics(log, mask, lim)
-        m["velocity_rms_error_rad_s"] = velocity_rms_error(log)
+        m = joint_metrics(log, mask, lim, None if res.metrics_window == "run" else window)
+        if log.qd_est is not None:
+            m["velocity_rms_error_rad_s"] = velocity_rms_error(log)
     else:
-        m = cartesian_metrics(log, log.t >= b.settle - 1e-12, lim)
+        m = cartesian_metrics(log, window, lim)
     m["finished"] = bool(log.ok)
     m["n_steps_run"] = int(log.n_steps)
     m["n_steps_planned"] = int(len(ref))

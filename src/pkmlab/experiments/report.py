@@ -218,6 +218,10 @@ def delta_family_section(result, figs: dict, prefix: str = "") -> str:
     sc, cmp = result.scenario, result.scenario.comparison
     d, exp = by_role(result)
     paper = paper_entry(result)
+    if result.resolved.metrics_space != "cartesian":  # the tables below are the paper's Cartesian ones
+        return "\n".join([heading(sc.name, _title(result, result.resolved.robot_name), sc.trajectory.peak_acceleration_g,
+                                   sc.protocol.payload_kg, None, ())] + generic_table(result)
+                          + ratio_lines(result, ratios(result)) + [f"![{k}]({prefix}{v})\n" for k, v in figs.items()])
     if result.resolved.trajectory.shape == "oscillation" and "dual_space_ff" in d["metrics"]:
         robot = "R4" if sc.robot.preset == "r4" else result.resolved.robot_name
         return DR.r4_100g_section(d, paper or {}, figs, prefix, sc.name, sc.trajectory.peak_acceleration_g,

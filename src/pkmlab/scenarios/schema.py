@@ -122,6 +122,17 @@ class ComparisonSpec(Spec):
     change_from: str | None = None
 
 
+class MetricsSpec(Spec):
+    space: Literal["auto", "joint", "cartesian"] = "auto"
+    """Which errors: "joint" (Table III: degrees, per joint, stop points) or "cartesian" (Tables IV-V:
+    mm, per axis, RMSE of the plate position); "auto": joint for a five-bar, cartesian for the Delta
+    family (a five-bar has no Cartesian estimate: its controllers work in joint space)."""
+    window: Literal["auto", "run", "trajectory"] = "auto"
+    """Over which samples: the whole "run" (the hold at the start point included) or the
+    "trajectory" (t >= protocol.settle_time_s); "auto": the paper's (run for Table III, trajectory
+    for Tables IV-V)."""
+
+
 class OutputSpec(Spec):
     signals_decimation: int = Field(default=1, ge=1, le=10_000)
     figure_formats: list[Literal["png", "pdf", "svg"]] = Field(default_factory=lambda: ["png"])
@@ -140,6 +151,7 @@ class Scenario(Spec):
     controllers: list[ControllerSpec] = Field(min_length=1)
     protocol: ProtocolSpec = Field(default_factory=ProtocolSpec)
     steps: list[StepSpec] = Field(default_factory=list)
+    metrics: MetricsSpec = Field(default_factory=MetricsSpec)
     comparison: ComparisonSpec = Field(default_factory=ComparisonSpec)
     outputs: OutputSpec = Field(default_factory=OutputSpec)
     _where: str = PrivateAttr(default="")
@@ -304,7 +316,7 @@ def _loc(loc) -> str:
     return out
 
 
-_MODELS = {"": Scenario, "robot": RobotSpec, "plant": PlantSpec, "trajectory": TrajectorySpec, "controllers": ControllerSpec,
+_MODELS = {"": Scenario, "robot": RobotSpec, "plant": PlantSpec, "metrics": MetricsSpec, "trajectory": TrajectorySpec, "controllers": ControllerSpec,
            "protocol": ProtocolSpec, "steps": StepSpec, "comparison": ComparisonSpec, "outputs": OutputSpec,
            "estimator": EstimatorSpec, "ratios": RatioSpec}
 
@@ -455,6 +467,8 @@ class Resolved:
     robot_params: Any  # Par2Params | DeltaFamilyParams, the nominal robot
     plant: R.PlantKind
     plant_params: Any
+    metrics_space: str  # "joint" | "cartesian"
+    metrics_window: str  # "run" | "trajectory"
     actuator: ActuatorParams
     encoder: EncoderParams
     trajectory: R.TrajectoryKind
@@ -624,7 +638,12 @@ def resolve(sc: Scenario) -> Resolved:
                                     hint=closest(ctrl, names))
     if sc.comparison.change_from and sc.comparison.change_from not in builtin_names():
         raise ScenarioError("comparison.change_from", "a built-in scenario", sc.comparison.change_from)
-    return Resolved(family, rname, params, plant, plant_params, actuator, encoder, traj, tparams, tuple(ctrls), steps)
+    space = sc.metrics.space if sc.metrics.space != "auto" else ("joint" if family == "five_bar" else "cartesian")
+    if space == "cartesian" and family == "five_bar":
+        raise ScenarioError("metrics.space", '"joint" or "auto" for a five-bar (its estimators are joint-space: '
+                            'no Cartesian estimate to measure)', sc.metrics.space)
+    window = sc.metrics.window if sc.metrics.window != "auto" else ("run" if space == "joint" else "trajectory")
+    return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams, tuple(ctrls), steps)
 
 
 # The built-in trajectories' own checks (trajectories/), made here so that the message names the key and
