@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+from ._process import Terminated as _Terminated
 from .errors import ConfigError, PkmlabError
 
 app = typer.Typer(
@@ -327,6 +328,9 @@ def run(
     except KeyboardInterrupt:
         err.print("interrupted: nothing was written", highlight=False)
         raise typer.Exit(130)
+    except _Terminated as e:
+        err.print(f"{e}: nothing was written", highlight=False)
+        raise typer.Exit(e.code)
     r = res[0]
     out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/, manifest.json")
     _summary(r)
@@ -614,6 +618,9 @@ def reproduce(
     except KeyboardInterrupt:
         err.print("interrupted: nothing was written", highlight=False)
         raise typer.Exit(130)
+    except _Terminated as e:
+        err.print(f"{e}: nothing was written", highlight=False)
+        raise typer.Exit(e.code)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:
         _summary(r)
