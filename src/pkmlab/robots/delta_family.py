@@ -262,13 +262,18 @@ class DeltaFamilyParams:
                        f"arm_length + forearm_length for every leg (here {d:.6g} m >= {L + l:.6g} m)", l)
         rho = [math.sqrt((L + l) ** 2 - di * di) for di in ds]
         sigma = [math.sqrt(max(0.0, (L - l) ** 2 - di * di)) for di in ds]
-        lowest = max(hi - r for hi, r in zip(h, rho))  # z must be above every leg's lowest reach ...
-        highest = min(hi - s for hi, s in zip(h, sigma))  # ... and below every leg's highest
-        if not lowest < highest:
-            spread = max(h) - min(h)
-            raise fail(o, "leg_heights", f"pivot heights and radii that let the plate close on the z axis below "
-                       f"every pivot (the legs' reaches along the axis do not overlap: pivot heights spread "
-                       f"{spread:.6g} m)", self.leg_heights)
+        spread = max(h) - min(h)
+        if len(set(ds)) == 1:  # the same closure for every leg: a common z iff the spread < rho - sigma
+            if not spread < rho[0] - sigma[0]:
+                raise fail(o, "leg_heights", f"pivot heights that let the plate close on the z axis below every "
+                           f"pivot: max - min < {rho[0] - sigma[0]:.6g} m (here {spread:.6g} m)", self.leg_heights)
+        else:  # z above every leg's lowest reach and below every leg's highest (strict: aligned = singular)
+            lowest = max(hi - r for hi, r in zip(h, rho))
+            highest = min(hi - s for hi, s in zip(h, sigma))
+            if not lowest < highest - 1e-12 * (L + l):
+                raise fail(o, "leg_heights", f"pivot heights and radii that let the plate close on the z axis below "
+                           f"every pivot (the legs' reaches along the axis do not overlap; pivot heights spread "
+                           f"{spread:.6g} m)", self.leg_heights)
 
     def replace(self, **changes) -> "DeltaFamilyParams":
         return replace(self, **changes)
