@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -176,6 +177,22 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
     return results
 
 
+@contextlib.contextmanager
+def _run_errors():
+    """One line for what stops a run: bad input (exit 2), Ctrl-C (130), SIGTERM (143); nothing is
+    written in any of these (the run folder is staged)."""
+    try:
+        yield
+    except PkmlabError as e:
+        _fail(e)
+    except KeyboardInterrupt:
+        err.print("interrupted: nothing was written", highlight=False)
+        raise typer.Exit(130)
+    except _Terminated as e:
+        err.print(f"{e}: nothing was written", highlight=False)
+        raise typer.Exit(e.code)
+
+
 def _fail(e: Exception, code: int = 2) -> None:
     err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False)
     raise typer.Exit(code)
@@ -320,17 +337,9 @@ def run(
     if formats is not None:
         fmts = ["png"] + [f.strip().lower() for f in formats.split(",") if f.strip() and f.strip().lower() != "png"]
         set_ = list(set_ or ()) + ["outputs.figure_formats=[" + ", ".join(f'"{f}"' for f in fmts) + "]"]
-    try:
+    with _run_errors():
         sc, extra = _scenario(scenario, config, set_, legacy, gains_file)
         res = _run_scenarios([sc], out_dir, force, combined=False, yes=yes, extra=extra)
-    except PkmlabError as e:
-        _fail(e)
-    except KeyboardInterrupt:
-        err.print("interrupted: nothing was written", highlight=False)
-        raise typer.Exit(130)
-    except _Terminated as e:
-        err.print(f"{e}: nothing was written", highlight=False)
-        raise typer.Exit(e.code)
     r = res[0]
     out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/, manifest.json")
     _summary(r)
@@ -609,18 +618,10 @@ def reproduce(
         _fail(ValueError(f"--workers must be >= 1, got {workers}"))
     from .scenarios import Scenario, builtin_names
 
-    try:
+    with _run_errors():
         t0 = time.perf_counter()
         scs = [Scenario.builtin(n) for n in builtin_names()]
         res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
-    except PkmlabError as e:
-        _fail(e)
-    except KeyboardInterrupt:
-        err.print("interrupted: nothing was written", highlight=False)
-        raise typer.Exit(130)
-    except _Terminated as e:
-        err.print(f"{e}: nothing was written", highlight=False)
-        raise typer.Exit(e.code)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:
         _summary(r)
