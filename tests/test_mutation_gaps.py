@@ -488,7 +488,7 @@ def test_tune_improves_a_poor_start():
     from pkmlab.experiments import tune as T
 
     start = {"pd.kp": 2500.0, "pd.kd": 170.0}
-    poor = runs.experiment("delta-adept", start)  # the scenario with the poor PD: the tuner's start gains
+    poor = runs.at_point("delta-adept", start)  # the scenario with the poor PD: the tuner's start gains
     point = {"payload_kg": 0.0, "n_cycles": 1}
     doc = T.tune(poor, "pd", 13, params=("kp", "kd"), points=[point], seed=2, workers=1)
     o = doc["objective"]

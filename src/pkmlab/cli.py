@@ -357,11 +357,10 @@ def _robot_and_limit(source: str):
     import tomllib
 
     from .scenarios import Scenario, builtin_names, registry as R
-    from .scenarios.schema import RobotSpec, _from_pydantic, _robot
+    from .scenarios.schema import RobotSpec, _from_pydantic, resolve_robot
 
     if source in R.ROBOT_PRESETS:
-        sc_robot = RobotSpec(preset=source)
-        fam, name, params = _robot(SimpleScenario(sc_robot, source))
+        fam, name, params = resolve_robot(RobotSpec(preset=source), source)
         return R.ROBOT_FAMILIES[fam].make(params, name), DEFAULT_TORQUE_LIMITS.get(source)
     if source in builtin_names():
         from .scenarios import resolve
@@ -394,18 +393,11 @@ def _robot_and_limit(source: str):
     from .scenarios.tables import ScenarioError
 
     try:
-        fam, name, params = _robot(SimpleScenario(spec, path.stem))
+        fam, name, params = resolve_robot(spec, path.stem)
     except ScenarioError as e:
         raise e.located(str(path)) from None
     limit = data.get("torque_limit_nm", DEFAULT_TORQUE_LIMITS.get(spec.preset or ""))
     return R.ROBOT_FAMILIES[fam].make(params, name), limit
-
-
-class SimpleScenario:
-    """What ``schema._robot`` reads of a scenario: its robot section and its name."""
-
-    def __init__(self, robot, name):
-        self.robot, self.name = robot, name
 
 
 def _floats_n(option: str, text: str | None, n: int) -> tuple[float, ...] | None:

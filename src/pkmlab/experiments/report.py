@@ -152,6 +152,17 @@ def _title(result, default: str) -> str:
     return result.scenario.comparison.title or default
 
 
+def generic_section(result, figs: dict, prefix: str = "", intro: tuple[str, ...] = (), head: str | None = None) -> str:
+    """Any robot, any controllers: the heading (values run; ``head`` if given), ``intro`` lines, every
+    controller's metrics, the comparison's ratios, the figures."""
+    sc = result.scenario
+    if head is None:
+        head = heading(sc.name, _title(result, result.resolved.robot_name), sc.trajectory.peak_acceleration_g,
+                       sc.protocol.payload_kg, None, ())
+    return "\n".join([head, *intro] + generic_table(result) + ratio_lines(result, ratios(result))
+                     + [f"![{k}]({prefix}{v})\n" for k, v in figs.items()])
+
+
 def five_bar_section(result, figs: dict, prefix: str = "") -> str:
 
     sc = result.scenario
@@ -165,15 +176,11 @@ def five_bar_section(result, figs: dict, prefix: str = "") -> str:
         met = {"pd": result.runs[rl["pd"]].metrics, "dual_mode": result.runs[rl["dual_mode"]].metrics}
         section = par2_section(met, paper, result.reference_info, study, gains_table(result, rl), figs, prefix, head)
         return section
-    L = [head]
     info = result.reference_info
-    L.append(f"Reference: {info['duration_s']:.2f} s, peak acceleration on the control samples "
-             f"{info['peak_acceleration_g_on_samples']:.2f} G, joints swing {info['joint_swing_deg'][0]:.1f} to "
-             f"{info['joint_swing_deg'][1]:.1f} deg.\n")
-    L += generic_table(result)
-    L += ratio_lines(result, ratios(result))
-    L += [f"![{k}]({prefix}{v})\n" for k, v in figs.items()]
-    return "\n".join(L)
+    return generic_section(result, figs, prefix, (
+        f"Reference: {info['duration_s']:.2f} s, peak acceleration on the control samples "
+        f"{info['peak_acceleration_g_on_samples']:.2f} G, joints swing {info['joint_swing_deg'][0]:.1f} to "
+        f"{info['joint_swing_deg'][1]:.1f} deg.\n",), head)
 
 
 def gains_table(result, rl: dict) -> list[tuple[str, str, str]]:
@@ -219,9 +226,7 @@ def delta_family_section(result, figs: dict, prefix: str = "") -> str:
     d, exp = by_role(result)
     paper = paper_entry(result)
     if result.resolved.metrics_space != "cartesian":  # the tables below are the paper's Cartesian ones
-        return "\n".join([heading(sc.name, _title(result, result.resolved.robot_name), sc.trajectory.peak_acceleration_g,
-                                   sc.protocol.payload_kg, None, ())] + generic_table(result)
-                          + ratio_lines(result, ratios(result)) + [f"![{k}]({prefix}{v})\n" for k, v in figs.items()])
+        return generic_section(result, figs, prefix)
     if result.resolved.trajectory.shape == "oscillation" and "dual_space_ff" in d["metrics"]:
         robot = "R4" if sc.robot.preset == "r4" else result.resolved.robot_name
         return DR.r4_100g_section(d, paper or {}, figs, prefix, sc.name, sc.trajectory.peak_acceleration_g,
@@ -235,14 +240,11 @@ def delta_family_section(result, figs: dict, prefix: str = "") -> str:
             d20, _ = by_role(other)
             text += "\n\n" + DR.r4_change_section(d20, d, paper_results(), (other.scenario.comparison.paper, cmp.paper))
         return text
-    if "dual_space_ff" in d["metrics"] or "dual_space_adaptive" in d["metrics"]:
-        # a controller the scenario names otherwise than its role is shown under its own name
-        names = {role: name for role, name in roles(result).items() if name != role}
-        text = DR.delta_section(d, figs, exp, prefix, sc.name, _title(result, result.resolved.robot_name), names,
-                                _delta_note(result, exp))
-    else:
-        text = "\n".join([DR.heading(sc.name, _title(result, result.resolved.robot_name), sc.trajectory.peak_acceleration_g,
-                                      sc.protocol.payload_kg, None, ())] + generic_table(result)
-                          + [f"![{k}]({prefix}{v})\n" for k, v in figs.items()])
+    if not ("dual_space_ff" in d["metrics"] or "dual_space_adaptive" in d["metrics"]):
+        return generic_section(result, figs, prefix)
+    # a controller the scenario names otherwise than its role is shown under its own name
+    names = {role: name for role, name in roles(result).items() if name != role}
+    text = DR.delta_section(d, figs, exp, prefix, sc.name, _title(result, result.resolved.robot_name), names,
+                            _delta_note(result, exp))
     extra = ratio_lines(result, ratios(result))
     return text + ("\n\n" + "\n".join(extra) if extra else "")

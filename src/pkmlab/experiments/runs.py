@@ -98,11 +98,6 @@ def at_point(scenario, point: dict) -> Scenario:
         raise e.located(f"{sc.name} at {point}") from None
 
 
-def experiment(scenario, point: dict):
-    """Kept for the bench and the tests: the scenario at ``point`` (a Scenario)."""
-    return at_point(scenario, point)
-
-
 def gains_of(scenario, controller: str):
     """The frozen gains dataclass of ``controller`` in the scenario (at its own parameters)."""
     res = resolve(scenario_of(scenario))

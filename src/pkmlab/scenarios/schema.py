@@ -27,7 +27,6 @@ Python: ``Scenario.from_toml(path)``, ``Scenario.builtin("r4-30g")``, ``scenario
 
 from __future__ import annotations
 
-import copy
 import math
 import re
 import tomllib
@@ -46,7 +45,6 @@ from . import registry as R
 from .tables import ScenarioError, build, check_error, closest, convert, field_names, is_number, key_text, unknown_key
 
 NAME_RE = r"^[A-Za-z][A-Za-z0-9_.+-]*$"
-STEP_KINDS = ("kffc_sweep", "estimator_study")
 Table = dict[str, Any]
 
 
@@ -481,8 +479,9 @@ class Resolved:
         return R.ROBOT_FAMILIES[self.family].make(self.robot_params, self.robot_name)
 
 
-def _robot(sc: Scenario):
-    r = sc.robot
+def resolve_robot(r: RobotSpec, default_name: str):
+    """(family, name, params) of a [robot] table: a preset changed by ``params``, or a family with its
+    whole parameter table; ScenarioError at its key otherwise. Used for scenarios and robot files."""
     if r.preset is not None:
         if r.preset not in R.ROBOT_PRESETS:
             raise ScenarioError("robot.preset", f"a built-in robot ({', '.join(R.ROBOT_PRESETS)})", r.preset,
@@ -504,7 +503,7 @@ def _robot(sc: Scenario):
         raise ScenarioError(f"robot.params.{missing[0]}", "a value: a robot without preset lists its whole geometry "
                             "and masses (" + ", ".join(fam.required) + ")", None)
     params = build(fam.params, r.params, "robot.params", label=f"{r.family} robot")
-    return r.family, r.name or sc.name, params
+    return r.family, r.name or default_name, params
 
 
 def _gains(rec: R.ControllerKind, table: dict, path: str):
@@ -525,7 +524,7 @@ def resolve(sc: Scenario) -> Resolved:
     trajectories, steps, references between them) and every parameter table's values."""
     if sc.imports:  # again here: a worker process meets the scenario without its plug-ins imported
         R.import_modules(sc.imports, sc.folder)
-    family, rname, params = _robot(sc)
+    family, rname, params = resolve_robot(sc.robot, sc.name)
     plant = R.plant_kind(family, sc.plant.model, "plant.model")
     if plant.params is None:
         if sc.plant.params:
@@ -738,7 +737,3 @@ def _step_params(s: StepSpec, path: str, family: str) -> None:
             if not isinstance(e, str):
                 raise ScenarioError(f"{path}.estimators[{j}]", "an estimator kind (a string)", e)
             R.estimator(family, e, f"{path}.estimators[{j}]")
-
-
-def deep_copy(d: dict) -> dict:
-    return copy.deepcopy(d)
