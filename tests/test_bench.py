@@ -43,3 +43,11 @@ def test_baseline_must_be_a_pkmlab_tree(tmp_path):
 
     with pytest.raises(ConfigError, match="not a pkmlab source tree"):
         bench_compare(tmp_path)
+
+
+def test_supervisor_soak_counts_what_it_claims():
+    r = bench.bench_supervisor_soak(n_inputs=20_000, n_joints=3)
+    assert r["inputs"] == 20_000 and r["ns_per_period"] > 0
+    assert r["outputs_outside_limits"] == 0 and r["nonfinite_inputs_missed"] == 0
+    assert 0 < r["stops"] < r["inputs"]  # the calm half of the periods mostly runs
+    _print_bench({"supervisor_soak": r})

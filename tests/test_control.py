@@ -9,7 +9,8 @@ from pkmlab.estimation import HGOGains, HighGainObserver
 from pkmlab.experiments.par2_20g import Par2Experiment
 from pkmlab.plant.par2_plant import Par2Plant
 from pkmlab.robots import Par2
-from pkmlab.simulation.closed_loop import RESULT_NONFINITE_MEASUREMENT, RefSample, simulate
+from pkmlab.control.supervisor import SUP_NONFINITE_MEASUREMENT
+from pkmlab.simulation.closed_loop import RefSample, simulate
 from pkmlab.trajectories import Reference
 
 TS = 0.5e-3
@@ -87,7 +88,11 @@ def test_nan_from_sensor_stops_safely():
     _, ref = exp.reference()
     plant = _NanSensorPlant(exp.plant(), 100)
     log = simulate(plant, exp.observer(), exp.controller("dual_mode"), ref)
-    assert log.result == RESULT_NONFINITE_MEASUREMENT
-    assert log.n_steps == 100  # measure() is called once at reset, then once per period
-    assert np.all(np.isfinite(log.tau_cmd[: log.n_steps - 1]))
-    assert np.all(np.isnan(log.tau_cmd[log.n_steps - 1 :]))
+    # measure() is called once at reset, then once per period: period 99 reads the first NaN
+    assert log.estop["code"] == SUP_NONFINITE_MEASUREMENT and log.estop["time_s"] == 99 * exp.Ts
+    assert log.result.startswith("emergency stop: non-finite measurement: q_meas[0] = nan at t = 0.0495")
+    assert np.all(np.isfinite(log.tau_cmd[:99])) and np.all(np.isnan(log.tau_cmd[99:]))  # no command from NaN
+    # the stop law (zero torque, no rate limit) from the period of the stop on, for hold_time = 0.1 s
+    hold = round(0.1 / exp.Ts)
+    assert log.n_steps == 100 + hold
+    assert np.allclose(log.tau_applied[log.n_steps - 1], 0.0, atol=1e-3 * exp.actuator.torque_limit)

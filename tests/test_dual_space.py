@@ -17,7 +17,8 @@ from pkmlab.estimation.cartesian import FKDifferentiator
 from pkmlab.experiments import delta_family as D
 from pkmlab.plant.delta_plant import DeltaFamilyPlant
 from pkmlab.robots import R4
-from pkmlab.simulation.closed_loop import RESULT_SINGULAR_CONTROL, RefSample, simulate
+from pkmlab.control.supervisor import SUP_CONTROLLER_FAILED
+from pkmlab.simulation.closed_loop import RefSample, simulate
 from pkmlab.simulation.delta_loop import simulate_delta
 
 TS = 1e-4
@@ -171,8 +172,10 @@ def test_singular_measurement_is_a_safe_stop(make):
             return np.concatenate([x_bad, np.zeros(3)])
 
     log = simulate(exp.plant(), SingularEstimate(), make(model), ref)
-    assert log.result == RESULT_SINGULAR_CONTROL and log.n_steps == 1
-    assert np.all(np.isnan(log.tau_cmd[0]))
+    assert log.estop["code"] == SUP_CONTROLLER_FAILED and log.estop["time_s"] == 0.0
+    assert log.result == "emergency stop: controller failed (singular pose) at t = 0 s"
+    assert np.all(np.isnan(log.tau_cmd[:log.n_steps]))  # the controller never gave a command
+    assert log.n_steps == 1 + round(0.1 / exp.Ts)  # the stop law held for the supervisor's hold_time
 
 
 def test_unstable_gains_stop_safely_with_a_plant_status():

@@ -25,6 +25,7 @@ from pkmlab.control.supervisor import (
 from pkmlab.errors import ConfigError
 
 NAN, INF = math.nan, math.inf
+_E = np.zeros(0)  # no Cartesian estimate
 FAST = dict(deadline=None, database=None, phases=(Phase.generate, Phase.shrink),
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
@@ -159,7 +160,7 @@ def test_the_kernel_catches_a_non_finite_previous_command_period_or_limit(lim, n
     state = initial_state(n)
     out = np.full(n, 123.0)
     e = np.zeros(0)
-    assert supervise_kernel(vec, state, 0.0, q, qd, qr, e, e, e, tc, prev, Ts, out) == code
+    assert supervise_kernel(vec, state, 0.0, q, qd, qr, e, e, e, e, tc, prev, Ts, out) == code
     assert state[sv.S_CODE] == code
     assert np.all(np.isfinite(out)) and np.all(np.abs(out) <= lim.torque_limit)
     if which != "lim_vector":
@@ -307,13 +308,16 @@ def test_stale_encoder_stop_after_stale_samples_identical_readings_with_a_moving
     # a still reference is not stale (the robot is meant to stand still)
     assert run(lim, 1, 0.25, [([0.1], [0], [0.2])] * 10)[0] is None
     # a period where the reading changes restarts the count: stop 3 periods after it
-    rows = [([0.1], [0], [0.01 * i]) for i in range(3)] + [([0.2], [0], [0.03])] + \
-        [([0.2], [0], [0.04 + 0.01 * i]) for i in range(5)]
+    rows = [([0.1], [0], [0.1 + 0.01 * i]) for i in range(3)] + [([0.2], [0], [0.2])] + \
+        [([0.2], [0], [0.21 + 0.01 * i]) for i in range(5)]
     assert run(lim, 1, 0.25, rows)[0] == 6
-    # so does a period where the reference stands still
-    rows = [([0.1], [0], [0.0]), ([0.1], [0], [0.1]), ([0.1], [0], [0.2]), ([0.1], [0], [0.2]),
-            ([0.1], [0], [0.3]), ([0.1], [0], [0.4]), ([0.1], [0], [0.5])]
-    assert run(lim, 1, 0.25, rows)[0] == 6
+    # a reference that pauses does not: what counts is how far it went from the reading since it last changed
+    rows = [([0.1], [0], [0.1]), ([0.1], [0], [0.2]), ([0.1], [0], [0.2]), ([0.1], [0], [0.2]),
+            ([0.1], [0], [0.2]), ([0.1], [0], [0.3])]
+    assert run(lim, 1, 0.25, rows)[0] == 3
+    # a reference coming back towards a robot ahead of it (a reversal) does not stop, however far it moves
+    rows = [([0.5], [0], [0.5 - 0.3 + 0.01 * i]) for i in range(30)]
+    assert run(lim, 1, 0.25, rows)[0] is None
     # off at 0
     assert run(SupervisorLimits(1.0, (-1.0, 1.0)), 1, 0.25, [([0.1], [0], [0.01 * i]) for i in range(20)])[0] is None
     # reset_stop clears the history: a still-frozen encoder stops again 3 periods later
@@ -380,7 +384,7 @@ def _fuzz_loop(lim, q, qd, qr, tc, theta, lo, hi, Ts, out):
     worst = 0.0
     stops = 0
     for k in range(q.shape[0]):
-        code = supervise_kernel(lim, state, k * Ts, q[k], qd[k], qr[k], theta[k], lo[k], hi[k], tc[k], prev, Ts, tau)
+        code = supervise_kernel(lim, state, k * Ts, q[k], qd[k], qr[k], _E, theta[k], lo[k], hi[k], tc[k], prev, Ts, tau)
         if code != 0:
             stops += 1
             state[0] = 0.0
@@ -409,7 +413,7 @@ def test_kernel_compiles_in_nopython_mode_and_bounds_10k_random_periods(brake):
     n, N = 3, 10_000
     state = initial_state(n, 2)
     out = np.zeros(n)
-    code = supervise_kernel(lim.vector(), state, 0.0, np.zeros(n), np.zeros(n), np.zeros(n), np.array([0.5, 0.5]),
+    code = supervise_kernel(lim.vector(), state, 0.0, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(0), np.array([0.5, 0.5]),
                             np.zeros(2), np.ones(2), np.array([5.0, -5.0, 0.1]), np.zeros(n), 1e-4, out)
     assert code == SUP_OK and out.tolist() == [1.0, -1.0, 0.1]  # rate limit 1e4 * 1e-4 = 1 N.m
     assert supervise_kernel.nopython_signatures  # compiled, no object-mode fallback
@@ -464,10 +468,67 @@ def test_limits_vector_and_supervisor_arguments():
     lim = SupervisorLimits(2.0, [-1, 1], torque_rate_limit=10.0, joint_velocity_limit=3.0, tracking_error_limit=0.2,
                            stale_samples=4, pinned_time=0.5, brake="damping", brake_damping=1.5)
     assert lim.joint_limits == (-1.0, 1.0)
-    assert lim.vector().tolist() == [2.0, 10.0, -1.0, 1.0, 3.0, 0.2, 4.0, 0.5, 1.0, 1.5]
+    assert lim.vector().tolist() == [2.0, 10.0, -1.0, 1.0, 3.0, 0.2, 4.0, 0.5, 1.0, 1.5] + [0.0] * 9
     with pytest.raises(ConfigError, match="Supervisor.Ts: expected a finite value > 0 s, got nan"):
         Supervisor(lim, 2, NAN)
     with pytest.raises(ConfigError, match="Supervisor.n_joints: expected an integer >= 1, got 0"):
         Supervisor(lim, 0, 1e-3)
     with pytest.raises(ValueError, match="q_meas has 1 values, expected 2"):
         Supervisor(lim, 2, 1e-3).step(0.0, [0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+
+
+def test_stale_motion_is_the_reference_motion_since_the_reading_last_changed():
+    """A frozen reading stops once the reference has moved by more than stale_motion since the reading
+    last changed: in the first period for a fast reference, later for a slow one; a slow robot whose
+    reading changes every other period (less than a count per period) never stops."""
+    lim = SupervisorLimits(1.0, (-1.0, 1.0), stale_samples=1, stale_motion=1e-3)
+    fast = [([0.1], [0], [0.1 + 2e-3 * i]) for i in range(3)]
+    k, s = run(lim, 1, 1e-3, fast)
+    assert k == 1 and s.cause.startswith("stale encoder: q_meas[0]") and s.cause.endswith("t = 0.001 s")
+    slow = [([0.1], [0], [0.1 + 4e-4 * i]) for i in range(20)]
+    assert run(lim, 1, 1e-3, slow)[0] == 3  # 1.2e-3 rad since period 0 (0.8e-3 at period 2)
+    counting = [([0.1 + 1e-3 * (i // 2)], [0], [0.1 + 4e-4 * i]) for i in range(40)]
+    assert run(lim, 1, 1e-3, counting)[0] is None
+
+
+def test_workspace_box_and_radius_stop_on_the_estimate():
+    lim = SupervisorLimits(1.0, (-1.0, 1.0), workspace_box=((-0.2, 0.2), (-0.2, 0.2), (-0.7, -0.4)),
+                           workspace_radius=0.15)
+    s = Supervisor(lim, 2, 1e-3)
+    z = np.zeros(2)
+    assert not s.stopped and np.allclose(s.step(0.0, z, z, z, [0.5, -0.5], x_est=[0.1, 0.1, -0.5]), [0.5, -0.5])
+    assert not s.stopped  # rho = 0.141 < 0.15
+    tau = s.step(1e-3, z, z, z, [0.5, -0.5], x_est=[0.12, 0.12, -0.5])  # rho = 0.170
+    assert s.code == sv.SUP_WORKSPACE_LIMIT and tau.tolist() == [0.0, 0.0]
+    assert s.record["values"] == {"input": "x_est", "value": pytest.approx(0.12 * 2**0.5), "index": 3}
+    s.reset()
+    s.step(0.0, z, z, z, z, x_est=[0.0, 0.0, -0.71])
+    assert s.code == sv.SUP_WORKSPACE_LIMIT and "x_est[2] = -0.71" in s.cause
+    s.reset()
+    s.step(0.0, z, z, z, z, x_est=[0.0, NAN, -0.5])
+    assert s.code == SUP_NONFINITE_ESTIMATE and "x_est[1] = nan" in s.cause
+    s.reset()  # no estimate given: no workspace check
+    s.step(0.0, z, z, z, z)
+    assert not s.stopped
+    with pytest.raises(ConfigError, match="workspace_radius"):
+        SupervisorLimits(1.0, (-1.0, 1.0), workspace_radius=0.1)
+    with pytest.raises(ConfigError, match="workspace_box"):
+        SupervisorLimits(1.0, (-1.0, 1.0), workspace_box=((0.0, 1.0), (0.0, 1.0)))
+
+
+def test_trigger_latches_an_outside_stop_and_keeps_the_first_cause():
+    lim = SupervisorLimits(2.0, (-1.0, 1.0), brake="damping", brake_damping=1.0)
+    s = Supervisor(lim, 2, 1e-3)
+    z = np.zeros(2)
+    s.step(0.0, z, z, z, [1.0, 1.0])
+    s.trigger(sv.SUP_WATCHDOG, 0.002, 0.0035)
+    tau = s.step(0.003, z, [0.5, -4.0], z, [1.0, 1.0])
+    assert tau.tolist() == [-0.5, 2.0]  # the damping stop law, clipped
+    s.trigger(sv.SUP_OVERRUN, 0.004)
+    rec = s.record
+    assert rec["code"] == sv.SUP_WATCHDOG and rec["time_s"] == 0.002
+    assert rec["cause"] == "watchdog: no fresh encoder sample for 0.0035 s at t = 0.002 s"
+    with pytest.raises(ValueError, match="not a stop code"):
+        s.trigger(99, 0.0)
+    s.reset_stop()
+    assert s.record is None and np.allclose(s.step(0.005, z, z, z, [1.0, 1.0]), [1.0, 1.0])

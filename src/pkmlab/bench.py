@@ -217,6 +217,49 @@ def bench_compare(baseline, rounds: int = 3, repeats: int = 3) -> dict:
     return out
 
 
+def bench_supervisor_soak(n_inputs: int = 1_000_000, n_joints: int = 4, seed: int = 2013) -> dict:
+    """The supervisor's kernel over ``n_inputs`` random and adversarial periods (issue 10's soak): values
+    over 9 decades with 1 % NaN / inf / +-1e308 in every input (half the periods with the joints,
+    velocities and tracking inside the limits, the commands still wild), every check switched on. Counts the
+    outputs outside the torque limit or non-finite (must be 0) and the non-finite inputs not caught in
+    their period (must be 0); times the compiled kernel per period."""
+    from .control.supervisor import SUP_OK, SupervisorLimits, supervise_rows
+
+    rng = np.random.default_rng(seed)
+    lim = SupervisorLimits(50.0, (-2.0, 2.0), torque_rate_limit=1e5, joint_velocity_limit=40.0,
+                           tracking_error_limit=0.5, stale_samples=2, stale_motion=1e-3, brake="damping",
+                           brake_damping=10.0)
+    chunk = 100_000
+    bad_out = missed = stops = 0
+    seconds = 0.0
+    for start in range(0, n_inputs, chunk):
+        N = min(chunk, n_inputs - start)
+
+        def wild():
+            a = rng.normal(0.0, 1.0, (N, n_joints)) * 10.0 ** rng.integers(-4, 5, (N, n_joints))
+            pick = rng.random((N, n_joints)) < 0.01
+            a[pick] = rng.choice([np.nan, np.inf, -np.inf, 1e308, -1e308], int(pick.sum()))
+            return a
+
+        q, qd, qr, tc = wild(), wild(), wild(), wild()
+        calm = rng.random(N) < 0.5  # half the periods inside the limits, so that the clip and rate limit run
+        q[calm] = rng.uniform(-1.5, 1.5, (int(calm.sum()), n_joints))
+        qr[calm] = q[calm] + rng.normal(0.0, 0.01, q[calm].shape)
+        qd[calm] = rng.normal(0.0, 5.0, q[calm].shape)
+        codes = np.zeros(N, dtype=np.int64)
+        tau = np.zeros((N, n_joints))
+        supervise_rows(lim.vector(), 1e-4, q[:1], qd[:1], qr[:1], tc[:1], codes[:1], tau[:1])  # compile
+        t0 = time.perf_counter()
+        supervise_rows(lim.vector(), 1e-4, q, qd, qr, tc, codes, tau)
+        seconds += time.perf_counter() - t0
+        bad_out += int(np.sum(~np.all(np.isfinite(tau) & (np.abs(tau) <= lim.torque_limit), axis=1)))
+        nonfinite = ~np.all(np.isfinite(q) & np.isfinite(qd) & np.isfinite(qr) & np.isfinite(tc), axis=1)
+        missed += int(np.sum(nonfinite & (codes == SUP_OK)))
+        stops += int(np.sum(codes != SUP_OK))
+    return {"inputs": n_inputs, "joints": n_joints, "ns_per_period": 1e9 * seconds / n_inputs,
+            "outputs_outside_limits": bad_out, "nonfinite_inputs_missed": missed, "stops": stops}
+
+
 def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), progress=None, baseline=None) -> dict:
     tick = progress or (lambda label: None)
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
@@ -229,6 +272,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "batch" in parts:
         tick("batch")
         res["batch"] = bench_batch()
+    if "supervisor" in parts:
+        tick("supervisor soak (10^6 inputs)")
+        res["supervisor_soak"] = bench_supervisor_soak()
     if "reproduce" in parts:
         tick("reproduce (cold, then warm)")
         res["reproduce_s"] = bench_reproduce()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import os
 import sys
 import time
@@ -90,10 +92,31 @@ def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: d
         result = P.run(sc, lambda label, name=sc.name: queue.put((name, label)), yes=yes)
         res = W.write_run(result, target, extra)
         res.update(name=sc.name, seconds=time.perf_counter() - t0, code=result.code, unfinished=result.unfinished,
-                   seed=sc.protocol.seed, toml=sc.to_toml())
+                   seed=sc.protocol.seed, toml=sc.to_toml(), faults=bool(result.resolved.faults))
         queue.put((sc.name, None))
         out.append(res)
     return out
+
+
+FAULTS_HEADING = ("## Faults and the safety supervisor (beyond the paper)\n\n"
+                  "Every run goes through the safety supervisor (`[supervisor]`: torque clip, joint, velocity, "
+                  "workspace and tracking limits, non-finite values, stale encoders). These scenarios inject "
+                  "faults into the simulated robot (`[[plant.faults]]`) to show what it does.\n")
+
+
+def combined_body(results: list[dict]) -> str:
+    """The sections of a combined report (reproduce): the paper's scenarios, then those with injected
+    faults under a heading of their own (their headings one level down)."""
+    parts, heading_done = [], False
+    for r in results:
+        sec = r["section"].replace("](figures/", f"]({r['name']}/figures/")
+        if r.get("faults"):
+            if not heading_done:
+                parts.append(FAULTS_HEADING)
+                heading_done = True
+            sec = "#" + sec if sec.startswith("## ") else sec
+        parts.append(sec)
+    return "\n\n".join(parts)
 
 
 def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
@@ -168,8 +191,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             results.sort(key=lambda r: order.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
-            body = "\n\n".join(r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in results)
-            (tmp / "report.md").write_text(HEADER + "\n" + body + "\n")
+            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results) + "\n")
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
@@ -712,12 +734,16 @@ def bench(
     json_path: Path = typer.Option(None, "--json", help="Also write the figures to this JSON file."),
     quick: bool = typer.Option(False, "--quick", help="Skip the reproduce timings (cold + warm, about a minute)."),
     baseline: Path = typer.Option(None, "--baseline", metavar="DIR", help="Also time the closed loops of another pkmlab source tree (e.g. a checkout of an earlier commit) side by side with this one, in alternating fresh processes."),
+    realtime: bool = typer.Option(False, "--realtime", help="Instead: the real-time soak against the virtual target over UDP on 127.0.0.1 (par2-20g, Dual Mode, at 2 kHz for --seconds; then r4-30g's adaptive at 10 kHz for one cycle), beside the same runs in simulation."),
+    seconds: float = typer.Option(60.0, "--seconds", help="With --realtime: seconds of par2-20g trajectory (whole cycles)."),
 ):
     """Measure the numerical core on this machine: closed-loop speed, controller step latency, batch
     throughput over all cores, reproduce time (cold and warm). Medians over repeats, with spreads."""
     from . import bench as B
 
-    parts = ("closed_loop", "controller_step", "batch") + (() if quick else ("reproduce",))
+    if realtime:
+        return _bench_realtime(json_path, seconds)
+    parts = ("closed_loop", "controller_step", "batch", "supervisor") + (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
         task = bar.add_task("starting", total=n_parts)
@@ -738,6 +764,43 @@ def bench(
     if json_path is not None:
         B.write_json(res, json_path)
     _print_bench(res)
+
+
+def _bench_realtime(json_path: Path | None, seconds: float) -> None:
+    """`pkmlab bench --realtime`: the soaks of realtime/soak.py, printed and optionally saved."""
+    from .realtime.soak import soak
+
+    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
+        _fail(ValueError(f"--seconds {seconds!r}: expected a duration in (0, 3600] s"))
+    res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "soaks": []}
+    with _run_errors():
+        for label, kw in ((f"par2-20g, Dual Mode, 2 kHz, {seconds:g} s", dict(scenario="par2-20g", controller="dual_mode",
+                                                                              seconds=seconds)),
+                          ("r4-30g, adaptive, 10 kHz, one cycle", dict(scenario="r4-30g", controller="dual_space_adaptive",
+                                                                       seconds=1e-9, sets=("trajectory.cycles=1",)))):
+            err.print(f"soak: {label} ...", highlight=False)
+            r = soak(**kw)
+            res["soaks"].append(r)
+            _print_soak(r)
+    if json_path is not None:
+        json_path.write_text(json.dumps(res, indent=2, default=str) + "\n")
+
+
+def _print_soak(r: dict) -> None:
+    t = r["timing"]
+    e = {k: 1e6 * v for k, v in t["exec_time_s"].items()}
+    j = {k: 1e6 * v for k, v in t["start_jitter_s"].items()}
+    out.print(f"  {r['scenario']} / {r['controller']}: {t['periods_run']} periods at {t['achieved_rate_hz']:.1f} Hz "
+              f"(period {1e6 * t['period_s']:.0f} us), {r['scheduling']['policy']} on CPUs {r['scheduling']['cpus']}",
+              highlight=False)
+    out.print(f"    execution time [us]: min {e['min']:.1f}, mean {e['mean']:.1f}, p99 {e['p99']:.1f}, p99.9 {e['p99_9']:.1f}, "
+              f"max {e['max']:.1f}; start jitter p99 {j['p99']:.1f}, max {j['max']:.1f}", highlight=False)
+    out.print(f"    overruns {t['overruns']} (longest run {t['max_consecutive_overruns']}), stale samples {t['stale_samples']}; "
+              f"link: {r['link']['valid']} valid, {r['link']['malformed_total']} malformed, {r['link']['late']} late, "
+              f"{r['link']['missing']} missing; result: {r['result']}", highlight=False)
+    for k in sorted(set(r["metrics"]["target"]) | set(r["metrics"]["simulation"])):
+        out.print(f"    {k}: target {r['metrics']['target'].get(k)}, simulation {r['metrics']['simulation'].get(k)}",
+                  highlight=False)
 
 
 def _print_bench(res: dict) -> None:
@@ -774,6 +837,11 @@ def _print_bench(res: dict) -> None:
             t.add_row(name, r["controller"], f"{r['us_per_step_this']:.2f}", f"{r['us_per_step_baseline']:.2f}",
                       f"{r['ratio_baseline_over_this']:.3f}")
         out.print(t)
+    if "supervisor_soak" in res:
+        r = res["supervisor_soak"]
+        out.print(f"supervisor soak: {r['inputs']:,} random and adversarial periods ({r['joints']} joints): "
+                  f"{r['ns_per_period']:.0f} ns per period, {r['outputs_outside_limits']} outputs outside the limits, "
+                  f"{r['nonfinite_inputs_missed']} non-finite inputs missed, {r['stops']:,} stops", highlight=False)
     if "reproduce_s" in res:
         r = res["reproduce_s"]
         out.print(f"pkmlab reproduce: cold (compiling) {r['cold']:.1f} s, warm {r['warm']:.1f} s", highlight=False)
@@ -784,12 +852,33 @@ def _summary(r: dict) -> None:
     for name, c in m["controllers"].items():
         keys = [k for k in ("rmse_deg", "rmse_mm") if k in c]
         extra = ("stop [{:+.2f}, {:+.2f}] deg".format(*c["stop_point_errors_deg"]) if "stop_point_errors_deg" in c else "")
-        flags = ("  SATURATED" if c.get("saturated") else "") + ("" if c.get("finished", True) else f"  NOT FINISHED: {c['result']}")
+        e = c.get("estop")
+        stop = ""
+        if e:  # after an injected fault: the supervisor's job; without one: the run did not finish
+            stop = (f"  {'E-STOP after the fault' if c.get('faults') else 'NOT FINISHED: E-STOP'} at {e['time_s']:.4f} s: "
+                    f"{e['cause'].split(' at t = ')[0]}")
+            if e.get("stopping_distance_mm") is not None:
+                stop += f" (stopped within {e['stopping_distance_mm']:.2f} mm, peak {e['peak_torque_during_stop_nm']:.0f} N.m)"
+        elif not c.get("finished", True):
+            stop = f"  NOT FINISHED: {c['result']}"
+        flags = ("  SATURATED" if c.get("saturated") else "") + stop
+        for w in c.get("supervisor_warnings") or ():
+            flags += f"  warning: {w}"
         out.print(
             f"  {m['scenario']:<15} {name:<32} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
             f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}{flags}",
             highlight=False,
         )
+
+
+def _mount_target() -> None:
+    from .realtime.cli import target_app
+
+    app.add_typer(target_app, name="target", help="The virtual target robot over UDP: serve a simulated robot, "
+                  "run a scenario's controllers against it in real time.")
+
+
+_mount_target()
 
 
 def main() -> None:

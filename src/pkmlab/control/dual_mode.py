@@ -192,6 +192,13 @@ class DualModeController:
     def signals(self) -> dict[str, np.ndarray]:
         return {"a_hat": self.a_hat}
 
+    def supervised_estimates(self):
+        """([||theta||], [-M_theta], [M_theta]) for the supervisor: the sigma-projection bounds the norm
+        of theta = a_hat - a_nom, so that norm is what sits at a bound (to 1e-12, the projection's
+        rounding)."""
+        m = self.gains.m_theta
+        return np.array([math.sqrt(float(self.theta @ self.theta))]), np.array([-m]), np.array([m * (1.0 - 1e-12)])
+
 
 BLOCKS = (ControllerKind("five_bar", "dual_mode", DualModeGains, lambda g, m, Ts, robot: DualModeController(g, m, Ts),
                          model=DualModeModel, estimator="hgo", description="Dual Mode adaptive controller, eq. (6)-(17)"),)

@@ -307,6 +307,11 @@ class DualSpaceAdaptive(_DualSpaceBase):
     def theta_hat(self) -> np.ndarray:
         return self.state[0:2].copy()
 
+    def supervised_estimates(self):
+        """(theta_hat (a view of the state), lower bounds a_i, upper bounds b_i) for the supervisor."""
+        (a1, b1), (a2, b2) = self.gains.m_tot_bounds, self.gains.i_tot_bounds
+        return self.state[0:2], np.array([a1, a2]), np.array([b1, b2])
+
     def signals(self) -> dict[str, np.ndarray]:
         return {"theta_hat": self.state[0:2]}
 

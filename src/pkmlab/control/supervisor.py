@@ -17,12 +17,16 @@ the controller's command and the previous applied command) and writes the torque
    - q_meas[j] < low or q_meas[j] > high             -> SUP_JOINT_LIMIT (at the bound is allowed)
    - |qd_est[j]| > joint_velocity_limit (if > 0)      -> SUP_VELOCITY_LIMIT
    - |q_ref[j] - q_meas[j]| > tracking_error_limit (if > 0) -> SUP_TRACKING_ERROR
-   - stale encoder (if stale_samples > 0)            -> SUP_STALE_ENCODER: joint j's reading equal
-     to the previous period's (``==``) while its reference differs from the previous period's,
-     for stale_samples consecutive periods (any period that breaks either condition resets the
-     count; the first period after a reset has no previous one and counts nothing). With
-     stale_samples = N the stop comes in the period where N such periods in a row have been seen,
-     i.e. the (N+1)-th identical reading;
+   - x_est outside the workspace box or radius (if set and x_est given) -> SUP_WORKSPACE_LIMIT
+   - stale encoder (if stale_samples > 0)            -> SUP_STALE_ENCODER: joint j's reading has been
+     equal (``==``) to the previous period's for stale_samples consecutive periods, and its
+     reference has moved away from that reading by more than stale_motion since the reading last
+     changed (``|q_ref - q_meas| - |q_ref - q_meas| at the last change > stale_motion``; 0: moved
+     away at all). A still reference, or one coming back towards a robot that is ahead of it (a
+     reversal), never stops; a reading that changes restarts the count and the anchor; the first
+     period after a reset has no previous reading and counts nothing. With stale_samples = N the
+     stop comes at the earliest in the period where N such periods in a row have been seen, i.e.
+     the (N+1)-th identical reading;
 3. otherwise clips the command to +-torque_limit, then (if torque_rate_limit > 0) to
    tau_prev +- torque_rate_limit * Ts, then once more to +-torque_limit (so the output is inside
    the torque limit whatever tau_prev is, and the rate limit holds whenever tau_prev was inside it,
@@ -35,6 +39,10 @@ Stop law: "zero" gives tau = 0; "damping" gives tau_j = -brake_damping * qd_est[
 +-torque_limit, and tau = 0 on every joint if any qd_est is non-finite (the estimator is not to
 be trusted) or the limits vector itself is. The stop law is not rate-limited (it is the stop).
 
+Stops found outside the kernel (the estimator or the controller failed, a watchdog, overruns
+of a real-time loop) latch through ``latch_external`` / ``Supervisor.trigger`` and then meet
+the same stop law in the same period.
+
 Only ``Supervisor.reset_stop`` (or ``reset``) clears a latch: the kernel never does.
 """
 
@@ -46,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..validation import check_bounds, check_choice, check_fields, check_int, check_period, fail, fmt
+from ..validation import check_bounds, check_choice, check_fields, check_int, check_period, fail
 
 # Result codes (returned by supervise_kernel, latched in state[S_CODE]).
 SUP_OK = 0
@@ -60,6 +68,11 @@ SUP_TRACKING_ERROR = 7
 SUP_STALE_ENCODER = 8
 SUP_NONFINITE_REFERENCE = 9
 SUP_NONFINITE_TIME = 10
+SUP_ESTIMATOR_FAILED = 11
+SUP_CONTROLLER_FAILED = 12
+SUP_WORKSPACE_LIMIT = 13
+SUP_WATCHDOG = 14
+SUP_OVERRUN = 15
 
 STOP_NAMES = {
     SUP_OK: "no stop",
@@ -73,6 +86,11 @@ STOP_NAMES = {
     SUP_STALE_ENCODER: "stale encoder",
     SUP_NONFINITE_REFERENCE: "non-finite reference",
     SUP_NONFINITE_TIME: "non-finite time or control period",
+    SUP_ESTIMATOR_FAILED: "state estimator failed",
+    SUP_CONTROLLER_FAILED: "controller failed (singular pose)",
+    SUP_WORKSPACE_LIMIT: "workspace limit",
+    SUP_WATCHDOG: "watchdog: no fresh encoder sample",
+    SUP_OVERRUN: "consecutive overruns of the control period",
 }
 """Code -> readable cause."""
 
@@ -82,18 +100,21 @@ WARNING_NAMES = {WARN_PINNED: "adaptive estimate pinned at a bound"}
 
 # Which input a stop names (state[S_ARG]).
 ARG_NONE, ARG_Q_MEAS, ARG_QD_EST, ARG_Q_REF, ARG_THETA, ARG_THETA_LO, ARG_THETA_HI, ARG_LIMITS, \
-    ARG_TAU_CMD, ARG_TAU_PREV, ARG_T, ARG_TS, ARG_TRACKING = range(13)
+    ARG_TAU_CMD, ARG_TAU_PREV, ARG_T, ARG_TS, ARG_TRACKING, ARG_X_EST, ARG_EXTERNAL = range(15)
 ARG_NAMES = ("", "q_meas", "qd_est", "q_ref", "theta", "theta_lo", "theta_hi", "lim_vector", "tau_cmd",
-             "tau_prev", "t", "Ts", "q_ref - q_meas")
+             "tau_prev", "t", "Ts", "q_ref - q_meas", "x_est", "value")
+_NO_INDEX = (ARG_T, ARG_TS, ARG_EXTERNAL)
 
 # Layout of the packed limits vector.
-L_TAU, L_RATE, L_QLO, L_QHI, L_QD, L_ETRACK, L_STALE, L_PINNED, L_BRAKE, L_DAMP = range(10)
-N_LIMITS = 10
+L_TAU, L_RATE, L_QLO, L_QHI, L_QD, L_ETRACK, L_STALE, L_PINNED, L_BRAKE, L_DAMP, L_STALE_MOTION, L_WS_BOX, \
+    L_XLO, L_XHI, L_YLO, L_YHI, L_ZLO, L_ZHI, L_WS_R = range(19)
+N_LIMITS = 19
 BRAKE_ZERO = 0
 BRAKE_DAMPING = 1
 BRAKES = ("zero", "damping")
 
-# Layout of the state vector: a header, then per joint (prev q_meas, prev q_ref, stale count),
+# Layout of the state vector: a header, then per joint (prev q_meas, |q_ref - q_meas| when the reading last
+# changed, stale count),
 # then per adaptive estimate the time it became pinned (NaN: not pinned).
 S_CODE, S_TIME, S_ARG, S_INDEX, S_VALUE, S_WARN, S_HAS_PREV = range(7)
 N_HEADER = 7
@@ -134,6 +155,20 @@ class SupervisorLimits:
     """Stop law: "zero" (tau = 0) or "damping" (tau = -brake_damping qd_est, clipped)."""
     brake_damping: float = 0.0
     """[N.m.s/rad] of the damping stop; finite > 0 when brake == "damping"."""
+    stale_motion: float = 0.0
+    """[rad] an unchanged reading stops once the reference has moved away from it by more than this
+    since the reading last changed (0: any motion away). Set it to several encoder counts: a robot that tracks
+    its reference changes its reading within a count or two of motion, so that a slow start or a
+    reversal (less than a count per period) is not taken for a lost encoder."""
+    workspace_box: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | None = None
+    """((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi)) [m]: the estimated plate position outside it
+    stops (None: no box; only where the loop has a Cartesian estimate, the Delta family)."""
+    workspace_radius: float = 0.0
+    """[m] the estimate farther than this from the box's vertical axis (through the centre of its
+    x and y ranges) stops (0: off; needs workspace_box)."""
+    hold_time: float = 0.1
+    """[s] how long a simulated run goes on after a stop, the stop law applied, so that the log
+    shows the stop (a real-time loop holds for its own hold time)."""
 
     def __post_init__(self):
         """torque_limit finite > 0; joint_limits (low, high) finite with low < high;
@@ -142,9 +177,10 @@ class SupervisorLimits:
         brake_damping > 0 for "damping"."""
         check_fields(self, positive=("torque_limit",),
                      nonnegative=("torque_rate_limit", "joint_velocity_limit", "tracking_error_limit",
-                                  "pinned_time", "brake_damping"),
+                                  "pinned_time", "brake_damping", "stale_motion", "workspace_radius", "hold_time"),
                      units=dict(torque_limit="N.m", torque_rate_limit="N.m/s", joint_velocity_limit="rad/s",
-                                tracking_error_limit="rad", pinned_time="s", brake_damping="N.m.s/rad"))
+                                tracking_error_limit="rad", pinned_time="s", brake_damping="N.m.s/rad",
+                                stale_motion="rad", workspace_radius="m", hold_time="s"))
         lo, hi = check_bounds(self, "joint_limits", self.joint_limits, unit="rad")
         object.__setattr__(self, "joint_limits", (float(lo), float(hi)))
         check_int(self, "stale_samples", self.stale_samples, 0)
@@ -152,6 +188,16 @@ class SupervisorLimits:
         if self.brake == "damping" and not self.brake_damping > 0:
             raise fail(self, "brake_damping", 'a finite value > 0 N.m.s/rad with brake = "damping"',
                        self.brake_damping)
+        if self.workspace_box is not None:
+            box = self.workspace_box
+            if not isinstance(box, (tuple, list)) or len(box) != 3:
+                raise fail(self, "workspace_box", "three (low, high) pairs [m], for x, y and z", box)
+            pairs = tuple(tuple(float(v) for v in check_bounds(self, f"workspace_box[{i}]", b, unit="m"))
+                          for i, b in enumerate(box))
+            object.__setattr__(self, "workspace_box", pairs)
+        elif self.workspace_radius > 0:
+            raise fail(self, "workspace_radius", "0 without a workspace_box (the radius is about the box's axis)",
+                       self.workspace_radius)
 
     def vector(self) -> np.ndarray:
         """The packed limits read by ``supervise_kernel`` (layout L_*)."""
@@ -165,6 +211,11 @@ class SupervisorLimits:
         v[L_PINNED] = self.pinned_time
         v[L_BRAKE] = BRAKES.index(self.brake)
         v[L_DAMP] = self.brake_damping
+        v[L_STALE_MOTION] = self.stale_motion
+        if self.workspace_box is not None:
+            v[L_WS_BOX] = 1.0
+            (v[L_XLO], v[L_XHI]), (v[L_YLO], v[L_YHI]), (v[L_ZLO], v[L_ZHI]) = self.workspace_box
+            v[L_WS_R] = self.workspace_radius
         return v
 
 
@@ -211,7 +262,7 @@ def _latch(state, code, t, arg, index, value):
 
 
 @njit(cache=True)
-def _checks(lim, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau_cmd, tau_prev, Ts):
+def _checks(lim, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_hi, tau_cmd, tau_prev, Ts):
     """SUP_OK, or the first failed check, latched."""
     n = q_meas.shape[0]
     i = _first_nonfinite(q_meas)
@@ -261,6 +312,20 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau
             e = q_ref[j] - q_meas[j]
             if abs(e) > emax:
                 return _latch(state, SUP_TRACKING_ERROR, t, ARG_TRACKING, j, e)
+    if lim[L_WS_BOX] != 0.0 and x_est.shape[0] == 3:
+        i = _first_nonfinite(x_est)
+        if i >= 0:
+            return _latch(state, SUP_NONFINITE_ESTIMATE, t, ARG_X_EST, i, x_est[i])
+        for c in range(3):
+            if x_est[c] < lim[L_XLO + 2 * c] or x_est[c] > lim[L_XHI + 2 * c]:
+                return _latch(state, SUP_WORKSPACE_LIMIT, t, ARG_X_EST, c, x_est[c])
+        r = lim[L_WS_R]
+        if r > 0.0:
+            dx = x_est[0] - 0.5 * (lim[L_XLO] + lim[L_XHI])
+            dy = x_est[1] - 0.5 * (lim[L_YLO] + lim[L_YHI])
+            rho = math.sqrt(dx * dx + dy * dy)
+            if rho > r:
+                return _latch(state, SUP_WORKSPACE_LIMIT, t, ARG_X_EST, 3, rho)
     stale = lim[L_STALE]
     if stale > 0.0:
         pq = N_HEADER
@@ -269,15 +334,15 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau
         has_prev = state[S_HAS_PREV] != 0.0
         code = SUP_OK
         for j in range(n):
-            if has_prev and q_meas[j] == state[pq + j] and q_ref[j] != state[pr + j]:
+            if has_prev and q_meas[j] == state[pq + j]:
                 state[pc + j] += 1.0
-            else:
+            else:  # a new reading (or the first one): the count and the anchor restart
                 state[pc + j] = 0.0
+                state[pr + j] = abs(q_ref[j] - q_meas[j])
             state[pq + j] = q_meas[j]
-            state[pr + j] = q_ref[j]
         state[S_HAS_PREV] = 1.0
         for j in range(n):
-            if state[pc + j] >= stale:
+            if state[pc + j] >= stale and abs(q_ref[j] - q_meas[j]) - state[pr + j] > lim[L_STALE_MOTION]:
                 code = _latch(state, SUP_STALE_ENCODER, t, ARG_Q_MEAS, j, q_meas[j])
                 break
         if code != SUP_OK:
@@ -286,19 +351,21 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau
 
 
 @njit(cache=True)
-def supervise_kernel(lim_vector, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau_cmd, tau_prev,
-                     Ts, tau_out):
+def supervise_kernel(lim_vector, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_hi, tau_cmd,
+                     tau_prev, Ts, tau_out):
     """One control period of the supervisor (see the module's docstring for the rules).
 
     lim_vector: SupervisorLimits.vector(); state: state_size(n, m) floats, updated in place;
     t [s]; q_meas, qd_est, q_ref, tau_cmd, tau_prev, tau_out (n,) [rad, rad/s, rad, N.m];
+    x_est (3,) [m] the Cartesian estimate for the workspace check, or (0,) where there is none;
     theta, theta_lo, theta_hi (m,), m >= 0; Ts [s]. Writes tau_out (always finite and within
     +-torque_limit); returns SUP_OK or the (latched) stop code.
     """
     if state[S_CODE] != 0.0:
         stop_law_kernel(lim_vector, qd_est, tau_out)
         return int(state[S_CODE])
-    code = _checks(lim_vector, state, t, q_meas, qd_est, q_ref, theta, theta_lo, theta_hi, tau_cmd, tau_prev, Ts)
+    code = _checks(lim_vector, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_hi, tau_cmd, tau_prev,
+                   Ts)
     if code != SUP_OK:
         stop_law_kernel(lim_vector, qd_est, tau_out)
         return code
@@ -328,7 +395,58 @@ def supervise_kernel(lim_vector, state, t, q_meas, qd_est, q_ref, theta, theta_l
     return SUP_OK
 
 
+@njit(cache=True)
+def latch_external(state, code, t, value):
+    """Latch a stop found outside the kernel (SUP_ESTIMATOR_FAILED, SUP_CONTROLLER_FAILED,
+    SUP_WATCHDOG, SUP_OVERRUN) unless one is latched already; returns the latched code. The next
+    ``supervise_kernel`` call applies the stop law."""
+    if state[S_CODE] == 0.0:
+        _latch(state, code, t, ARG_EXTERNAL, 0, value)
+    return int(state[S_CODE])
+
+
+def stop_record(state, n_joints: int) -> dict | None:
+    """The latched stop as metrics.json records it: {"time_s", "cause", "code", "values": {input,
+    index, value}}, or None when running."""
+    code = int(state[S_CODE])
+    if code == 0:
+        return None
+    arg = int(state[S_ARG])
+    value = float(state[S_VALUE])
+    values = {"input": ARG_NAMES[arg], "value": value if math.isfinite(value) else str(value)}
+    if arg not in _NO_INDEX:
+        values["index"] = int(state[S_INDEX])
+    return {"time_s": float(state[S_TIME]), "cause": describe_stop(state), "code": code, "values": values}
+
+
+_EXTERNAL_VALUE = {SUP_WATCHDOG: "for {:.6g} s", SUP_OVERRUN: "({:.0f} in a row)"}
+
+
+def describe_stop(state) -> str | None:
+    """The latched stop in words, e.g. "non-finite command: tau_cmd[1] = nan at t = 0.25 s"."""
+    code = int(state[S_CODE])
+    if code == 0:
+        return None
+    arg = int(state[S_ARG])
+    name = STOP_NAMES.get(code, f"code {code}")
+    value = float(state[S_VALUE])
+    when = f"at t = {float(state[S_TIME]):.9g} s"  # 9 digits: a 10 kHz period of an hour-long run
+    if arg == ARG_EXTERNAL:  # a stop found outside the kernel: its value (if any) qualifies it
+        if not math.isfinite(value):
+            return f"{name} {when}"
+        return f"{name} {_EXTERNAL_VALUE.get(code, '({:.6g})').format(value)} {when}"
+    what = ARG_NAMES[arg] if arg in _NO_INDEX else f"{ARG_NAMES[arg]}[{int(state[S_INDEX])}]"
+    return f"{name}: {what} = {value:.6g} {when}"
+
+
 _EMPTY = np.zeros(0)
+
+
+def supervised_estimates(controller):
+    """(theta, theta_lo, theta_hi) of a controller's adaptive estimates for the pinned-bound warning
+    (its ``supervised_estimates()`` method), or None for a controller without any."""
+    f = getattr(controller, "supervised_estimates", None)
+    return None if f is None else f()
 
 
 class Supervisor:
@@ -362,15 +480,19 @@ class Supervisor:
         s[N_HEADER:N_HEADER + 3 * self.n] = 0.0
 
     def _vec(self, name, x, size):
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1 and x.shape[0] == size \
+                and x.flags.c_contiguous:
+            return x  # the loops' own arrays: no conversion (this runs every period of a real-time loop)
         a = np.ascontiguousarray(x, dtype=float).reshape(-1)
         if a.shape[0] != size:
             raise ValueError(f"Supervisor.step: {name} has {a.shape[0]} values, expected {size}")
         return a
 
-    def step(self, t, q_meas, qd_est, q_ref, tau_cmd, theta=None, bounds=None) -> np.ndarray:
+    def step(self, t, q_meas, qd_est, q_ref, tau_cmd, theta=None, bounds=None, x_est=None) -> np.ndarray:
         """t [s]; q_meas, qd_est, q_ref [rad, rad/s, rad] and tau_cmd [N.m] (n,); theta (m,) the
-        adaptive estimates with bounds = (theta_lo, theta_hi), or None. Returns the torque to
-        apply [N.m] (a new array)."""
+        adaptive estimates with bounds = (theta_lo, theta_hi), or None; x_est (3,) [m] the
+        Cartesian estimate for the workspace check, or None. Returns the torque to apply [N.m] (a
+        new array)."""
         n = self.n
         q = self._vec("q_meas", q_meas, n)
         qd = self._vec("qd_est", qd_est, n)
@@ -384,16 +506,39 @@ class Supervisor:
                 raise ValueError("Supervisor.step: theta given without bounds = (theta_lo, theta_hi)")
             lo = self._vec("theta_lo", bounds[0], th.shape[0])
             hi = self._vec("theta_hi", bounds[1], th.shape[0])
-        m = th.shape[0]
-        if m != self._m:  # the number of estimates is fixed by the first call that gives them
-            s = initial_state(n, m)
-            k = N_HEADER + 3 * n
-            s[:k] = self._state[:k]
-            self._state, self._m = s, m
-        supervise_kernel(self._lim, self._state, float(t), q, qd, qr, th, lo, hi, tc, self._tau_prev, self.Ts,
+        self.resize(th.shape[0])
+        x = _EMPTY if x_est is None else self._vec("x_est", x_est, 3)
+        supervise_kernel(self._lim, self._state, float(t), q, qd, qr, x, th, lo, hi, tc, self._tau_prev, self.Ts,
                          self._tau)
         self._tau_prev[:] = self._tau
         return self._tau.copy()
+
+    def resize(self, m: int) -> None:
+        """Make room for m adaptive estimates (their pinned timers start cleared); the latch, the
+        warnings and the encoder history are kept. ``step`` calls it with the number it is given."""
+        if m != self._m:
+            s = initial_state(self.n, m)
+            k = N_HEADER + 3 * self.n
+            s[:k] = self._state[:k]
+            self._state, self._m = s, m
+
+    @property
+    def state(self) -> np.ndarray:
+        """The kernel's state vector (a compiled loop updates it in place)."""
+        return self._state
+
+    def trigger(self, code: int, t: float, value: float = math.nan) -> None:
+        """Latch a stop found outside the supervisor (e.g. SUP_WATCHDOG, SUP_OVERRUN at time t [s],
+        with the offending value); the next ``step`` applies the stop law. A stop already latched
+        is kept (the first cause is the one recorded)."""
+        if code not in STOP_NAMES or code == SUP_OK:
+            raise ValueError(f"Supervisor.trigger: code {code} is not a stop code ({sorted(STOP_NAMES)[1:]})")
+        latch_external(self._state, int(code), float(t), float(value))
+
+    @property
+    def record(self) -> dict | None:
+        """The stop as metrics.json records it (see ``stop_record``), None when running."""
+        return stop_record(self._state, self.n)
 
     @property
     def code(self) -> int:
@@ -413,14 +558,7 @@ class Supervisor:
     def cause(self) -> str | None:
         """The stop in words, naming the input and element, e.g.
         "non-finite command: tau_cmd[1] = nan at t = 0.25 s"; None when running."""
-        if not self.stopped:
-            return None
-        s = self._state
-        code = int(s[S_CODE])
-        arg = ARG_NAMES[int(s[S_ARG])]
-        where = arg if int(s[S_ARG]) in (ARG_T, ARG_TS) else f"{arg}[{int(s[S_INDEX])}]"
-        return f"{STOP_NAMES.get(code, f'code {code}')}: {where} = {fmt(float(s[S_VALUE]))} at t = " \
-               f"{fmt(float(s[S_TIME]))} s"
+        return describe_stop(self._state)
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -431,3 +569,39 @@ class Supervisor:
     @property
     def warning_bits(self) -> int:
         return int(self._state[S_WARN])
+
+
+@njit(cache=True)
+def supervise_rows(lim_vector, Ts, q_meas, qd_est, q_ref, tau_cmd, codes, tau_out):
+    """``supervise_kernel`` over the rows of (N, n) inputs, one row a period of a fresh supervisor
+    whose latch is cleared after every stop, so that every row is checked on its own (re-checking a
+    logged run against limits, or soaking the kernel with random inputs). Writes codes (N,) and
+    tau_out (N, n); returns the worst |tau_out| / torque_limit (-1.0 if an output was non-finite)."""
+    N, n = q_meas.shape
+    state = initial_state_kernel(n)
+    prev = np.zeros(n)
+    tau = np.zeros(n)
+    none = np.zeros(0)
+    worst = 0.0
+    L = lim_vector[L_TAU]
+    for k in range(N):
+        c = supervise_kernel(lim_vector, state, k * Ts, q_meas[k], qd_est[k], q_ref[k], none, none, none, none,
+                             tau_cmd[k], prev, Ts, tau)
+        codes[k] = c
+        if c != SUP_OK:
+            state[S_CODE] = 0.0
+        for j in range(n):
+            v = tau[j]
+            tau_out[k, j] = v
+            if not math.isfinite(v):
+                worst = -1.0
+            elif worst >= 0.0:
+                worst = max(worst, abs(v) / L)
+            prev[j] = v
+    return worst
+
+
+@njit(cache=True)
+def initial_state_kernel(n):
+    """``initial_state(n, 0)`` inside compiled code."""
+    return np.zeros(N_HEADER + 3 * n)

@@ -86,3 +86,42 @@ def cartesian_metrics(log: Log, mask: np.ndarray, torque_limit: float) -> dict:
         out["m_tot_hat_kg"] = float(th[0])
         out["i_tot_hat_kgm2"] = float(th[1])
     return out
+
+
+REST_SPEED = 5e-3
+"""[m/s] below this plate speed a stopped robot counts as at rest (for ``stop_metrics``)."""
+
+
+def stop_metrics(log: Log) -> dict | None:
+    """The supervisor's stop as metrics.json records it (``Log.estop``: time, cause, code, values), with
+    what the stop did, from the stop's period to the end of the hold: the plate's speed at the stop
+    [m/s], the stopping distance (the largest distance of the plate from where it was at the stop)
+    [mm], the time until its speed is below REST_SPEED [s] (None if not within the hold), and the
+    peak applied torque during the stop [N.m]. None when the supervisor did not stop the run."""
+    if log.estop is None:
+        return None
+    out = dict(log.estop)
+    n = log.n_steps
+    k0 = int(np.searchsorted(log.t[:n], log.estop["time_s"] - 1e-12))
+    x = log.x_true[k0:n]
+    if log.xd_true is not None:
+        v = np.linalg.norm(log.xd_true[k0:n], axis=1)
+    else:  # a five-bar logs no plate velocity: the difference of its positions
+        Ts = float(log.t[1] - log.t[0]) if n > 1 else 1.0
+        v = np.linalg.norm(np.diff(log.x_true[max(k0 - 1, 0):n], axis=0), axis=1) / Ts
+        v = np.concatenate([v[:1], v])[-len(x):] if len(v) else np.zeros(len(x))
+    ok = np.all(np.isfinite(x), axis=1)
+    if len(x) == 0 or not ok[0]:
+        out.update(speed_at_stop_m_s=None, stopping_distance_mm=None, time_to_rest_s=None, peak_torque_during_stop_nm=None)
+        return out
+    d = np.linalg.norm(x[ok] - x[0], axis=1)
+    rest = np.nonzero(v < REST_SPEED)[0]
+    tau = np.abs(log.tau_applied[k0:n])
+    out.update(
+        speed_at_stop_m_s=float(v[0]),
+        stopping_distance_mm=float(1e3 * d.max()),
+        time_to_rest_s=float(log.t[k0 + rest[0]] - log.t[k0]) if len(rest) else None,
+        peak_torque_during_stop_nm=float(np.nanmax(tau)) if np.any(np.isfinite(tau)) else None,
+        hold_s=float(log.t[n - 1] - log.t[k0]),
+    )
+    return out

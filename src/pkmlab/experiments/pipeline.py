@@ -29,7 +29,9 @@ from typing import Any, Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from ..control.supervisor import Supervisor
 from ..errors import ConfigError
+from ..plant.faults import FaultyPlant
 from ..plant.delta_plant import plant_acceleration
 from ..scenarios import Scenario, resolve
 from ..scenarios.schema import Resolved, ResolvedController
@@ -38,7 +40,7 @@ from ..simulation.closed_loop import Log
 from ..simulation.dispatch import run_closed_loop
 from ..trajectories import Reference, joint_reference
 from ..trajectories.reference import HeldStart
-from .metrics import G_EARTH, cartesian_metrics, joint_metrics, velocity_rms_error
+from .metrics import G_EARTH, cartesian_metrics, joint_metrics, stop_metrics, velocity_rms_error
 
 RUN_OK = "ok"
 RUN_INCOMPLETE = "incomplete"
@@ -70,6 +72,14 @@ class ControllerRun:
     def finished(self) -> bool:
         return self.log.ok
 
+    @property
+    def stopped_by_fault(self) -> bool:
+        """The supervisor stopped the run after an injected fault had started: the safety layer did
+        its job (the scenario's point), not a failure of the run."""
+        e = self.log.estop
+        return e is not None and any(ev["what"] == "started" and ev["time_s"] <= e["time_s"] + 1e-12
+                                     for ev in self.log.fault_events)
+
 
 @dataclass
 class Result:
@@ -90,12 +100,19 @@ class Result:
 
     @property
     def code(self) -> str:
-        """"ok" when every controller's run finished, "incomplete" otherwise."""
-        return RUN_OK if all(r.finished for r in self.runs.values()) else RUN_INCOMPLETE
+        """"ok" when every controller's run finished or was stopped by the supervisor after an
+        injected fault, "incomplete" otherwise."""
+        return RUN_OK if not self.unfinished else RUN_INCOMPLETE
 
     @property
     def unfinished(self) -> dict[str, str]:
-        return {k: r.log.result for k, r in self.runs.items() if not r.finished}
+        """The runs that did not finish, for no injected fault: name -> why."""
+        return {k: r.log.result for k, r in self.runs.items() if not r.finished and not r.stopped_by_fault}
+
+    @property
+    def fault_stops(self) -> dict[str, str]:
+        """The runs the supervisor stopped after an injected fault: name -> the stop."""
+        return {k: r.log.result for k, r in self.runs.items() if r.stopped_by_fault}
 
     @property
     def metrics(self) -> dict[str, dict]:
@@ -227,8 +244,10 @@ def make_plant(b: Built, seed: int | None = None, encoder=None):
     """The scenario's simulated robot (its ``plant.model``), on the plant's robot (payload, model errors)."""
     sc, res = b.scenario, b.resolved
     seed = sc.protocol.seed if seed is None else seed
-    return res.plant.build(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, encoder or res.encoder, seed,
-                           res.plant_params)
+    plant = res.plant.build(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, encoder or res.encoder, seed,
+                            res.plant_params)
+    # faults wrap the plant (and send the run to the Python loop); their noise has a seed of its own
+    return FaultyPlant(plant, res.faults, seed + 1) if res.faults else plant
 
 
 def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
@@ -242,6 +261,22 @@ def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
     return est.build(rc.estimator_params, b.Ts, b.model)
 
 
+STALE_COUNTS = 4
+"""The stale-encoder check's reference motion is at least this many counts of the encoder in use: a
+tracking robot's reading changes within a count or two, a coarse encoder's can stand still longer."""
+
+
+def make_supervisor(b: Built, encoder=None):
+    """The scenario's safety supervisor (its [supervisor] table; by default the drives' torque limit and
+    the robot's joint limits), its stale_motion raised to STALE_COUNTS counts of ``encoder`` (the
+    scenario's by default) where that is larger."""
+    lim = b.resolved.supervisor
+    quantum = (encoder or b.resolved.encoder).quantum
+    if lim.stale_samples > 0 and lim.stale_motion < STALE_COUNTS * quantum:
+        lim = dataclasses.replace(lim, stale_motion=STALE_COUNTS * quantum)
+    return Supervisor(lim, b.model.n_joints, b.Ts)
+
+
 def make_controller(b: Built, rc: ResolvedController, gains=None):
     return rc.kind.build(gains if gains is not None else rc.gains, rc.model, b.Ts, b.model)
 
@@ -250,7 +285,7 @@ def _compiled(b: Built, rc: ResolvedController) -> bool:
     """Whether the run takes a compiled loop (built-in controller and estimator), for the estimate."""
     from ..scenarios import registry as R
 
-    return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator)
+    return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator) and not b.resolved.faults  # faults: Python loop
 
 
 def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str | None = None, encoder=None,
@@ -259,15 +294,24 @@ def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str 
     plant = make_plant(b, seed, encoder)
     obs = make_observer(b, rc, estimator)
     ctrl = make_controller(b, rc, gains)
-    return run_closed_loop(plant, obs, ctrl, b.reference())
+    log = run_closed_loop(plant, obs, ctrl, b.reference(), make_supervisor(b, encoder))
+    log.fault_events = list(getattr(plant, "events", ()))
+    return log
 
 
 def metrics_of(b: Built, log: Log) -> dict:
     """The scenario's metrics of one run (``[metrics]``: joint, as Table III, or Cartesian, as Tables
-    IV-V; over the whole run or the trajectory)."""
+    IV-V; over the whole run or the trajectory). A run the supervisor stopped is measured up to its
+    stop (the braking that follows is in "estop"); per-cycle errors where the trajectory repeats a
+    cycle."""
     res = b.resolved
     lim = res.actuator.torque_limit
     ref = b.reference()
+    full = log
+    if log.estop is not None:  # the errors of the run as it was controlled, not of the braking after the stop
+        n = min(log.n_steps, int(round(log.estop["time_s"] / b.Ts)) + 1)
+        cmd = np.abs(log.tau_cmd[:n])  # saturated: commanded beyond the limit before the stop (braking may be)
+        log = dataclasses.replace(log, n_steps=n, saturated=bool(np.any(cmd[np.isfinite(cmd)] > lim)))
     window = log.t >= b.settle - 1e-12 if res.metrics_window == "trajectory" else np.ones(log.t.shape, bool)
     if res.metrics_space == "joint":
         t = ref.t - b.settle
@@ -278,12 +322,46 @@ def metrics_of(b: Built, log: Log) -> dict:
             m["velocity_rms_error_rad_s"] = velocity_rms_error(log)
     else:
         m = cartesian_metrics(log, window, lim)
+    cycles = per_cycle_errors(b, log)
+    if cycles:
+        m["per_cycle"] = cycles
     m["finished"] = bool(log.ok)
-    m["n_steps_run"] = int(log.n_steps)
+    m["n_steps_run"] = int(full.n_steps)
     m["n_steps_planned"] = int(len(ref))
     if not log.ok:
-        m["stopped_at_s"] = float(log.t[max(log.n_steps - 1, 0)])
+        m["stopped_at_s"] = float(log.estop["time_s"] if log.estop else log.t[max(log.n_steps - 1, 0)])
+    m["estop"] = stop_metrics(full)
+    m["supervisor_warnings"] = list(log.warnings)
+    if log.fault_events:
+        m["faults"] = log.fault_events
     return m
+
+
+def per_cycle_errors(b: Built, log: Log) -> list[dict] | None:
+    """The tracking error of each cycle of a repeated trajectory (None for one cycle or no cycles):
+    [{"cycle", "start_s", "end_s", "rmse_mm" | "rmse_deg", "peak_mm" | "peak_deg"}], over the samples
+    the run reached; a cycle the run did not reach is left out. Cartesian: the norm of the plate's
+    error from the encoders' estimate (as rmse_mm); joint: over both joints (as rmse_deg)."""
+    T = getattr(b.cycle, "cycle_time", None)
+    n_cycles = getattr(b.cycle, "n_cycles", 1)
+    if T is None or n_cycles < 2:
+        return None
+    n = log.n_steps
+    t = log.t[:n] - b.settle
+    if b.resolved.metrics_space == "cartesian":
+        x = log.x_est if log.x_est is not None else log.x_true
+        e, unit, scale = np.linalg.norm(log.x_ref[:n] - x[:n], axis=1), "mm", 1e3
+    else:
+        e, unit, scale = np.abs(log.q_ref[:n] - log.q_meas[:n]).max(axis=1), "deg", 180.0 / math.pi
+    out = []
+    for i in range(n_cycles):
+        sel = (t >= i * T - 1e-12) & (t < (i + 1) * T - 1e-12) & np.isfinite(e)
+        if not np.any(sel):
+            break
+        err = e[sel]
+        out.append({"cycle": i + 1, "start_s": float(b.settle + i * T), "end_s": float(b.settle + (i + 1) * T),
+                    f"rmse_{unit}": float(scale * np.sqrt(np.mean(err**2))), f"peak_{unit}": float(scale * err.max())})
+    return out
 
 
 # -- derived steps -----------------------------------------------------------------------------

@@ -128,9 +128,19 @@ def param_names(scenario) -> list[str]:
 
 
 def _flatten(metrics: dict) -> dict:
+    """One table row's columns: lists of numbers spread over columns, the supervisor's stop as its time
+    code and cause (0 and "" without a stop, so that every row has the same columns); the per-cycle
+    errors and the fault events are left to the run folders."""
     out = {}
     for k, v in metrics.items():
-        if isinstance(v, (list, tuple)):
+        if k in ("per_cycle", "faults"):
+            continue
+        if k == "estop":
+            out["estop_code"] = 0 if v is None else int(v["code"])  # 0: no stop (no NaN: the tables compare equal)
+            out["estop_cause"] = "" if v is None else str(v["cause"])  # with its time
+        elif k == "supervisor_warnings":
+            out[k] = "; ".join(v)
+        elif isinstance(v, (list, tuple)):
             if len(v) == 2 and k.endswith(("peaks_deg", "errors_deg", "_mm")) and "axes" not in k:
                 out[f"{k}_min"], out[f"{k}_max"] = float(v[0]), float(v[1])
             else:

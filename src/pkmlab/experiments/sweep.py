@@ -362,7 +362,7 @@ def assemble(spec: SweepSpec, done: dict[int, list[dict]]) -> pa.Table:
     types = {}
     for c in cols:
         vals = [r.get(c) for r in rows if r.get(c) is not None]
-        if c in ("scenario", "controller", "result", "error"):
+        if c in ("scenario", "controller", "result", "error") or (vals and all(isinstance(v, str) for v in vals)):
             types[c] = pa.string()
         elif c in ("point_index", "seed", "n_steps"):
             types[c] = pa.int64()

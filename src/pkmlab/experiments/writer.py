@@ -52,7 +52,13 @@ def write_figures(result: Result, folder: Path) -> dict[str, str]:
     from .figures import output_formats
 
     with output_formats(tuple(result.scenario.outputs.figure_formats)):
-        return _write_figures(result, folder)
+        figs = _write_figures(result, folder)
+        if result.resolved.faults and any(r.log.n_steps > 1 for r in result.runs.values()):
+            from .fault_figures import fault_figure
+
+            fault_figure(result, folder / "figures" / "faults.png")
+            figs["faults"] = "figures/faults.png"
+        return figs
 
 
 def _write_figures(result: Result, folder: Path) -> dict[str, str]:
@@ -154,6 +160,9 @@ def report_section(result: Result, figures: dict, prefix: str = "") -> str:
     else:
         section = REP.delta_family_section(result, figures, prefix)
     status = REP.status_block(result)
+    faults = REP.fault_lines(result)
+    if faults:
+        status = "\n".join([status, *faults]) if status else "\n".join(faults)
     if not status:
         return section
     head, _, rest = section.partition("\n")  # what happened comes first, under the section's heading

@@ -16,6 +16,7 @@ floor). No velocity sensor, no Cartesian sensor.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -283,6 +284,22 @@ class DeltaFamilyPlant:
     @property
     def plate_velocity(self) -> np.ndarray:
         return self.y[3:6].copy()
+
+    @property
+    def payload_kg(self) -> float:
+        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
+        return self.robot.params.payload_mass
+
+    def set_payload(self, kg: float) -> None:
+        """From now on the true robot carries ``kg`` [kg] of payload (a pick, or a drop to 0, mid-run;
+        ConfigError if kg is not finite >= 0). ``robot`` becomes a copy with the new payload (the robot
+        given, which other plants may share, is not changed); the state, the drives and the time go on.
+        The outputs and the first RK4 stage ``delta_advance`` reuses are recomputed with the new mass."""
+        self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
+        self._p = self.robot.p
+        st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K, self._W)
+        if self.status == PLANT_OK:
+            self.status = st
 
 
 __all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",

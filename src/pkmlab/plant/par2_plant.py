@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -166,6 +167,22 @@ class Par2Plant:
     def true_state(self) -> PlantState:
         y = self.y
         return PlantState(y[0:2].copy(), y[2:4].copy(), y[4:6].copy(), self._x.copy(), self._xdd.copy(), float(y[6]))
+
+    @property
+    def payload_kg(self) -> float:
+        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
+        return self.robot.params.payload_mass
+
+    def set_payload(self, kg: float) -> None:
+        """From now on the true robot carries ``kg`` [kg] of payload (a pick, or a drop to 0, mid-run;
+        ConfigError if kg is not finite >= 0). ``robot`` becomes a copy with the new payload (the robot
+        given, which other plants may share, is not changed); the state, the drives and the time go on,
+        and the plate acceleration is that of the new mass from this instant. ``reset`` keeps it."""
+        self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
+        self._p = self.robot.p
+        st = par2_outputs(self._p, self._mode, self.y, self._x, self._xdd)
+        if self.status == PLANT_OK:
+            self.status = st
 
 
 BLOCKS = (PlantKind("five_bar", "rigid", lambda robot, Ts, nsub, act, enc, seed, params: Par2Plant(robot, Ts, nsub, act, enc, seed),

@@ -39,6 +39,8 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from ..errors import ConfigError, PkmlabError
+from ..control.supervisor import SupervisorLimits
+from ..plant.faults import FaultParams
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..trajectories.cartesian import G_EARTH
 from . import registry as R
@@ -68,6 +70,7 @@ class PlantSpec(Spec):
     encoder: Table = Field(default_factory=dict)
     mass_error: float = Field(default=0.0, gt=-1.0, le=10.0)
     inertia_error: float = Field(default=0.0, gt=-1.0, le=10.0)
+    faults: list[Table] = Field(default_factory=list, max_length=1000)
 
 
 class TrajectorySpec(Spec):
@@ -150,6 +153,7 @@ class Scenario(Spec):
     protocol: ProtocolSpec = Field(default_factory=ProtocolSpec)
     steps: list[StepSpec] = Field(default_factory=list)
     metrics: MetricsSpec = Field(default_factory=MetricsSpec)
+    supervisor: Table = Field(default_factory=dict)
     comparison: ComparisonSpec = Field(default_factory=ComparisonSpec)
     outputs: OutputSpec = Field(default_factory=OutputSpec)
     _where: str = PrivateAttr(default="")
@@ -268,7 +272,8 @@ def _strip(v):
 
 
 def builtin_names() -> list[str]:
-    order = ["par2-20g", "r4-20g-payload", "r4-30g", "r4-100g", "delta-adept"]
+    order = ["par2-20g", "r4-20g-payload", "r4-30g", "r4-100g", "delta-adept", "r4-payload-drop", "r4-encoder-fault",
+             "par2-actuator-fault"]
     names = sorted(p.name[:-5] for p in resources.files("pkmlab.scenarios").joinpath("builtin").iterdir()
                    if p.name.endswith(".toml"))
     return [n for n in order if n in names] + [n for n in names if n not in order]
@@ -473,6 +478,8 @@ class Resolved:
     trajectory_params: dict
     controllers: tuple[ResolvedController, ...]
     steps: dict[str, StepSpec]
+    supervisor: SupervisorLimits | None = None
+    faults: tuple[FaultParams, ...] = ()
 
     @property
     def robot(self):
@@ -642,7 +649,21 @@ def resolve(sc: Scenario) -> Resolved:
         raise ScenarioError("metrics.space", '"joint" or "auto" for a five-bar (its estimators are joint-space: '
                             'no Cartesian estimate to measure)', sc.metrics.space)
     window = sc.metrics.window if sc.metrics.window != "auto" else ("run" if space == "joint" else "trajectory")
-    return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams, tuple(ctrls), steps)
+    # the safety supervisor: the drives' torque limit and the robot's joint limits unless the table says otherwise
+    base = SupervisorLimits(torque_limit=actuator.torque_limit, joint_limits=params.joint_limits)
+    supervisor = build(SupervisorLimits, sc.supervisor, "supervisor", base=base, label="supervisor limits")
+    if supervisor.workspace_box is not None and family == "five_bar":
+        raise ScenarioError("supervisor.workspace_box", "no box for a five-bar (its controllers have no Cartesian "
+                            "estimate to check; its joint_limits bound its workspace)", sc.supervisor["workspace_box"])
+    faults = []
+    for i, f in enumerate(sc.plant.faults):
+        fp = build(FaultParams, f, f"plant.faults[{i}]", label="fault")
+        if fp.joint >= robot.n_joints:
+            raise ScenarioError(f"plant.faults[{i}].joint", f"a joint index in 0..{robot.n_joints - 1} (0-based), or -1 "
+                                "(every joint)", fp.joint)
+        faults.append(fp)
+    return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams,
+                    tuple(ctrls), steps, supervisor, tuple(faults))
 
 
 # The built-in trajectories' own checks (trajectories/), made here so that the message names the key and

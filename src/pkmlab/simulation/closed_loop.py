@@ -5,10 +5,14 @@ Every control period k (t_k = k Ts):
   2. the observer turns them into a velocity estimate;
   3. the controller computes the torque command from the measurement, the estimate and the
      reference at t_k;
-  4. the plant takes the command and advances to t_{k+1} (its actuators add the delay, the
-     saturation and the current-loop lag).
-A non-finite measurement or command stops the loop safely (no torque is sent) with an explicit
-result code; the log keeps everything up to the stop.
+  4. the safety supervisor (control/supervisor.py) checks the period and limits the command;
+  5. the plant takes the supervised command and advances to t_{k+1} (its actuators add the delay,
+     the saturation and the current-loop lag).
+A non-finite measurement, estimate or command, a failed estimator or controller, or a limit of the
+supervisor stops the robot in that period: the supervisor latches the stop and applies its stop law
+(zero torque or braking), the estimator and controller are no longer run, the loop goes on for the
+supervisor's hold_time so that the log shows the stop, and ends with result "emergency stop: <cause>"
+and ``Log.estop`` = {"time_s", "cause", "code", "values"}.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.supervisor import (
+    SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, SupervisorLimits, supervised_estimates,
+)
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..validation import check_reference
 
@@ -25,6 +32,40 @@ RESULT_NONFINITE_MEASUREMENT = "non-finite measurement"
 RESULT_NONFINITE_COMMAND = "non-finite command"
 RESULT_ESTIMATOR_FAILED = "state estimator failed (forward kinematics of the encoder angles)"
 RESULT_SINGULAR_CONTROL = "controller met a singular pose (J_m rank-deficient at the measured pose)"
+RESULT_ESTOP = "emergency stop"
+"""A run the supervisor stopped: its result is "emergency stop: <cause>"."""
+
+
+def default_supervisor(plant) -> Supervisor:
+    """The supervisor a run gets when it is given none: the drives' torque limit and the robot's joint
+    limits, nothing else switched on (a scenario's [supervisor] table sets the rest)."""
+    lim = SupervisorLimits(torque_limit=plant.torque_limit, joint_limits=plant.robot.params.joint_limits)
+    return Supervisor(lim, plant.n_joints, plant.Ts)
+
+
+def supervision_arguments(supervisor: Supervisor | None, plant, controller):
+    """(supervisor, lim vector, state, n_theta, theta_lo, theta_hi, hold periods) for a compiled loop;
+    the supervisor is reset (a run starts unlatched)."""
+    sup = supervisor if supervisor is not None else default_supervisor(plant)
+    if sup.n != plant.n_joints:
+        raise ValueError(f"the supervisor watches {sup.n} joints, the plant has {plant.n_joints}")
+    est = supervised_estimates(controller)
+    m = 0 if est is None else est[0].shape[0]
+    sup.reset()
+    sup.resize(m)
+    lo, hi = (np.zeros(0), np.zeros(0)) if est is None else (est[1], est[2])
+    hold_n = int(round(sup.limits.hold_time / plant.Ts))
+    return sup, sup.limits.vector(), sup.state, m, lo, hi, hold_n
+
+
+def finish_supervised(log: "Log", sup: Supervisor) -> None:
+    """Record the supervisor's stop (if any) and warnings in the log; a stop is the run's result (a
+    plant failure during the stop's hold is added to it)."""
+    log.estop = sup.record
+    log.warnings = sup.warnings
+    if log.estop is not None:
+        after = "" if log.result == RESULT_OK else f"; then {log.result}"
+        log.result = f"{RESULT_ESTOP}: {log.estop['cause']}{after}"
 
 
 @dataclass
@@ -69,6 +110,12 @@ class Log:
     result: str = RESULT_OK
     n_steps: int = 0
     saturated: bool = False
+    estop: dict | None = None
+    """The supervisor's stop: {"time_s", "cause", "code", "values"}, or None."""
+    warnings: tuple[str, ...] = ()
+    """The supervisor's warnings (e.g. an adaptive estimate pinned at a bound)."""
+    fault_events: list = field(default_factory=list)
+    """Faults injected into the plant during the run (``FaultyPlant.events``), in order."""
 
     @property
     def ok(self) -> bool:
@@ -92,13 +139,19 @@ class Log:
         return cols
 
 
-def simulate(plant, observer, controller, reference, *, q0=None, progress=None) -> Log:
+def simulate(plant, observer, controller, reference, *, q0=None, progress=None, supervisor=None) -> Log:
     """Run ``controller`` with ``observer`` on ``plant`` along ``reference`` (a Reference on the
-    control grid, spacing plant.Ts). The plant starts at rest at the first reference sample.
+    control grid, spacing plant.Ts), through ``supervisor`` (a Supervisor; None: the plant's
+    torque limit and the robot's joint limits). The plant starts at rest at the first reference
+    sample.
 
     This is the readable loop over Python objects (any Plant, observer and controller with the
-    documented methods; e.g. a real robot's I/O). ``simulate_delta`` is its compiled twin for
-    the Delta family and gives the same signals.
+    documented methods; e.g. a real robot's I/O). ``simulate_delta`` and ``simulate_par2`` are its
+    compiled twins and give the same signals.
+
+    The supervisor reads the encoders' backward difference as joint velocity where the observer is
+    Cartesian (the Delta family), the observer's estimate otherwise, and the encoders' difference
+    once stopped (the observer is no longer run).
 
     ``q0``: start the plant at rest at these joint angles instead (e.g. off the reference).
     ``progress``: optional callable(k, n) called every 500 periods.
@@ -111,6 +164,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None) 
     N = len(reference)
     n = plant.n_joints
     m = reference.x.shape[1]
+    Ts = plant.Ts
     cartesian = getattr(observer, "cartesian", False)
     z = lambda k: np.full((N, k), np.nan)  # noqa: E731 - rows past a safe stop stay NaN
     log = Log(
@@ -129,14 +183,20 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None) 
     if plant.true_state().xd is not None:
         log.xd_true = z(m)
     controller.reset()
-    observer.reset(plant.measure().copy(), reference.qd[0])
+    sup, *_, hold_n = supervision_arguments(supervisor, plant, controller)
+    q_prev = plant.measure().copy()
+    observer.reset(q_prev.copy(), reference.qd[0])
     internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}
     log.internals = internals
+    zeros = np.zeros(n)
+    no_x = m != 3 or not cartesian
+    stop_k = -1
     for k in range(N):
+        t = k * Ts
         ref = RefSample(reference.x[k], reference.xd[k], reference.xdd[k], reference.q[k], reference.qd[k],
                         reference.qdd[k])
         state = plant.true_state()
-        q_m = plant.measure()
+        q_m = plant.measure().copy()
         log.q_meas[k] = q_m
         log.q_true[k] = state.q
         log.qd_true[k] = state.qd
@@ -147,35 +207,47 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None) 
         log.xdd_true[k] = state.xdd
         log.work[k] = state.work
         log.n_steps = k + 1
-        if not np.all(np.isfinite(q_m)):
-            log.result = RESULT_NONFINITE_MEASUREMENT
+        u = zeros
+        qd_sup = (q_m - q_prev) / Ts
+        x_est = None
+        if not sup.stopped and np.all(np.isfinite(q_m)):  # a non-finite reading is the supervisor's to catch
+            est = observer.update(q_m)
+            ok = True
+            if cartesian:
+                log.x_est[k] = est[:m]
+                log.xd_est[k] = est[m:]
+                ok = bool(np.all(np.isfinite(est)))
+                x_est = None if no_x else est[:m]
+            else:
+                log.qd_est[k] = est
+                qd_sup = est
+            if not ok:
+                sup.trigger(SUP_ESTIMATOR_FAILED, t)
+            else:
+                c = controller.step(q_m, est, ref)
+                if getattr(controller, "status", 0) != 0:
+                    sup.trigger(SUP_CONTROLLER_FAILED, t)
+                else:
+                    u = c
+                    log.tau_cmd[k] = u
+                    for name, v in controller.signals().items():
+                        internals[name][k] = v
+        if sup.stopped:
+            qd_sup = (q_m - q_prev) / Ts
+        est_b = supervised_estimates(controller)
+        theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
+        tau = sup.step(t, q_m, qd_sup, ref.q, u, theta, bounds, x_est)
+        q_prev = q_m
+        if sup.stopped and stop_k < 0:
+            stop_k = k
+        if k == N - 1 or (stop_k >= 0 and k - stop_k >= hold_n):
             break
-        est = observer.update(q_m)
-        if cartesian:
-            log.x_est[k] = est[:m]
-            log.xd_est[k] = est[m:]
-            if not np.all(np.isfinite(est)):
-                log.result = RESULT_ESTIMATOR_FAILED
-                break
-        else:
-            log.qd_est[k] = est
-        u = controller.step(q_m, est, ref)
-        if getattr(controller, "status", 0) != 0:
-            log.result = RESULT_SINGULAR_CONTROL
-            break
-        if not np.all(np.isfinite(u)):
-            log.result = RESULT_NONFINITE_COMMAND
-            break
-        log.tau_cmd[k] = u
-        for name, v in controller.signals().items():
-            internals[name][k] = v
-        if k == N - 1:
-            break
-        st = plant.step(u)
+        st = plant.step(tau)
         if st != PLANT_OK:
             log.result = STATUS_NAMES.get(st, f"plant status {st}")
             break
         if progress is not None and k % 500 == 0:
             progress(k, N)
     log.saturated = bool(plant.saturated)
+    finish_supervised(log, sup)
     return log

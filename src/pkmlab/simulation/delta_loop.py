@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..control.dual_space import dual_space_step
+from ..control.supervisor import SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, latch_external, supervise_kernel
 from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import delta_advance, delta_outputs
@@ -20,31 +21,26 @@ from ..plant.hardware import drive_command, quantize
 from ..errors import ConfigError
 from ..robots.delta_family import N_W, OK, fk_kernel
 from ..validation import check_reference
-from .closed_loop import (
-    RESULT_ESTIMATOR_FAILED,
-    RESULT_NONFINITE_COMMAND,
-    RESULT_NONFINITE_MEASUREMENT,
-    RESULT_OK,
-    RESULT_SINGULAR_CONTROL,
-    Log,
-)
+from .closed_loop import RESULT_OK, Log, finish_supervised, supervision_arguments
 
-LOOP_NONFINITE_MEASUREMENT = 10
-LOOP_NONFINITE_COMMAND = 11
-LOOP_ESTIMATOR_FAILED = 12
-LOOP_SINGULAR_CONTROL = 13
+LOOP_ESTOP = 20
 
 
 @njit(cache=True)
 def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, delay, quantum, noise, a_filt, y,
-                      Xr, Xdr, Xddr, Qr, Qdr, Qddr,
+                      Xr, Xdr, Xddr, Qr, Qdr, Qddr, sup_lim, sup_state, n_theta, th_lo, th_hi, hold_n,
                       L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int):
     """Run len(Xr) control periods from the plant state y (7 + n,), updated in place.
 
     noise (N + 1 or 1, n): encoder noise [rad] of the reset reading and of each period (one row of
-    zeros: none). The L_* arrays
-    (N rows) receive the log. Returns (code, n_steps, saturated): code 0 = ok, plant statuses
-    1-3, LOOP_* otherwise."""
+    zeros: none). Every period the supervisor (control/supervisor.py: sup_lim its limits vector,
+    sup_state its state, updated in place; the first n_theta entries of cstate are the adaptive
+    estimates, bounded by th_lo, th_hi) turns the controller's command into the torque sent to the
+    drives. Once it has stopped (any cause, the estimator's and the controller's failures included)
+    the estimator and the controller are no longer run; the stop law is applied for hold_n more
+    periods, then the run ends. The L_* arrays (N rows) receive the log (L_u: the controller's
+    command, NaN once stopped). Returns (code, n_steps, saturated): code 0 = ok, plant statuses 1-3,
+    LOOP_ESTOP (the stop is in sup_state)."""
     N = Xr.shape[0]
     n = Qr.shape[1]
     K = np.empty(4 * (7 + n))
@@ -57,7 +53,11 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     qd = np.empty(n)
     xdd = np.empty(3)
     qm = np.empty(n)
+    qm_prev = np.empty(n)
+    qd_sup = np.empty(n)  # the joint velocity the supervisor reads: the encoders' backward difference
     u = np.empty(n)
+    tau_s = np.zeros(n)
+    tau_prev = np.zeros(n)
     cmd = np.empty(n)
     Jc = np.empty((n, 3))
     Hc = np.empty((n, 3))
@@ -71,6 +71,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     fg = np.empty(3)
     fd = np.empty(3)
     fx = np.empty(3)
+    theta = cstate[0:n_theta]
     dl = max(delay, 1)
     queue = np.empty((dl, n))
     for j in range(dl):
@@ -86,10 +87,14 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     quantize(q, quantum, noise[0], qm)
     st = fk_kernel(p_model, qm, xprev, False, xe)  # estimator reset: cold-start FK, at rest on the reference
     if st != OK:
-        return LOOP_ESTIMATOR_FAILED, 0, saturated
+        latch_external(sup_state, SUP_ESTIMATOR_FAILED, 0.0, np.nan)
     for c in range(3):
         xde[c] = Xdr[0, c]
+    for i in range(n):
+        qm_prev[i] = qm[i]
+    stop_k = -1
     for k in range(N):
+        t = k * Ts
         quantize(q, quantum, noise[k + 1 if noisy else 0], qm)
         for i in range(n):
             L_qm[k, i] = qm[i]
@@ -101,33 +106,43 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             L_xd[k, c] = y[3 + c]
             L_xdd[k, c] = xdd[c]
         L_work[k] = y[6 + n]
+        running = sup_state[0] == 0.0
         finite = True
         for i in range(n):
             if not np.isfinite(qm[i]):
                 finite = False
-        if not finite:
-            return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
-        st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev, fC, fA, fAm, fg, fd, fx)
-        if st != OK:
-            return LOOP_ESTIMATOR_FAILED, k + 1, saturated
-        for c in range(3):
-            L_xe[k, c] = xe[c]
-            L_xde[k, c] = xde[c]
-        st = dual_space_step(kind, p_model, gains, cstate, qm, ze, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k], Qddr[k], Ts,
-                             Jc, Hc, u)
-        if st != OK:
-            return LOOP_SINGULAR_CONTROL, k + 1, saturated
+        if running and finite:  # a non-finite reading is the supervisor's to catch, below
+            st = fk_differentiator_update(p_model, qm, inv_Ts, a_filt, xe, xde, xprev, fC, fA, fAm, fg, fd, fx)
+            if st != OK:
+                latch_external(sup_state, SUP_ESTIMATOR_FAILED, t, np.nan)
+            else:
+                for c in range(3):
+                    L_xe[k, c] = xe[c]
+                    L_xde[k, c] = xde[c]
+                st = dual_space_step(kind, p_model, gains, cstate, qm, ze, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k],
+                                     Qddr[k], Ts, Jc, Hc, u)
+                if st != OK:
+                    latch_external(sup_state, SUP_CONTROLLER_FAILED, t, np.nan)
+                else:
+                    for i in range(n):
+                        L_u[k, i] = u[i]
+                    for j in range(L_int.shape[1]):
+                        L_int[k, j] = cstate[j]
         for i in range(n):
-            if not np.isfinite(u[i]):
-                finite = False
-            L_u[k, i] = u[i]
-        if not finite:
-            return LOOP_NONFINITE_COMMAND, k + 1, saturated
-        for j in range(L_int.shape[1]):
-            L_int[k, j] = cstate[j]
-        if k == N - 1:
-            break
-        head, sat = drive_command(u, lim, delay, queue, head, cmd)
+            qd_sup[i] = (qm[i] - qm_prev[i]) * inv_Ts
+        if sup_state[0] != 0.0:
+            for i in range(n):
+                u[i] = 0.0  # not read by a latched supervisor
+        code = supervise_kernel(sup_lim, sup_state, t, qm, qd_sup, Qr[k], xe, theta, th_lo, th_hi, u, tau_prev, Ts,
+                                tau_s)
+        for i in range(n):
+            tau_prev[i] = tau_s[i]
+            qm_prev[i] = qm[i]
+        if code != 0 and stop_k < 0:
+            stop_k = k
+        if k == N - 1 or (stop_k >= 0 and k - stop_k >= hold_n):
+            return (LOOP_ESTOP if stop_k >= 0 else OK), k + 1, saturated
+        head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
         saturated = saturated or sat
         st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds, Wp)
         if st == PLANT_OK:
@@ -137,18 +152,9 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     return OK, N, saturated
 
 
-_RESULTS = {
-    0: RESULT_OK,
-    LOOP_NONFINITE_MEASUREMENT: RESULT_NONFINITE_MEASUREMENT,
-    LOOP_NONFINITE_COMMAND: RESULT_NONFINITE_COMMAND,
-    LOOP_ESTIMATOR_FAILED: RESULT_ESTIMATOR_FAILED,
-    LOOP_SINGULAR_CONTROL: RESULT_SINGULAR_CONTROL,
-}
-
-
-def simulate_delta(plant, observer, controller, reference) -> Log:
-    """The compiled equivalent of ``simulate(plant, observer, controller, reference)`` for a
-    DeltaFamilyPlant, an FKDifferentiator and a dual-space controller (or DeltaJointPD).
+def simulate_delta(plant, observer, controller, reference, supervisor=None) -> Log:
+    """The compiled equivalent of ``simulate(plant, observer, controller, reference, supervisor=...)``
+    for a DeltaFamilyPlant, an FKDifferentiator and a dual-space controller (or DeltaJointPD).
 
     The plant starts at rest at the first reference point, holding it against gravity; the
     plant object is left in its final state. Same Log as ``simulate`` (x_est, xd_est filled).
@@ -181,11 +187,12 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
     L_int = nan(N, max(n_int, 1))
     cstate = controller.state
     a = observer.params.smoothing(observer.Ts) if hasattr(observer, "params") else 0.0
+    sup, sup_lim, sup_state, n_theta, lo, hi, hold_n = supervision_arguments(supervisor, plant, controller)
     code, n_steps, sat = delta_closed_loop(
         plant.robot.p, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
         plant.actuator.current_loop_time_constant, plant.actuator.torque_limit, plant.actuator.delay_samples,
         enc.quantum, noise, a, plant.y, reference.x, reference.xd, reference.xdd, reference.q, reference.qd,
-        reference.qdd, log.q_meas, log.q_true, log.qd_true, log.x_true, log.xd_true, log.xdd_true, log.x_est,
+        reference.qdd, sup_lim, sup_state, n_theta, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.x_true, log.xd_true, log.xdd_true, log.x_est,
         log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int)
     if n_int:
         (name,) = sig.keys()
@@ -194,5 +201,6 @@ def simulate_delta(plant, observer, controller, reference) -> Log:
     log.saturated = bool(sat)
     plant.drives.saturated = bool(sat)
     plant.status = code if code < 10 else plant.status
-    log.result = _RESULTS.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
+    log.result = RESULT_OK if code in (0, LOOP_ESTOP) else STATUS_NAMES.get(code, f"plant status {code}")
+    finish_supervised(log, sup)
     return log

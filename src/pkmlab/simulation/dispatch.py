@@ -28,7 +28,8 @@ def compiled_loop_for(plant, observer, controller):
     return None
 
 
-def run_closed_loop(plant, observer, controller, reference) -> Log:
-    """``controller`` with ``observer`` on ``plant`` along ``reference``: compiled where possible."""
+def run_closed_loop(plant, observer, controller, reference, supervisor=None) -> Log:
+    """``controller`` with ``observer`` on ``plant`` along ``reference``, through ``supervisor``
+    (None: the plant's torque limit and the robot's joint limits): compiled where possible."""
     loop = compiled_loop_for(plant, observer, controller) or simulate
-    return loop(plant, observer, controller, reference)
+    return loop(plant, observer, controller, reference, supervisor=supervisor)

@@ -12,21 +12,23 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+import math
+
 from ..control.dual_mode import DualModeController, dual_mode_step, pack_gains
+from ..control.supervisor import supervise_kernel
 from ..control.pd import JointPD, pd_step
 from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.hardware import drive_command, quantize
 from ..plant.par2_plant import Par2Plant, par2_advance, par2_outputs
 from ..validation import check_reference
-from .closed_loop import RESULT_NONFINITE_COMMAND, RESULT_NONFINITE_MEASUREMENT, RESULT_OK, Log
+from .closed_loop import RESULT_OK, Log, finish_supervised, supervision_arguments
 
 CTRL_PD = 0
 CTRL_DUAL_MODE = 1
 OBS_HGO = 0
 OBS_BD = 1
-LOOP_NONFINITE_MEASUREMENT = 10
-LOOP_NONFINITE_COMMAND = 11
+LOOP_ESTOP = 20
 
 # packed gains: PD (kp, kd); Dual Mode: control.dual_mode.pack_gains
 
@@ -42,11 +44,15 @@ def par2_control_step(kind, g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, ta
 
 @njit(cache=True)
 def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub, tc, lim, delay, quantum, noise,
-                     y, Qr, Qdr, Qddr, L_qm, L_q, L_qd, L_qde, L_x, L_xdd, L_u, L_tau, L_work, L_int):
+                     y, Qr, Qdr, Qddr, sup_lim, sup_state, th_lo, th_hi, hold_n,
+                     L_qm, L_q, L_qd, L_qde, L_x, L_xdd, L_u, L_tau, L_work, L_int):
     """Run len(Qr) periods from the plant state y = [q, q', tau, work] (7,), updated in place.
 
-    obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. Returns
-    (code, n_steps, saturated): code 0 ok, plant statuses 1-3, LOOP_* otherwise."""
+    obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. The
+    supervisor (sup_lim, sup_state: see delta_closed_loop; the Dual Mode's ||theta|| is its one
+    watched estimate, th_lo/th_hi of size 1, none for PD) reads the observer's velocity estimate, the
+    encoders' backward difference once stopped. Returns (code, n_steps, saturated): code 0 ok, plant
+    statuses 1-3, LOOP_ESTOP."""
     N = Qr.shape[0]
     K = np.empty(28)
     yt = np.empty(7)
@@ -58,11 +64,17 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
     x = np.empty(2)
     xdd = np.empty(2)
     qm = np.empty(2)
+    qm_prev = np.empty(2)
     qd_hat = np.empty(2)
+    qd_sup = np.empty(2)
     u = np.empty(2)
+    tau_s = np.zeros(2)
+    tau_prev = np.zeros(2)
     cmd = np.empty(2)
     z = np.empty((2, 2))
     q_prev = np.empty(2)
+    no_x = np.empty(0)
+    th_norm = np.zeros(th_lo.shape[0])
     dl = max(delay, 1)
     queue = np.empty((dl, 2))
     for j in range(dl):
@@ -80,7 +92,10 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
         z[0, i] = qm[i]
         z[1, i] = Qdr[0, i]
         q_prev[i] = qm[i]
+        qm_prev[i] = qm[i]
+    stop_k = -1
     for k in range(N):
+        t = k * Ts
         quantize(y[0:2], quantum, noise[k + 1 if noisy else 0], qm)
         for i in range(2):
             L_qm[k, i] = qm[i]
@@ -90,24 +105,40 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
             L_x[k, i] = x[i]
             L_xdd[k, i] = xdd[i]
         L_work[k] = y[6]
-        if not (np.isfinite(qm[0]) and np.isfinite(qm[1])):
-            return LOOP_NONFINITE_MEASUREMENT, k + 1, saturated
-        if obs == OBS_HGO:
-            hgo_update(Phi, Gu, Gv, inv_Ts, z, q_prev, qm, qd_hat)
+        running = sup_state[0] == 0.0
+        if running and np.isfinite(qm[0]) and np.isfinite(qm[1]):  # a non-finite reading: the supervisor's
+            if obs == OBS_HGO:
+                hgo_update(Phi, Gu, Gv, inv_Ts, z, q_prev, qm, qd_hat)
+            else:
+                backward_difference_update(inv_Ts, q_prev, qm, qd_hat)
+            L_qde[k, 0] = qd_hat[0]
+            L_qde[k, 1] = qd_hat[1]
+            par2_control_step(kind, g, a_nom, theta, Ts, qm, qd_hat, Qr[k], Qdr[k], Qddr[k], u)
+            L_u[k, 0] = u[0]
+            L_u[k, 1] = u[1]
+            for j in range(L_int.shape[1]):
+                L_int[k, j] = a_nom[j] + theta[j]
+            qd_sup[0] = qd_hat[0]
+            qd_sup[1] = qd_hat[1]
+            if th_norm.shape[0] == 1:
+                th_norm[0] = math.sqrt(theta[0] ** 2 + theta[1] ** 2 + theta[2] ** 2 + theta[3] ** 2)
         else:
-            backward_difference_update(inv_Ts, q_prev, qm, qd_hat)
-        L_qde[k, 0] = qd_hat[0]
-        L_qde[k, 1] = qd_hat[1]
-        par2_control_step(kind, g, a_nom, theta, Ts, qm, qd_hat, Qr[k], Qdr[k], Qddr[k], u)
-        if not (np.isfinite(u[0]) and np.isfinite(u[1])):
-            return LOOP_NONFINITE_COMMAND, k + 1, saturated
-        L_u[k, 0] = u[0]
-        L_u[k, 1] = u[1]
-        for j in range(L_int.shape[1]):
-            L_int[k, j] = a_nom[j] + theta[j]
-        if k == N - 1:
-            break
-        head, sat = drive_command(u, lim, delay, queue, head, cmd)
+            u[0] = 0.0
+            u[1] = 0.0
+            running = False
+        if not running:
+            for i in range(2):
+                qd_sup[i] = (qm[i] - qm_prev[i]) * inv_Ts
+        code = supervise_kernel(sup_lim, sup_state, t, qm, qd_sup, Qr[k], no_x, th_norm, th_lo, th_hi, u, tau_prev,
+                                Ts, tau_s)
+        for i in range(2):
+            tau_prev[i] = tau_s[i]
+            qm_prev[i] = qm[i]
+        if code != 0 and stop_k < 0:
+            stop_k = k
+        if k == N - 1 or (stop_k >= 0 and k - stop_k >= hold_n):
+            return (LOOP_ESTOP if stop_k >= 0 else PLANT_OK), k + 1, saturated
+        head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
         saturated = saturated or sat
         st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qv, qdv, qdds)
         if st == PLANT_OK:
@@ -127,8 +158,9 @@ def controller_arguments(controller) -> tuple[int, np.ndarray, np.ndarray, np.nd
                     "use simulate() for other controllers")
 
 
-def simulate_par2(plant: Par2Plant, observer, controller, reference) -> Log:
-    """The compiled equivalent of ``simulate(plant, observer, controller, reference)`` for PAR2.
+def simulate_par2(plant: Par2Plant, observer, controller, reference, supervisor=None) -> Log:
+    """The compiled equivalent of ``simulate(plant, observer, controller, reference, supervisor=...)``
+    for PAR2.
 
     The plant starts at rest at the first reference sample, holding against gravity (as
     ``simulate``); the controller's state is left as the run ends. The reference is checked as
@@ -155,16 +187,17 @@ def simulate_par2(plant: Par2Plant, observer, controller, reference) -> Log:
     )
     L_int = nan(N, a_nom.size) if a_nom.size else nan(N, 0)
     act = plant.actuator
+    sup, sup_lim, sup_state, _, lo, hi, hold_n = supervision_arguments(supervisor, plant, controller)
     code, n_steps, sat = par2_closed_loop(
         plant._p, plant._mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, plant.Ts, plant.substeps,
         act.current_loop_time_constant, act.torque_limit, act.delay_samples, enc.quantum, noise, plant.y,
-        reference.q, reference.qd, reference.qdd, log.q_meas, log.q_true, log.qd_true, log.qd_est, log.x_true,
+        reference.q, reference.qd, reference.qdd, sup_lim, sup_state, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.qd_est, log.x_true,
         log.xdd_true, log.tau_cmd, log.tau_applied, log.work, L_int)
     if a_nom.size:
         log.internals = {"a_hat": L_int}
     log.n_steps = int(n_steps)
     log.saturated = bool(sat)
     plant.drives.saturated = bool(sat)
-    log.result = {0: RESULT_OK, LOOP_NONFINITE_MEASUREMENT: RESULT_NONFINITE_MEASUREMENT,
-                  LOOP_NONFINITE_COMMAND: RESULT_NONFINITE_COMMAND}.get(code) or STATUS_NAMES.get(code, f"plant status {code}")
+    log.result = RESULT_OK if code in (PLANT_OK, LOOP_ESTOP) else STATUS_NAMES.get(code, f"plant status {code}")
+    finish_supervised(log, sup)
     return log

@@ -1,0 +1,100 @@
+"""The real-time soak (issue 10): a scenario's controller against the virtual target for a minute,
+at the scenario's rate, beside the same run in simulation.
+
+``soak(...)`` starts ``pkmlab target serve`` in a child process (it dies with this one), runs
+``run_against_target`` for ``seconds`` of trajectory (whole cycles), and returns the achieved rate,
+the execution-time and jitter percentiles, the overruns, the link counters and the tracking
+metrics next to the simulation's. ``pkmlab bench --realtime`` runs it (par2-20g with Dual Mode at
+2 kHz for 60 s, then R4 at 10 kHz for one cycle) and prints the table.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from .._process import die_with_parent
+from ..errors import ConfigError
+
+TRACKED = ("rmse_deg", "rmse_mm", "stop_point_errors_deg", "error_peaks_deg", "error_peaks_xy_mm", "torque_peak_nm")
+
+
+def _start_target(scenario: str, sets: list[str], watchdog_ms: float, folder: Path):
+    args = [sys.executable, "-m", "pkmlab.realtime.cli", "serve", scenario, "--port", "0", "--watchdog-ms",
+            str(watchdog_ms), "--counters", str(folder / "target-counters.json")]
+    for s in sets:
+        args += ["--set", s]
+    err = open(folder / "target-stderr.txt", "w")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, text=True,
+                            preexec_fn=functools.partial(die_with_parent, os.getpid()))
+    r, _, _ = select.select([proc.stdout], [], [], 120.0)
+    line = proc.stdout.readline() if r else ""
+    if "udp://" not in line:
+        proc.kill()
+        proc.wait(5)
+        err.close()
+        raise ConfigError(f"the virtual target did not start: {line.strip() or (folder / 'target-stderr.txt').read_text()[-500:]}")
+    port = int(line.split("udp://127.0.0.1:")[1].split()[0])
+    return proc, err, port
+
+
+def _stop_target(proc, err) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    err.close()
+    proc.stdout.close()
+    return proc.returncode
+
+
+def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: float = 60.0, out_dir=None,
+         overrun_policy: str = "continue", sets=(), watchdog_ms: float = 50.0) -> dict:
+    """Run ``controller`` of ``scenario`` against the virtual target for about ``seconds`` of
+    trajectory (whole cycles) and in simulation; returns {"scenario", "controller", "cycles",
+    "result", "estop", "timing", "link", "scheduling", "metrics": {"target": ..., "simulation": ...}}.
+    ``out_dir``: the run folder of the real-time run (a temporary one if None). The overrun policy is
+    "continue" by default: a soak measures the overruns (the default of a run, "stop", would end it at
+    the first burst of them)."""
+    from ..experiments import pipeline as PL
+    from ..scenarios import Scenario
+    from .target import run_against_target
+
+    sc = Scenario.builtin(scenario) if not str(scenario).endswith(".toml") else Scenario.from_toml(scenario)
+    sc = sc.override(list(sets))
+    cycle_s = getattr(PL.build(sc).cycle, "cycle_time", None)
+    extra = []
+    if cycle_s:
+        extra = [f"trajectory.cycles={max(1, math.ceil(seconds / cycle_s))}"]
+    sets = list(sets) + extra
+    with tempfile.TemporaryDirectory(prefix="pkmlab-soak-") as tmp:
+        folder = Path(tmp)
+        out = Path(out_dir) if out_dir is not None else folder / "run"
+        proc, err, port = _start_target(str(scenario), sets, watchdog_ms, folder)
+        try:
+            res = run_against_target(str(scenario), f"127.0.0.1:{port}", out, sets=sets, controller=controller,
+                                     force=out_dir is not None, overrun_policy=overrun_policy,
+                                     watchdog_s=watchdog_ms / 1e3)
+        finally:
+            _stop_target(proc, err)
+        import json
+
+        metrics = json.loads((out / "metrics.json").read_text())["controllers"][controller]
+    sim = PL.run(sc.override(sets))
+    sim_m = sim.runs[controller].metrics
+    r = res["runs"][controller]
+    return {"scenario": str(scenario), "controller": controller, "cycles": int(extra[0].split("=")[1]) if extra else None,
+            "result": r["result"], "estop": r.get("estop"), "timing": r["timing"], "link": r["link"],
+            "scheduling": r["scheduling"],
+            "metrics": {"target": {k: metrics.get(k) for k in TRACKED if k in metrics},
+                        "simulation": {k: sim_m.get(k) for k in TRACKED if k in sim_m}}}
