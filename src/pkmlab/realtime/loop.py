@@ -432,13 +432,16 @@ class ControlLoop:
                 except Exception as e2:  # noqa: BLE001 - the original exception is the one to report
                     sched.notes.append(f"hw.estop() after {type(exc).__name__} failed: {e2!r}")
             finally:
+                # the hardware's own fault as the loop ended: read now, not after the statistics (a link
+                # watchdog would count their time as silence)
+                fault = getattr(hw, "fault", None)
                 if gc_was_enabled:
                     gc.enable()
             scheduling = sched.report()  # inside: what the loop ran with (restore notes join the same list)
         scheduling.update(period_s=T, reference_period_s=Ts, spin_s=spin, gc_disabled=True,
                           overrun_policy=self.overrun_policy, max_consecutive_overruns=max_consec,
                           stale_timeout_s=stale_timeout, hold_s=self.hold_s)
-        out = self._finish(ring, starts, execs, k, stale, error, scheduling)
+        out = self._finish(ring, starts, execs, k, stale, error, scheduling, fault)
         if error is not None:
             try:
                 error.loop_result = out
@@ -469,7 +472,8 @@ class ControlLoop:
             scratch.step(0.0, q0, qd, ref.q[0], np.where(np.isfinite(tau), tau, 0.0), theta, bounds, x)
             scratch.trigger(SUP_WATCHDOG, 0.0, 0.0)
 
-    def _finish(self, ring: RingLog, starts, execs, k: int, stale: int, error, scheduling: dict) -> LoopResult:
+    def _finish(self, ring: RingLog, starts, execs, k: int, stale: int, error, scheduling: dict,
+                fault: str | None = None) -> LoopResult:
         """The LoopResult of a run that ended in period k (or raised ``error`` there)."""
         hw, sup, ref, T = self.hw, self.supervisor, self.reference, self.period_s
         K = max(k + 1, 0)
@@ -477,7 +481,6 @@ class ControlLoop:
             K = int(np.count_nonzero(np.isfinite(execs[:K])))  # the period that raised has no timing
         timing = TimingStats.from_arrays(starts[:K], execs[:K], T, samples_logged=min(len(ring), K),
                                          stale_samples=stale)
-        fault = getattr(hw, "fault", None)
         sat = getattr(hw, "saturated", None)
         if sat is None:  # a command at the torque limit, as a simulated plant's drives record it
             cmd = ring["tau_cmd"]

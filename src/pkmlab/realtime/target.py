@@ -1073,7 +1073,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                                    max_consecutive_overruns=max_consecutive_overruns, spin_s=spin_s,
                                    realtime=realtime, cpu=cpu, stale_timeout_s=watchdog_s)
                 lr = loop.run(lambda k, N, name=rc.name: tick(name, k, N))
-                lost = hw.link_lost
+                lost = hw.link_lost if not lr.ok else None  # after a finished run, silence is not a lost link
             finally:
                 hw.close()
             log = lr.log
