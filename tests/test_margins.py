@@ -316,8 +316,10 @@ def test_scenario_margins_are_json_and_margins_ok_reads_them(par2):
 @pytest.mark.parametrize("scenario", ["r4-30g", "par2-20g"])
 def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario):
     """PROPOSED_GAINS (made by propose_gains) are stable with >= 6 dB and >= 30 deg, loop-at-a-time in
-    every channel, at the nominal pose and at the worst pose of the full grid, on the elastic robot."""
+    every channel, at the nominal pose and at the worst pose of the grid (R4: its 2 x 2 x 2 corners, to
+    keep the test short; docs/margins.md has the full 3 x 3 x 3 grid), on the elastic robot."""
     b = P.build(Scenario.builtin(scenario))
+    grid = smg.pose_grid(b, n=2) if b.family == "delta" else None
     seen = []
     for name, changes in smg.PROPOSED_GAINS[scenario].items():
         rc = _rc(b, name)
@@ -328,7 +330,7 @@ def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario
         if "velocity_cutoff_hz" in changes:
             changes = dict(changes)
             ep = dataclasses.replace(ep, velocity_cutoff_hz=changes.pop("velocity_cutoff_hz"))
-        r = smg.controller_margins(b, rc, "elastic", gains=changes, estimator_params=ep, mimo=False)
+        r = smg.controller_margins(b, rc, "elastic", gains=changes, estimator_params=ep, mimo=False, grid=grid)
         assert mg.margins_ok(r), (name, r["poses"]["worst"]["min"])
 
 

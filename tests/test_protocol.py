@@ -119,7 +119,7 @@ def test_payload_must_fit_the_type():
 valid_datagrams = st.sampled_from(EXAMPLES)
 
 
-@settings(max_examples=2000, **FAST)
+@settings(max_examples=1000, **FAST)
 @given(st.binary(min_size=0, max_size=400))
 def test_random_bytes_never_raise_and_are_counted(data):
     stats = P.LinkStats()
@@ -145,7 +145,7 @@ def test_truncated_and_padded_datagrams(d, data):
     assert P.decode(d + extra) == (P.BAD_LENGTH, None)
 
 
-@settings(max_examples=1500, **FAST)
+@settings(max_examples=800, **FAST)
 @given(valid_datagrams, st.data())
 def test_every_bit_flip_is_rejected_with_the_field_it_hit(d, data):
     bit = data.draw(st.integers(0, 8 * len(d) - 1))

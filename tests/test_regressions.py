@@ -156,3 +156,12 @@ def test_sigterm_on_a_sweep_leaves_no_worker(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_a_name_set_to_a_number_then_selected_again_is_a_clear_error():
+    """--set controllers.pd.name=nan twice: the second lookup lists the names (nan among them), no crash."""
+    from pkmlab.errors import ConfigError
+    from pkmlab.scenarios import Scenario
+
+    with pytest.raises(ConfigError, match=r"controllers.pd.name: expected a name of the list controllers \(nan, dual_mode\)"):
+        Scenario.builtin("par2-20g").override(["controllers.pd.name=nan", "controllers.pd.name=nan"])

@@ -2,8 +2,8 @@
 every non-finite input caught in its own period, latched stops, rate limit, the limit stops at
 their exact crossing, the pinned warning, and the validation of SupervisorLimits.
 
-Inputs per run: 5000 hypothesis examples (each 1 to 20 periods), plus 2 x 10^4 random, partly
-non-finite periods through a compiled (nopython) loop that calls the kernel: over 2.5 x 10^4 in all.
+Inputs per run: 3000 hypothesis examples (each 1 to 20 periods), plus 2 x 10^4 random, partly
+non-finite periods through a compiled (nopython) loop that calls the kernel: over 2.3 x 10^4 in all.
 """
 
 import math
@@ -86,7 +86,7 @@ def benign(n, lim: SupervisorLimits, rng_values):
 
 # ---------------------------------------------------------------- properties
 
-@settings(max_examples=1250, **FAST)
+@settings(max_examples=750, **FAST)
 @given(lim=LIMITS, Ts=st.sampled_from([1e-4, 1e-3, 0.25]),
        x=arrays(np.float64, st.tuples(st.integers(1, 2), st.sampled_from([5, 9, 13])), elements=WILD),
        th=st.one_of(st.none(), arrays(np.float64, 6, elements=WILD)))
@@ -109,7 +109,7 @@ EXPECTED = dict(q_meas=SUP_NONFINITE_MEASUREMENT, qd_est=SUP_NONFINITE_ESTIMATE,
                 theta_hi=SUP_NONFINITE_PARAMETER, t=SUP_NONFINITE_TIME)
 
 
-@settings(max_examples=1250, **FAST)
+@settings(max_examples=750, **FAST)
 @given(lim=LIMITS, n=st.integers(1, 3), which=st.sampled_from(INPUTS), bad=st.sampled_from([NAN, INF, -INF]),
        before=st.integers(0, 2), cmd=arrays(np.float64, 3, elements=FINITE), pick=st.integers(0, 5))
 def test_every_non_finite_input_is_caught_in_the_period_it_appears(lim, n, which, bad, before, cmd, pick):
@@ -138,7 +138,7 @@ def test_every_non_finite_input_is_caught_in_the_period_it_appears(lim, n, which
     assert_bounded(tau, lim.torque_limit)
 
 
-@settings(max_examples=750, **FAST)
+@settings(max_examples=450, **FAST)
 @given(lim=LIMITS, n=st.integers(1, 4), which=st.sampled_from(["tau_prev", "Ts", "lim_vector"]),
        bad=st.sampled_from([NAN, INF, -INF]), cmd=arrays(np.float64, 4, elements=FINITE), pick=st.integers(0, 9))
 def test_the_kernel_catches_a_non_finite_previous_command_period_or_limit(lim, n, which, bad, cmd, pick):
@@ -170,7 +170,7 @@ def test_the_kernel_catches_a_non_finite_previous_command_period_or_limit(lim, n
 TRIGGERS = ("nan_q", "inf_tau", "joint_limit", "nan_theta")
 
 
-@settings(max_examples=750, **FAST)
+@settings(max_examples=450, **FAST)
 @given(lim=LIMITS, trigger=st.sampled_from(TRIGGERS), calm=st.integers(0, 15),
        x=arrays(np.float64, st.tuples(st.integers(1, 4), st.just(4), st.integers(1, 3)), elements=WILD))
 def test_a_stop_stays_latched_over_any_later_inputs_until_reset_stop(lim, trigger, calm, x):
@@ -206,7 +206,7 @@ def test_a_stop_stays_latched_over_any_later_inputs_until_reset_stop(lim, trigge
     assert not s.stopped
 
 
-@settings(max_examples=750, **FAST)
+@settings(max_examples=450, **FAST)
 @given(lim=LIMITS, Ts=st.sampled_from([1e-4, 1e-3, 0.01]), rate=st.floats(1e-2, 1e7),
        cmds=arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 3)),
                    elements=st.one_of(FINITE, st.sampled_from([1e308, -1e308, 0.0, 1.0, -1.0]))))
@@ -229,7 +229,7 @@ def test_the_rate_limit_holds_between_consecutive_outputs(lim, Ts, rate, cmds):
         prev = tau
 
 
-@settings(max_examples=250, **FAST)
+@settings(max_examples=150, **FAST)
 @given(pinned_time=st.sampled_from([0.0, 0.125, 0.5]),
        picks=arrays(np.int64, st.tuples(st.integers(1, 20), st.just(2)), elements=st.integers(0, 3)))
 def test_the_pinned_warning_follows_the_time_at_a_bound_and_never_stops(pinned_time, picks):

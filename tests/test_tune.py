@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 from pkmlab.cli import app
 from pkmlab.errors import ConfigError
 from pkmlab.experiments import tune as T
+from pkmlab.scenarios import Scenario
 
 runner = CliRunner()
 
@@ -152,3 +153,18 @@ def test_load_gains_file_checks_robot_and_controller(tuned, tmp_path):
     assert T.load_gains_file(r4, "r4-20g-payload")["gains"] == doc["gains"]  # same robot, same controller
     with pytest.raises(ConfigError, match="r4-100g does not run 'dual_space_adaptive'"):
         T.load_gains_file(r4, "r4-100g")
+
+
+def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
+    """tune's margins check (issue 9): par2-20g's PD on the elastic PAR2 has no margin (unstable
+    linear loop); the bandwidth search's proposed gains have >= 6 dB / 30 deg; a candidate without
+    margins is infeasible whatever its runs gave, and so is a growing oscillation."""
+    from pkmlab.experiments.margins import PROPOSED_GAINS
+
+    sc = Scenario.builtin("par2-20g").override(['plant.model="elastic"'])
+    assert T._elastic(sc) and not T._elastic(Scenario.builtin("par2-20g"))
+    now = T._margins(sc, "pd", {"pd.kp": 2500.0, "pd.kd": 50.0})
+    proposed = T._margins(sc, "pd", {f"pd.{k}": v for k, v in PROPOSED_GAINS["par2-20g"]["pd"].items()})
+    assert not now["ok"] and now["why"] and proposed["ok"] and proposed["why"] == ""
+    row = {"result": "ok", "saturated": False, "rmse_deg": 0.5, "torque_peak_nm": 100.0, "cycle_growth": 2.0}
+    assert T.objective([row], "rmse_deg")[1] and not T.objective([row], "rmse_deg", elastic=True)[1]

@@ -325,6 +325,9 @@ def metrics_of(b: Built, log: Log) -> dict:
     cycles = per_cycle_errors(b, log)
     if cycles:
         m["per_cycle"] = cycles
+        key = next(k for k in cycles[0] if k.startswith("rmse_"))
+        first = cycles[0][key]
+        m["cycle_growth"] = float(cycles[-1][key] / first) if first > 0 else math.nan  # last cycle / first
     m["finished"] = bool(log.ok)
     m["n_steps_run"] = int(full.n_steps)
     m["n_steps_planned"] = int(len(ref))

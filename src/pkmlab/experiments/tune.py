@@ -8,7 +8,11 @@ Task points: payloads x peak accelerations (x n_cycles if given), each a ``runs.
 the one controller. Objective of a candidate: the mean over the points of rmse_deg (PAR2) or
 rmse_mm (Delta family). A candidate is infeasible if any of its runs saturates the torque, stops
 (result != "ok"), raises (a gain the controller refuses, a failed solve) or gives a non-finite
-metric; its objective is then PENALTY (1 + n_bad / n_points) plus the mean RMSE of its good
+metric; on an elastic plant (``plant.model = "elastic"``), also if its loop has less than 6 dB of
+gain margin or 30 deg of phase margin (loop-at-a-time, at the nominal and the weakest pose of a
+2 x 2 x 2 grid over the trajectory's region: ``pkmlab.experiments.margins``) or its tracking
+error grows from the first cycle to the last by more than GROWTH_LIMIT (a growing oscillation);
+its objective is then PENALTY (1 + n_bad / n_points) plus the mean RMSE of its good
 points, above every feasible candidate (a feasible RMSE is a fraction of the workspace, far
 below PENALTY), graded so that CMA-ES still moves towards feasibility.
 
@@ -150,15 +154,49 @@ def _evaluate(scenario, controller: str, gains: dict, point: dict, seed: int) ->
     return {k: v for k, v in row.items() if "." not in k}  # gains are in the candidate, not in each row
 
 
-def _feasible(row: dict, metric: str) -> bool:
+GROWTH_LIMIT = 1.5
+"""On an elastic plant, a run whose last cycle's RMSE is above this many times its first cycle's is a
+growing oscillation: infeasible."""
+
+
+def _elastic(scenario) -> bool:
+    from ..scenarios import resolve
+
+    res = resolve(scenario)
+    return res.plant.kind == "elastic" and not getattr(res.plant_params, "rigid", False)
+
+
+def _margins(scenario, controller: str, gains: dict) -> dict:
+    """The margins check of one candidate (worker side) on an elastic plant: {"ok", "why"}."""
+    from ..control.margins import margins_ok
+    from . import margins as MG
+    from .pipeline import build
+
+    try:
+        b = build(scenario)
+        rc = next(c for c in b.resolved.controllers if c.name == controller)
+        changes = {k.split(".", 1)[1]: v for k, v in gains.items()}
+        m = MG.controller_margins(b, rc, "elastic", gains=changes, grid=MG.pose_grid(b, n=2), mimo=False)
+        ok = margins_ok(m)
+        worst = min(m["poses"].values(), key=lambda p: p["score"])
+        why = "" if ok else ("unstable loop" if not worst.get("stable", True) else
+                             f"margins below 6 dB / 30 deg at x = {[round(float(v), 4) for v in worst['pose']]}")
+        return {"ok": bool(ok), "why": why}
+    except _RUN_ERRORS as e:
+        return {"ok": False, "why": f"margins: {type(e).__name__}: {e}"}
+
+
+def _feasible(row: dict, metric: str, elastic: bool = False) -> bool:
     v = row.get(metric)
+    growth = row.get("cycle_growth")
     return (row.get("result") == "ok" and not row.get("saturated", True) and isinstance(v, float)
-            and math.isfinite(v) and math.isfinite(row.get("torque_peak_nm", math.nan)))
+            and math.isfinite(v) and math.isfinite(row.get("torque_peak_nm", math.nan))
+            and not (elastic and isinstance(growth, float) and growth > GROWTH_LIMIT))
 
 
-def objective(rows: list[dict], metric: str) -> tuple[float, bool]:
+def objective(rows: list[dict], metric: str, elastic: bool = False) -> tuple[float, bool]:
     """(objective, feasible) of one candidate's rows (see the module docstring)."""
-    good = [r[metric] for r in rows if _feasible(r, metric)]
+    good = [r[metric] for r in rows if _feasible(r, metric, elastic)]
     n_bad = len(rows) - len(good)
     mean_good = float(np.mean(good)) if good else 0.0
     if n_bad == 0:
@@ -256,6 +294,7 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     opts = {"seed": seed + 1, "bounds": [-LOG_BOUND, LOG_BOUND], "verbose": -9, "verb_log": 0,
             "verb_disp": 0, "verb_filenameprefix": os.devnull}
     es = cma.CMAEvolutionStrategy(np.zeros(len(keys)), SIGMA0, opts)
+    elastic = _elastic(scenario)
     total_runs = n_candidates * len(points)
     done = [0]
     best = {"objective": math.inf}
@@ -266,6 +305,8 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
 
     def run_candidates(pool, xs) -> list[tuple[float, bool, list[dict]]]:
         cand = [gains_of(x) for x in xs]
+        checks = list(pool.map(_margins, itertools.repeat(scenario), itertools.repeat(controller), cand)) \
+            if elastic else [None] * len(cand)
         jobs = [(g, pt) for g in cand for pt in points]
         rows_flat = []
         for row in pool.map(_evaluate, itertools.repeat(scenario), itertools.repeat(controller),
@@ -277,7 +318,10 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         out = []
         for i, g in enumerate(cand):
             rows = rows_flat[i * len(points):(i + 1) * len(points)]
-            f, ok = objective(rows, metric)
+            if elastic and not checks[i]["ok"]:  # a loop without margins is infeasible whatever its runs gave
+                for r in rows:
+                    r["result"] = f"infeasible: {checks[i]['why']}"
+            f, ok = objective(rows, metric, elastic)
             out.append((f, ok, rows))
             history.append(f)
             if f < best["objective"]:
@@ -325,7 +369,9 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
             "metric": metric,
             "definition": f"mean over the points of {metric}; a saturating or failed run makes the candidate "
                           f"infeasible: PENALTY (1 + n_bad / n_points) + mean {metric} of the good points, "
-                          f"PENALTY = {PENALTY:g}",
+                          f"PENALTY = {PENALTY:g}" + ("; on this elastic plant also a loop below 6 dB / 30 deg "
+                                                     f"or a cycle RMSE growing more than x{GROWTH_LIMIT:g}"
+                                                     if elastic else ""),
             "before": f0, "after": best["objective"], "feasible_before": ok0, "feasible_after": best["feasible"],
         },
         "metrics_before": rows0,

@@ -63,7 +63,7 @@ def _show(v: Any) -> str:
 
 def closest(name: str, valid) -> str:
     """'did you mean ...' text for an unknown ``name`` among ``valid`` ('' if nothing is close)."""
-    name, valid = str(name), list(valid)
+    name, valid = str(name), [str(v) for v in valid]  # a name set to a number by --set is still listed
     longer = [v for v in valid if len(name) >= 3 and v.startswith(name) and v != name]
     m = longer if len(longer) == 1 else difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
     if m:
