@@ -219,8 +219,8 @@ def test_forward_dynamics_is_eq3(robot):
 
 @pytest.mark.parametrize("full", [False, True])
 def test_inverse_and_forward_dynamics_agree(robot, full):
-    fd = robot.forward_dynamics_full if full else robot.forward_dynamics
-    inv = robot.inverse_dynamics_full if full else robot.inverse_dynamics
+    fd = robot.forward_dynamics_lumped if full else robot.forward_dynamics
+    inv = robot.inverse_dynamics_lumped if full else robot.inverse_dynamics
     rng = np.random.default_rng(7)
     for x in robot.workspace.sample(20, rng):
         Jm = robot.inverse_jacobian(x)
@@ -248,9 +248,9 @@ def test_full_model_reduces_to_eq3_without_gravity_and_friction(robot):
     x = robot.workspace.sample(1, np.random.default_rng(8))[0]
     xd = np.array([0.3, -0.2, 0.4])
     tau = np.linspace(-5.0, 5.0, robot.n_joints)
-    assert bare.forward_dynamics_full(x, xd, tau) == pytest.approx(robot.forward_dynamics(x, xd, tau), rel=1e-12)
+    assert bare.forward_dynamics_lumped(x, xd, tau) == pytest.approx(robot.forward_dynamics(x, xd, tau), rel=1e-12)
     # and the full model does differ (gravity, friction)
-    assert np.linalg.norm(robot.forward_dynamics_full(x, xd, tau) - robot.forward_dynamics(x, xd, tau)) > 1.0
+    assert np.linalg.norm(robot.forward_dynamics_lumped(x, xd, tau) - robot.forward_dynamics(x, xd, tau)) > 1.0
 
 
 def test_gravity_is_gradient_of_potential(robot):
@@ -268,11 +268,11 @@ def test_gravity_is_gradient_of_potential(robot):
         assert rel_err(robot.gravity_force(x), grad) < 1e-6
         # holding still: the full inverse dynamics at rest gives torques whose J_m^T is F_g,
         # and under them the plant stays at rest
-        tau = robot.inverse_dynamics_full(x, np.zeros(3), np.zeros(3))
+        tau = robot.inverse_dynamics_lumped(x, np.zeros(3), np.zeros(3))
         assert rel_err(robot.inverse_jacobian(x).T @ tau, robot.gravity_force(x)) < 1e-10
-        assert np.max(np.abs(robot.forward_dynamics_full(x, np.zeros(3), tau))) < 1e-9
+        assert np.max(np.abs(robot.forward_dynamics_lumped(x, np.zeros(3), tau))) < 1e-9
     # with no torque the plate falls
-    assert robot.forward_dynamics_full(x, np.zeros(3), np.zeros(robot.n_joints))[2] < -1.0
+    assert robot.forward_dynamics_lumped(x, np.zeros(3), np.zeros(robot.n_joints))[2] < -1.0
 
 
 def test_friction_torque(r4):
@@ -289,7 +289,7 @@ def test_state_derivative_kernel(r4):
     xd = np.array([0.5, 0.0, -1.0])
     tau = np.array([3.0, -2.0, 1.0, 0.5])
     ds = np.empty(6)
-    for full, fd in ((False, r4.forward_dynamics), (True, r4.forward_dynamics_full)):
+    for full, fd in ((False, r4.forward_dynamics), (True, r4.forward_dynamics_lumped)):
         assert state_derivative_kernel(r4.p, np.concatenate([x, xd]), tau, full, ds) == OK
         assert ds[:3] == pytest.approx(xd) and ds[3:] == pytest.approx(fd(x, xd, tau), rel=1e-12)
 

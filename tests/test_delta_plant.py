@@ -45,7 +45,7 @@ def test_rod_model_reduces_to_lumped_model_without_forearm_mass():
     for x in robot.workspace.sample(5, rng):
         xd = rng.normal(0, 2.0, 3)
         tau = rng.normal(0, 20.0, 4)
-        assert np.allclose(plant_acceleration(robot, x, xd, tau), robot.forward_dynamics_full(x, xd, tau),
+        assert np.allclose(plant_acceleration(robot, x, xd, tau), robot.forward_dynamics_lumped(x, xd, tau),
                            rtol=1e-12, atol=1e-9)
 
 

@@ -166,12 +166,12 @@ def test_r4_worst_conditioning_is_that_of_the_paper_cylinder(r4, r4_100g):
 def test_r4_100g_peak_torque_against_the_vertical_oscillation(r4, r4_100g):
     a = 100.0 * G
     centre = np.array(R4_REGION.centre)
-    vertical = max(np.max(np.abs(r4.inverse_dynamics_full(centre, np.zeros(3), s * a * np.array([0.0, 0.0, 1.0]))))
+    vertical = max(np.max(np.abs(r4.inverse_dynamics_lumped(centre, np.zeros(3), s * a * np.array([0.0, 0.0, 1.0]))))
                    for s in (1.0, -1.0))
     assert vertical == pytest.approx(R4_100G_NM, rel=0.05)  # README's ~90 N.m
     # the oscillation's bottom (z = -0.60 m, x'' = +100 G, at rest) is the README's 90 N.m
     bottom = design_summary(r4, Cylinder((0.0, 0.0, -0.60), 1e-4, 0.0), peak_acceleration_g=100.0, n=2)
-    low = np.max(np.abs(r4.inverse_dynamics_full(np.array([0.0, 0.0, -0.60]), np.zeros(3), np.array([0, 0, a]))))
+    low = np.max(np.abs(r4.inverse_dynamics_lumped(np.array([0.0, 0.0, -0.60]), np.zeros(3), np.array([0, 0, a]))))
     assert low == pytest.approx(R4_100G_NM, rel=0.01)
     assert bottom["torque"]["peak_nm"] >= low - 1e-9
     t = r4_100g["torque"]
@@ -182,14 +182,14 @@ def test_r4_100g_peak_torque_against_the_vertical_oscillation(r4, r4_100g):
     # the reported direction, point and joint reproduce the peak through the model's own inverse dynamics
     u = np.array(t["peak_direction"])
     assert np.linalg.norm(u) == pytest.approx(1.0)
-    tau = r4.inverse_dynamics_full(np.array(t["peak_point_m"]), np.zeros(3), a * u)
+    tau = r4.inverse_dynamics_lumped(np.array(t["peak_point_m"]), np.zeros(3), a * u)
     assert abs(tau[t["peak_joint"]]) == pytest.approx(t["peak_nm"], rel=1e-9)
     assert max(t["peak_per_joint_nm"]) == pytest.approx(t["peak_nm"])
 
 
 @pytest.mark.parametrize("k, rel", [(100, 0.96), (2000, 0.997)])
 def test_worst_direction_is_the_max_over_a_fibonacci_sphere(r4, k, rel):
-    """The closed form a |T_i| + |g_i| against inverse_dynamics_full over k sampled directions (100
+    """The closed form a |T_i| + |g_i| against inverse_dynamics_lumped over k sampled directions (100
     directions are ~0.35 rad apart: up to ~1.5 % short of the worst; 2000: ~0.08 %)."""
     U = fibonacci_sphere(k)
     a = 30.0 * G
@@ -197,7 +197,7 @@ def test_worst_direction_is_the_max_over_a_fibonacci_sphere(r4, k, rel):
     for x in rng.choice(R4_REGION.grid(6), 8 if k < 1000 else 3, replace=False):
         reg = Cylinder(tuple(x), 1e-6, 0.0)
         exact = design_summary(r4, reg, peak_acceleration_g=30.0, n=2)["torque"]["peak_nm"]
-        sampled = max(np.max(np.abs(r4.inverse_dynamics_full(x, np.zeros(3), a * u))) for u in U)
+        sampled = max(np.max(np.abs(r4.inverse_dynamics_lumped(x, np.zeros(3), a * u))) for u in U)
         assert sampled <= exact * (1 + 1e-6) + 1e-6  # nothing beats the exact worst direction
         assert sampled >= rel * exact  # and the sampled maximum converges to it
 

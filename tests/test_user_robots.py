@@ -195,7 +195,7 @@ def _dense(cycle, n=1500):
 @functools.cache
 def delta_torque_needed() -> float:
     """Peak |motor torque| of the plant model's inverse dynamics (eq. 5 + gravity + friction) on the cycle."""
-    return max(float(np.max(np.abs(DELTA.inverse_dynamics_full(x, xd, xdd)))) for x, xd, xdd in zip(*_dense(delta_cycle())))
+    return max(float(np.max(np.abs(DELTA.inverse_dynamics_lumped(x, xd, xdd)))) for x, xd, xdd in zip(*_dense(delta_cycle())))
 
 
 @functools.cache

@@ -153,7 +153,8 @@ def delta_outputs(p, y, q_out, qd_out, xdd_out, K, W):
 
 
 def plant_acceleration(robot: DeltaFamily, x, xd, tau) -> np.ndarray:
-    """Plate acceleration x'' [m/s^2] of the plant's model (thin-rod forearms, friction, gravity)."""
+    """Plate acceleration x'' [m/s^2] of the simulated robot (the plant): thin-rod forearms, friction,
+    gravity. ``DeltaFamily.forward_dynamics_lumped`` is the lumped model (H2's half-masses) instead."""
     s = np.concatenate([np.asarray(x, float), np.asarray(xd, float)])
     out = np.empty(3)
     n = robot.n_joints

@@ -32,7 +32,14 @@ inertia -- half of each forearm's mass at the elbow, half on the plate --, no gr
     I_T = I_tot I_n,   I_tot = I_act + I_arm + (M_forearm / 2) L^2
     H = (J_m^T)^+ = J_m (J_m^T J_m)^-1          (= J_m^-T for n = 3)
 
-The plant adds what H1 and H3 neglect (``forward_dynamics_full``)::
+The lumped model with what H1 and H3 neglect (``forward_dynamics_lumped``, ``inverse_dynamics_lumped``):
+friction and gravity on eq. (3) and (5), the forearms still lumped as in H2. It is the model a
+controller's designer would write (``pkmlab robot`` sizes torques with it), *not* the simulated
+robot: the plant integrates the thin-rod model (``pkmlab.plant.delta_plant.plant_acceleration``:
+each forearm a uniform rod, H2 dropped too), which carries less inertia than H2's half-masses. On
+R4 over 300 workspace points with random torques (sigma 30 N.m) and velocities (2 m/s) their
+accelerations differ by 4.7 % (median; 7.3 % p90, 20 % at most), at rest with zero torque by 3.2 %
+(7.2 % at most)::
 
     x'' = (M_T + J_m^T I_T J_m)^-1 (J_m^T (Gamma - I_T J_m' x' - tau_f - G_q) - M_tot g e_z)
     tau_f = f_v q' + f_d tanh(q' / v_s)                                     (smooth dry friction)
@@ -1316,12 +1323,16 @@ class DeltaFamily:
         """Gamma [N m], eq. (5): H M_T x'' + I_T (J_m' x' + J_m x'')."""
         return self._dyn(inverse_dynamics_kernel, x, xd, xdd, "xdd", False, self.n_joints)
 
-    def forward_dynamics_full(self, x, xd, tau) -> np.ndarray:
-        """x'' [m/s^2] of the plant: eq. (3) plus joint friction, arm gravity and plate gravity."""
+    def forward_dynamics_lumped(self, x, xd, tau) -> np.ndarray:
+        """x'' [m/s^2] of the lumped model: eq. (3) plus joint friction, arm gravity and plate gravity,
+        the forearms lumped as H2 has them. Not the plant: the simulated robot integrates the thin-rod
+        model, ``pkmlab.plant.delta_plant.plant_acceleration`` (the module docstring says how they differ)."""
         return self._dyn(forward_dynamics_kernel, x, xd, tau, "tau", True, 3)
 
-    def inverse_dynamics_full(self, x, xd, xdd) -> np.ndarray:
-        """Gamma [N m] that makes the plant follow (x, x', x''): eq. (5) + H M_tot g e_z + G_q + tau_f."""
+    def inverse_dynamics_lumped(self, x, xd, xdd) -> np.ndarray:
+        """Gamma [N m] that makes the lumped model follow (x, x', x''): eq. (5) + H M_tot g e_z + G_q +
+        tau_f (H2's lumped forearms). Not the plant's torque: the simulated robot is the thin-rod model
+        (``pkmlab.plant.delta_plant.plant_acceleration``)."""
         return self._dyn(inverse_dynamics_kernel, x, xd, xdd, "xdd", True, self.n_joints)
 
     def arm_gravity_torque(self, x) -> np.ndarray:

@@ -33,12 +33,12 @@ Regions (``Region``): a vertical ``Cylinder`` for the Delta family (R4, Delta, a
 
 Torques. With the plate at rest (x' = 0: no Coriolis or centrifugal term, and no friction, whose
 smooth dry term is 0 at rest), the torque of the robot's full inverse dynamics (Delta family:
-``inverse_dynamics_full``, eq. (5) + gravity + friction; PAR2: ``inverse_dynamics``, eq. (1)-(2)
+``inverse_dynamics_lumped``, eq. (5) + gravity + friction; PAR2: ``inverse_dynamics``, eq. (1)-(2)
 with gravity and friction) is affine in the plate acceleration: tau(x, 0, a u) = a T(x) u + g(x).
 The worst direction u for joint i is then exact, not sampled: max over |u| = 1 of |tau_i| is
 a |T_i(x)| + |g_i(x)| (u along sign(g_i) T_i). T and g are obtained from the model's own kernels
 (so the summary follows the model if it changes) and the test file checks the closed form against
-``inverse_dynamics_full`` on a Fibonacci sphere of directions. For R4 (redundant), the torque is
+``inverse_dynamics_lumped`` on a Fibonacci sphere of directions. For R4 (redundant), the torque is
 the model's minimum-norm distribution through H = (J_m^T)^+, the one the paper's controllers use.
 Velocity zero is exact where a motion's acceleration peaks at rest, as at the ends of an
 oscillation: the paper's 100 G test (z = -0.55 m +- 50 mm) peaks at z = -0.60 m, where this gives
@@ -529,7 +529,7 @@ def _custom_rectangle(robot: Par2, probe: Par2, n_x: int = 121, n_z: int = 121) 
 
 def _delta_terms(robot: DeltaFamily, X: np.ndarray):
     """At rest at each row of X (inside the workspace): q (N x n), J_m (N x n x 3), T (N x n x 3) and
-    g (N x n) with inverse_dynamics_full(x, 0, a) = T a + g."""
+    g (N x n) with inverse_dynamics_lumped(x, 0, a) = T a + g."""
     p = robot.p
     N, n = len(X), robot.n_joints
     Q, Qd, Qdd = np.empty((N, n)), np.empty((N, n)), np.empty((N, n))
