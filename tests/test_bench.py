@@ -12,9 +12,9 @@ from pkmlab.cli import _print_bench, app
 
 def test_bench_parts_have_the_documented_keys(tmp_path):
     res = {
-        "closed_loop": bench.bench_closed_loop(repeats=3, scenarios=("delta-adept",)),
+        "closed_loop": bench.bench_closed_loop(repeats=1, scenarios=("delta-adept",)),
         "controller_step_us": bench.bench_controller_step(calls=500, repeats=1),
-        "batch": bench.bench_batch(batch_size=2, repeats=1),
+        "batch": bench.bench_batch(batch_size=2, repeats=1, scenario="delta-adept"),  # no derived gains: short
     }
     loop = res["closed_loop"]["delta-adept"]
     assert loop["control_periods"] > 9000 and loop["steps_per_s"] > 0

@@ -16,6 +16,7 @@ Measured (each a median over repeats, with its spread, since shared machines are
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -116,34 +117,36 @@ def bench_controller_step(calls: int = 20000, repeats: int = 3) -> dict:  # noqa
     return out
 
 
-def _batch_run(point):
+def _batch_run(point, scenario: str = "r4-30g"):
     from .experiments.runs import run_point
 
-    rows = run_point("r4-30g", point, controllers=("dual_space_adaptive",))
+    rows = run_point(scenario, point, controllers=("dual_space_adaptive",))
     return sum(r["n_steps"] for r in rows)
 
 
-def _warm(_):
-    return _batch_run({"payload_kg": 0.0, "n_cycles": 1})
+def _warm(_, scenario: str = "r4-30g"):
+    return _batch_run({"payload_kg": 0.0, "n_cycles": 1}, scenario)
 
 
-def bench_batch(batch_size: int = 16, workers: int | None = None, repeats: int = 3) -> dict:
-    """Runs of r4-30g (adaptive) at batch_size payloads: one after another vs over a process pool."""
+def bench_batch(batch_size: int = 16, workers: int | None = None, repeats: int = 3, scenario: str = "r4-30g") -> dict:
+    """Runs of ``scenario`` (its dual_space_adaptive) at batch_size payloads: one after another vs over a
+    process pool. r4-30g by default (its derived K_ffc values are computed once per process, in the warm-up)."""
     workers = workers or os.cpu_count() or 1
     points = [{"payload_kg": float(p)} for p in np.linspace(0.0, 0.4, batch_size)]
-    _batch_run(points[0])
+    run = functools.partial(_batch_run, scenario=scenario)
+    run(points[0])
     serial, parallel = [], []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        list(pool.map(_warm, range(workers)))  # each worker loads the kernels once
+        list(pool.map(functools.partial(_warm, scenario=scenario), range(workers)))  # each worker loads the kernels once
         for _ in range(repeats):
             t0 = time.perf_counter()
-            steps = sum(_batch_run(p) for p in points)
+            steps = sum(run(p) for p in points)
             serial.append(steps / (time.perf_counter() - t0))
             t0 = time.perf_counter()
-            steps = sum(pool.map(_batch_run, points))
+            steps = sum(pool.map(run, points))
             parallel.append(steps / (time.perf_counter() - t0))
     return {
-        "scenario": "r4-30g", "controller": "dual_space_adaptive", "batch_size": batch_size, "workers": workers,
+        "scenario": scenario, "controller": "dual_space_adaptive", "batch_size": batch_size, "workers": workers,
         "robot_steps_per_s": float(np.median(parallel)), "robot_steps_per_s_spread": _stats(parallel),
         "single_run_steps_per_s": float(np.median(serial)), "single_run_steps_per_s_spread": _stats(serial),
         "speedup": float(np.median(parallel) / np.median(serial)),
