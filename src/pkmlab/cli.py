@@ -247,9 +247,12 @@ def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List wha
             for k, v in items.items():
                 out.print(f"  {k:<34} {v}", highlight=False)
         return
-    for name in builtin_names():
-        s = Scenario.builtin(name)
-        out.print(f"[bold]{s.name:<16}[/] {s.reproduces:<22} {s.description}", highlight=False)
+    scs = [Scenario.builtin(name) for name in builtin_names()]
+    w_name = max(len(s.name) for s in scs)
+    w_rep = max(len(s.reproduces) for s in scs)
+    for s in scs:  # columns as wide as their longest entry
+        out.print(f"[bold]{escape(s.name):<{w_name}}[/]  {escape(s.reproduces):<{w_rep}}  {escape(s.description)}",
+                  highlight=False)
 
 
 @app.command()
