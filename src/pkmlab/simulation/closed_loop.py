@@ -208,7 +208,8 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
         log.work[k] = state.work
         log.n_steps = k + 1
         u = zeros
-        qd_sup = (q_m - q_prev) / Ts
+        qd_diff = (q_m - q_prev) / Ts  # the encoders' backward difference
+        qd_sup = qd_diff
         x_est = None
         if not sup.stopped and np.all(np.isfinite(q_m)):  # a non-finite reading is the supervisor's to catch
             est = observer.update(q_m)
@@ -233,7 +234,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
                     for name, v in controller.signals().items():
                         internals[name][k] = v
         if sup.stopped:
-            qd_sup = (q_m - q_prev) / Ts
+            qd_sup = qd_diff  # the observer is no longer trusted (nor run)
         est_b = supervised_estimates(controller)
         theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
         tau = sup.step(t, q_m, qd_sup, ref.q, u, theta, bounds, x_est)
