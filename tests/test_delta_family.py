@@ -131,7 +131,7 @@ def test_r4_fk_inconsistent_raises(r4, leg):
     # a small (encoder-size) error is accepted and gives a nearby point
     q[leg] -= 0.05 - 1e-5
     assert np.max(np.abs(r4.forward_kinematics(q) - [0.05, -0.08, -0.55])) < 1e-4
-    assert FK_RESIDUAL_TOL == pytest.approx(1e-4)
+    assert FK_RESIDUAL_TOL == pytest.approx(1e-3)
 
 
 def test_fk_kernel_warm_start_along_trajectory(r4):

@@ -96,7 +96,8 @@ def test_scenario_figure_sets(runs, tmp_path, low_dpi):
         fd = F.write_delta_figures(*runs["delta"], fig_dir, "delta_adept_", formats=("pdf",))
         by_name = {p.name: f for p, f in figs}
         _check_real_figures(by_name, runs)
-    assert set(f20) == {"tracking", "errors", "torques", "kffc_sweep", "adaptation", "adaptation_paper_gains"}
+    # the adaptive runs the paper's gains: no second adaptive ("paper gains") figure
+    assert set(f20) == {"tracking", "errors", "torques", "kffc_sweep", "adaptation"}
     assert f20["tracking"] == "figures/r4_20g_payload_fig12_tracking.png"
     assert f20["errors"].endswith("fig13_errors.png") and f20["torques"].endswith("fig14_torques.png")
     assert f30["tracking"].endswith("r4_30g_fig15_tracking.png") and f30["errors"].endswith("fig16_errors.png")
@@ -150,10 +151,10 @@ def test_r4_table_sections(runs):
     m = r20["metrics"]
     ad, ff = m["dual_space_adaptive"]["rmse_mm"], m["dual_space_ff"]["rmse_mm"]
     assert "Table IV" in s20
-    assert ("| Performance | Adaptive (paper) | Adaptive (pkmlab) | FF (paper) | FF (pkmlab) | "
-            "Adaptive, paper gains (pkmlab) |") in s20
+    assert "| Performance | Adaptive (paper) | Adaptive (pkmlab) | FF (paper) | FF (pkmlab) |\n" in s20
+    assert "paper gains" not in s20
     assert "FF retuned" not in s20
-    assert f"| RMSE [mm] | 1.33 | {ad:.3f} | 1.70 | {ff:.3f} | {m['dual_space_adaptive_paper_gains']['rmse_mm']:.3f} |" in s20
+    assert f"| RMSE [mm] | 1.33 | {ad:.3f} | 1.70 | {ff:.3f} |" in s20
     assert "paper 1.33 / 1.70 = 0.78" in s20
     assert f"pkmlab {ad:.3f} / {ff:.3f} = {ad / ff:.2f}" in s20
     line = next(x for x in s20.splitlines() if x.startswith("- Adaptive RMSE / tuned FF RMSE"))
@@ -174,7 +175,7 @@ def test_r4_table_sections(runs):
     assert f"{ad:.3f} / {ff:.3f} = {ad / ff:.2f}" in s30
     assert f"{ff:.3f} / {rt:.3f} = {ff / rt:.2f}" in s30
     assert f"{ad:.3f} / {rt:.3f} = {ad / rt:.2f}" in s30
-    assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} | {r30['k_ffc_tuned']:.3f} | - |" in s30
+    assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} | {r30['k_ffc_tuned']:.3f} |\n" in s30
 
 
 def test_change_100g_and_delta_sections(runs):

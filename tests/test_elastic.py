@@ -14,7 +14,7 @@ from pkmlab.plant import elastic as E
 from pkmlab.plant import modes as Mo
 from pkmlab.plant.delta_plant import DeltaFamilyPlant
 from pkmlab.plant.par2_plant import Par2Plant
-from pkmlab.robots.delta_family import N_W, R4, plant_dynamics_kernel
+from pkmlab.robots.delta_family import R4, leg_scratch, plant_dynamics_kernel
 from pkmlab.robots.par2 import Par2
 
 X_R4 = np.array([0.05, -0.03, -0.54])  # off the axis: no symmetry hides an index error
@@ -129,7 +129,7 @@ def test_mechanism_is_the_rigid_kernel_on_the_arm_side_robot():
     qd = R4().inverse_jacobian(X_R4) @ y[3:6]
     ts = tr.stiffness * (y[6:6 + n] - q) + tr.damping * (y[6 + n:6 + 2 * n] - qd)
     out = np.empty(3)
-    assert plant_dynamics_kernel(pl.arm_robot.p, y[0:6].copy(), ts, np.empty(n), out, 0, np.empty((N_W, n))) == 0
+    assert plant_dynamics_kernel(pl.arm_robot.p, y[0:6].copy(), ts, np.empty(n), out, 0, leg_scratch(n)) == 0
     assert np.allclose(f[3:6], out, rtol=1e-12, atol=1e-9)
     fr = R4().friction_torque(y[6 + n:6 + 2 * n])
     assert np.allclose(f[6 + n:6 + 2 * n], (y[6 + 2 * n:6 + 3 * n] - fr - ts) / tr.motor_inertia, rtol=1e-12)

@@ -1,6 +1,11 @@
 """Fault injection (pkmlab.plant.faults): FaultyPlant in the Python loop gives the inner plant's run
 bit for bit without faults; each fault does what it says on the faulted joint, in its window only,
-and is recorded in ``events``; a payload change reaches the true robot; FaultParams are checked."""
+and is recorded in ``events``; a payload change reaches the true robot; FaultParams are checked.
+
+The faults' effects are checked on the built-in scenarios' rigid twins (``pipeline.rigid_twin``; the
+fault scenarios are rigid too): there the encoders read the arm angles (the checks compare the faulty
+reading with the encoders' reading of q_true; an elastic robot's encoders read the motors) and the plate's
+acceleration is the rigid robot's (the payload drop's check)."""
 
 import math
 
@@ -21,14 +26,22 @@ FIELDS = ("q_meas", "q_true", "qd_true", "tau_cmd", "tau_applied", "x_true", "xd
 REF_FIELDS = ("t", "x", "xd", "xdd", "q", "qd", "qdd")
 
 
+def _rigid(name: str) -> Scenario:
+    """A built-in scenario on the rigid robot (its rigid twin; the same scenario if it is rigid)."""
+    sc = Scenario.builtin(name)
+    twin = sc if sc.plant.model == "rigid" else P.rigid_twin(sc)
+    assert twin.plant.model == "rigid"
+    return twin
+
+
 @pytest.fixture(scope="module")
 def par2():
-    return P.build(Scenario.builtin("par2-20g"))
+    return P.build(_rigid("par2-20g"))
 
 
 @pytest.fixture(scope="module")
 def r4_payload():
-    return P.build(Scenario.builtin("r4-20g-payload"))
+    return P.build(_rigid("r4-20g-payload"))
 
 
 def _run(b, ctl, plant, N):
@@ -60,7 +73,7 @@ def _ev(t, kind, joint, what, value):
 
 @pytest.mark.parametrize("scenario, ctl, N", [("par2-20g", "pd", 300), ("r4-30g", "dual_space_adaptive", 400)])
 def test_without_faults_the_wrapped_plant_gives_the_same_run_bitwise(scenario, ctl, N):
-    b = P.build(Scenario.builtin(scenario))
+    b = P.build(Scenario.builtin(scenario))  # the default plant (elastic): wrapping changes nothing there either
     alone = _run(b, ctl, P.make_plant(b), N)
     rc = next(c for c in b.resolved.controllers if c.name == ctl)
     obs, ctrl = P.make_observer(b, rc), P.make_controller(b, rc)
@@ -199,7 +212,7 @@ def test_a_payload_drop_mid_run_changes_the_true_robots_plate_mass(r4_payload):
 
 
 def test_a_payload_drop_at_the_start_is_the_scenario_without_payload(r4_payload):
-    b0 = P.build(Scenario.builtin("r4-20g-payload").override(["protocol.payload_kg=0"]))
+    b0 = P.build(_rigid("r4-20g-payload").override(["protocol.payload_kg=0"]))
     fp = FaultyPlant(P.make_plant(r4_payload), [FaultParams("payload", 0.0, value=0.0)])
     _same(_run(r4_payload, "dual_space_adaptive", fp, 300), _run(b0, "dual_space_adaptive", P.make_plant(b0), 300))
     assert fp.events == [_ev(0.0, "payload", -1, "started", 0.0)]

@@ -57,6 +57,17 @@ def _lsim(ss, U):
 
 R4_PROPOSED = smg.PROPOSED_GAINS["r4-30g"]["dual_space_ff_not_retuned"]
 
+# The rigid-era (stiff) gains the built-in scenarios had before they met the margins on the elastic robot
+# (still the experiment objects' and the stored reference runs'): without margins on the elastic robot.
+PAR2_STIFF = {"pd": {"kp": 2500.0, "kd": 50.0}, "dual_mode": {"lam": 50.0, "K": 50.0}}
+R4_STIFF_PID = {"kp": 81000.0, "ki": 2430000.0, "kd": 540.0}
+
+
+def _nominal(b):
+    """The elastic transmission of the robot's chosen parts (``ElasticParams()``), not the scenario's
+    calibrated one: what PROPOSED_GAINS were made on."""
+    return smg.scenario_transmission(b, "elastic", ElasticParams())
+
 
 # ---------------------------------------------------------------------------------------------
 # The blocks against the code they linearise
@@ -170,13 +181,16 @@ def _hold_run(b, rc, gains, T):
 
 
 def test_nonlinear_closed_loop_grows_at_the_linear_loops_rate(par2):
-    """PAR2's PD on the elastic robot: the linear loop is slightly unstable (spectral radius ~1.0035);
-    the nonlinear closed loop's oscillation grows by rho^m per window of m periods, within 15 %. With
-    the proposed gains (margins met) it decays instead."""
+    """PAR2's PD with the stiff rigid-era gains (2500 / 50) on the elastic robot of the chosen parts (the
+    plant _hold_run builds): the linear loop is slightly unstable (spectral radius ~1.0035); the nonlinear
+    closed loop's oscillation grows by rho^m per window of m periods, within 15 %. With the proposed gains
+    (margins met) it decays instead."""
     rc = _rc(par2, "pd")
-    rho = mg.closed_loop_stability(smg.build_loop(par2, rc, smg.nominal_pose(par2), "elastic"))["spectral_radius"]
+    stiff = dataclasses.replace(rc.gains, **PAR2_STIFF["pd"])
+    loop = smg.build_loop(par2, rc, smg.nominal_pose(par2), "elastic", stiff, _nominal(par2))
+    rho = mg.closed_loop_stability(loop)["spectral_radius"]
     assert 1.001 < rho < 1.02
-    amp, m = _hold_run(par2, rc, None, 1.0)
+    amp, m = _hold_run(par2, rc, stiff, 1.0)
     growth = amp[2:] / amp[1:-1]
     assert np.all(np.abs(np.log(growth) / np.log(rho ** m) - 1.0) < 0.15), (growth, rho ** m)
     g = dataclasses.replace(rc.gains, **smg.PROPOSED_GAINS["par2-20g"]["pd"])
@@ -273,16 +287,17 @@ def test_disk_margins_are_within_the_classical_ones(r4, par2):
 
 
 def test_elastic_margins_are_smaller_for_the_same_gains(r4, par2):
-    """The transmission costs margin: with the same gains, the elastic loop is unstable or has less
-    gain and disk margin than the rigid one (and no more phase margin)."""
-    cases = [(r4, "dual_space_ff_not_retuned", R4_PROPOSED), (r4, "dual_space_ff_not_retuned", None),
-             (par2, "pd", smg.PROPOSED_GAINS["par2-20g"]["pd"]), (par2, "pd", None)]
+    """The transmission of the chosen parts costs margin: with the same gains (the proposed ones, and the
+    stiff rigid-era ones), the elastic loop is unstable or has less gain and disk margin than the rigid one
+    (and no more phase margin)."""
+    cases = [(r4, "dual_space_ff_not_retuned", R4_PROPOSED), (r4, "dual_space_ff_not_retuned", R4_STIFF_PID),
+             (par2, "pd", smg.PROPOSED_GAINS["par2-20g"]["pd"]), (par2, "pd", PAR2_STIFF["pd"])]
     for b, name, gains in cases:
         rc = _rc(b, name)
-        g = None if gains is None else dataclasses.replace(rc.gains, **gains)
+        g = dataclasses.replace(rc.gains, **gains)
         x = smg.nominal_pose(b)
         rig = mg.loop_margins(smg.build_loop(b, rc, x, "rigid", g), mimo=False)
-        ela = mg.loop_margins(smg.build_loop(b, rc, x, "elastic", g), mimo=False)
+        ela = mg.loop_margins(smg.build_loop(b, rc, x, "elastic", g, _nominal(b)), mimo=False)
         assert rig["stable"]
         if ela["stable"]:
             for k in ("gm_db", "disk_alpha"):
@@ -290,7 +305,7 @@ def test_elastic_margins_are_smaller_for_the_same_gains(r4, par2):
             # a crossover well below the transmission's modes keeps its phase: no more than 0.1 deg better
             assert ela["min"]["pm_deg"] < rig["min"]["pm_deg"] + 0.1
         else:
-            assert gains is None  # the current gains
+            assert gains in (R4_STIFF_PID, PAR2_STIFF["pd"])  # the stiff gains
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,29 +314,43 @@ def test_elastic_margins_are_smaller_for_the_same_gains(r4, par2):
 
 
 def test_scenario_margins_are_json_and_margins_ok_reads_them(par2):
-    """The PAR2 controllers' margins on both robots: plain JSON (no NaN or inf), the rigid PD meets the
-    requirements at its nominal pose, the elastic loops with the current gains are unstable and refused."""
+    """The PAR2 controllers' margins on both robots: plain JSON (no NaN or inf); the rigid PD meets the
+    requirements at its nominal pose, and not a gain margin asked above the one it has; the scenario's gains
+    meet them on its elastic robot (the calibrated transmission: the scenario's [plant.params]); the stiff
+    rigid-era gains on the elastic robot of the chosen parts are unstable (PD) and refused."""
     rig = smg.scenario_margins(par2, "rigid", poses="nominal", controllers=("pd",))
     ela = smg.scenario_margins(par2, "elastic", poses="nominal")
-    for r in (rig, ela):
+    stiff = smg.scenario_margins(par2, "elastic", poses="nominal", gains=PAR2_STIFF, elastic=ElasticParams())
+    for r in (rig, ela, stiff):
         json.dumps(r, allow_nan=False)
     assert mg.margins_ok(rig)
     assert mg.margins_ok(rig["controllers"]["pd"]["poses"]["nominal"])
-    assert not mg.margins_ok(rig, gm_db=7.0)
-    assert not ela["controllers"]["pd"]["poses"]["nominal"]["stable"]
-    assert not mg.margins_ok(ela) and not mg.margins_ok(ela["controllers"]["dual_mode"])
-    assert ela["transmission"]["stiffness"] == pytest.approx(ElasticParams().resolve(par2.true_robot).stiffness)
+    gm = rig["controllers"]["pd"]["poses"]["nominal"]["min"]["gm_db"]
+    assert mg.margins_ok(rig, gm_db=gm - 0.1) and not mg.margins_ok(rig, gm_db=gm + 0.1)
+    assert mg.margins_ok(ela)
+    assert not stiff["controllers"]["pd"]["poses"]["nominal"]["stable"]
+    assert not mg.margins_ok(stiff) and not mg.margins_ok(stiff["controllers"]["dual_mode"])
+    calibrated = ElasticParams(**par2.scenario.plant.params).resolve(par2.true_robot)
+    assert ela["transmission"]["stiffness"] == pytest.approx(calibrated.stiffness)
+    assert ela["transmission"]["damping"] == pytest.approx(calibrated.damping)
+    assert stiff["transmission"]["stiffness"] == pytest.approx(ElasticParams().resolve(par2.true_robot).stiffness)
 
 
 @pytest.mark.parametrize("scenario", ["r4-30g", "par2-20g"])
 def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario):
     """PROPOSED_GAINS (made by propose_gains) are stable with >= 6 dB and >= 30 deg, loop-at-a-time in
     every channel, at the nominal pose and at the worst pose of the grid (R4: its 2 x 2 x 2 corners, to
-    keep the test short; docs/margins.md has the full 3 x 3 x 3 grid), on the elastic robot."""
+    keep the test short; docs/margins.md has the full 3 x 3 x 3 grid), on the elastic robot of the chosen
+    parts (what they were made on, not the scenario's calibrated transmission). Every controller of the
+    scenario has proposed gains (PROPOSED_GAINS may also name controllers the scenario no longer has)."""
     b = P.build(Scenario.builtin(scenario))
+    names = {c.name for c in b.resolved.controllers}
+    assert names <= set(smg.PROPOSED_GAINS[scenario])
     grid = smg.pose_grid(b, n=2) if b.family == "delta" else None
     seen = []
     for name, changes in smg.PROPOSED_GAINS[scenario].items():
+        if name not in names:
+            continue
         rc = _rc(b, name)
         if (rc.kind.kind, changes) in seen:  # the same feedback as a controller already checked
             continue
@@ -330,19 +359,21 @@ def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario
         if "velocity_cutoff_hz" in changes:
             changes = dict(changes)
             ep = dataclasses.replace(ep, velocity_cutoff_hz=changes.pop("velocity_cutoff_hz"))
-        r = smg.controller_margins(b, rc, "elastic", gains=changes, estimator_params=ep, mimo=False, grid=grid)
+        r = smg.controller_margins(b, rc, "elastic", gains=changes, estimator_params=ep, mimo=False, grid=grid,
+                                   transmission=_nominal(b))
         assert mg.margins_ok(r), (name, r["poses"]["worst"]["min"])
 
 
 def test_propose_gains_finds_the_largest_bandwidth_with_margins(par2):
-    """The search's answer meets the margins and 3 % more bandwidth does not (on its poses)."""
+    """The search's answer meets the margins and 3 % more bandwidth does not (on its poses), on the elastic
+    robot of the chosen parts (where the scenario's gains, made for the calibrated one, are above it)."""
     X = smg.pose_grid(par2, n=2)
-    r = smg.propose_gains(par2, "pd", grid=X, n_scan=10, w_range=(0.2, 1.0), rtol=0.005)
+    r = smg.propose_gains(par2, "pd", grid=X, n_scan=10, w_range=(0.2, 1.0), rtol=0.005, elastic=ElasticParams())
     rc = _rc(par2, "pd")
     assert r["ratio"] < 1.0 and mg.margins_ok(r["margins"])
     design = mg.design_of("pd", rc.gains)
     g_more = mg.gains_at_bandwidth("pd", rc.gains, 1.03 * r["w_rad_s"], design)
-    worse = [mg.margin_score(mg.loop_margins(smg.build_loop(par2, rc, x, "elastic", g_more), mimo=False))
+    worse = [mg.margin_score(mg.loop_margins(smg.build_loop(par2, rc, x, "elastic", g_more, _nominal(par2)), mimo=False))
              for x in [smg.nominal_pose(par2), *X]]
     assert min(worse) < 1.0
     assert r["gains"]["kp"] == pytest.approx(design["inertia"] * r["w_rad_s"] ** 2)

@@ -70,6 +70,6 @@ def test_encoder_quantisation():
     assert np.all(q0 - qm >= 0) and np.all(q0 - qm < enc.quantum)
 
 
-def test_needs_four_substeps():
+def test_needs_a_substep():
     with pytest.raises(ValueError):
-        Par2Plant(Par2(), substeps=2)
+        Par2Plant(Par2(), substeps=0)

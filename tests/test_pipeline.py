@@ -2,6 +2,9 @@
 Python experiment objects (and so of the stored reference runs), round-trip through TOML, and take
 dotted overrides; derived gains are computed once and held by ``freeze``."""
 
+import json
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -22,28 +25,69 @@ def _same(a, b):
         assert np.array_equal(getattr(a, f)[:n], getattr(b, f)[:n]), f
 
 
+def _with_gains_of(sc: Scenario, gains: dict) -> Scenario:
+    """``sc`` with each listed controller's TOML gains set to an experiment object's gains (a
+    dataclass): every gain the TOML writes takes the object's value, the others stay at the defaults
+    both share."""
+    sets = []
+    for name, g in gains.items():
+        spec = next(c for c in sc.controllers if c.name == name)
+        for key in spec.gains:
+            value = getattr(g, key)
+            sets.append(f"controllers.{name}.gains.{key}={json.dumps(list(value) if isinstance(value, tuple) else value)}")
+    return sc.override(sets)
+
+
+def _like_the_objects(sc: Scenario, exp) -> Scenario:
+    """``sc``'s rigid twin (the objects are the rigid robot) integrated as the object integrates its
+    plant (its substeps: the elastic default may take others)."""
+    return P.rigid_twin(sc.override(["trajectory.cycles=1", f"plant.substeps={exp.substeps}"]))
+
+
 def test_par2_toml_gives_the_experiment_objects_signals_bitwise():
-    b = P.build(Scenario.builtin("par2-20g").override(["trajectory.cycles=1"]))
+    """The experiment object is the rigid robot with the rigid-era gains (it makes the stored reference
+    runs): par2-20g's rigid twin with the object's gains (and substeps) gives its signals bit for bit."""
     exp = Par2Experiment(n_cycles=1)
+    sc = _like_the_objects(Scenario.builtin("par2-20g"), exp)
+    sc = _with_gains_of(sc, {"pd": exp.pd, "dual_mode": exp.dual_mode})
+    assert sc.plant.model == "rigid" and sc.get("controllers.pd.gains.kp") == exp.pd.kp
+    b = P.build(sc)
     _, ref = exp.reference()
     assert np.array_equal(b.reference().q, ref.q)
+    assert {rc.name for rc in b.resolved.controllers} == {"pd", "dual_mode"}
     for rc in b.resolved.controllers:
         _same(P.closed_loop(b, rc), exp.run_one(rc.name, ref))
 
 
-@pytest.mark.parametrize("name, exp, names", [
-    ("r4-30g", D.r4_30g(n_cycles=1), {"dual_space_adaptive": {}, "pd": {},
-                                      "dual_space_adaptive_paper_gains": {"gamma": D.PAPER_GAMMA, "lambda0": D.PAPER_LAMBDA0}}),
-    ("delta-adept", D.delta_adept(n_cycles=1), {"dual_space_ff": {}, "dual_space_adaptive": {}, "pd": {}}),
-])
-def test_delta_family_tomls_give_the_experiment_objects_signals_bitwise(name, exp, names):
-    b = P.build(Scenario.builtin(name).override(["trajectory.cycles=1"]))
+R4 = D.r4_30g(n_cycles=1)
+
+
+@pytest.mark.parametrize("name, exp, runs", [
+    # r4-30g (elastic by default) on its rigid twin, its gains set to the object's (rigid-era) ones:
+    # the adaptive with the object's gains, and with the object's PID and the TOML's paper gamma and
+    # lambda_0 (what dual_space_adaptive_paper_gains checked)
+    ("r4-30g", R4, [("dual_space_adaptive", {"dual_space_adaptive": R4.adaptive}, {}),
+                    ("dual_space_adaptive", {"dual_space_adaptive": replace(R4.adaptive, gamma=D.PAPER_GAMMA,
+                                                                            lambda0=D.PAPER_LAMBDA0)},
+                     {"gamma": D.PAPER_GAMMA, "lambda0": D.PAPER_LAMBDA0}),
+                    ("pd", {"pd": R4.pd}, {})]),
+    ("delta-adept", D.delta_adept(n_cycles=1), [("dual_space_ff", {}, {}), ("dual_space_adaptive", {}, {}),
+                                                ("pd", {}, {})]),
+], ids=["r4-30g", "delta-adept"])
+def test_delta_family_tomls_give_the_experiment_objects_signals_bitwise(name, exp, runs):
+    """Each run: (controller, the object's gains put into the TOML, the object's gain changes).
+    r4-30g runs on its rigid twin with the object's substeps (the objects are the rigid robot; delta-adept
+    is rigid as it is, and kept as it is)."""
+    sc = Scenario.builtin(name).override(["trajectory.cycles=1"])
+    if sc.plant.model != "rigid":
+        sc = _like_the_objects(sc, exp)
     _, ref = exp.reference()
-    assert np.array_equal(b.reference().x, ref.x)
-    for rc in b.resolved.controllers:
-        if rc.name in names:
-            kind = "dual_space_adaptive" if "adaptive" in rc.name else rc.name
-            _same(P.closed_loop(b, rc), exp.run_one(kind, ref, **names[rc.name]))
+    for controller, toml_gains, changes in runs:
+        b = P.build(_with_gains_of(sc, toml_gains))
+        assert b.scenario.plant.model == "rigid"
+        assert np.array_equal(b.reference().x, ref.x)
+        rc = next(rc for rc in b.resolved.controllers if rc.name == controller)
+        _same(P.closed_loop(b, rc), exp.run_one(controller, ref, **changes))
 
 
 @pytest.mark.parametrize("name", builtin_names())

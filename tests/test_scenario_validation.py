@@ -34,6 +34,28 @@ def builtin_text(name: str) -> str:
     return resources.files("pkmlab.scenarios").joinpath(f"builtin/{name}.toml").read_text(encoding="utf-8")
 
 
+def ctrl_index(scenario: str, name: str) -> int:
+    """The index of a built-in scenario's controller in its list, read from the scenario."""
+    return [c.name for c in Scenario.builtin(scenario).controllers].index(name)
+
+
+def ctrl(scenario: str, name: str) -> str:
+    """The key path of a built-in scenario's controller, "controllers[i] (name)"."""
+    return f"controllers[{ctrl_index(scenario, name)}] ({name})"
+
+
+def line_of(scenario: str, text: str) -> int:
+    """The (1-based) line of a built-in scenario's file where ``text`` (found once) starts."""
+    body = builtin_text(scenario)
+    assert body.count(text) == 1, f"{scenario}.toml has {text!r} {body.count(text)} times"
+    return body[:body.index(text)].count("\n") + 1
+
+
+R4_PD = ctrl("r4-30g", "pd")
+R4_PD_KP = Scenario.builtin("r4-30g").controllers[ctrl_index("r4-30g", "pd")].gains["kp"]
+"""r4-30g's PD kp, as its file writes it ("kp = {R4_PD_KP!r}", once in the file)."""
+
+
 @dataclass(frozen=True)
 class Edit:
     """A built-in scenario's file with textual edits: (old, new) pairs, each ``old`` found exactly
@@ -132,7 +154,7 @@ CASES = [
          "trajectory.peak_acceleration_g", "a finite number, found nan", cli=True),
     Case("inf-forearm-length", Edit("r4-30g", [('preset = "r4"\n', 'preset = "r4"\n\n[robot.params]\nforearm_length = inf\n')]),
          "robot.params.forearm_length", "a finite number, found inf"),
-    Case("nan-gain-kp", Sets("r4-30g", ["controllers.pd.gains.kp=nan"]), "controllers[4] (pd).gains.kp",
+    Case("nan-gain-kp", Sets("r4-30g", ["controllers.pd.gains.kp=nan"]), f"{R4_PD}.gains.kp",
          "a finite number, found nan"),
     Case("inf-torque-limit", Edit("par2-20g", [("torque_limit = 500.0", "torque_limit = inf")]),
          "plant.actuator.torque_limit", "a finite number, found inf"),
@@ -158,7 +180,7 @@ CASES = [
     Case("zero-Ts", Edit("par2-20g", [("Ts = 0.0005", "Ts = 0.0")]), "plant.Ts", "found 0.0"),
     Case("negative-Ts", Sets("r4-100g", ["plant.Ts=-1e-4"]), "plant.Ts", "found -0.0001"),
     Case("Ts-of-a-second", Sets("r4-100g", ["plant.Ts=1.0"]), "plant.Ts", "a value <= 0.1"),
-    Case("two-substeps", Sets("r4-30g", ["plant.substeps=2"]), "plant.substeps", "a value >= 4, found 2"),
+    Case("zero-substeps", Sets("r4-30g", ["plant.substeps=0"]), "plant.substeps", "a value >= 1, found 0"),
     Case("negative-delay", Sets("r4-30g", ["plant.actuator.delay_samples=-1"]), "plant.actuator.delay_samples",
          "an integer >= 0"),
     Case("model-error-of-minus-100-percent", Sets("r4-30g", ["plant.mass_error=-1"]), "plant.mass_error", "a value > -1"),
@@ -171,7 +193,7 @@ CASES = [
                                                       "controllers.pd.estimator.params.eps=1e-4"]),
          "controllers[0] (pd).estimator.params", "stable forward-Euler HGO"),
     Case("cutoff-above-nyquist", Sets("r4-30g", ["controllers.pd.estimator.params.velocity_cutoff_hz=6000"]),
-         "controllers[4] (pd).estimator.params.velocity_cutoff_hz", "below the Nyquist frequency"),
+         f"{R4_PD}.estimator.params.velocity_cutoff_hz", "below the Nyquist frequency"),
     Case("params-for-backward-difference", Sets("par2-20g", ["controllers.pd.estimator.kind=backward_difference"]),
          "controllers[0] (pd).estimator.params", "no parameters"),
     # -- bounds ----------------------------------------------------------------------------------------
@@ -207,10 +229,10 @@ CASES = [
          "plant.encoder.counts_per_revolution", "did you mean 'counts_per_rev'?"),
     Case("unknown-robot-param", Sets("r4-30g", ["robot.params.forearm_lenght=0.7"]), "robot.params.forearm_lenght",
          "did you mean 'forearm_length'?"),
-    Case("unknown-gain", Edit("r4-30g", [("kp = 3700.0", "kpp = 3700.0")]), "controllers[4] (pd).gains.kpp",
+    Case("unknown-gain", Edit("r4-30g", [(f"kp = {R4_PD_KP!r}", f"kpp = {R4_PD_KP!r}")]), f"{R4_PD}.gains.kpp",
          "did you mean 'kp'?"),
     Case("unknown-controller-key", Sets("r4-30g", ["controllers.pd.estimatr.kind=fk_difference"]),
-         "controllers[4] (pd).estimatr", "did you mean 'estimator'?"),
+         f"{R4_PD}.estimatr", "did you mean 'estimator'?"),
     Case("unknown-estimator-param", Sets("par2-20g", ["controllers.pd.estimator.params.epsilon=0.002"]),
          "controllers[0] (pd).estimator.params.epsilon", "did you mean 'eps'?"),
     Case("unknown-trajectory-param", Sets("r4-30g", ["trajectory.params.half_sid=0.1"]), "trajectory.params.half_sid",
@@ -225,17 +247,17 @@ CASES = [
     Case("unknown-model-key", Sets("par2-20g", ["controllers.dual_mode.model.motor_inertai=0.2"]),
          "controllers[1] (dual_mode).model.motor_inertai", "did you mean 'motor_inertia'?"),
     Case("unknown-estimator-key", Sets("r4-30g", ["controllers.pd.estimator.parms.velocity_cutoff_hz=1"]),
-         "controllers[4] (pd).estimator.parms", "did you mean 'params'?"),
+         f"{R4_PD}.estimator.parms", "did you mean 'params'?"),
     Case("unknown-step-key", Edit("r4-30g", [('controller = "dual_space_ff_retuned"', 'controler = "dual_space_ff_retuned"')]),
          "steps[0] (kffc_sweep).controler", "did you mean 'controller'?"),
     Case("unknown-plant-key", Sets("r4-30g", ["plant.substep=4"]), "plant.substep", "did you mean 'substeps'?"),
     Case("unknown-ratio-key", Sets("par2-20g", ["comparison.ratios[0].nm=x"]), "comparison.ratios[0].nm",
          "did you mean 'num'?"),
     # -- unknown names of blocks ------------------------------------------------------------------------------
-    Case("unknown-controller-kind", Sets("r4-30g", ["controllers.pd.kind=pid"]), "controllers[4] (pd).kind",
+    Case("unknown-controller-kind", Sets("r4-30g", ["controllers.pd.kind=pid"]), f"{R4_PD}.kind",
          "found 'pid'"),
     Case("unknown-estimator-kind", Sets("r4-30g", ["controllers.pd.estimator.kind=kalman"]),
-         "controllers[4] (pd).estimator.kind", "unknown estimator 'kalman' for the delta family"),
+         f"{R4_PD}.estimator.kind", "unknown estimator 'kalman' for the delta family"),
     Case("unknown-trajectory-kind", Edit("r4-30g", [('kind = "r4_pick_and_place"', 'kind = "r4_pick_place"')]),
          "trajectory.kind", "did you mean 'r4_pick_and_place'?"),
     Case("unknown-plant-model", Sets("r4-30g", ["plant.model=flexible"]), "plant.model", "found 'flexible'"),
@@ -244,7 +266,7 @@ CASES = [
     Case("unknown-robot-preset", Sets("r4-30g", ["robot.preset=r5"]), "robot.preset", "did you mean 'r4'?"),
     Case("unknown-family", Edit("r4-30g", [('[robot]\npreset = "r4"\n', R4_NO_PRESET.replace('"delta"', '"delat"'))]),
          "robot.family", "did you mean 'delta'?"),
-    Case("controller-of-the-other-family", Sets("r4-30g", ["controllers.pd.kind=dual_mode"]), "controllers[4] (pd).kind",
+    Case("controller-of-the-other-family", Sets("r4-30g", ["controllers.pd.kind=dual_mode"]), f"{R4_PD}.kind",
          "'dual_mode' is a five_bar controller, not a delta one", cli=True),
     Case("estimator-of-the-other-family", Sets("delta-adept", ["controllers.pd.estimator.kind=hgo"]),
          "controllers[2] (pd).estimator.kind", "'hgo' is a five_bar estimator, not a delta one"),
@@ -277,7 +299,7 @@ CASES = [
          "comparison.columns.nobody", "the name of a controller"),
     Case("change-from-unknown", Sets("r4-30g", ["comparison.change_from=r4-20g"]), "comparison.change_from",
          "a built-in scenario"),
-    Case("model-for-a-pd", Sets("r4-30g", ["controllers.pd.model.arm_mass=1.0"]), "controllers[4] (pd).model",
+    Case("model-for-a-pd", Sets("r4-30g", ["controllers.pd.model.arm_mass=1.0"]), f"{R4_PD}.model",
          "no table: controller kind 'pd' has no model"),
     # -- cycles ---------------------------------------------------------------------------------------------------
     Case("cycles-for-the-oscillation", Edit("r4-100g", [("peak_acceleration_g = 100.0\n", "peak_acceleration_g = 100.0\ncycles = 2\n")]),
@@ -300,12 +322,12 @@ CASES = [
     # -- wrong types ---------------------------------------------------------------------------------------------------
     Case("string-for-a-number", Edit("r4-30g", [("peak_acceleration_g = 30.0", 'peak_acceleration_g = "30"')]),
          "trajectory.peak_acceleration_g", "a valid number, found '30'"),
-    Case("string-for-a-gain", Sets("r4-30g", ["controllers.pd.gains.kd=fast"]), "controllers[4] (pd).gains.kd",
+    Case("string-for-a-gain", Sets("r4-30g", ["controllers.pd.gains.kd=fast"]), f"{R4_PD}.gains.kd",
          "a number, found 'fast'"),
     Case("bool-for-a-number", Edit("par2-20g", [("torque_limit = 500.0", "torque_limit = true")]),
          "plant.actuator.torque_limit", "a number, found True"),
-    Case("table-for-a-number", Edit("r4-30g", [("kp = 3700.0", "kp = { value = 3700.0 }")]),
-         "controllers[4] (pd).gains.kp", "a number, found {'value': 3700.0}"),
+    Case("table-for-a-number", Edit("r4-30g", [(f"kp = {R4_PD_KP!r}", f"kp = {{ value = {R4_PD_KP!r} }}")]),
+         f"{R4_PD}.gains.kp", f"a number, found {{'value': {R4_PD_KP!r}}}"),
     Case("string-for-a-table", Sets("r4-30g", ["plant=fast"]), "plant", "a table, found 'fast'"),
     Case("centre-of-one-value", Edit("r4-30g", [("centre = [0.0, 0.0]", "centre = [0.0]")]), "trajectory.params.centre",
          "a list of 2 numbers"),
@@ -320,9 +342,10 @@ CASES = [
     Case("negative-seed", Sets("r4-30g", ["protocol.seed=-1"]), "protocol.seed", "a value >= 0"),
     # -- not a scenario at all ---------------------------------------------------------------------------------------------
     Case("toml-missing-value", Edit("r4-30g", [("peak_acceleration_g = 30.0", "peak_acceleration_g = ")]), None,
-         "expected a valid TOML document, found a syntax error at line 25, column 23: invalid value", error=ConfigError, cli=True),
+         f"expected a valid TOML document, found a syntax error at line {line_of('r4-30g', 'peak_acceleration_g = 30.0')}, "
+         "column 23: invalid value", error=ConfigError, cli=True),
     Case("toml-unclosed-table", Edit("r4-30g", [("[plant.encoder]", "[plant.encoder")]), None,
-         "a syntax error at line 19, column 15: expected ']' at the end of a table declaration", error=ConfigError),
+         f"a syntax error at line {line_of('r4-30g', '[plant.encoder]')}, column 15: expected ']' at the end of a table declaration", error=ConfigError),
     Case("toml-duplicate-key", Edit("r4-30g", [("cycles = 2\n", "cycles = 2\ncycles = 3\n")]), None,
          "cannot overwrite a value", error=ConfigError),
     Case("empty-file", Raw(""), None, "expected a scenario: name, [robot], [plant], [trajectory] and [[controllers]]",
@@ -415,19 +438,22 @@ def test_reference_errors_name_the_file_through_run():
 def test_the_same_error_from_a_file_and_from_set(tmp_path):
     """The textual edit and the override give the same message, but for the file's name."""
     path = tmp_path / "r4.toml"
-    path.write_text(builtin_text("r4-30g").replace("kp = 3700.0", "kp = -1.0"), encoding="utf-8")
+    text = builtin_text("r4-30g")
+    assert text.count(f"kp = {R4_PD_KP!r}") == 1
+    path.write_text(text.replace(f"kp = {R4_PD_KP!r}", "kp = -1.0"), encoding="utf-8")
     with pytest.raises(ScenarioError) as by_file:
         Scenario.from_toml(path)
     with pytest.raises(ScenarioError) as by_set:
         Scenario.builtin("r4-30g").override(["controllers.pd.gains.kp=-1.0"])
-    assert by_file.value.path == by_set.value.path == "controllers[4] (pd).gains.kp"
+    assert by_file.value.path == by_set.value.path == f"{R4_PD}.gains.kp"
     assert str(by_file.value).split(": ", 1)[1] == str(by_set.value).split(": ", 1)[1]
 
 
 def test_the_item_name_is_only_shown_when_it_is_a_name():
     with pytest.raises(ScenarioError) as e:
         Scenario.builtin("r4-30g").override(["controllers.pd.name=''"])
-    assert str(e.value).startswith("r4-30g.toml (built-in) with --set: controllers[4].name: expected a name")
+    i = ctrl_index("r4-30g", "pd")  # no "(name)": the name it would show is the one refused
+    assert str(e.value).startswith(f"r4-30g.toml (built-in) with --set: controllers[{i}].name: expected a name"), str(e.value)
 
 
 def test_set_errors_name_the_scenario():

@@ -156,15 +156,25 @@ def test_load_gains_file_checks_robot_and_controller(tuned, tmp_path):
 
 
 def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
-    """tune's margins check (issue 9): par2-20g's PD on the elastic PAR2 has no margin (unstable
-    linear loop); the bandwidth search's proposed gains have >= 6 dB / 30 deg; a candidate without
-    margins is infeasible whatever its runs gave, and so is a growing oscillation."""
+    """tune's margins check (issue 9): on par2-20g's elastic PAR2 (its default plant), the PD with the
+    stiff rigid-era gains (2500 / 50) has no margin and is refused; the bandwidth search's proposed
+    gains and the scenario's own have >= 6 dB / 30 deg; the rigid twin is not checked (not elastic); a
+    candidate without margins is infeasible whatever its runs gave, and so is a growing oscillation."""
     from pkmlab.experiments.margins import PROPOSED_GAINS
+    from pkmlab.experiments.pipeline import rigid_twin
 
-    sc = Scenario.builtin("par2-20g").override(['plant.model="elastic"'])
-    assert T._elastic(sc) and not T._elastic(Scenario.builtin("par2-20g"))
-    now = T._margins(sc, "pd", {"pd.kp": 2500.0, "pd.kd": 50.0})
+    sc = Scenario.builtin("par2-20g")
+    assert T._elastic(sc) and not T._elastic(rigid_twin(sc))
+    stiff = T._margins(sc, "pd", {"pd.kp": 2500.0, "pd.kd": 50.0})
     proposed = T._margins(sc, "pd", {f"pd.{k}": v for k, v in PROPOSED_GAINS["par2-20g"]["pd"].items()})
-    assert not now["ok"] and now["why"] and proposed["ok"] and proposed["why"] == ""
+    own = T._margins(sc, "pd", {f"pd.{k}": v for k, v in sc.get("controllers.pd.gains").items()})
+    assert not stiff["ok"] and stiff["why"] and proposed["ok"] and proposed["why"] == ""
+    assert own["ok"] and own["why"] == ""
+    # R4 (r4-30g, elastic): the rigid-era 300 rad/s PID is refused, the scenario's PID accepted
+    r4 = Scenario.builtin("r4-30g")
+    ad = "dual_space_adaptive"
+    stiff = T._margins(r4, ad, {f"{ad}.kp": 81000.0, f"{ad}.ki": 2430000.0, f"{ad}.kd": 540.0})
+    own = T._margins(r4, ad, {f"{ad}.{k}": r4.get(f"controllers.{ad}.gains.{k}") for k in ("kp", "ki", "kd")})
+    assert not stiff["ok"] and stiff["why"] and own["ok"] and own["why"] == ""
     row = {"result": "ok", "saturated": False, "rmse_deg": 0.5, "torque_peak_nm": 100.0, "cycle_growth": 2.0}
     assert T.objective([row], "rmse_deg")[1] and not T.objective([row], "rmse_deg", elastic=True)[1]

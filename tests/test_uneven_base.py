@@ -52,12 +52,25 @@ def test_each_leg_is_checked_for_assembly():
 
 
 def test_an_uneven_base_runs_from_a_scenario(tmp_path):
+    """r4-20g-payload's rigid twin (the kinematics are what is checked, not the transmissions) with the
+    uneven radii, from its file through the command line: it finishes, and the adaptive, whose model has
+    the same radii, tracks as well as on the even base (within 10 %: the radii change by at most 10 % and
+    the effective moving mass and inertia by ~1 %, so the loop's dynamics are nearly the same)."""
+    import pkmlab
+    from pkmlab.experiments.pipeline import rigid_twin
+    from pkmlab.scenarios import Scenario
+
+    twin = rigid_twin(Scenario.builtin("r4-20g-payload"))
+    assert twin.plant.model == "rigid"
+    config = tmp_path / "r4-20g-payload-rigid.toml"
+    config.write_text(twin.to_toml(), encoding="utf-8")
     out = tmp_path / "uneven"
-    r = runner.invoke(app, ["run", "r4-20g-payload", "--out", str(out), "--cycles", "1",
+    r = runner.invoke(app, ["run", "--config", str(config), "--out", str(out), "--cycles", "1",
                             "--set", f"robot.params.base_radii={list(RADII)}",
                             "--set", f"robot.params.plate_radii={list(PLATE)}"])
     assert r.exit_code == 0, r.output
     m = json.loads((out / "metrics.json").read_text())
     assert m["result"] == "ok"
     ad = m["controllers"]["dual_space_adaptive"]
-    assert ad["finished"] and not ad["saturated"] and ad["rmse_mm"] < 0.2
+    even = pkmlab.run(twin.override(["trajectory.cycles=1"])).metrics["dual_space_adaptive"]
+    assert ad["finished"] and not ad["saturated"] and ad["rmse_mm"] < 1.1 * even["rmse_mm"], (ad["rmse_mm"], even)

@@ -252,8 +252,8 @@ def test_euler_max_ts_is_the_stability_boundary(a1, a2):
      r"FKDifferentiatorParams\.velocity_cutoff_hz: expected a cutoff below the Nyquist frequency 1 / \(2 Ts\) = 5000 Hz"),
     (lambda: JointPD(PDGains(), 0), r"JointPD\.n: expected an integer >= 1, got 0"),
     (lambda: check_timing(INF, 4), r"plant\.Ts: expected a finite value > 0 s, got inf"),
-    (lambda: check_timing(1e-4, 2), r"plant\.substeps: expected an integer >= 4 .*, got 2"),
-    (lambda: Par2Plant(Par2(), 0.5e-3, substeps=4.5), r"plant\.substeps: expected an integer >= 4"),
+    (lambda: check_timing(1e-4, 0), r"plant\.substeps: expected an integer >= 1 .*, got 0"),
+    (lambda: Par2Plant(Par2(), 0.5e-3, substeps=4.5), r"plant\.substeps: expected an integer >= 1"),
 ])
 def test_bad_period_or_size_is_refused(make, match):
     with pytest.raises(ConfigError, match=match):

@@ -29,11 +29,21 @@ from pathlib import Path
 import numpy as np
 
 LOOP_SCENARIOS = {
-    "par2-20g": ("par2-20g", "dual_mode"),
-    "r4-30g": ("r4-30g", "dual_space_adaptive"),
-    "r4-100g": ("r4-100g", "dual_space_ff"),
-    "delta-adept": ("delta-adept", "dual_space_adaptive"),
+    "par2-20g": ("par2-20g", "dual_mode", "rigid", 4),
+    "par2-20g-elastic": ("par2-20g", "dual_mode", "elastic", 4),
+    "r4-30g": ("r4-30g", "dual_space_adaptive", "rigid", 4),
+    "r4-30g/2-substeps": ("r4-30g", "dual_space_adaptive", "rigid", 2),
+    "r4-30g/1-substep": ("r4-30g", "dual_space_adaptive", "rigid", 1),
+    "r4-30g-elastic": ("r4-30g", "dual_space_adaptive", "elastic", 4),
+    "r4-30g-elastic/2-substeps": ("r4-30g", "dual_space_adaptive", "elastic", 2),
+    "r4-100g": ("r4-100g", "dual_space_ff", "rigid", 4),
+    "delta-adept": ("delta-adept", "dual_space_adaptive", "rigid", 4),
 }
+"""label -> (scenario, controller, plant model, RK4 sub-steps). The plant is set whatever the scenario
+file says, so that a label times the same work in every pkmlab (``--baseline``): the rigid labels are
+the rigid plant at 4 sub-steps, as the scenarios had it before the elastic plants; the elastic ones
+take the scenario's [plant.params] when it is elastic, the transmission's chosen parts otherwise.
+The 2- and 1-sub-step labels show what a lower sub-step count would cost."""
 
 
 def _stats(values) -> dict:
@@ -41,17 +51,32 @@ def _stats(values) -> dict:
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
+def _plant_variant(sc, model: str, substeps: int):
+    """The scenario with its plant's model and sub-steps set (a rigid plant takes no [plant.params])."""
+    from .scenarios.schema import Scenario
+
+    d = sc.to_dict()
+    plant = d["plant"]
+    if plant.get("model", "rigid") != model:
+        plant["model"] = model
+        plant.pop("params", None)
+    plant["substeps"] = substeps
+    return Scenario.from_dict(d, sc.where, sc.folder)
+
+
 def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
-    """One controller's closed loop of each scenario, through the pipeline (``pipeline.closed_loop``:
-    the plant, observer and controller built from the scenario, then the compiled loop)."""
+    """One controller's closed loop of each LOOP_SCENARIOS label, through the pipeline
+    (``pipeline.closed_loop``: the plant, observer and controller built from the scenario, then the
+    compiled loop)."""
     from .experiments.pipeline import build, closed_loop
     from .experiments.runs import scenario_of
+    from .scenarios.schema import load
 
     out = {}
-    for label, (scenario, ctrl) in LOOP_SCENARIOS.items():
+    for label, (scenario, ctrl, model, substeps) in LOOP_SCENARIOS.items():
         if scenarios is not None and label not in scenarios:
             continue
-        b = build(scenario_of(scenario))
+        b = build(scenario_of(_plant_variant(load(scenario), model, substeps)))
         rc = next(c for c in b.resolved.controllers if c.name == ctrl)
         b.reference()
         closed_loop(b, rc)  # warm-up (loads the compiled kernels)
@@ -64,7 +89,8 @@ def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
         sps = [n / t for t in times]
         sim_time = n * b.Ts
         out[label] = {
-            "controller": ctrl, "control_periods": n, "Ts_s": b.Ts, "substeps": b.scenario.plant.substeps,
+            "controller": ctrl, "plant": model, "control_periods": n, "Ts_s": b.Ts, "substeps": substeps,
+            "result": log.result,
             "steps_per_s": float(np.median(sps)), "steps_per_s_spread": _stats(sps),
             "us_per_step": float(np.median(times) / n * 1e6),
             "realtime_factor": float(sim_time / np.median(times)),

@@ -56,6 +56,7 @@ def _groups(scenarios: list, workers: int) -> list[list]:
     for s in scenarios:
         deps = [s.comparison.change_from] + [v[1:].split("/")[0] for c in s.controllers for v in c.gains.values()
                                             if isinstance(v, str) and v.startswith("@") and "/" in v]
+        deps = [_on_same_plant(d, s, by_name) for d in deps]
         parent[s.name] = next((d for d in deps if d in by_name), s.name)
     groups: dict[str, list] = {}
     for s in scenarios:
@@ -76,6 +77,20 @@ def _groups(scenarios: list, workers: int) -> list[list]:
         bins[i] += g
         load[i] += cost(g)
     return [sorted(b, key=lambda s: order[s.name]) for b in bins if b]
+
+
+def _on_same_plant(dep: str, s, by_name: dict) -> str:
+    """The scenario of ``by_name`` that runs ``dep`` on ``s``'s plant: its rigid twin (reproduce's
+    <name>-rigid) when ``s`` is rigid and ``dep`` is not (``pipeline.on_plant_of``)."""
+    from .experiments.pipeline import RIGID_SUFFIX
+
+    if dep is None:  # no change_from
+        return dep
+    twin = by_name.get(dep + RIGID_SUFFIX)
+    if dep in by_name and by_name[dep].plant.model != s.plant.model and twin is not None \
+            and twin.plant.model == s.plant.model:
+        return twin.name
+    return dep
 
 
 def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: dict | None = None) -> list[dict]:
@@ -104,19 +119,45 @@ FAULTS_HEADING = ("## Faults and the safety supervisor (beyond the paper)\n\n"
                   "faults into the simulated robot (`[[plant.faults]]`) to show what it does.\n")
 
 
-def combined_body(results: list[dict]) -> str:
-    """The sections of a combined report (reproduce): the paper's scenarios, then those with injected
-    faults under a heading of their own (their headings one level down)."""
-    parts, heading_done = [], False
-    for r in results:
+RIGID_HEADING = ("## The same scenarios on the rigid robot\n\n"
+                 "The paper's scenarios with `plant.model=\"rigid\"` and the same gains: the rigid column of the "
+                 "prediction table above.\n")
+
+
+def combined_body(results: list[dict], head: str = "") -> str:
+    """The sections of a combined report (reproduce): ``head`` (the prediction table), the paper's
+    scenarios, those with injected faults under a heading of their own, then the rigid twins under
+    theirs (their headings one level down)."""
+    from .experiments.pipeline import RIGID_SUFFIX
+
+    def section(r):
         sec = r["section"].replace("](figures/", f"]({r['name']}/figures/")
-        if r.get("faults"):
-            if not heading_done:
-                parts.append(FAULTS_HEADING)
-                heading_done = True
-            sec = "#" + sec if sec.startswith("## ") else sec
-        parts.append(sec)
+        return "#" + sec if sec.startswith("## ") else sec
+
+    twins = [r for r in results if r["name"].endswith(RIGID_SUFFIX)]
+    faults = [r for r in results if r.get("faults") and r not in twins]
+    main = [r for r in results if r not in twins and r not in faults]
+    parts = ([head] if head else []) + [r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in main]
+    for heading, group in ((FAULTS_HEADING, faults), (RIGID_HEADING, twins)):
+        if group:
+            parts.append(heading)
+            parts += [section(r) for r in group]
     return "\n\n".join(parts)
+
+
+def prediction_section(results: list[dict]) -> str:
+    """The prediction table of Tables III-V (experiments/prediction.py) from reproduce's results: the
+    paper's scenarios (elastic by default) and their rigid twins; "" without them."""
+    from .experiments import prediction as PR
+    from .experiments.pipeline import RIGID_SUFFIX
+
+    by = {r["name"]: r["metrics"]["controllers"] for r in results}
+    if not all(n in by and n + RIGID_SUFFIX in by for n in PR.PAPER_SCENARIOS):
+        return ""
+    elastic = {n: by[n] for n in PR.PAPER_SCENARIOS}
+    rigid = {n: by[n + RIGID_SUFFIX] for n in PR.PAPER_SCENARIOS}
+    rows, comps = PR.prediction_rows(elastic, rigid), PR.comparisons(elastic, rigid)
+    return PR.markdown(rows, comps, PR.transmissions_text())
 
 
 def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
@@ -191,7 +232,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             results.sort(key=lambda r: order.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
-            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results) + "\n")
+            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results, prediction_section(results)) + "\n")
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
@@ -625,6 +666,37 @@ def tune(
 
 
 @app.command()
+def calibrate(
+    robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2 (experiments/calibration.py)."),
+    lo: float = typer.Option(None, "--lo", help="Lower bound of the search (default: the plausible range's)."),
+    hi: float = typer.Option(None, "--hi", help="Upper bound of the search (default: the plausible range's)."),
+):
+    """Rerun a robot's calibration of its elastic transmission on its designated row of the paper
+    (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range)."""
+    from ._process import terminate_on_sigterm
+    from .experiments import calibration as CAL
+
+    with _run_errors(), terminate_on_sigterm():
+        if robot not in CAL.CALIBRATIONS:
+            raise CAL.ConfigError(f"ROBOT must be one of {', '.join(CAL.CALIBRATIONS)}, got {robot!r}")
+        cal = CAL.CALIBRATIONS[robot]
+        bounds = None
+        if lo is not None or hi is not None:
+            bounds = (cal.bounds[0] if lo is None else lo, cal.bounds[1] if hi is None else hi)
+
+        def tick(r):
+            m = r["metric"]
+            err.print(f"  {cal.parameter} = {r['value']:.5g}: {cal.metric} = "
+                      + (f"{m:.4g}" if math.isfinite(m) else f"no result ({r.get('error') or r.get('estop')})"))
+
+        err.print(f"calibrating {robot}: {cal.parameter} so that {cal.controller}'s {cal.metric} in {cal.scenario} "
+                  f"= {cal.target:g} ({cal.row})")
+        res = CAL.calibrate(robot, bounds, progress=tick)
+    out.print(CAL.describe(res))
+    out.print(f"documented value (CALIBRATED): {CAL.CALIBRATED[robot]:g}")
+
+
+@app.command()
 def reproduce(
     out_dir: Path = typer.Option(Path("pkmlab-results"), "--out", "-o", help="Output folder."),
     force: bool = typer.Option(False, "--force", help="Replace --out if it is a pkmlab run folder (never anything else)."),
@@ -633,11 +705,13 @@ def reproduce(
     """Run every built-in scenario and write DIR/report.md: our results beside the paper's, with figures."""
     if workers is not None and workers < 1:
         _fail(ValueError(f"--workers must be >= 1, got {workers}"))
+    from .experiments.pipeline import rigid_twin
     from .scenarios import Scenario, builtin_names
 
     with _run_errors():
         t0 = time.perf_counter()
         scs = [Scenario.builtin(n) for n in builtin_names()]
+        scs += [rigid_twin(s) for s in scs if s.comparison.paper and s.plant.model != "rigid"]
         res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:

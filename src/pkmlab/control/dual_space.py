@@ -51,6 +51,7 @@ FF_KP, FF_KI, FF_KD, FF_KFFC, FF_KFFJ = range(5)
 AD_KP, AD_KD, AD_LAM0, AD_G1, AD_G2, AD_A1, AD_B1, AD_A2, AD_B2, AD_DELTA, AD_KI = range(11)
 PD_KP, PD_KD = range(2)
 N_STATE = 5  # feedforward: integral of e_c in [0:3]; adaptive: theta_hat in [0:2], integral in [2:5]
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 # Nominal Cartesian inertia the default gains are placed on: M_tot + I_tot lambda(J_m^T J_m)
 # at the R4 cylinder's centre (0.625 + 0.0109 x ~26 = ~0.9 kg, pkmlab's R4; see DualSpaceFFGains).
@@ -162,7 +163,7 @@ class JointPDGains:
         return np.array([self.kp, self.kd])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _projected_rate(theta, phi, gamma, a, b, delta):
     """theta' of the smooth projection (21)."""
     if theta >= b and phi >= 0.0:
@@ -172,7 +173,7 @@ def _projected_rate(theta, phi, gamma, a, b, delta):
     return gamma * phi
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def dual_space_step(kind, p, g, state, q, z, xr, xdr, xddr, qr, qdr, qddr, Ts, Jm, H, tau):
     """One control period of controller ``kind`` (CTRL_PD, CTRL_FF, CTRL_ADAPTIVE).
 
@@ -297,6 +298,9 @@ class DualSpaceAdaptive(_DualSpaceBase):
 
     def __init__(self, gains: DualSpaceAdaptiveGains, robot: DeltaFamily, Ts: float):
         super().__init__(gains, robot, Ts)
+        (a1, b1), (a2, b2) = gains.m_tot_bounds, gains.i_tot_bounds
+        # what supervised_estimates returns, made once (the state is updated in place, so the view holds)
+        self._supervised = (self.state[0:2], np.array([a1, a2]), np.array([b1, b2]))
 
     def initial_state(self) -> np.ndarray:
         s = np.zeros(N_STATE)
@@ -308,9 +312,9 @@ class DualSpaceAdaptive(_DualSpaceBase):
         return self.state[0:2].copy()
 
     def supervised_estimates(self):
-        """(theta_hat (a view of the state), lower bounds a_i, upper bounds b_i) for the supervisor."""
-        (a1, b1), (a2, b2) = self.gains.m_tot_bounds, self.gains.i_tot_bounds
-        return self.state[0:2], np.array([a1, a2]), np.array([b1, b2])
+        """(theta_hat (a view of the state), lower bounds a_i, upper bounds b_i) for the supervisor: the
+        same arrays every call (no allocation in a loop; see ``control.supervisor.supervised_estimates``)."""
+        return self._supervised
 
     def signals(self) -> dict[str, np.ndarray]:
         return {"theta_hat": self.state[0:2]}

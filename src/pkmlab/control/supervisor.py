@@ -112,6 +112,7 @@ N_LIMITS = 19
 BRAKE_ZERO = 0
 BRAKE_DAMPING = 1
 BRAKES = ("zero", "damping")
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 # Layout of the state vector: a header, then per joint (prev q_meas, |q_ref - q_meas| when the reading last
 # changed, stale count),
@@ -219,7 +220,7 @@ class SupervisorLimits:
         return v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def stop_law_kernel(lim, qd_est, tau_out):
     """The stop law into tau_out; finite and within +-torque_limit whatever qd_est is."""
     n = tau_out.shape[0]
@@ -243,7 +244,7 @@ def stop_law_kernel(lim, qd_est, tau_out):
         tau_out[j] = v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _first_nonfinite(a):
     for i in range(a.shape[0]):
         if not math.isfinite(a[i]):
@@ -251,7 +252,7 @@ def _first_nonfinite(a):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _latch(state, code, t, arg, index, value):
     state[S_CODE] = code
     state[S_TIME] = t
@@ -261,7 +262,7 @@ def _latch(state, code, t, arg, index, value):
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _checks(lim, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_hi, tau_cmd, tau_prev, Ts):
     """SUP_OK, or the first failed check, latched."""
     n = q_meas.shape[0]
@@ -350,7 +351,7 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_
     return SUP_OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def supervise_kernel(lim_vector, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_hi, tau_cmd,
                      tau_prev, Ts, tau_out):
     """One control period of the supervisor (see the module's docstring for the rules).
@@ -395,7 +396,7 @@ def supervise_kernel(lim_vector, state, t, q_meas, qd_est, q_ref, x_est, theta, 
     return SUP_OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def latch_external(state, code, t, value):
     """Latch a stop found outside the kernel (SUP_ESTIMATOR_FAILED, SUP_CONTROLLER_FAILED,
     SUP_WATCHDOG, SUP_OVERRUN) unless one is latched already; returns the latched code. The next
@@ -442,9 +443,16 @@ def describe_stop(state) -> str | None:
 _EMPTY = np.zeros(0)
 
 
+def _is_vector(x) -> bool:
+    """x is a contiguous 1-D float64 ndarray, which the kernel takes as it is."""
+    return type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1 and x.flags.c_contiguous
+
+
 def supervised_estimates(controller):
     """(theta, theta_lo, theta_hi) of a controller's adaptive estimates for the pinned-bound warning
-    (its ``supervised_estimates()`` method), or None for a controller without any."""
+    (its ``supervised_estimates()`` method), or None for a controller without any. The loops call it
+    every period: a controller should return arrays of its own, made once and kept current in place
+    (as ``DualSpaceAdaptive`` does), valid until its next step."""
     f = getattr(controller, "supervised_estimates", None)
     return None if f is None else f()
 
@@ -480,8 +488,7 @@ class Supervisor:
         s[N_HEADER:N_HEADER + 3 * self.n] = 0.0
 
     def _vec(self, name, x, size):
-        if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1 and x.shape[0] == size \
-                and x.flags.c_contiguous:
+        if _is_vector(x) and x.shape[0] == size:
             return x  # the loops' own arrays: no conversion (this runs every period of a real-time loop)
         a = np.ascontiguousarray(x, dtype=float).reshape(-1)
         if a.shape[0] != size:
@@ -501,7 +508,7 @@ class Supervisor:
         if theta is None:
             th = lo = hi = _EMPTY
         else:
-            th = np.ascontiguousarray(theta, dtype=float).reshape(-1)
+            th = theta if _is_vector(theta) else np.ascontiguousarray(theta, dtype=float).reshape(-1)
             if bounds is None:
                 raise ValueError("Supervisor.step: theta given without bounds = (theta_lo, theta_hi)")
             lo = self._vec("theta_lo", bounds[0], th.shape[0])

@@ -21,9 +21,10 @@ from numba import njit
 from ..robots.delta_family import OK, DeltaFamily, fk_solve
 from ..validation import check_nonnegative, check_period, fail, fmt
 from ..blocks import EstimatorKind
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def fk_differentiator_update(p, q, inv_Ts, a, x_est, xd_est, x_prev, C, A, Am, g, dlt, xn):
     """One period: x_est <- FK(q) warm-started at x_est, xd_est <- filtered backward difference.
     x_prev (3,) and the rest (fk_solve's): scratch. Returns the FK status (x_est, xd_est untouched

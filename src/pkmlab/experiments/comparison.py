@@ -72,9 +72,27 @@ def plottable(result: Result) -> list[str]:
     return [k for k, r in result.runs.items() if int(np.sum(r.log.t[:r.log.n_steps] >= t0)) >= 2]
 
 
+def elastic_transmissions(result: Result) -> bool:
+    """Whether the run's simulated robot has elastic transmissions (``plant.model = "elastic"``, not set
+    rigid): its encoders read the motors, and its errors from the encoders differ from the true ones by
+    the transmissions' twist (``metrics`` module docstring)."""
+    return result.scenario.plant.model == "elastic" and not getattr(result.resolved.plant_params, "is_rigid", False)
+
+
+def first_mode_hz(result: Result) -> float | None:
+    """f_1 [Hz] of the run's elastic transmissions (motors locked, ``ElasticParams.resolve``), None for a
+    rigid robot."""
+    if not elastic_transmissions(result):
+        return None
+    from .pipeline import build
+
+    return float(result.resolved.plant_params.resolve(build(result.scenario).true_robot).first_mode_hz)
+
+
 def by_role(result: Result, names=None) -> tuple[dict, SimpleNamespace]:
     """The result as the report and figure sections read it (runs keyed by role, see ``roles``), and the
-    values they read from the experiment (bounds, torque limit, acceleration, payload, cycles)."""
+    values they read from the experiment (bounds, torque limit, acceleration, payload, cycles, whether
+    the transmissions are elastic)."""
     rl = roles(result)
     back = {v: k for k, v in rl.items()}
     keep = set(result.runs if names is None else names)
@@ -90,7 +108,8 @@ def by_role(result: Result, names=None) -> tuple[dict, SimpleNamespace]:
     ff = next((r.gains for r in result.runs.values() if r.kind == "dual_space_ff"), None)
     exp = SimpleNamespace(adaptive=adaptive, ff=ff, actuator=result.resolved.actuator,
                           payload_kg=sc.protocol.payload_kg, peak_acceleration_g=sc.trajectory.peak_acceleration_g,
-                          n_cycles=sc.trajectory.cycles, settle_time=sc.protocol.settle_time_s)
+                          n_cycles=sc.trajectory.cycles, settle_time=sc.protocol.settle_time_s,
+                          elastic=elastic_transmissions(result))
     return d, exp
 
 

@@ -5,9 +5,11 @@ controller throughout, readable labels (``figures.readable``). The time axis sta
 trajectory starts: the samples before ``t0`` (the settle hold at the start point, see
 ``delta_family``) are not drawn and ``t0`` is subtracted, as the paper's figures start at 0.
 
-A panel whose signal is float rounding noise (the Y axis of a motion in the XZ plane) is drawn as
-identically ~0 with a note, not autoscaled (``figures.mark_near_zero``). The ``write_*`` functions
-take ``formats`` (e.g. ``("png", "pdf")``, see ``figures.set_formats``); they return the PNG paths.
+The error figures draw the error from the encoders (what the robot reports) and, thin dashed in the
+same colour, the true plate's (``figures.TRUE_ERROR_STYLE``). A panel whose signal is float rounding
+noise (the Y axis of a motion in the XZ plane) is drawn as identically ~0 with a note, not autoscaled
+(``figures.mark_near_zero``). The ``write_*`` functions take ``formats`` (e.g. ``("png", "pdf")``,
+see ``figures.set_formats``); they return the PNG paths.
 """
 
 from __future__ import annotations
@@ -17,15 +19,19 @@ from pathlib import Path
 import numpy as np
 
 from .figures import (  # noqa: F401  (importing .figures also sets Agg and the rcParams)
+    ENCODER_ERROR_TITLE,
     LABELS,
     NOISE_FLOOR_M,
+    TRUE_ERROR_STYLE,
     _save,
     _shade_windows,
     is_float_noise,
     mark_near_zero,
     output_formats,
+    plot_true_error,
     plt,
     readable,
+    true_error_proxy,
 )
 
 G_EARTH = 9.81
@@ -124,10 +130,13 @@ def _band_plot(ax, t, y, color, label, n_bins=1000, alpha=0.35):
     ax.plot(tc, hi, color=color, lw=0.7)
 
 
-def _top_legend(ax):
-    """The legend in one row above the top panel (the curves fill the panels)."""
-    n = len(ax.get_legend_handles_labels()[1])
-    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=min(n, 4), frameon=False)
+def _top_legend(ax, extra=(), title: str | None = None):
+    """The legend in one row above the top panel (the curves fill the panels); ``extra``: handles
+    added after the panel's own (e.g. ``true_error_proxy``), ``title`` over the entries."""
+    handles, labels = ax.get_legend_handles_labels()
+    handles, labels = handles + list(extra), labels + [h.get_label() for h in extra]
+    ax.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=min(len(labels), 4),
+              frameon=False, title=title, title_fontsize=7)
 
 
 def _shade(ax, stop_windows, label: str | None = "stop points"):
@@ -185,13 +194,17 @@ def cartesian_tracking(logs: dict, path: Path, t0: float, labels=None, noise_flo
 
 def cartesian_errors(logs: dict, path: Path, t0: float, labels=None, stop_windows=(),
                      noise_floor_m: float = NOISE_FLOOR_M) -> Path:
-    """Figs 13 / 16: e = x_d - x [mm] per axis (x: FK of the encoders, what the robot reports).
-    ``stop_windows`` (trajectory time, s) are shaded. An axis whose error is float noise (below
-    ``noise_floor_m``, or a 1e-9 fraction of the other axes') is drawn as identically ~0 with a note."""
+    """Figs 13 / 16: e = x_d - x [mm] per axis. The controllers' curves are the error from the
+    encoders (x = x_est, FK of the encoder angles: what the robot reports, as the paper's figures);
+    the true error x_d - x_true (the plant's plate) is overlaid thin dashed in the same colour
+    (``figures.TRUE_ERROR_STYLE``; a log without x_true has none). ``stop_windows`` (trajectory
+    time, s) are shaded. An axis whose errors are float noise (below ``noise_floor_m``, or a 1e-9
+    fraction of the other axes') is drawn as identically ~0 with a note."""
     chosen = _labels(logs, labels)
     fig, axs = plt.subplots(3, 1, figsize=(6.5, 5.6), sharex=True)
     t_end = 0.0
     spreads = []
+    has_true = False
     for j, ax in enumerate(axs):
         _shade(ax, stop_windows, "stop points" if j == 0 else None)
         vals = []
@@ -202,12 +215,18 @@ def cartesian_errors(logs: dict, path: Path, t0: float, labels=None, stop_window
             e = 1000.0 * (log.x_ref[sl, j] - log.x_est[sl, j])
             vals.append(e)
             tt, ed = envelope(t, e, 3000)
-            ax.plot(tt, ed, lw=0.9, **_style(name))
+            (line,) = ax.plot(tt, ed, lw=0.9, **_style(name))
+            x_true = getattr(log, "x_true", None)
+            if x_true is not None:
+                e_true = 1000.0 * (log.x_ref[sl, j] - x_true[sl, j])
+                vals.append(e_true)
+                plot_true_error(ax, *envelope(t, e_true, 3000), line)
+                has_true = True
         spreads.append(_spread(vals, about_zero=True))
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"e{AXES[j].lower()} [mm]")
     _flat_panels(axs, spreads, [0.0] * 3, "mm", 1000.0 * noise_floor_m, [f"e{a.lower()}" for a in AXES], 1.0)
-    _top_legend(axs[0])
+    _top_legend(axs[0], [true_error_proxy("plate")] if has_true else (), ENCODER_ERROR_TITLE if has_true else None)
     axs[-1].set_xlabel("t [s]")
     axs[-1].set_xlim(0, t_end)
     return _save(fig, path)
@@ -402,7 +421,8 @@ def _peak_window(log, sl, t, half_width: float):
 def vertical_tracking(log, path: Path, t0: float, zoom_s: float = 0.15, label: str = "dual_space_ff") -> Path:
     """Fig. 18: Z [m] over the whole run (the controller's band of min/max per window, the desired
     envelope dotted), a panel zoomed on ``zoom_s`` seconds around the largest excursion (every
-    sample), and the Z error band [mm]."""
+    sample), and the Z error band [mm]: from the encoders (z = FK of the encoder angles, filled) and,
+    where the log has x_true, the true plate's (its edges thin dashed, ``figures.TRUE_ERROR_STYLE``)."""
     sl, t = _window(log, t0)
     z_ref, z = log.x_ref[sl, 2], log.x_est[sl, 2]
     ff = _style(label)
@@ -429,7 +449,13 @@ def vertical_tracking(log, path: Path, t0: float, zoom_s: float = 0.15, label: s
     ax.set_ylabel("Z [m] (zoom)")
     ax.legend(loc="upper right", fontsize=7)
     ax = axs[2]
-    _band_plot(ax, t, 1000.0 * (z_ref - z), ff["color"], None, ENVELOPE_BINS)
+    x_true = getattr(log, "x_true", None)
+    _band_plot(ax, t, 1000.0 * (z_ref - z), ff["color"], None if x_true is None else "from the encoders", ENVELOPE_BINS)
+    if x_true is not None:  # the true plate's error band: its edges, thin dashed over the encoders' band
+        tc, lo, hi = band(t, 1000.0 * (z_ref - x_true[sl, 2]), ENVELOPE_BINS)
+        ax.plot(tc, lo, color=ff["color"], label="true plate", **TRUE_ERROR_STYLE)
+        ax.plot(tc, hi, color=ff["color"], **TRUE_ERROR_STYLE)
+        ax.legend(loc="upper right", fontsize=7, title="ez (min/max band)", title_fontsize=7)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlim(0, t[-1])
     ax.set_xlabel("t [s]")

@@ -29,6 +29,20 @@ NOT_COMPARABLE = (
     "errors come out much smaller than those measured on the real prototype{ratios}. The comparison "
     "that should carry over is the relative one: which controller wins, and by what ratio."
 )
+NOT_COMPARABLE_ELASTIC = (
+    "Absolute errors are not comparable with the paper's: pkmlab's R4 here is a simulated robot with "
+    "elastic transmissions (chosen stiffness and damping, no other structural mode, no joint play, an "
+    "exact model structure, a stiffer feedback){ratios}. The comparison that should carry over is the "
+    "relative one: which controller wins, and by what ratio."
+)
+ERRORS_NOTE = (
+    "Errors twice: from the encoders, x_d - FK(encoder angles) (the rows without \"true plate\": what the "
+    "robot reports, and most likely what the paper's tables show; the paper's columns and every ratio "
+    "compare with these), and true, x_d - x_true (the simulated plate itself). On a rigid robot the two "
+    "agree to an encoder count through the FK; on an elastic one the encoders read the motors, and the two "
+    "differ by the transmissions' twist."
+)
+"""The line over every Delta-family metrics table: which error is which (``metrics`` module docstring)."""
 
 
 # --- formatting ----------------------------------------------------------------------------------
@@ -121,12 +135,15 @@ def _metrics_rows(cols: list[tuple[str, str, dict | None, dict | None]], truth: 
         return lambda kind, d, th: "-" if kind == "paper" or d is None else fn(d, th)
 
     m_b, i_b = bounds
+    # each error row of the encoders (the paper's) followed by its true-plate twin (pkmlab only)
     L = [
         row("Error peaks (X-Y) [mm]", lambda k, d, th: _rng(d["error_peaks_xy_mm"]) if k == "paper" else _rng3(d["error_peaks_xy_mm"])),
+        row("Error peaks (X-Y), true plate [mm]", pk(lambda d, th: _rng3(d.get("error_peaks_xy_true_mm")))),
         row("Error peaks (Z) [mm]", lambda k, d, th: _rng(d["error_peaks_z_mm"]) if k == "paper" else _rng3(d["error_peaks_z_mm"])),
+        row("Error peaks (Z), true plate [mm]", pk(lambda d, th: _rng3(d.get("error_peaks_z_true_mm")))),
         row("RMSE [mm]", lambda k, d, th: f"{d['rmse_mm']:.2f}" if k == "paper" else _mm(d["rmse_mm"])),
+        row("RMSE, true plate [mm]", pk(lambda d, th: _mm(d["rmse_true_mm"]))),
         row("RMSE X / Y / Z [mm]", pk(lambda d, th: " / ".join(f"{v:.3f}" for v in d["rmse_axes_mm"]))),
-        row("RMSE of the true plate position [mm]", pk(lambda d, th: _mm(d["rmse_true_mm"]))),
         row(f"Torque peak [N.m] (limit {torque_limit:g})",
             lambda k, d, th: paper_torque if k == "paper" else f"{d['torque_peak_nm']:.1f}"),
         row("Saturated", lambda k, d, th: "no" if k == "paper" else _yn(d["saturated"])),
@@ -182,8 +199,10 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     payload = f" Payload {exp.payload_kg * 1000:.0f} g (paper: {paper.get('payload_kg', 0) * 1000:.0f} g)."
     L.append(_reference_line(info, exp.n_cycles, payload + " Paper: one cycle about 0.4 s at 20 G, 0.35 s at 30 G."))
     r_p = [pad["rmse_mm"] / ad["rmse_mm"], pff["rmse_mm"] / ff["rmse_mm"]]
-    L.append(NOT_COMPARABLE.format(ratios=f" (here the paper's RMSE is {r_p[0]:.0f} x pkmlab's for the adaptive, "
-                                          f"{r_p[1]:.0f} x for the feedforward)") + "\n")
+    text = NOT_COMPARABLE_ELASTIC if getattr(exp, "elastic", False) else NOT_COMPARABLE
+    L.append(text.format(ratios=f" (here the paper's RMSE is {r_p[0]:.0f} x pkmlab's from the encoders for the "
+                                f"adaptive, {r_p[1]:.0f} x for the feedforward)") + "\n")
+    L.append(ERRORS_NOTE + "\n")
 
     cols = [("Adaptive (paper)", "paper", pad, None), ("Adaptive (pkmlab)", "pkmlab", ad, _theta_stats(result, AD)),
             ("FF (paper)", "paper", pff, None), ("FF (pkmlab)", "pkmlab", ff, None)]
@@ -267,10 +286,11 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
     L = ["## r4: from 20 G with 200 g payload (Table IV) to 30 G without payload (Table V)\n"]
     L.append("Each cell: 20 G value -> 30 G value (ratio 30 G / 20 G). Peak = the largest |error| of the axis group. "
              "The change combines +50 % acceleration and -200 g of moving mass; a feedforward kept at the 20 G gain "
-             "also carries a 200 g mass mismatch.\n")
+             "also carries a 200 g mass mismatch. Errors from the encoders (x_d - FK(encoder angles)), as the paper's; "
+             "the last column is pkmlab's RMSE of the true plate (x_d - x_true).\n")
     L.append("| Controller | RMSE [mm] (paper) | RMSE [mm] (pkmlab) | peak X-Y [mm] (paper) | peak X-Y [mm] (pkmlab) "
-             "| peak Z [mm] (paper) | peak Z [mm] (pkmlab) |")
-    L.append("|---|---|---|---|---|---|---|")
+             "| peak Z [mm] (paper) | peak Z [mm] (pkmlab) | RMSE, true plate [mm] (pkmlab) |")
+    L.append("|---|---|---|---|---|---|---|---|")
     ratios = {}
     for name, a, b, c, d in rows:
         if c is None or d is None:
@@ -278,9 +298,10 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
         pr = "-" if a is None else cell(a["rmse_mm"], b["rmse_mm"], ".2f")
         pxy = "-" if a is None else cell(_peak(a["error_peaks_xy_mm"]), _peak(b["error_peaks_xy_mm"]), ".2f")
         pz = "-" if a is None else cell(_peak(a["error_peaks_z_mm"]), _peak(b["error_peaks_z_mm"]), ".2f")
+        true = cell(c["rmse_true_mm"], d["rmse_true_mm"], ".3f") if "rmse_true_mm" in c and "rmse_true_mm" in d else "-"
         L.append(f"| {name} | {pr} | {cell(c['rmse_mm'], d['rmse_mm'], '.3f')} | {pxy} | "
                  f"{cell(_peak(c['error_peaks_xy_mm']), _peak(d['error_peaks_xy_mm']), '.3f')} | {pz} | "
-                 f"{cell(_peak(c['error_peaks_z_mm']), _peak(d['error_peaks_z_mm']), '.3f')} |")
+                 f"{cell(_peak(c['error_peaks_z_mm']), _peak(d['error_peaks_z_mm']), '.3f')} | {true} |")
         ratios[name] = (None if a is None else b["rmse_mm"] / a["rmse_mm"], d["rmse_mm"] / c["rmse_mm"])
     L.append("")
     pa = p30["dual_space_adaptive"]["rmse_mm"] / p20["dual_space_adaptive"]["rmse_mm"]
@@ -314,10 +335,13 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
 
 
 def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", name: str = "r4-100g",
-                    asked_g: float | None = None, torque_limit: float | None = None, robot: str = "R4") -> str:
+                    asked_g: float | None = None, torque_limit: float | None = None, robot: str = "R4",
+                    first_mode_hz: float | None = None) -> str:
     """The feedforward on the vertical oscillation: achieved acceleration vs the one asked, torque vs
-    the limit, saturation, RMSE and Z error peaks, frequency and duration; beside the paper's 100 G
-    run, whose conclusion is drawn only when the run is the paper's (same acceleration and limit)."""
+    the limit, saturation, RMSE and Z error peaks, frequency and duration, the vibration of the true
+    plate (its acceleration beyond the reference's, and that vibration's frequency beside the
+    transmissions' first mode ``first_mode_hz``, None: rigid); beside the paper's 100 G run, whose
+    conclusion is drawn only when the run is the paper's (same acceleration and limit)."""
     paper = _scenario_paper(paper, "r4-100g")
     m, info = result["metrics"][FF], result["reference_info"]
     lim = torque_limit if torque_limit is not None else paper.get("torque_limit_nm", 127)
@@ -332,6 +356,7 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
              f"to {ptp * 1000:.1f} mm peak-to-peak and back over {info['duration_s']:.2f} s (after a "
              f"{info['settle_time_s']:.1f} s hold); peak acceleration on the control samples "
              f"{info['peak_acceleration_g_on_samples']:.2f} G; {info['n_steps']} control samples.\n")
+    L.append(ERRORS_NOTE + "\n")
     L.append("| Quantity | Paper | pkmlab |")
     L.append("|---|---|---|")
     L.append(f"| Achieved peak plate acceleration [G] (asked {g:g}) | {g_paper:g} | {m['peak_acceleration_g']:.2f} ({_pct(m['peak_acceleration_g'], g)}) |")
@@ -339,14 +364,32 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
              f"({100 * m['torque_peak_nm'] / lim:.0f} % of the limit; command {m['torque_command_peak_nm']:.1f}) |")
     L.append(f"| Saturated | no | {_yn(m['saturated'])} |")
     L.append(f"| RMSE [mm] | - | {m['rmse_mm']:.3f} |")
+    L.append(f"| RMSE, true plate [mm] | - | {_mm(m.get('rmse_true_mm'))} |")
     L.append(f"| Error peaks (Z) [mm] | - | {_rng3(m['error_peaks_z_mm'])} |")
+    L.append(f"| Error peaks (Z), true plate [mm] | - | {_rng3(m.get('error_peaks_z_true_mm'))} |")
     L.append(f"| Error peaks (X-Y) [mm] | - | {_rng3(m['error_peaks_xy_mm'])} |")
+    L.append(f"| Error peaks (X-Y), true plate [mm] | - | {_rng3(m.get('error_peaks_xy_true_mm'))} |")
     L.append(f"| Z peak-to-peak [m] | {paper.get('z_peak_to_peak_m', 0.10):.2f} | {ptp:.3f} |")
     L.append(f"| Duration [s] | {paper.get('duration_s', 20):g} | {info['duration_s']:.2f} |")
     if "frequency_hz" in info:
         L.append(f"| Frequency [Hz] | about 22.5 (a 5 cm sine at 100 G) | {info['frequency_hz']:.2f} |")
+    if "vibration_rms_g" in m:
+        L.append(f"| Plate vibration: true acceleration beyond the reference's, RMS / peak [G] | - | "
+                 f"{m['vibration_rms_g']:.2f} / {m['vibration_peak_g']:.2f} |")
+        mode = "" if first_mode_hz is None else f" (transmissions' first mode {first_mode_hz:.1f} Hz)"
+        L.append(f"| Vibration's main frequency [Hz] | - | {m['vibration_hz']:.1f}{mode} |")
     L.append(f"| Result | - | {m['result']} |")
     L.append("")
+    if first_mode_hz is not None and "vibration_rms_g" in m:
+        carrier = info.get("frequency_hz")
+        forced = carrier is not None and abs(m["vibration_hz"] - carrier) < 1.0
+        why = (f"at the drive's own {carrier:.1f} Hz: a forced response, the plate swinging on the transmissions "
+               f"with more amplitude than the motors, below the modes" if forced else
+               f"mainly at {m['vibration_hz']:.1f} Hz: the plate ringing on the transmissions")
+        L.append(f"The robot's transmissions are elastic (first mode {first_mode_hz:.1f} Hz): the true plate's "
+                 f"acceleration has {m['vibration_rms_g']:.2f} G RMS beyond the reference's "
+                 f"({m['vibration_peak_g']:.1f} G at its peak), {why}; its peak is {m['peak_acceleration_g']:.1f} G "
+                 f"for the {g:g} G asked (Fig. 19).\n")
     reach = m["peak_acceleration_g"] >= 0.99 * g
     L.append(f"The plate {'reaches' if reach else 'does not reach'} {g:g} G ({m['peak_acceleration_g']:.2f} G) "
              f"{'without' if not m['saturated'] else 'with'} saturating the motors, peak torque {m['torque_peak_nm']:.1f} N.m "
@@ -355,7 +398,8 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
                 f"{'holds' if reach and not m['saturated'] else 'does not hold'} for pkmlab's R4 model. " if same_case else
                 f" (this run is not the paper's case of {g_paper:g} G with 127 N.m motors: no conclusion on the paper's claim). ")
              + 
-             f"The Z error stays within {_rng3(m['error_peaks_z_mm'])} mm (the paper gives no error figure for this run).\n")
+             f"The Z error stays within {_rng3(m['error_peaks_z_mm'])} mm from the encoders, "
+             f"{_rng3(m.get('error_peaks_z_true_mm'))} mm at the true plate (the paper gives no error figure for this run).\n")
     L += _img("Fig. 18: vertical tracking", figs, "tracking", prefix)
     L += _img("Fig. 19: plate acceleration", figs, "acceleration", prefix)
     L += _img(f"Motor torques, {g:g} G", figs, "torques", prefix)
@@ -382,6 +426,7 @@ def delta_section(result: dict, figs: dict, exp, prefix: str = "", name: str = "
     L.append((note if note is not None else
               "A nominal Delta with the dual-space controllers placed the R4 way (see ``delta_family.delta_gains``); "
               "the feedforward's K_ffc is the model's M_tot, not tuned. No paper values to compare with.") + "\n")
+    L.append(ERRORS_NOTE + "\n")
     cols = []
     for k in labels:
         d = dict(met[k])

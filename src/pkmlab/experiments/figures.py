@@ -15,6 +15,9 @@ Shared here (``delta_figures`` and the sweep plots use them too):
   instead of autoscaling the noise into what looks like a signal.
 - ``capture_figures()``: the figures written inside the block are kept open and listed (path,
   Figure), for inspection (tests), and closed when the block ends.
+- Tracking errors twice: each controller's curve is the error from the encoders (what the robot
+  reports), the true error (arm angles, true plate) is overlaid thin dashed in the same colour
+  (``TRUE_ERROR_STYLE``, ``plot_true_error``), with one legend entry for all (``true_error_proxy``).
 
 Units: SI, errors in mm, joint angles in deg, torques in N.m, accelerations in m/s^2 and G.
 """
@@ -277,6 +280,29 @@ def _shade_windows(ax, windows, label: str | None = "stop-point windows", color:
         ax.axvspan(a, b, color=color, lw=0, zorder=0, label=label if i == 0 else None)
 
 
+# --- the true error beside the encoders' ------------------------------------------------------------
+
+TRUE_ERROR_STYLE = dict(ls=(0, (3, 2)), lw=0.6)
+"""The true error's overlay on a controller's error curve (which is the encoders' error, what the robot
+reports): thin short dashes in the curve's own colour, drawn over it. On a rigid robot the two agree to
+an encoder count (the dashes run inside the curve); on an elastic one they part by the transmission's twist."""
+ENCODER_ERROR_TITLE = "Error from the encoders"
+"""The legend's title over the controllers' entries of an error figure (their curves are the encoders' error)."""
+
+
+def true_error_proxy(what: str):
+    """The legend entry of the true-error overlays ("True error (<what>)"), a thin grey dashed sample."""
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], color="0.3", label=f"True error ({what})", **TRUE_ERROR_STYLE)
+
+
+def plot_true_error(ax, t, e, line):
+    """Overlay the true error ``e`` on ``line`` (the encoders' error of the same run): TRUE_ERROR_STYLE
+    in the line's colour, no legend entry of its own (``true_error_proxy`` gives one for all)."""
+    ax.plot(t, e, color=line.get_color(), zorder=line.get_zorder() + 0.1, label="_nolegend_", **TRUE_ERROR_STYLE)
+
+
 # --- PAR2 (Figs 8-10 and the estimator study) ----------------------------------------------------
 
 STYLE = {"pd": dict(ls="--", color="tab:red", label=LABELS["pd"]),
@@ -307,15 +333,28 @@ def joint_tracking(logs: dict, path: Path, t_max: float | None = None) -> Path:
 
 
 def joint_errors(logs: dict, path: Path, stop_windows=()) -> Path:
-    """Fig. 9: tracking errors q_d - q [deg]; stop windows shaded (legend entry)."""
+    """Fig. 9: tracking errors [deg] of each joint: from the encoders, q_d - q_meas (the controllers'
+    curves: what the robot reports, as the paper's figure), and the true error q_d - q_true (the arm
+    angles) overlaid thin dashed in the same colour (``TRUE_ERROR_STYLE``; a log without q_true has
+    none). Stop windows shaded. The legend says which is which."""
     fig, axs = plt.subplots(2, 1, figsize=(6.5, 4.2), sharex=True)
+    has_true = False
     for j, ax in enumerate(axs):
         _shade_windows(ax, stop_windows)
         for name, log in logs.items():
             n = log.n_steps
-            ax.plot(log.t[:n], np.degrees(log.q_ref[:n, j] - log.q_meas[:n, j]), lw=1, **_style(name))
+            (line,) = ax.plot(log.t[:n], np.degrees(log.q_ref[:n, j] - log.q_meas[:n, j]), lw=1, **_style(name))
+            q_true = getattr(log, "q_true", None)
+            if q_true is not None:
+                plot_true_error(ax, log.t[:n], np.degrees(log.q_ref[:n, j] - q_true[:n, j]), line)
+                has_true = True
         ax.set_ylabel(f"error q{j + 1} [deg]")
-    axs[0].legend(loc="best", fontsize=8)
+    handles, labels = axs[0].get_legend_handles_labels()
+    if has_true:
+        handles.append(true_error_proxy("arm angles"))
+        labels.append(handles[-1].get_label())
+    axs[0].legend(handles, labels, loc="best", fontsize=8, title=ENCODER_ERROR_TITLE if has_true else None,
+                  title_fontsize=8)
     axs[-1].set_xlabel("t [s]")
     return _save(fig, path)
 

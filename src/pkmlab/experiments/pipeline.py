@@ -325,7 +325,7 @@ def metrics_of(b: Built, log: Log) -> dict:
     cycles = per_cycle_errors(b, log)
     if cycles:
         m["per_cycle"] = cycles
-        key = next(k for k in cycles[0] if k.startswith("rmse_"))
+        key = "rmse_mm" if "rmse_mm" in cycles[0] else "rmse_deg"  # the encoders' error, as rmse_mm / rmse_deg
         first = cycles[0][key]
         m["cycle_growth"] = float(cycles[-1][key] / first) if first > 0 else math.nan  # last cycle / first
     m["finished"] = bool(log.ok)
@@ -342,9 +342,12 @@ def metrics_of(b: Built, log: Log) -> dict:
 
 def per_cycle_errors(b: Built, log: Log) -> list[dict] | None:
     """The tracking error of each cycle of a repeated trajectory (None for one cycle or no cycles):
-    [{"cycle", "start_s", "end_s", "rmse_mm" | "rmse_deg", "peak_mm" | "peak_deg"}], over the samples
-    the run reached; a cycle the run did not reach is left out. Cartesian: the norm of the plate's
-    error from the encoders' estimate (as rmse_mm); joint: over both joints (as rmse_deg)."""
+    [{"cycle", "start_s", "end_s", "rmse_mm" | "rmse_deg", "peak_mm" | "peak_deg", "rmse_true_mm" |
+    "rmse_true_deg", "peak_true_mm" | "peak_true_deg"}], over the samples the run reached; a cycle
+    the run did not reach is left out. Cartesian [mm]: the norm of the plate's error, from the
+    encoders' estimate (as rmse_mm) and from the true plate (as rmse_true_mm); joint [deg]: the
+    largest of the joints' |errors| at each sample, from the encoders (q_d - q_meas) and from the true
+    arm angles (q_d - q_true); both over the cycle's rows where the encoders' error is finite."""
     T = getattr(b.cycle, "cycle_time", None)
     n_cycles = getattr(b.cycle, "n_cycles", 1)
     if T is None or n_cycles < 2:
@@ -354,16 +357,22 @@ def per_cycle_errors(b: Built, log: Log) -> list[dict] | None:
     if b.resolved.metrics_space == "cartesian":
         x = log.x_est if log.x_est is not None else log.x_true
         e, unit, scale = np.linalg.norm(log.x_ref[:n] - x[:n], axis=1), "mm", 1e3
+        e_true = np.linalg.norm(log.x_ref[:n] - log.x_true[:n], axis=1)
     else:
         e, unit, scale = np.abs(log.q_ref[:n] - log.q_meas[:n]).max(axis=1), "deg", 180.0 / math.pi
+        e_true = np.abs(log.q_ref[:n] - log.q_true[:n]).max(axis=1)
+
+    def rms_peak(err):
+        return float(scale * np.sqrt(np.mean(err**2))), float(scale * err.max())
+
     out = []
     for i in range(n_cycles):
         sel = (t >= i * T - 1e-12) & (t < (i + 1) * T - 1e-12) & np.isfinite(e)
         if not np.any(sel):
             break
-        err = e[sel]
+        (rmse, peak), (rmse_t, peak_t) = rms_peak(e[sel]), rms_peak(e_true[sel])
         out.append({"cycle": i + 1, "start_s": float(b.settle + i * T), "end_s": float(b.settle + (i + 1) * T),
-                    f"rmse_{unit}": float(scale * np.sqrt(np.mean(err**2))), f"peak_{unit}": float(scale * err.max())})
+                    f"rmse_{unit}": rmse, f"peak_{unit}": peak, f"rmse_true_{unit}": rmse_t, f"peak_true_{unit}": peak_t})
     return out
 
 
@@ -429,13 +438,36 @@ def _run_step(b: Built, step, tick) -> dict:
 _MEMO: dict[str, Result] = {}
 
 
-def _other(name: str, tick) -> Result:
-    """A built-in scenario's result, run once per process (r4-30g's not-retuned feedforward takes the
-    K_ffc tuned in r4-20g-payload; reproduce runs that one first and it is reused)."""
-    if name not in _MEMO:
+RIGID_SUFFIX = "-rigid"
+
+
+def rigid_twin(sc: Scenario) -> Scenario:
+    """The scenario on the rigid robot, named <name>-rigid: ``plant.model = "rigid"`` without the elastic
+    ``[plant.params]``, everything else (gains included) unchanged. What reproduce shows beside the
+    elastic default (the rigid column of the prediction table)."""
+    plant = {**sc.plant.model_dump(), "model": "rigid", "params": {}}
+    return sc.replace(name=sc.name + RIGID_SUFFIX, plant=plant)
+
+
+def on_plant_of(other: Scenario, sc: Scenario | None) -> Scenario:
+    """``other`` on ``sc``'s plant model and parameters (when they differ): r4-30g's not-retuned
+    feedforward takes the K_ffc tuned in r4-20g-payload *on the same robot*, rigid or elastic."""
+    if sc is None or (other.plant.model, other.plant.params) == (sc.plant.model, sc.plant.params):
+        return other
+    plant = {**other.plant.model_dump(), "model": sc.plant.model, "params": dict(sc.plant.params)}
+    return other.replace(plant=plant)
+
+
+def _other(name: str, tick, sc: Scenario | None = None) -> Result:
+    """A built-in scenario's result on ``sc``'s plant (``on_plant_of``), run once per process (r4-30g's
+    not-retuned feedforward takes the K_ffc tuned in r4-20g-payload; reproduce runs that one first and
+    it is reused)."""
+    other = on_plant_of(Scenario.builtin(name), sc)
+    key = _memo_key(other)
+    if key not in _MEMO:
         _MEMO.clear()  # keep at most one result: its logs are large
-        _MEMO[name] = run(Scenario.builtin(name), tick)
-    return _MEMO[name]
+        _MEMO[key] = run(other, tick)
+    return _MEMO[key]
 
 
 def _resolved_gains(b: Built, rc: ResolvedController, steps: dict, tick=None, related=None):
@@ -444,7 +476,7 @@ def _resolved_gains(b: Built, rc: ResolvedController, steps: dict, tick=None, re
         target = ref[1:]
         if "/" in target:
             other, step = target.split("/", 1)
-            res = _other(other, tick)
+            res = _other(other, tick, b.scenario)
             if related is not None:
                 related[other] = res
             if step not in res.steps:
@@ -544,7 +576,7 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
             m["k_ffc"] = float(gains.k_ffc)
         runs[rc.name] = ControllerRun(rc.name, rc.kind.kind, log, m, gains, rc.estimator.kind, time.perf_counter() - c0)
     if scenario.comparison.change_from and scenario.comparison.change_from not in related:
-        related[scenario.comparison.change_from] = _other(scenario.comparison.change_from, tick)
+        related[scenario.comparison.change_from] = _other(scenario.comparison.change_from, tick, scenario)
     truth = None
     if b.family == "delta":
         ref = b.reference()
@@ -561,10 +593,21 @@ def _remember(result: Result) -> None:
     """Keep an unchanged built-in scenario's result for ``_other`` (r4-30g after r4-20g-payload)."""
     from ..scenarios import builtin_names
 
-    name = result.scenario.name
-    if name in builtin_names() and name not in _MEMO and result.scenario.to_toml() == Scenario.builtin(name).to_toml():
+    sc = result.scenario
+    base = sc.name[:-len(RIGID_SUFFIX)] if sc.name.endswith(RIGID_SUFFIX) else sc.name
+    if base not in builtin_names():
+        return
+    key = _memo_key(sc)
+    if key not in _MEMO and key == _memo_key(on_plant_of(Scenario.builtin(base), sc)):
         _MEMO.clear()
-        _MEMO[name] = result
+        _MEMO[key] = result
+
+
+def _memo_key(sc: Scenario) -> str:
+    """A scenario's text without its name's rigid-twin suffix (a twin and the built-in on its plant agree)."""
+    if sc.name.endswith(RIGID_SUFFIX):
+        sc = sc.replace(name=sc.name[:-len(RIGID_SUFFIX)])
+    return sc.to_toml()
 
 
 def freeze(scenario: Scenario, progress: Callable[[str], None] | None = None) -> Scenario:

@@ -6,13 +6,36 @@ import math
 
 
 from . import delta_report as DR
-from .comparison import by_role, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
+from .comparison import by_role, first_mode_hz, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
 from .delta_report import heading
 
 
+JOINT_ERRORS_NOTE = (
+    "Errors twice: from the encoders, q_d - q_meas (the rows without \"true\": what the robot reports, and most "
+    "likely what the paper's Table III shows; the paper's columns and the ratios compare with these), and true, "
+    "q_d - q_true (the arm angles). On a rigid robot the two agree to an encoder count; on an elastic one the "
+    "encoders read the motors, and the two differ by the transmissions' twist."
+)
+"""The line over a joint-space (PAR2) metrics table: which error is which (``metrics`` module docstring)."""
+TRUE_KEYS_NOTE = ("Keys with \"true\": the true error (arm angles q_true, or the true plate x_true); the others: "
+                  "from the encoders (q_meas, or x_est = FK of the encoder angles), what the robot reports.")
+"""The line under a generic metrics table that has both errors."""
+
+
+def _rng_or_dash(v) -> str:
+    return "-" if v is None else _rng(v)
+
+
+def _num_or_dash(v, fmt: str = ".3f") -> str:
+    return "-" if v is None else f"{v:{fmt}}"
+
+
 def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gains: list, figs: dict, prefix: str = "",
-                 heading: str = "## par2-20g: PAR2, 2D pick-and-place at 20 G (Table III, Figs 8-10)\n") -> str:
-    """Table III beside the paper's: PD and Dual Mode (``metrics`` keyed by those roles)."""
+                 heading: str = "## par2-20g: PAR2, 2D pick-and-place at 20 G (Table III, Figs 8-10)\n",
+                 feedback: str = "") -> str:
+    """Table III beside the paper's: PD and Dual Mode (``metrics`` keyed by those roles). Each error
+    row of the encoders (the paper's) is followed by its true twin (pkmlab only, ``*_true_deg``).
+    ``feedback``: how the gains were placed (``feedback_note``)."""
     pd, dm = metrics["pd"], metrics["dual_mode"]
     ppd, pdm = paper["pd"], paper["dual_mode"]
     L = []
@@ -22,11 +45,15 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
         f"peak acceleration on the control samples {info['peak_acceleration_g_on_samples']:.2f} G, joints swing "
         f"{info['joint_swing_deg'][0]:.1f}-{info['joint_swing_deg'][1]:.1f} deg (paper: about 20-60 deg).\n"
     )
+    L.append(JOINT_ERRORS_NOTE + "\n")
     L.append("| Performance | PD (paper) | PD (pkmlab) | Dual Mode (paper) | Dual Mode (pkmlab) |")
     L.append("|---|---|---|---|---|")
     L.append(f"| Error peaks [deg] | {_rng(ppd['error_peaks_deg'])} | {_rng(pd['error_peaks_deg'])} | {_rng(pdm['error_peaks_deg'])} | {_rng(dm['error_peaks_deg'])} |")
+    L.append(f"| Error peaks, true [deg] | - | {_rng_or_dash(pd.get('error_peaks_true_deg'))} | - | {_rng_or_dash(dm.get('error_peaks_true_deg'))} |")
     L.append(f"| Stop-point errors [deg] | {_rng(ppd['stop_point_errors_deg'])} | {_rng(pd['stop_point_errors_deg'])} | {_rng(pdm['stop_point_errors_deg'])} | {_rng(dm['stop_point_errors_deg'])} |")
+    L.append(f"| Stop-point errors, true [deg] | - | {_rng_or_dash(pd.get('stop_point_errors_true_deg'))} | - | {_rng_or_dash(dm.get('stop_point_errors_true_deg'))} |")
     L.append(f"| RMSE [deg] | - | {pd['rmse_deg']:.3f} | - | {dm['rmse_deg']:.3f} |")
+    L.append(f"| RMSE, true [deg] | - | {_num_or_dash(pd.get('rmse_true_deg'))} | - | {_num_or_dash(dm.get('rmse_true_deg'))} |")
     L.append(f"| Torque peak [N.m] (limit {paper['torque_limit_nm']}) | ~200-400 (Fig. 10) | {pd['torque_peak_nm']:.0f} | ~200-400 | {dm['torque_peak_nm']:.0f} |")
     L.append(f"| Saturated | no | {'yes' if pd['saturated'] else 'no'} | no | {'yes' if dm['saturated'] else 'no'} |")
     L.append(f"| Achieved peak plate acceleration [G] | 20 | {pd['peak_acceleration_g']:.2f} | 20 | {dm['peak_acceleration_g']:.2f} |")
@@ -39,16 +66,16 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append(
         f"Stop-point error range, Dual Mode / PD: paper {rdm / rpd:.2f}, pkmlab {odm / opd:.2f}. "
         f"Peak error magnitude, Dual Mode / PD: paper {max(map(abs, pdm['error_peaks_deg'])) / max(map(abs, ppd['error_peaks_deg'])):.2f}, "
-        f"pkmlab {max(map(abs, dm['error_peaks_deg'])) / max(map(abs, pd['error_peaks_deg'])):.2f}.\n"
+        f"pkmlab {max(map(abs, dm['error_peaks_deg'])) / max(map(abs, pd['error_peaks_deg'])):.2f} "
+        "(errors from the encoders, as the paper's).\n"
     )
     L.append(f"![Fig. 8: tracking]({prefix}{figs['tracking']})\n")
     L.append(f"![Fig. 9: errors]({prefix}{figs['errors']})\n")
     L.append(f"![Fig. 10: torques]({prefix}{figs['torques']})\n")
     L.append(f"![Dual Mode adaptive parameters]({prefix}{figs['adaptation']})\n")
     L.append("### Gains: the paper's Table II beside ours\n")
-    L.append("The paper's gains come without units; ours are SI and tuned for the pkmlab PAR2 model "
-             "(PD and the Dual Mode's K s share one linear feedback: w = 100 rad/s, zeta = 1 on the "
-             "controllers' nominal inertia 0.25 kg m^2).\n")
+    L.append("The paper's gains come without units; ours are SI, each controller's feedback placed for the "
+             "pkmlab PAR2 model" + (f" ({feedback})" if feedback else "") + ".\n")
     L.append("| Parameter | Paper (Table II) | pkmlab |")
     L.append("|---|---|---|")
     for row in gains:
@@ -56,7 +83,8 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append("")
     L.append("### Velocity estimation: high-gain observer vs backward difference\n")
     L.append("The Dual Mode controller on the same 20 G run with each estimator, across encoder resolutions "
-             "(RMS velocity error against the plant's true velocity). Not tuned per resolution.\n")
+             "(RMS velocity error against the plant's true velocity; tracking errors from the encoders). Not tuned "
+             "per resolution.\n")
     L.append("| counts/rev | HGO vel. RMS [rad/s] | BD vel. RMS [rad/s] | DM RMSE, HGO [deg] | DM RMSE, BD [deg] | DM stop errors, HGO | DM stop errors, BD | better velocity | better tracking |")
     L.append("|---|---|---|---|---|---|---|---|---|")
     cprs = sorted({r["counts_per_rev"] for r in study})
@@ -194,14 +222,17 @@ def ratio_lines(result, ratios: list[dict]) -> list[str]:
 def generic_table(result, keys=None) -> list[str]:
     """Every controller's main metrics, one column each (any robot, any controller)."""
     names = list(result.runs)
-    if keys is None:
+    if keys is None:  # each error of the encoders followed by its true twin
         first = result.runs[names[0]].metrics
-        keys = [k for k in ("rmse_deg", "rmse_mm", "error_peaks_deg", "stop_point_errors_deg", "error_peaks_xy_mm",
-                            "error_peaks_z_mm", "rmse_true_mm", "torque_peak_nm", "saturated", "peak_acceleration_g",
-                            "finished", "result") if k in first]
+        keys = [k for k in ("rmse_deg", "rmse_true_deg", "rmse_mm", "rmse_true_mm", "error_peaks_deg",
+                            "error_peaks_true_deg", "stop_point_errors_deg", "stop_point_errors_true_deg",
+                            "error_peaks_xy_mm", "error_peaks_xy_true_mm", "error_peaks_z_mm", "error_peaks_z_true_mm",
+                            "torque_peak_nm", "saturated", "peak_acceleration_g", "finished", "result") if k in first]
     L = ["| Metric | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     for k in keys:
         L.append(f"| {k} | " + " | ".join(_fmt(result.runs[n].metrics.get(k)) for n in names) + " |")
+    if any("_true_" in k for k in keys):
+        L += ["", TRUE_KEYS_NOTE]
     return L + [""]
 
 
@@ -231,13 +262,27 @@ def five_bar_section(result, figs: dict, prefix: str = "") -> str:
     study = next((s["rows"] for s in result.steps.values() if s["kind"] == "estimator_study"), [])
     if paper and "pd" in rl and "dual_mode" in rl and "pd" in paper and "dual_mode" in paper:
         met = {"pd": result.runs[rl["pd"]].metrics, "dual_mode": result.runs[rl["dual_mode"]].metrics}
-        section = par2_section(met, paper, result.reference_info, study, gains_table(result, rl), figs, prefix, head)
+        section = par2_section(met, paper, result.reference_info, study, gains_table(result, rl), figs, prefix, head,
+                               feedback_note(result, rl))
         return section
     info = result.reference_info
     return generic_section(result, figs, prefix, (
         f"Reference: {info['duration_s']:.2f} s, peak acceleration on the control samples "
         f"{info['peak_acceleration_g_on_samples']:.2f} G, joints swing {info['joint_swing_deg'][0]:.1f} to "
         f"{info['joint_swing_deg'][1]:.1f} deg.\n",), head)
+
+
+def feedback_note(result, rl: dict) -> str:
+    """The linear feedback of PAR2's PD and Dual Mode as bandwidths on the Dual Mode model's nominal
+    inertia I (PD: w = sqrt(k_p / I), zeta = k_d / (2 sqrt(k_p I)); Dual Mode: w = sqrt(K lambda / I),
+    as in ``control.margins.gains_at_bandwidth``)."""
+    g, p = result.runs[rl["dual_mode"]].gains, result.runs[rl["pd"]].gains
+    rc = next(c for c in result.resolved.controllers if c.name == rl["dual_mode"])
+    inertia = rc.model.motor_inertia + rc.model.arm_inertia
+    w_pd, w_dm = math.sqrt(p.kp / inertia), math.sqrt(g.K * g.lam / inertia)
+    return (f"on the nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
+            f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s; the built-in scenario "
+            "places each at the largest bandwidth meeting 6 dB / 30 deg on its elastic robot, docs/prediction.md")
 
 
 def gains_table(result, rl: dict) -> list[tuple[str, str, str]]:
@@ -287,7 +332,7 @@ def delta_family_section(result, figs: dict, prefix: str = "") -> str:
     if result.resolved.trajectory.shape == "oscillation" and "dual_space_ff" in d["metrics"]:
         robot = "R4" if sc.robot.preset == "r4" else result.resolved.robot_name
         return DR.r4_100g_section(d, paper or {}, figs, prefix, sc.name, sc.trajectory.peak_acceleration_g,
-                                  result.resolved.actuator.torque_limit, robot)
+                                  result.resolved.actuator.torque_limit, robot, first_mode_hz(result))
     if paper and "dual_space_ff" in d["metrics"] and "dual_space_adaptive" in d["metrics"]:
         figs_n = tuple(cmp.figures) if len(cmp.figures) == 3 else (12, 13, 14)
         text = DR.r4_table_section(sc.name, d, paper, figs, exp, prefix, _title(result, "R4, 3D pick-and-place"),

@@ -130,7 +130,9 @@ def param_names(scenario) -> list[str]:
 def _flatten(metrics: dict) -> dict:
     """One table row's columns: lists of numbers spread over columns, the supervisor's stop as its time
     code and cause (0 and "" without a stop, so that every row has the same columns); the per-cycle
-    errors and the fault events are left to the run folders."""
+    errors and the fault events are left to the run folders. A [min, max] pair (error_peaks_deg,
+    error_peaks_xy_mm, their _true twins error_peaks_true_deg, error_peaks_xy_true_mm, ...) becomes
+    <key>_min and <key>_max, any other list <key>_0, <key>_1, ..."""
     out = {}
     for k, v in metrics.items():
         if k in ("per_cycle", "faults"):
@@ -141,7 +143,8 @@ def _flatten(metrics: dict) -> dict:
         elif k == "supervisor_warnings":
             out[k] = "; ".join(v)
         elif isinstance(v, (list, tuple)):
-            if len(v) == 2 and k.endswith(("peaks_deg", "errors_deg", "_mm")) and "axes" not in k:
+            base = k.replace("_true_", "_")  # the true error's pair is named as the encoders' one
+            if len(v) == 2 and base.endswith(("peaks_deg", "errors_deg", "_mm")) and "axes" not in k:
                 out[f"{k}_min"], out[f"{k}_max"] = float(v[0]), float(v[1])
             else:
                 for i, e in enumerate(v):

@@ -30,13 +30,18 @@ from ..robots.delta_family import (
     LG_SA,
     N_LEG,
     N_SCALAR,
-    N_W,
+    LEG_PITCH,
+    W_TS,
     W_TX,
     W_TY,
     W_TZ,
+    W_W,
     inverse_dynamics_kernel,
+    leg_scratch,
     plant_dynamics_kernel,
     plant_kinetic_energy_kernel,
+    plant_legs_kernel,
+    plant_plate_kernel,
 )
 from ..errors import SingularityError
 from .base import PLANT_NONFINITE, PLANT_OK, PlantState
@@ -45,56 +50,57 @@ from ..blocks import PlantKind
 
 R4_TORQUE_LIMIT = 127.0
 """[N m] peak torque of each R4 motor (paper)."""
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 
-@njit(cache=True)
-def _state_derivative(p, src, tau, qd, K, o, W):
-    """K[o:o + 7 + n] = dy/dt of the state src = [x, x', tau, work] under the motor torques tau:
-    (x', x'', 0, tau^T q') (the current loop is integrated in closed form, so d tau/dt is not used).
-    delta_advance has the same lines written out in its stage loop: a call there costs ~10 % of a
-    period, and numba's IR inlining of this helper measured slower still. tests/test_delta_plant.py
-    checks both through the power balance and the stored runs."""
-    n = tau.shape[0]
-    st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3, W)
-    if st != OK:
-        return st
-    pw = 0.0
-    for i in range(n):
-        pw += tau[i] * qd[i]
-    K[o] = src[3]
-    K[o + 1] = src[4]
-    K[o + 2] = src[5]
-    for i in range(n):
-        K[o + 6 + i] = 0.0
-    K[o + 6 + n] = pw
-    return OK
+@njit(cache=True, _nrt=False)
+def current_loop_factors(tc, dt, nsub, out):
+    """out[j] = exp(-t_j / tc) at the RK4 stage times t_j = j dt / 2 of a period (j = 0 ... 2 nsub;
+    t_j summed as the stage loop does; tc = 0: all 0): the first-order current loop under a held
+    command is tau(t) = u + (tau0 - u) exp(-t / tc), exactly. They are the same every period, so
+    a loop computes them once (2 nsub + 1 exponentials instead of 3 nsub a period)."""
+    t = 0.0
+    for sub in range(nsub):
+        out[2 * sub] = math.exp(-t / tc) if tc > 0.0 else 0.0
+        out[2 * sub + 1] = math.exp(-(t + 0.5 * dt) / tc) if tc > 0.0 else 0.0
+        t += dt
+    out[2 * nsub] = math.exp(-t / tc) if tc > 0.0 else 0.0
 
 
-@njit(cache=True)
-def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
-    """nsub RK4 sub-steps of dt on y = [x, x', tau, work] with the command u held; returns the first
-    non-OK status. K (4 (7 + n),): the four stage derivatives end to end, whose first block must
-    hold f(y) on entry (``delta_outputs`` leaves it there: with a current loop, tc > 0, the first
-    stage of a period is the state the previous one ended on, under the same torques; with tc = 0
-    the torque steps to u at the boundary and the stage is evaluated); yt (7 + n,), tau0, tau,
-    qd (n,), W (N_W, n): scratch.
+def current_loop_table(tc: float, dt: float, nsub: int) -> np.ndarray:
+    """``current_loop_factors`` as a new array (2 nsub + 1,)."""
+    out = np.empty(2 * nsub + 1)
+    current_loop_factors(tc, dt, nsub, out)
+    return out
 
-    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1), with what it
-    calls inlined (calls between compiled functions cost tens of ns, 16 times a period). The motor
-    torque follows the current loop's closed form at each stage time (``_motor_torque``), and the
-    derivative of the work is the motor power tau^T q'."""
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rk4_advance(deriv, p, e, y, u, ftab, dt, nsub, it, reuse, K, yt, tau0, tau, R, W):
+    """nsub RK4 sub-steps of dt on the state y with the command u held; returns the first non-OK
+    status. The plants' one integrator (rigid and elastic Delta family, rigid and elastic PAR2).
+
+    deriv(p, e, src, tau, R, K, o, W) writes dy/dt of the state src under the motor torques tau
+    into K[o:o + m] (m = y.size) and returns a status; y[it:it + n] are the applied motor torques
+    (the current loop's state), which follow the current loop's closed form at each stage time
+    (ftab: ``current_loop_factors``; so RK4's only error is on the mechanics) and are set to the
+    last stage's at the end of each sub-step. K (4 m,): the four stage derivatives end to end;
+    with ``reuse`` its first block holds f(y) on entry and the first stage is not evaluated (the
+    plants' outputs leave it there; valid when the torques are continuous across the period
+    boundary, a current loop tc > 0: ftab[0] = 1). yt (m,), tau0, tau (n,): scratch; R, W: the
+    derivative's.
+
+    One flat loop over the stages, k_s = f(y + c_s dt k_{s-1}) (c = 0, 1/2, 1/2, 1); inlined into
+    each plant's kernel with its derivative (a cached kernel cannot take a function argument)."""
     n = u.shape[0]
     m = y.shape[0]
     for i in range(n):
-        tau0[i] = y[6 + i]
-    t = 0.0
+        tau0[i] = y[it + i]
     for sub in range(nsub):
         for stage in range(4):
-            if stage == 0 and sub == 0 and tc > 0.0:
-                continue  # K[0:m] = f(y) already: the torques are continuous across the period boundary
-            if stage != 2:  # the current loop's closed form at the stage time (_motor_torque, inlined)
-                ts = t if stage == 0 else (t + 0.5 * dt if stage == 1 else t + dt)
-                f = math.exp(-ts / tc) if tc > 0.0 else 0.0
+            if stage == 0 and sub == 0 and reuse:
+                continue  # K[0:m] = f(y) already
+            if stage != 2:  # the current loop's closed form at the stage time
+                f = ftab[2 * sub + (stage + 1) // 2]
                 for i in range(n):
                     tau[i] = u[i] + (tau0[i] - u[i]) * f
             if stage == 0:
@@ -105,50 +111,86 @@ def delta_advance(p, y, u, tc, dt, nsub, K, yt, tau0, tau, qd, W):
                 for i in range(m):
                     yt[i] = y[i] + c * K[o + i]
                 src = yt
-            # k_s = (x', x'', 0, tau^T q'), written in place (a helper call here costs ~10 % of the period)
-            o = stage * m
-            st = plant_dynamics_kernel(p, src, tau, qd, K, o + 3, W)
+            st = deriv(p, e, src, tau, R, K, stage * m, W)
             if st != OK:
                 return st
-            pw = 0.0
-            for i in range(n):
-                pw += tau[i] * qd[i]
-            K[o] = src[3]
-            K[o + 1] = src[4]
-            K[o + 2] = src[5]
-            for i in range(n):
-                K[o + 6 + i] = 0.0
-            K[o + 6 + n] = pw
         check = 0.0
         for i in range(m):
             y[i] += dt / 6.0 * (K[i] + 2.0 * K[m + i] + 2.0 * K[2 * m + i] + K[3 * m + i])
             check += y[i]
         if not np.isfinite(check):  # a NaN or an infinity anywhere in y makes the sum non-finite
             return PLANT_NONFINITE
-        t += dt
         for i in range(n):
-            y[6 + i] = tau[i]
+            y[it + i] = tau[i]
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
+def plate_derivative(p, friction, src, K, o, W):
+    """K[o:o + 6] = (x', x'') at the state src = [x, x', ...] whose legs are in W, under the joint
+    torques in W's row W_TS (less the joint friction if ``friction``): the mechanism's part of the
+    rigid and the elastic plant's derivatives. Returns OK or SINGULAR."""
+    st = plant_plate_kernel(p, friction, W, K, o + 3)
+    if st != OK:
+        return st
+    K[o] = src[3]
+    K[o + 1] = src[4]
+    K[o + 2] = src[5]
+    return OK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def delta_derivative(p, e, src, tau, R, K, o, W):
+    """K[o:o + 7 + n] = dy/dt of the state src = [x, x', tau, work] under the motor torques tau:
+    (x', x'', 0, tau^T q') (the current loop is integrated in closed form, so d tau/dt is not used).
+    e, R: unused (``rk4_advance``'s signature); W: the per-leg scratch."""
+    n = tau.shape[0]
+    st = plant_legs_kernel(p, src, W)
+    if st != OK:
+        return st
+    pw = 0.0
+    for i in range(n):
+        W[W_TS * LEG_PITCH + i] = tau[i]
+        pw += tau[i] * W[W_W * LEG_PITCH + i]
+    st = plate_derivative(p, True, src, K, o, W)
+    if st != OK:
+        return st
+    for i in range(n):
+        K[o + 6 + i] = 0.0
+    K[o + 6 + n] = pw
+    return OK
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def delta_advance(p, y, u, ftab, dt, nsub, K, yt, tau0, tau, W):
+    """nsub RK4 sub-steps of dt on y = [x, x', tau, work] with the command u held (``rk4_advance``;
+    ftab: ``current_loop_factors`` of the actuator's tc, dt, nsub); returns the first non-OK
+    status. K (4 (7 + n),): the four stage derivatives end to end, whose first block must hold
+    f(y) on entry when tc > 0 (``delta_outputs`` leaves it there: with a current loop the first
+    stage of a period is the state the previous one ended on, under the same torques; with tc = 0
+    the torque steps to u at the boundary and the stage is evaluated); yt (7 + n,), tau0, tau (n,):
+    scratch; W: the per-leg scratch (``leg_scratch``)."""
+    return rk4_advance(delta_derivative, p, p, y, u, ftab, dt, nsub, 6, ftab[0] == 1.0, K, yt, tau0, tau, W, W)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def delta_outputs(p, y, q_out, qd_out, xdd_out, K, W):
     """True joint angles q = IK(x), velocities q' = J_m x' and plate acceleration x'' at y; leaves
     f(y) in K[0:7 + n] for the next ``delta_advance``. q comes from the legs' tangents the dynamics
     just computed, t = L (-sin q u, -cos q) (the IK's angle, to ~1e-16 rad, without its acos)."""
     n = q_out.shape[0]
-    for i in range(n):
-        q_out[i] = y[6 + i]  # the applied torques, borrowed as scratch until the angles below
-    st = _state_derivative(p, y, q_out, qd_out, K, 0, W)
+    st = delta_derivative(p, p, y, y[6:6 + n], W, K, 0, W)
     if st != OK:
         return st
     xdd_out[0] = K[3]
     xdd_out[1] = K[4]
     xdd_out[2] = K[5]
     S = N_SCALAR + N_LEG * n  # soa_base(n)
+    P = LEG_PITCH
     for i in range(n):
-        sin_q = -(W[W_TX, i] * p[S + LG_CA * n + i] + W[W_TY, i] * p[S + LG_SA * n + i])
-        q_out[i] = math.atan2(sin_q, -W[W_TZ, i])  # both scaled by L > 0
+        qd_out[i] = W[W_W * P + i]
+        sin_q = -(W[W_TX * P + i] * p[S + LG_CA * n + i] + W[W_TY * P + i] * p[S + LG_SA * n + i])
+        q_out[i] = math.atan2(sin_q, -W[W_TZ * P + i])  # both scaled by L > 0
     return OK
 
 
@@ -158,7 +200,7 @@ def plant_acceleration(robot: DeltaFamily, x, xd, tau) -> np.ndarray:
     s = np.concatenate([np.asarray(x, float), np.asarray(xd, float)])
     out = np.empty(3)
     n = robot.n_joints
-    st = plant_dynamics_kernel(robot.p, s, np.asarray(tau, float), np.empty(n), out, 0, np.empty((N_W, n)))
+    st = plant_dynamics_kernel(robot.p, s, np.asarray(tau, float), np.empty(n), out, 0, leg_scratch(n))
     if st != OK:
         robot.workspace.check(s[0:3])
         raise SingularityError(f"{robot.name}: the plant is singular at x = {s[0:3]}")
@@ -200,8 +242,35 @@ def r4_encoder() -> EncoderParams:
     return EncoderParams(counts_per_rev=2**20)
 
 
+class DrivenPlant:
+    """What the simulated plants with drives share (``DeltaFamilyPlant``, ``Par2Plant``, the elastic
+    plants): ``actuator`` (ActuatorParams), ``drives`` (Drives), ``robot``, ``Ts``, ``substeps``."""
+
+    @property
+    def torque_limit(self) -> float:
+        return self.actuator.torque_limit
+
+    @property
+    def saturated(self) -> bool:
+        """Whether a command reached the torque limit since reset."""
+        return self.drives.saturated
+
+    @property
+    def payload_kg(self) -> float:
+        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
+        return self.robot.params.payload_mass
+
+    def current_loop_table(self) -> np.ndarray:
+        """``current_loop_factors`` of this plant's actuator and sub-steps (recomputed if either changes)."""
+        key = (self.actuator.current_loop_time_constant, self.Ts / self.substeps, self.substeps)
+        cached = getattr(self, "_ftab", None)
+        if cached is None or cached[0] != key:
+            cached = self._ftab = (key, current_loop_table(*key))
+        return cached[1]
+
+
 @dataclass
-class DeltaFamilyPlant:
+class DeltaFamilyPlant(DrivenPlant):
     """A Delta-family robot as the controller meets it: torque commands in, encoder angles out.
 
     The true robot (``robot``: its parameters, payload included, are the plant's truth) is
@@ -224,22 +293,13 @@ class DeltaFamilyPlant:
         self.n_dof = 3
         self._p = self.robot.p
         self._K = np.empty(4 * (7 + n))
-        self._W = np.empty((N_W, n))
-        self._scratch = (np.empty(7 + n), np.empty(n), np.empty(n), np.empty(n))
+        self._W = leg_scratch(n)
+        self._scratch = (np.empty(7 + n), np.empty(n), np.empty(n))
         self._q = np.empty(n)
         self._qd = np.empty(n)
         self._xdd = np.empty(3)
         self._q_meas = np.empty(n)
         self.reset_cartesian(_resting_point(self.robot))  # a placeholder state: reset() or reset_cartesian() sets the real one
-
-    @property
-    def torque_limit(self) -> float:
-        return self.actuator.torque_limit
-
-    @property
-    def saturated(self) -> bool:
-        """Whether a command reached the torque limit since reset."""
-        return self.drives.saturated
 
     def reset_cartesian(self, x0, xd0=None) -> None:
         """Start at plate position x0 [m] (velocity xd0, default rest), the drives holding it."""
@@ -268,9 +328,9 @@ class DeltaFamilyPlant:
 
     def step(self, u) -> int:
         cmd = self.drives.command(u)
-        yt, tau0, tau, qd = self._scratch
-        st = delta_advance(self._p, self.y, cmd, self.actuator.current_loop_time_constant, self.Ts / self.substeps,
-                           self.substeps, self._K, yt, tau0, tau, qd, self._W)
+        yt, tau0, tau = self._scratch
+        st = delta_advance(self._p, self.y, cmd, self.current_loop_table(), self.Ts / self.substeps, self.substeps,
+                           self._K, yt, tau0, tau, self._W)
         self.t += self.Ts
         if st == PLANT_OK:
             st = delta_outputs(self._p, self.y, self._q, self._qd, self._xdd, self._K, self._W)
@@ -286,11 +346,6 @@ class DeltaFamilyPlant:
     def plate_velocity(self) -> np.ndarray:
         return self.y[3:6].copy()
 
-    @property
-    def payload_kg(self) -> float:
-        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
-        return self.robot.params.payload_mass
-
     def set_payload(self, kg: float) -> None:
         """From now on the true robot carries ``kg`` [kg] of payload (a pick, or a drop to 0, mid-run;
         ConfigError if kg is not finite >= 0). ``robot`` becomes a copy with the new payload (the robot
@@ -303,7 +358,8 @@ class DeltaFamilyPlant:
             self.status = st
 
 
-__all__ = ["DeltaFamilyPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
+__all__ = ["DeltaFamilyPlant", "DrivenPlant", "R4_TORQUE_LIMIT", "r4_actuator", "r4_encoder", "delta_advance", "delta_outputs",
+           "delta_derivative", "plate_derivative", "rk4_advance", "current_loop_factors", "current_loop_table",
            "delta_hold_torque", "plant_kinetic_energy", "plant_acceleration"]
 
 

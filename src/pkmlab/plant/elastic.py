@@ -52,54 +52,28 @@ from ..blocks import PlantKind
 from ..errors import ConfigError
 from ..robots.delta_family import (
     DELTA_PICK_PLACE_Z,
-    LG_CA,
-    LG_H,
-    LG_K0,
-    LG_I2L,
-    LG_L,
-    LG_LF,
-    LG_OFF,
-    LG_SA,
-    N_LEG,
-    N_SCALAR,
-    N_W,
+    LEG_PITCH,
     OK,
-    P_CA,
-    P_G,
-    P_ITOT,
-    P_MA,
-    P_MF,
-    P_MODE,
-    P_MTOT,
-    P_N,
     R4_CYLINDER,
-    SINGULAR,
-    SINGULAR_TOL,
-    UNREACHABLE,
-    W_BT,
-    W_CR,
-    W_EX,
-    W_EY,
-    W_EZ,
-    W_J0,
-    W_J1,
-    W_J2,
-    W_JDX,
-    W_R,
-    W_TX,
-    W_TY,
-    W_TZ,
+    W_CQ,
+    W_Q,
+    W_SQ,
+    W_TS,
     W_W,
     DeltaFamily,
     ik_kernel,
+    joint_friction,
+    leg_scratch,
     plant_kinetic_energy_kernel,
+    plant_legs_kernel,
 )
-from ..robots.par2 import Par2, _fk, _forward_dynamics, _jacobian, _jacobian_dot
+from ..robots.par2 import Par2, _fk, _jacobian, _jacobian_dot
 from ..validation import Found, check_choice, check_in_range, check_nonnegative, check_positive, fail, is_number
-from .base import PLANT_NONFINITE, PLANT_OK, PlantState
-from .delta_plant import DeltaFamilyPlant, _resting_point, delta_hold_torque, r4_actuator, r4_encoder
+from .base import PLANT_OK, PlantState
+from .delta_plant import (DeltaFamilyPlant, DrivenPlant, _resting_point, delta_hold_torque, plate_derivative,
+                          r4_actuator, r4_encoder, rk4_advance)
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
-from .par2_plant import Par2Plant
+from .par2_plant import Par2Plant, par2_mechanism_derivative
 
 STEEL_SHEAR_MODULUS = 80e9
 """[Pa] G of a quenched and tempered steel shaft (42CrMo4 class)."""
@@ -549,13 +523,17 @@ def arm_side_robot(robot, motor_inertia: float):
 
 
 def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
-    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s]: what the kernels read besides the arm-side robot."""
+    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode]: what the kernels read besides the arm-side robot
+    (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels do not read it)."""
     pr = robot.params
+    mode = float(pr.assembly_mode) if isinstance(robot, Par2) else 0.0
     return np.array([tr.stiffness, tr.damping, tr.motor_inertia, 1.0 / tr.motor_inertia, pr.viscous_friction,
-                     pr.dry_friction, pr.dry_friction_velocity])
+                     pr.dry_friction, pr.dry_friction_velocity, mode])
 
 
-E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS = range(7)
+E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE = range(8)
+E_RTS = 2
+"""the row of the elastic PAR2 kernels' scratch R that holds the spring torques."""
 
 
 @dataclass
@@ -591,9 +569,7 @@ def _check_rates(plant, robot, tr: Transmission, pose) -> None:
 # Delta family: compiled kernels
 # ---------------------------------------------------------------------------
 
-# extra rows of the per-leg scratch W (after plant_dynamics_kernel's N_W rows)
-W_CQ, W_SQ, W_Q, W_TS = N_W, N_W + 1, N_W + 2, N_W + 3
-N_WE = N_W + 4
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 
 @njit(cache=True, inline="always")
@@ -621,195 +597,55 @@ def elastic_delta_derivative(pa, e, src, tau, R, K, o, W):
 
     pa: the arm-side robot's packed vector (``arm_side_robot``: J_m off the joint inertia, no
     friction); e: ``_elastic_vector``; R (3, n): a nearby arm angle per leg and its cosine and
-    sine (``_angle_from``); W (N_WE, n): scratch, left holding the legs' geometry, the arm angles
-    q (row W_Q), q' (W_W) and the spring torques (W_TS).
+    sine (``_angle_from``); W: the per-leg scratch (``leg_scratch``), left holding the legs'
+    geometry, the arm angles q (row W_Q), q' (W_W) and the spring torques (W_TS).
 
-    The mechanism is ``plant_dynamics_kernel``'s code on pa with the spring torques (E1) in place
-    of the motor torques and no friction (E3; tests/test_elastic.py checks the two agree); its
-    steps 1-2 are repeated here because the spring torque needs q and q' of that geometry before
-    the right-hand side is summed. Returns OK, UNREACHABLE or SINGULAR."""
-    n = int(pa[P_N])
-    S = N_SCALAR + N_LEG * n
-    m = pa[P_MF]
-    mode = pa[P_MODE]
-    x0, x1, x2, v0, v1, v2 = src[0], src[1], src[2], src[3], src[4], src[5]
-    # 1. every leg's closure, forearm, tangent, J_m row and J_m' x' (plant_dynamics_kernel, step 1)
-    for i in range(n):
-        ca = pa[S + LG_CA * n + i]
-        sa = pa[S + LG_SA * n + i]
-        L = pa[S + LG_L * n + i]
-        off = pa[S + LG_OFF * n + i]
-        dx = x0 + off * ca
-        dy = x1 + off * sa
-        dz = x2 - pa[S + LG_H * n + i]
-        a = dx * ca + dy * sa
-        Rr = math.sqrt(a * a + dz * dz)
-        iR = 1.0 / Rr
-        cr = (dx * dx + dy * dy + dz * dz + pa[S + LG_K0 * n + i]) * pa[S + LG_I2L * n + i] * iR
-        ms2 = mode * math.sqrt(1.0 - cr * cr)
-        cq = (a * cr - dz * ms2) * iR
-        sq = -(dz * cr + a * ms2) * iR
-        ex = L * cq * ca
-        ey = L * cq * sa
-        ez = -L * sq
-        rx = dx - ex
-        ry = dy - ey
-        rz = dz - ez
-        tx = -L * sq * ca
-        ty = -L * sq * sa
-        tz = -L * cq
-        bt = rx * tx + ry * ty + rz * tz
-        ib = 1.0 / bt
-        j0 = rx * ib
-        j1 = ry * ib
-        j2 = rz * ib
-        w = j0 * v0 + j1 * v1 + j2 * v2
-        rdx = v0 - tx * w
-        rdy = v1 - ty * w
-        rdz = v2 - tz * w
-        btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        W[W_J0, i] = j0
-        W[W_J1, i] = j1
-        W[W_J2, i] = j2
-        W[W_TX, i] = tx
-        W[W_TY, i] = ty
-        W[W_TZ, i] = tz
-        W[W_EX, i] = ex
-        W[W_EY, i] = ey
-        W[W_EZ, i] = ez
-        W[W_JDX, i] = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
-        W[W_W, i] = w
-        W[W_R, i] = Rr
-        W[W_CR, i] = cr
-        W[W_BT, i] = bt
-        W[W_CQ, i] = cq
-        W[W_SQ, i] = sq
-    # 2. the legs' statuses, in leg order
-    for i in range(n):
-        if W[W_R, i] < 1e-12 or not -1.0 <= W[W_CR, i] <= 1.0:
-            return UNREACHABLE
-        if abs(W[W_BT, i]) < SINGULAR_TOL * pa[S + LG_L * n + i] * pa[S + LG_LF * n + i]:
-            return SINGULAR
-    # 3. spring torques (E1), motors (E2), then the mechanism's mass matrix and right-hand side (E3)
+    The mechanism is the rigid plant's code (``plant_legs_kernel``, ``plant_plate_kernel``) on pa
+    with the spring torques (E1) in place of the motor torques and no friction (E3); between the
+    two the spring torques are formed from the legs' q and q'. Returns OK, UNREACHABLE or SINGULAR."""
+    n = tau.shape[0]
+    st = plant_legs_kernel(pa, src, W)
+    if st != OK:
+        return st
+    # spring torques (E1) and motors (E2)
     k, c, ijm, fv, fd, vs = e[E_K], e[E_C], e[E_IJM], e[E_FV], e[E_FD], e[E_VS]
-    mp = pa[P_MTOT] - 0.5 * n * m
-    m3 = m / 3.0
-    m6 = m / 6.0
-    wg = pa[P_G] * (pa[P_CA] * pa[P_MA] + 0.5 * m)
-    itot = pa[P_ITOT]
-    a00 = mp
-    a11 = mp
-    a22 = mp
-    a01 = 0.0
-    a02 = 0.0
-    a12 = 0.0
-    r0 = 0.0
-    r1 = 0.0
-    r2 = -pa[P_MTOT] * pa[P_G]
+    P = LEG_PITCH
     pw = 0.0
     loss = 0.0
     for i in range(n):
-        L = pa[S + LG_L * n + i]
-        j0, j1, j2 = W[W_J0, i], W[W_J1, i], W[W_J2, i]
-        tx, ty, tz = W[W_TX, i], W[W_TY, i], W[W_TZ, i]
-        ex, ey, ez = W[W_EX, i], W[W_EY, i], W[W_EZ, i]
-        jdx = W[W_JDX, i]
-        w = W[W_W, i]
-        qi = _angle_from(R[0, i], R[1, i], R[2, i], W[W_CQ, i], W[W_SQ, i])
+        qi = _angle_from(R[0, i], R[1, i], R[2, i], W[W_CQ * P + i], W[W_SQ * P + i])
         th = src[6 + i]
         thd = src[6 + n + i]
-        dv = thd - w
+        dv = thd - W[W_W * P + i]
         ts = k * (th - qi) + c * dv
-        fr = fv * thd + fd * math.tanh(thd / vs)
+        fr = joint_friction(fv, fd, vs, thd)
         K[o + 6 + i] = thd
         K[o + 6 + n + i] = (tau[i] - fr - ts) * ijm
         K[o + 6 + 2 * n + i] = 0.0
         pw += tau[i] * thd
         loss += c * dv * dv + fr * thd
-        W[W_Q, i] = qi
-        W[W_TS, i] = ts
-        Ij = itot - 0.5 * m * L * L
-        kj = Ij + m * L * L / 3.0
-        a00 += kj * j0 * j0 + m3 + m3 * tx * j0
-        a11 += kj * j1 * j1 + m3 + m3 * ty * j1
-        a22 += kj * j2 * j2 + m3 + m3 * tz * j2
-        a01 += kj * j0 * j1 + m6 * (tx * j1 + ty * j0)
-        a02 += kj * j0 * j2 + m6 * (tx * j2 + tz * j0)
-        a12 += kj * j1 * j2 + m6 * (ty * j2 + tz * j1)
-        bx = tx * jdx - ex * w * w
-        by = ty * jdx - ey * w * w
-        bz = tz * jdx - ez * w * w
-        tb = tx * bx + ty * by + tz * bz
-        u = ts - Ij * jdx - wg * tz - m3 * tb
-        r0 += j0 * u - m6 * bx
-        r1 += j1 * u - m6 * by
-        r2 += j2 * u - m6 * bz
-    c00 = a11 * a22 - a12 * a12
-    c01 = a12 * a02 - a01 * a22
-    c02 = a01 * a12 - a11 * a02
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if not abs(det) > 1e-14 * a00 * a11 * a22:
-        return SINGULAR
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    idet = 1.0 / det
-    K[o] = v0
-    K[o + 1] = v1
-    K[o + 2] = v2
-    K[o + 3] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
-    K[o + 4] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
-    K[o + 5] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
+        W[W_Q * P + i] = qi
+        W[W_TS * P + i] = ts
+    st = plate_derivative(pa, False, src, K, o, W)  # the mechanism under the spring torques (E3)
+    if st != OK:
+        return st
     K[o + 6 + 3 * n] = pw
     K[o + 7 + 3 * n] = loss
     return OK
 
 
-@njit(cache=True)
-def elastic_delta_advance(pa, e, y, u, tc, dt, nsub, K, yt, tau0, tau, R, W):
-    """nsub RK4 sub-steps of dt on the elastic state y with the command u held (``delta_advance``'s
-    scheme: the current loop in closed form at each stage time, K[0:m] holding f(y) on entry when
-    tc > 0). K (4 m,), yt (m,), tau0, tau (n,): scratch; R: the reference angles of
+@njit(cache=True, error_model="numpy", _nrt=False)
+def elastic_delta_advance(pa, e, y, u, ftab, dt, nsub, K, yt, tau0, tau, R, W):
+    """nsub RK4 sub-steps of dt on the elastic state y with the command u held (``rk4_advance``, as
+    ``delta_advance``: ftab the current loop's factors, K[0:m] holding f(y) on entry when tc > 0).
+    K (4 m,), yt (m,), tau0, tau (n,): scratch; R: the reference angles of
     ``elastic_delta_derivative`` (set by ``elastic_delta_outputs``). Returns the first non-OK status."""
     n = u.shape[0]
-    m = y.shape[0]
-    it = 6 + 2 * n
-    for i in range(n):
-        tau0[i] = y[it + i]
-    t = 0.0
-    for sub in range(nsub):
-        for stage in range(4):
-            if stage == 0 and sub == 0 and tc > 0.0:
-                continue  # K[0:m] = f(y) already (the torques are continuous across the period boundary)
-            if stage != 2:
-                ts = t if stage == 0 else (t + 0.5 * dt if stage == 1 else t + dt)
-                f = math.exp(-ts / tc) if tc > 0.0 else 0.0
-                for i in range(n):
-                    tau[i] = u[i] + (tau0[i] - u[i]) * f
-            if stage == 0:
-                src = y
-            else:
-                cc = dt if stage == 3 else 0.5 * dt
-                o = (stage - 1) * m
-                for i in range(m):
-                    yt[i] = y[i] + cc * K[o + i]
-                src = yt
-            st = elastic_delta_derivative(pa, e, src, tau, R, K, stage * m, W)
-            if st != OK:
-                return st
-        check = 0.0
-        for i in range(m):
-            y[i] += dt / 6.0 * (K[i] + 2.0 * K[m + i] + 2.0 * K[2 * m + i] + K[3 * m + i])
-            check += y[i]
-        if not np.isfinite(check):
-            return PLANT_NONFINITE
-        t += dt
-        for i in range(n):
-            y[it + i] = tau[i]
-    return OK
+    return rk4_advance(elastic_delta_derivative, pa, e, y, u, ftab, dt, nsub, 6 + 2 * n, ftab[0] == 1.0, K, yt, tau0,
+                       tau, R, W)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def elastic_delta_outputs(pa, e, y, R, q_out, qd_out, xdd_out, K, W):
     """Arm angles q, their velocities q' and the plate acceleration x'' at y; leaves f(y) in K[0:m] for
     the next ``elastic_delta_advance`` and moves the reference angles R to q."""
@@ -821,12 +657,13 @@ def elastic_delta_outputs(pa, e, y, R, q_out, qd_out, xdd_out, K, W):
     xdd_out[0] = K[3]
     xdd_out[1] = K[4]
     xdd_out[2] = K[5]
+    P = LEG_PITCH
     for i in range(n):
-        q_out[i] = W[W_Q, i]
-        qd_out[i] = W[W_W, i]
-        R[0, i] = W[W_Q, i]
-        R[1, i] = W[W_CQ, i]
-        R[2, i] = W[W_SQ, i]
+        q_out[i] = W[W_Q * P + i]
+        qd_out[i] = W[W_W * P + i]
+        R[0, i] = W[W_Q * P + i]
+        R[1, i] = W[W_CQ * P + i]
+        R[2, i] = W[W_SQ * P + i]
     return OK
 
 
@@ -853,56 +690,25 @@ def par2_potential_energy(robot: Par2, q) -> float:
 # ---------------------------------------------------------------------------
 
 
-@dataclass
-class ElasticDeltaPlant:
-    """A Delta-family robot with elastic transmissions, as the controller meets it: torque commands in,
-    encoder angles of the *motors* out (the same drives and encoders as ``DeltaFamilyPlant``).
+class _ElasticPlant(DrivenPlant):
+    """What the two elastic plants share: the transmission, a rigid setting that delegates everything
+    to the rigid plant inside (``_rigid``), the encoders on the motors (``y[_ith:_ith + n]``), the
+    step (drives, ``_advance``, ``_outputs``) and the payload change."""
 
-    ``elastic`` sets k, c and J_m (``ElasticParams``; default: the robot's chosen parts). With a
-    rigid setting the plant is a ``DeltaFamilyPlant`` inside (same kernels, same signals) and
-    theta = q. Not a DeltaFamilyPlant: the compiled closed loops do not run it (the Python loop
-    ``simulation.closed_loop.simulate`` does).
-    """
-
-    robot: DeltaFamily
-    Ts: float = 1e-4
-    substeps: int = 4
-    actuator: ActuatorParams = field(default_factory=r4_actuator)
-    encoder: EncoderParams = field(default_factory=r4_encoder)
-    seed: int = 0
-    elastic: ElasticParams = field(default_factory=ElasticParams)
-
-    def __post_init__(self):
+    def _init_transmission(self, rigid_cls) -> bool:
+        """Check the timing and resolve the transmission; a rigid setting builds the rigid plant inside
+        (and returns True), an elastic one the arm-side robot and the elastic vector."""
         check_timing(self.Ts, self.substeps)
-        n = self.robot.n_joints
-        self.n_joints = n
-        self.n_dof = 3
         self.transmission = self.elastic.resolve(self.robot)
         self._rigid = None
         if self.transmission.rigid:
-            self._rigid = DeltaFamilyPlant(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed)
-            return
+            self._rigid = rigid_cls(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed)
+            return True
         self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
         self._pa = self.arm_robot.p
         self._e = _elastic_vector(self.robot, self.transmission)
-        m = 8 + 3 * n
-        self._m = m
-        self._K = np.empty(4 * m)
-        self._W = np.empty((N_WE, n))
-        self._R = np.empty((3, n))
-        self._scratch = (np.empty(m), np.empty(n), np.empty(n))
-        self._q = np.empty(n)
-        self._qd = np.empty(n)
-        self._xdd = np.empty(3)
-        self._q_meas = np.empty(n)
-        x0 = reference_pose(self.robot)
-        _check_rates(self, self.robot, self.transmission, x0)
-        self.reset_cartesian(x0)
-
-    # -- the Plant interface ---------------------------------------------------------------------
-    @property
-    def torque_limit(self) -> float:
-        return self.actuator.torque_limit
+        self._q_meas = np.empty(self.n_joints)
+        return False
 
     @property
     def saturated(self) -> bool:
@@ -924,6 +730,89 @@ class ElasticDeltaPlant:
     def status(self) -> int:
         return self._rigid.status if self._rigid is not None else self._status
 
+    def measure(self) -> np.ndarray:
+        """The encoders: the motor angles theta, quantised (and noisy) as the rigid plant's."""
+        if self._rigid is not None:
+            return self._rigid.measure()
+        return read_encoders(self.encoder, self.y[self._ith:self._ith + self.n_joints], self.rng, self._q_meas)
+
+    def step(self, u) -> int:
+        if self._rigid is not None:
+            return self._rigid.step(u)
+        st = self._advance(self.drives.command(u))
+        self._t += self.Ts
+        if st == PLANT_OK:
+            st = self._outputs()
+        self._status = st
+        return st
+
+    def _rigid_state(self) -> "ElasticPlantState":
+        """A rigid setting's state: the rigid plant's, with theta = q and tau_s = tau."""
+        s = self._rigid.true_state()
+        return ElasticPlantState(s.q, s.qd, s.tau, s.x, s.xdd, s.work, s.xd, s.q.copy(), s.qd.copy(), s.tau.copy(),
+                                 math.nan)
+
+    def _elastic_only(self, what: str) -> None:
+        if self._rigid is not None:
+            raise ValueError(f"{what}: a rigid setting has no elastic state")
+
+    def set_payload(self, kg: float) -> None:
+        """From now on the plate carries ``kg`` [kg] (as the rigid plants' ``set_payload``): the robot and
+        its arm side become copies with the new payload, the transmission stays (k, c, J_m are the
+        parts'), the state, the drives and the time go on; the outputs (and the first RK4 stage the
+        Delta family reuses) are recomputed."""
+        if self._rigid is not None:
+            self._rigid.set_payload(kg)
+            self.robot = self._rigid.robot
+            return
+        self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
+        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
+        self._pa = self.arm_robot.p
+        st = self._outputs()
+        if self._status == PLANT_OK:
+            self._status = st
+
+
+@dataclass
+class ElasticDeltaPlant(_ElasticPlant):
+    """A Delta-family robot with elastic transmissions, as the controller meets it: torque commands in,
+    encoder angles of the *motors* out (the same drives and encoders as ``DeltaFamilyPlant``).
+
+    ``elastic`` sets k, c and J_m (``ElasticParams``; default: the robot's chosen parts). With a
+    rigid setting the plant is a ``DeltaFamilyPlant`` inside (same kernels, same signals) and
+    theta = q. Not a DeltaFamilyPlant: the compiled loop ``simulation.delta_loop.simulate_delta``
+    runs it with the elastic kernels (``dispatch.compiled_loop_for``).
+    """
+
+    robot: DeltaFamily
+    Ts: float = 1e-4
+    substeps: int = 4
+    actuator: ActuatorParams = field(default_factory=r4_actuator)
+    encoder: EncoderParams = field(default_factory=r4_encoder)
+    seed: int = 0
+    elastic: ElasticParams = field(default_factory=ElasticParams)
+
+    def __post_init__(self):
+        n = self.robot.n_joints
+        self.n_joints = n
+        self.n_dof = 3
+        if self._init_transmission(DeltaFamilyPlant):
+            return
+        m = 8 + 3 * n
+        self._m = m
+        self._ith = 6
+        self._K = np.empty(4 * m)
+        self._W = leg_scratch(n)
+        self._R = np.empty((3, n))
+        self._scratch = (np.empty(m), np.empty(n), np.empty(n))
+        self._q = np.empty(n)
+        self._qd = np.empty(n)
+        self._xdd = np.empty(3)
+        x0 = reference_pose(self.robot)
+        _check_rates(self, self.robot, self.transmission, x0)
+        self.reset_cartesian(x0)
+
+    # -- the Plant interface ---------------------------------------------------------------------
     def reset_cartesian(self, x0, xd0=None) -> None:
         """Start at plate position x0 [m] (velocity xd0, default rest), the drives holding it: the motors
         apply the rigid plant's holding torques, the springs carry them, theta = q(x0) + tau_hold / k,
@@ -950,8 +839,7 @@ class ElasticDeltaPlant:
         self._R[1] = np.cos(self._q)
         self._R[2] = np.sin(self._q)
         self.drives = Drives(self.actuator, hold)
-        self._status = elastic_delta_outputs(self._pa, self._e, self.y, self._R, self._q, self._qd, self._xdd,
-                                             self._K, self._W)
+        self._status = self._outputs()
 
     def reset(self, q0, qd0=None) -> None:
         """Plant Protocol: start at the arm angles q0 (FK) with velocity qd0 (least squares x' = J_m^+ q0')."""
@@ -962,70 +850,38 @@ class ElasticDeltaPlant:
         xd0 = None if qd0 is None else np.linalg.lstsq(self.robot.inverse_jacobian(x0), qd0, rcond=None)[0]
         self.reset_cartesian(x0, xd0)
 
-    def measure(self) -> np.ndarray:
-        """The encoders: the motor angles theta, quantised (and noisy) as the rigid plant's."""
-        if self._rigid is not None:
-            return self._rigid.measure()
-        n = self.n_joints
-        return read_encoders(self.encoder, self.y[6:6 + n], self.rng, self._q_meas)
-
-    def step(self, u) -> int:
-        if self._rigid is not None:
-            return self._rigid.step(u)
-        cmd = self.drives.command(u)
+    def _advance(self, cmd) -> int:
         yt, tau0, tau = self._scratch
-        st = elastic_delta_advance(self._pa, self._e, self.y, cmd, self.actuator.current_loop_time_constant,
-                                   self.Ts / self.substeps, self.substeps, self._K, yt, tau0, tau, self._R, self._W)
-        self._t += self.Ts
-        if st == PLANT_OK:
-            st = elastic_delta_outputs(self._pa, self._e, self.y, self._R, self._q, self._qd, self._xdd, self._K,
-                                       self._W)
-        self._status = st
-        return st
+        return elastic_delta_advance(self._pa, self._e, self.y, cmd, self.current_loop_table(), self.Ts / self.substeps,
+                                     self.substeps, self._K, yt, tau0, tau, self._R, self._W)
+
+    def _outputs(self) -> int:
+        return elastic_delta_outputs(self._pa, self._e, self.y, self._R, self._q, self._qd, self._xdd, self._K, self._W)
+
+    def spring_torques(self) -> np.ndarray:
+        """tau_s [N.m] (n,) of the current state (E1), as the last output evaluation left them."""
+        P = LEG_PITCH
+        return self._W[W_TS * P:W_TS * P + self.n_joints].copy()
 
     def true_state(self) -> ElasticPlantState:
         """The arm angles q = IK(x) and their velocities, the applied torques, the plate, the work, and the
         motor side (theta, theta', spring torques, losses)."""
         if self._rigid is not None:
-            s = self._rigid.true_state()
-            return ElasticPlantState(s.q, s.qd, s.tau, s.x, s.xdd, s.work, s.xd, s.q.copy(), s.qd.copy(), s.tau.copy(),
-                                     math.nan)
+            return self._rigid_state()
         y, n = self.y, self.n_joints
         return ElasticPlantState(self._q.copy(), self._qd.copy(), y[6 + 2 * n:6 + 3 * n].copy(), y[0:3].copy(),
                                  self._xdd.copy(), float(y[6 + 3 * n]), y[3:6].copy(), y[6:6 + n].copy(),
-                                 y[6 + n:6 + 2 * n].copy(), self._W[W_TS].copy(), float(y[7 + 3 * n]))
+                                 y[6 + n:6 + 2 * n].copy(), self.spring_torques(), float(y[7 + 3 * n]))
 
     @property
     def plate_velocity(self) -> np.ndarray:
         return self._rigid.plate_velocity if self._rigid is not None else self.y[3:6].copy()
 
-    @property
-    def payload_kg(self) -> float:
-        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
-        return self.robot.params.payload_mass
-
-    def set_payload(self, kg: float) -> None:
-        """From now on the plate carries ``kg`` [kg] (as ``DeltaFamilyPlant.set_payload``): the robot and
-        its arm side become copies with the new payload, the transmission stays (k, c, J_m are the
-        parts'), the state, the drives and the time go on; the outputs and the first RK4 stage are
-        recomputed."""
-        if self._rigid is not None:
-            self._rigid.set_payload(kg)
-            self.robot = self._rigid.robot
-            return
-        self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
-        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
-        self._pa = self.arm_robot.p
-        st = elastic_delta_outputs(self._pa, self._e, self.y, self._R, self._q, self._qd, self._xdd, self._K, self._W)
-        if self._status == PLANT_OK:
-            self._status = st
-
     # -- diagnostics -----------------------------------------------------------------------------
     def state_derivative(self, y=None, tau=None) -> np.ndarray:
         """dy/dt of the elastic state y (default the current one) under applied torques tau (default the
         state's): the model the plant integrates, for linearisations and checks."""
-        if self._rigid is not None:
-            raise ValueError("a rigid setting has no elastic state")
+        self._elastic_only("state_derivative")
         n = self.n_joints
         y = np.array(self.y if y is None else y, dtype=float)
         tau = y[6 + 2 * n:6 + 3 * n].copy() if tau is None else np.asarray(tau, dtype=float)
@@ -1035,7 +891,7 @@ class ElasticDeltaPlant:
             self.robot.workspace.check(y[0:3])
         R[0], R[1], R[2] = q, np.cos(q), np.sin(q)
         K = np.empty(self._m)
-        st = elastic_delta_derivative(self._pa, self._e, y, tau, R, K, 0, np.empty((N_WE, n)))
+        st = elastic_delta_derivative(self._pa, self._e, y, tau, R, K, 0, leg_scratch(n))
         if st != OK:
             raise ValueError(f"the elastic plant's dynamics failed at x = {y[0:3]} (status {st})")
         return K
@@ -1043,8 +899,7 @@ class ElasticDeltaPlant:
     def energy(self) -> dict[str, float]:
         """[J] the terms of the energy balance (E5) now: kinetic (mechanism, motors), gravity, spring,
         and the work and losses integrated since reset. work - loss - the rest is constant."""
-        if self._rigid is not None:
-            raise ValueError("a rigid setting has no elastic state")
+        self._elastic_only("energy")
         n, y, tr = self.n_joints, self.y, self.transmission
         x, xd = y[0:3].copy(), y[3:6].copy()
         d = y[6:6 + n] - self._q
@@ -1059,83 +914,51 @@ class ElasticDeltaPlant:
 # ---------------------------------------------------------------------------
 
 
-@njit(cache=True)
-def elastic_par2_derivative(pa, e, mode, src, tau, K, o, qv, qdv, ts, qdd):
+@njit(cache=True, error_model="numpy", inline="always")
+def elastic_par2_derivative(pa, e, src, tau, R, K, o, W):
     """K[o:o + 12] = dy/dt of y = [q, q', theta, theta', tau, work, loss] under the applied torques
     tau (2,): the arm-side robot pa's dynamics (``par2._forward_dynamics``, no friction) under the
-    spring torques (E1, E3), the motors (E2). qv, qdv, ts, qdd (2,): scratch; ts is left holding
-    tau_s. Returns OK or the dynamics' status."""
+    spring torques (E1, E3), the motors (E2). e: ``_elastic_vector`` with the assembly mode at
+    E_MODE; R (4, 2): scratch (q, q', tau_s, q''), left holding tau_s in R[E_RTS] = R[2]; W: unused
+    (``rk4_advance``'s signature). Returns OK or the dynamics' status."""
     k, c, ijm, fv, fd, vs = e[E_K], e[E_C], e[E_IJM], e[E_FV], e[E_FD], e[E_VS]
+    ts = R[E_RTS]
     pw = 0.0
     loss = 0.0
     for i in range(2):
-        qv[i] = src[i]
-        qdv[i] = src[2 + i]
         thd = src[6 + i]
         dv = thd - src[2 + i]
         ts[i] = k * (src[4 + i] - src[i]) + c * dv
-        fr = fv * thd + fd * math.tanh(thd / vs)
+        fr = joint_friction(fv, fd, vs, thd)
         K[o + 4 + i] = thd
         K[o + 6 + i] = (tau[i] - fr - ts[i]) * ijm
         K[o + 8 + i] = 0.0
         pw += tau[i] * thd
         loss += c * dv * dv + fr * thd
-    st = _forward_dynamics(pa, qv, qdv, ts, mode, qdd)
+    st = par2_mechanism_derivative(pa, e[E_MODE], src, ts, R, K, o)  # under the spring torques (E3)
     if st != OK:
         return st
-    K[o] = src[2]
-    K[o + 1] = src[3]
-    K[o + 2] = qdd[0]
-    K[o + 3] = qdd[1]
     K[o + 10] = pw
     K[o + 11] = loss
     return OK
 
 
-@njit(cache=True)
-def elastic_par2_advance(pa, e, mode, y, u, tc, dt, nsub, K, yt, tau0, tau, qv, qdv, ts, qdd):
+@njit(cache=True, error_model="numpy", _nrt=False)
+def elastic_par2_advance(pa, e, y, u, ftab, dt, nsub, K, yt, tau0, tau, R):
     """nsub RK4 sub-steps of dt on the elastic PAR2 state y (12,) with the command u held
-    (``par2_advance``'s scheme: the current loop in closed form at each stage time). K (48,),
-    yt (12,), the rest (2,): scratch. Returns the first non-OK status."""
-    tau0[0] = y[8]
-    tau0[1] = y[9]
-    t = 0.0
-    for _ in range(nsub):
-        for stage in range(4):
-            if stage != 2:
-                tt = t if stage == 0 else (t + 0.5 * dt if stage == 1 else t + dt)
-                f = math.exp(-tt / tc) if tc > 0.0 else 0.0
-                for i in range(2):
-                    tau[i] = u[i] + (tau0[i] - u[i]) * f
-            if stage == 0:
-                src = y
-            else:
-                cc = dt if stage == 3 else 0.5 * dt
-                o = (stage - 1) * 12
-                for i in range(12):
-                    yt[i] = y[i] + cc * K[o + i]
-                src = yt
-            st = elastic_par2_derivative(pa, e, mode, src, tau, K, stage * 12, qv, qdv, ts, qdd)
-            if st != OK:
-                return st
-        check = 0.0
-        for i in range(12):
-            y[i] += dt / 6.0 * (K[i] + 2.0 * K[12 + i] + 2.0 * K[24 + i] + K[36 + i])
-            check += y[i]
-        if not np.isfinite(check):
-            return PLANT_NONFINITE
-        t += dt
-        y[8] = tau[0]
-        y[9] = tau[1]
-    return OK
+    (``rk4_advance``, as ``par2_advance``). K (48,), yt (12,), tau0, tau (2,), R (4, 2): scratch.
+    Returns the first non-OK status."""
+    return rk4_advance(elastic_par2_derivative, pa, e, y, u, ftab, dt, nsub, 8, False, K, yt, tau0, tau, R, R)
 
 
-@njit(cache=True)
-def elastic_par2_outputs(pa, e, mode, y, x_out, xdd_out, K, qv, qdv, ts, qdd, J, Jd):
-    """Plate position and acceleration x'' = J q'' + J' q' at y (q'' of the elastic dynamics)."""
-    st = elastic_par2_derivative(pa, e, mode, y, y[8:10], K, 0, qv, qdv, ts, qdd)
+@njit(cache=True, error_model="numpy", _nrt=False)
+def elastic_par2_outputs(pa, e, y, x_out, xdd_out, K, R, J, Jd):
+    """Plate position and acceleration x'' = J q'' + J' q' at y (q'' of the elastic dynamics); R (4, 2)
+    and K (12 or more,): ``elastic_par2_derivative``'s, left holding tau_s and f(y); J, Jd (2, 2): scratch."""
+    st = elastic_par2_derivative(pa, e, y, y[8:10], R, K, 0, R)
     if st != OK:
         return st
+    mode = e[E_MODE]
     st = _fk(pa, y[0:2], mode, x_out)
     if st != OK:
         return st
@@ -1149,10 +972,11 @@ def elastic_par2_outputs(pa, e, mode, y, x_out, xdd_out, K, qv, qdv, ts, qdd, J,
 
 
 @dataclass
-class ElasticPar2Plant:
+class ElasticPar2Plant(_ElasticPlant):
     """PAR2 with elastic transmissions: torque commands in, quantised encoder angles of the *motors* out
     (the drives and encoders of ``Par2Plant``). ``elastic`` as for ``ElasticDeltaPlant``; a rigid
-    setting is a ``Par2Plant`` inside. Not a Par2Plant: the compiled loops do not run it."""
+    setting is a ``Par2Plant`` inside. Not a Par2Plant: the compiled loop
+    ``simulation.par2_loop.simulate_par2`` runs it with the elastic kernels."""
 
     robot: Par2
     Ts: float = 0.5e-3
@@ -1163,56 +987,28 @@ class ElasticPar2Plant:
     elastic: ElasticParams = field(default_factory=ElasticParams)
 
     def __post_init__(self):
-        check_timing(self.Ts, self.substeps)
         self.n_joints = 2
         self.n_dof = 2
-        self.transmission = self.elastic.resolve(self.robot)
-        self._rigid = None
-        if self.transmission.rigid:
-            self._rigid = Par2Plant(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed)
+        if self._init_transmission(Par2Plant):
             return
-        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
-        self._pa = self.arm_robot.p
-        self._e = _elastic_vector(self.robot, self.transmission)
-        self._mode = float(self.robot.params.assembly_mode)
+        self._ith = 4
         self._K = np.empty(48)
-        self._scratch = (np.empty(12), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2))
+        self._scratch = (np.empty(12), np.empty(2), np.empty(2), np.empty((4, 2)))
         self._J = np.empty((2, 2))
         self._Jd = np.empty((2, 2))
-        self._q_meas = np.empty(2)
         self._x = np.empty(2)
         self._xdd = np.empty(2)
         x0 = reference_pose(self.robot)
         _check_rates(self, self.robot, self.transmission, x0)
         self.reset(self.robot.inverse_kinematics(x0))
 
-    @property
-    def torque_limit(self) -> float:
-        return self.actuator.torque_limit
-
-    @property
-    def saturated(self) -> bool:
-        return self._rigid.saturated if self._rigid is not None else self.drives.saturated
-
-    @property
-    def t(self) -> float:
-        return self._rigid.t if self._rigid is not None else self._t
-
-    @t.setter
-    def t(self, value: float) -> None:
-        if self._rigid is not None:
-            self._rigid.t = value
-        else:
-            self._t = value
-
-    @property
-    def status(self) -> int:
-        return self._rigid.status if self._rigid is not None else self._status
+    def _advance(self, cmd) -> int:
+        return elastic_par2_advance(self._pa, self._e, self.y, cmd, self.current_loop_table(), self.Ts / self.substeps,
+                                    self.substeps, self._K, *self._scratch)
 
     def _outputs(self) -> int:
-        _, _, _, _, qv, qdv, qdd = self._scratch
-        return elastic_par2_outputs(self._pa, self._e, self._mode, self.y, self._x, self._xdd, self._K, qv, qdv,
-                                    self._ts, qdd, self._J, self._Jd)
+        return elastic_par2_outputs(self._pa, self._e, self.y, self._x, self._xdd, self._K, self._scratch[3], self._J,
+                                    self._Jd)
 
     def reset(self, q0, qd0=None) -> None:
         """Start at the arm angles q0 (velocity qd0, default rest), the drives holding the robot against
@@ -1231,75 +1027,33 @@ class ElasticPar2Plant:
         y[6:8] = y[2:4]
         y[8:10] = hold
         self.y = y
-        self._ts = np.empty(2)
         self.drives = Drives(self.actuator, hold)
         self._status = self._outputs()
 
-    def measure(self) -> np.ndarray:
-        """The encoders: the motor angles theta, quantised (and noisy) as the rigid plant's."""
-        if self._rigid is not None:
-            return self._rigid.measure()
-        return read_encoders(self.encoder, self.y[4:6], self.rng, self._q_meas)
-
-    def step(self, u) -> int:
-        if self._rigid is not None:
-            return self._rigid.step(u)
-        cmd = self.drives.command(u)
-        yt, tau0, tau, _, qv, qdv, qdd = self._scratch
-        st = elastic_par2_advance(self._pa, self._e, self._mode, self.y, cmd, self.actuator.current_loop_time_constant,
-                                  self.Ts / self.substeps, self.substeps, self._K, yt, tau0, tau, qv, qdv, self._ts,
-                                  qdd)
-        self._t += self.Ts
-        if st == PLANT_OK:
-            st = self._outputs()
-        self._status = st
-        return st
-
     def true_state(self) -> ElasticPlantState:
         if self._rigid is not None:
-            s = self._rigid.true_state()
-            return ElasticPlantState(s.q, s.qd, s.tau, s.x, s.xdd, s.work, s.xd, s.q.copy(), s.qd.copy(), s.tau.copy(),
-                                     math.nan)
+            return self._rigid_state()
         y = self.y
         return ElasticPlantState(y[0:2].copy(), y[2:4].copy(), y[8:10].copy(), self._x.copy(), self._xdd.copy(),
-                                 float(y[10]), None, y[4:6].copy(), y[6:8].copy(), self._ts.copy(), float(y[11]))
-
-    @property
-    def payload_kg(self) -> float:
-        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
-        return self.robot.params.payload_mass
-
-    def set_payload(self, kg: float) -> None:
-        """From now on the plate carries ``kg`` [kg] (as ``Par2Plant.set_payload``); the transmission stays."""
-        if self._rigid is not None:
-            self._rigid.set_payload(kg)
-            self.robot = self._rigid.robot
-            return
-        self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
-        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
-        self._pa = self.arm_robot.p
-        st = self._outputs()
-        if self._status == PLANT_OK:
-            self._status = st
+                                 float(y[10]), None, y[4:6].copy(), y[6:8].copy(), self._scratch[3][E_RTS].copy(),
+                                 float(y[11]))
 
     def state_derivative(self, y=None, tau=None) -> np.ndarray:
         """dy/dt of the elastic state y (default the current one) under applied torques tau (default the
         state's)."""
-        if self._rigid is not None:
-            raise ValueError("a rigid setting has no elastic state")
+        self._elastic_only("state_derivative")
         y = np.array(self.y if y is None else y, dtype=float)
         tau = y[8:10].copy() if tau is None else np.asarray(tau, dtype=float)
         K = np.empty(12)
-        st = elastic_par2_derivative(self._pa, self._e, self._mode, y, tau, K, 0, np.empty(2), np.empty(2),
-                                     np.empty(2), np.empty(2))
+        R = np.empty((4, 2))
+        st = elastic_par2_derivative(self._pa, self._e, y, tau, R, K, 0, R)
         if st != OK:
             raise ValueError(f"the elastic plant's dynamics failed at q = {y[0:2]} (status {st})")
         return K
 
     def energy(self) -> dict[str, float]:
         """[J] the terms of the energy balance (E5), as ``ElasticDeltaPlant.energy``."""
-        if self._rigid is not None:
-            raise ValueError("a rigid setting has no elastic state")
+        self._elastic_only("energy")
         y, tr = self.y, self.transmission
         d = y[4:6] - y[0:2]
         return {"kinetic_mechanism": self.arm_robot.kinetic_energy(y[0:2], y[2:4]),

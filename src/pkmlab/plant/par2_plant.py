@@ -3,81 +3,65 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ..robots.par2 import OK, Par2, _fk, _forward_dynamics, _jacobian, _jacobian_dot
-from .base import PLANT_NONFINITE, PLANT_OK, PlantState
+from .base import PLANT_OK, PlantState
+from .delta_plant import DrivenPlant, rk4_advance
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from ..blocks import PlantKind
 
 # state y = [q1, q2, q1', q2', tau1, tau2, work]
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
 
 
-@njit(cache=True)
-def _motor_torque(u, tau0, tc, t, out):
-    """First-order current loop under a held command: tau(t) = u + (tau0 - u) exp(-t / tc), exact."""
-    f = math.exp(-t / tc) if tc > 0.0 else 0.0
-    for i in range(u.shape[0]):
-        out[i] = u[i] + (tau0[i] - u[i]) * f
-
-
-@njit(cache=True)
-def par2_advance(p, mode, y, u, tc, dt, nsub, K, yt, tau0, tau, qv, qdv, qdd):
-    """nsub RK4 sub-steps of dt on y = [q, q', tau, work] with the command u held; returns the first
-    non-OK status. K (28,): the four stage derivatives end to end; yt (7,), tau0, tau, qv, qdv,
-    qdd (2,): scratch.
-
-    One flat loop over the stages (k_s = f(y + c_s dt k_{s-1}), c = 0, 1/2, 1/2, 1) calling the
-    forward dynamics directly, without allocation. The motor torque follows the current loop's
-    closed form at every stage time, so the only integration error is RK4's on the mechanics; the
-    work's derivative is the motor power tau^T q'."""
-    tau0[0] = y[4]
-    tau0[1] = y[5]
-    t = 0.0
-    for _ in range(nsub):
-        for stage in range(4):
-            if stage == 0:
-                _motor_torque(u, tau0, tc, t, tau)
-                src = y
-            else:
-                if stage == 1:
-                    _motor_torque(u, tau0, tc, t + 0.5 * dt, tau)
-                elif stage == 3:
-                    _motor_torque(u, tau0, tc, t + dt, tau)
-                c = dt if stage == 3 else 0.5 * dt
-                o = (stage - 1) * 7
-                for i in range(7):
-                    yt[i] = y[i] + c * K[o + i]
-                src = yt
-            qv[0] = src[0]
-            qv[1] = src[1]
-            qdv[0] = src[2]
-            qdv[1] = src[3]
-            st = _forward_dynamics(p, qv, qdv, tau, mode, qdd)
-            if st != OK:
-                return st
-            o = stage * 7
-            K[o] = src[2]
-            K[o + 1] = src[3]
-            K[o + 2] = qdd[0]
-            K[o + 3] = qdd[1]
-            K[o + 4] = 0.0
-            K[o + 5] = 0.0
-            K[o + 6] = tau[0] * src[2] + tau[1] * src[3]  # power of the motor torques
-        check = 0.0
-        for i in range(7):
-            y[i] += dt / 6.0 * (K[i] + 2.0 * K[7 + i] + 2.0 * K[14 + i] + K[21 + i])
-            check += y[i]
-        if not np.isfinite(check):  # a NaN or an infinity anywhere in y makes the sum non-finite
-            return PLANT_NONFINITE
-        t += dt
-        y[4] = tau[0]
-        y[5] = tau[1]
+@njit(cache=True, error_model="numpy", inline="always")
+def par2_mechanism_derivative(p, mode, src, tq, R, K, o):
+    """K[o:o + 4] = (q', q'') at the state src = [q, q', ...] under the joint torques tq (2,) (eq. 1,
+    ``par2._forward_dynamics``): the mechanism's part of the rigid and the elastic plant's
+    derivatives. R (4, 2): scratch, rows 0, 1, 3 (q, q', q''; row 2 is the callers'). Returns OK or
+    the dynamics' status."""
+    qv = R[0]
+    qdv = R[1]
+    qdd = R[3]
+    qv[0] = src[0]
+    qv[1] = src[1]
+    qdv[0] = src[2]
+    qdv[1] = src[3]
+    st = _forward_dynamics(p, qv, qdv, tq, mode, qdd)
+    if st != OK:
+        return st
+    K[o] = src[2]
+    K[o + 1] = src[3]
+    K[o + 2] = qdd[0]
+    K[o + 3] = qdd[1]
     return OK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def par2_derivative(p, e, src, tau, R, K, o, W):
+    """K[o:o + 7] = dy/dt of y = [q, q', tau, work] under the motor torques tau: (q', q'', 0,
+    tau^T q') (the current loop is integrated in closed form). e = [assembly mode]; R (4, 2):
+    scratch (``par2_mechanism_derivative``); W: unused (``rk4_advance``'s signature)."""
+    st = par2_mechanism_derivative(p, e[0], src, tau, R, K, o)
+    if st != OK:
+        return st
+    K[o + 4] = 0.0
+    K[o + 5] = 0.0
+    K[o + 6] = tau[0] * src[2] + tau[1] * src[3]  # power of the motor torques
+    return OK
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def par2_advance(p, e, y, u, ftab, dt, nsub, K, yt, tau0, tau, R):
+    """nsub RK4 sub-steps of dt on y = [q, q', tau, work] with the command u held (``rk4_advance``;
+    ftab: ``current_loop_factors``; every stage evaluated); returns the first non-OK status.
+    e = [assembly mode]; K (28,): the four stage derivatives end to end; yt (7,), tau0, tau (2,),
+    R (4, 2): scratch."""
+    return rk4_advance(par2_derivative, p, e, y, u, ftab, dt, nsub, 4, False, K, yt, tau0, tau, R, R)
 
 
 @njit(cache=True)
@@ -100,7 +84,7 @@ def par2_outputs(p, mode, y, x_out, xdd_out):
 
 
 @dataclass
-class Par2Plant:
+class Par2Plant(DrivenPlant):
     """PAR2 as the controller meets it: torque commands in, quantised encoder angles out.
 
     The true robot (``robot``, payload included) is integrated by RK4 with ``substeps``
@@ -122,21 +106,13 @@ class Par2Plant:
         self.n_dof = 2
         self._p = self.robot.p
         self._mode = float(self.robot.params.assembly_mode)
+        self._e = np.array([self._mode])
         self._K = np.empty(28)
-        self._scratch = (np.empty(7), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2))
+        self._scratch = (np.empty(7), np.empty(2), np.empty(2), np.empty((4, 2)))
         self._q_meas = np.empty(2)
         self._x = np.empty(2)
         self._xdd = np.empty(2)
         self.reset(np.zeros(2))
-
-    @property
-    def torque_limit(self) -> float:
-        return self.actuator.torque_limit
-
-    @property
-    def saturated(self) -> bool:
-        """Whether a command reached the torque limit since reset."""
-        return self.drives.saturated
 
     def reset(self, q0, qd0=None) -> None:
         self.t = 0.0
@@ -155,9 +131,8 @@ class Par2Plant:
 
     def step(self, u) -> int:
         cmd = self.drives.command(u)
-        tc = self.actuator.current_loop_time_constant
-        st = par2_advance(self._p, self._mode, self.y, cmd, tc, self.Ts / self.substeps, self.substeps, self._K,
-                          *self._scratch)
+        st = par2_advance(self._p, self._e, self.y, cmd, self.current_loop_table(), self.Ts / self.substeps,
+                          self.substeps, self._K, *self._scratch)
         self.t += self.Ts
         if st == PLANT_OK:
             st = par2_outputs(self._p, self._mode, self.y, self._x, self._xdd)
@@ -167,11 +142,6 @@ class Par2Plant:
     def true_state(self) -> PlantState:
         y = self.y
         return PlantState(y[0:2].copy(), y[2:4].copy(), y[4:6].copy(), self._x.copy(), self._xdd.copy(), float(y[6]))
-
-    @property
-    def payload_kg(self) -> float:
-        """[kg] the payload the true robot's plate carries now (``robot.params.payload_mass``)."""
-        return self.robot.params.payload_mass
 
     def set_payload(self, kg: float) -> None:
         """From now on the true robot carries ``kg`` [kg] of payload (a pick, or a drop to 0, mid-run;

@@ -107,10 +107,12 @@ vertical transmission is poor)."""
 
 FK_STEP_TOL = 1e-13
 """[m] Gauss-Newton stops when the step is below this (consistent data then agree to ~1e-15 m)."""
-FK_RESIDUAL_TOL = 1e-4
+FK_RESIDUAL_TOL = 1e-3
 """[m] Largest closure residual | |x - P_i| - l | accepted at the least-squares solution of an
-overdetermined FK (n >= 4). Chosen: 30x the ~3 um an encoder quantum of 1e-5 rad makes at the
-elbow (L = 0.3 m), and 100x below the ~mm a 0.05 rad joint error makes."""
+overdetermined FK (n >= 4). Chosen: the motor angles of a robot with elastic transmissions are not
+those of one plate position (the four rotors twist their springs independently: R4's internal
+mode, and the 30 G run's deflections of a few mrad make residuals of ~0.1-0.5 mm), while 0.05 rad
+of garbage on one joint makes several mm; 300x the ~3 um of an encoder quantum at the elbow."""
 FK_MAX_ITER = 50
 """Iteration cap of the cold-start FK (a warm start at 10 kHz needs 1-3 iterations)."""
 SINGULAR_TOL = 1e-9
@@ -391,9 +393,15 @@ def _delta_nominal() -> DeltaFamilyParams:
 # ---------------------------------------------------------------------------
 # Compiled kernels. x (3,), q (n,). All lengths in m, angles in rad.
 # ---------------------------------------------------------------------------
+#
+# The kernels a 10 kHz loop calls every period are compiled with ``_nrt=False`` (numba's option for
+# code without its reference counting): they allocate nothing, and with reference counting a call
+# of a compiled function counts every array argument up on entry and down on return, each an atomic
+# operation behind a call (measured: a supervise_kernel call with its 12 arrays, 470 ns -> 120 ns).
+# The kernels that allocate (fk_kernel, par2_outputs, ...) keep it.
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _leg(p, x, qi, i):
     """Leg i at plate position x and arm angle qi.
 
@@ -420,7 +428,7 @@ def _leg(p, x, qi, i):
     return rx, ry, rz, tx, ty, tz, ex, ey, ez, L, p[b + LG_LF]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _leg_plane(p, x, i):
     """Leg i's closure in its plane: d = C_i - A_i = (dx, dy, dz), its radial component a, R = |(a, dz)|
     and cr = k / R with k = (|d|^2 + L^2 - l^2) / (2 L). Returns (ok, dx, dy, dz, a, 1 / R, cr);
@@ -441,7 +449,7 @@ def _leg_plane(p, x, i):
     return -1.0 <= cr <= 1.0, dx, dy, dz, a, iR, cr
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def ik_kernel(p, x, q_out):
     """Inverse kinematics: q_out[i] [rad] of the plate position x [m], working mode p[P_MODE].
 
@@ -464,7 +472,7 @@ def ik_kernel(p, x, q_out):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _sphere_centre(p, q, i):
     """P_i = B_i(q_i) - r_plate u_i: the plate centre lies on the sphere (P_i, l_i)."""
     b = N_SCALAR + N_LEG * i
@@ -474,7 +482,7 @@ def _sphere_centre(p, q, i):
     return rad * ca, rad * sa, p[b + LG_H] - p[b + LG_L] * math.sin(q[i]), p[b + LG_LF]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _trilaterate(p, q, i0, i1, i2, x_out):
     """Closed-form FK from legs i0, i1, i2: intersection of three spheres, in the assembly mode
     p[P_ASSEMBLY] (-1: the lower of the two points). Returns OK, UNREACHABLE or SINGULAR."""
@@ -509,7 +517,7 @@ def _trilaterate(p, q, i0, i1, i2, x_out):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _solve3(A, rhs, out):
     """out = A^-1 rhs for a 3x3 A (cofactors); returns SINGULAR if A is numerically singular."""
     c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
@@ -543,7 +551,7 @@ def fk_kernel(p, q, x_guess, use_guess, x_out):
                     np.empty(3), np.empty(3), np.empty(3))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def fk_solve(p, q, x_guess, use_guess, x_out, C, A, Am, g, dlt, xn):
     """Forward kinematics: plate position x_out [m] of the joint angles q [rad], with the caller's
     scratch (C (n, 4): sphere centres and radii; A, Am (3, 3); g, dlt, xn (3,)), so that the 10 kHz
@@ -583,7 +591,7 @@ def fk_solve(p, q, x_guess, use_guess, x_out, C, A, Am, g, dlt, xn):
             x_out[2] = sz / n + p[P_ASSEMBLY] * 0.9 * sl / n
     for i in range(n):  # the sphere centres, once: they depend on q only
         C[i, 0], C[i, 1], C[i, 2], C[i, 3] = _sphere_centre(p, q, i)
-    cost = _fk_cost(C, x_out, A, g, True)
+    cost, emax = _fk_cost(C, x_out, A, g, True)
     mu = 0.0
     for _ in range(FK_MAX_ITER):
         trace = A[0, 0] + A[1, 1] + A[2, 2]
@@ -602,7 +610,9 @@ def fk_solve(p, q, x_guess, use_guess, x_out, C, A, Am, g, dlt, xn):
             for r in range(3):
                 xn[r] = x_out[r] - dlt[r]
             small = step < FK_STEP_TOL
-            cost_new = _fk_cost(C, xn, A, g, False)
+            # the trial point's normal equations into Am, dlt (free now): an accepted step (the usual
+            # case) needs them next, and evaluating them here saves a second pass over the legs
+            cost_new, emax = _fk_cost(C, xn, Am, dlt, True)
             if cost_new <= cost or small:
                 accepted = True
                 break
@@ -611,23 +621,22 @@ def fk_solve(p, q, x_guess, use_guess, x_out, C, A, Am, g, dlt, xn):
             return NOT_CONVERGED
         for r in range(3):
             x_out[r] = xn[r]
+            g[r] = dlt[r]
+            for c in range(3):
+                A[r, c] = Am[r, c]
         mu = 0.0 if mu < 1e-12 * trace else 0.1 * mu
-        cost = _fk_cost(C, x_out, A, g, True)
+        cost = cost_new
         if small:
-            emax = 0.0
-            for i in range(n):
-                dx, dy, dz = x_out[0] - C[i, 0], x_out[1] - C[i, 1], x_out[2] - C[i, 2]
-                emax = max(emax, abs(math.sqrt(dx * dx + dy * dy + dz * dz) - C[i, 3]))
-            if emax > FK_RESIDUAL_TOL:
+            if emax > FK_RESIDUAL_TOL:  # the largest residual |x - P_i| - l_i at x_out
                 return INCONSISTENT
             return OK
     return NOT_CONVERGED
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _fk_cost(C, x, A, g, build):
-    """Sum of squared residuals |x - P_i| - l_i at x (C: rows P_i, l_i); if build, also A = N^T N
-    and g = N^T e (N: unit normals)."""
+    """(sum of squared residuals e_i = |x - P_i| - l_i at x, max |e_i|) (C: rows P_i, l_i); if build,
+    also A = N^T N and g = N^T e (N: unit normals)."""
     n = C.shape[0]
     if build:
         for r in range(3):
@@ -635,11 +644,13 @@ def _fk_cost(C, x, A, g, build):
             for c in range(3):
                 A[r, c] = 0.0
     cost = 0.0
+    emax = 0.0
     for i in range(n):
         dx, dy, dz = x[0] - C[i, 0], x[1] - C[i, 1], x[2] - C[i, 2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         e = dist - C[i, 3]
         cost += e * e
+        emax = max(emax, abs(e))
         if build and dist > 0.0:
             inv = 1.0 / dist
             nv0, nv1, nv2 = dx * inv, dy * inv, dz * inv
@@ -656,10 +667,10 @@ def _fk_cost(C, x, A, g, build):
         A[1, 0] = A[0, 1]
         A[2, 0] = A[0, 2]
         A[2, 1] = A[1, 2]
-    return cost
+    return cost, emax
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def inverse_jacobian_kernel(p, x, q, Jm):
     """J_m (n x 3) with q' = J_m x': row i = r_i^T / (r_i . t_i), from d/dt |C_i - B_i|^2 = 0.
 
@@ -712,7 +723,7 @@ def _gram(Jm):
     return S
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def pinv_transpose_kernel(Jm, H):
     """H = (J_m^T)^+ = J_m (J_m^T J_m)^-1 (n x 3); J_m^T H = I_3 (H = J_m^-T for n = 3).
 
@@ -1023,30 +1034,86 @@ def state_derivative_kernel(p, s, tau, full, ds):
 # power balance of this model.
 
 
-# rows of the plant kernel's per-leg scratch W (N_W x n)
-W_J0, W_J1, W_J2, W_TX, W_TY, W_TZ, W_EX, W_EY, W_EZ, W_JDX, W_W, W_R, W_CR, W_BT = range(14)
-N_W = 14
+# The plant kernels' per-leg scratch W: a flat array of N_W rows of LEG_PITCH lanes, row r of leg i
+# at W[r LEG_PITCH + i]. The constant pitch lets the compiler vectorise the loop over the legs (R4's
+# four legs in one AVX2 pass, bit for bit the scalar arithmetic): with rows of n lanes (a (rows, n)
+# array) the distance between rows is known only at run time and the loop stays scalar (R4's legs:
+# 260 ns scalar, 100 ns vectorised). Rows: the leg's geometry (J_m row, tangent t, elbow offset e,
+# J_m' x', q', R, k / R, r . t, cos q, sin q), the per-leg terms of the plate's equations (the mass
+# matrix's six, (m/6) b, I_j J_i' x', the arm's gravity, (m/3) t . b), and two rows of the callers:
+# W_TS, the joint torques ``plant_plate_kernel`` reads, and W_Q (the elastic plant's arm angles).
+(W_J0, W_J1, W_J2, W_TX, W_TY, W_TZ, W_EX, W_EY, W_EZ, W_JDX, W_W, W_R, W_CR, W_BT, W_CQ, W_SQ, W_M00, W_M11, W_M22,
+ W_M01, W_M02, W_M12, W_BX, W_BY, W_BZ, W_IJ, W_G, W_TB, W_Q, W_TS) = range(30)
+N_W = 30
+LEG_PITCH = 16
+"""The most legs the plant kernels handle (``leg_scratch`` refuses more)."""
+TANH_ONE = 20.0
+"""tanh(v) rounds to exactly +-1.0 for |v| >= 19.07 (checked for numba's tanh over [19, 1e20]): the
+friction's tanh is skipped there (a moving R4 joint is at |q' / v_s| > 20 about half the time)."""
+TANH_SMALL = 0.625
+"""Below this |v| the friction's tanh is Cephes' rational approximation (``_tanh_small``), the case of
+a joint at rest or reversing (R4 r4-30g: 40 % of the legs' evaluations): a libm call there costs
+~20 ns and spills the registers of the loop around it, 16 evaluations x 4 legs a period."""
+_TP = (-9.64399179425052238628e-1, -9.92877231001918586564e1, -1.61468768441708447952e3)
+_TQ = (1.12811678491632931402e2, 2.23548839060100448583e3, 4.84406305325125486048e3)
+
+
+@njit(cache=True, inline="always")
+def _tanh_small(v):
+    """tanh(v) for |v| < TANH_SMALL: v + v^3 P(v^2) / Q(v^2) (Cephes' tanh.c), within 2 ulp of libm's
+    (tests/test_elastic_loops.py checks it)."""
+    z = v * v
+    return v + v * z * ((_TP[0] * z + _TP[1]) * z + _TP[2]) / (((z + _TQ[0]) * z + _TQ[1]) * z + _TQ[2])
+
+
+@njit(cache=True, inline="always")
+def joint_friction(fv, fd, vs, v):
+    """The joint friction torque [N m] at the joint velocity v [rad/s]: f_v v + f_d tanh(v / v_s)
+    (its tanh: +-1 from TANH_ONE on, ``_tanh_small`` below TANH_SMALL, libm's between; a NaN
+    velocity gives NaN)."""
+    r = v / vs
+    a = abs(r)
+    if a >= TANH_ONE:
+        th = math.copysign(1.0, r)
+    elif a < TANH_SMALL:
+        th = _tanh_small(r)
+    else:
+        th = math.tanh(r)
+    return fv * v + fd * th
+
+
+@njit(cache=True)
+def leg_scratch(n):
+    """The per-leg scratch W of ``plant_legs_kernel`` (see above; from Python or compiled code).
+    Raises ValueError for more than LEG_PITCH legs."""
+    if n > LEG_PITCH:
+        raise ValueError("the plant kernels handle robots of at most LEG_PITCH = 16 legs")
+    return np.empty(N_W * LEG_PITCH)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
-    """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
+def plant_legs_kernel(p, s, W):
+    """Every leg at the state s = (x, x') (at least 6 values) into the per-leg scratch W (all rows
+    but W_Q and W_TS; ``leg_scratch``): its closure, forearm, tangent, J_m row and J_m' x', and its
+    terms of the plate's equations (``plant_plate_kernel``). Returns OK, or the first leg's (in leg
+    order) UNREACHABLE (no closure: R = 0 or |k / R| > 1, NaN included) or SINGULAR
+    (|r . t| < SINGULAR_TOL L l: serial singularity).
 
-    The state s = (x, x') (at least 6 values: x = s[0:3], x' = s[3:6]); writes x'' into out[o:o + 3]
-    and q' = J_m x' into qd (n,); W (N_W, n): scratch. The plant's RK4 calls this 15-16 times per
-    10 kHz period, so it is written for speed: indices instead of slices, no allocation, the legs'
-    geometry in one branch-free loop over the field-by-field parameters (which the compiler
-    vectorises), then the checks, then the sums in leg order. The legs are solved without angles:
-    the IK of ``_leg_plane``, with cos q, sin q of q = phi_1 + phi_2, phi_1 = -atan2(c, a),
-    phi_2 = -mode acos(k / R), by the angle-sum formulas (ik_kernel gives q itself).
-    Returns OK, UNREACHABLE or SINGULAR.
-    """
+    The legs are solved without angles: the IK of ``_leg_plane``, with cos q, sin q of
+    q = phi_1 + phi_2, phi_1 = -atan2(c, a), phi_2 = -mode acos(k / R), by the angle-sum formulas
+    (ik_kernel gives q itself). One branch-free loop over the legs (vectorised, see W) that also
+    flags a failing leg; only then are the legs searched in order for the status."""
     n = int(p[P_N])
     S = N_SCALAR + N_LEG * n
-    m = p[P_MF]
     mode = p[P_MODE]
+    m = p[P_MF]
+    m3 = m / 3.0
+    m6 = m / 6.0
+    wg = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m)
+    itot = p[P_ITOT]
     x0, x1, x2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5]
-    # 1. every leg's closure, forearm, tangent, J_m row and J_m' x' (no branch: checked below)
+    P = LEG_PITCH
+    bad = False
     for i in range(n):
         ca = p[S + LG_CA * n + i]
         sa = p[S + LG_SA * n + i]
@@ -1082,32 +1149,64 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
         rdy = v1 - ty * w
         rdz = v2 - tz * w
         btd = rdx * tx + rdy * ty + rdz * tz - (rx * ex + ry * ey + rz * ez) * w
-        W[W_J0, i] = j0
-        W[W_J1, i] = j1
-        W[W_J2, i] = j2
-        W[W_TX, i] = tx
-        W[W_TY, i] = ty
-        W[W_TZ, i] = tz
-        W[W_EX, i] = ex
-        W[W_EY, i] = ey
-        W[W_EZ, i] = ez
-        W[W_JDX, i] = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
-        W[W_W, i] = w
-        W[W_R, i] = R
-        W[W_CR, i] = cr
-        W[W_BT, i] = bt
-    # 2. the legs' statuses, in leg order
-    for i in range(n):
-        if W[W_R, i] < 1e-12 or not -1.0 <= W[W_CR, i] <= 1.0:
+        jdx = (rdx * v0 + rdy * v1 + rdz * v2 - w * btd) * ib
+        W[W_J0 * P + i] = j0
+        W[W_J1 * P + i] = j1
+        W[W_J2 * P + i] = j2
+        W[W_TX * P + i] = tx
+        W[W_TY * P + i] = ty
+        W[W_TZ * P + i] = tz
+        W[W_EX * P + i] = ex
+        W[W_EY * P + i] = ey
+        W[W_EZ * P + i] = ez
+        W[W_JDX * P + i] = jdx
+        W[W_W * P + i] = w
+        W[W_R * P + i] = R
+        W[W_CR * P + i] = cr
+        W[W_BT * P + i] = bt
+        W[W_CQ * P + i] = cq
+        W[W_SQ * P + i] = sq
+        # the leg's terms of the mass matrix and right-hand side (see above), b = t (J_i' x') - e q'^2
+        Ij = itot - 0.5 * m * L * L
+        kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
+        W[W_M00 * P + i] = kj * j0 * j0 + m3 + m3 * tx * j0
+        W[W_M11 * P + i] = kj * j1 * j1 + m3 + m3 * ty * j1
+        W[W_M22 * P + i] = kj * j2 * j2 + m3 + m3 * tz * j2
+        W[W_M01 * P + i] = kj * j0 * j1 + m6 * (tx * j1 + ty * j0)
+        W[W_M02 * P + i] = kj * j0 * j2 + m6 * (tx * j2 + tz * j0)
+        W[W_M12 * P + i] = kj * j1 * j2 + m6 * (ty * j2 + tz * j1)
+        bx = tx * jdx - ex * w * w
+        by = ty * jdx - ey * w * w
+        bz = tz * jdx - ez * w * w
+        W[W_BX * P + i] = m6 * bx
+        W[W_BY * P + i] = m6 * by
+        W[W_BZ * P + i] = m6 * bz
+        W[W_IJ * P + i] = Ij * jdx
+        W[W_G * P + i] = wg * tz  # -g (c_a M_arm + M_forearm / 2) L cos q, with t_z = -L cos q
+        W[W_TB * P + i] = m3 * (tx * bx + ty * by + tz * bz)
+        # (non-short-circuit | keeps the loop branch-free; cr != cr: NaN)
+        bad |= (R < 1e-12) | (cr < -1.0) | (cr > 1.0) | (cr != cr) | (
+            abs(bt) < SINGULAR_TOL * L * p[S + LG_LF * n + i])
+    if not bad:
+        return OK
+    for i in range(n):  # a leg failed: the first one's status, in leg order
+        if W[W_R * P + i] < 1e-12 or not -1.0 <= W[W_CR * P + i] <= 1.0:
             return UNREACHABLE
-        if abs(W[W_BT, i]) < SINGULAR_TOL * p[S + LG_L * n + i] * p[S + LG_LF * n + i]:
+        if abs(W[W_BT * P + i]) < SINGULAR_TOL * p[S + LG_L * n + i] * p[S + LG_LF * n + i]:
             return SINGULAR
-    # 3. the symmetric 3x3 mass matrix (a..) and the right-hand side (r..), summed in leg order
-    mp = p[P_MTOT] - 0.5 * n * m
-    m3 = m / 3.0
-    m6 = m / 6.0
-    wg = p[P_G] * (p[P_CA] * p[P_MA] + 0.5 * m)
-    fv, fd, vs, itot = p[P_FV], p[P_FD], p[P_VS], p[P_ITOT]
+    return OK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plant_plate_kernel(p, friction, W, out, o):
+    """The plate acceleration x'' [m/s^2] (into out[o:o + 3]) of the legs in W (``plant_legs_kernel``)
+    under the joint torques in row W_TS, less the joint friction (``joint_friction``) if
+    ``friction``: the symmetric 3x3 mass matrix and the right-hand side of the model above, summed
+    in leg order, solved by cofactors. Returns OK or SINGULAR."""
+    n = int(p[P_N])
+    mp = p[P_MTOT] - 0.5 * n * p[P_MF]
+    fv, fd, vs = p[P_FV], p[P_FD], p[P_VS]
+    P = LEG_PITCH
     a00 = mp
     a11 = mp
     a22 = mp
@@ -1118,32 +1217,21 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
     r1 = 0.0
     r2 = -p[P_MTOT] * p[P_G]
     for i in range(n):
-        L = p[S + LG_L * n + i]
-        j0, j1, j2 = W[W_J0, i], W[W_J1, i], W[W_J2, i]
-        tx, ty, tz = W[W_TX, i], W[W_TY, i], W[W_TZ, i]
-        ex, ey, ez = W[W_EX, i], W[W_EY, i], W[W_EZ, i]
-        jdx = W[W_JDX, i]
-        w = W[W_W, i]
-        qd[i] = w
-        Ij = itot - 0.5 * m * L * L
-        kj = Ij + m * L * L / 3.0  # coefficient of J_i^T J_i
-        a00 += kj * j0 * j0 + m3 + m3 * tx * j0
-        a11 += kj * j1 * j1 + m3 + m3 * ty * j1
-        a22 += kj * j2 * j2 + m3 + m3 * tz * j2
-        a01 += kj * j0 * j1 + m6 * (tx * j1 + ty * j0)
-        a02 += kj * j0 * j2 + m6 * (tx * j2 + tz * j0)
-        a12 += kj * j1 * j2 + m6 * (ty * j2 + tz * j1)
-        bx = tx * jdx - ex * w * w
-        by = ty * jdx - ey * w * w
-        bz = tz * jdx - ez * w * w
-        tb = tx * bx + ty * by + tz * bz
-        g_arm = wg * tz  # -g (c_a M_arm + M_forearm / 2) L cos q, with t_z = -L cos q
-        fr = fv * w + fd * math.tanh(w / vs)
-        u = tau[i] - Ij * jdx - fr - g_arm - m3 * tb
-        r0 += j0 * u - m6 * bx
-        r1 += j1 * u - m6 * by
-        r2 += j2 * u - m6 * bz
-    # solve the symmetric system by cofactors
+        a00 += W[W_M00 * P + i]
+        a11 += W[W_M11 * P + i]
+        a22 += W[W_M22 * P + i]
+        a01 += W[W_M01 * P + i]
+        a02 += W[W_M02 * P + i]
+        a12 += W[W_M12 * P + i]
+        # u = tau - I_j J_i' x' - tau_f - G_q - (m/3) t . b, in this order
+        if friction:
+            u = W[W_TS * P + i] - W[W_IJ * P + i] - joint_friction(fv, fd, vs, W[W_W * P + i]) - W[W_G * P + i] \
+                - W[W_TB * P + i]
+        else:
+            u = W[W_TS * P + i] - W[W_IJ * P + i] - W[W_G * P + i] - W[W_TB * P + i]
+        r0 += W[W_J0 * P + i] * u - W[W_BX * P + i]
+        r1 += W[W_J1 * P + i] * u - W[W_BY * P + i]
+        r2 += W[W_J2 * P + i] * u - W[W_BZ * P + i]
     c00 = a11 * a22 - a12 * a12
     c01 = a12 * a02 - a01 * a22
     c02 = a01 * a12 - a11 * a02
@@ -1158,6 +1246,25 @@ def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
     out[o + 1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
     out[o + 2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
     return OK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plant_dynamics_kernel(p, s, tau, qd, out, o, W):
+    """The plant's plate acceleration xdd [m/s^2] (thin-rod forearms, friction, gravity; see above).
+
+    The state s = (x, x') (at least 6 values: x = s[0:3], x' = s[3:6]); writes x'' into out[o:o + 3]
+    and q' = J_m x' into qd (n,); W: the per-leg scratch (``leg_scratch(n)``), left holding the legs
+    (``plant_legs_kernel``). The plant's RK4 calls this 15-16 times per 10 kHz period, so it is
+    written for speed: indices instead of slices, no allocation, the legs vectorised, the sums in
+    leg order. Returns OK, UNREACHABLE or SINGULAR.
+    """
+    st = plant_legs_kernel(p, s, W)
+    if st != OK:
+        return st
+    for i in range(tau.shape[0]):
+        W[W_TS * LEG_PITCH + i] = tau[i]
+        qd[i] = W[W_W * LEG_PITCH + i]
+    return plant_plate_kernel(p, True, W, out, o)
 
 
 @njit(cache=True)
@@ -1512,7 +1619,8 @@ def worst_conditioning_over_cylinder(robot: DeltaFamily, radius: float, z_min: f
 __all__ = [
     "DeltaFamilyParams", "r4_params", "delta_params", "R4Params", "DeltaParams", "DeltaFamily", "DeltaFamilyWorkspace", "R4", "Delta",
     "cylinder_grid", "worst_conditioning_over_cylinder",
-    "ik_kernel", "fk_kernel", "fk_solve", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
+    "ik_kernel", "fk_kernel", "fk_solve", "plant_dynamics_kernel", "plant_legs_kernel",
+    "plant_plate_kernel", "leg_scratch", "joint_friction", "N_W", "LEG_PITCH", "inverse_jacobian_kernel", "inverse_jacobian_dot_kernel", "pinv_transpose_kernel",
     "conditioning_kernel", "workspace_kernel", "joint_motion_kernel", "forward_dynamics_kernel",
     "inverse_dynamics_kernel", "state_derivative_kernel", "arm_gravity_kernel", "friction_kernel",
     "OK", "UNREACHABLE", "SINGULAR", "NOT_CONVERGED", "INCONSISTENT",

@@ -64,7 +64,7 @@ class RobotSpec(Spec):
 class PlantSpec(Spec):
     model: str = "rigid"
     Ts: float = Field(ge=1e-6, le=0.1)
-    substeps: int = Field(default=4, ge=4, le=1000)  # the plants need >= 4 RK4 sub-steps (hardware.check_timing)
+    substeps: int = Field(default=4, ge=1, le=1000)  # how many a scenario needs is measured: experiments/substeps.py
     params: Table = Field(default_factory=dict)
     actuator: Table = Field(default_factory=dict)
     encoder: Table = Field(default_factory=dict)
@@ -535,7 +535,8 @@ def resolve(sc: Scenario) -> Resolved:
     plant = R.plant_kind(family, sc.plant.model, "plant.model")
     if plant.params is None:
         if sc.plant.params:
-            raise ScenarioError("plant.params", f"no table: plant model {sc.plant.model!r} has no parameters", sc.plant.params)
+            raise ScenarioError("plant.params", f"no table: plant model {sc.plant.model!r} has no parameters (with --set, "
+                                  f"add --set 'plant.params={{}}')", sc.plant.params)
         plant_params = None
     else:
         plant_params = build(plant.params, sc.plant.params, "plant.params", label=f"{sc.plant.model} plant")

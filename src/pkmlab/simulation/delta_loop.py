@@ -2,9 +2,12 @@
 differentiation, controller, actuators and logging in one numba loop.
 
 It composes the same kernels the Python objects call one period at a time
-(``DeltaFamilyPlant.step``, ``FKDifferentiator.update``, ``DualSpace*.step``), in the order
-of ``simulate`` (see closed_loop.py), so both give the same signals (tested); this one runs
-a 10 kHz R4 period in microseconds instead of the Python loop's tens of microseconds.
+(``DeltaFamilyPlant.step`` or ``ElasticDeltaPlant.step``, ``FKDifferentiator.update``,
+``DualSpace*.step``), in the order of ``simulate`` (see closed_loop.py), so both give the same
+signals (tested); this one runs a 10 kHz R4 period in microseconds instead of the Python loop's
+tens of microseconds. One loop serves both plants: ``elastic`` picks the plant's kernels and
+where its state keeps what the encoders read (the motor angles theta of the elastic plant, the
+joint angles of the rigid one), the applied torques and the work.
 """
 
 from __future__ import annotations
@@ -16,21 +19,44 @@ from ..control.dual_space import dual_space_step
 from ..control.supervisor import SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, latch_external, supervise_kernel
 from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
-from ..plant.delta_plant import delta_advance, delta_outputs
+from ..plant.delta_plant import DeltaFamilyPlant, current_loop_factors, delta_advance, delta_outputs
+from ..plant.elastic import ElasticDeltaPlant, elastic_delta_advance, elastic_delta_outputs
 from ..plant.hardware import drive_command, quantize
 from ..errors import ConfigError
-from ..robots.delta_family import N_W, OK, fk_kernel
+from ..robots.delta_family import OK, fk_kernel, leg_scratch
 from ..validation import check_reference
 from .closed_loop import RESULT_OK, Log, finish_supervised, supervision_arguments
 
 LOOP_ESTOP = 20
+# ``_nrt=False`` on the kernels a loop calls every period: see robots/delta_family.py, "Compiled kernels".
+
+
+@njit(cache=True, _nrt=False)
+def _outputs(elastic, p, e, y, R, q, qd, xdd, K, W):
+    """The plant's outputs (joint or arm angles q, their velocities qd, plate acceleration xdd) at y:
+    ``elastic_delta_outputs`` or ``delta_outputs``."""
+    if elastic:
+        return elastic_delta_outputs(p, e, y, R, q, qd, xdd, K, W)
+    return delta_outputs(p, y, q, qd, xdd, K, W)
+
+
+@njit(cache=True, _nrt=False)
+def _advance(elastic, p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R, W):
+    """One control period of the plant under the drives' output cmd: ``elastic_delta_advance`` or
+    ``delta_advance``."""
+    if elastic:
+        return elastic_delta_advance(p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R, W)
+    return delta_advance(p, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, W)
 
 
 @njit(cache=True)
-def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, delay, quantum, noise, a_filt, y,
-                      Xr, Xdr, Xddr, Qr, Qdr, Qddr, sup_lim, sup_state, n_theta, th_lo, th_hi, hold_n,
+def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, nsub, tc, lim, delay, quantum, noise,
+                      a_filt, y, Xr, Xdr, Xddr, Qr, Qdr, Qddr, sup_lim, sup_state, n_theta, th_lo, th_hi, hold_n,
                       L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int):
-    """Run len(Xr) control periods from the plant state y (7 + n,), updated in place.
+    """Run len(Xr) control periods from the plant state y, updated in place: rigid (elastic False:
+    y = [x, x', tau, work] (7 + n,), p_true the true robot's packed vector; e, R unused) or elastic
+    (y = [x, x', theta, theta', tau, work, loss] (8 + 3n,), p_true the arm-side robot's vector, e
+    the elastic vector, R (3, n) the reference angles of ``elastic_delta_derivative``, updated).
 
     noise (N + 1 or 1, n): encoder noise [rad] of the reset reading and of each period (one row of
     zeros: none). Every period the supervisor (control/supervisor.py: sup_lim its limits vector,
@@ -38,17 +64,19 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     estimates, bounded by th_lo, th_hi) turns the controller's command into the torque sent to the
     drives. Once it has stopped (any cause, the estimator's and the controller's failures included)
     the estimator and the controller are no longer run; the stop law is applied for hold_n more
-    periods, then the run ends. The L_* arrays (N rows) receive the log (L_u: the controller's
-    command, NaN once stopped). Returns (code, n_steps, saturated): code 0 = ok, plant statuses 1-3,
-    LOOP_ESTOP (the stop is in sup_state)."""
+    periods, then the run ends. The L_* arrays (N rows) receive the log (L_q, L_qd: the joint
+    angles and velocities, the arm's for the elastic plant; L_qm: the encoders; L_u: the
+    controller's command, NaN once stopped). Returns (code, n_steps, saturated): code 0 = ok, plant
+    statuses 1-3, LOOP_ESTOP (the stop is in sup_state)."""
     N = Xr.shape[0]
     n = Qr.shape[1]
-    K = np.empty(4 * (7 + n))
-    Wp = np.empty((N_W, n))
-    yt = np.empty(7 + n)
+    m = y.shape[0]
+    it = 6 + 2 * n if elastic else 6  # the applied torques in y; the work follows them
+    K = np.empty(4 * m)
+    Wp = leg_scratch(n)
+    yt = np.empty(m)
     tau0 = np.empty(n)
     taus = np.empty(n)
-    qds = np.empty(n)
     q = np.empty(n)
     qd = np.empty(n)
     xdd = np.empty(3)
@@ -72,19 +100,22 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
     fd = np.empty(3)
     fx = np.empty(3)
     theta = cstate[0:n_theta]
+    ftab = np.empty(2 * nsub + 1)
+    current_loop_factors(tc, Ts / nsub, nsub, ftab)
     dl = max(delay, 1)
     queue = np.empty((dl, n))
     for j in range(dl):
         for i in range(n):
-            queue[j, i] = y[6 + i]  # the drives start holding the plate
+            queue[j, i] = y[it + i]  # the drives start holding the plate
     head = 0
     saturated = False
-    st = delta_outputs(p_true, y, q, qd, xdd, K, Wp)
+    st = _outputs(elastic, p_true, e, y, R, q, qd, xdd, K, Wp)
     if st != OK:
         return st, 0, saturated
+    enc = y[6:6 + n] if elastic else q  # what the encoders read: the motor angles, or the joint angles
     noisy = noise.shape[0] == N + 1  # row 0: the reading the estimator is reset with, row k + 1: period k
     inv_Ts = 1.0 / Ts
-    quantize(q, quantum, noise[0], qm)
+    quantize(enc, quantum, noise[0], qm)
     st = fk_kernel(p_model, qm, xprev, False, xe)  # estimator reset: cold-start FK, at rest on the reference
     if st != OK:
         latch_external(sup_state, SUP_ESTIMATOR_FAILED, 0.0, np.nan)
@@ -92,20 +123,34 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
         xde[c] = Xdr[0, c]
     for i in range(n):
         qm_prev[i] = qm[i]
+    # this period's references and noise, copied: a row view (Xr[k]) passed to a kernel costs an atomic
+    # reference count up and down, ~20 ns each, for 8 rows a period
+    xr, xdr, xddr = np.empty(3), np.empty(3), np.empty(3)
+    qr, qdr, qddr, nz = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     stop_k = -1
     for k in range(N):
         t = k * Ts
-        quantize(q, quantum, noise[k + 1 if noisy else 0], qm)
+        kn = k + 1 if noisy else 0
+        for i in range(n):
+            nz[i] = noise[kn, i]
+            qr[i] = Qr[k, i]
+            qdr[i] = Qdr[k, i]
+            qddr[i] = Qddr[k, i]
+        for c in range(3):
+            xr[c] = Xr[k, c]
+            xdr[c] = Xdr[k, c]
+            xddr[c] = Xddr[k, c]
+        quantize(enc, quantum, nz, qm)
         for i in range(n):
             L_qm[k, i] = qm[i]
             L_q[k, i] = q[i]
             L_qd[k, i] = qd[i]
-            L_tau[k, i] = y[6 + i]
+            L_tau[k, i] = y[it + i]
         for c in range(3):
             L_x[k, c] = y[c]
             L_xd[k, c] = y[3 + c]
             L_xdd[k, c] = xdd[c]
-        L_work[k] = y[6 + n]
+        L_work[k] = y[it + n]
         running = sup_state[0] == 0.0
         finite = True
         for i in range(n):
@@ -119,8 +164,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
                 for c in range(3):
                     L_xe[k, c] = xe[c]
                     L_xde[k, c] = xde[c]
-                st = dual_space_step(kind, p_model, gains, cstate, qm, ze, Xr[k], Xdr[k], Xddr[k], Qr[k], Qdr[k],
-                                     Qddr[k], Ts, Jc, Hc, u)
+                st = dual_space_step(kind, p_model, gains, cstate, qm, ze, xr, xdr, xddr, qr, qdr, qddr, Ts, Jc, Hc, u)
                 if st != OK:
                     latch_external(sup_state, SUP_CONTROLLER_FAILED, t, np.nan)
                 else:
@@ -133,8 +177,7 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
         if sup_state[0] != 0.0:
             for i in range(n):
                 u[i] = 0.0  # not read by a latched supervisor
-        code = supervise_kernel(sup_lim, sup_state, t, qm, qd_sup, Qr[k], xe, theta, th_lo, th_hi, u, tau_prev, Ts,
-                                tau_s)
+        code = supervise_kernel(sup_lim, sup_state, t, qm, qd_sup, qr, xe, theta, th_lo, th_hi, u, tau_prev, Ts, tau_s)
         for i in range(n):
             tau_prev[i] = tau_s[i]
             qm_prev[i] = qm[i]
@@ -144,9 +187,9 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
             return (LOOP_ESTOP if stop_k >= 0 else OK), k + 1, saturated
         head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
         saturated = saturated or sat
-        st = delta_advance(p_true, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qds, Wp)
+        st = _advance(elastic, p_true, e, y, cmd, ftab, Ts / nsub, nsub, K, yt, tau0, taus, R, Wp)
         if st == PLANT_OK:
-            st = delta_outputs(p_true, y, q, qd, xdd, K, Wp)
+            st = _outputs(elastic, p_true, e, y, R, q, qd, xdd, K, Wp)
         if st != PLANT_OK:
             return st, k + 1, saturated
     return OK, N, saturated
@@ -154,13 +197,20 @@ def delta_closed_loop(p_true, p_model, kind, gains, cstate, Ts, nsub, tc, lim, d
 
 def simulate_delta(plant, observer, controller, reference, supervisor=None) -> Log:
     """The compiled equivalent of ``simulate(plant, observer, controller, reference, supervisor=...)``
-    for a DeltaFamilyPlant, an FKDifferentiator and a dual-space controller (or DeltaJointPD).
+    for a DeltaFamilyPlant or an ElasticDeltaPlant, an FKDifferentiator and a dual-space controller
+    (or DeltaJointPD).
 
     The plant starts at rest at the first reference point, holding it against gravity; the
-    plant object is left in its final state. Same Log as ``simulate`` (x_est, xd_est filled).
+    plant's state vector is left as the run ends. Same Log as ``simulate`` (x_est, xd_est
+    filled; for the elastic plant q_true, qd_true are the arm's, q_meas the motor encoders').
     The reference is checked as by ``simulate`` (ConfigError off the plant's control grid or
     non-finite).
     """
+    if isinstance(plant, ElasticDeltaPlant) and plant._rigid is not None:
+        return simulate_delta(plant._rigid, observer, controller, reference, supervisor)  # the rigid plant itself
+    if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)):
+        raise TypeError(f"simulate_delta runs a DeltaFamilyPlant or an ElasticDeltaPlant, not {type(plant).__name__}")
+    elastic = isinstance(plant, ElasticDeltaPlant)
     check_reference(reference, plant.Ts)
     N = len(reference)
     n = plant.n_joints
@@ -188,19 +238,27 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
     cstate = controller.state
     a = observer.params.smoothing(observer.Ts) if hasattr(observer, "params") else 0.0
     sup, sup_lim, sup_state, n_theta, lo, hi, hold_n = supervision_arguments(supervisor, plant, controller)
+    if elastic:
+        p, e, R = plant._pa, plant._e, plant._R
+    else:
+        p, e, R = plant.robot.p, np.zeros(0), np.zeros((3, n))
     code, n_steps, sat = delta_closed_loop(
-        plant.robot.p, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
+        elastic, p, e, R, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
         plant.actuator.current_loop_time_constant, plant.actuator.torque_limit, plant.actuator.delay_samples,
         enc.quantum, noise, a, plant.y, reference.x, reference.xd, reference.xdd, reference.q, reference.qd,
-        reference.qdd, sup_lim, sup_state, n_theta, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.x_true, log.xd_true, log.xdd_true, log.x_est,
-        log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int)
+        reference.qdd, sup_lim, sup_state, n_theta, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.x_true,
+        log.xd_true, log.xdd_true, log.x_est, log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int)
     if n_int:
         (name,) = sig.keys()
         log.internals = {name: L_int}
     log.n_steps = int(n_steps)
     log.saturated = bool(sat)
     plant.drives.saturated = bool(sat)
-    plant.status = code if code < 10 else plant.status
+    if code < 10:
+        if elastic:
+            plant._status = code
+        else:
+            plant.status = code
     log.result = RESULT_OK if code in (0, LOOP_ESTOP) else STATUS_NAMES.get(code, f"plant status {code}")
     finish_supervised(log, sup)
     return log

@@ -1,7 +1,8 @@
 """One entry for a closed-loop run: the compiled loop where one exists for these objects, else the
-Python loop. The compiled loops (``simulate_par2``, ``simulate_delta``) run pkmlab's own plants,
-observers and controllers and give the Python loop's signals (tested); anything else, a user's
-controller for instance, runs in ``closed_loop.simulate``."""
+Python loop. The compiled loops (``simulate_par2``, ``simulate_delta``) run pkmlab's own plants
+(rigid and elastic), observers and controllers and give the Python loop's signals (tested); anything
+else, a user's controller or a plant with injected faults for instance, runs in
+``closed_loop.simulate``."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from ..control.pd import JointPD
 from ..estimation import BackwardDifference, HighGainObserver
 from ..estimation.cartesian import FKDifferentiator
 from ..plant.delta_plant import DeltaFamilyPlant
+from ..plant.elastic import ElasticDeltaPlant, ElasticPar2Plant
 from ..plant.par2_plant import Par2Plant
 from .closed_loop import Log, simulate
 from .delta_loop import simulate_delta
@@ -19,10 +21,10 @@ from .par2_loop import simulate_par2
 
 def compiled_loop_for(plant, observer, controller):
     """The compiled loop that runs these objects, or None."""
-    if isinstance(plant, Par2Plant) and isinstance(controller, (JointPD, DualModeController)) \
+    if isinstance(plant, (Par2Plant, ElasticPar2Plant)) and isinstance(controller, (JointPD, DualModeController)) \
             and isinstance(observer, (HighGainObserver, BackwardDifference)):
         return simulate_par2
-    if isinstance(plant, DeltaFamilyPlant) and isinstance(controller, _DualSpaceBase) \
+    if isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)) and isinstance(controller, _DualSpaceBase) \
             and isinstance(observer, FKDifferentiator):
         return simulate_delta
     return None

@@ -1,10 +1,12 @@
 """The PAR2 closed loop, compiled: plant sub-steps, encoders, velocity observer, controller,
 drives and logging in one numba loop.
 
-It composes the kernels the Python objects call one period at a time (``Par2Plant.step``,
-``HighGainObserver.update`` / ``BackwardDifference.update``, ``JointPD.step`` /
-``DualModeController.step``) in the order of ``simulate`` (closed_loop.py), so both give the
-same signals (tests/test_reference_runs.py, tests/test_par2_loop.py).
+It composes the kernels the Python objects call one period at a time (``Par2Plant.step`` or
+``ElasticPar2Plant.step``, ``HighGainObserver.update`` / ``BackwardDifference.update``,
+``JointPD.step`` / ``DualModeController.step``) in the order of ``simulate`` (closed_loop.py), so
+both give the same signals (tests/test_reference_runs.py, tests/test_par2_loop.py,
+tests/test_elastic_loops.py). ``elastic`` picks the plant's kernels and its state layout (the
+encoders read the motor angles theta of the elastic plant, the joint angles of the rigid one).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from ..control.pd import JointPD, pd_step
 from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.hardware import drive_command, quantize
+from ..plant.delta_plant import current_loop_factors
+from ..plant.elastic import ElasticPar2Plant, elastic_par2_advance, elastic_par2_outputs
 from ..plant.par2_plant import Par2Plant, par2_advance, par2_outputs
 from ..validation import check_reference
 from .closed_loop import RESULT_OK, Log, finish_supervised, supervision_arguments
@@ -43,24 +47,47 @@ def par2_control_step(kind, g, a_nom, theta, Ts, q, qd_hat, q_d, qd_d, qdd_d, ta
 
 
 @njit(cache=True)
-def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub, tc, lim, delay, quantum, noise,
+def _outputs(elastic, p, e, y, x, xdd, K, R, J, Jd):
+    """The plate position x and acceleration xdd at y: ``elastic_par2_outputs`` or ``par2_outputs``."""
+    if elastic:
+        return elastic_par2_outputs(p, e, y, x, xdd, K, R, J, Jd)
+    return par2_outputs(p, e[0], y, x, xdd)
+
+
+@njit(cache=True)
+def _advance(elastic, p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R):
+    """One control period of the plant under the drives' output cmd."""
+    if elastic:
+        return elastic_par2_advance(p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R)
+    return par2_advance(p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R)
+
+
+@njit(cache=True)
+def par2_closed_loop(elastic, p, e, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub, tc, lim, delay, quantum, noise,
                      y, Qr, Qdr, Qddr, sup_lim, sup_state, th_lo, th_hi, hold_n,
                      L_qm, L_q, L_qd, L_qde, L_x, L_xdd, L_u, L_tau, L_work, L_int):
-    """Run len(Qr) periods from the plant state y = [q, q', tau, work] (7,), updated in place.
+    """Run len(Qr) periods from the plant state y, updated in place: rigid (elastic False: y = [q, q',
+    tau, work] (7,), p the robot's packed vector, e = [assembly mode]) or elastic (y = [q, q', theta,
+    theta', tau, work, loss] (12,), p the arm-side robot's vector, e the elastic vector).
 
     obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. The
     supervisor (sup_lim, sup_state: see delta_closed_loop; the Dual Mode's ||theta|| is its one
     watched estimate, th_lo/th_hi of size 1, none for PD) reads the observer's velocity estimate, the
-    encoders' backward difference once stopped. Returns (code, n_steps, saturated): code 0 ok, plant
-    statuses 1-3, LOOP_ESTOP."""
+    encoders' backward difference once stopped. L_q, L_qd: the joint (arm) angles and velocities,
+    L_qm: the encoders. Returns (code, n_steps, saturated): code 0 ok, plant statuses 1-3,
+    LOOP_ESTOP."""
     N = Qr.shape[0]
-    K = np.empty(28)
-    yt = np.empty(7)
+    m = y.shape[0]
+    it = 8 if elastic else 4  # the applied torques in y; the work follows them
+    K = np.empty(4 * m)
+    yt = np.empty(m)
     tau0 = np.empty(2)
     taus = np.empty(2)
-    qv = np.empty(2)
-    qdv = np.empty(2)
-    qdds = np.empty(2)
+    R = np.empty((4, 2))
+    J = np.empty((2, 2))
+    Jd = np.empty((2, 2))
+    ftab = np.empty(2 * nsub + 1)
+    current_loop_factors(tc, Ts / nsub, nsub, ftab)
     x = np.empty(2)
     xdd = np.empty(2)
     qm = np.empty(2)
@@ -78,16 +105,17 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
     dl = max(delay, 1)
     queue = np.empty((dl, 2))
     for j in range(dl):
-        queue[j, 0] = y[4]
-        queue[j, 1] = y[5]
+        queue[j, 0] = y[it]
+        queue[j, 1] = y[it + 1]
     head = 0
     saturated = False
-    st = par2_outputs(p, mode, y, x, xdd)
+    st = _outputs(elastic, p, e, y, x, xdd, K, R, J, Jd)
     if st != PLANT_OK:
         return st, 0, saturated
+    enc = y[4:6] if elastic else y[0:2]  # what the encoders read: the motor angles, or the joint angles
     noisy = noise.shape[0] == N + 1  # row 0: the reading the observer is reset with, row k + 1: period k
     inv_Ts = 1.0 / Ts
-    quantize(y[0:2], quantum, noise[0], qm)
+    quantize(enc, quantum, noise[0], qm)
     for i in range(2):  # observer reset, at rest on the reference
         z[0, i] = qm[i]
         z[1, i] = Qdr[0, i]
@@ -96,15 +124,15 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
     stop_k = -1
     for k in range(N):
         t = k * Ts
-        quantize(y[0:2], quantum, noise[k + 1 if noisy else 0], qm)
+        quantize(enc, quantum, noise[k + 1 if noisy else 0], qm)
         for i in range(2):
             L_qm[k, i] = qm[i]
             L_q[k, i] = y[i]
             L_qd[k, i] = y[2 + i]
-            L_tau[k, i] = y[4 + i]
+            L_tau[k, i] = y[it + i]
             L_x[k, i] = x[i]
             L_xdd[k, i] = xdd[i]
-        L_work[k] = y[6]
+        L_work[k] = y[it + 2]
         running = sup_state[0] == 0.0
         if running and np.isfinite(qm[0]) and np.isfinite(qm[1]):  # a non-finite reading: the supervisor's
             if obs == OBS_HGO:
@@ -140,9 +168,9 @@ def par2_closed_loop(p, mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts, nsub,
             return (LOOP_ESTOP if stop_k >= 0 else PLANT_OK), k + 1, saturated
         head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
         saturated = saturated or sat
-        st = par2_advance(p, mode, y, cmd, tc, Ts / nsub, nsub, K, yt, tau0, taus, qv, qdv, qdds)
+        st = _advance(elastic, p, e, y, cmd, ftab, Ts / nsub, nsub, K, yt, tau0, taus, R)
         if st == PLANT_OK:
-            st = par2_outputs(p, mode, y, x, xdd)
+            st = _outputs(elastic, p, e, y, x, xdd, K, R, J, Jd)
         if st != PLANT_OK:
             return st, k + 1, saturated
     return PLANT_OK, N, saturated
@@ -158,13 +186,19 @@ def controller_arguments(controller) -> tuple[int, np.ndarray, np.ndarray, np.nd
                     "use simulate() for other controllers")
 
 
-def simulate_par2(plant: Par2Plant, observer, controller, reference, supervisor=None) -> Log:
+def simulate_par2(plant, observer, controller, reference, supervisor=None) -> Log:
     """The compiled equivalent of ``simulate(plant, observer, controller, reference, supervisor=...)``
-    for PAR2.
+    for PAR2: a Par2Plant or an ElasticPar2Plant (q_true, qd_true: the arm's; q_meas: the motor
+    encoders').
 
     The plant starts at rest at the first reference sample, holding against gravity (as
     ``simulate``); the controller's state is left as the run ends. The reference is checked as
     by ``simulate`` (ConfigError off the plant's control grid or non-finite)."""
+    if isinstance(plant, ElasticPar2Plant) and plant._rigid is not None:
+        return simulate_par2(plant._rigid, observer, controller, reference, supervisor)  # the rigid plant itself
+    if not isinstance(plant, (Par2Plant, ElasticPar2Plant)):
+        raise TypeError(f"simulate_par2 runs a Par2Plant or an ElasticPar2Plant, not {type(plant).__name__}")
+    elastic = isinstance(plant, ElasticPar2Plant)
     check_reference(reference, plant.Ts, 2)
     N = len(reference)
     plant.reset(reference.q[0], reference.qd[0])
@@ -188,8 +222,9 @@ def simulate_par2(plant: Par2Plant, observer, controller, reference, supervisor=
     L_int = nan(N, a_nom.size) if a_nom.size else nan(N, 0)
     act = plant.actuator
     sup, sup_lim, sup_state, _, lo, hi, hold_n = supervision_arguments(supervisor, plant, controller)
+    p = plant._pa if elastic else plant._p
     code, n_steps, sat = par2_closed_loop(
-        plant._p, plant._mode, kind, g, a_nom, theta, obs, Phi, Gu, Gv, plant.Ts, plant.substeps,
+        elastic, p, plant._e, kind, g, a_nom, theta, obs, Phi, Gu, Gv, plant.Ts, plant.substeps,
         act.current_loop_time_constant, act.torque_limit, act.delay_samples, enc.quantum, noise, plant.y,
         reference.q, reference.qd, reference.qdd, sup_lim, sup_state, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.qd_est, log.x_true,
         log.xdd_true, log.tau_cmd, log.tau_applied, log.work, L_int)

@@ -89,13 +89,28 @@ _UNIT_GRID = 20001
 """Samples of u in [0, 1] on which a unit-duration move's peak |x''| is bracketed before refining it."""
 
 
+_UNIT_PEAKS: dict = {}
+"""unit_peak_acceleration's results by move (a sweep builds the same moves at every point)."""
+
+
 def unit_peak_acceleration(start, end, lift, law) -> float:
     """max_u |x''| [m/s^2] of the move start -> end (arch ``lift`` [m], (3,) or None) at duration 1 s.
 
     Bracketed on a grid of u and refined with a bounded scalar search, so it is the continuous
     maximum to ~1e-12 relative (a grid alone would be short by ~(du)^2). The move of duration T
-    then peaks at unit_peak / T^2 (x'' scales as 1/T^2 at fixed path).
+    then peaks at unit_peak / T^2 (x'' scales as 1/T^2 at fixed path). Remembered per move (a pure
+    function of its geometry and law).
     """
+    key = (tuple(np.asarray(start, float).tolist()), tuple(np.asarray(end, float).tolist()),
+           None if lift is None else tuple(np.asarray(lift, float).ravel().tolist()), repr(law))
+    if key not in _UNIT_PEAKS:
+        if len(_UNIT_PEAKS) > 256:
+            _UNIT_PEAKS.clear()
+        _UNIT_PEAKS[key] = _unit_peak(start, end, lift, law)
+    return _UNIT_PEAKS[key]
+
+
+def _unit_peak(start, end, lift, law) -> float:
     traj = CartesianTrajectory((Segment(np.asarray(start, float), np.asarray(end, float), 1.0, lift, law),))
 
     def acc(u):

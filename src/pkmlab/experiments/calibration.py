@@ -1,0 +1,201 @@
+"""Calibration of the elastic robots on one designated row of the paper per robot (issue 9, item 4).
+
+The elastic plant (``plant/elastic.py``) has a few numbers the paper does not give. All but one per
+robot are chosen from the parts (materials and dimensions, ``nominal_parts``); the one left is
+calibrated here so that the simulated robot matches **one** measured figure of the paper, and
+every other figure of Tables III-V is then a prediction (``experiments/prediction.py``).
+
+=====  =====================================  ==========================  =======================
+robot  calibrated number                      plausible range             designated row
+=====  =====================================  ==========================  =======================
+R4     f_1, first mode with the motors        20-150 Hz                   Table IV, feedforward
+       locked [Hz] (sets k; zeta_1 = 0.02     (light carbon-arm Delta     RMSE 1.7 mm (20 G,
+       kept, the parts' choice)               robots: tens of Hz)         200 g payload)
+PAR2   zeta_1, the first mode's damping       0.01-0.20 (bolted steel /   Table III, PD
+       ratio (f_1 from the parts kept)        aluminium structures with   stop-point range:
+                                              clamped hubs: 1-10 %; 20 %  [-2.3, 2.3] deg,
+                                              with a damped coupling)     width 4.6 deg
+=====  =====================================  ==========================  =======================
+
+Why these two numbers. On R4, the feedback bandwidth the margins allow is set by the derivative gain
+against the rotor inertia and the loop's delay (``docs/margins.md``), almost independent of f_1; the
+errors then grow as the transmission softens (the plate lags and rings on it): with the scenarios'
+gains the feedforward's RMSE falls monotonically with f_1 (9.4 mm at 20 Hz, 1.75 at 30.4, 1.19 at
+35.0, 0.53 at 51.3, 0.24 at 150, measured with this module's ``evaluate``). On PAR2 the reverse holds: the slow stop-point errors of a PD do
+not see the 87 Hz mode, but the mode's resonance peak (1 / (2 zeta)) caps the gain margin, so the
+largest PD bandwidth meeting 6 dB / 30 deg grows with zeta_1, and PD's stop-point range falls as it
+grows. Each calibration therefore re-designs the PD at every candidate zeta_1 (``propose_gains``
+on a coarse pose grid: the largest bandwidth of the PD's critically damped design meeting the
+margins), as a designer of the real robot would have had to.
+
+``calibrate(name)`` reruns the procedure (brentq on the log of the number, within its plausible
+range); ``CALIBRATED`` holds the values it landed on, which the built-in scenarios use (a test
+reruns it and checks it lands there).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """One robot's calibration: set ``parameter`` (a dotted scenario path) so that ``metric`` of
+    ``controller`` in ``scenario`` equals ``target`` (the paper's figure), within ``bounds``."""
+
+    robot: str
+    scenario: str
+    controller: str
+    parameter: str
+    unit: str
+    bounds: tuple[float, float]
+    """the physically plausible range, stated before calibrating."""
+    metric: str
+    """"rmse_mm", or "stop_range_deg" (max - min of the stop-point errors)."""
+    target: float
+    row: str
+    """the paper's row, in words."""
+    redesign: tuple[str, ...] = ()
+    """controllers whose feedback is re-placed at the largest bandwidth meeting the margins at each
+    candidate value (``propose_gains``), before the run."""
+    fixed: tuple[str, ...] = ()
+    """scenario assignments applied at every candidate (the plant model, the chosen other number)."""
+    why: str = ""
+
+
+CALIBRATIONS = {
+    "r4": Calibration(
+        robot="r4", scenario="r4-20g-payload", controller="dual_space_ff_tuned",
+        parameter="plant.params.first_mode_hz", unit="Hz", bounds=(20.0, 150.0), metric="rmse_mm", target=1.7,
+        row="Table IV, dual-space feedforward RMSE (20 G, 200 g payload, K_ffc tuned)",
+        fixed=('plant.model="elastic"', "plant.params.damping_ratio=0.02"),
+        why="the feedforward's RMSE falls monotonically with f_1 at fixed (margin-limited) gains"),
+    "par2": Calibration(
+        robot="par2", scenario="par2-20g", controller="pd",
+        parameter="plant.params.damping_ratio", unit="", bounds=(0.01, 0.2), metric="stop_range_deg", target=4.6,
+        row="Table III, PD stop-point errors [-2.3, 2.3] deg (range 4.6 deg)", redesign=("pd",),
+        fixed=('plant.model="elastic"',),
+        why="the PD bandwidth the margins allow grows with zeta_1, and its stop-point range falls"),
+}
+
+
+CALIBRATED = {"r4": 30.8, "par2": 0.033}
+"""The values ``calibrate`` lands on (R4 30.77 Hz, PAR2 0.0328; rounded to 0.1 Hz and 0.001), used by the built-in
+scenarios' ``[plant.params]``. Rerun with ``pkmlab calibrate r4`` / ``pkmlab calibrate par2``."""
+
+
+COARSE_POSES = 3
+"""Poses per axis of the grid ``propose_gains`` checks during a calibration (the final gains of the
+scenarios are checked on the full grid by ``experiments/margins.py`` and its tests)."""
+
+
+def _metric(row: dict, metric: str) -> float:
+    if metric == "stop_range_deg":
+        lo, hi = row.get("stop_point_errors_deg_min"), row.get("stop_point_errors_deg_max")
+        return float(hi - lo) if lo is not None and hi is not None else math.nan
+    return float(row[metric])
+
+
+def redesigned(cal: Calibration, scenario, value: float):
+    """The scenario with ``cal.parameter = value`` and the ``redesign`` controllers' feedback re-placed
+    at the largest bandwidth meeting the margins there. Returns (scenario, {controller: gains})."""
+    from .margins import pose_grid, propose_gains
+    from .pipeline import build
+    from .runs import assignment
+
+    sc = scenario.override(list(cal.fixed) + [assignment(scenario, cal.parameter, value)])
+    gains = {}
+    for name in cal.redesign:
+        b = build(sc)
+        grid = pose_grid(b, COARSE_POSES)
+        g = propose_gains(b, name, grid=grid, rtol=0.01, n_scan=16)
+        if g["gains"] is None:
+            raise ConfigError(f"calibration of {cal.robot}: no bandwidth of {name} meets the margins at "
+                              f"{cal.parameter} = {value:.4g}")
+        gains[name] = g["gains"]
+        sc = sc.override([f"controllers.{name}.gains.{k}={float(v)!r}" for k, v in g["gains"].items()])
+    return sc, gains
+
+
+def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
+    """The designated metric at ``cal.parameter = value``: {"value", "metric", "gains", "row"}. The
+    run is the scenario's own protocol (its K_ffc sweep included)."""
+    from ..scenarios.schema import load
+    from .runs import run_point
+
+    base = load(cal.scenario) if scenario is None else scenario
+    sc, gains = redesigned(cal, base, value)
+    try:
+        rows = run_point(sc, {}, controllers=(cal.controller,))
+    except ConfigError as e:  # e.g. no feedforward run of the K_ffc sweep finished: too soft a robot
+        return {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e)}
+    row = rows[0]
+    m = _metric(row, cal.metric)
+    if row.get("estop_code"):
+        m = math.nan  # a stopped run has no stop-point range to compare
+    return {"value": float(value), "metric": m, "gains": gains, "estop": row.get("estop_cause", "")}
+
+
+def calibrate(name: str, bounds: tuple[float, float] | None = None, xtol: float = 0.005,
+              progress: Callable[[dict], None] | None = None, scenario=None) -> dict:
+    """Rerun robot ``name``'s calibration: brentq on log(value) of metric(value) - target within
+    ``bounds`` (default the plausible range), to a relative tolerance ``xtol``. A bound where the run
+    fails or stops counts as beyond the target on that side. Returns {"robot", "parameter", "value",
+    "metric", "target", "bounds", "evaluations": [evaluate()...], "gains"}. ConfigError if the
+    target is not bracketed (the paper's figure is out of this model's reach within the range)."""
+    from scipy.optimize import brentq
+
+    if name not in CALIBRATIONS:
+        raise ConfigError(f"no calibration for {name!r}; there are: {', '.join(CALIBRATIONS)}")
+    cal = CALIBRATIONS[name]
+    lo, hi = cal.bounds if bounds is None else bounds
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise ConfigError(f"calibration bounds must be 0 < lo < hi, finite; got {lo!r}, {hi!r}")
+    evals = []
+    seen = {}
+
+    def f(logv):
+        if logv in seen:  # brentq evaluates the bounds again
+            return seen[logv]
+        r = evaluate(cal, math.exp(logv), scenario)
+        evals.append(r)
+        if progress:
+            progress(r)
+        m = r["metric"]
+        # failed or stopped: far too large an error
+        seen[logv] = math.log(m / cal.target) if math.isfinite(m) else 1e3
+        return seen[logv]
+
+    flo, fhi = f(math.log(lo)), f(math.log(hi))
+    if flo * fhi > 0:
+        raise ConfigError(f"calibration of {name}: {cal.metric} = {cal.target:g} is not reached within "
+                          f"{cal.parameter} in [{lo:g}, {hi:g}] (got {evals[0]['metric']:.4g} and "
+                          f"{evals[1]['metric']:.4g} at the bounds)")
+    x = brentq(f, math.log(lo), math.log(hi), xtol=xtol, rtol=xtol)
+    value = math.exp(x)
+    final = min(evals, key=lambda r: abs(math.log(r["value"] / value)))
+    return {"robot": name, "scenario": cal.scenario, "controller": cal.controller, "parameter": cal.parameter,
+            "unit": cal.unit, "value": value, "metric": final["metric"], "metric_name": cal.metric,
+            "target": cal.target, "row": cal.row, "bounds": [lo, hi], "gains": final["gains"],
+            "evaluations": evals}
+
+
+def describe(result: dict) -> str:
+    """One paragraph of a calibration's result, for the CLI and the report."""
+    unit = f" {result['unit']}" if result["unit"] else ""
+    lines = [f"{result['robot']}: {result['parameter']} = {result['value']:.4g}{unit} "
+             f"(plausible range {result['bounds'][0]:g}-{result['bounds'][1]:g}{unit}), "
+             f"{result['metric_name']} = {result['metric']:.4g} against the paper's {result['target']:g} "
+             f"({result['row']}); {len(result['evaluations'])} runs"]
+    for r in result["evaluations"]:
+        lines.append(f"  {result['parameter']} = {r['value']:.4g}: {result['metric_name']} = {r['metric']:.4g}")
+    return "\n".join(lines)
+
+
+__all__ = ["Calibration", "CALIBRATIONS", "CALIBRATED", "evaluate", "redesigned", "calibrate", "describe"]
