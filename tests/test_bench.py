@@ -26,6 +26,8 @@ def test_bench_parts_have_the_documented_keys(tmp_path):
     assert set(res["controller_step_us"]) == {"r4/dual_space_ff", "r4/dual_space_adaptive", "r4/pd", "par2/pd", "par2/dual_mode"}
     b = res["batch"]
     assert b["batch_size"] == 2 and b["robot_steps_per_s"] > 0 and b["speedup"] > 0
+    rp = bench.bench_run_point("delta-adept", repeats=1)
+    assert 0 < rp["loops_s"] and 0 < rp["loop_share"] == rp["loops_s"] / rp["run_point_s"]
     path = tmp_path / "b.json"
     bench.write_json(res, path)
     assert json.loads(path.read_text())["batch"]["batch_size"] == 2

@@ -103,9 +103,21 @@ def test_calibration_rejects_a_target_out_of_reach():
 
 @pytest.mark.parametrize("name", ["par2", "r4"])
 def test_calibration_reruns_and_lands_on_the_documented_value(name):
-    """The calibration procedure, rerun within +-15 % of the documented value, lands on it (to the
-    rounding of CALIBRATED, 3 digits, and the bisection's tolerance)."""
+    """The calibration procedure, rerun within +-8 % of the documented value (the full range's run is
+    `pkmlab calibrate`), lands on it (to the rounding of CALIBRATED and the bisection's tolerance)."""
     v = CAL.CALIBRATED[name]
-    r = CAL.calibrate(name, bounds=(v / 1.15, v * 1.15), xtol=0.01)
+    r = CAL.calibrate(name, bounds=(v / 1.08, v * 1.08), xtol=0.01)
     assert r["value"] == pytest.approx(v, rel=0.03)
     assert r["metric"] == pytest.approx(CAL.CALIBRATIONS[name].target, rel=0.05)
+
+
+def test_modes_figures_of_the_calibrated_robots(tmp_path):
+    """reproduce's modes figures: one per robot, and the f_1 range of the calibrated transmission
+    (R4's reference-pose f_1 is the calibrated one)."""
+    paths, text = PR.modes_figures(tmp_path, n=5)
+    assert set(paths) == {"R4", "PAR2"}
+    for p in paths.values():
+        assert (tmp_path / p).stat().st_size > 1000
+    assert f"R4: f_1 = {CAL.CALIBRATED['r4']:.1f} Hz at the reference pose" in text
+    lo, hi = (float(v) for v in text.split("R4: f_1 = ")[1].split("pose, ")[1].split(" Hz")[0].split("-"))
+    assert lo < CAL.CALIBRATED["r4"] < hi

@@ -179,6 +179,31 @@ def bench_batch(batch_size: int = 16, workers: int | None = None, repeats: int =
     }
 
 
+def bench_run_point(scenario: str = "r4-30g", repeats: int = 5) -> dict:
+    """Whole runs as a sweep makes them (``runs.run_point``: build, every controller's closed loop,
+    metrics) against the closed loops alone (``pipeline.closed_loop`` on an already built scenario),
+    one after the other in this process, the scenario's derived gains fixed once. The ratio is the
+    share of a sweep's time spent in the loops (issue 9's target: >= 0.85)."""
+    from .experiments.pipeline import build, closed_loop
+    from .experiments.runs import run_point, scenario_of
+
+    sc = scenario_of(scenario)
+    run_point(sc, {})  # kernels and caches warm
+    whole, loops = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_point(sc, {})
+        whole.append(time.perf_counter() - t0)
+        b = build(sc)
+        t0 = time.perf_counter()
+        for rc in b.resolved.controllers:
+            closed_loop(b, rc)
+        loops.append(time.perf_counter() - t0)
+    w, lp = float(np.median(whole)), float(np.median(loops))
+    return {"scenario": scenario, "run_point_s": w, "loops_s": lp, "loop_share": lp / w,
+            "run_point_s_spread": _stats(whole), "loops_s_spread": _stats(loops)}
+
+
 def bench_reproduce(warm_repeats: int = 2) -> dict:
     """`pkmlab reproduce` in fresh processes with a private numba cache: cold, then warm."""
     with tempfile.TemporaryDirectory(prefix="pkmlab-bench-") as tmp:
@@ -301,6 +326,8 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "batch" in parts:
         tick("batch")
         res["batch"] = bench_batch()
+        tick("whole runs against their loops")
+        res["run_point"] = bench_run_point()
     if "supervisor" in parts:
         tick("supervisor soak (10^6 inputs)")
         res["supervisor_soak"] = bench_supervisor_soak()

@@ -145,9 +145,10 @@ def combined_body(results: list[dict], head: str = "") -> str:
     return "\n\n".join(parts)
 
 
-def prediction_section(results: list[dict]) -> str:
+def prediction_section(results: list[dict], folder=None) -> str:
     """The prediction table of Tables III-V (experiments/prediction.py) from reproduce's results: the
-    paper's scenarios (elastic by default) and their rigid twins; "" without them."""
+    paper's scenarios (elastic by default) and their rigid twins, and the calibrated robots' modes
+    figures written into ``folder`` (None: no figures); "" without those scenarios."""
     from .experiments import prediction as PR
     from .experiments.pipeline import RIGID_SUFFIX
 
@@ -157,7 +158,7 @@ def prediction_section(results: list[dict]) -> str:
     elastic = {n: by[n] for n in PR.PAPER_SCENARIOS}
     rigid = {n: by[n + RIGID_SUFFIX] for n in PR.PAPER_SCENARIOS}
     rows, comps = PR.prediction_rows(elastic, rigid), PR.comparisons(elastic, rigid)
-    return PR.markdown(rows, comps, PR.transmissions_text())
+    return PR.markdown(rows, comps, PR.transmissions_text(), None if folder is None else PR.modes_figures(folder))
 
 
 def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
@@ -232,7 +233,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             results.sort(key=lambda r: order.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
-            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results, prediction_section(results)) + "\n")
+            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results, prediction_section(results, tmp)) + "\n")
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
@@ -905,6 +906,10 @@ def _print_bench(res: dict) -> None:
         out.print(f"batch: {b['batch_size']} runs of {b['scenario']} ({b['controller']}) over {b['workers']} processes: "
                   f"{b['robot_steps_per_s']:,.0f} robot steps/s vs {b['single_run_steps_per_s']:,.0f} one run at a time "
                   f"(x{b['speedup']:.2f})", highlight=False)
+    if "run_point" in res:
+        r = res["run_point"]
+        out.print(f"whole runs: {r['scenario']} run_point {r['run_point_s']:.3f} s, its closed loops {r['loops_s']:.3f} s: "
+                  f"{100 * r['loop_share']:.0f} % of a sweep's time in the loops", highlight=False)
     if "compare" in res:
         cmp = res["compare"]
         t = Table(title=f"closed loop, this pkmlab vs {cmp['baseline']} (medians of {cmp['rounds']} alternating rounds) [us / period]")

@@ -174,6 +174,9 @@ class DualModeController:
         self._a_nom = self.model.nominal_parameters()
         self._g = pack_gains(self.gains, self.model)
         self._tau = np.zeros(2)
+        m = self.gains.m_theta
+        # what supervised_estimates returns, made once (the real-time loop calls it every period)
+        self._sup = (np.zeros(1), np.array([-m]), np.array([m * (1.0 - 1e-12)]))
         self.reset()
 
     def reset(self) -> None:
@@ -196,8 +199,9 @@ class DualModeController:
         """([||theta||], [-M_theta], [M_theta]) for the supervisor: the sigma-projection bounds the norm
         of theta = a_hat - a_nom, so that norm is what sits at a bound (to 1e-12, the projection's
         rounding)."""
-        m = self.gains.m_theta
-        return np.array([math.sqrt(float(self.theta @ self.theta))]), np.array([-m]), np.array([m * (1.0 - 1e-12)])
+        norm, lo, hi = self._sup
+        norm[0] = math.sqrt(float(self.theta @ self.theta))
+        return norm, lo, hi
 
 
 BLOCKS = (ControllerKind("five_bar", "dual_mode", DualModeGains, lambda g, m, Ts, robot: DualModeController(g, m, Ts),

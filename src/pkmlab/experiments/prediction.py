@@ -162,6 +162,38 @@ def transmissions_text() -> str:
             "parts, `docs/elastic.md`): " + "; ".join(parts) + ".")
 
 
+MODE_SCENARIOS = {"R4": "r4-20g-payload", "PAR2": "par2-20g"}
+"""The scenario whose (calibrated) elastic robot each modes figure shows, without payload."""
+
+
+def modes_figures(folder, n: int = 31) -> tuple[dict, str]:
+    """The first-mode maps of the calibrated elastic robots (``elastic_figures.plot_first_mode_map``)
+    into folder/figures/modes_<robot>.png, and a paragraph with the range of f_1 over each robot's
+    region (motors locked). Returns ({robot: path relative to folder}, text)."""
+    from pathlib import Path
+
+    from ..plant.modes import first_mode_range
+    from ..scenarios import Scenario
+    from .elastic_figures import plot_first_mode_map
+    from .pipeline import build
+
+    folder = Path(folder)
+    (folder / "figures").mkdir(parents=True, exist_ok=True)
+    paths, parts = {}, []
+    for name, sc in MODE_SCENARIOS.items():
+        b = build(Scenario.builtin(sc))
+        robot = b.true_robot.with_params(payload_mass=0.0)
+        tr = b.resolved.plant_params.resolve(robot)
+        rel = f"figures/modes_{name.lower()}.png"
+        plot_first_mode_map(robot, tr, folder / rel, n=n, title=f"{name}, calibrated elastic robot: first mode")
+        paths[name] = rel
+        rng = first_mode_range(robot, tr, motors="locked")
+        parts.append(f"{name}: f_1 = {tr.first_mode_hz:.1f} Hz at the reference pose, {rng['min_hz']:.1f}-"
+                     f"{rng['max_hz']:.1f} Hz over the workspace (motors locked; {tr.free_hz:.1f} Hz with them free), "
+                     f"k = {tr.stiffness:.0f} N.m/rad, c = {tr.damping:.3g} N.m.s/rad, J_m = {tr.motor_inertia:g} kg m^2")
+    return paths, "The calibrated robots' first modes (`plant/modes.py`): " + "; ".join(parts) + "."
+
+
 def _fmt(v: float, digits: int = 3) -> str:
     return "-" if not math.isfinite(v) else f"{v:.{digits}g}"
 
@@ -182,8 +214,9 @@ def summary(rows: list[dict], comps: list[dict]) -> dict:
             "elastic_same_side": sum(bool(c["elastic_same"]) for c in comps)}
 
 
-def markdown(rows: list[dict], comps: list[dict], transmissions: str = "") -> str:
-    """The prediction table and the comparisons, as a report section."""
+def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes: tuple[dict, str] | None = None) -> str:
+    """The prediction table and the comparisons, as a report section; ``modes``: ``modes_figures``'
+    result, shown at the end."""
     s = summary(rows, comps)
     L = ["## Tables III-V predicted: rigid and elastic robots beside the paper\n",
          "Every row of the paper's Tables III-V, the encoder-measured errors (FK of the motor angles for R4). "
@@ -222,8 +255,12 @@ def markdown(rows: list[dict], comps: list[dict], transmissions: str = "") -> st
     L.append("")
     L.append(f"On the paper's side: {s['elastic_same_side']} of {s['comparisons']} on the elastic robot, "
              f"{s['rigid_same_side']} of {s['comparisons']} on the rigid one.\n")
+    if modes:
+        paths, text = modes
+        L.append(text + "\n")
+        L += [f"![{name}: first mode over the workspace]({p})\n" for name, p in paths.items()]
     return "\n".join(L)
 
 
 __all__ = ["ROWS", "CALIBRATED_ROWS", "PAPER_SCENARIOS", "COMPARISONS", "GOAL", "paper_results", "prediction_rows",
-           "comparisons", "summary", "markdown", "transmissions_text"]
+           "comparisons", "summary", "markdown", "transmissions_text", "modes_figures"]
