@@ -121,3 +121,14 @@ def test_modes_figures_of_the_calibrated_robots(tmp_path):
     assert f"R4: f_1 = {CAL.CALIBRATED['r4']:.1f} Hz at the reference pose" in text
     lo, hi = (float(v) for v in text.split("R4: f_1 = ")[1].split("pose, ")[1].split(" Hz")[0].split("-"))
     assert lo < CAL.CALIBRATED["r4"] < hi
+
+
+@pytest.mark.parametrize("args, msg", [(["nope"], "ROBOT must be one of"), (["r4", "--lo", "nan"], "finite bounds"),
+                                       (["par2", "--lo", "0.2", "--hi", "0.1"], "0 < lo < hi")])
+def test_calibrate_cli_refuses_bad_input_in_one_line(args, msg):
+    from typer.testing import CliRunner
+
+    from pkmlab.cli import app
+
+    r = CliRunner().invoke(app, ["calibrate", *args])
+    assert r.exit_code == 2 and msg in r.output and "Traceback" not in r.output

@@ -30,4 +30,5 @@ def test_too_few_substeps_are_caught():
     """The study can fail: one sub-step per 0.5 ms period on the elastic PAR2 is ~3e-4 of range off."""
     r = S.accuracy(_short("par2-20g"), substeps=1, controllers=("pd",))
     assert r["worst"] > 100 * S.TOLERANCE
-    assert S.choose(_short("par2-20g"), candidates=(1, 2))["substeps"] is None
+    c = S.choose(_short("par2-20g"), candidates=(1, 6), controllers=("pd",))
+    assert c["substeps"] == 6 and len(c["tried"]) == 2

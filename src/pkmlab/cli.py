@@ -684,6 +684,8 @@ def calibrate(
         bounds = None
         if lo is not None or hi is not None:
             bounds = (cal.bounds[0] if lo is None else lo, cal.bounds[1] if hi is None else hi)
+            if not (math.isfinite(bounds[0]) and math.isfinite(bounds[1]) and 0 < bounds[0] < bounds[1]):
+                raise CAL.ConfigError(f"--lo/--hi: expected finite bounds 0 < lo < hi, got {bounds[0]!r}, {bounds[1]!r}")
 
         def tick(r):
             m = r["metric"]

@@ -83,12 +83,12 @@ def accuracy(scenario, substeps: int | None = None, factor: int = FACTOR, contro
 
 
 def choose(scenario, candidates=CANDIDATES, tolerance: float = TOLERANCE, factor: int = FACTOR,
-           progress: Callable[[str], None] | None = None) -> dict:
-    """The smallest sub-step count of ``candidates`` whose runs stay within ``tolerance`` of the
-    reference (``accuracy``); {"substeps": n or None, "tried": [accuracy...]}."""
+           controllers=None, progress: Callable[[str], None] | None = None) -> dict:
+    """The smallest sub-step count of ``candidates`` whose runs (of ``controllers``, default all) stay
+    within ``tolerance`` of the reference (``accuracy``); {"substeps": n or None, "tried": [accuracy...]}."""
     tried = []
     for n in candidates:
-        r = accuracy(scenario, n, factor, progress=progress)
+        r = accuracy(scenario, n, factor, controllers, progress=progress)
         tried.append(r)
         if r["worst"] <= tolerance:
             return {"substeps": n, "tried": tried}
