@@ -130,18 +130,21 @@ def combined_body(results: list[dict], head: str = "") -> str:
     theirs (their headings one level down)."""
     from .experiments.pipeline import RIGID_SUFFIX
 
-    def section(r):
-        sec = r["section"].replace("](figures/", f"]({r['name']}/figures/")
+    def linked(r):  # the section's figure links, relative to the combined report
+        return r["section"].replace("](figures/", f"]({r['name']}/figures/")
+
+    def demoted(r):
+        sec = linked(r)
         return "#" + sec if sec.startswith("## ") else sec
 
     twins = [r for r in results if r["name"].endswith(RIGID_SUFFIX)]
     faults = [r for r in results if r.get("faults") and r not in twins]
     main = [r for r in results if r not in twins and r not in faults]
-    parts = ([head] if head else []) + [r["section"].replace("](figures/", f"]({r['name']}/figures/") for r in main]
+    parts = ([head] if head else []) + [linked(r) for r in main]
     for heading, group in ((FAULTS_HEADING, faults), (RIGID_HEADING, twins)):
         if group:
             parts.append(heading)
-            parts += [section(r) for r in group]
+            parts += [demoted(r) for r in group]
     return "\n\n".join(parts)
 
 

@@ -36,10 +36,9 @@ reruns it and checks it lands there).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
-import numpy as np
 
 from ..errors import ConfigError
 

@@ -441,12 +441,16 @@ _MEMO: dict[str, Result] = {}
 RIGID_SUFFIX = "-rigid"
 
 
+def _plant_model(sc: Scenario, model: str, params: dict) -> dict:
+    """``sc``'s [plant] table with another plant model and its parameters (Ts, drives, encoders kept)."""
+    return {**sc.plant.model_dump(), "model": model, "params": dict(params)}
+
+
 def rigid_twin(sc: Scenario) -> Scenario:
     """The scenario on the rigid robot, named <name>-rigid: ``plant.model = "rigid"`` without the elastic
     ``[plant.params]``, everything else (gains included) unchanged. What reproduce shows beside the
     elastic default (the rigid column of the prediction table)."""
-    plant = {**sc.plant.model_dump(), "model": "rigid", "params": {}}
-    return sc.replace(name=sc.name + RIGID_SUFFIX, plant=plant)
+    return sc.replace(name=sc.name + RIGID_SUFFIX, plant=_plant_model(sc, "rigid", {}))
 
 
 def on_plant_of(other: Scenario, sc: Scenario | None) -> Scenario:
@@ -454,8 +458,7 @@ def on_plant_of(other: Scenario, sc: Scenario | None) -> Scenario:
     feedforward takes the K_ffc tuned in r4-20g-payload *on the same robot*, rigid or elastic."""
     if sc is None or (other.plant.model, other.plant.params) == (sc.plant.model, sc.plant.params):
         return other
-    plant = {**other.plant.model_dump(), "model": sc.plant.model, "params": dict(sc.plant.params)}
-    return other.replace(plant=plant)
+    return other.replace(plant=_plant_model(other, sc.plant.model, sc.plant.params))
 
 
 def _other(name: str, tick, sc: Scenario | None = None) -> Result:
