@@ -73,6 +73,9 @@ SUP_CONTROLLER_FAILED = 12
 SUP_WORKSPACE_LIMIT = 13
 SUP_WATCHDOG = 14
 SUP_OVERRUN = 15
+SUP_CONTROLLER_ERROR = 16
+"""A controller (or state estimator) run from Python raised, or returned something that is not one
+finite torque per joint: a plug-in's bug stops its own run, never pkmlab (``closed_loop.simulate``)."""
 
 STOP_NAMES = {
     SUP_OK: "no stop",
@@ -91,6 +94,7 @@ STOP_NAMES = {
     SUP_WORKSPACE_LIMIT: "workspace limit",
     SUP_WATCHDOG: "watchdog: no fresh encoder sample",
     SUP_OVERRUN: "consecutive overruns of the control period",
+    SUP_CONTROLLER_ERROR: "controller error",
 }
 """Code -> readable cause."""
 
@@ -478,11 +482,13 @@ class Supervisor:
         self._state = initial_state(self.n, self._m)
         self._tau_prev = np.zeros(self.n)
         self._tau = np.zeros(self.n)
+        self._detail = None
 
     def reset_stop(self) -> None:
         """The explicit reset of a stop (nothing else clears it). Clears the latch and the
         stale-encoder history; warnings, pinned timers and tau_prev are kept."""
         s = self._state
+        self._detail = None
         s[S_CODE] = s[S_TIME] = s[S_ARG] = s[S_INDEX] = s[S_VALUE] = 0.0
         s[S_HAS_PREV] = 0.0
         s[N_HEADER:N_HEADER + 3 * self.n] = 0.0
@@ -534,18 +540,25 @@ class Supervisor:
         """The kernel's state vector (a compiled loop updates it in place)."""
         return self._state
 
-    def trigger(self, code: int, t: float, value: float = math.nan) -> None:
+    def trigger(self, code: int, t: float, value: float = math.nan, detail: str | None = None) -> None:
         """Latch a stop found outside the supervisor (e.g. SUP_WATCHDOG, SUP_OVERRUN at time t [s],
         with the offending value); the next ``step`` applies the stop law. A stop already latched
-        is kept (the first cause is the one recorded)."""
+        is kept (the first cause is the one recorded). ``detail``: words that say what failed (e.g.
+        "my_module.MyPD.step raised ValueError: ..."), put into the cause after its name."""
         if code not in STOP_NAMES or code == SUP_OK:
             raise ValueError(f"Supervisor.trigger: code {code} is not a stop code ({sorted(STOP_NAMES)[1:]})")
+        if not self.stopped and detail:
+            self._detail = str(detail)
         latch_external(self._state, int(code), float(t), float(value))
 
     @property
     def record(self) -> dict | None:
         """The stop as metrics.json records it (see ``stop_record``), None when running."""
-        return stop_record(self._state, self.n)
+        rec = stop_record(self._state, self.n)
+        if rec is not None and self._detail:
+            rec["cause"] = self.cause
+            rec["detail"] = self._detail
+        return rec
 
     @property
     def code(self) -> int:
@@ -565,7 +578,11 @@ class Supervisor:
     def cause(self) -> str | None:
         """The stop in words, naming the input and element, e.g.
         "non-finite command: tau_cmd[1] = nan at t = 0.25 s"; None when running."""
-        return describe_stop(self._state)
+        cause = describe_stop(self._state)
+        if cause is not None and self._detail:
+            name = STOP_NAMES.get(self.code, "")
+            cause = f"{name}: {self._detail}{cause[len(name):]}" if cause.startswith(name) else f"{cause}: {self._detail}"
+        return cause
 
     @property
     def warnings(self) -> tuple[str, ...]:

@@ -36,7 +36,7 @@ from ..plant.delta_plant import plant_acceleration
 from ..scenarios import Scenario, resolve
 from ..scenarios.schema import Resolved, ResolvedController
 from ..scenarios.tables import ScenarioError
-from ..simulation.closed_loop import Log
+from ..simulation.closed_loop import FailedController, Log
 from ..simulation.dispatch import run_closed_loop
 from ..trajectories import Reference, joint_reference
 from ..trajectories.reference import HeldStart
@@ -240,14 +240,16 @@ def _duration(s: float) -> str:
 
 # -- one closed loop ----------------------------------------------------------------------------
 
-def make_plant(b: Built, seed: int | None = None, encoder=None):
-    """The scenario's simulated robot (its ``plant.model``), on the plant's robot (payload, model errors)."""
+def make_plant(b: Built, seed: int | None = None, encoder=None, faults: bool = True):
+    """The scenario's simulated robot (its ``plant.model``), on the plant's robot (payload, model
+    errors), with the scenario's injected faults unless ``faults`` is False (the derived steps tune
+    on the fault-free robot)."""
     sc, res = b.scenario, b.resolved
     seed = sc.protocol.seed if seed is None else seed
     plant = res.plant.build(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, encoder or res.encoder, seed,
                             res.plant_params)
     # faults wrap the plant (and send the run to the Python loop); their noise has a seed of its own
-    return FaultyPlant(plant, res.faults, seed + 1) if res.faults else plant
+    return FaultyPlant(plant, res.faults, seed + 1) if res.faults and faults else plant
 
 
 def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
@@ -257,8 +259,22 @@ def make_observer(b: Built, rc: ResolvedController, kind: str | None = None):
 
         est = R.estimator(b.family, kind)
         params = est.params() if est.params is not None else None
-        return est.build(params, b.Ts, b.model)
-    return est.build(rc.estimator_params, b.Ts, b.model)
+        return _guarded(est, "estimator", est.build, params, b.Ts, b.model)
+    return _guarded(est, "estimator", est.build, rc.estimator_params, b.Ts, b.model)
+
+
+def _guarded(kind, what: str, build, *args):
+    """``build(*args)``; a plug-in's failure as a FailedController (its run stops in the first period,
+    naming the module and the error) instead of losing the scenario's other runs."""
+    from ..scenarios import registry as R
+
+    if R.is_builtin(kind):
+        return build(*args)
+    try:
+        return build(*args)
+    except Exception as e:  # noqa: BLE001 - a user's factory: any error is its run's stop
+        where = f"{getattr(build, '__module__', '?')}.{getattr(build, '__qualname__', type(build).__name__)}"
+        return FailedController(f"{what} {kind.kind!r} could not be built ({where} raised {type(e).__name__}: {e})")
 
 
 STALE_COUNTS = 4
@@ -278,7 +294,8 @@ def make_supervisor(b: Built, encoder=None):
 
 
 def make_controller(b: Built, rc: ResolvedController, gains=None):
-    return rc.kind.build(gains if gains is not None else rc.gains, rc.model, b.Ts, b.model)
+    return _guarded(rc.kind, "controller", rc.kind.build, gains if gains is not None else rc.gains, rc.model, b.Ts,
+                    b.model)
 
 
 def _compiled(b: Built, rc: ResolvedController) -> bool:
@@ -288,13 +305,30 @@ def _compiled(b: Built, rc: ResolvedController) -> bool:
     return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator) and not b.resolved.faults  # faults: Python loop
 
 
+class RunProgress(str):
+    """A progress label from inside a closed-loop run (the Python loop): the run's name, with
+    ``fraction`` of its periods done. A ``progress(label)`` callback that takes any string takes it;
+    the CLI shows it without counting a new run."""
+
+    fraction: float = 0.0
+
+
+def _within(label: str, fraction: float) -> RunProgress:
+    p = RunProgress(label)
+    p.fraction = float(fraction)
+    return p
+
+
 def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str | None = None, encoder=None,
-                seed: int | None = None) -> Log:
-    """One closed-loop run of controller ``rc`` (its gains, or ``gains``) on the scenario's plant."""
-    plant = make_plant(b, seed, encoder)
+                seed: int | None = None, faults: bool = True, progress=None) -> Log:
+    """One closed-loop run of controller ``rc`` (its gains, or ``gains``) on the scenario's plant
+    (without its injected faults if not ``faults``); ``progress(k, n)`` as the Python loop runs."""
+    plant = make_plant(b, seed, encoder, faults)
     obs = make_observer(b, rc, estimator)
     ctrl = make_controller(b, rc, gains)
-    log = run_closed_loop(plant, obs, ctrl, b.reference(), make_supervisor(b, encoder))
+    if isinstance(obs, FailedController):
+        ctrl = obs
+    log = run_closed_loop(plant, obs, ctrl, b.reference(), make_supervisor(b, encoder), progress)
     log.fault_events = list(getattr(plant, "events", ()))
     return log
 
@@ -407,7 +441,7 @@ def _run_step(b: Built, step, tick) -> dict:
     rc = next(c for c in b.resolved.controllers if c.name == step.controller)
     if step.kind == "kffc_sweep":
         def rmse(k):
-            log = closed_loop(b, rc, dataclasses.replace(rc.gains, k_ffc=k))
+            log = closed_loop(b, rc, dataclasses.replace(rc.gains, k_ffc=k), faults=False)
             m = metrics_of(b, log)
             return m["rmse_mm"] if log.ok else float("nan")
 
@@ -422,7 +456,7 @@ def _run_step(b: Built, step, tick) -> dict:
         for est in step.params.get("estimators", [rc.estimator.kind]):
             if tick:
                 tick(f"estimators: {est}, 2^{bits} counts/rev")
-            log = closed_loop(b, rc, gains, estimator=est, encoder=enc)
+            log = closed_loop(b, rc, gains, estimator=est, encoder=enc, faults=False)
             m = metrics_of(b, log)
             rows.append({
                 "estimator": est, "counts_per_rev": 2**bits, "velocity_rms_error": m.get("velocity_rms_error_rad_s"),
@@ -571,7 +605,7 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
         gains = _resolved_gains(b, rc, steps, tick, related)
         tick(rc.name)
         c0 = time.perf_counter()
-        log = closed_loop(b, rc, gains)
+        log = closed_loop(b, rc, gains, progress=lambda k, n, name=rc.name: tick(_within(name, k / n)))
         m = metrics_of(b, log)
         for fieldname in rc.refs:
             m[fieldname] = float(getattr(gains, fieldname))

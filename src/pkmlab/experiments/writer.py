@@ -46,19 +46,41 @@ def write_signals(result: Result, folder: Path) -> list[str]:
 
 # -- figures ----------------------------------------------------------------------------------------
 
-def write_figures(result: Result, folder: Path) -> dict[str, str]:
+def write_figures(result: Result, folder: Path, problems: list[dict] | None = None) -> dict[str, str]:
     """The figures (PNG, plus the scenario's ``outputs.figure_formats``); name -> path of the PNG
-    relative to ``folder``."""
+    relative to ``folder``. A figure set that fails is left out and recorded in ``problems``
+    ({"what", "error"}): a figure never costs the run's results."""
     from .figures import output_formats
 
+    problems = [] if problems is None else problems
+    figs: dict[str, str] = {}
     with output_formats(tuple(result.scenario.outputs.figure_formats)):
-        figs = _write_figures(result, folder)
+        _guard(problems, "figures", lambda: figs.update(_write_figures(result, folder)))
         if result.resolved.faults and any(r.log.n_steps > 1 for r in result.runs.values()):
             from .fault_figures import fault_figure
 
-            fault_figure(result, folder / "figures" / "faults.png")
-            figs["faults"] = "figures/faults.png"
-        return figs
+            def faults():
+                fault_figure(result, folder / "figures" / "faults.png")
+                figs["faults"] = "figures/faults.png"
+
+            _guard(problems, "fault figure", faults)
+    fig_dir = folder / "figures"
+    if fig_dir.is_dir() and not any(fig_dir.iterdir()):  # nothing to draw (every run stopped in the hold)
+        fig_dir.rmdir()
+    return figs
+
+
+def _guard(problems: list[dict], what: str, fn):
+    """``fn()``, or None with the failure appended to ``problems``. Ctrl-C and SIGTERM pass through."""
+    try:
+        return fn()
+    except Exception as e:  # noqa: BLE001 - a figure or a report section: recorded, never fatal
+        import os
+
+        if os.environ.get("PKMLAB_DEBUG"):
+            raise
+        problems.append({"what": what, "error": f"{type(e).__name__}: {e}"})
+        return None
 
 
 def _write_figures(result: Result, folder: Path) -> dict[str, str]:
@@ -152,40 +174,70 @@ def metrics_document(result: Result, figures: dict) -> dict:
 
 # -- report.md -------------------------------------------------------------------------------------
 
-def report_section(result: Result, figures: dict, prefix: str = "") -> str:
+def report_section(result: Result, figures: dict, prefix: str = "", problems: list[dict] | None = None) -> str:
+    """The run's section of report.md: what happened first (stops, faults), then the robot family's
+    section. A section that fails is replaced by the generic one (every run's metrics), and the
+    failure is recorded in ``problems`` and said under the heading."""
     from . import report as REP
 
-    if result.resolved.family == "five_bar":
-        section = REP.five_bar_section(result, figures, prefix)
-    else:
-        section = REP.delta_family_section(result, figures, prefix)
-    status = REP.status_block(result)
-    faults = REP.fault_lines(result)
-    if faults:
-        status = "\n".join([status, *faults]) if status else "\n".join(faults)
+    problems = [] if problems is None else problems
+    build = REP.five_bar_section if result.resolved.family == "five_bar" else REP.delta_family_section
+    section = _guard(problems, "report section", lambda: build(result, figures, prefix))
+    if section is None:
+        section = _guard(problems, "generic report section", lambda: REP.generic_section(result, figures, prefix)) \
+            or f"## {result.scenario.name}\n\nSee metrics.json.\n"
+    status = _guard(problems, "status lines", lambda: "\n".join(
+        x for x in [REP.status_block(result), *REP.fault_lines(result)] if x)) or ""
+    status = "\n".join([status, *(problem_lines(problems))]) if problems else status
+    unlinked = [(k, v) for k, v in figures.items() if f"({prefix}{v})" not in section]
+    if unlinked:  # every figure written is linked from the report, whichever section drew the rest
+        section = section.rstrip("\n") + "\n\n" + "\n".join(f"![{_caption(result, k)}]({prefix}{v})\n"
+                                                             for k, v in unlinked)
     if not status:
         return section
     head, _, rest = section.partition("\n")  # what happened comes first, under the section's heading
     return f"{head}\n\n{status}\n{rest}"
 
 
+def _caption(result: Result, key: str) -> str:
+    """A figure's caption: the robot's name and what it draws."""
+    return f"{result.resolved.robot_name}: {key.replace('_', ' ')}"
+
+
+def problem_lines(problems: list[dict]) -> list[str]:
+    """What could not be drawn or written, in the report (the results themselves are in metrics.json
+    and the signals)."""
+    return [f"> **Not written: {p['what']}** ({p['error']}). The results are complete in metrics.json and "
+            "the signals files; please report this." for p in problems]
+
+
 def write_run(result: Result, folder: Path, extra: dict | None = None) -> dict:
     """Write ``result`` into ``folder`` (which exists and is empty: a staging folder); ``extra`` keys
-    go into metrics.json (e.g. the gains file a run applied). Returns {"metrics", "section", "figures"}."""
+    go into metrics.json (e.g. the gains file a run applied). Returns {"metrics", "section",
+    "figures", "problems"}.
+
+    The results come first: the signals, scenario.toml and metrics.json are written before any
+    figure or report section, and a figure or section that fails is left out, named in report.md and
+    in metrics.json's "problems", never fatal."""
     from .report import HEADER
 
     folder = Path(folder)
     write_signals(result, folder)
-    figs = write_figures(result, folder)
-    metrics = metrics_document(result, figs)
+    (folder / "scenario.toml").write_text(result.scenario.to_toml())
+    metrics = metrics_document(result, {})
     metrics.update(extra or {})
     write_json(metrics, folder / "metrics.json")
-    (folder / "scenario.toml").write_text(result.scenario.to_toml())
-    section = report_section(result, figs)
+    problems: list[dict] = []
+    figs = write_figures(result, folder, problems)
+    section = report_section(result, figs, problems=problems)
     if extra and "gains_file" in extra:  # the heading's run used a gains file: say so under it
         g = extra["gains_file"]
         used = ", ".join(f"{k} = {v:.6g}" for k, v in g.get("used", g["file"]).items())
         head, _, rest = section.partition("\n")
         section = f"{head}\n\nGains from `{g['path']}` (tuned on {g.get('tuned_on') or 'an unnamed scenario'}): {used}.\n{rest}"
+    metrics["figures"] = figs
+    if problems:
+        metrics["problems"] = problems
+    write_json(metrics, folder / "metrics.json")
     (folder / "report.md").write_text(HEADER + "\n" + section + "\n")
-    return {"metrics": metrics, "section": section, "figures": figs}
+    return {"metrics": metrics, "section": section, "figures": figs, "problems": problems}

@@ -17,12 +17,14 @@ and ``Log.estop`` = {"time_s", "cause", "code", "values"}.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..control.supervisor import (
-    SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, SupervisorLimits, supervised_estimates,
+    SUP_CONTROLLER_ERROR, SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, SupervisorLimits,
+    supervised_estimates,
 )
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..validation import check_reference
@@ -34,6 +36,56 @@ RESULT_ESTIMATOR_FAILED = "state estimator failed (forward kinematics of the enc
 RESULT_SINGULAR_CONTROL = "controller met a singular pose (J_m rank-deficient at the measured pose)"
 RESULT_ESTOP = "emergency stop"
 """A run the supervisor stopped: its result is "emergency stop: <cause>"."""
+
+
+def qualname(obj) -> str:
+    """``module.Class`` of an object: how a stop names the controller or estimator that failed."""
+    cls = type(obj)
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _short(v, width: int = 60) -> str:
+    r = repr(v)
+    return r if len(r) <= width else r[:width - 3] + "..."
+
+
+def as_command(c, n: int) -> tuple[np.ndarray | None, str | None]:
+    """A controller's output as the torque vector (n,) [N.m], or (None, what is wrong with it): not
+    None, a string, a scalar or another shape. Non-finite values pass: the supervisor's
+    non-finite-command check names the element."""
+    if c is None:
+        return None, "returned None, expected one torque per joint"
+    if isinstance(c, (str, bytes)):
+        return None, f"returned a {type(c).__name__} ({_short(c)}), expected one torque per joint"
+    try:
+        a = np.asarray(c, dtype=float)
+    except (TypeError, ValueError):
+        return None, f"returned {type(c).__name__} {_short(c)}, expected one number per joint"
+    if a.shape != (n,):
+        return None, f"returned shape {a.shape} ({_short(c)}), expected ({n},): one torque per joint"
+    return a, None
+
+
+class FailedController:
+    """Stands for a controller (or its estimator) that could not be built, e.g. a plug-in whose
+    factory raised: ``simulate`` stops its run in the first period with ``detail`` as the cause, so
+    that the scenario's other runs are kept."""
+
+    def __init__(self, detail: str):
+        self.detail = str(detail)
+
+    def reset(self):
+        raise RuntimeError(self.detail)
+
+    def signals(self):
+        return {}
+
+
+def raised(obj, method: str, e: Exception) -> str:
+    """The stop's words for an exception of a controller's or estimator's method."""
+    if isinstance(obj, FailedController):
+        return obj.detail
+    return f"{qualname(obj)}.{method} raised {type(e).__name__}: {e}"
 
 
 def default_supervisor(plant) -> Supervisor:
@@ -66,6 +118,62 @@ def finish_supervised(log: "Log", sup: Supervisor) -> None:
     if log.estop is not None:
         after = "" if log.result == RESULT_OK else f"; then {log.result}"
         log.result = f"{RESULT_ESTOP}: {log.estop['cause']}{after}"
+
+
+class _Estimates:
+    """Stands for the controller when the supervisor is sized: its estimates, taken once (a plug-in's
+    ``supervised_estimates`` may raise, and is called under guard)."""
+
+    def __init__(self, est):
+        if est is not None:
+            est = tuple(np.ascontiguousarray(a, dtype=float).reshape(-1) for a in est)
+            if len(est) != 3 or len({a.shape for a in est}) != 1:
+                raise ValueError("expected (theta, theta_lo, theta_hi), three vectors of one size")
+        self.values = est
+
+    def supervised_estimates(self):
+        return self.values
+
+
+def _estimate(observer, q_m, size: int, t: float, sup) -> np.ndarray:
+    """The observer's estimate (size,), or NaNs and a latched SUP_CONTROLLER_ERROR when it raised or
+    returned something else."""
+    try:
+        est = np.asarray(observer.update(q_m), dtype=float)
+    except Exception as e:  # noqa: BLE001 - a user's estimator: any error is its stop
+        sup.trigger(SUP_CONTROLLER_ERROR, t, detail=raised(observer, "update", e))
+        return np.full(size, np.nan)
+    if est.shape != (size,):
+        sup.trigger(SUP_CONTROLLER_ERROR, t, detail=f"{qualname(observer)}.update returned shape {est.shape}, "
+                                                     f"expected ({size},)")
+        return np.full(size, np.nan)
+    return est
+
+
+def _controller_step(controller, q_m, est, ref, n, t, sup, log, internals, k) -> np.ndarray:
+    """One period of the controller: its command (n,) [N.m], logged with its signals; zeros and a
+    latched stop when it failed (singular pose: SUP_CONTROLLER_FAILED; raised or returned no torque
+    vector: SUP_CONTROLLER_ERROR)."""
+    zeros = np.zeros(n)
+    try:
+        c = controller.step(q_m, est, ref)
+    except Exception as e:  # noqa: BLE001
+        sup.trigger(SUP_CONTROLLER_ERROR, t, detail=raised(controller, "step", e))
+        return zeros
+    if getattr(controller, "status", 0) != 0:
+        sup.trigger(SUP_CONTROLLER_FAILED, t)
+        return zeros
+    u, why = as_command(c, n)
+    if why is not None:
+        sup.trigger(SUP_CONTROLLER_ERROR, t, detail=f"{qualname(controller)}.step {why}")
+        return zeros
+    log.tau_cmd[k] = u
+    try:
+        for name, v in controller.signals().items():
+            internals[name][k] = v
+    except Exception as e:  # noqa: BLE001 - a signal of another size or name than at the start
+        sup.trigger(SUP_CONTROLLER_ERROR, t, detail=raised(controller, "signals", e))
+    return u
 
 
 @dataclass
@@ -154,7 +262,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
     once stopped (the observer is no longer run).
 
     ``q0``: start the plant at rest at these joint angles instead (e.g. off the reference).
-    ``progress``: optional callable(k, n) called every 500 periods.
+    ``progress``: optional callable(k, n) called about twice a second (and at least every 500 periods).
 
     Raises ConfigError before the loop if the reference is not on the plant's control grid
     (np.diff(reference.t) != plant.Ts, within a relative 1e-9), has a non-finite value, or does
@@ -182,15 +290,38 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
         plant.reset(np.asarray(q0, dtype=float), np.zeros(n))
     if plant.true_state().xd is not None:
         log.xd_true = z(m)
-    controller.reset()
-    sup, *_, hold_n = supervision_arguments(supervisor, plant, controller)
+    # A controller or estimator that raises, or returns no torque vector, stops its own run through the
+    # supervisor (SUP_CONTROLLER_ERROR, naming the object and what it did): the run is logged up to
+    # there and written like any other stop. pkmlab's own objects never do (they run compiled).
+    failed = None
+    try:
+        controller.reset()
+    except Exception as e:  # noqa: BLE001 - a user's controller: any error is its stop
+        failed = raised(controller, "reset", e)
+    try:
+        est0 = _Estimates(None if failed else supervised_estimates(controller))
+    except Exception as e:  # noqa: BLE001
+        failed, est0 = raised(controller, "supervised_estimates", e), _Estimates(None)
+    sup, *_, hold_n = supervision_arguments(supervisor, plant, est0)
     q_prev = plant.measure().copy()
-    observer.reset(q_prev.copy(), reference.qd[0])
-    internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}
+    if failed is None:
+        try:
+            observer.reset(q_prev.copy(), reference.qd[0])
+        except Exception as e:  # noqa: BLE001
+            failed = raised(observer, "reset", e)
+    internals = {}
+    if failed is None:
+        try:
+            internals = {k: np.full((N, np.size(v)), np.nan) for k, v in controller.signals().items()}
+        except Exception as e:  # noqa: BLE001
+            failed = raised(controller, "signals", e)
+    if failed is not None:
+        sup.trigger(SUP_CONTROLLER_ERROR, 0.0, detail=failed)
     log.internals = internals
     zeros = np.zeros(n)
     no_x = m != 3 or not cartesian
     stop_k = -1
+    shown = time.perf_counter()
     for k in range(N):
         t = k * Ts
         ref = RefSample(reference.x[k], reference.xd[k], reference.xdd[k], reference.q[k], reference.qd[k],
@@ -212,7 +343,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
         qd_sup = qd_diff
         x_est = None
         if not sup.stopped and np.all(np.isfinite(q_m)):  # a non-finite reading is the supervisor's to catch
-            est = observer.update(q_m)
+            est = _estimate(observer, q_m, 2 * m if cartesian else n, t, sup)
             ok = True
             if cartesian:
                 log.x_est[k] = est[:m]
@@ -222,22 +353,25 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
             else:
                 log.qd_est[k] = est
                 qd_sup = est
-            if not ok:
+            if sup.stopped:  # the estimator failed
+                pass
+            elif not ok:
                 sup.trigger(SUP_ESTIMATOR_FAILED, t)
             else:
-                c = controller.step(q_m, est, ref)
-                if getattr(controller, "status", 0) != 0:
-                    sup.trigger(SUP_CONTROLLER_FAILED, t)
-                else:
-                    u = c
-                    log.tau_cmd[k] = u
-                    for name, v in controller.signals().items():
-                        internals[name][k] = v
+                u = _controller_step(controller, q_m, est, ref, n, t, sup, log, internals, k)
         if sup.stopped:
             qd_sup = qd_diff  # the observer is no longer trusted (nor run)
-        est_b = supervised_estimates(controller)
+        try:
+            est_b = None if sup.code == SUP_CONTROLLER_ERROR else _Estimates(supervised_estimates(controller)).values
+        except Exception as e:  # noqa: BLE001
+            sup.trigger(SUP_CONTROLLER_ERROR, t, detail=raised(controller, "supervised_estimates", e))
+            est_b = None
         theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
-        tau = sup.step(t, q_m, qd_sup, ref.q, u, theta, bounds, x_est)
+        try:
+            tau = sup.step(t, q_m, qd_sup, ref.q, u, theta, bounds, x_est)
+        except ValueError as e:  # the controller's estimates are not vectors of its bounds' size
+            sup.trigger(SUP_CONTROLLER_ERROR, t, detail=f"{qualname(controller)}.supervised_estimates: {e}")
+            tau = sup.step(t, q_m, qd_sup, ref.q, zeros, None, None, x_est)
         q_prev = q_m
         if sup.stopped and stop_k < 0:
             stop_k = k
@@ -247,7 +381,9 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
         if st != PLANT_OK:
             log.result = STATUS_NAMES.get(st, f"plant status {st}")
             break
-        if progress is not None and k % 500 == 0:
+        if progress is not None and k % 500 == 0 or k % 10 == 0 and progress is not None and \
+                time.perf_counter() - shown > 0.5:  # a slow plug-in still shows its progress
+            shown = time.perf_counter()
             progress(k, N)
     log.saturated = bool(plant.saturated)
     finish_supervised(log, sup)

@@ -30,8 +30,12 @@ def compiled_loop_for(plant, observer, controller):
     return None
 
 
-def run_closed_loop(plant, observer, controller, reference, supervisor=None) -> Log:
+def run_closed_loop(plant, observer, controller, reference, supervisor=None, progress=None) -> Log:
     """``controller`` with ``observer`` on ``plant`` along ``reference``, through ``supervisor``
-    (None: the plant's torque limit and the robot's joint limits): compiled where possible."""
-    loop = compiled_loop_for(plant, observer, controller) or simulate
-    return loop(plant, observer, controller, reference, supervisor=supervisor)
+    (None: the plant's torque limit and the robot's joint limits): compiled where possible.
+    ``progress(k, n)``: called as the Python loop runs (a compiled loop takes milliseconds and is not
+    reported)."""
+    loop = compiled_loop_for(plant, observer, controller)
+    if loop is not None:
+        return loop(plant, observer, controller, reference, supervisor=supervisor)
+    return simulate(plant, observer, controller, reference, supervisor=supervisor, progress=progress)
