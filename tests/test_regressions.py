@@ -47,21 +47,27 @@ def test_r4_30g_names_its_feedforwards_by_what_they_are():
     assert "dual_space_ff" in [c.name for c in Scenario.builtin("delta-adept").controllers]
 
 
-def test_an_overshooting_controller_is_named_in_the_report():
-    runs = {"ad": SimpleNamespace(kind="dual_space_adaptive", finished=True, log=SimpleNamespace(t=[0, 1], n_steps=2),
-                                  metrics={"peak_acceleration_g": 32.8, "saturated": False}),
-            "ff": SimpleNamespace(kind="dual_space_ff", finished=True, log=SimpleNamespace(t=[0, 1], n_steps=2),
-                                  metrics={"peak_acceleration_g": 30.3, "saturated": False})}
+def test_an_overshooting_controller_is_named_in_the_report_with_its_measured_cause():
+    """An overshoot is explained by what was measured: the true error's peak against the encoders'
+    (the plate swinging beyond the motors: a vibration; the motors themselves behind: a tracking lag)."""
     import numpy as np
 
-    for r in runs.values():
-        r.log = SimpleNamespace(t=np.array([0.0, 1.0]), n_steps=2)
+    def run(g, enc_mm, true_mm):
+        m = {"peak_acceleration_g": g, "saturated": False, "error_peaks_z_mm": [-enc_mm, enc_mm],
+             "error_peaks_z_true_mm": [-true_mm, true_mm], "vibration_rms_g": 3.0, "vibration_peak_g": 9.0,
+             "vibration_hz": 31.0}
+        return SimpleNamespace(kind="dual_space_ff", finished=True, log=SimpleNamespace(t=np.array([0.0, 1.0]), n_steps=2),
+                               metrics=m)
+
+    runs = {"vib": run(32.8, 1.0, 2.0), "lag": run(33.0, 1.0, 1.1), "ok": run(30.3, 1.0, 5.0)}
     res = SimpleNamespace(runs=runs, unfinished={}, scenario=SimpleNamespace(
         trajectory=SimpleNamespace(peak_acceleration_g=30.0), protocol=SimpleNamespace(settle_time_s=0.0)),
         resolved=SimpleNamespace(actuator=SimpleNamespace(torque_limit=127.0)))
-    text = report.status_block(res)
-    assert "**ad** reached 32.8 G, 9 % above the 30 G asked" in text and "adaptive estimates" in text
-    assert "**ff**" not in text  # 1 % over: within the tolerance
+    lines = {ln.split("**")[1]: ln for ln in report.status_block(res).splitlines() if "reached" in ln}
+    assert "9 % above the 30 G asked" in lines["vib"] and "a vibration" in lines["vib"] and "2.00 x" in lines["vib"]
+    assert "mainly at 31.0 Hz" in lines["vib"]
+    assert "tracking lag" in lines["lag"] and "vibration:" not in lines["lag"]
+    assert "ok" not in lines  # 1 % over: within the tolerance
 
 
 def test_the_100g_report_draws_no_conclusion_from_another_acceleration(tmp_path):

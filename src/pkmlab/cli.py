@@ -13,7 +13,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn,
+                           TimeRemainingColumn)
 
 from ._process import Terminated as _Terminated
 from .errors import ConfigError, PkmlabError
@@ -34,7 +35,11 @@ out = Console(soft_wrap=True)
 def _progress():
     # transient: an error line is not preceded by a half-drawn bar (the summary follows a finished run)
     return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err, transient=True)
+                    TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=err, transient=True)
+
+
+def _duration(s: float) -> str:
+    return f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min"
 
 
 def _plural(n: int, word: str) -> str:
@@ -161,7 +166,18 @@ def prediction_section(results: list[dict], folder=None) -> str:
     elastic = {n: by[n] for n in PR.PAPER_SCENARIOS}
     rigid = {n: by[n + RIGID_SUFFIX] for n in PR.PAPER_SCENARIOS}
     rows, comps = PR.prediction_rows(elastic, rigid), PR.comparisons(elastic, rigid)
-    return PR.markdown(rows, comps, PR.transmissions_text(), None if folder is None else PR.modes_figures(folder))
+    verdicts = []
+    m100 = next((r["metrics"] for r in results if r["name"] == "r4-100g"), None)
+    paper = (m100 or {}).get("paper") or {}
+    if "dual_space_ff" in (m100 or {}).get("controllers", {}) and "torque_limit_nm" in paper:
+        from .experiments.delta_report import verdict_100g
+
+        z, g, g_paper = m100["reference"]["z_range_m"], m100["peak_acceleration_g"], paper["peak_acceleration_g"]
+        verdicts.append("The 100 G run (r4-100g, elastic robot), " + verdict_100g(
+            m100["controllers"]["dual_space_ff"], g, paper["torque_limit_nm"], 0.5 * (z[1] - z[0]), g_paper,
+            g == g_paper))
+    return PR.summary_paragraph(rows, comps, tuple(verdicts)) + "\n" + PR.markdown(
+        rows, comps, PR.transmissions_text(), None if folder is None else PR.modes_figures(folder))
 
 
 def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
@@ -188,9 +204,26 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         task = bar.add_task(_start_label(), total=total)
         started = {s.name: 0 for s in scenarios}
 
+        t_start = {}
+        done = []
+
         def on_message(name, label):
             if label is None:  # the scenario finished: its last run is done
                 bar.advance(task)
+                if combined:  # one line per scenario: visible in a log too, where the bar is not drawn
+                    done.append(name)
+                    t = bar.tasks[0]
+                    spent = time.time() - started_at
+                    left = spent * (t.total - t.completed) / t.completed if t.completed else math.nan
+                    err.print(f"[{len(done)}/{len(scenarios)}] {name} done in "
+                              f"{time.time() - t_start.get(name, started_at):.1f} s"
+                              + (f" (about {_duration(left)} left)" if len(done) < len(scenarios) and math.isfinite(left)
+                                 else ""), highlight=False)
+                return
+            t_start.setdefault(name, time.time())
+            fraction = getattr(label, "fraction", None)
+            if fraction is not None:  # within a run (a Python-loop controller): not a new run
+                bar.update(task, description=f"{name}: {label} {100 * fraction:.0f} %")
                 return
             if name not in started:  # a related scenario run inside a group (r4-30g's r4-20g-payload)
                 started[name] = 0
@@ -934,8 +967,16 @@ def _print_bench(res: dict) -> None:
         out.print(f"pkmlab reproduce: cold (compiling) {r['cold']:.1f} s, warm {r['warm']:.1f} s", highlight=False)
 
 
+def _num(v, fmt: str) -> str:
+    """A number for the terminal; "-" for what a stopped run did not measure (None, NaN)."""
+    return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+
 def _summary(r: dict) -> None:
     m = r["metrics"]
+    for p in r.get("problems") or ():  # a figure or a report section that failed: the results are written
+        err.print(f"warning: {m['scenario']}: {p['what']} not written ({escape(p['error'])}); the results are in "
+                  "metrics.json and the signals", highlight=False)
     for name, c in m["controllers"].items():
         keys = [k for k in ("rmse_deg", "rmse_mm") if k in c]
         extra = ("stop [{:+.2f}, {:+.2f}] deg".format(*c["stop_point_errors_deg"]) if "stop_point_errors_deg" in c else "")
@@ -952,8 +993,8 @@ def _summary(r: dict) -> None:
         for w in c.get("supervisor_warnings") or ():
             flags += f"  warning: {w}"
         out.print(
-            f"  {m['scenario']:<15} {name:<32} {keys[0]}={c[keys[0]]:.3f}  peak |tau|={c['torque_peak_nm']:.0f} N.m  "
-            f"peak acc={c['peak_acceleration_g']:.2f} G  {extra}{flags}",
+            f"  {m['scenario']:<15} {name:<32} {keys[0]}={_num(c[keys[0]], '.3f')}  peak |tau|="
+            f"{_num(c['torque_peak_nm'], '.0f')} N.m  peak acc={_num(c['peak_acceleration_g'], '.2f')} G  {extra}{flags}",
             highlight=False,
         )
 

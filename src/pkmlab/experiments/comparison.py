@@ -5,6 +5,7 @@ figures) and by the report; depends on neither."""
 from __future__ import annotations
 
 import json
+import math
 from importlib import resources
 from types import SimpleNamespace
 
@@ -14,17 +15,48 @@ from .delta_family import PAPER_GAMMA, PAPER_LAMBDA0
 from .pipeline import Result
 
 
-def fmt_range(v) -> str:
-    return f"[{v[0]:+.2f}, {v[1]:+.2f}]"
+def finite(v) -> bool:
+    """v is a number that was measured (not None, NaN or inf): a stopped run's metrics may not be."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def fmt_num(v, fmt: str = ".3f") -> str:
+    """A number for the report; "-" for what was not measured (None, NaN: a run stopped before)."""
+    return format(v, fmt) if finite(v) else "-"
+
+
+def fmt_range(v, fmt: str = "+.2f") -> str:
+    """[min, max] for the report; "-" for a range that was not measured."""
+    if v is None or not all(finite(x) for x in v):
+        return "-"
+    return f"[{v[0]:{fmt}}, {v[1]:{fmt}}]"
 
 
 def paper_results() -> dict:
     return json.loads(resources.files("pkmlab").joinpath("data/paper_results.json").read_text())
 
 
+PAPER_ROBOT = {"par2-20g": "par2", "r4-20g-payload": "r4", "r4-30g": "r4", "r4-100g": "r4"}
+"""The preset each of the paper's entries was measured on."""
+
+
+def is_papers_robot(result: Result, key: str) -> bool:
+    """The run's robot is the one the paper's entry ``key`` was measured on: that preset, unchanged (a
+    user's robot copied from a built-in scenario keeps its [comparison] but is not the paper's)."""
+    from ..scenarios import registry as R
+
+    preset = R.ROBOT_PRESETS.get(PAPER_ROBOT.get(key, ""))
+    return preset is not None and result.resolved.family == preset.family \
+        and result.resolved.robot_params == preset.params()
+
+
 def paper_entry(result: Result) -> dict | None:
+    """The paper's measured values this run compares with: [comparison] paper's entry, None when it
+    names none or the robot is not the paper's."""
     key = result.scenario.comparison.paper
-    return paper_results().get(key) if key else None
+    if not key or not is_papers_robot(result, key):
+        return None
+    return paper_results().get(key)
 
 
 # -- roles: which run stands for which of the paper's controllers ---------------------------------

@@ -26,6 +26,7 @@ from .figures import (  # noqa: F401  (importing .figures also sets Agg and the 
     _save,
     _shade_windows,
     is_float_noise,
+    mark_stops,
     mark_near_zero,
     output_formats,
     plot_true_error,
@@ -226,6 +227,7 @@ def cartesian_errors(logs: dict, path: Path, t0: float, labels=None, stop_window
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"e{AXES[j].lower()} [mm]")
     _flat_panels(axs, spreads, [0.0] * 3, "mm", 1000.0 * noise_floor_m, [f"e{a.lower()}" for a in AXES], 1.0)
+    mark_stops(axs, {k: logs[k] for k in chosen}, t0)
     _top_legend(axs[0], [true_error_proxy("plate")] if has_true else (), ENCODER_ERROR_TITLE if has_true else None)
     axs[-1].set_xlabel("t [s]")
     axs[-1].set_xlim(0, t_end)

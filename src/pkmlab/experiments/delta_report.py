@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 
-from .comparison import fmt_range as _rng
+
+from .comparison import finite, fmt_num, fmt_range, fmt_range as _rng
 
 FF, FF_RT, AD, AD_PG, PD = (
     "dual_space_ff", "dual_space_ff_retuned", "dual_space_adaptive", "dual_space_adaptive_paper_gains", "pd",
@@ -21,7 +23,8 @@ def heading(name: str, title: str, acc: float, payload_kg: float | None, table: 
     """'## name: title at 25 G with a 300 g payload (Table IV, Figs 12-14)', from the values run."""
     pay = "" if payload_kg is None else (f" with a {payload_kg * 1000:.0f} g payload" if payload_kg > 0 else " without payload")
     refs = ([f"Table {table}"] if table else []) + ([f"Figs {figs[0]}-{figs[-1]}"] if figs else [])
-    return f"## {name}: {title} at {acc:g} G{pay}" + (f" ({', '.join(refs)})" if refs else "") + "\n"
+    at = "" if title.rstrip().endswith(f"at {acc:g} G") else f" at {acc:g} G"  # a title that says it already
+    return f"## {name}: {title}{at}{pay}" + (f" ({', '.join(refs)})" if refs else "") + "\n"
 
 NOT_COMPARABLE = (
     "Absolute errors are not comparable with the paper's: pkmlab's R4 is a rigid simulated robot "
@@ -30,10 +33,12 @@ NOT_COMPARABLE = (
     "that should carry over is the relative one: which controller wins, and by what ratio."
 )
 NOT_COMPARABLE_ELASTIC = (
-    "Absolute errors are not comparable with the paper's: pkmlab's R4 here is a simulated robot with "
-    "elastic transmissions (chosen stiffness and damping, no other structural mode, no joint play, an "
-    "exact model structure, a stiffer feedback){ratios}. The comparison that should carry over is the "
-    "relative one: which controller wins, and by what ratio."
+    "Absolute errors: pkmlab's R4 here has elastic transmissions whose stiffness was calibrated on one "
+    "figure, Table IV's feedforward RMSE (docs/prediction.md){ratios}. Every other absolute error is a "
+    "prediction of that one mechanism, which leaves out what the prototype also has (joint play, friction "
+    "in the passive joints, sensor noise, other structural modes): see the prediction table for how far "
+    "each lands. The relative comparison, which controller wins and by what ratio, is the one the paper "
+    "makes."
 )
 ERRORS_NOTE = (
     "Errors twice: from the encoders, x_d - FK(encoder angles) (the rows without \"true plate\": what the "
@@ -49,11 +54,11 @@ ERRORS_NOTE = (
 
 
 def _mm(v) -> str:
-    return "-" if v is None else f"{v:.3f}"
+    return fmt_num(v, ".3f")
 
 
 def _rng3(v) -> str:
-    return "-" if v is None else f"[{v[0]:+.3f}, {v[1]:+.3f}]"
+    return fmt_range(v, "+.3f")
 
 
 def _yn(v: bool) -> str:
@@ -65,8 +70,8 @@ def _peak(v) -> float:
 
 
 def _pct(a: float, b: float) -> str:
-    """Relative difference (a - b) / b as a signed percentage."""
-    return f"{100.0 * (a - b) / b:+.1f} %"
+    """Relative difference (a - b) / b as a signed percentage; "-" when not measured."""
+    return fmt_num(100.0 * (a - b) / b, "+.1f") + " %" if finite(a) and finite(b) and b != 0 else "-"
 
 
 def _img(caption: str, figs: dict, key: str, prefix: str) -> list[str]:
@@ -74,14 +79,31 @@ def _img(caption: str, figs: dict, key: str, prefix: str) -> list[str]:
 
 
 def _theta_stats(result: dict, label: str) -> dict | None:
-    """End and mean (over the trajectory, t >= settle) of the adaptive estimates, None if absent."""
+    """End and mean (over the trajectory, t >= settle) of the adaptive estimates, None if absent (a
+    run stopped before the trajectory, or with no finite estimate)."""
     log = result.get("logs", {}).get(label)
     if log is None or "theta_hat" not in log.internals:
         return None
     n = log.n_steps
     th = log.internals["theta_hat"][:n]
-    m = log.t[:n] >= result["reference_info"]["settle_time_s"] - 1e-12
+    m = (log.t[:n] >= result["reference_info"]["settle_time_s"] - 1e-12) & np.all(np.isfinite(th), axis=1)
+    if not m.any():
+        return None
+    n = int(np.flatnonzero(m)[-1]) + 1  # the last finite estimate (a stopped run's later rows are NaN)
     return {"end": th[n - 1], "mean": th[m].mean(axis=0), "min": th[m].min(axis=0), "max": th[m].max(axis=0)}
+
+
+def _measured(*ms) -> bool:
+    """Every one of these runs finished and has a finite RMSE: a ratio of theirs means something."""
+    return all(m is not None and m.get("finished", True) and m.get("rmse_mm") is not None
+               and math.isfinite(m["rmse_mm"]) and m["rmse_mm"] > 0 for m in ms)
+
+
+def _unmeasured(label: str, met: dict, keys, names: dict | None = None) -> str:
+    """The sentence for a ratio that cannot be taken: which runs did not finish."""
+    names = {**NAMES, **(names or {})}
+    stopped = [names.get(k, k) for k in keys if not _measured(met.get(k))]
+    return f"- {label}: not compared ({', '.join(stopped)} did not finish)."
 
 
 def _bound_note(v: float, bounds) -> str:
@@ -143,12 +165,12 @@ def _metrics_rows(cols: list[tuple[str, str, dict | None, dict | None]], truth: 
         row("Error peaks (Z), true plate [mm]", pk(lambda d, th: _rng3(d.get("error_peaks_z_true_mm")))),
         row("RMSE [mm]", lambda k, d, th: f"{d['rmse_mm']:.2f}" if k == "paper" else _mm(d["rmse_mm"])),
         row("RMSE, true plate [mm]", pk(lambda d, th: _mm(d["rmse_true_mm"]))),
-        row("RMSE X / Y / Z [mm]", pk(lambda d, th: " / ".join(f"{v:.3f}" for v in d["rmse_axes_mm"]))),
+        row("RMSE X / Y / Z [mm]", pk(lambda d, th: " / ".join(fmt_num(v) for v in d["rmse_axes_mm"]))),
         row(f"Torque peak [N.m] (limit {torque_limit:g})",
-            lambda k, d, th: paper_torque if k == "paper" else f"{d['torque_peak_nm']:.1f}"),
+            lambda k, d, th: paper_torque if k == "paper" else fmt_num(d["torque_peak_nm"], ".1f")),
         row("Saturated", lambda k, d, th: "no" if k == "paper" else _yn(d["saturated"])),
         row("Achieved peak plate acceleration [G]",
-            lambda k, d, th: f"{paper_g:g}" if k == "paper" else f"{d['peak_acceleration_g']:.2f}"),
+            lambda k, d, th: f"{paper_g:g}" if k == "paper" else fmt_num(d["peak_acceleration_g"], ".2f")),
         row("K_ffc [kg]", lambda k, d, th: f"{d['k_ffc']:.3f}" if d is not None and "k_ffc" in d else "-"),
     ]
     if any(th is not None for *_, th in cols):
@@ -198,10 +220,13 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
     L = [heading(scenario, title, exp.peak_acceleration_g, exp.payload_kg, table, fig_numbers)]
     payload = f" Payload {exp.payload_kg * 1000:.0f} g (paper: {paper.get('payload_kg', 0) * 1000:.0f} g)."
     L.append(_reference_line(info, exp.n_cycles, payload + " Paper: one cycle about 0.4 s at 20 G, 0.35 s at 30 G."))
-    r_p = [pad["rmse_mm"] / ad["rmse_mm"], pff["rmse_mm"] / ff["rmse_mm"]]
     text = NOT_COMPARABLE_ELASTIC if getattr(exp, "elastic", False) else NOT_COMPARABLE
-    L.append(text.format(ratios=f" (here the paper's RMSE is {r_p[0]:.0f} x pkmlab's from the encoders for the "
-                                f"adaptive, {r_p[1]:.0f} x for the feedforward)") + "\n")
+    if _measured(ad, ff):
+        r_p = [pad["rmse_mm"] / ad["rmse_mm"], pff["rmse_mm"] / ff["rmse_mm"]]
+        L.append(text.format(ratios=f" (here the paper's RMSE is {r_p[0]:.2g} x pkmlab's from the encoders for the "
+                                    f"adaptive, {r_p[1]:.2g} x for the feedforward)") + "\n")
+    else:
+        L.append(text.format(ratios="") + "\n")
     L.append(ERRORS_NOTE + "\n")
 
     cols = [("Adaptive (paper)", "paper", pad, None), ("Adaptive (pkmlab)", "pkmlab", ad, _theta_stats(result, AD)),
@@ -219,17 +244,20 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
 
     L.append("### Acceptance ratios\n")
     p_ratio = pad["rmse_mm"] / pff["rmse_mm"]
-    r_ad_ff = ad["rmse_mm"] / ff["rmse_mm"]
     S = []
-    if FF_RT not in met:
+    if not _measured(ad, ff):
+        S.append(_unmeasured("Adaptive RMSE / FF RMSE", met, (AD, FF)))
+    elif FF_RT not in met:
+        r_ad_ff = ad["rmse_mm"] / ff["rmse_mm"]
         S.append(f"- Adaptive RMSE / tuned FF RMSE: paper {pad['rmse_mm']:.2f} / {pff['rmse_mm']:.2f} = {p_ratio:.2f} "
                  f"(the adaptive {_beats(p_ratio)}); pkmlab {ad['rmse_mm']:.3f} / {ff['rmse_mm']:.3f} = {r_ad_ff:.2f}: "
                  f"the adaptive {_beats(r_ad_ff)}.")
     else:
+        r_ad_ff = ad["rmse_mm"] / ff["rmse_mm"]
         S.append(f"- Adaptive RMSE / not-retuned FF RMSE (K_ffc = {ff['k_ffc']:.3f} kg, tuned at 20 G with payload): paper "
                  f"{pad['rmse_mm']:.2f} / {pff['rmse_mm']:.2f} = {p_ratio:.2f} (the adaptive {_beats(p_ratio)}); pkmlab "
                  f"{ad['rmse_mm']:.3f} / {ff['rmse_mm']:.3f} = {r_ad_ff:.2f}: the adaptive {_beats(r_ad_ff)}.")
-        if FF_RT in met:
+        if FF_RT in met and _measured(met[FF_RT]):
             rt = met[FF_RT]
             S.append(f"- Not-retuned FF RMSE / retuned FF RMSE (K_ffc {ff['k_ffc']:.3f} vs {rt['k_ffc']:.3f} kg): pkmlab "
                      f"{ff['rmse_mm']:.3f} / {rt['rmse_mm']:.3f} = {ff['rmse_mm'] / rt['rmse_mm']:.2f} "
@@ -237,7 +265,7 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
             r = ad["rmse_mm"] / rt["rmse_mm"]
             S.append(f"- Adaptive RMSE / retuned FF RMSE: pkmlab {ad['rmse_mm']:.3f} / {rt['rmse_mm']:.3f} = {r:.2f}: "
                      f"the adaptive {_beats(r)} (the retuned feedforward is the best any fixed K_ffc does here).")
-    if AD_PG in met:
+    if AD_PG in met and _measured(met[AD_PG], ff):
         pg = met[AD_PG]
         r = pg["rmse_mm"] / ff["rmse_mm"]
         which = "tuned" if FF_RT not in met else "not-retuned"
@@ -248,7 +276,7 @@ def r4_table_section(scenario: str, result: dict, paper: dict, figs: dict, exp, 
         S.append(f"- The tuned K_ffc = {k_t:.3f} kg is {_pct(k_t, m_eff)} from the plant's effective mass {m_eff:.3f} kg "
                  f"(its parameter M_tot = {truth['m_tot_kg']:.3f} kg; paper's tuned K_ffc 0.825 kg with payload, 0.625 kg without).")
     S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds)]
-    if PD in met:
+    if PD in met and _measured(met[PD], ff):
         pd = met[PD]
         S.append(f"- Baseline: the joint PD (no model, no feedforward) tracks with RMSE {pd['rmse_mm']:.3f} mm "
                  f"(error peaks X-Y {_rng3(pd['error_peaks_xy_mm'])} mm, Z {_rng3(pd['error_peaks_z_mm'])} mm), "
@@ -293,7 +321,7 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
     L.append("|---|---|---|---|---|---|---|---|")
     ratios = {}
     for name, a, b, c, d in rows:
-        if c is None or d is None:
+        if not _measured(c, d):  # a run that did not finish has no change to show
             continue
         pr = "-" if a is None else cell(a["rmse_mm"], b["rmse_mm"], ".2f")
         pxy = "-" if a is None else cell(_peak(a["error_peaks_xy_mm"]), _peak(b["error_peaks_xy_mm"]), ".2f")
@@ -308,7 +336,7 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
     pf = p30["dual_space_ff"]["rmse_mm"] / p20["dual_space_ff"]["rmse_mm"]
     S = [f"In the paper the adaptive's RMSE changes x{pa:.2f} and the not-retuned feedforward's x{pf:.2f}: the "
          f"adaptive is {'less' if pa < pf else 'more'} sensitive to the change of payload and acceleration."]
-    if AD in m20 and AD in m30 and FF in m20 and FF in m30:
+    if _measured(m20.get(AD), m30.get(AD), m20.get(FF), m30.get(FF)):
         ka = m30[AD]["rmse_mm"] / m20[AD]["rmse_mm"]
         kf = m30[FF]["rmse_mm"] / m20[FF]["rmse_mm"]
         same = (ka < kf) == (pa < pf)
@@ -316,7 +344,7 @@ def r4_change_section(result_20: dict, result_30: dict, paper: dict, keys=("r4-2
                  f"is {'less' if ka < kf else 'more'} sensitive, {'as in' if same else 'unlike'} the paper"
                  f"{'' if same else ' (the paper result is not reproduced)'}; the feedforward's growth is "
                  f"{kf / pf:.1f} x the paper's, the adaptive's {ka / pa:.1f} x.")
-        if FF_RT in m30:
+        if _measured(m30.get(FF_RT)):
             kr = m30[FF_RT]["rmse_mm"] / m20[FF]["rmse_mm"]
             S.append(f"Retuning K_ffc for 30 G leaves a change of x{kr:.2f} (what the higher acceleration costs a "
                      f"feedforward whose gain is kept optimal); the not-retuned feedforward's further x{kf / kr:.2f} is its "
@@ -359,11 +387,11 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
     L.append(ERRORS_NOTE + "\n")
     L.append("| Quantity | Paper | pkmlab |")
     L.append("|---|---|---|")
-    L.append(f"| Achieved peak plate acceleration [G] (asked {g:g}) | {g_paper:g} | {m['peak_acceleration_g']:.2f} ({_pct(m['peak_acceleration_g'], g)}) |")
-    L.append(f"| Torque peak [N.m] (limit {lim:g}) | within the limit | {m['torque_peak_nm']:.1f} "
-             f"({100 * m['torque_peak_nm'] / lim:.0f} % of the limit; command {m['torque_command_peak_nm']:.1f}) |")
+    L.append(f"| Achieved peak plate acceleration [G] (asked {g:g}) | {g_paper:g} | {fmt_num(m['peak_acceleration_g'], '.2f')} ({_pct(m['peak_acceleration_g'], g)}) |")
+    L.append(f"| Torque peak [N.m] (limit {lim:g}) | within the limit | {fmt_num(m['torque_peak_nm'], '.1f')} "
+             f"({fmt_num(100 * m['torque_peak_nm'] / lim, '.0f')} % of the limit; command {fmt_num(m['torque_command_peak_nm'], '.1f')}) |")
     L.append(f"| Saturated | no | {_yn(m['saturated'])} |")
-    L.append(f"| RMSE [mm] | - | {m['rmse_mm']:.3f} |")
+    L.append(f"| RMSE [mm] | - | {_mm(m['rmse_mm'])} |")
     L.append(f"| RMSE, true plate [mm] | - | {_mm(m.get('rmse_true_mm'))} |")
     L.append(f"| Error peaks (Z) [mm] | - | {_rng3(m['error_peaks_z_mm'])} |")
     L.append(f"| Error peaks (Z), true plate [mm] | - | {_rng3(m.get('error_peaks_z_true_mm'))} |")
@@ -375,12 +403,12 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
         L.append(f"| Frequency [Hz] | about 22.5 (a 5 cm sine at 100 G) | {info['frequency_hz']:.2f} |")
     if "vibration_rms_g" in m:
         L.append(f"| Plate vibration: true acceleration beyond the reference's, RMS / peak [G] | - | "
-                 f"{m['vibration_rms_g']:.2f} / {m['vibration_peak_g']:.2f} |")
+                 f"{fmt_num(m['vibration_rms_g'], '.2f')} / {fmt_num(m['vibration_peak_g'], '.2f')} |")
         mode = "" if first_mode_hz is None else f" (transmissions' first mode {first_mode_hz:.1f} Hz)"
-        L.append(f"| Vibration's main frequency [Hz] | - | {m['vibration_hz']:.1f}{mode} |")
+        L.append(f"| Vibration's main frequency [Hz] | - | {fmt_num(m['vibration_hz'], '.1f')}{mode} |")
     L.append(f"| Result | - | {m['result']} |")
     L.append("")
-    if first_mode_hz is not None and "vibration_rms_g" in m:
+    if first_mode_hz is not None and finite(m.get("vibration_rms_g")) and finite(m.get("vibration_hz")):
         carrier = info.get("frequency_hz")
         forced = carrier is not None and abs(m["vibration_hz"] - carrier) < 1.0
         why = (f"at the drive's own {carrier:.1f} Hz: a forced response, the plate swinging on the transmissions "
@@ -390,31 +418,64 @@ def r4_100g_section(result: dict, paper: dict, figs: dict, prefix: str = "", nam
                  f"acceleration has {m['vibration_rms_g']:.2f} G RMS beyond the reference's "
                  f"({m['vibration_peak_g']:.1f} G at its peak), {why}; its peak is {m['peak_acceleration_g']:.1f} G "
                  f"for the {g:g} G asked (Fig. 19).\n")
-    reach = m["peak_acceleration_g"] >= 0.99 * g
-    L.append(f"The plate {'reaches' if reach else 'does not reach'} {g:g} G ({m['peak_acceleration_g']:.2f} G) "
-             f"{'without' if not m['saturated'] else 'with'} saturating the motors, peak torque {m['torque_peak_nm']:.1f} N.m "
-             f"against {lim:g} N.m"
-             + (f": the paper's claim that 127 N.m motors suffice for 100 G "
-                f"{'holds' if reach and not m['saturated'] else 'does not hold'} for pkmlab's R4 model. " if same_case else
-                f" (this run is not the paper's case of {g_paper:g} G with 127 N.m motors: no conclusion on the paper's claim). ")
-             + 
-             f"The Z error stays within {_rng3(m['error_peaks_z_mm'])} mm from the encoders, "
-             f"{_rng3(m.get('error_peaks_z_true_mm'))} mm at the true plate (the paper gives no error figure for this run).\n")
+    L.append("Verdict, " + verdict_100g(m, g, lim, 0.5 * ptp, g_paper, same_case) + "\n")
     L += _img("Fig. 18: vertical tracking", figs, "tracking", prefix)
     L += _img("Fig. 19: plate acceleration", figs, "acceleration", prefix)
     L += _img(f"Motor torques, {g:g} G", figs, "torques", prefix)
     return "\n".join(L)
 
 
+TRACKING_TOLERANCE = 0.10
+"""A vertical oscillation is tracked when the plate's peak acceleration is within this fraction of the
+one asked and its Z error peaks (encoders and true plate) within this fraction of the amplitude."""
+
+
+def verdict_100g(m: dict, g: float, lim: float, amplitude_m: float, g_paper: float, same_case: bool) -> str:
+    """Whether the run does what the paper's 100 G claim says (127 N.m motors drive the plate at 100 G),
+    judged on all three: the acceleration reached (the true plate's peak within TRACKING_TOLERANCE of
+    ``g``), the tracking (encoder and true Z error peaks within TRACKING_TOLERANCE of the amplitude
+    [m]), and the torque (no saturation). Not the torque alone: a plate that overshoots to 146 G
+    with a 30 mm error on a 50 mm sine has not tracked 100 G."""
+    if not m.get("finished", True) or not finite(m.get("peak_acceleration_g")):
+        return (f"the run did not finish ({m.get('result', 'stopped')}): nothing to conclude on the {g:g} G "
+                "trajectory.")
+    got = m["peak_acceleration_g"]
+    z_enc = _peak(m["error_peaks_z_mm"]) * 1e-3
+    z_true = _peak(m["error_peaks_z_true_mm"]) * 1e-3 if m.get("error_peaks_z_true_mm") else z_enc
+    acc_ok = abs(got / g - 1.0) <= TRACKING_TOLERANCE
+    track_ok = max(z_enc, z_true) <= TRACKING_TOLERANCE * amplitude_m
+    torque_ok = not m["saturated"]
+    amp = amplitude_m * 1e3
+    parts = [
+        f"acceleration: the true plate peaks at {got:.1f} G for the {g:g} G asked ({_pct(got, g)}; "
+        f"{'within' if acc_ok else 'outside'} +-{100 * TRACKING_TOLERANCE:.0f} %)",
+        f"tracking: the Z error peaks at {1e3 * z_enc:.1f} mm from the encoders and {1e3 * z_true:.1f} mm at the "
+        f"true plate on a +-{amp:.1f} mm oscillation ({100 * max(z_enc, z_true) / amplitude_m:.0f} % of the "
+        f"amplitude; {'within' if track_ok else 'above'} {100 * TRACKING_TOLERANCE:.0f} %)",
+        f"torque: peak {m['torque_peak_nm']:.1f} N.m against {lim:g} N.m, {'no saturation' if torque_ok else 'saturated'}",
+    ]
+    held = acc_ok and track_ok and torque_ok
+    failed = [w for w, ok in (("acceleration", acc_ok), ("tracking", track_ok), ("torque", torque_ok)) if not ok]
+    if same_case:
+        concl = ("the paper's claim that 127 N.m motors drive the plate at 100 G holds for pkmlab's R4 model" if held
+                 else f"the paper's claim that 127 N.m motors drive the plate at 100 G does not hold for pkmlab's R4 "
+                      f"model: {' and '.join(failed)} fail{'s' if len(failed) == 1 else ''}")
+    else:
+        concl = (f"this run is not the paper's case of {g_paper:g} G with 127 N.m motors: no conclusion on the "
+                 f"paper's claim; the {g:g} G trajectory is {'tracked' if held else 'not tracked'}")
+    return "on three counts: " + "; ".join(parts) + f". So {concl} (the paper gives no error figure for this run)."
+
+
 # --- the Delta on the Adept cycle -----------------------------------------------------------------
 
 
 def delta_section(result: dict, figs: dict, exp, prefix: str = "", name: str = "delta-adept",
-                  title: str = "the Delta on the Adept cycle", names: dict | None = None, note: str | None = None) -> str:
+                  title: str = "the Delta on the Adept cycle", names: dict | None = None, note: str | None = None,
+                  robot: str = "Delta") -> str:
     """The Delta on the Adept cycle at 10 G: the controllers' metrics, torque against the limit, the
     adaptive estimates against the plant's effective parameters. ``names``: role -> the label to show
     instead of NAMES' (a scenario's own controller names); ``note``: the line under the reference
-    (default: the nominal Delta's)."""
+    (default: the nominal Delta's); ``robot``: the robot's name in the figures' captions."""
     names = {**NAMES, **(names or {})}
     met, info, truth = result["metrics"], result["reference_info"], result["truth"]
     lim = exp.actuator.torque_limit
@@ -439,14 +500,22 @@ def delta_section(result: dict, figs: dict, exp, prefix: str = "", name: str = "
     L.append("")
     S = []
     if FF in met and AD in met:
-        r = met[AD]["rmse_mm"] / met[FF]["rmse_mm"]
-        S.append(f"- {names[AD]} RMSE / {names[FF]} RMSE: {met[AD]['rmse_mm']:.3f} / {met[FF]['rmse_mm']:.3f} = {r:.2f}: the adaptive {_beats(r)}.")
+        if _measured(met[AD], met[FF]):
+            r = met[AD]["rmse_mm"] / met[FF]["rmse_mm"]
+            S.append(f"- {names[AD]} RMSE / {names[FF]} RMSE: {met[AD]['rmse_mm']:.3f} / {met[FF]['rmse_mm']:.3f} = {r:.2f}: the adaptive {_beats(r)}.")
+        else:
+            S.append(_unmeasured(f"{names[AD]} RMSE / {names[FF]} RMSE", met, (AD, FF), names))
     if FF in met and PD in met:
-        S.append(f"- {names[PD]} RMSE {met[PD]['rmse_mm']:.3f} mm: {met[PD]['rmse_mm'] / met[FF]['rmse_mm']:.0f} x the {names[FF]}'s.")
-    worst = max(met, key=lambda k: met[k]["torque_peak_nm"])
-    S.append(f"- Torque peak {met[worst]['torque_peak_nm']:.1f} N.m ({names.get(worst, worst)}) against the "
-             f"{lim:g} N.m limit ({100 * met[worst]['torque_peak_nm'] / lim:.0f} %); saturated: "
-             + ", ".join(f"{names.get(k, k)} {_yn(met[k]['saturated'])}" for k in labels) + ".")
+        if _measured(met[PD], met[FF]):
+            S.append(f"- {names[PD]} RMSE {met[PD]['rmse_mm']:.3f} mm: {met[PD]['rmse_mm'] / met[FF]['rmse_mm']:.0f} x the {names[FF]}'s.")
+        else:
+            S.append(_unmeasured(f"{names[PD]} RMSE / {names[FF]} RMSE", met, (PD, FF), names))
+    peaks = {k: met[k]["torque_peak_nm"] for k in met if fmt_num(met[k]["torque_peak_nm"]) != "-"}
+    if peaks:
+        worst = max(peaks, key=peaks.get)
+        S.append(f"- Torque peak {peaks[worst]:.1f} N.m ({names.get(worst, worst)}) against the "
+                 f"{lim:g} N.m limit ({100 * peaks[worst] / lim:.0f} %); saturated: "
+                 + ", ".join(f"{names.get(k, k)} {_yn(met[k]['saturated'])}" for k in labels) + ".")
     if FF in met:
         k = exp.ff.k_ffc
         S.append(f"- K_ffc = {k:.3f} kg is {_pct(k, truth['m_tot_effective_kg'])} from the plant's effective mass "
@@ -454,9 +523,10 @@ def delta_section(result: dict, figs: dict, exp, prefix: str = "", name: str = "
     S += ["- " + s for s in _estimate_sentences(result, (AD, AD_PG), bounds, names)]
     L += S
     L.append("")
-    L += _img("Delta: Cartesian tracking", figs, "tracking", prefix)
-    L += _img("Delta: Cartesian errors", figs, "errors", prefix)
-    L += _img("Delta: motor torques", figs, "torques", prefix)
-    L += _img("Delta: adaptive estimates", figs, "adaptation", prefix)
-    L += _img(f"Delta: adaptive estimates, {names[AD_PG]}", figs, "adaptation_paper_gains", prefix)
+    L += _img(f"{robot}: Cartesian tracking", figs, "tracking", prefix)
+    L += _img(f"{robot}: Cartesian errors", figs, "errors", prefix)
+    L += _img(f"{robot}: motor torques", figs, "torques", prefix)
+    L += _img(f"{robot}: adaptive estimates", figs, "adaptation", prefix)
+    L += _img(f"{robot}: adaptive estimates, {names[AD_PG]}", figs, "adaptation_paper_gains", prefix)
+    L += _img(f"{robot}: faults, tracking error and torque", figs, "faults", prefix)
     return "\n".join(L)

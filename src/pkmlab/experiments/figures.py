@@ -303,6 +303,22 @@ def plot_true_error(ax, t, e, line):
     ax.plot(t, e, color=line.get_color(), zorder=line.get_zorder() + 0.1, label="_nolegend_", **TRUE_ERROR_STYLE)
 
 
+STOP_STYLE = dict(color="tab:red", lw=1.0, ls="-.", alpha=0.85)
+"""A supervisor's stop on an error figure: a red dash-dotted line at its time."""
+
+
+def mark_stops(axs, logs: dict, t0: float = 0.0) -> bool:
+    """A line at each run's supervisor stop (``log.estop``) on every panel of ``axs``, at t - ``t0``
+    (the figure's time axis), labelled once on the first panel; stops before ``t0`` (in the hold) are
+    not on the axis. Returns whether any was drawn."""
+    times = sorted({float(log.estop["time_s"]) for log in logs.values()
+                    if getattr(log, "estop", None) is not None and log.estop["time_s"] >= t0 - 1e-12})
+    for i, ts in enumerate(times):
+        for j, ax in enumerate(axs):
+            ax.axvline(ts - t0, label="supervisor stop" if i == 0 and j == 0 else None, **STOP_STYLE)
+    return bool(times)
+
+
 # --- PAR2 (Figs 8-10 and the estimator study) ----------------------------------------------------
 
 STYLE = {"pd": dict(ls="--", color="tab:red", label=LABELS["pd"]),
@@ -349,6 +365,7 @@ def joint_errors(logs: dict, path: Path, stop_windows=()) -> Path:
                 plot_true_error(ax, log.t[:n], np.degrees(log.q_ref[:n, j] - q_true[:n, j]), line)
                 has_true = True
         ax.set_ylabel(f"error q{j + 1} [deg]")
+    mark_stops(axs, logs)
     handles, labels = axs[0].get_legend_handles_labels()
     if has_true:
         handles.append(true_error_proxy("arm angles"))

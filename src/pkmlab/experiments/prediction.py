@@ -214,6 +214,39 @@ def summary(rows: list[dict], comps: list[dict]) -> dict:
             "elastic_same_side": sum(bool(c["elastic_same"]) for c in comps)}
 
 
+def summary_paragraph(rows: list[dict], comps: list[dict], verdicts: tuple[str, ...] = ()) -> str:
+    """What was and was not reproduced, in words, from the prediction table and the comparisons (the
+    head of reproduce's report): the counts per robot, the comparisons whose side differs from the
+    paper's, the predicted rows furthest from the paper's, and ``verdicts`` (e.g. the 100 G run's)."""
+    s = summary(rows, comps)
+    pred = [r for r in rows if not r["calibrated"]]
+    cal = [r for r in rows if r["calibrated"]]
+    L = [f"**Summary.** Of the paper's {s['predicted_rows']} predicted rows of Tables III-V, "
+         f"**{s['elastic_within']}** land within x{GOAL:g} of the paper's on the elastic robot (the default), "
+         f"{s['rigid_within']} on the rigid one"]
+    if cal:
+        L[-1] += ("; " + ", ".join(f"{r['calibrated']} is calibrated on Table {r['table']}'s {r['controller']} "
+                                   f"{r['quantity']}{' (' + r['which'] + ')' if r['which'] else ''}" for r in cal))
+    L[-1] += "."
+    L.append(f"The paper's comparisons: {s['elastic_same_side']} of {s['comparisons']} come out on the paper's side on "
+             f"the elastic robot, {s['rigid_same_side']} of {s['comparisons']} on the rigid one.")
+    missed = [c for c in comps if c["elastic_same"] is False]
+    if missed:
+        L.append("Not reproduced on the elastic robot: " + "; ".join(
+            f"{c['label']} (paper {_fmt(c['paper'])}, pkmlab {_fmt(c['elastic'])})" for c in missed) + ".")
+    far = sorted((r for r in pred if math.isfinite(r["elastic_ratio"]) and r["elastic_ratio"] > 0),
+                 key=lambda r: -abs(math.log(r["elastic_ratio"])))[:3]
+    far = [r for r in far if not _within(r["elastic_ratio"])]
+    if far:
+        L.append("Furthest from the paper (elastic / paper): " + "; ".join(
+            f"Table {r['table']} {r['controller']} {r['quantity']}{' (' + r['which'] + ')' if r['which'] else ''} "
+            f"x{_fmt(r['elastic_ratio'])}" for r in far) + ".")
+    unmeasured = [r for r in pred if not math.isfinite(r["elastic_ratio"])]
+    if unmeasured:
+        L.append(f"{len(unmeasured)} predicted rows were not measured (a run did not finish).")
+    return " ".join(L + list(verdicts)) + "\n"
+
+
 def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes: tuple[dict, str] | None = None) -> str:
     """The prediction table and the comparisons, as a report section; ``modes``: ``modes_figures``'
     result, shown at the end."""
@@ -263,4 +296,4 @@ def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes
 
 
 __all__ = ["ROWS", "CALIBRATED_ROWS", "PAPER_SCENARIOS", "COMPARISONS", "GOAL", "paper_results", "prediction_rows",
-           "comparisons", "summary", "markdown", "transmissions_text", "modes_figures"]
+           "comparisons", "summary", "summary_paragraph", "markdown", "transmissions_text", "modes_figures"]

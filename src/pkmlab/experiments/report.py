@@ -6,7 +6,7 @@ import math
 
 
 from . import delta_report as DR
-from .comparison import by_role, first_mode_hz, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
+from .comparison import by_role, finite, first_mode_hz, fmt_num, fmt_range, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
 from .delta_report import heading
 
 
@@ -22,12 +22,8 @@ TRUE_KEYS_NOTE = ("Keys with \"true\": the true error (arm angles q_true, or the
 """The line under a generic metrics table that has both errors."""
 
 
-def _rng_or_dash(v) -> str:
-    return "-" if v is None else _rng(v)
-
-
-def _num_or_dash(v, fmt: str = ".3f") -> str:
-    return "-" if v is None else f"{v:{fmt}}"
+_rng_or_dash = _rng  # "-" for a range that was not measured
+_num_or_dash = fmt_num
 
 
 def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gains: list, figs: dict, prefix: str = "",
@@ -52,27 +48,35 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append(f"| Error peaks, true [deg] | - | {_rng_or_dash(pd.get('error_peaks_true_deg'))} | - | {_rng_or_dash(dm.get('error_peaks_true_deg'))} |")
     L.append(f"| Stop-point errors [deg] | {_rng(ppd['stop_point_errors_deg'])} | {_rng(pd['stop_point_errors_deg'])} | {_rng(pdm['stop_point_errors_deg'])} | {_rng(dm['stop_point_errors_deg'])} |")
     L.append(f"| Stop-point errors, true [deg] | - | {_rng_or_dash(pd.get('stop_point_errors_true_deg'))} | - | {_rng_or_dash(dm.get('stop_point_errors_true_deg'))} |")
-    L.append(f"| RMSE [deg] | - | {pd['rmse_deg']:.3f} | - | {dm['rmse_deg']:.3f} |")
+    L.append(f"| RMSE [deg] | - | {fmt_num(pd['rmse_deg'])} | - | {fmt_num(dm['rmse_deg'])} |")
     L.append(f"| RMSE, true [deg] | - | {_num_or_dash(pd.get('rmse_true_deg'))} | - | {_num_or_dash(dm.get('rmse_true_deg'))} |")
-    L.append(f"| Torque peak [N.m] (limit {paper['torque_limit_nm']}) | ~200-400 (Fig. 10) | {pd['torque_peak_nm']:.0f} | ~200-400 | {dm['torque_peak_nm']:.0f} |")
+    L.append(f"| Torque peak [N.m] (limit {paper['torque_limit_nm']}) | ~200-400 (Fig. 10) | {fmt_num(pd['torque_peak_nm'], '.0f')} | ~200-400 | {fmt_num(dm['torque_peak_nm'], '.0f')} |")
     L.append(f"| Saturated | no | {'yes' if pd['saturated'] else 'no'} | no | {'yes' if dm['saturated'] else 'no'} |")
-    L.append(f"| Achieved peak plate acceleration [G] | 20 | {pd['peak_acceleration_g']:.2f} | 20 | {dm['peak_acceleration_g']:.2f} |")
-    L.append(f"| RMS velocity error of the HGO [rad/s] | - | {pd['velocity_rms_error_rad_s']:.3f} | - | {dm['velocity_rms_error_rad_s']:.3f} |")
-    rpd = ppd["stop_point_errors_deg"][1] - ppd["stop_point_errors_deg"][0]
-    rdm = pdm["stop_point_errors_deg"][1] - pdm["stop_point_errors_deg"][0]
-    opd = pd["stop_point_errors_deg"][1] - pd["stop_point_errors_deg"][0]
-    odm = dm["stop_point_errors_deg"][1] - dm["stop_point_errors_deg"][0]
+    L.append(f"| Achieved peak plate acceleration [G] | 20 | {fmt_num(pd['peak_acceleration_g'], '.2f')} | 20 | {fmt_num(dm['peak_acceleration_g'], '.2f')} |")
+    L.append(f"| RMS velocity error of the HGO [rad/s] | - | {fmt_num(pd.get('velocity_rms_error_rad_s'))} | - | {fmt_num(dm.get('velocity_rms_error_rad_s'))} |")
+    def width(v):
+        return v[1] - v[0]
+
+    def peak(v):
+        return max(map(abs, v))
+
+    def ours(f, a, b):  # a ratio of pkmlab's, when both runs finished and measured it
+        ok = pd.get("finished", True) and dm.get("finished", True) and fmt_range(a) != "-" and fmt_range(b) != "-" \
+            and f(b) > 0
+        return fmt_num(f(a) / f(b), ".2f") if ok else "not measured (a run did not finish)"
+
     L.append("")
     L.append(
-        f"Stop-point error range, Dual Mode / PD: paper {rdm / rpd:.2f}, pkmlab {odm / opd:.2f}. "
-        f"Peak error magnitude, Dual Mode / PD: paper {max(map(abs, pdm['error_peaks_deg'])) / max(map(abs, ppd['error_peaks_deg'])):.2f}, "
-        f"pkmlab {max(map(abs, dm['error_peaks_deg'])) / max(map(abs, pd['error_peaks_deg'])):.2f} "
+        f"Stop-point error range, Dual Mode / PD: paper {width(pdm['stop_point_errors_deg']) / width(ppd['stop_point_errors_deg']):.2f}, "
+        f"pkmlab {ours(width, dm['stop_point_errors_deg'], pd['stop_point_errors_deg'])}. "
+        f"Peak error magnitude, Dual Mode / PD: paper {peak(pdm['error_peaks_deg']) / peak(ppd['error_peaks_deg']):.2f}, "
+        f"pkmlab {ours(peak, dm['error_peaks_deg'], pd['error_peaks_deg'])} "
         "(errors from the encoders, as the paper's).\n"
     )
-    L.append(f"![Fig. 8: tracking]({prefix}{figs['tracking']})\n")
-    L.append(f"![Fig. 9: errors]({prefix}{figs['errors']})\n")
-    L.append(f"![Fig. 10: torques]({prefix}{figs['torques']})\n")
-    L.append(f"![Dual Mode adaptive parameters]({prefix}{figs['adaptation']})\n")
+    for key, caption in (("tracking", "Fig. 8: tracking"), ("errors", "Fig. 9: errors"), ("torques", "Fig. 10: torques"),
+                         ("adaptation", "Dual Mode adaptive parameters")):
+        if key in figs:
+            L.append(f"![{caption}]({prefix}{figs[key]})\n")
     L.append("### Gains: the paper's Table II beside ours\n")
     L.append("The paper's gains come without units; ours are SI, each controller's feedback placed for the "
              "pkmlab PAR2 model" + (f" ({feedback})" if feedback else "") + ".\n")
@@ -93,10 +97,13 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
         b = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference"), None)
         if h is None or b is None:
             continue
-        bv = "HGO" if h["velocity_rms_error"] < b["velocity_rms_error"] else "BD"
-        bt = "HGO" if h["rmse_deg"] < b["rmse_deg"] else "BD"
-        L.append(f"| 2^{int(round(math.log2(c)))} | {h['velocity_rms_error']:.3f} | {b['velocity_rms_error']:.3f} | "
-                 f"{h['rmse_deg']:.3f} | {b['rmse_deg']:.3f} | {_rng(h['stop_point_errors_deg'])} | "
+        def better(key):
+            hv, bv_ = h[key], b[key]
+            return "-" if not (finite(hv) and finite(bv_)) else ("HGO" if hv < bv_ else "BD")
+
+        bv, bt = better("velocity_rms_error"), better("rmse_deg")
+        L.append(f"| 2^{int(round(math.log2(c)))} | {fmt_num(h['velocity_rms_error'])} | {fmt_num(b['velocity_rms_error'])} | "
+                 f"{fmt_num(h['rmse_deg'])} | {fmt_num(b['rmse_deg'])} | {_rng(h['stop_point_errors_deg'])} | "
                  f"{_rng(b['stop_point_errors_deg'])} | {bv} | {bt} |")
     L.append("")
     if "velocity" in figs:
@@ -123,7 +130,7 @@ def _fmt(v) -> str:
     if isinstance(v, (list, tuple)) and len(v) == 2:
         return _rng(v)
     if isinstance(v, float):
-        return f"{v:.4g}"
+        return fmt_num(v, ".4g")
     return "-" if v is None else str(v)
 
 
@@ -174,6 +181,36 @@ def fault_lines(result) -> list[str]:
     return L + rows + [""]
 
 
+VIBRATION_RATIO = 1.25
+"""A true error peak above this many times the encoders' says the plate (or arm) moves more than the
+motors: it vibrates on its transmissions; below, the motors themselves lag."""
+
+
+def overshoot_cause(m: dict) -> str:
+    """Why a run's plate went faster than asked, from what was measured: the true error's peak against
+    the encoders' (the plate swinging on elastic transmissions beyond the motors, or the motors' own
+    tracking lag), with the acceleration beyond the reference's (``vibration_*``)."""
+    enc, true, unit = None, None, "mm"
+    for a, b, u in (("error_peaks_z_mm", "error_peaks_z_true_mm", "mm"), ("error_peaks_deg", "error_peaks_true_deg", "deg")):
+        if fmt_range(m.get(a)) != "-":
+            enc = max(map(abs, m[a]))
+            true = max(map(abs, m[b])) if fmt_range(m.get(b)) != "-" else enc
+            unit = u
+            break
+    vib = ""
+    if finite(m.get("vibration_rms_g")):
+        vib = (f"; the true acceleration beyond the reference's is {m['vibration_rms_g']:.1f} G RMS, "
+               f"{m['vibration_peak_g']:.1f} G at its peak" + (f", mainly at {m['vibration_hz']:.1f} Hz"
+                                                              if finite(m.get("vibration_hz")) else ""))
+    if enc is None:
+        return "its tracking error's own acceleration adds to the reference's" + vib
+    if enc > 0 and true > VIBRATION_RATIO * enc:
+        return (f"a vibration: the plate swings on its transmissions beyond the motors (true error peak {true:.3g} {unit}, "
+                f"{true / enc:.2f} x the encoders' {enc:.3g} {unit}){vib}")
+    return (f"its tracking lag: the motors themselves lag and catch up (encoder error peak {enc:.3g} {unit}, the true "
+            f"one {true:.3g} {unit}){vib}")
+
+
 def status_block(result) -> str:
     """What happened, first: every run that did not finish, and every saturated one."""
     L = []
@@ -183,7 +220,7 @@ def status_block(result) -> str:
             L.append(f"> **{name} did not finish: the supervisor stopped it** ({stop_text(m['estop'])}). Its metrics "
                      "cover the part that ran and are left out of every ratio.\n")
             continue
-        L.append(f"> **{name} did not finish**: {why} at t = {m.get('stopped_at_s', float('nan')):.4f} s "
+        L.append(f"> **{name} did not finish**: {why} at t = {fmt_num(m.get('stopped_at_s'), '.4f')} s "
                  f"({m['n_steps_run']} of {m['n_steps_planned']} control periods). Its metrics cover the part "
                  "that ran and are left out of every ratio.\n")
     for name in getattr(result, "fault_stops", {}):
@@ -198,11 +235,9 @@ def status_block(result) -> str:
     asked = result.scenario.trajectory.peak_acceleration_g
     for name, r in result.runs.items():
         got = r.metrics.get("peak_acceleration_g")
-        if r.finished and got is not None and got > 1.05 * asked:
-            why = ("the ripple of its fast adaptive estimates" if r.kind in ("dual_space_adaptive", "dual_mode")
-                   else "its lag, caught up with an overshoot")
+        if r.finished and finite(got) and got > 1.05 * asked:
             L.append(f"> **{name}** reached {got:.1f} G, {100 * (got / asked - 1):.0f} % above the {asked:g} G asked: "
-                     f"its tracking error's own acceleration ({why}) adds to the reference's.\n")
+                     f"{overshoot_cause(r.metrics)}.\n")
     for name, r in result.runs.items():
         if r.metrics.get("saturated"):
             L.append(f"> **{name} saturated** its motors (command peak {r.metrics['torque_command_peak_nm']:.1f} N.m, "
@@ -346,7 +381,9 @@ def delta_family_section(result, figs: dict, prefix: str = "") -> str:
         return generic_section(result, figs, prefix)
     # a controller the scenario names otherwise than its role is shown under its own name
     names = {role: name for role, name in roles(result).items() if name != role}
+    robot = "R4" if sc.robot.preset == "r4" and not sc.robot.params else \
+        "Delta" if sc.robot.preset == "delta" and not sc.robot.params else result.resolved.robot_name
     text = DR.delta_section(d, figs, exp, prefix, sc.name, _title(result, result.resolved.robot_name), names,
-                            _delta_note(result, exp))
+                            _delta_note(result, exp), robot)
     extra = ratio_lines(result, ratios(result))
     return text + ("\n\n" + "\n".join(extra) if extra else "")
