@@ -173,3 +173,25 @@ def test_every_run_ends_written(tmp_path_factory, base, limit, hold, mode, fail_
     assert "problems" not in doc
     assert "nan" not in (out / "report.md").read_text().replace("nanosec", "").lower()
     assert runner.invoke(app, ["check", str(out)]).exit_code == 0
+
+
+def test_a_failing_plugin_gives_an_error_row_in_a_sweep_and_an_infeasible_tune_candidate(tmp_path):
+    import pyarrow.parquet as pq
+
+    path = scenario_with_flaky(tmp_path, "par2-20g", 0, 0.05, ["trajectory.cycles=1", "steps=[]"])
+    out = tmp_path / "sw"
+    r = runner.invoke(app, ["sweep", str(path), "--param", "protocol.payload_kg=0,0.1", "--workers", "1",
+                            "--out", str(out)])
+    assert r.exit_code in (0, 3) and "internal error" not in r.output, r.output
+    rows = pq.read_table(out / "sweep.parquet").to_pylist()
+    flaky = [row for row in rows if row["controller"] == "flaky"]
+    assert len(flaky) == 2 and all("ZeroDivisionError" in row["result"] for row in flaky)
+    assert all(row["result"] == "ok" for row in rows if row["controller"] != "flaky")
+    tuned = tmp_path / "t.json"
+    r = runner.invoke(app, ["tune", str(path), "--controller", "flaky", "--params", "kp", "--budget", "4",
+                            "--payloads", "0", "--workers", "1", "--out", str(tuned)])
+    assert "internal error" not in r.output, r.output
+    assert r.exit_code in (0, 3), r.output
+    doc = json.loads(tuned.read_text())
+    assert doc["objective"]["feasible_before"] is False and doc["objective"]["feasible_after"] is False
+    assert doc["evaluations"] == 4 and "ZeroDivisionError" in doc["metrics_after"][0]["estop_cause"]

@@ -214,10 +214,10 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
                     done.append(name)
                     t = bar.tasks[0]
                     spent = time.time() - started_at
-                    left = spent * (t.total - t.completed) / t.completed if t.completed else math.nan
+                    left = spent * max(t.total - t.completed, 0) / t.completed if t.completed else math.nan
                     err.print(f"[{len(done)}/{len(scenarios)}] {name} done in "
                               f"{time.time() - t_start.get(name, started_at):.1f} s"
-                              + (f" (about {_duration(left)} left)" if len(done) < len(scenarios) and math.isfinite(left)
+                              + (f" (about {_duration(left)} left)" if len(done) < len(scenarios) and left >= 1.0
                                  else ""), highlight=False)
                 return
             t_start.setdefault(name, time.time())

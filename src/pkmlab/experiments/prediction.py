@@ -224,9 +224,12 @@ def summary_paragraph(rows: list[dict], comps: list[dict], verdicts: tuple[str, 
     L = [f"**Summary.** Of the paper's {s['predicted_rows']} predicted rows of Tables III-V, "
          f"**{s['elastic_within']}** land within x{GOAL:g} of the paper's on the elastic robot (the default), "
          f"{s['rigid_within']} on the rigid one"]
-    if cal:
-        L[-1] += ("; " + ", ".join(f"{r['calibrated']} is calibrated on Table {r['table']}'s {r['controller']} "
-                                   f"{r['quantity']}{' (' + r['which'] + ')' if r['which'] else ''}" for r in cal))
+    by_robot: dict[str, list[dict]] = {}
+    for r in cal:
+        by_robot.setdefault(r["calibrated"], []).append(r)
+    if by_robot:  # one number per robot, calibrated on one row (a range's two ends are one row)
+        L[-1] += "; " + ", ".join(f"{robot} is calibrated on Table {rs[0]['table']}'s {rs[0]['controller']} "
+                                  f"{rs[0]['quantity']}" for robot, rs in by_robot.items())
     L[-1] += "."
     L.append(f"The paper's comparisons: {s['elastic_same_side']} of {s['comparisons']} come out on the paper's side on "
              f"the elastic robot, {s['rigid_same_side']} of {s['comparisons']} on the rigid one.")

@@ -6,7 +6,7 @@ import math
 
 
 from . import delta_report as DR
-from .comparison import by_role, finite, first_mode_hz, fmt_num, fmt_range, fmt_range as _rng, paper_entry, paper_results, plottable, ratios, roles
+from .comparison import by_role, finite, first_mode_hz, fmt_num, fmt_range, fmt_range as _rng, is_papers_robot, paper_entry, paper_results, plottable, ratios, roles
 from .delta_report import heading
 
 
@@ -271,7 +271,16 @@ def generic_table(result, keys=None) -> list[str]:
     return L + [""]
 
 
+def _not_the_papers(result) -> bool:
+    """The scenario names a paper entry but runs another robot (a user's copy of a built-in scenario):
+    its heading is the robot's own, without the paper's title, table and figures."""
+    key = result.scenario.comparison.paper
+    return bool(key) and not is_papers_robot(result, key)
+
+
 def _title(result, default: str) -> str:
+    if _not_the_papers(result):
+        return f"robot {result.resolved.robot_name} (not the paper's robot: no paper values)"
     return result.scenario.comparison.title or default
 
 
@@ -292,8 +301,10 @@ def five_bar_section(result, figs: dict, prefix: str = "") -> str:
     rl = roles(result)
     paper = paper_entry(result)
     cmp = sc.comparison
+    own = _not_the_papers(result)
     head = heading(sc.name, _title(result, f"{result.resolved.robot_name}, five-bar"), sc.trajectory.peak_acceleration_g,
-                   sc.protocol.payload_kg if sc.protocol.payload_kg else None, cmp.table, cmp.figures)
+                   sc.protocol.payload_kg if sc.protocol.payload_kg else None, None if own else cmp.table,
+                   () if own else cmp.figures)
     study = next((s["rows"] for s in result.steps.values() if s["kind"] == "estimator_study"), [])
     if paper and "pd" in rl and "dual_mode" in rl and "pd" in paper and "dual_mode" in paper:
         met = {"pd": result.runs[rl["pd"]].metrics, "dual_mode": result.runs[rl["dual_mode"]].metrics}

@@ -172,9 +172,13 @@ def _margins(scenario, controller: str, gains: dict) -> dict:
     from . import margins as MG
     from .pipeline import build
 
+    from ..scenarios import registry as R
+
     try:
         b = build(scenario)
         rc = next(c for c in b.resolved.controllers if c.name == controller)
+        if not R.is_builtin(rc.kind):  # a plug-in has no linear model: its runs alone judge it
+            return {"ok": True, "why": "", "note": "margins not checked (a plug-in controller has no linear model)"}
         changes = {k.split(".", 1)[1]: v for k, v in gains.items()}
         m = MG.controller_margins(b, rc, "elastic", gains=changes, grid=MG.pose_grid(b, n=2), mimo=False)
         ok = margins_ok(m)
