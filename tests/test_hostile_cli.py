@@ -82,7 +82,7 @@ CORPUS = [
     ["robot", "{tmp}/garbage.txt"],
     # sweep / tune / calibrate / reproduce / bench
     ["sweep", S, "--param", "payload_kg=0:nan:3", "--out", "{tmp}/s"],
-    ["sweep", S, "--param", "payload_kg=1:0:3", "--out", "{tmp}/s"],
+    ["sweep", S, "--param", "payload_kg=0:1:0", "--out", "{tmp}/s"],
     ["sweep", S, "--param", "payload_kg", "--out", "{tmp}/s"],
     ["sweep", S, "--param", "nope=0:1:3", "--out", "{tmp}/s"],
     ["sweep", S, "--param", "payload_kg=0:1:1e12", "--out", "{tmp}/s"],

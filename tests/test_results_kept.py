@@ -195,3 +195,30 @@ def test_a_failing_plugin_gives_an_error_row_in_a_sweep_and_an_infeasible_tune_c
     doc = json.loads(tuned.read_text())
     assert doc["objective"]["feasible_before"] is False and doc["objective"]["feasible_after"] is False
     assert doc["evaluations"] == 4 and "ZeroDivisionError" in doc["metrics_after"][0]["estop_cause"]
+
+
+def test_the_stop_is_marked_on_the_error_figures(tmp_path):
+    from pkmlab.experiments import figures as F
+
+    res = P.run(Scenario.builtin("par2-20g").override(["trajectory.cycles=1", "steps=[]",
+                                                       "supervisor.tracking_error_limit=0.03"]))
+    stopped = {k: r.log for k, r in res.runs.items() if r.log.estop}
+    assert stopped, "the tight tracking limit stops a run"
+    with F.capture_figures() as figs:
+        F.joint_errors({k: r.log for k, r in res.runs.items()}, tmp_path / "e.png")
+    (_, fig), = figs
+    for ax in fig.axes[:2]:
+        xs = {round(float(ln.get_xdata()[0]), 9) for ln in ax.get_lines() if ln.get_linestyle() == "-."}
+        assert {round(log.estop["time_s"], 9) for log in stopped.values()} <= xs
+    assert "supervisor stop" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+
+def test_a_python_loop_run_reports_its_progress_without_counting_a_new_run(tmp_path):
+    path = scenario_with_flaky(tmp_path, "par2-20g", 0, 10.0, ["trajectory.cycles=1", "steps=[]"])  # never fails
+    labels = []
+    res = P.run(Scenario.from_toml(path), labels.append)
+    within = [lb for lb in labels if isinstance(lb, P.RunProgress)]
+    assert [lb for lb in labels if not isinstance(lb, P.RunProgress)] == ["pd", "dual_mode", "flaky"]
+    assert within and all(str(lb) == "flaky" for lb in within)  # the compiled runs take milliseconds: none
+    fr = [lb.fraction for lb in within]
+    assert fr == sorted(fr) and 0.0 <= fr[0] and fr[-1] < 1.0 and res.runs["flaky"].finished

@@ -43,7 +43,7 @@ def _duration(s: float) -> str:
 
 
 def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+    return f"{n} {word}" if n == 1 else f"{n} {word}es" if word.endswith("s") else f"{n} {word}s"
 
 
 def _start_label() -> str:
@@ -200,6 +200,13 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         P.check_size(b, yes)
     total = sum(P.estimate(b)["closed_loop_runs"] for b in builts)
     started_at = time.time()
+    if combined:  # a first line at once, in a log too (where the bar is not drawn)
+        from ._kernel_cache import kernels_cached
+
+        err.print(f"{len(scenarios)} scenarios, about {total} closed-loop runs, over "
+                  f"{_plural(min(workers, len(scenarios)), 'process')}"
+                  + ("" if kernels_cached() else "; the first runs compile the numerical kernels (about a minute, "
+                     "cached afterwards)"), highlight=False)
     with _process.terminate_on_sigterm(), rundir.staged_run_dir(out_dir, force) as tmp, _progress() as bar:
         task = bar.add_task(_start_label(), total=total)
         started = {s.name: 0 for s in scenarios}
@@ -985,8 +992,9 @@ def _summary(r: dict) -> None:
         if e:  # after an injected fault: the supervisor's job; without one: the run did not finish
             stop = (f"  {'E-STOP after the fault' if c.get('faults') else 'NOT FINISHED: E-STOP'} at {e['time_s']:.4f} s: "
                     f"{e['cause'].split(' at t = ')[0]}")
-            if e.get("stopping_distance_mm") is not None:
-                stop += f" (stopped within {e['stopping_distance_mm']:.2f} mm, peak {e['peak_torque_during_stop_nm']:.0f} N.m)"
+            if e.get("stopping_distance_mm") is not None:  # its own line: one torque figure per line
+                stop += (f"\n  {'':<15} {'':<32} stopped within {e['stopping_distance_mm']:.2f} mm, peak |tau| "
+                         f"during the stop {_num(e['peak_torque_during_stop_nm'], '.0f')} N.m")
         elif not c.get("finished", True):
             stop = f"  NOT FINISHED: {c['result']}"
         flags = ("  SATURATED" if c.get("saturated") else "") + stop

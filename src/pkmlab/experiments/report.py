@@ -26,6 +26,12 @@ _rng_or_dash = _rng  # "-" for a range that was not measured
 _num_or_dash = fmt_num
 
 
+def _better(hgo: dict, bd: dict, key: str) -> str:
+    """Which estimator's row has the smaller ``key``: "HGO", "BD", or "-" when one was not measured."""
+    h, b = hgo[key], bd[key]
+    return "-" if not (finite(h) and finite(b)) else ("HGO" if h < b else "BD")
+
+
 def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gains: list, figs: dict, prefix: str = "",
                  heading: str = "## par2-20g: PAR2, 2D pick-and-place at 20 G (Table III, Figs 8-10)\n",
                  feedback: str = "") -> str:
@@ -85,27 +91,24 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     for row in gains:
         L.append(f"| {row[0]} | {row[1]} | {row[2]} |")
     L.append("")
-    L.append("### Velocity estimation: high-gain observer vs backward difference\n")
-    L.append("The Dual Mode controller on the same 20 G run with each estimator, across encoder resolutions "
-             "(RMS velocity error against the plant's true velocity; tracking errors from the encoders). Not tuned "
-             "per resolution.\n")
-    L.append("| counts/rev | HGO vel. RMS [rad/s] | BD vel. RMS [rad/s] | DM RMSE, HGO [deg] | DM RMSE, BD [deg] | DM stop errors, HGO | DM stop errors, BD | better velocity | better tracking |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
-    cprs = sorted({r["counts_per_rev"] for r in study})
-    for c in cprs:
-        h = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "hgo"), None)
-        b = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference"), None)
-        if h is None or b is None:
-            continue
-        def better(key):
-            hv, bv_ = h[key], b[key]
-            return "-" if not (finite(hv) and finite(bv_)) else ("HGO" if hv < bv_ else "BD")
-
-        bv, bt = better("velocity_rms_error"), better("rmse_deg")
-        L.append(f"| 2^{int(round(math.log2(c)))} | {fmt_num(h['velocity_rms_error'])} | {fmt_num(b['velocity_rms_error'])} | "
-                 f"{fmt_num(h['rmse_deg'])} | {fmt_num(b['rmse_deg'])} | {_rng(h['stop_point_errors_deg'])} | "
-                 f"{_rng(b['stop_point_errors_deg'])} | {bv} | {bt} |")
-    L.append("")
+    if study:  # the estimator study ran (a scenario without it has no such table)
+        L.append("### Velocity estimation: high-gain observer vs backward difference\n")
+        L.append("The Dual Mode controller on the same 20 G run with each estimator, across encoder resolutions "
+                 "(RMS velocity error against the plant's true velocity; tracking errors from the encoders). Not tuned "
+                 "per resolution.\n")
+        L.append("| counts/rev | HGO vel. RMS [rad/s] | BD vel. RMS [rad/s] | DM RMSE, HGO [deg] | DM RMSE, BD [deg] | DM stop errors, HGO | DM stop errors, BD | better velocity | better tracking |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
+        cprs = sorted({r["counts_per_rev"] for r in study})
+        for c in cprs:
+            h = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "hgo"), None)
+            b = next((r for r in study if r["counts_per_rev"] == c and r["estimator"] == "backward_difference"), None)
+            if h is None or b is None:
+                continue
+            bv, bt = _better(h, b, "velocity_rms_error"), _better(h, b, "rmse_deg")
+            L.append(f"| 2^{int(round(math.log2(c)))} | {fmt_num(h['velocity_rms_error'])} | {fmt_num(b['velocity_rms_error'])} | "
+                     f"{fmt_num(h['rmse_deg'])} | {fmt_num(b['rmse_deg'])} | {_rng(h['stop_point_errors_deg'])} | "
+                     f"{_rng(b['stop_point_errors_deg'])} | {bv} | {bt} |")
+        L.append("")
     if "velocity" in figs:
         L.append(f"![velocity estimates]({prefix}{figs['velocity']})\n")
     if "estimators" in figs:
