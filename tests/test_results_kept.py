@@ -222,3 +222,30 @@ def test_a_python_loop_run_reports_its_progress_without_counting_a_new_run(tmp_p
     assert within and all(str(lb) == "flaky" for lb in within)  # the compiled runs take milliseconds: none
     fr = [lb.fraction for lb in within]
     assert fr == sorted(fr) and 0.0 <= fr[0] and fr[-1] < 1.0 and res.runs["flaky"].finished
+
+
+def test_a_scenario_that_raises_in_a_combined_run_keeps_the_others(tmp_path, monkeypatch):
+    """reproduce: a bug in one scenario is that scenario's failure (metrics.json, report, manifest say
+    so); the other scenarios' results are written."""
+    from pkmlab import cli
+
+    real = P.run
+
+    def run(sc, progress=None, **kw):
+        if sc.name == "delta-adept":
+            raise RuntimeError("a planted bug")
+        return real(sc, progress, **kw)
+
+    monkeypatch.setattr(P, "run", run)
+    scs = [Scenario.builtin("par2-20g").override(["trajectory.cycles=1", "steps=[]"]),
+           Scenario.builtin("delta-adept").override(["trajectory.cycles=1"])]
+    out = tmp_path / "both"
+    res = cli._run_scenarios(scs, out, force=False, combined=True)
+    assert [r["code"] for r in res] == ["incomplete" if res[0]["unfinished"] else "ok", "failed"]
+    assert json.loads((out / "par2-20g" / "metrics.json").read_text())["controllers"]["pd"]["finished"]
+    failed = json.loads((out / "delta-adept" / "metrics.json").read_text())
+    assert failed["result"] == "failed" and "RuntimeError: a planted bug" in failed["error"]
+    assert "delta-adept failed" in (out / "report.md").read_text()
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["result"]["delta-adept"] == "failed"
+    assert runner.invoke(app, ["check", str(out)]).exit_code == 0

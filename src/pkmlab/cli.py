@@ -109,13 +109,36 @@ def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: d
         target = Path(root) / sc.name if combined else Path(root)
         target.mkdir(exist_ok=True)
         t0 = time.perf_counter()
-        result = P.run(sc, lambda label, name=sc.name: queue.put((name, label)), yes=yes)
+        try:
+            result = P.run(sc, lambda label, name=sc.name: queue.put((name, label)), yes=yes)
+        except PkmlabError:
+            raise
+        except Exception as e:  # a bug in one scenario of a reproduce: the others' results are kept
+            if not combined or os.environ.get("PKMLAB_DEBUG"):
+                raise
+            out.append(_failed_scenario(sc, e, target, time.perf_counter() - t0))
+            queue.put((sc.name, None))
+            continue
         res = W.write_run(result, target, extra)
         res.update(name=sc.name, seconds=time.perf_counter() - t0, code=result.code, unfinished=result.unfinished,
                    seed=sc.protocol.seed, toml=sc.to_toml(), faults=bool(result.resolved.faults))
         queue.put((sc.name, None))
         out.append(res)
     return out
+
+
+def _failed_scenario(sc, e: Exception, target: Path, seconds: float) -> dict:
+    """What a reproduce writes for a scenario that raised (a bug): its metrics.json says so, its
+    report section says so first, the manifest records it as "failed", and the command exits 1."""
+    from .experiments.writer import write_json
+
+    why = f"internal error, a bug in pkmlab: {type(e).__name__}: {e}"
+    metrics = {"scenario": sc.name, "result": "failed", "error": why, "controllers": {}}
+    write_json(metrics, target / "metrics.json")
+    section = (f"## {sc.name}\n\n> **{sc.name} failed**: {why}. Its results are lost; the other scenarios' are "
+               "complete. Please report it (PKMLAB_DEBUG=1 shows the traceback).\n")
+    return {"name": sc.name, "seconds": seconds, "code": "failed", "unfinished": {sc.name: why}, "seed": sc.protocol.seed,
+            "toml": sc.to_toml(), "faults": False, "metrics": metrics, "section": section, "figures": {}, "problems": []}
 
 
 FAULTS_HEADING = ("## Faults and the safety supervisor (beyond the paper)\n\n"
@@ -762,6 +785,12 @@ def reproduce(
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:
         _summary(r)
+    failed = [r for r in res if r["code"] == "failed"]
+    for r in failed:
+        err.print(f"error: {r['name']}: {escape(r['unfinished'][r['name']])} (the other scenarios are written; "
+                  "set PKMLAB_DEBUG=1 to see the traceback, and please report it)", highlight=False)
+    if failed:
+        raise typer.Exit(1)
     if any(r["code"] != "ok" for r in res):
         raise typer.Exit(3)
 
