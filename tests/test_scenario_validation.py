@@ -7,6 +7,8 @@ out (``Raw``). The case names the stage that must refuse it:
 - "load": ``Scenario.from_toml`` / ``override`` (the schema and ``resolve``);
 - "size": ``pipeline.check_size(b, yes=False)`` (a run above the memory/time limits);
 - "reference": ``Built.reference()`` (the trajectory leaves the workspace or nears a singularity);
+- "limits": ``consistency.check_run(b)``, which ``pipeline.run`` calls once the reference is sampled
+  (the supervisor's limits do not hold the reference, a fault starts after the run's end);
 
 and the message must be one line, hold the case's fragment and, for "load", name the file, the key
 path (``<file>: <key.path>: expected ...``) and what was expected. A handful also go through the
@@ -28,6 +30,7 @@ from pkmlab.cli import app
 from pkmlab.errors import ConfigError, PkmlabError, SingularityError, WorkspaceError
 from pkmlab.experiments import pipeline as P
 from pkmlab.scenarios import Scenario, ScenarioError
+from pkmlab.scenarios.consistency import check_run
 
 
 def builtin_text(name: str) -> str:
@@ -371,6 +374,37 @@ CASES = [
          "too close to a singularity", stage="reference", error=SingularityError),
     Case("forearms-too-short-for-the-cycle", Sets("r4-30g", ["robot.params.forearm_length=0.01"]), None,
          "point (-0.1000, -0.1000, -0.5500) m (unreachable)", stage="reference", error=WorkspaceError),
+    # -- the supervisor's limits against the reference (consistency.check_run, after sampling it) ------------
+    Case("box-not-holding-the-start", Sets("delta-adept", ["trajectory.params.z=-0.55"]), "supervisor.workspace_box",
+         "found the reference at the start point, at t = 0 s (held for protocol.settle_time_s = 0.3 s), point "
+         "(-0.1525, 0.0000, -0.5500) m, outside it: z = -0.55 m above z_high = -0.65 m (the reference spans x in "
+         "[-0.1525, 0.1525], y in [0.0000, 0.0000], z in [-0.5500, -0.5250] m: e.g. workspace_box = [[-0.203, 0.203], "
+         "[-0.05, 0.05], [-0.601, -0.475]] holds it", stage="limits", cli=True),
+    Case("box-left-mid-cycle", Sets("delta-adept", ["trajectory.params.centre=[0.1, 0.0]"]), "supervisor.workspace_box",
+         "found the reference at t = 0.4337 s, point (0.2500, 0.0000, -0.7994) m, outside it: x = 0.250019 m above "
+         "x_high = 0.25 m", stage="limits"),
+    Case("radius-not-holding-the-start", Sets("delta-adept", ["supervisor.workspace_radius=0.1"]),
+         "supervisor.workspace_radius", "point (-0.1525, 0.0000, -0.8000) m, 0.1525 m from the axis through (x, y) = "
+         "(0, 0) m (the centre of the box's x and y ranges), beyond workspace_radius = 0.1 m", stage="limits"),
+    Case("radius-about-the-box-centre", Sets("r4-30g", ["supervisor.workspace_box=[[-0.2, 0.2], [-0.1, 0.3], [-0.65, -0.45]]"]),
+         "supervisor.workspace_radius", "0.223607 m from the axis through (x, y) = (0, 0.1) m", stage="limits"),
+    Case("supervisor-joint-limits-tighter", Sets("delta-adept", ["supervisor.joint_limits=[-0.5, 0.5]"]),
+         "supervisor.joint_limits", "found joint 0's reference q = 0.727047 rad (41.66 deg) at the start point, at "
+         "t = 0 s (held for protocol.settle_time_s = 0.3 s), point (-0.1525, 0.0000, -0.8000) m, outside (-0.5, 0.5) rad",
+         stage="limits"),
+    Case("supervisor-joint-limits-left-mid-cycle", Sets("par2-20g", ["supervisor.joint_limits=[0.4, 1.6]"]),
+         "supervisor.joint_limits", "found joint 0's reference q = 0.399711 rad (22.9 deg) at t = 0.0235 s, point "
+         "(-0.1871, -0.6967) m, outside (0.4, 1.6) rad (the joint reference spans [0.3911, 1.0460] rad)", stage="limits",
+         cli=True),
+    Case("elastic-motor-start-outside-joint-limits", Sets("par2-20g", ["supervisor.joint_limits=[0.4042, 1.6]"]),
+         "supervisor.joint_limits", "found motor 0 starting at theta_0 = 0.404133 rad (23.16 deg), the arm's 0.404208 rad "
+         "plus the elastic transmission's twist holding gravity, outside (0.4042, 1.6) rad", stage="limits"),
+    Case("supervisor-torque-above-the-drives", Sets("delta-adept", ["supervisor.torque_limit=200"]),
+         "supervisor.torque_limit", "a limit <= the drives' plant.actuator.torque_limit = 150 N.m", cli=True),
+    # -- faults ------------------------------------------------------------------------------------------------
+    Case("fault-after-the-run", Sets("r4-encoder-fault", ["plant.faults[0].start_s=5.0"]), "plant.faults[0].start_s",
+         "a start within the run, 0 .. 0.6565 s (the last control period: protocol.settle_time_s 0.3 s + the "
+         "trajectory's 0.356466 s; a fault after it never acts), found 5.0", stage="limits", cli=True),
 ]
 
 
@@ -391,9 +425,12 @@ def refusal(case: Case, folder: Path) -> tuple[PkmlabError, str]:
         b = P.build(sc)
         stage = "size"
         P.check_size(b, yes=False)
-        if case.stage == "reference":
+        if case.stage in ("reference", "limits"):
             stage = "reference"
             b.reference()
+        if case.stage == "limits":
+            stage = "limits"
+            check_run(b)
     except PkmlabError as e:
         assert stage == case.stage, f"refused by {stage}, not {case.stage}: {e}"
         return e, stage
@@ -503,7 +540,7 @@ def test_cli_refuses_with_one_error_line(case, tmp_path, monkeypatch):
     r = runner.invoke(app, args + ["--out", str(out)])
     assert r.exit_code == 2, r.output
     lines = [x for x in r.output.splitlines() if x.strip()]
-    if case.stage == "reference":
+    if case.stage in ("reference", "limits"):
         # the reference is sampled once the progress bar has started: its last frame stays above the
         # error (cli._run_scenarios could sample it before starting the bar)
         lines = [x for x in lines if not x.lstrip("⠋⠙⠹⠸⠼⠴⠦⠧⠇⠏ ").startswith("starting")]

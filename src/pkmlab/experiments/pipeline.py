@@ -34,6 +34,7 @@ from ..errors import ConfigError
 from ..plant.faults import FaultyPlant
 from ..plant.delta_plant import plant_acceleration
 from ..scenarios import Scenario, resolve
+from ..scenarios.consistency import check_run
 from ..scenarios.schema import Resolved, ResolvedController
 from ..scenarios.tables import ScenarioError
 from ..simulation.closed_loop import Log
@@ -547,7 +548,7 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
     as each closed-loop run starts. Refuses (ConfigError) a reference that leaves the workspace or
     passes near a singularity (naming the time and the point), and a run estimated above the memory
     or time limits unless ``yes``."""
-    if isinstance(scenario, str):
+    if isinstance(scenario, str) or hasattr(scenario, "__fspath__"):  # a name or a file (str or Path)
         from ..scenarios import load
 
         scenario = load(scenario)
@@ -562,6 +563,7 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
         b.reference()
     except (ValueError, ArithmeticError) as e:
         raise ConfigError(f"{scenario.where}: {e}") from None
+    check_run(b)  # faults within the run, the supervisor's limits around the reference (scenarios/consistency.py)
     steps: dict[str, dict] = {}
     related: dict[str, Result] = {}
     for name, step in b.resolved.steps.items():

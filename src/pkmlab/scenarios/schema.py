@@ -28,6 +28,7 @@ Python: ``Scenario.from_toml(path)``, ``Scenario.builtin("r4-30g")``, ``scenario
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -44,6 +45,7 @@ from ..plant.faults import FaultParams
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..trajectories.cartesian import G_EARTH
 from . import registry as R
+from .consistency import check_torque_limit
 from .tables import ScenarioError, build, check_error, closest, convert, field_names, is_number, key_text, unknown_key
 
 NAME_RE = r"^[A-Za-z][A-Za-z0-9_.+-]*$"
@@ -189,7 +191,7 @@ class Scenario(Spec):
     def from_toml(cls, path) -> "Scenario":
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8-sig")  # a UTF-8 byte-order mark (some Windows editors) is dropped
         except FileNotFoundError:
             raise ConfigError(f"{path}: expected a scenario file, found nothing there (no such file)") from None
         except IsADirectoryError:
@@ -200,8 +202,10 @@ class Scenario(Spec):
 
     @classmethod
     def from_text(cls, text: str, where: str = "<scenario>", folder: Path | None = None) -> "Scenario":
+        if not isinstance(text, str):
+            raise ConfigError(f"{where}: expected the text of a scenario (a str), found {type(text).__name__}")
         try:
-            data = tomllib.loads(text)
+            data = tomllib.loads(text.removeprefix("\ufeff"))  # a byte-order mark is not TOML
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{where}: expected a valid TOML document, found {_toml_error(e)}") from None
         return cls.from_dict(data, where, folder)
@@ -247,8 +251,11 @@ class Scenario(Spec):
         """A copy with ``key.path=value`` assignments applied (Hydra-style dotted paths; a controller
         or step is selected by its name: ``controllers.dual_mode.gains.lam=80``). Values are TOML
         values (``25``, ``0.2``, ``[0.1, 0.2]``, ``true``, ``"text"``); a bare word is a string."""
-        d = self.to_dict()
         where = f"{self.where} with --set"
+        if isinstance(assignments, (str, bytes)) or not isinstance(assignments, (list, tuple)):
+            raise ScenarioError("", "a list of 'key=value' strings, e.g. override(['trajectory.cycles=1'])",
+                                assignments, where=where)
+        d = self.to_dict()
         for a in assignments:
             try:
                 key, value = parse_assignment(a)
@@ -279,8 +286,11 @@ def builtin_names() -> list[str]:
     return [n for n in order if n in names] + [n for n in names if n not in order]
 
 
-def load(name_or_path: str) -> Scenario:
-    """A built-in scenario by name, or a scenario file (a path ending in .toml, or any existing file)."""
+def load(name_or_path: str | os.PathLike) -> Scenario:
+    """A built-in scenario by name, or a scenario file (a path ending in .toml, or any existing file; a
+    ``pathlib.Path`` is always a file)."""
+    if isinstance(name_or_path, os.PathLike):
+        return Scenario.from_toml(Path(name_or_path))
     if not isinstance(name_or_path, str) or not name_or_path.strip():
         raise ConfigError("expected a scenario name (see `pkmlab list`) or a .toml file, got an empty string")
     p = Path(name_or_path)
@@ -653,6 +663,7 @@ def resolve(sc: Scenario) -> Resolved:
     # the safety supervisor: the drives' torque limit and the robot's joint limits unless the table says otherwise
     base = SupervisorLimits(torque_limit=actuator.torque_limit, joint_limits=params.joint_limits)
     supervisor = build(SupervisorLimits, sc.supervisor, "supervisor", base=base, label="supervisor limits")
+    check_torque_limit(supervisor, actuator)
     if supervisor.workspace_box is not None and family == "five_bar":
         raise ScenarioError("supervisor.workspace_box", "no box for a five-bar (its controllers have no Cartesian "
                             "estimate to check; its joint_limits bound its workspace)", sc.supervisor["workspace_box"])

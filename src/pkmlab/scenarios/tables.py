@@ -19,6 +19,7 @@ import typing
 from typing import Any
 
 from ..errors import ConfigError
+from ..validation import Found
 
 
 class ScenarioError(ConfigError):
@@ -55,6 +56,8 @@ def key_text(key) -> str:
 
 
 def _show(v: Any) -> str:
+    if isinstance(v, Found):  # what was found, already in words: shown whole
+        return str(v)
     if isinstance(v, float) and not math.isfinite(v):
         return str(v)
     text = repr(v)
