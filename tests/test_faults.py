@@ -15,9 +15,9 @@ import pytest
 from pkmlab.errors import ConfigError
 from pkmlab.experiments import pipeline as P
 from pkmlab.plant.delta_plant import delta_hold_torque, plant_acceleration
-from pkmlab.plant.faults import FaultParams, FaultyPlant
+from pkmlab.plant.faults import FaultParams, FaultyPlant, grid_window
 from pkmlab.plant.hardware import quantize
-from pkmlab.scenarios import Scenario
+from pkmlab.scenarios import Scenario, ScenarioError
 from pkmlab.simulation.closed_loop import simulate
 from pkmlab.simulation.dispatch import compiled_loop_for
 from pkmlab.trajectories.reference import Reference
@@ -65,6 +65,13 @@ def _encoder_reading(b, q_true):
     for k in range(q_true.shape[0]):
         quantize(q_true[k], b.resolved.encoder.quantum, z, out[k])
     return out
+
+
+def _toml_list(tables) -> str:
+    """[{...}, ...] as a TOML inline array (for --set)."""
+    def val(v):
+        return f'"{v}"' if isinstance(v, str) else repr(v)
+    return "[" + ", ".join("{" + ", ".join(f"{k} = {val(v)}" for k, v in t.items()) + "}" for t in tables) + "]"
 
 
 def _ev(t, kind, joint, what, value):
@@ -264,11 +271,18 @@ def test_events_of_several_faults_in_order(par2):
      r"FaultParams\.value: expected a finite value in \[0\.0, 1\.0\]"),
     (dict(kind="actuator_gain", start_s=0.0, value=math.nan), r"FaultParams\.value.*got nan"),
     (dict(kind="payload", start_s=0.1, value=-0.2), r"FaultParams\.value: expected a finite value >= 0 kg"),
-    (dict(kind="payload", start_s=0.1, end_s=0.2), r"FaultParams\.end_s: expected inf"),
-    (dict(kind="payload", start_s=0.1, joint=0), r"FaultParams\.joint: expected -1"),
+    (dict(kind="payload", start_s=0.1, end_s=0.2, value=0.0), r"FaultParams\.end_s: expected inf"),
+    (dict(kind="payload", start_s=0.1, joint=0, value=0.0), r"FaultParams\.joint: expected -1"),
     (dict(kind="delay_spike", start_s=0.1, value=0), r"FaultParams\.value: expected an integer in \[1, 64\]"),
     (dict(kind="delay_spike", start_s=0.1, value=65), r"FaultParams\.value: expected an integer in \[1, 64\]"),
     (dict(kind="delay_spike", start_s=0.1, value=2.5), r"FaultParams\.value.*got 2\.5"),
+    # a value is required where the kind has one: 0 by default would be no spike, a lost drive, a drop
+    (dict(kind="encoder_spike", start_s=0.1), r"FaultParams\.value: expected a value for an encoder_spike fault "
+     r"\(the angle added to the reading \[rad\]\), got nothing"),
+    (dict(kind="encoder_noise", start_s=0.1), r"FaultParams\.value: expected a value for .*standard deviation"),
+    (dict(kind="actuator_gain", start_s=0.1, joint=0), r"FaultParams\.value: expected a value for .*fraction of the torque"),
+    (dict(kind="payload", start_s=0.1), r"FaultParams\.value: expected a value for .*0 for a drop"),
+    (dict(kind="delay_spike", start_s=0.1), r"FaultParams\.value: expected a value for .*1 \.\. 64"),
 ])
 def test_bad_fault_params_are_refused_naming_the_field(kw, match):
     with pytest.raises(ConfigError, match=match):
@@ -283,9 +297,69 @@ def test_faults_that_do_not_fit_the_plant_are_refused(par2):
     with pytest.raises(ConfigError, match=r"FaultParams\.strat_s: expected one of the fields"):
         FaultyPlant(plant, [{"kind": "payload", "strat_s": 0.1}])
     with pytest.raises(ConfigError, match=r"FaultyPlant\.faults: expected a list of FaultParams"):
-        FaultyPlant(plant, FaultParams("payload", 0.1))
+        FaultyPlant(plant, FaultParams("payload", 0.1, value=0.0))
     with pytest.raises(ConfigError, match=r"FaultyPlant\.seed"):
         FaultyPlant(plant, [], seed=-1)
     with pytest.raises(ConfigError, match=r"FaultParams\.start_s: expected a value \(kind and start_s are required\), "
                        "got nothing"):
         FaultyPlant(plant, [{"kind": "payload"}])
+
+
+def test_a_lost_encoder_needs_no_value():
+    assert FaultParams("encoder_stale", 0.1, joint=0).value == 0.0
+    assert FaultParams("encoder_stale", 0.1, joint=0, value=0.0).value == 0.0
+
+
+@pytest.mark.parametrize("kind, value", [("encoder_spike", 1e-3), ("actuator_gain", 0.0)])
+def test_a_fault_shorter_than_a_period_off_the_grid_acts_in_the_period_it_overlaps(par2, kind, value):
+    """[40.2 Ts, 40.6 Ts) holds no t_k: it acts in period 40, [40 Ts, 41 Ts) (not in none, not in 41, after
+    its end). An encoder fault changes reading 40; a drive fault the torque reaching the motor in period 40."""
+    Ts, N = par2.Ts, 120
+    f = FaultParams(kind, 40.2 * Ts, 40.6 * Ts, 1, value)
+    assert grid_window(f, Ts) == (40, 41)
+    base = _run(par2, "pd", P.make_plant(par2), N)
+    fp = FaultyPlant(P.make_plant(par2), [f])
+    log = _run(par2, "pd", fp, N)
+    assert fp.events == [_ev(40 * Ts, kind, 1, "started", value), _ev(41 * Ts, kind, 1, "ended", value)]
+    if kind == "encoder_spike":
+        diff = log.q_meas - _encoder_reading(par2, log.q_true)
+        assert np.flatnonzero(np.any(diff != 0.0, axis=1)).tolist() == [40]
+        assert diff[40, 1] == pytest.approx(value, abs=1e-12) and diff[40, 0] == 0.0
+    else:  # the drive delivers nothing in period 40: the current loop then relaxes towards 0 over that period
+        _same(log, base, upto=41)  # the commands up to period 40 are the same (the fault reaches the motor only)
+        d = log.tau_applied[41] - base.tau_applied[41]
+        assert abs(d[1]) > 1e-3 and d[0] == 0.0
+    # on the grid, the rule is unchanged: t_k in [start_s, end_s)
+    assert grid_window(FaultParams(kind, 40 * Ts, 40.6 * Ts, 1, value), Ts) == (40, 41)
+    assert grid_window(FaultParams(kind, 40.2 * Ts, 42.6 * Ts, 1, value), Ts) == (41, 43)
+    assert grid_window(FaultParams(kind, 40.2 * Ts, 41 * Ts, 1, value), Ts) == (40, 41)  # ends at t_41: holds none
+
+
+@pytest.mark.parametrize("a, b, refused", [
+    (("encoder_spike", 0.02, 0.03, 0, 1e-3), ("encoder_spike", 0.025, 0.04, 0, 2e-3), True),
+    (("encoder_spike", 0.02, 0.03, 0, 1e-3), ("encoder_spike", 0.025, 0.04, -1, 2e-3), True),  # -1: every joint
+    (("encoder_spike", 0.02, 0.03, 0, 1e-3), ("encoder_spike", 0.025, 0.04, 1, 2e-3), False),  # another joint
+    (("encoder_spike", 0.02, 0.03, 0, 1e-3), ("encoder_spike", 0.03, 0.04, 0, 2e-3), False),  # back to back
+    (("encoder_spike", 0.02, 0.03, 0, 1e-3), ("encoder_stale", 0.025, 0.04, 0, None), False),  # kinds compose
+    (("actuator_gain", 0.02, math.inf, 1, 0.5), ("actuator_gain", 0.3, 0.4, 1, 0.0), True),
+    (("delay_spike", 0.02, 0.03, -1, 2), ("delay_spike", 0.029, 0.05, -1, 5), True),
+    (("payload", 0.1, math.inf, -1, 0.0), ("payload", 0.2, math.inf, -1, 0.2), False),  # a drop, then a pick
+    (("payload", 0.1, math.inf, -1, 0.0), ("payload", 0.1, math.inf, -1, 0.2), True),  # both at once
+    # two faults shorter than a period, off the grid, in the same period: both would act in it
+    (("encoder_spike", 0.04005, 0.0401, 0, 1e-3), ("encoder_spike", 0.0402, 0.0403, 0, 1e-3), True),
+])
+def test_overlapping_faults_of_one_kind_on_one_joint_are_refused(par2, a, b, refused):
+    fa, fb = FaultParams(*a), FaultParams(*b)
+    plant = P.make_plant(par2)
+    if not refused:
+        FaultyPlant(plant, [fa, fb])
+        return
+    with pytest.raises(ConfigError, match=rf"FaultyPlant\.faults\[1\]: expected one {fa.kind} fault at a time "
+                       r"\(two of a kind .* compose ambiguously.*\), but it overlaps faults\[0\]: "):
+        FaultyPlant(plant, [fa, fb])
+    # and in a scenario, naming the key
+    sc = Scenario.builtin("par2-actuator-fault")
+    t = [{k: v for k, v in zip(("kind", "start_s", "end_s", "joint", "value"), f) if v is not None and v != math.inf}
+         for f in (a, b)]
+    with pytest.raises(ScenarioError, match=r"with --set: plant\.faults\[1\]: expected one "):
+        sc.override([f"plant.faults={_toml_list(t)}"])

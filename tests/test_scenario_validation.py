@@ -402,6 +402,15 @@ CASES = [
     Case("supervisor-torque-above-the-drives", Sets("delta-adept", ["supervisor.torque_limit=200"]),
          "supervisor.torque_limit", "a limit <= the drives' plant.actuator.torque_limit = 150 N.m", cli=True),
     # -- faults ------------------------------------------------------------------------------------------------
+    Case("fault-without-its-value", Edit("par2-actuator-fault", [("value = 0.5\n", "")]), "plant.faults[0].value",
+         "expected a value for an actuator_gain fault (the fraction of the torque the drive delivers, 0 .. 1), got nothing",
+         cli=True),
+    Case("faults-of-one-kind-overlapping", Edit("par2-actuator-fault", append='\n[[plant.faults]]\nkind = "actuator_gain"\n'
+                                                'start_s = 1.0\nend_s = 1.2\nvalue = 0.8\n'), "plant.faults[1]",
+         "expected one actuator_gain fault at a time (two of a kind at a time on a common joint compose ambiguously: "
+         "spikes would add, gains multiply, frozen readings clash, payloads overwrite), but it overlaps plant.faults[0]: "
+         "actuator_gain on joint 0, active from 0.5 s on, found actuator_gain on every joint, active from 1 s to 1.2 s",
+         cli=True),
     Case("fault-after-the-run", Sets("r4-encoder-fault", ["plant.faults[0].start_s=5.0"]), "plant.faults[0].start_s",
          "a start within the run, 0 .. 0.6565 s (the last control period: protocol.settle_time_s 0.3 s + the "
          "trajectory's 0.356466 s; a fault after it never acts), found 5.0", stage="limits", cli=True),

@@ -4,8 +4,11 @@ mid-run, and delay spikes on the commands.
 
 ``FaultyPlant(inner, faults, seed)`` wraps any plant (the ``Plant`` protocol) and applies the
 faults at the plant's time. The timing is on the control grid: a fault is active in period k
-(t_k = k Ts) when start_s <= t_k < end_s (to a round-off of 1e-6 periods), and it lasts at least
-one period. What each kind does:
+(t_k = k Ts, the period [t_k, t_k + Ts)) when start_s <= t_k < end_s (to a round-off of 1e-6
+periods). A fault that holds no t_k (shorter than a period and off the grid, e.g. 0.04005 ..
+0.0401 s at Ts = 0.5 ms) is active in the one period that contains its start (t_k <= start_s <
+t_k + Ts): it acts in a period it overlaps, never in none (it would be lost) and never in the next
+one (after it has ended). What each kind does:
 
 - encoder faults (``encoder_spike``, ``encoder_stale``, ``encoder_noise``) change what
   ``measure()`` returns in the active periods, on top of the inner plant's own reading (its
@@ -19,11 +22,18 @@ one period. What each kind does:
   plant's drives apply a command ``d`` = ``actuator.delay_samples`` periods after receiving it,
   so the command given in period k is changed when period k + d is active. ``actuator_gain``:
   the drive delivers ``value`` x its (clipped) torque; ``delay_spike``: the motor receives the
-  command of ``value`` periods before the one it would have (the longest active spike when they
-  overlap), the command after reset being the holding torque the drives start with.
+  command of ``value`` periods before the one it would have, the command after reset being the
+  holding torque the drives start with.
 - ``payload``: the true robot's payload becomes ``value`` [kg] (``inner.set_payload``) for the
   period starting at the first t_k >= start_s (before ``reset`` if start_s = 0, so the drives
   then start holding the new payload).
+
+Several faults at once: faults of different kinds compose in the order above (a stale reading, then
+spikes and noise added to it; the delayed command, then the drive's gain). Two faults of the same
+kind active in the same period on a common joint (-1 meets every joint), or two payload changes in
+the same period, are refused (``check_overlaps``): their composition would be a guess (add two
+spikes? multiply two gains? which of two frozen readings?), and a scenario that means the sum says
+so with one fault of the summed value.
 
 ``inner.true_state()`` stays the truth (the applied torques, the true angles). ``events`` lists
 what actually happened in the run, in order: {"time_s", "fault", "joint", "what": "started" |
@@ -54,6 +64,13 @@ _GRID_TOL = 1e-6
 """[periods] round-off allowed when a fault's time is put on the control grid."""
 
 
+_VALUE_OF = {"encoder_spike": "the angle added to the reading [rad]",
+             "encoder_noise": "the noise's standard deviation [rad]",
+             "actuator_gain": "the fraction of the torque the drive delivers, 0 .. 1",
+             "payload": "the payload from start_s on [kg], 0 for a drop",
+             "delay_spike": f"the extra delay in control periods, 1 .. {MAX_DELAY_SPIKE}"}
+
+
 @dataclass(frozen=True)
 class FaultParams:
     """One fault: what (``kind``), when (``start_s`` <= t < ``end_s`` [s]), where (``joint``,
@@ -74,7 +91,9 @@ class FaultParams:
     start_s: float
     end_s: float = math.inf
     joint: int = -1
-    value: float = 0.0
+    value: float | None = None
+    """required, in the kind's unit, except for "encoder_stale" (none, or 0): a fault without its
+    amount would otherwise be a silent 0 (no spike, a lost drive, a dropped payload)."""
 
     def __post_init__(self):
         """kind one of FAULT_KINDS; start_s finite >= 0; end_s > start_s (inf = until the end); joint
@@ -91,6 +110,12 @@ class FaultParams:
                   and self.joint >= -1):
             raise fail(self, "joint", "an integer joint index >= 0 (0-based), or -1 (every joint)", self.joint)
         v = self.value
+        if v is None:
+            if k != "encoder_stale":
+                an = "an" if k[0] in "aeiou" else "a"
+                raise fail(self, "value", f"a value for {an} {k} fault ({_VALUE_OF[k]})", Found("nothing"))
+            v = 0.0
+            object.__setattr__(self, "value", v)
         if k == "encoder_spike":
             if not (is_number(v) and math.isfinite(v)):
                 raise fail(self, "value", "a finite angle [rad] added to the reading", v)
@@ -141,6 +166,64 @@ def as_faults(faults) -> tuple[FaultParams, ...]:
     return tuple(out)
 
 
+def grid_window(p: FaultParams, Ts: float) -> tuple[int, int | None]:
+    """(k0, k1): the periods k0 <= k < k1 (k1 None: no end) where fault ``p`` is active on the grid
+    t_k = k Ts [s]: those with start_s <= t_k < end_s, or, when there is none (a fault shorter than a
+    period, off the grid), the period that contains start_s (see the module's docstring)."""
+    k0 = math.ceil(p.start_s / Ts - _GRID_TOL)
+    if p.end_s == math.inf:
+        return k0, None
+    k1 = math.ceil(p.end_s / Ts - _GRID_TOL)
+    if k1 <= k0:  # no t_k inside [start_s, end_s): the period it overlaps, [t_k, t_k + Ts) holding start_s
+        k0 = math.floor(p.start_s / Ts + _GRID_TOL)
+        k1 = k0 + 1
+    return k0, k1
+
+
+def overlap(faults, Ts: float) -> tuple[int, int] | None:
+    """(i, j), i < j, the first two faults of ``faults`` that may not be active together (module
+    docstring: the same kind in a common period on a common joint; two payload changes in the same
+    period), or None."""
+    wins = [grid_window(f, Ts) for f in faults]
+    for j, b in enumerate(faults):
+        for i in range(j):
+            a = faults[i]
+            if a.kind != b.kind:
+                continue
+            (a0, a1), (b0, b1) = wins[i], wins[j]
+            if a.kind == "payload":
+                clash = a0 == b0
+            else:
+                clash = (a1 is None or b0 < a1) and (b1 is None or a0 < b1) and (
+                    a.joint == -1 or b.joint == -1 or a.joint == b.joint)
+            if clash:
+                return i, j
+    return None
+
+
+def overlap_text(a: FaultParams, b: FaultParams, Ts: float, label_a: str) -> tuple[str, str]:
+    """(expected, found) of the refusal of fault ``b`` overlapping ``a`` (named ``label_a``)."""
+    def span(f):
+        k0, k1 = grid_window(f, Ts)
+        end = " on" if k1 is None else f" to {k1 * Ts:.6g} s"
+        where = "" if f.kind in ("payload", "delay_spike") else (" on every joint" if f.joint == -1 else f" on joint {f.joint}")
+        return f"{f.kind}{where}, active from {k0 * Ts:.6g} s{end}"
+
+    what = "in the same period" if a.kind == "payload" else "at a time on a common joint"
+    return (f"one {a.kind} fault at a time (two of a kind {what} compose ambiguously: spikes would add, gains "
+            f"multiply, frozen readings clash, payloads overwrite), but it overlaps {label_a}: {span(a)}",
+            Found(span(b)))
+
+
+def check_overlaps(faults, Ts: float, owner="FaultyPlant") -> None:
+    """ConfigError if two of ``faults`` overlap (``overlap``), naming both."""
+    pair = overlap(faults, Ts)
+    if pair is not None:
+        i, j = pair
+        expected, found = overlap_text(faults[i], faults[j], Ts, f"faults[{i}]")
+        raise fail(owner, f"faults[{j}]", expected, found)
+
+
 class _Fault:
     """One fault on this plant's grid, and its state in the run."""
 
@@ -148,8 +231,7 @@ class _Fault:
 
     def __init__(self, p: FaultParams, Ts: float, n: int):
         self.p = p
-        self.k0 = math.ceil(p.start_s / Ts - _GRID_TOL)
-        self.k1 = None if p.end_s == math.inf else max(math.ceil(p.end_s / Ts - _GRID_TOL), self.k0 + 1)
+        self.k0, self.k1 = grid_window(p, Ts)
         self.joints = np.arange(n) if p.joint == -1 else np.array([p.joint])
         self.active = False
         self.hold = None
@@ -182,6 +264,7 @@ class FaultyPlant:
                 raise fail(self, "faults", "a plant with set_payload() and payload_kg for a payload fault",
                            Found(f"a {type(inner).__name__}"))
         Ts = float(inner.Ts)
+        check_overlaps(self.faults, Ts, self)
         act = getattr(inner, "actuator", None)
         self._d = int(getattr(act, "delay_samples", 0) or 0)
         all_ = [_Fault(f, Ts, n) for f in self.faults]
@@ -342,4 +425,5 @@ class FaultyPlant:
         return v
 
 
-__all__ = ["FaultParams", "FaultyPlant", "FAULT_KINDS", "MAX_DELAY_SPIKE", "as_faults"]
+__all__ = ["FaultParams", "FaultyPlant", "FAULT_KINDS", "MAX_DELAY_SPIKE", "as_faults", "check_overlaps", "grid_window",
+           "overlap"]

@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from ..errors import ConfigError, PkmlabError
 from ..control.supervisor import SupervisorLimits
-from ..plant.faults import FaultParams
+from ..plant.faults import FaultParams, overlap, overlap_text
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..trajectories.cartesian import G_EARTH
 from . import registry as R
@@ -674,6 +674,11 @@ def resolve(sc: Scenario) -> Resolved:
             raise ScenarioError(f"plant.faults[{i}].joint", f"a joint index in 0..{robot.n_joints - 1} (0-based), or -1 "
                                 "(every joint)", fp.joint)
         faults.append(fp)
+    pair = overlap(faults, sc.plant.Ts)
+    if pair is not None:
+        i, j = pair
+        expected, found = overlap_text(faults[i], faults[j], sc.plant.Ts, f"plant.faults[{i}]")
+        raise ScenarioError(f"plant.faults[{j}]", expected, found)
     return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams,
                     tuple(ctrls), steps, supervisor, tuple(faults))
 
