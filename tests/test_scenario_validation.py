@@ -187,6 +187,20 @@ CASES = [
     Case("negative-delay", Sets("r4-30g", ["plant.actuator.delay_samples=-1"]), "plant.actuator.delay_samples",
          "an integer >= 0"),
     Case("model-error-of-minus-100-percent", Sets("r4-30g", ["plant.mass_error=-1"]), "plant.mass_error", "a value > -1"),
+    # -- elastic transmissions outside physical sense (plant/elastic.py, ElasticParams.check_against) ------------
+    Case("elastic-stiffness-of-1e-9", Sets("r4-30g", ["plant.params={stiffness=1e-9}"]), "plant.params.stiffness",
+         "expected a transmission whose first mode f_1 >= 5 Hz (here k = 1e-09 N.m/rad, f_1 = 2.53877e-05 Hz (locked "
+         "motors); stiffness >= 38.79 N.m/rad), got 1e-09", cli=True),
+    Case("elastic-first-mode-of-a-hundredth-hz", Edit("r4-30g", [("first_mode_hz = 30.8", "first_mode_hz = 0.01")]),
+         "plant.params.first_mode_hz", "expected a transmission whose first mode f_1 >= 5 Hz", cli=True),
+    Case("elastic-twist-under-gravity", Sets("r4-20g-payload", ["plant.params={stiffness=50.0}"]), "plant.params.stiffness",
+         "expected a transmission that holds the robot against gravity with a twist <= 1 deg (0.01745 rad): here the "
+         "holding torque 1.122 N.m at the reference pose twists it 1.285 deg (k = 50 N.m/rad, f_1 = 5.67685 Hz (locked "
+         "motors)); stiffness >= 64.27 N.m/rad, first_mode_hz >= 6.436 Hz, got 50.0"),
+    Case("elastic-first-mode-beyond-the-substeps", Sets("r4-100g", ["plant.params.first_mode_hz=3000.0"]),
+         "plant.params.first_mode_hz", "expected a transmission the plant's RK4 sub-steps resolve: its fastest eigenvalue "
+         "7.135e+04 1/s times the sub-step Ts / substeps = 1.667e-05 s must stay <= 1 (here 1.19; k = 1.39636e+07 N.m/rad, "
+         "f_1 = 3000 Hz (locked motors)): at plant.substeps = 6, f_1 <= about 2523 Hz; or plant.substeps >= 8, got 3000.0"),
     # -- observers ---------------------------------------------------------------------------------
     Case("zero-observer-eps", Edit("par2-20g", [("eps = 0.002", "eps = 0.0", 0)]), "controllers[0] (pd).estimator.params.eps",
          "a finite value > 0 s, got 0.0"),

@@ -353,3 +353,62 @@ def test_matching_reference_still_runs(par2_case):
     for loop in (simulate, simulate_par2):
         log = loop(*_par2_loop(robot, 0.5e-3), ref)
         assert log.ok and log.n_steps == 40
+
+
+# --- elastic transmissions outside physical sense -----------------------------------------------
+
+from pkmlab.plant import elastic as E  # noqa: E402
+
+
+@pytest.mark.parametrize("setting, match", [
+    # stiffness = 1e-9 used to wind the motors 4e9 rad to hold gravity (an RMSE of 1.9e11 deg, no hint)
+    (dict(stiffness=1e-9), r"ElasticParams\.stiffness: expected a transmission whose first mode f_1 >= 5 Hz \(here "
+                           r"k = 1e-09 N\.m/rad, f_1 = 2\.53877e-05 Hz \(locked motors\); stiffness >= 38\.79 N\.m/rad\), got 1e-09"),
+    (dict(first_mode_hz=0.01), r"ElasticParams\.first_mode_hz: expected a transmission whose first mode f_1 >= 5 Hz .*got 0\.01"),
+    (dict(first_mode_hz=4.99), r"ElasticParams\.first_mode_hz: .*f_1 >= 5 Hz"),
+])
+def test_a_transmission_below_the_floor_is_refused(setting, match):
+    with pytest.raises(ConfigError, match=match):
+        E.ElasticParams(**setting).check_against(R4())
+    with pytest.raises(ConfigError, match=match):  # the plant refuses it too (the Python API as the CLI)
+        E.ElasticDeltaPlant(R4(), elastic=E.ElasticParams(**setting))
+
+
+def test_the_floor_and_the_twist_bound_sit_where_stated():
+    from pkmlab.robots.delta_family import r4_params
+
+    E.ElasticParams(first_mode_hz=5.0).check_against(R4(r4_params(gravity=0.0)))  # at the floor, gravity-free: accepted
+    with pytest.raises(ConfigError, match=r"first_mode_hz: expected a transmission that holds the robot against gravity"
+                       r" with a twist <= 1 deg .*twists it 1\.37\d deg .*first_mode_hz >= 5\.8\d+ Hz"):
+        E.ElasticParams(first_mode_hz=5.0).check_against(R4())  # with gravity R4 twists 1.4 deg there
+    # PAR2 (3.5 N.m of gravity at its reference pose): the twist bound binds before the floor
+    hold = float(np.max(np.abs(Par2().gravity_torque(Par2().inverse_kinematics(E.reference_pose(Par2()))))))
+    k_min = hold / E.MAX_GRAVITY_TWIST_RAD
+    assert E.ElasticParams(stiffness=k_min * 1.001).check_against(Par2()).first_mode_hz > E.MIN_FIRST_MODE_HZ
+    with pytest.raises(ConfigError, match=r"ElasticParams\.stiffness: expected a transmission that holds the robot "
+                       r"against gravity with a twist <= 1 deg \(0\.01745 rad\): here the holding torque 3\.495 N\.m at "
+                       r"the reference pose twists it 1\.001 deg .*stiffness >= 200\.3 N\.m/rad"):
+        E.ElasticParams(stiffness=k_min * 0.999).check_against(Par2())
+    with pytest.raises(ConfigError, match=r"ElasticPar2Plant|ElasticParams\.stiffness: expected a transmission that holds"):
+        E.ElasticPar2Plant(Par2(), elastic=E.ElasticParams(stiffness=k_min * 0.999))
+    # gravity-free: the floor alone
+    E.ElasticParams(first_mode_hz=5.0).check_against(Par2(Par2Params(gravity=0.0)))
+
+
+def test_a_transmission_faster_than_the_substeps_is_refused_with_what_would_do():
+    r4 = R4()
+    fine = E.ElasticParams(first_mode_hz=30.8).check_against(r4, 1e-4, 2)  # r4-30g's
+    assert fine.first_mode_hz == pytest.approx(30.8)
+    with pytest.raises(ConfigError) as e:
+        E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, 2)
+    msg = str(e.value)
+    assert msg.startswith("ElasticParams.first_mode_hz: expected a transmission the plant's RK4 sub-steps resolve: its "
+                          "fastest eigenvalue 7.135e+04 1/s times the sub-step Ts / substeps = 5e-05 s must stay <= 1"), msg
+    need = int(msg.split("plant.substeps >= ")[1].split(",")[0])
+    f1_max = float(msg.split("f_1 <= about ")[1].split(" Hz")[0])
+    E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, need)  # what it says would do, does
+    with pytest.raises(ConfigError):
+        E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, need - 1)
+    E.ElasticParams(first_mode_hz=0.9 * f1_max).check_against(r4, 1e-4, 2)  # "about": within 10 %
+    with pytest.raises(ConfigError):
+        E.ElasticParams(first_mode_hz=1.1 * f1_max).check_against(r4, 1e-4, 2)

@@ -81,6 +81,20 @@ NOMINAL_DAMPING_RATIO = 0.02
 """[-] Chosen modal damping ratio of the first transmission mode: bolted/clamped steel-carbon
 assemblies are typically 0.01-0.05 (the joints' friction dominates the material loss of carbon
 tubes, ~0.5-1 %); plausible range 0.005-0.05."""
+MAX_GRAVITY_TWIST_RAD = math.radians(1.0)
+"""[rad] the largest twist of a transmission holding the robot still against gravity at its reference
+pose (``ElasticParams.check_against``). Chosen: a servo transmission twists arcminutes under the
+robot's own weight (the built-in robots 0.004-0.04 deg), and the model is a linear small-angle
+spring; 1 deg (~5 mm at the plate of a 0.3 m arm) is already a soft rubber coupling. A softer one
+is refused (``stiffness = 1e-9`` would wind the motors 4e9 rad to hold gravity). For a robot whose
+mass sits at its arms' ends the twist is about g / (L omega_1^2): 1 deg is f_1 ~ 6-7 Hz for the
+0.28-0.3 m arms here, so with gravity this bound binds before ``MIN_FIRST_MODE_HZ``."""
+MIN_FIRST_MODE_HZ = 5.0
+"""[Hz] the lowest first mode f_1 accepted (``ElasticParams.check_against``), whatever the gravity
+(it is the bound of a gravity-free robot). Chosen: the paper's robots' first modes are tens of Hz
+(R4 calibrated at 30.8 Hz, the calibration searches 20-150 Hz); below 5 Hz the plate would swing on
+its transmissions more slowly than one pick-and-place move (0.1-0.2 s), a robot no controller here
+is designed for."""
 RK4_MAX_RATE_STEP = 1.0
 """Largest |lambda| dt accepted (lambda: an eigenvalue of the linearised plant at the reset pose,
 dt the RK4 sub-step). RK4 is stable to ~2.8 on the imaginary axis; at 1.0 an undamped mode loses
@@ -481,6 +495,66 @@ class ElasticParams:
                             unit["locked"] * hz, unit["free"] * hz)
 
 
+    def check_against(self, robot, Ts: float | None = None, substeps: int | None = None) -> "Transmission":
+        """The transmission on ``robot`` (``resolve``), refused (ConfigError naming the field set: stiffness,
+        first_mode_hz, else motor_inertia or stiffness, the value and the bound) when it is outside physical
+        sense:
+
+        * its first mode f_1 below ``MIN_FIRST_MODE_HZ``;
+        * its twist holding the robot against gravity at ``reference_pose(robot)``, max |tau_hold| / k,
+          above ``MAX_GRAVITY_TWIST_RAD``;
+        * with ``Ts`` [s] and ``substeps`` given: faster than the plant's RK4 resolves, i.e. the largest
+          |lambda| of the linearised plant at that pose (``modes.max_rate``) times the sub-step Ts /
+          substeps above ``RK4_MAX_RATE_STEP`` (the plant's own check, ``_check_rates``).
+
+        A rigid setting passes. Returns the Transmission."""
+        tr = self.resolve(robot)
+        if tr.rigid:
+            return tr
+        if self.stiffness is not None:
+            key, value = "stiffness", self.stiffness
+        elif self.first_mode_hz is not None:
+            key, value = "first_mode_hz", self.first_mode_hz
+        elif self.motor_inertia is not None:
+            key, value = "motor_inertia", self.motor_inertia
+        else:
+            key, value = "stiffness", Found(f"nothing (k = {tr.stiffness:.6g} N.m/rad from the robot's parts)")
+        k, f1 = tr.stiffness, tr.first_mode_hz
+        both = f"k = {k:.6g} N.m/rad, f_1 = {f1:.6g} Hz ({tr.first_mode_motors} motors)"
+        if not f1 >= MIN_FIRST_MODE_HZ:
+            k_min = k * (MIN_FIRST_MODE_HZ / f1) ** 2
+            raise fail(self, key, f"a transmission whose first mode f_1 >= {MIN_FIRST_MODE_HZ:g} Hz (here {both}; "
+                       f"stiffness >= {k_min:.4g} N.m/rad)", value)
+        pose = reference_pose(robot)
+        if isinstance(robot, Par2):
+            hold = robot.gravity_torque(robot.inverse_kinematics(pose))
+        else:
+            hold = np.empty(robot.n_joints)
+            delta_hold_torque(robot.p, np.ascontiguousarray(pose, dtype=float), hold)
+        h = float(np.max(np.abs(hold)))
+        twist = h / k
+        if not twist <= MAX_GRAVITY_TWIST_RAD:
+            k_min = h / MAX_GRAVITY_TWIST_RAD
+            raise fail(self, key, f"a transmission that holds the robot against gravity with a twist <= "
+                       f"{math.degrees(MAX_GRAVITY_TWIST_RAD):g} deg ({MAX_GRAVITY_TWIST_RAD:.4g} rad): here the holding "
+                       f"torque {h:.4g} N.m at the reference pose twists it {math.degrees(twist):.4g} deg ({both}); "
+                       f"stiffness >= {k_min:.4g} N.m/rad, first_mode_hz >= {f1 * math.sqrt(k_min / k):.4g} Hz", value)
+        if Ts is not None and substeps is not None:
+            from . import modes
+
+            rate = modes.max_rate(robot, tr, pose)
+            dt = Ts / substeps
+            if rate * dt > RK4_MAX_RATE_STEP:
+                need = math.ceil(rate * Ts / RK4_MAX_RATE_STEP)
+                f1_max = f1 * RK4_MAX_RATE_STEP / (rate * dt)  # |lambda| grows as sqrt(k), as f_1
+                fix = (f"at plant.substeps = {substeps}, f_1 <= about {f1_max:.4g} Hz; or " if key != "motor_inertia"
+                       else "a larger motor_inertia; or ")
+                raise fail(self, key, f"a transmission the plant's RK4 sub-steps resolve: its fastest eigenvalue "
+                           f"{rate:.4g} 1/s times the sub-step Ts / substeps = {dt:.4g} s must stay <= "
+                           f"{RK4_MAX_RATE_STEP:g} (here {rate * dt:.3g}; {both}): {fix}plant.substeps >= {need}", value)
+        return tr
+
+
 @dataclass(frozen=True)
 class Transmission:
     """Resolved numbers of an ElasticParams on one robot (SI). The frequencies are undamped, of the robot
@@ -699,7 +773,7 @@ class _ElasticPlant(DrivenPlant):
         """Check the timing and resolve the transmission; a rigid setting builds the rigid plant inside
         (and returns True), an elastic one the arm-side robot and the elastic vector."""
         check_timing(self.Ts, self.substeps)
-        self.transmission = self.elastic.resolve(self.robot)
+        self.transmission = self.elastic.check_against(self.robot)  # the rates: _check_rates, below
         self._rigid = None
         if self.transmission.rigid:
             self._rigid = rigid_cls(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed)

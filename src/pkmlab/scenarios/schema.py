@@ -580,6 +580,12 @@ def resolve(sc: Scenario) -> Resolved:
     ctrls, seen = [], set()
     step_kinds = {s.name: s.kind for s in sc.steps}
     robot = R.ROBOT_FAMILIES[family].make(params, rname)  # the nominal robot, to build each block once
+    check = getattr(plant_params, "check_against", None)  # a plant's physical bounds (plant/elastic.py)
+    if callable(check):
+        pay = sc.protocol.payload_kg + (params.payload_mass if family == "delta" else 0.0)
+        carried = robot.with_params(payload_mass=pay) if sc.protocol.payload_kg else robot  # as pipeline's plant
+        _built(lambda: check(carried, sc.plant.Ts, sc.plant.substeps), "plant.params", plant.params,
+               f"{sc.plant.model} plant parameters that work at plant.Ts = {sc.plant.Ts:g} s")
     for i, c in enumerate(sc.controllers):
         path = f"controllers[{i}]"
         if c.name in seen:
