@@ -39,7 +39,7 @@ def _knee_signs(robot, x):
 def test_working_mode_is_explicit_and_consistent():
     signs = np.array([_knee_signs(ROBOT, x) for x in XS])
     assert np.all(signs == signs[0])  # one working mode over the whole workspace
-    other = Par2(ROBOT.params.replace(working_mode=(-1, -1)))
+    other = Par2(ROBOT.params.replace(working_mode=(-1, -1), joint_limits=(-np.pi, np.pi)))  # (-1, -1) reaches nothing within the stops
     x = np.array([0.0, -0.7])
     assert np.all(_knee_signs(other, x) == -signs[0])
     assert np.allclose(other.forward_kinematics(other.inverse_kinematics(x)), x, atol=1e-9)

@@ -386,8 +386,14 @@ CASES = [
          "par2: the trajectory leaves the workspace at t = 0.0000 s, point (", stage="reference", error=WorkspaceError),
     Case("near-a-singularity", Sets("delta-adept", ["trajectory.params.z=-1.1"]), None,
          "too close to a singularity", stage="reference", error=SingularityError),
-    Case("forearms-too-short-for-the-cycle", Sets("r4-30g", ["robot.params.forearm_length=0.01"]), None,
-         "point (-0.1000, -0.1000, -0.5500) m (unreachable)", stage="reference", error=WorkspaceError),
+    Case("forearms-too-short-for-any-workspace", Sets("r4-30g", ["robot.params.forearm_length=0.01"]),
+         "robot.params.forearm_length", "expected a geometry whose axis the plate reaches within the joint limits: every "
+         "point of the axis where it closes, (0, 0, -0.1831) m to (0, 0, -0.1471) m, needs a joint beyond joint_limits = "
+         "(-1.047, 1.745) rad (arm_length = 0.3 m, forearm_length = 0.01 m), got 0.01", cli=True),
+    Case("forearms-too-short-for-the-cycle", Sets("r4-30g", ["robot.params.forearm_length=0.4"]), None,
+         "point (-0.1000, -0.1000, -0.5500) m (beyond the joint limits)", stage="reference", error=WorkspaceError),
+    Case("joint-limits-without-a-workspace", Sets("r4-30g", ["robot.params.joint_limits=[1.74, 1.745]"]),
+         "robot.params.joint_limits", "expected a geometry whose axis the plate reaches within the joint limits"),
     # -- the supervisor's limits against the reference (consistency.check_run, after sampling it) ------------
     Case("box-not-holding-the-start", Sets("delta-adept", ["trajectory.params.z=-0.55"]), "supervisor.workspace_box",
          "found the reference at the start point, at t = 0 s (held for protocol.settle_time_s = 0.3 s), point "

@@ -195,10 +195,11 @@ def test_cos_range():
 
 
 def _delta_closes_on_axis(params):
-    from pkmlab.robots import DeltaFamily
     from pkmlab.robots.delta_family import OK, ik_kernel
 
-    v, q = DeltaFamily(params).p, np.empty(params.n_legs)
+    # the parameters' vector, not a DeltaFamily: these geometries close on the axis only beyond the joint limits
+    # (no workspace: the robot's constructor refuses them, test_a_robot_without_a_workspace_is_refused_...)
+    v, q = params.vector(), np.empty(params.n_legs)
     top = min(params.leg_heights or (0.0,))
     return any(ik_kernel(v, np.array([0.0, 0.0, z]), q) == OK for z in np.linspace(top - 1.5, top, 30001)[:-1])
 
@@ -412,3 +413,42 @@ def test_a_transmission_faster_than_the_substeps_is_refused_with_what_would_do()
     E.ElasticParams(first_mode_hz=0.9 * f1_max).check_against(r4, 1e-4, 2)  # "about": within 10 %
     with pytest.raises(ConfigError):
         E.ElasticParams(first_mode_hz=1.1 * f1_max).check_against(r4, 1e-4, 2)
+
+
+# --- the Python constructors refuse a robot without a workspace, as the scenario files do -------------
+
+from pkmlab.robots.delta_family import Delta, DeltaFamily, delta_params, r4_params  # noqa: E402
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: R4(r4_params(forearm_length=0.01)),
+     r"^DeltaFamilyParams\.forearm_length: expected a geometry whose axis the plate reaches within the joint limits: every "
+     r"point of the axis where it closes, \(0, 0, -0\.1831\) m to \(0, 0, -0\.1471\) m, needs a joint beyond joint_limits = "
+     r"\(-1\.047, 1\.745\) rad \(arm_length = 0\.3 m, forearm_length = 0\.01 m\), got 0\.01$"),
+    (lambda: R4().with_params(forearm_length=0.01), r"^DeltaFamilyParams\.forearm_length: expected a geometry whose axis"),
+    (lambda: DeltaFamily(r4_params(forearm_length=0.01), name="mine"), r"^DeltaFamilyParams\.forearm_length"),
+    (lambda: Delta(delta_params(joint_limits=(1.74, 1.745))),  # the geometry is fine: the stops are what changed
+     r"^DeltaFamilyParams\.joint_limits: expected a geometry whose axis the plate reaches within the joint limits.*"
+     r"got \(1\.74, 1\.745\)$"),
+    (lambda: Par2(Par2Params(rod_length=0.027)),  # closes on the axis (0.0256 m apart), only where J is singular
+     r"^Par2Params\.rod_length: expected a geometry with a workspace: a point of the robot's axis reached within the "
+     r"joint limits with J's inverse condition number >= 0\.1"),
+    (lambda: Par2().with_params(rod_length=0.027), r"^Par2Params\.rod_length: expected a geometry with a workspace"),
+])
+def test_a_robot_without_a_workspace_is_refused_by_its_constructor(make, match):
+    with pytest.raises(ConfigError, match=match):
+        make()
+
+
+def test_robots_with_a_workspace_are_built_and_their_copies_cost_nothing():
+    import time
+
+    for robot in (R4(), Delta(), Par2(), R4(r4_params(forearm_length=0.5))):
+        assert robot.workspace.sample(3, np.random.default_rng(0)).shape[0] == 3  # not empty
+    small = Par2(Par2Params(rod_length=0.03))  # a small workspace, on its axis
+    assert small.workspace.contains(small.forward_kinematics([1.65, 1.65]))
+    r = R4()
+    t = time.perf_counter()
+    for m in np.linspace(0.0, 1.0, 200):
+        r.with_params(payload_mass=float(m))
+    assert time.perf_counter() - t < 2.0  # one check per geometry (cached), not one per copy

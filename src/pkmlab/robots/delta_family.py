@@ -69,6 +69,7 @@ import numpy as np
 from numba import njit
 
 from .validation import as_vec as _as_vec
+from .validation import check_workspace as _check_workspace
 from ..errors import ConvergenceError, SingularityError, WorkspaceError
 from ..validation import check_bounds, check_choice, check_fields, check_in_range, check_values, fail
 
@@ -1310,7 +1311,10 @@ class DeltaFamily:
     name: str = "delta-family"
 
     def __post_init__(self):
+        """ConfigError (naming the field) for a geometry without a workspace (``validation.check_workspace``):
+        the Python API refuses what a scenario file would."""
         object.__setattr__(self, "_p", self.params.vector())
+        _check_workspace(self)
 
     @property
     def n_joints(self) -> int:

@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 
 from .validation import as_vec as _as_vec
+from .validation import check_workspace as _check_workspace
 from ..errors import SingularityError, WorkspaceError
 from ..validation import (check_bounds, check_choice, check_fields, check_in_range, check_sequence, cos_range,
                           fail)
@@ -429,8 +430,11 @@ class Par2:
     n_dof: int = 2
 
     def __post_init__(self):
+        """ConfigError (naming the field) for a geometry without a workspace (``validation.check_workspace``):
+        the Python API refuses what a scenario file would."""
         object.__setattr__(self, "_p", self.params.vector())
         object.__setattr__(self, "_mode", np.asarray(self.params.working_mode, dtype=float))
+        _check_workspace(self)
 
     @property
     def p(self) -> np.ndarray:

@@ -579,7 +579,10 @@ def resolve(sc: Scenario) -> Resolved:
 
     ctrls, seen = [], set()
     step_kinds = {s.name: s.kind for s in sc.steps}
-    robot = R.ROBOT_FAMILIES[family].make(params, rname)  # the nominal robot, to build each block once
+    try:  # the nominal robot, to build each block once (a geometry without a workspace is refused here)
+        robot = R.ROBOT_FAMILIES[family].make(params, rname)
+    except (PkmlabError, ValueError) as e:
+        raise check_error(e, "robot.params", field_names(type(params)), f"a {family} robot with a workspace") from None
     check = getattr(plant_params, "check_against", None)  # a plant's physical bounds (plant/elastic.py)
     if callable(check):
         pay = sc.protocol.payload_kg + (params.payload_mass if family == "delta" else 0.0)
