@@ -516,6 +516,36 @@ def test_workspace_box_and_radius_stop_on_the_estimate():
         SupervisorLimits(1.0, (-1.0, 1.0), workspace_box=((0.0, 1.0), (0.0, 1.0)))
 
 
+# the box's centre (0.2, -0.1) against the centres a wrong measure would use: the origin, (0.2, 0.2) (y about x's
+# centre), (-0.1, 0.2) (swapped), (-0.1, -0.1) (x about y's centre); each of the last four cases stops only about
+# the right centre and is inside about one of the wrong ones, the first is inside only about the right one
+RADIUS_CASES = [
+    ([0.3, 0.0, -0.5], False),   # 0.141 m from (0.2, -0.1); >= 0.22 m from every wrong centre
+    ([0.2, -0.1, -0.5], False),  # on the axis
+    ([0.3, -0.2, -0.5], False),  # 0.141 m
+    ([0.05, 0.05, -0.5], True),  # 0.212 m; 0.071 m from the origin
+    ([0.2, 0.1, -0.5], True),    # 0.2 m; 0.1 m from (0.2, 0.2)
+    ([0.0, 0.1, -0.5], True),    # 0.283 m; 0.141 m from (-0.1, 0.2)
+    ([0.0, -0.1, -0.5], True),   # 0.2 m; 0.1 m from (-0.1, -0.1)
+]
+
+
+@pytest.mark.parametrize("x_est, stops", RADIUS_CASES)
+def test_the_radius_is_about_the_centre_of_the_x_range_and_of_the_y_range(x_est, stops):
+    """A box whose x and y centres differ (0.2 and -0.1 m): the radius is measured about (0.2, -0.1), not about
+    the origin, (0.2, 0.2) (x's centre for y) or (-0.1, 0.2) (swapped). Every other test box has equal centres."""
+    box = ((0.0, 0.4), (-0.3, 0.1), (-0.7, -0.4))
+    s = Supervisor(SupervisorLimits(1.0, (-1.0, 1.0), workspace_box=box, workspace_radius=0.15), 2, 1e-3)
+    z = np.zeros(2)
+    s.step(0.0, z, z, z, z, x_est=x_est)
+    rho = math.hypot(x_est[0] - 0.2, x_est[1] + 0.1)
+    assert (rho > 0.15) == stops  # the case's own arithmetic
+    assert s.stopped == stops, (x_est, s.cause)
+    if stops:
+        assert s.code == sv.SUP_WORKSPACE_LIMIT and s.record["values"] == {"input": "x_est", "index": 3,
+                                                                           "value": pytest.approx(rho)}
+
+
 def test_trigger_latches_an_outside_stop_and_keeps_the_first_cause():
     lim = SupervisorLimits(2.0, (-1.0, 1.0), brake="damping", brake_damping=1.0)
     s = Supervisor(lim, 2, 1e-3)
