@@ -116,9 +116,10 @@ def radius_about_box_axis(x, box) -> np.ndarray:
     return np.hypot(x[:, 0] - 0.5 * (xlo + xhi), x[:, 1] - 0.5 * (ylo + yhi))
 
 
-def elastic_start_angles(b, q0) -> np.ndarray | None:
-    """[rad] the motors' angles an elastic plant starts at, holding the start point q0 against gravity
-    through its springs: theta_0 = q0 + tau_hold / k (None for a rigid plant)."""
+def elastic_start_angles(b, q0, x0=None) -> np.ndarray | None:
+    """[rad] the motors' angles an elastic plant starts at, holding the start point (joint angles q0 [rad],
+    plate position x0 [m], by default FK(q0)) against gravity through its springs: theta_0 = q0 + tau_hold / k
+    (None for a rigid plant)."""
     params = b.resolved.plant_params
     if params is None or not hasattr(params, "resolve") or getattr(params, "is_rigid", True):
         return None
@@ -132,7 +133,8 @@ def elastic_start_angles(b, q0) -> np.ndarray | None:
         from ..plant.delta_plant import delta_hold_torque
 
         hold = np.empty(robot.n_joints)
-        delta_hold_torque(robot.p, np.ascontiguousarray(robot.forward_kinematics(q0)), hold)
+        x0 = robot.forward_kinematics(q0) if x0 is None else x0
+        delta_hold_torque(robot.p, np.ascontiguousarray(x0, dtype=float), hold)
     return np.asarray(q0, dtype=float) + hold / k
 
 
@@ -151,7 +153,7 @@ def check_limits(b, ref) -> None:
     own = "" if "joint_limits" in table else "; the supervisor takes the robot's joint_limits unless [supervisor] sets its own"
     jwhat = f"joint limits that hold the whole joint reference (the supervisor stops the run where a joint leaves them{own})"
     span = f"the joint reference spans [{q.min():.4f}, {q.max():.4f}] rad"
-    theta0 = elastic_start_angles(b, q[0])
+    theta0 = elastic_start_angles(b, q[0], x[0])
     if theta0 is not None:
         bad = (theta0 < lo) | (theta0 > hi)
         if bad.any():
