@@ -7,6 +7,8 @@ out (``Raw``). The case names the stage that must refuse it:
 - "load": ``Scenario.from_toml`` / ``override`` (the schema and ``resolve``);
 - "size": ``pipeline.check_size(b, yes=False)`` (a run above the memory/time limits);
 - "reference": ``Built.reference()`` (the trajectory leaves the workspace or nears a singularity);
+- "limits": ``consistency.check_run(b)``, which ``pipeline.run`` calls once the reference is sampled
+  (the supervisor's limits do not hold the reference, a fault starts after the run's end);
 
 and the message must be one line, hold the case's fragment and, for "load", name the file, the key
 path (``<file>: <key.path>: expected ...``) and what was expected. A handful also go through the
@@ -28,6 +30,7 @@ from pkmlab.cli import app
 from pkmlab.errors import ConfigError, PkmlabError, SingularityError, WorkspaceError
 from pkmlab.experiments import pipeline as P
 from pkmlab.scenarios import Scenario, ScenarioError
+from pkmlab.scenarios.consistency import check_run
 
 
 def builtin_text(name: str) -> str:
@@ -184,6 +187,20 @@ CASES = [
     Case("negative-delay", Sets("r4-30g", ["plant.actuator.delay_samples=-1"]), "plant.actuator.delay_samples",
          "an integer >= 0"),
     Case("model-error-of-minus-100-percent", Sets("r4-30g", ["plant.mass_error=-1"]), "plant.mass_error", "a value > -1"),
+    # -- elastic transmissions outside physical sense (plant/elastic.py, ElasticParams.check_against) ------------
+    Case("elastic-stiffness-of-1e-9", Sets("r4-30g", ["plant.params={stiffness=1e-9}"]), "plant.params.stiffness",
+         "expected a transmission whose first mode f_1 >= 5 Hz (here k = 1e-09 N.m/rad, f_1 = 2.53877e-05 Hz (locked "
+         "motors); stiffness >= 38.79 N.m/rad), got 1e-09", cli=True),
+    Case("elastic-first-mode-of-a-hundredth-hz", Edit("r4-30g", [("first_mode_hz = 30.8", "first_mode_hz = 0.01")]),
+         "plant.params.first_mode_hz", "expected a transmission whose first mode f_1 >= 5 Hz", cli=True),
+    Case("elastic-twist-under-gravity", Sets("r4-20g-payload", ["plant.params={stiffness=50.0}"]), "plant.params.stiffness",
+         "expected a transmission that holds the robot against gravity with a twist <= 1 deg (0.01745 rad): here the "
+         "holding torque 1.122 N.m at the reference pose twists it 1.285 deg (k = 50 N.m/rad, f_1 = 5.67685 Hz (locked "
+         "motors)); stiffness >= 64.27 N.m/rad, first_mode_hz >= 6.436 Hz, got 50.0"),
+    Case("elastic-first-mode-beyond-the-substeps", Sets("r4-100g", ["plant.params.first_mode_hz=3000.0"]),
+         "plant.params.first_mode_hz", "expected a transmission the plant's RK4 sub-steps resolve: its fastest eigenvalue "
+         "7.135e+04 1/s times the sub-step Ts / substeps = 1.667e-05 s must stay <= 1 (here 1.19; k = 1.39636e+07 N.m/rad, "
+         "f_1 = 3000 Hz (locked motors)): at plant.substeps = 6, f_1 <= about 2523 Hz; or plant.substeps >= 8, got 3000.0"),
     # -- observers ---------------------------------------------------------------------------------
     Case("zero-observer-eps", Edit("par2-20g", [("eps = 0.002", "eps = 0.0", 0)]), "controllers[0] (pd).estimator.params.eps",
          "a finite value > 0 s, got 0.0"),
@@ -369,8 +386,54 @@ CASES = [
          "par2: the trajectory leaves the workspace at t = 0.0000 s, point (", stage="reference", error=WorkspaceError),
     Case("near-a-singularity", Sets("delta-adept", ["trajectory.params.z=-1.1"]), None,
          "too close to a singularity", stage="reference", error=SingularityError),
-    Case("forearms-too-short-for-the-cycle", Sets("r4-30g", ["robot.params.forearm_length=0.01"]), None,
-         "point (-0.1000, -0.1000, -0.5500) m (unreachable)", stage="reference", error=WorkspaceError),
+    Case("forearms-too-short-for-any-workspace", Sets("r4-30g", ["robot.params.forearm_length=0.01"]),
+         "robot.params.forearm_length", "expected a geometry whose axis the plate reaches within the joint limits: every "
+         "point of the axis where it closes, (0, 0, -0.1831) m to (0, 0, -0.1471) m, needs a joint beyond joint_limits = "
+         "(-1.047, 1.745) rad (arm_length = 0.3 m, forearm_length = 0.01 m), got 0.01", cli=True),
+    Case("forearms-too-short-for-the-cycle", Sets("r4-30g", ["robot.params.forearm_length=0.4"]), None,
+         "point (-0.1000, -0.1000, -0.5500) m (beyond the joint limits)", stage="reference", error=WorkspaceError),
+    Case("joint-limits-without-a-workspace", Sets("r4-30g", ["robot.params.joint_limits=[1.74, 1.745]"]),
+         "robot.params.joint_limits", "expected a geometry whose axis the plate reaches within the joint limits"),
+    # -- the supervisor's limits against the reference (consistency.check_run, after sampling it) ------------
+    Case("box-not-holding-the-start", Sets("delta-adept", ["trajectory.params.z=-0.55"]), "supervisor.workspace_box",
+         "found the reference at the start point, at t = 0 s (held for protocol.settle_time_s = 0.3 s), point "
+         "(-0.1525, 0.0000, -0.5500) m, outside it: z = -0.55 m above z_high = -0.65 m (the reference spans x in "
+         "[-0.1525, 0.1525], y in [0.0000, 0.0000], z in [-0.5500, -0.5250] m: e.g. workspace_box = [[-0.203, 0.203], "
+         "[-0.05, 0.05], [-0.601, -0.475]] holds it", stage="limits", cli=True),
+    Case("box-left-mid-cycle", Sets("delta-adept", ["trajectory.params.centre=[0.1, 0.0]"]), "supervisor.workspace_box",
+         "found the reference at t = 0.4337 s, point (0.2500, 0.0000, -0.7994) m, outside it: x = 0.250019 m above "
+         "x_high = 0.25 m", stage="limits"),
+    Case("radius-not-holding-the-start", Sets("delta-adept", ["supervisor.workspace_radius=0.1"]),
+         "supervisor.workspace_radius", "point (-0.1525, 0.0000, -0.8000) m, 0.1525 m from the axis through (x, y) = "
+         "(0, 0) m (the centre of the box's x and y ranges), beyond workspace_radius = 0.1 m", stage="limits"),
+    Case("radius-about-the-box-centre", Sets("r4-30g", ["supervisor.workspace_box=[[-0.2, 0.2], [-0.1, 0.3], [-0.65, -0.45]]"]),
+         "supervisor.workspace_radius", "0.223607 m from the axis through (x, y) = (0, 0.1) m", stage="limits"),
+    Case("supervisor-joint-limits-tighter", Sets("delta-adept", ["supervisor.joint_limits=[-0.5, 0.5]"]),
+         "supervisor.joint_limits", "found joint 0's reference q = 0.727047 rad (41.66 deg) at the start point, at "
+         "t = 0 s (held for protocol.settle_time_s = 0.3 s), point (-0.1525, 0.0000, -0.8000) m, outside (-0.5, 0.5) rad",
+         stage="limits"),
+    Case("supervisor-joint-limits-left-mid-cycle", Sets("par2-20g", ["supervisor.joint_limits=[0.4, 1.6]"]),
+         "supervisor.joint_limits", "found joint 0's reference q = 0.399711 rad (22.9 deg) at t = 0.0235 s, point "
+         "(-0.1871, -0.6967) m, outside (0.4, 1.6) rad (the joint reference spans [0.3911, 1.0460] rad)", stage="limits",
+         cli=True),
+    Case("elastic-motor-start-outside-joint-limits", Sets("par2-20g", ["supervisor.joint_limits=[0.4042, 1.6]"]),
+         "supervisor.joint_limits", "found motor 0 starting at theta_0 = 0.404133 rad (23.16 deg), the arm's 0.404208 rad "
+         "plus the elastic transmission's twist holding gravity, outside (0.4042, 1.6) rad", stage="limits"),
+    Case("supervisor-torque-above-the-drives", Sets("delta-adept", ["supervisor.torque_limit=200"]),
+         "supervisor.torque_limit", "a limit <= the drives' plant.actuator.torque_limit = 150 N.m", cli=True),
+    # -- faults ------------------------------------------------------------------------------------------------
+    Case("fault-without-its-value", Edit("par2-actuator-fault", [("value = 0.5\n", "")]), "plant.faults[0].value",
+         "expected a value for an actuator_gain fault (the fraction of the torque the drive delivers, 0 .. 1), got nothing",
+         cli=True),
+    Case("faults-of-one-kind-overlapping", Edit("par2-actuator-fault", append='\n[[plant.faults]]\nkind = "actuator_gain"\n'
+                                                'start_s = 1.0\nend_s = 1.2\nvalue = 0.8\n'), "plant.faults[1]",
+         "expected one actuator_gain fault at a time (two of a kind at a time on a common joint compose ambiguously: "
+         "spikes would add, gains multiply, frozen readings clash, payloads overwrite), but it overlaps plant.faults[0]: "
+         "actuator_gain on joint 0, active from 0.5 s on, found actuator_gain on every joint, active from 1 s to 1.2 s",
+         cli=True),
+    Case("fault-after-the-run", Sets("r4-encoder-fault", ["plant.faults[0].start_s=5.0"]), "plant.faults[0].start_s",
+         "a start within the run, 0 .. 0.6565 s (the last control period: protocol.settle_time_s 0.3 s + the "
+         "trajectory's 0.356466 s; a fault after it never acts), found 5.0", stage="limits", cli=True),
 ]
 
 
@@ -391,9 +454,12 @@ def refusal(case: Case, folder: Path) -> tuple[PkmlabError, str]:
         b = P.build(sc)
         stage = "size"
         P.check_size(b, yes=False)
-        if case.stage == "reference":
+        if case.stage in ("reference", "limits"):
             stage = "reference"
             b.reference()
+        if case.stage == "limits":
+            stage = "limits"
+            check_run(b)
     except PkmlabError as e:
         assert stage == case.stage, f"refused by {stage}, not {case.stage}: {e}"
         return e, stage
@@ -503,7 +569,7 @@ def test_cli_refuses_with_one_error_line(case, tmp_path, monkeypatch):
     r = runner.invoke(app, args + ["--out", str(out)])
     assert r.exit_code == 2, r.output
     lines = [x for x in r.output.splitlines() if x.strip()]
-    if case.stage == "reference":
+    if case.stage in ("reference", "limits"):
         # the reference is sampled once the progress bar has started: its last frame stays above the
         # error (cli._run_scenarios could sample it before starting the bar)
         lines = [x for x in lines if not x.lstrip("⠋⠙⠹⠸⠼⠴⠦⠧⠇⠏ ").startswith("starting")]

@@ -195,10 +195,11 @@ def test_cos_range():
 
 
 def _delta_closes_on_axis(params):
-    from pkmlab.robots import DeltaFamily
     from pkmlab.robots.delta_family import OK, ik_kernel
 
-    v, q = DeltaFamily(params).p, np.empty(params.n_legs)
+    # the parameters' vector, not a DeltaFamily: these geometries close on the axis only beyond the joint limits
+    # (no workspace: the robot's constructor refuses them, test_a_robot_without_a_workspace_is_refused_...)
+    v, q = params.vector(), np.empty(params.n_legs)
     top = min(params.leg_heights or (0.0,))
     return any(ik_kernel(v, np.array([0.0, 0.0, z]), q) == OK for z in np.linspace(top - 1.5, top, 30001)[:-1])
 
@@ -353,3 +354,101 @@ def test_matching_reference_still_runs(par2_case):
     for loop in (simulate, simulate_par2):
         log = loop(*_par2_loop(robot, 0.5e-3), ref)
         assert log.ok and log.n_steps == 40
+
+
+# --- elastic transmissions outside physical sense -----------------------------------------------
+
+from pkmlab.plant import elastic as E  # noqa: E402
+
+
+@pytest.mark.parametrize("setting, match", [
+    # stiffness = 1e-9 used to wind the motors 4e9 rad to hold gravity (an RMSE of 1.9e11 deg, no hint)
+    (dict(stiffness=1e-9), r"ElasticParams\.stiffness: expected a transmission whose first mode f_1 >= 5 Hz \(here "
+                           r"k = 1e-09 N\.m/rad, f_1 = 2\.53877e-05 Hz \(locked motors\); stiffness >= 38\.79 N\.m/rad\), got 1e-09"),
+    (dict(first_mode_hz=0.01), r"ElasticParams\.first_mode_hz: expected a transmission whose first mode f_1 >= 5 Hz .*got 0\.01"),
+    (dict(first_mode_hz=4.99), r"ElasticParams\.first_mode_hz: .*f_1 >= 5 Hz"),
+])
+def test_a_transmission_below_the_floor_is_refused(setting, match):
+    with pytest.raises(ConfigError, match=match):
+        E.ElasticParams(**setting).check_against(R4())
+    with pytest.raises(ConfigError, match=match):  # the plant refuses it too (the Python API as the CLI)
+        E.ElasticDeltaPlant(R4(), elastic=E.ElasticParams(**setting))
+
+
+def test_the_floor_and_the_twist_bound_sit_where_stated():
+    from pkmlab.robots.delta_family import r4_params
+
+    E.ElasticParams(first_mode_hz=5.0).check_against(R4(r4_params(gravity=0.0)))  # at the floor, gravity-free: accepted
+    with pytest.raises(ConfigError, match=r"first_mode_hz: expected a transmission that holds the robot against gravity"
+                       r" with a twist <= 1 deg .*twists it 1\.37\d deg .*first_mode_hz >= 5\.8\d+ Hz"):
+        E.ElasticParams(first_mode_hz=5.0).check_against(R4())  # with gravity R4 twists 1.4 deg there
+    # PAR2 (3.5 N.m of gravity at its reference pose): the twist bound binds before the floor
+    hold = float(np.max(np.abs(Par2().gravity_torque(Par2().inverse_kinematics(E.reference_pose(Par2()))))))
+    k_min = hold / E.MAX_GRAVITY_TWIST_RAD
+    assert E.ElasticParams(stiffness=k_min * 1.001).check_against(Par2()).first_mode_hz > E.MIN_FIRST_MODE_HZ
+    with pytest.raises(ConfigError, match=r"ElasticParams\.stiffness: expected a transmission that holds the robot "
+                       r"against gravity with a twist <= 1 deg \(0\.01745 rad\): here the holding torque 3\.495 N\.m at "
+                       r"the reference pose twists it 1\.001 deg .*stiffness >= 200\.3 N\.m/rad"):
+        E.ElasticParams(stiffness=k_min * 0.999).check_against(Par2())
+    with pytest.raises(ConfigError, match=r"ElasticPar2Plant|ElasticParams\.stiffness: expected a transmission that holds"):
+        E.ElasticPar2Plant(Par2(), elastic=E.ElasticParams(stiffness=k_min * 0.999))
+    # gravity-free: the floor alone
+    E.ElasticParams(first_mode_hz=5.0).check_against(Par2(Par2Params(gravity=0.0)))
+
+
+def test_a_transmission_faster_than_the_substeps_is_refused_with_what_would_do():
+    r4 = R4()
+    fine = E.ElasticParams(first_mode_hz=30.8).check_against(r4, 1e-4, 2)  # r4-30g's
+    assert fine.first_mode_hz == pytest.approx(30.8)
+    with pytest.raises(ConfigError) as e:
+        E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, 2)
+    msg = str(e.value)
+    assert msg.startswith("ElasticParams.first_mode_hz: expected a transmission the plant's RK4 sub-steps resolve: its "
+                          "fastest eigenvalue 7.135e+04 1/s times the sub-step Ts / substeps = 5e-05 s must stay <= 1"), msg
+    need = int(msg.split("plant.substeps >= ")[1].split(",")[0])
+    f1_max = float(msg.split("f_1 <= about ")[1].split(" Hz")[0])
+    E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, need)  # what it says would do, does
+    with pytest.raises(ConfigError):
+        E.ElasticParams(first_mode_hz=3000.0).check_against(r4, 1e-4, need - 1)
+    E.ElasticParams(first_mode_hz=0.9 * f1_max).check_against(r4, 1e-4, 2)  # "about": within 10 %
+    with pytest.raises(ConfigError):
+        E.ElasticParams(first_mode_hz=1.1 * f1_max).check_against(r4, 1e-4, 2)
+
+
+# --- the Python constructors refuse a robot without a workspace, as the scenario files do -------------
+
+from pkmlab.robots.delta_family import Delta, DeltaFamily, delta_params, r4_params  # noqa: E402
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: R4(r4_params(forearm_length=0.01)),
+     r"^DeltaFamilyParams\.forearm_length: expected a geometry whose axis the plate reaches within the joint limits: every "
+     r"point of the axis where it closes, \(0, 0, -0\.1831\) m to \(0, 0, -0\.1471\) m, needs a joint beyond joint_limits = "
+     r"\(-1\.047, 1\.745\) rad \(arm_length = 0\.3 m, forearm_length = 0\.01 m\), got 0\.01$"),
+    (lambda: R4().with_params(forearm_length=0.01), r"^DeltaFamilyParams\.forearm_length: expected a geometry whose axis"),
+    (lambda: DeltaFamily(r4_params(forearm_length=0.01), name="mine"), r"^DeltaFamilyParams\.forearm_length"),
+    (lambda: Delta(delta_params(joint_limits=(1.74, 1.745))),  # the geometry is fine: the stops are what changed
+     r"^DeltaFamilyParams\.joint_limits: expected a geometry whose axis the plate reaches within the joint limits.*"
+     r"got \(1\.74, 1\.745\)$"),
+    (lambda: Par2(Par2Params(rod_length=0.027)),  # closes on the axis (0.0256 m apart), only where J is singular
+     r"^Par2Params\.rod_length: expected a geometry with a workspace: a point of the robot's axis reached within the "
+     r"joint limits with J's inverse condition number >= 0\.1"),
+    (lambda: Par2().with_params(rod_length=0.027), r"^Par2Params\.rod_length: expected a geometry with a workspace"),
+])
+def test_a_robot_without_a_workspace_is_refused_by_its_constructor(make, match):
+    with pytest.raises(ConfigError, match=match):
+        make()
+
+
+def test_robots_with_a_workspace_are_built_and_their_copies_cost_nothing():
+    import time
+
+    for robot in (R4(), Delta(), Par2(), R4(r4_params(forearm_length=0.5))):
+        assert robot.workspace.sample(3, np.random.default_rng(0)).shape[0] == 3  # not empty
+    small = Par2(Par2Params(rod_length=0.03))  # a small workspace, on its axis
+    assert small.workspace.contains(small.forward_kinematics([1.65, 1.65]))
+    r = R4()
+    t = time.perf_counter()
+    for m in np.linspace(0.0, 1.0, 200):
+        r.with_params(payload_mass=float(m))
+    assert time.perf_counter() - t < 2.0  # one check per geometry (cached), not one per copy
