@@ -240,7 +240,8 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
-                              ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}})
+                              ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}},
+                              imports=rundir.module_records(scenarios))
     return results
 
 
@@ -530,22 +531,29 @@ def robot(
 
 @app.command()
 def check(
-    run_dir: Path = typer.Argument(..., metavar="DIR", help="A run folder written by pkmlab."),
-    rerun: bool = typer.Option(False, "--rerun", help="Also rerun its scenario and check the signals are bit-identical."),
+    run_dir: Path = typer.Argument(..., metavar="DIR", help="A run folder written by pkmlab, or a scenario's sub-folder of a `pkmlab reproduce` folder."),
+    rerun: bool = typer.Option(False, "--rerun", help="Also rerun its scenario and check the signals are bit-identical (the user modules it imported must be unchanged)."),
 ):
-    """Verify a run folder against its manifest (every file's SHA-256); with --rerun, reproduce it."""
+    """Verify a run folder against its manifest (every file's SHA-256); with --rerun, reproduce it.
+
+    Exit codes: 0 intact (and bit-identical); 1 a file (or an imported module) missing, changed or
+    added, or a signal that differs; 2 bad input (not a run folder)."""
     from .experiments import rundir
 
     try:
-        problems = rundir.verify_run_dir(run_dir)
-        man = rundir.read_manifest(run_dir)
+        root, under = rundir.find_run(run_dir)
+        problems = rundir.verify_run_dir(root, under)
+        man = rundir.read_manifest(root)
     except PkmlabError as e:
         _fail(e)
     _exit_on(problems)
-    out.print(f"{run_dir}: {len(man['files'])} files match the manifest (pkmlab {man['pkmlab']['version']})")
+    n = sum(1 for f in man["files"] if not under or f.startswith(under + "/"))
+    of = f" of {root}" if under else ""
+    out.print(f"{run_dir}: {n} files match the manifest{of} (pkmlab {man['pkmlab']['version']})", highlight=False)
     if rerun:
+        _exit_on(rundir.verify_imports(man))
         try:
-            _exit_on(_rerun(run_dir, man))
+            _exit_on(_rerun(root, man, under))
         except PkmlabError as e:
             _fail(e)
         out.print("rerun: every signal is bit-identical")
@@ -559,22 +567,57 @@ def _exit_on(problems: list[str]) -> None:
         raise typer.Exit(1)
 
 
-def _rerun(run_dir: Path, man: dict) -> list[str]:
-    """Rerun the scenario(s) of a run folder's manifest; the signal columns that are not bit-identical."""
+def _rerun(run_dir: Path, man: dict, under: str = "") -> list[str]:
+    """Rerun the scenario(s) of a run folder's manifest (``under``: only that sub-folder's scenario of a
+    combined folder); the signal columns that are not bit-identical. A scenario's ``imports`` are
+    imported from the files the manifest recorded (checked unchanged before, by the caller)."""
     import re
 
-    from .scenarios import Scenario
+    from .experiments import rundir
 
     text = man["scenario_toml"]
     if not text.strip():
         raise ConfigError(f"{run_dir}: its manifest holds no scenario (a sweep folder?): nothing to rerun")
     parts = re.split(r"^# ---- (\S+) ----$", text, flags=re.M)
     if len(parts) > 1:  # a combined reproduce folder: each scenario in its own sub-folder
+        named = list(zip(parts[1::2], parts[2::2]))
+        if under:
+            named = [(n, t) for n, t in named if n == under]
+            if not named:
+                raise ConfigError(f"{run_dir}: its manifest holds no scenario named {under!r}: nothing to rerun")
         bad = []
-        for name, toml in zip(parts[1::2], parts[2::2]):
-            bad += _rerun_one(Path(run_dir) / name, Scenario.from_text(toml, f"{run_dir}/manifest.json ({name})"))
+        for name, toml in named:
+            sc = _rerun_scenario(toml, f"{run_dir}/manifest.json ({name})", man, run_dir)
+            bad += rundir.check_imported(man, sc.imports) or _rerun_one(Path(run_dir) / name, sc)
         return bad
-    return _rerun_one(Path(run_dir), Scenario.from_text(text, f"{run_dir}/manifest.json"))
+    sc = _rerun_scenario(text, f"{run_dir}/manifest.json", man, run_dir)
+    return rundir.check_imported(man, sc.imports) or _rerun_one(Path(run_dir), sc)
+
+
+def _rerun_scenario(toml: str, where: str, man: dict, run_dir: Path):
+    """The scenario of a manifest, its ``imports`` searched first in the folders the run loaded them from."""
+    import tomllib
+
+    from .scenarios import Scenario
+
+    try:
+        names = tomllib.loads(toml).get("imports") or []
+    except tomllib.TOMLDecodeError:
+        names = []
+    recs = {r.get("module"): r for r in man.get("imports") or ()}
+    missing = [n for n in names if not (recs.get(n) or {}).get("root")]
+    if missing:
+        raise ConfigError(f"{run_dir}: the run imports {', '.join(missing)}, but its manifest does not record "
+                          f"{'its file' if len(missing) == 1 else 'their files'} (written by an older pkmlab?): "
+                          f"cannot rerun it")
+    roots = list(dict.fromkeys(recs[n]["root"] for n in names))
+    if len(roots) > 1:  # modules from several folders: the others on the path while importing
+        sys.path[:0] = roots[1:]
+    try:
+        return Scenario.from_text(toml, where, Path(roots[0]) if roots else None)
+    finally:
+        for r in roots[1:]:
+            sys.path.remove(r)
 
 
 def _rerun_one(folder: Path, sc) -> list[str]:

@@ -478,18 +478,105 @@ def _run_files(folder: Path) -> list[str]:
     return [rel for kind, rel in _scan(folder) if kind == "file" and rel not in (MANIFEST, LOCK)]
 
 
-_RESERVED = ("pkmlab", "scenario_toml", "seed", "command", "platform", "started", "ended", "files")
+_RESERVED = ("pkmlab", "scenario_toml", "seed", "command", "platform", "started", "ended", "imports", "files")
+
+
+def _module_file(name: str):
+    """The file an imported module was loaded from (realpath), or None (not imported, no file)."""
+    mod = sys.modules.get(name)
+    f = getattr(mod, "__file__", None)
+    return os.path.realpath(f) if isinstance(f, str) else None
+
+
+def _module_root(name: str, path: str) -> str:
+    """The folder to put first on ``sys.path`` to import ``name`` from ``path``: ``path``'s folder,
+    up one level per dot of ``name`` and one more for a package's ``__init__.py``."""
+    root = Path(path).parent
+    if Path(path).stem == "__init__":
+        root = root.parent
+    for _ in range(name.count(".")):
+        root = root.parent
+    return str(root)
+
+
+def module_records(scenarios) -> list[dict]:
+    """What a manifest says of the modules the ``scenarios`` import (their ``imports`` list; each
+    object has ``.name``, ``.imports`` and ``.folder``): one dict per module, in order of first
+    appearance, ``{"module", "path" (the file it was loaded from, absolute, symlinks resolved),
+    "root" (the folder ``check --rerun`` puts first on ``sys.path`` to import it from there),
+    "sha256" (of the whole file), "scenarios" (the names importing it)}``. Call it in the process
+    that loaded the scenarios (their modules are imported then); a module not imported, or without
+    a file (a namespace package), has ``path``, ``root`` and ``sha256`` None. A package's record is
+    its ``__init__.py``: the other files of the package, and the modules a module imports, are not
+    covered."""
+    out: dict[str, dict] = {}
+    for sc in scenarios:
+        for name in getattr(sc, "imports", None) or ():
+            rec = out.get(name)
+            if rec is None:
+                path = _module_file(name)
+                try:
+                    digest = _sha256(path) if path else None
+                except OSError:
+                    digest = None
+                rec = out[name] = {"module": name, "path": path, "root": _module_root(name, path) if path else None,
+                                   "sha256": digest, "scenarios": []}
+            if sc.name not in rec["scenarios"]:
+                rec["scenarios"].append(sc.name)
+    return list(out.values())
+
+
+def verify_imports(manifest: dict) -> list[str]:
+    """The problems of the modules a run imported (its manifest's ``imports``, see
+    :func:`module_records`) against the files there now, ``[]`` when every one is unchanged:
+    ``"missing: import <module>: <path> ..."`` (no such file, or the manifest has no path for it),
+    ``"tampered: import <module>: <path> ..."`` (its SHA-256 differs from the run's)."""
+    problems = []
+    for rec in manifest.get("imports") or ():
+        name, path, digest = rec.get("module"), rec.get("path"), rec.get("sha256")
+        if not path or not digest:
+            problems.append(f"missing: import {name}: the run did not record its file; cannot rerun it")
+            continue
+        try:
+            now = _sha256(path)
+        except FileNotFoundError:
+            problems.append(f"missing: import {name}: {_q(path)} no longer exists; restore it to rerun the run")
+            continue
+        except OSError as e:
+            problems.append(f"missing: import {name}: cannot read {_q(path)} ({e.strerror}); cannot rerun the run")
+            continue
+        if now != digest:
+            problems.append(f"tampered: import {name}: {_q(path)} changed since the run (SHA-256 {now[:12]}..., "
+                            f"the run's {digest[:12]}...); restore it to rerun the run")
+    return problems
+
+
+def check_imported(manifest: dict, names) -> list[str]:
+    """After importing a rerun's modules: each of ``names`` recorded in ``manifest`` must have been
+    loaded from its recorded file (not a same-named module found elsewhere); the problems, one line each."""
+    recs = {r.get("module"): r for r in manifest.get("imports") or ()}
+    problems = []
+    for name in names:
+        rec = recs.get(name)
+        if rec is None or not rec.get("path"):
+            continue
+        got = _module_file(name)
+        if got != rec["path"]:
+            problems.append(f"tampered: import {name}: loaded from {_q(got or '(no file)')}, not from "
+                            f"{_q(rec['path'])} as in the run; cannot rerun it")
+    return problems
 
 
 def write_manifest(folder, *, scenario_toml: str, seed, command: list[str], started: float, ended: float,
-                   extra: dict | None = None) -> dict:
+                   extra: dict | None = None, imports: list[dict] | None = None) -> dict:
     """Write ``folder/manifest.json`` (atomically: a temporary file, then ``os.replace``); return it.
 
     Keys: ``pkmlab`` (``{"version": pkmlab.__version__}``: marks the folder as pkmlab's),
     ``scenario_toml`` (the scenario as run), ``seed``, ``command`` (e.g. ``sys.argv``), ``platform``
     (python, implementation, system, release, machine, and numpy/numba versions when installed),
     ``started``/``ended`` (``time.time()`` values, written ISO 8601 UTC, e.g.
-    ``2024-05-09T07:35:25.123Z``), then the keys of ``extra`` (JSON-serialisable; a key above raises
+    ``2024-05-09T07:35:25.123Z``), ``imports`` when given and non-empty (the user modules the run
+    imported, :func:`module_records`), then the keys of ``extra`` (JSON-serialisable; a key above raises
     ``ValueError``), and ``files``: ``{relative posix path: sha256 hex}`` of every regular file in
     ``folder`` and its sub-folders but the manifest and the lock file, sorted. Call it last, once
     every other file is written.
@@ -507,6 +594,7 @@ def write_manifest(folder, *, scenario_toml: str, seed, command: list[str], star
         "platform": _platform(),
         "started": _iso(started),
         "ended": _iso(ended),
+        **({"imports": list(imports)} if imports else {}),
         **extra,
         "files": {rel: _sha256(folder / rel) for rel in sorted(_run_files(folder))},
     }
@@ -551,16 +639,46 @@ def read_manifest(folder) -> dict:
     return m
 
 
-def verify_run_dir(folder) -> list[str]:
+def find_run(folder) -> tuple[Path, str]:
+    """``(run folder, sub-folder)`` for ``pkmlab check DIR``: ``(DIR, "")`` when DIR holds a manifest;
+    ``(parent, name)`` when DIR is a sub-folder of a combined run (``pkmlab reproduce``'s
+    ``results/par2-20g``: no manifest of its own, its parent's manifest lists files under it).
+    ``ConfigError`` otherwise, naming the parent to check when it has a manifest."""
+    folder = Path(folder)
+    if os.path.lexists(folder / MANIFEST) or not os.path.isdir(folder):
+        read_manifest(folder)  # ConfigError when missing (not a folder) or corrupt
+        return folder, ""
+    parent = Path(os.path.realpath(folder)).parent
+    if not os.path.lexists(parent / MANIFEST):
+        read_manifest(folder)  # the usual "holds no manifest.json" error
+    name = Path(os.path.realpath(folder)).name
+    try:
+        listed = read_manifest(parent)["files"]
+    except ConfigError as e:
+        raise ConfigError(f"{folder} holds no {MANIFEST} and the one above it cannot be used ({e})") from None
+    if not any(rel.startswith(name + "/") for rel in listed):
+        raise ConfigError(f"{folder} holds no {MANIFEST}, and the run folder above it ({parent}) lists nothing "
+                          f"under {name}/: it is not part of a pkmlab run")
+    return parent, name
+
+
+def verify_run_dir(folder, under: str = "") -> list[str]:
     """The problems of the run folder ``folder`` against its manifest, ``[]`` when intact:
     ``"missing: <path>"`` (listed, absent or not a regular file), ``"tampered: <path>"`` (SHA-256
     differs), ``"unexpected: <path>"`` (present, not listed; a sub-folder holding no listed file
-    is reported with a trailing ``/``; a stale top-level lock file is ignored).
+    is reported with a trailing ``/``; a stale top-level lock file is ignored). ``under`` (a
+    sub-folder's name, see :func:`find_run`): only the files listed under ``folder/under`` and the
+    entries found there. Paths are relative to ``folder``.
     ``ConfigError`` when the manifest is missing or corrupt (:func:`read_manifest`)."""
     folder = Path(folder)
     listed = read_manifest(folder)["files"]
     present = {}
-    for kind, rel in _scan(folder):
+    if under:
+        listed = {rel: d for rel, d in listed.items() if rel.startswith(under + "/")}
+        entries = [(k, f"{under}/{rel}") for k, rel in _scan(folder / under)]
+    else:
+        entries = _scan(folder)
+    for kind, rel in entries:
         if rel not in (MANIFEST, LOCK) or kind != "file":
             present[rel] = kind
     allowed_dirs = _listed_dirs(listed)
