@@ -715,11 +715,16 @@ def tune(
 @app.command()
 def calibrate(
     robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2 (experiments/calibration.py)."),
-    lo: float = typer.Option(None, "--lo", help="Lower bound of the search (default: the plausible range's)."),
-    hi: float = typer.Option(None, "--hi", help="Upper bound of the search (default: the plausible range's)."),
+    lo: float = typer.Option(None, "--lo", help="Lower bound of the search, in the parameter's unit (default: the plausible range's)."),
+    hi: float = typer.Option(None, "--hi", help="Upper bound of the search, in the parameter's unit (default: the plausible range's)."),
+    out_file: Path = typer.Option(None, "--out", "-o", metavar="FILE", help="Result JSON file: value, metric, target, bounds, converged, every run (default: calibration-ROBOT.json in the current folder)."),
+    force: bool = typer.Option(False, "--force", help="Replace the --out file if it exists."),
 ):
     """Rerun a robot's calibration of its elastic transmission on its designated row of the paper
-    (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range)."""
+    (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range).
+
+    Exit codes: 0 calibrated; 3 the target is not reached within the bounds (or the search did not
+    converge): the metric at both bounds is printed and the result file says so; 2 bad input."""
     from ._process import terminate_on_sigterm
     from .experiments import calibration as CAL
 
@@ -732,17 +737,69 @@ def calibrate(
             bounds = (cal.bounds[0] if lo is None else lo, cal.bounds[1] if hi is None else hi)
             if not (math.isfinite(bounds[0]) and math.isfinite(bounds[1]) and 0 < bounds[0] < bounds[1]):
                 raise CAL.ConfigError(f"--lo/--hi: expected finite bounds 0 < lo < hi, got {bounds[0]!r}, {bounds[1]!r}")
+        path = out_file if out_file is not None else Path(f"calibration-{robot}.json")
+        _check_out_file(path, force)
 
         def tick(r):
-            m = r["metric"]
-            err.print(f"  {cal.parameter} = {r['value']:.5g}: {cal.metric} = "
-                      + (f"{m:.4g}" if math.isfinite(m) else f"no result ({r.get('error') or r.get('estop')})"))
+            err.print(f"  {cal.parameter} = {r['value']:.5g}: {cal.metric} = {CAL._shown(r)}", highlight=False)
 
+        unit = f" {cal.unit}" if cal.unit else ""
+        b = bounds or cal.bounds
         err.print(f"calibrating {robot}: {cal.parameter} so that {cal.controller}'s {cal.metric} in {cal.scenario} "
-                  f"= {cal.target:g} ({cal.row})")
+                  f"= {cal.target:g} ({cal.row}), within {b[0]:g}-{b[1]:g}{unit} "
+                  f"({'given bounds' if bounds else 'the plausible range'})", highlight=False)
         res = CAL.calibrate(robot, bounds, progress=tick)
-    out.print(CAL.describe(res))
-    out.print(f"documented value (CALIBRATED): {CAL.CALIBRATED[robot]:g}")
+        from . import __version__
+
+        doc = {"pkmlab": {"version": __version__, "kind": "calibration"}, "command": list(sys.argv),
+               "documented_value": CAL.CALIBRATED[robot], **res}
+        _write_json_file(path, doc, force)
+    out.print(CAL.describe(res), highlight=False)
+    out.print(f"documented value (CALIBRATED): {CAL.CALIBRATED[robot]:g}; wrote {path}", highlight=False)
+    if not res["converged"]:
+        e = res["ends"]
+        err.print(f"[bold red]not calibrated:[/] {escape(cal.metric)} = {CAL._shown(e[0])} at {e[0]['value']:g}{unit} "
+                  f"and {CAL._shown(e[1])} at {e[1]['value']:g}{unit}, target {cal.target:g}", highlight=False)
+        raise typer.Exit(3)
+
+
+def _check_out_file(path: Path, force: bool, option: str = "--out") -> None:
+    """Refuse, before any work, an output file that cannot be written: a folder, an existing file
+    without ``force``, a missing parent folder or one that is a file."""
+    if path.is_dir():
+        raise ConfigError(f"{option} {path} is a folder; give a file name" +
+                          (" (--force never replaces a folder)" if force else ""))
+    if (path.exists() or path.is_symlink()) and not force:
+        raise ConfigError(f"{option} {path} exists; choose another file or pass --force to replace it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {path}: the folder {parent} does not exist" + (" (it is a file)" if parent.exists() else ""))
+
+
+def _write_json_file(path: Path, doc: dict, force: bool) -> None:
+    """Write ``doc`` to ``path`` atomically (a hidden temporary file beside it, then a rename): a
+    reader never sees half a file; non-finite numbers are written as null."""
+    import secrets
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    _check_out_file(path, force)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    try:
+        tmp.write_text(json.dumps(clean(doc), indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else float(o)) + "\n")
+        os.replace(tmp, path)
+    except OSError as e:
+        raise ConfigError(f"--out {path}: cannot write it ({e.strerror or e})") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 @app.command()

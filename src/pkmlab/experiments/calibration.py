@@ -29,7 +29,7 @@ on a coarse pose grid: the largest bandwidth of the PD's critically damped desig
 margins), as a designer of the real robot would have had to.
 
 ``calibrate(name)`` reruns the procedure (brentq on the log of the number, within its plausible
-range); ``CALIBRATED`` holds the values it landed on, which the built-in scenarios use (a test
+range or given bounds; it says when the target is not reached there); ``CALIBRATED`` holds the values it landed on, which the built-in scenarios use (a test
 reruns it and checks it lands there).
 """
 
@@ -123,8 +123,10 @@ def redesigned(cal: Calibration, scenario, value: float):
 
 
 def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
-    """The designated metric at ``cal.parameter = value``: {"value", "metric", "gains", "row"}. The
-    run is the scenario's own protocol (its K_ffc sweep included)."""
+    """The designated metric at ``cal.parameter = value``: {"value", "metric", "gains", ...}. The
+    run is the scenario's own protocol (its K_ffc sweep included). A run that raises, stops (E-stop)
+    or does not finish (``result`` other than "ok") has no metric: ``metric`` is nan and ``failed``
+    says why."""
     from ..scenarios.schema import load
     from .runs import run_point
 
@@ -133,21 +135,46 @@ def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
     try:
         rows = run_point(sc, {}, controllers=(cal.controller,))
     except ConfigError as e:  # e.g. no feedforward run of the K_ffc sweep finished: too soft a robot
-        return {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e)}
+        return {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e), "failed": str(e)}
     row = rows[0]
     m = _metric(row, cal.metric)
+    failed = ""
     if row.get("estop_code"):
-        m = math.nan  # a stopped run has no stop-point range to compare
-    return {"value": float(value), "metric": m, "gains": gains, "estop": row.get("estop_cause", "")}
+        failed = f"stopped: {row.get('estop_cause', '')}"  # a stopped run has no stop-point range to compare
+    elif row.get("result", "ok") != "ok" or row.get("finished") is False:
+        failed = f"not finished: {row.get('result')}"
+    if failed:
+        m = math.nan
+    out = {"value": float(value), "metric": m, "gains": gains, "estop": row.get("estop_cause", "")}
+    if failed:
+        out["failed"] = failed
+    return out
+
+
+FAILED = 1e3
+"""The bracketing function's value (log of metric / target) for a run without a metric (failed, stopped,
+not finished): far above the target, never below it. Both calibrated metrics are errors that grow as
+the robot gets worse (softer R4, less damped PAR2), and a run that fails is the worst."""
+
+METRIC_RTOL = 0.1
+"""A calibration has converged when brentq converged and the run at the value found has a metric within
+this relative distance of the target (not a jump between a failed run and one below the target)."""
 
 
 def calibrate(name: str, bounds: tuple[float, float] | None = None, xtol: float = 0.005,
               progress: Callable[[dict], None] | None = None, scenario=None) -> dict:
-    """Rerun robot ``name``'s calibration: brentq on log(value) of metric(value) - target within
-    ``bounds`` (default the plausible range), to a relative tolerance ``xtol``. A bound where the run
-    fails or stops counts as beyond the target on that side. Returns {"robot", "parameter", "value",
-    "metric", "target", "bounds", "evaluations": [evaluate()...], "gains"}. ConfigError if the
-    target is not bracketed (the paper's figure is out of this model's reach within the range)."""
+    """Rerun robot ``name``'s calibration: brentq on log(value) of log(metric(value) / target) within
+    ``bounds`` (default the plausible range, ``Calibration.bounds``), to a relative tolerance ``xtol``.
+    A run that fails, stops or does not finish counts as above the target (``FAILED``), never below.
+
+    Returns {"robot", "scenario", "controller", "parameter", "unit", "metric_name", "target", "row",
+    "bounds", "bounds_given" (bool: ``bounds`` passed, not the plausible range), "ends" ({"value",
+    "metric", "failed"} at each bound), "evaluations" (``evaluate()`` of every run), "converged",
+    "value", "metric", "gains", "why"}. When the target is not bracketed (the metric is on the same side
+    of the target at both bounds, a failed run counting as above) or brentq lands where the metric is
+    not within ``METRIC_RTOL`` of the target: "converged" False, "why" in words, "value", "metric" and
+    "gains" those of the run closest to the target (None when no run has a metric).
+    ConfigError only for bad input (unknown robot, bounds not 0 < lo < hi)."""
     from scipy.optimize import brentq
 
     if name not in CALIBRATIONS:
@@ -167,33 +194,64 @@ def calibrate(name: str, bounds: tuple[float, float] | None = None, xtol: float 
         if progress:
             progress(r)
         m = r["metric"]
-        # failed or stopped: far too large an error
-        seen[logv] = math.log(m / cal.target) if math.isfinite(m) else 1e3
+        seen[logv] = math.log(m / cal.target) if math.isfinite(m) and m > 0 else FAILED
         return seen[logv]
 
     flo, fhi = f(math.log(lo)), f(math.log(hi))
+    ends = [{"value": float(r["value"]), "metric": r["metric"], "failed": r.get("failed", "")} for r in evals[:2]]
+    doc = {"robot": name, "scenario": cal.scenario, "controller": cal.controller, "parameter": cal.parameter,
+           "unit": cal.unit, "metric_name": cal.metric, "target": cal.target, "row": cal.row,
+           "bounds": [float(lo), float(hi)], "bounds_given": bounds is not None, "ends": ends}
     if flo * fhi > 0:
-        raise ConfigError(f"calibration of {name}: {cal.metric} = {cal.target:g} is not reached within "
-                          f"{cal.parameter} in [{lo:g}, {hi:g}] (got {evals[0]['metric']:.4g} and "
-                          f"{evals[1]['metric']:.4g} at the bounds)")
-    x = brentq(f, math.log(lo), math.log(hi), xtol=xtol, rtol=xtol)
-    value = math.exp(x)
-    final = min(evals, key=lambda r: abs(math.log(r["value"] / value)))
-    return {"robot": name, "scenario": cal.scenario, "controller": cal.controller, "parameter": cal.parameter,
-            "unit": cal.unit, "value": value, "metric": final["metric"], "metric_name": cal.metric,
-            "target": cal.target, "row": cal.row, "bounds": [lo, hi], "gains": final["gains"],
-            "evaluations": evals}
+        side = "above" if flo > 0 else "below"
+        why = (f"{cal.metric} = {cal.target:g} is not reached within {cal.parameter} in [{lo:g}, {hi:g}]: "
+               f"{_shown(ends[0])} at {lo:g} and {_shown(ends[1])} at {hi:g}, both {side} the target")
+        x, ok = None, False
+    else:
+        x, info = brentq(f, math.log(lo), math.log(hi), xtol=xtol, rtol=xtol, full_output=True, disp=False)
+        ok, why = bool(info.converged), ("" if info.converged else f"brentq did not converge ({info.flag})")
+    scored = [r for r in evals if math.isfinite(r["metric"]) and r["metric"] > 0]
+    if x is not None:
+        final = min(evals, key=lambda r: abs(math.log(r["value"]) - x))
+    else:
+        final = min(scored, key=lambda r: abs(math.log(r["metric"] / cal.target)), default=None)
+    if ok and not (final is not None and math.isfinite(final["metric"])
+                   and abs(final["metric"] / cal.target - 1) <= METRIC_RTOL):
+        ok = False
+        why = (f"the search ended at {cal.parameter} = {math.exp(x):.4g} where {cal.metric} is "
+               f"{_shown(final)}, not within {METRIC_RTOL:.0%} of {cal.target:g} (a failed run next to one "
+               f"below the target?)")
+    doc.update(converged=ok, why=why,
+               value=(math.exp(x) if x is not None else (final["value"] if final else None)),
+               metric=(final["metric"] if final else None), gains=(final["gains"] if final else None),
+               evaluations=evals)
+    return doc
+
+
+def _shown(r: dict) -> str:
+    m = r.get("metric")
+    if m is not None and math.isfinite(m):
+        return f"{m:.4g}"
+    return f"no result ({r.get('failed') or r.get('error') or r.get('estop') or 'failed'})"
 
 
 def describe(result: dict) -> str:
-    """One paragraph of a calibration's result, for the CLI and the report."""
+    """One paragraph of a calibration's result, for the CLI and the report: the value found (or that the
+    target was not reached, with the metric at both bounds), and every run."""
     unit = f" {result['unit']}" if result["unit"] else ""
-    lines = [f"{result['robot']}: {result['parameter']} = {result['value']:.4g}{unit} "
-             f"(plausible range {result['bounds'][0]:g}-{result['bounds'][1]:g}{unit}), "
-             f"{result['metric_name']} = {result['metric']:.4g} against the paper's {result['target']:g} "
-             f"({result['row']}); {len(result['evaluations'])} runs"]
+    lo, hi = result["bounds"]
+    where = (f"searched within the given bounds {lo:g}-{hi:g}{unit}" if result.get("bounds_given")
+             else f"plausible range {lo:g}-{hi:g}{unit}")
+    n = len(result["evaluations"])
+    if result.get("converged", True):
+        head = (f"{result['robot']}: {result['parameter']} = {result['value']:.4g}{unit} ({where}), "
+                f"{result['metric_name']} = {result['metric']:.4g} against the paper's {result['target']:g} "
+                f"({result['row']}); {n} runs")
+    else:
+        head = f"{result['robot']}: NOT CALIBRATED ({where}): {result['why']}; {n} runs"
+    lines = [head]
     for r in result["evaluations"]:
-        lines.append(f"  {result['parameter']} = {r['value']:.4g}: {result['metric_name']} = {r['metric']:.4g}")
+        lines.append(f"  {result['parameter']} = {r['value']:.4g}: {result['metric_name']} = {_shown(r)}")
     return "\n".join(lines)
 
 
