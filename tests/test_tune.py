@@ -105,7 +105,10 @@ def test_infeasible_is_worse_than_any_feasible():
     (None, "no such file"),
     ("{not json", "not valid JSON"),
     ('{"gains": {}}', "non-empty"),
-    ('{"gains": {"dual_space_adaptive.kq": 1.0}}', "unknown key 'kq'"),
+    ('{"gains": {"dual_space_adaptive.kq": 1.0}}', "no gain 'kq'; did you mean 'kp'"),
+    ('{"gains": {"dual_space_adaptive.kp": -1.0}}', "kp = -1: expected a finite value > 0"),
+    ('{"gains": {"dual_space_adaptive.gamma[7]": 1.0}}', "has 2 values (indices 0-1)"),
+    ('{"gains": {"dual_space_adaptive.gamma": 1.0}}', "write dual_space_adaptive.gamma[0]"),
     ('{"gains": {"dual_mode.lam": 60.0}}', "does not run 'dual_mode'"),
     ('{"scenario": "par2-20g", "gains": {"pd.kp": 3000}}', "robot par2"),
     ('{"gains": {"pd.kp": "big"}}', "finite number"),
@@ -117,7 +120,7 @@ def test_bad_gains_file_one_line_error_nothing_written(tmp_path, content, words)
     out = tmp_path / "run"
     r = runner.invoke(app, ["run", "delta-adept", "--gains", str(f), "--out", str(out)])
     _one_line_error(r)
-    assert words in r.output and not out.exists()
+    assert words in r.output and "error: --gains" in r.output and not out.exists()
     assert [p.name for p in tmp_path.iterdir()] == (["g.json"] if content is not None else [])
 
 
@@ -178,3 +181,101 @@ def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
     assert not stiff["ok"] and stiff["why"] and own["ok"] and own["why"] == ""
     row = {"result": "ok", "saturated": False, "rmse_deg": 0.5, "torque_peak_nm": 100.0, "cycle_growth": 2.0}
     assert T.objective([row], "rmse_deg")[1] and not T.objective([row], "rmse_deg", elastic=True)[1]
+
+
+# -- issue 15: the estimate before a tune, its refusal, its progress bar, --config, --force on a folder --------
+
+
+def test_a_huge_budget_is_refused_before_any_run(tmp_path, monkeypatch):
+    """--budget 1e8 on one task point is 1e8 runs, above the sweeps' 1,000,000: refused at once, in one line,
+    without running anything (the model's estimate; the measured one needs a run)."""
+    monkeypatch.setattr(T, "_evaluate", lambda *a, **k: pytest.fail("a run was made"))
+    out = tmp_path / "t.json"
+    r = runner.invoke(app, ["tune", "delta-adept", "-c", "pd", "--budget", "100000000", "--payloads", "0",
+                            "--cycles", "1", "--workers", "2", "--out", str(out)])
+    _one_line_error(r)
+    assert "100,000,000 closed-loop runs (100,000,000 candidates x 1 task points)" in r.output
+    assert "above the limits (1,000,000 runs, 24 h)" in r.output and "--yes" in r.output
+    assert not out.exists()
+
+
+def test_measured_estimate_known_answers():
+    model = {"runs": 600, "candidates": 200, "seconds_each": 0.01, "workers": 2, "seconds": 3.0}
+    # a run measured at 0.5 s and a margins check of 3 s a candidate (3 runs a candidate): 1.5 s a run
+    est = T.measured_estimate(model, run_s=0.5, margins_s=3.0)
+    assert est["seconds_each"] == pytest.approx(0.5 + 3.0 / 3) and est["seconds"] == pytest.approx(600 * 1.5 / 2)
+    # a measured run faster than the model's estimate: the model's (the larger) is kept
+    assert T.measured_estimate(model, run_s=0.001)["seconds"] == pytest.approx(600 * 0.01 / 2)
+
+
+def test_a_tune_over_the_time_limit_is_refused_unless_yes(monkeypatch, tmp_path):
+    """With the limit lowered to 1 ms, a 4-run tune is above it: refused (after the one measured run), and
+    run with --yes; the estimate is printed before the search and kept in the result."""
+    from pkmlab.experiments import sweep
+
+    monkeypatch.setattr(sweep, "TIME_LIMIT_S", 1e-3)
+    out = tmp_path / "t.json"
+    args = ["tune", "delta-adept", "-c", "pd", "--budget", "4", "--payloads", "0", "--cycles", "1",
+            "--workers", "1", "--out", str(out)]
+    r = runner.invoke(app, args)
+    _one_line_error(r)
+    assert "this tune makes 4 closed-loop runs (4 candidates x 1 task points)" in r.output and not out.exists()
+    r = runner.invoke(app, args + ["--yes"])
+    assert r.exit_code == 0, r.output
+    line = next(x for x in r.output.splitlines() if x.startswith("tune: "))
+    assert "4 runs (4 candidates x 1 task point), about" in line and "one run measured at" in line
+    doc = json.loads(out.read_text())
+    est = doc["estimate"]
+    assert est["runs"] == 4 == doc["evaluations"] and est["measured"] is True and est["workers"] == 1
+    assert est["seconds"] == pytest.approx(4 * est["seconds_each"]) and doc["wall_s"] > 0
+
+
+def test_tune_progress_bar_counts_every_run(monkeypatch, tmp_path):
+    """The CLI's bar (cli._progress, transient as run's) gets one task of budget runs, ticked to the end."""
+    from pkmlab import cli
+
+    events = []
+
+    class Bar:
+        def start(self):
+            events.append("start")
+
+        def stop(self):
+            events.append("stop")
+
+        def add_task(self, description, total):
+            events.append(("total", total))
+            return 0
+
+        def update(self, task, completed=None, description=None):
+            if completed is not None:
+                events.append(("done", completed))
+
+    monkeypatch.setattr(cli, "_progress", lambda: Bar())
+    r = runner.invoke(app, ["tune", "delta-adept", "-c", "pd", "--budget", "6", "--payloads", "0", "--cycles", "1",
+                            "--workers", "1", "--out", str(tmp_path / "t.json")])
+    assert r.exit_code == 0, r.output
+    done = [e[1] for e in events if isinstance(e, tuple) and e[0] == "done"]
+    assert events[0] == "start" and ("total", 6) in events and events[-1] == "stop"
+    assert done == sorted(done) and done[0] == 0 and done[-1] == 6
+
+
+def test_tune_takes_config_and_explains_force_on_a_folder(tmp_path):
+    scenario = tmp_path / "mine.toml"
+    r = runner.invoke(app, ["show", "delta-adept", "--set", "trajectory.cycles=1"])
+    scenario.write_text(r.stdout)
+    out = tmp_path / "t.json"
+    r = runner.invoke(app, ["tune", "--config", str(scenario), "-c", "pd", "--budget", "4", "--payloads", "0",
+                            "--workers", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["scenario"] == "delta-adept"
+    r = runner.invoke(app, ["tune", "delta-adept", "--config", str(scenario), "-c", "pd", "--budget", "4",
+                            "--out", str(tmp_path / "u.json")])
+    _one_line_error(r)
+    assert "not both" in r.output
+    folder = tmp_path / "results"
+    folder.mkdir()
+    r = runner.invoke(app, ["tune", "delta-adept", "-c", "pd", "--budget", "4", "--out", str(folder), "--force"])
+    _one_line_error(r)
+    assert "is a folder" in r.output and "--force replaces a file, never a folder" in r.output
+    assert folder.is_dir() and not list(folder.iterdir())

@@ -281,17 +281,22 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 @app.command("list")
-def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List what a scenario file can name instead: robots, controllers, estimators, trajectories, plant models (plug-ins included).")):
+def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List what a scenario file can name instead: robots, controllers, estimators, trajectories, plant models (plug-ins included)."),
+                   gains: bool = typer.Option(False, "--gains", help="With --blocks (or alone): under each controller, its gains: name, unit, default, what it is (as [[controllers]] gains = {...} takes them).")):
     """List the built-in scenarios, one line each, with what they reproduce."""
     from .scenarios import Scenario, builtin_names
 
-    if blocks:
+    if blocks or gains:
         from .scenarios import registry as R
 
         for section, items in R.describe().items():
+            if gains and not blocks and section != "controllers":
+                continue
             out.print(f"[bold]{section}[/]", highlight=False)
             for k, v in items.items():
-                out.print(f"  {k:<34} {v}", highlight=False)
+                out.print(f"  {k:<34} {escape(str(v))}", highlight=False)
+                if gains and section == "controllers":
+                    _print_gains(R.CONTROLLERS[tuple(k.split(":", 1))].gains)
         return
     scs = [Scenario.builtin(name) for name in builtin_names()]
     w_name = max(len(s.name) for s in scs)
@@ -299,6 +304,20 @@ def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List wha
     for s in scs:  # columns as wide as their longest entry
         out.print(f"[bold]{escape(s.name):<{w_name}}[/]  {escape(s.reproduces):<{w_rep}}  {escape(s.description)}",
                   highlight=False)
+
+
+def _print_gains(cls) -> None:
+    """The gains of one controller kind, one line each: name, default, [unit], its note (shortened)."""
+    from .gain_docs import format_default, gain_fields
+
+    rows = gain_fields(cls)
+    if not rows:
+        out.print("      (no gains)", highlight=False)
+    for f in rows:
+        unit = f"[{f['unit']}]" if f["unit"] else "[-]"
+        doc = f["doc"] if len(f["doc"]) <= 90 else f["doc"][:87].rstrip() + "..."
+        out.print(f"      {f['name']:<14} = {format_default(f['default']):<24} {unit:<12} {doc}".rstrip(), highlight=False,
+                  markup=False)
 
 
 @app.command()
@@ -652,21 +671,24 @@ def _floats(option: str, text: str | None) -> list[float] | None:
 
 @app.command()
 def tune(
-    scenario: str = typer.Argument(..., metavar="SCENARIO", help="Scenario name (see `pkmlab list`)."),
+    scenario: str = typer.Argument(None, metavar="[SCENARIO|FILE]", help="Scenario name (see `pkmlab list`) or a scenario file."),
     controller: str = typer.Option(..., "--controller", "-c", metavar="NAME", help="The scenario's controller whose gains are tuned (its name in the scenario, see `pkmlab show`), e.g. dual_mode, dual_space_adaptive, dual_space_ff_retuned, pd."),
     budget: int = typer.Option(..., "--budget", "-b", help="Closed-loop runs to spend; each candidate costs one run per task point."),
     out_file: Path = typer.Option(..., "--out", "-o", help="Result JSON file: the tuned gains, objective and metrics before/after."),
+    config: Path = typer.Option(None, "--config", metavar="FILE", help="Scenario file (TOML) to tune, instead of a built-in name (as `pkmlab run --config`)."),
     params: str = typer.Option(None, "--params", help="Comma-separated gains to search, e.g. dual_space_adaptive.kp,dual_space_adaptive.gamma[0] (default: the controller's main gains)."),
     payloads: str = typer.Option(None, "--payloads", help="Task payloads [kg], comma-separated (default 0,0.2,0.4)."),
     accelerations: str = typer.Option(None, "--accelerations", help="Task peak accelerations [G], comma-separated (default: the scenario's)."),
     cycles: int = typer.Option(None, "--cycles", help="Pick-and-place cycles per run (default: the scenario's)."),
     seed: int = typer.Option(0, "--seed", help="Seed of CMA-ES and of the runs; the result depends on it only."),
     workers: int = typer.Option(None, "--workers", help="Worker processes (default: all cores)."),
-    force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --out file (never a folder)."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the tune is estimated above the limits (as `pkmlab sweep`: 1,000,000 runs, 24 h)."),
     set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
 ):
     """Tune one controller's gains by CMA-ES (log space) for the mean tracking RMSE over task points;
-    saturating or failed runs are infeasible. Apply the result with `pkmlab run SCENARIO --gains FILE`."""
+    saturating or failed runs are infeasible. Apply the result with `pkmlab run SCENARIO --gains FILE`.
+    Before starting it prints its estimated time (refused above the limits unless --yes)."""
     from .experiments import tune as T
 
     pay, acc = _floats("--payloads", payloads), _floats("--accelerations", accelerations)
@@ -676,28 +698,29 @@ def tune(
     def progress(done: int, total: int, best: float) -> None:
         if "task" not in state:
             bar.start()
-            state["task"] = bar.add_task(f"{scenario} {controller}: evaluating the start gains", total=total)
-        desc = f"{scenario} {controller}: best {best:.4g}" if best < T.PENALTY else None
+            state["task"] = bar.add_task(f"{name} {controller}: evaluating the start gains", total=total)
+        desc = f"{name} {controller}: best {best:.4g}" if best < T.PENALTY else None
         bar.update(state["task"], completed=done, **({"description": desc} if desc else {}))
 
     from ._process import terminate_on_sigterm
 
     t0 = time.perf_counter()
+    name = scenario or str(config)
     try:
-        if out_file.exists() and (out_file.is_dir() or not force):
-            raise T.ConfigError(f"--out {out_file} exists; choose another file or pass --force to replace it")
-        from .scenarios import load
-
-        sc = load(scenario).override(list(set_)) if set_ else scenario
+        _check_out_file(out_file, force)
+        sc, _ = _scenario(scenario, config, set_, {}, None)
+        name = sc.name
         points = T.task_points(sc, pay, acc, cycles)
         with terminate_on_sigterm():  # SIGTERM stops the workers and writes nothing; Ctrl-C keeps the best so far
             doc = T.tune(sc, controller, budget, params=params.split(",") if params else None, points=points,
-                         seed=seed, workers=workers, progress=progress)
+                         seed=seed, workers=workers, progress=progress, yes=yes, on_estimate=_tune_estimate_line)
         T.write_result(doc, out_file, force=force)
     except PkmlabError as e:
-        bar.stop()
+        if "task" in state:  # a Progress never started prints a blank line when stopped
+            bar.stop()
         _fail(e)
-    bar.stop()
+    if "task" in state:
+        bar.stop()
     o = doc["objective"]
     if doc["interrupted"]:
         err.print(f"interrupted after {doc['evaluations']} runs: the best gains found so far are in {out_file}", highlight=False)
@@ -710,6 +733,17 @@ def tune(
         out.print(f"  {k:<36} {doc['gains_before'][k]:<12.5g} -> {v:.5g}", highlight=False)
     if doc["interrupted"]:
         raise typer.Exit(130)
+
+
+def _tune_estimate_line(est: dict) -> None:
+    """`pkmlab tune`'s line before the search: runs, estimated time, what it was measured on."""
+    from .experiments.pipeline import _duration
+
+    per = est["runs"] // max(1, est["candidates"])
+    margins = f" + its margins check {est['margins_s']:.2g} s a candidate" if est.get("margins_s") else ""
+    err.print(f"tune: {est['runs']:,} runs ({est['candidates']:,} candidates x {_plural(per, 'task point')}), "
+              f"about {_duration(est['seconds'])} on {_plural(est['workers'], 'worker')} "
+              f"(one run measured at {est['run_s']:.2g} s{margins})", highlight=False)
 
 
 @app.command()
@@ -768,7 +802,7 @@ def _check_out_file(path: Path, force: bool, option: str = "--out") -> None:
     without ``force``, a missing parent folder or one that is a file."""
     if path.is_dir():
         raise ConfigError(f"{option} {path} is a folder; give a file name" +
-                          (" (--force never replaces a folder)" if force else ""))
+                          (" (--force replaces a file, never a folder)" if force else ""))
     if (path.exists() or path.is_symlink()) and not force:
         raise ConfigError(f"{option} {path} exists; choose another file or pass --force to replace it")
     parent = path.parent if str(path.parent) else Path(".")
@@ -828,7 +862,8 @@ def reproduce(
 
 @app.command()
 def sweep(
-    scenario: str = typer.Argument(..., metavar="SCENARIO|FILE", help="Built-in scenario name (see `pkmlab list`) or a scenario file."),
+    scenario: str = typer.Argument(None, metavar="[SCENARIO|FILE]", help="Built-in scenario name (see `pkmlab list`) or a scenario file."),
+    config: Path = typer.Option(None, "--config", "-c", metavar="FILE", help="Scenario file (TOML) to sweep, instead of a built-in name (as `pkmlab run --config`)."),
     param: list[str] = typer.Option(None, "--param", "-p", metavar="NAME=VALUES", help="An axis, repeatable: NAME=START:STOP:COUNT (linspace), NAME=V1,V2,... or 'NAME=~LOW:HIGH' (uniform random, quoted: bash expands an unquoted ~0) or NAME=uniform:LOW:HIGH, --samples draws, each combined with every grid point. NAME: any dotted scenario path, as --set takes (e.g. protocol.payload_kg, controllers.dual_mode.gains.lam), or a short name: payload_kg, peak_acceleration_g, n_cycles, mass_error, inertia_error, encoder_bits, encoder_noise_counts, <controller>.<gain>[i]."),
     yes: bool = typer.Option(False, "--yes", help="Run even when the sweep is above the size or time limits."),
     set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
@@ -848,10 +883,19 @@ def sweep(
     from .experiments.runs import controllers_of
 
     try:
-        spec = sw.make_spec(scenario, list(param or ()), samples=samples, seed=seed, yes=yes, workers=workers,
+        if (scenario is None) == (config is None):
+            raise ConfigError("give a scenario name (see `pkmlab list`) or --config FILE, not both" if scenario else
+                              "give a scenario name (see `pkmlab list`) or --config FILE")
+        source = scenario if config is None else str(config)
+        if config is not None and not config.is_file():
+            from .scenarios import Scenario
+
+            Scenario.from_toml(config)  # its one-line error: no such file, a folder, ...
+        spec = sw.make_spec(source, list(param or ()), samples=samples, seed=seed, yes=yes, workers=workers,
                             overrides=tuple(set_ or ()))
     except PkmlabError as e:
         _fail(e)
+    scenario = spec.scenario.name
     n_ctrl = len(controllers_of(spec.scenario))
     bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("runs"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),

@@ -178,17 +178,33 @@ def make_spec(scenario, params: list[str] | tuple[str, ...] = (), samples: int =
     if not yes:
         from .pipeline import build, estimate
 
-        est = estimate(build(sc))
-        cores = workers or default_workers()
-        seconds = n * est["seconds"] / max(1, cores)
-        if n > MAX_POINTS or seconds > TIME_LIMIT_S:
-            raise ConfigError(f"{sc.name}: this sweep has {n:,} points x {len(sc.controllers)} controllers, about "
-                              f"{seconds / 3600:.1f} h on {cores} cores ({est['seconds']:.2f} s a point); above the limits "
-                              f"({MAX_POINTS:,} points, {TIME_LIMIT_S / 3600:.0f} h): check the axes, or pass --yes")
+        check_batch(f"{sc.name}: this sweep has {n:,} points x {len(sc.controllers)} controllers", n,
+                    estimate(build(sc))["seconds"], workers, hint="check the axes")
     for p in parsed:  # each value on its own, so that a bad value is named; the combinations run later
         for v in (p.values if p.is_grid else p.values[:2]):
             at_point(sc, {p.name: _cast(p.name, v)})
     return spec
+
+
+def batch_estimate(n: int, seconds_each: float, workers: int | None = None) -> dict:
+    """The time [s] of ``n`` independent jobs of ``seconds_each`` [s] each, shared among ``workers``
+    processes (default: this machine's cores, ``default_workers``): {"n", "seconds_each", "workers",
+    "seconds"}. Used by sweeps (a job: one point) and by ``pkmlab tune`` (a job: one closed-loop run)."""
+    cores = max(1, int(workers or default_workers()))
+    return {"n": int(n), "seconds_each": float(seconds_each), "workers": cores,
+            "seconds": float(n) * float(seconds_each) / cores}
+
+
+def check_batch(label: str, n: int, seconds_each: float, workers: int | None = None, yes: bool = False,
+                unit: str = "point", hint: str = "check the axes") -> dict:
+    """``batch_estimate``, refused (ConfigError, one line starting with ``label``) when ``n`` is above
+    MAX_POINTS or the time above TIME_LIMIT_S, unless ``yes``."""
+    est = batch_estimate(n, seconds_each, workers)
+    if not yes and (n > MAX_POINTS or est["seconds"] > TIME_LIMIT_S):
+        raise ConfigError(f"{label}, about {est['seconds'] / 3600:.1f} h on {est['workers']} cores "
+                          f"({seconds_each:.2f} s a {unit}); above the limits ({MAX_POINTS:,} {unit}s, "
+                          f"{TIME_LIMIT_S / 3600:.0f} h): {hint}, or pass --yes")
+    return est
 
 
 def n_points(spec: SweepSpec) -> int:

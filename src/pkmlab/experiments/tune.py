@@ -252,14 +252,94 @@ def _shutdown(pool) -> None:
     shutdown_pool(pool)
 
 
+def estimate(scenario, controller: str, budget: int, points: list[dict] | None = None,
+             workers: int | None = None) -> dict:
+    """What a tune of ``budget`` runs will cost, before it starts: {"runs" (candidates x points, the
+    runs it will make: at most ``budget``), "candidates", "seconds_each" (estimated time [s] of one
+    closed-loop run, the mean over the task points of ``pipeline.estimate``'s time per run), "workers",
+    "seconds" (runs x seconds_each / workers)}, as ``sweep.batch_estimate``. The margins check of each
+    candidate on an elastic plant is not included. ConfigError for a budget below two candidates."""
+    from .pipeline import build, estimate as run_estimate
+    from .sweep import batch_estimate
+
+    scenario = runs.scenario_of(scenario)
+    _kind_of(scenario, controller)
+    points = points if points is not None else task_points(scenario)
+    if not points:
+        raise ConfigError("no task points")
+    n_candidates = _candidates(budget, points)
+    each = []
+    for pt in points:
+        e = run_estimate(build(runs.at_point(scenario, pt)))
+        each.append(e["seconds"] / max(1, e["closed_loop_runs"]))
+    est = batch_estimate(n_candidates * len(points), float(np.mean(each)), _workers(workers))
+    return {"runs": est["n"], "candidates": n_candidates, "seconds_each": est["seconds_each"],
+            "workers": est["workers"], "seconds": est["seconds"]}
+
+
+def check_estimate(scenario, est: dict, yes: bool = False) -> dict:
+    """Refuse (ConfigError, one line) a tune estimated above the sweeps' limits (``sweep.MAX_POINTS``
+    runs, ``sweep.TIME_LIMIT_S``), unless ``yes``; ``est`` is :func:`estimate`'s."""
+    from .sweep import check_batch
+
+    name = getattr(runs.scenario_of(scenario), "name", scenario)
+    check_batch(f"{name}: this tune makes {est['runs']:,} closed-loop runs ({est['candidates']:,} candidates x "
+                f"{est['runs'] // max(1, est['candidates'])} task points)", est["runs"], est["seconds_each"],
+                est["workers"], yes, unit="run", hint="lower --budget")
+    return est
+
+
+def _candidates(budget, points) -> int:
+    try:
+        n = int(budget) // len(points)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(f"--budget must be a whole number of runs, got {budget!r}") from None
+    if n < 2:
+        raise ConfigError(f"--budget {budget} is too small: each candidate costs {len(points)} runs (one per task "
+                          f"point); give at least {2 * len(points)}")
+    return n
+
+
+def _workers(workers) -> int:
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    return workers
+
+
+def measured_estimate(model: dict, run_s: float, margins_s: float = 0.0) -> dict:
+    """:func:`estimate`'s ``model`` with the measured cost of one candidate's work: a closed-loop run of
+    ``run_s`` [s] (the larger of it and the model's) and its margins check of ``margins_s`` [s] (elastic
+    plants), spread over the runs. Keys as :func:`estimate`'s, plus "seconds_each_model", "run_s",
+    "margins_s", "measured": True."""
+    from .sweep import batch_estimate
+
+    per_point = model["runs"] // max(1, model["candidates"])
+    each = max(float(run_s), model["seconds_each"]) + float(margins_s) / max(1, per_point)
+    est = batch_estimate(model["runs"], each, model["workers"])
+    return {**model, "seconds_each": each, "seconds": est["seconds"], "seconds_each_model": model["seconds_each"],
+            "run_s": float(run_s), "margins_s": float(margins_s), "measured": True}
+
+
 def tune(scenario, controller: str, budget: int, params=None, points: list[dict] | None = None,
-         seed: int = 0, workers: int | None = None, progress: Callable | None = None) -> dict:
+         seed: int = 0, workers: int | None = None, progress: Callable | None = None, yes: bool = False,
+         on_estimate: Callable[[dict], None] | None = None) -> dict:
     """Search ``controller``'s gains in ``scenario`` (a built-in name, a file or a Scenario); returns
     the result document (see `pkmlab tune`). Ctrl-C (KeyboardInterrupt) ends the search early: the
     document then holds the best gains found so far and ``"interrupted": true``.
 
     ``progress(done_runs, total_runs, best_objective)`` is called once the workers have started (done_runs
-    = 0; start a progress bar's thread then, not before) and after each closed-loop run."""
+    = 0; start a progress bar's thread then, not before) and after each closed-loop run. ``yes=False``:
+    refuse a tune estimated above the limits (:func:`check_estimate`; the CLI passes ``--yes`` here):
+    first on the model's estimate (:func:`estimate`, nothing run), then on the measured one
+    (:func:`measured_estimate`: the start gains' run at the first task point, and their margins check
+    on an elastic plant, timed in this process before the workers start; their results are the start
+    candidate's, not run again; on a cold kernel cache the run is timed a second time, without the
+    compilation). ``on_estimate(estimate)`` is called with the measured estimate before the search
+    starts. The document's ``"estimate"`` is that estimate, ``"wall_s"`` the time the search took [s]."""
+    import time
+
+    t_start = time.perf_counter()
     scenario = runs.scenario_of(scenario)  # derived gains computed here, once, before the workers fork
     keys = _param_keys(scenario, controller, params)
     for k in keys:
@@ -272,29 +352,44 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     seed = int(seed)
     if seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {seed}")
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    if workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    n_candidates = int(budget) // len(points)
-    if n_candidates < 2:
-        raise ConfigError(f"--budget {budget} is too small: each candidate costs {len(points)} runs (one per task "
-                          f"point); give at least {2 * len(points)}")
+    workers = _workers(workers)
+    n_candidates = _candidates(budget, points)
     # the start gains, checked here (names, values, points) so bad input fails before any run
     for pt in points:
         runs.at_point(scenario, pt)
+    model = check_estimate(scenario, estimate(scenario, controller, budget, points, workers), yes)
     g0 = gain_values(scenario, keys)
     bad = [k for k, v in g0.items() if not v > 0]
     if bad:
         raise ConfigError(f"{', '.join(bad)} start at {', '.join(str(g0[k]) for k in bad)}: a log-space search "
                           f"needs gains > 0 (leave them out of --params)")
     x0 = np.log(np.array([g0[k] for k in keys]))
+    elastic = _elastic(scenario)
+
+    # the start candidate's first run (and margins check), timed here: the measured estimate
+    from .._kernel_cache import kernels_cached
+
+    start = {k: float(v) for k, v in zip(keys, np.exp(x0))}
+    warm = kernels_cached()
+    t = time.perf_counter()
+    pre_check = _margins(scenario, controller, start) if elastic else None
+    margins_s = time.perf_counter() - t
+    t = time.perf_counter()
+    pre_row = _evaluate(scenario, controller, start, points[0], seed)
+    run_s = time.perf_counter() - t
+    if not warm:  # that run compiled the kernels: time one without
+        t = time.perf_counter()
+        _evaluate(scenario, controller, start, points[0], seed)
+        run_s = time.perf_counter() - t
+    est = check_estimate(scenario, measured_estimate(model, run_s, margins_s), yes)
+    if on_estimate:
+        on_estimate(est)
 
     import cma
 
     opts = {"seed": seed + 1, "bounds": [-LOG_BOUND, LOG_BOUND], "verbose": -9, "verb_log": 0,
             "verb_disp": 0, "verb_filenameprefix": os.devnull}
     es = cma.CMAEvolutionStrategy(np.zeros(len(keys)), SIGMA0, opts)
-    elastic = _elastic(scenario)
     total_runs = n_candidates * len(points)
     done = [0]
     best = {"objective": math.inf}
@@ -303,12 +398,25 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     def gains_of(x) -> dict:
         return {k: float(v) for k, v in zip(keys, np.exp(x0 + np.asarray(x)))}
 
-    def run_candidates(pool, xs) -> list[tuple[float, bool, list[dict]]]:
+    def run_candidates(pool, xs, first=False) -> list[tuple[float, bool, list[dict]]]:
+        """Evaluate candidates ``xs``; ``first``: xs is the start candidate, whose first run and margins
+        check were done above (``pre_row``, ``pre_check``)."""
         cand = [gains_of(x) for x in xs]
-        checks = list(pool.map(_margins, itertools.repeat(scenario), itertools.repeat(controller), cand)) \
-            if elastic else [None] * len(cand)
+        if first:
+            assert cand == [start]
+        todo_checks = cand[1:] if first else cand
+        checks = list(pool.map(_margins, itertools.repeat(scenario), itertools.repeat(controller), todo_checks)) \
+            if elastic else [None] * len(todo_checks)
+        if first:
+            checks = [pre_check] + checks
         jobs = [(g, pt) for g in cand for pt in points]
         rows_flat = []
+        if first:
+            jobs = jobs[1:]
+            rows_flat.append(pre_row)
+            done[0] += 1
+            if progress:
+                progress(done[0], total_runs, best["objective"])
         for row in pool.map(_evaluate, itertools.repeat(scenario), itertools.repeat(controller),
                             [g for g, _ in jobs], [pt for _, pt in jobs], itertools.repeat(seed)):
             rows_flat.append(row)
@@ -336,7 +444,7 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     try:
         if progress:
             progress(0, total_runs, best["objective"])
-        (f0, ok0, rows0), = run_candidates(pool, [np.zeros(len(keys))])
+        (f0, ok0, rows0), = run_candidates(pool, [np.zeros(len(keys))], first=True)
         left = n_candidates - 1
         try:
             while left > 0:
@@ -382,6 +490,8 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         "runs_per_candidate": len(points),
         "seed": seed,
         "workers": workers,
+        "estimate": est,
+        "wall_s": time.perf_counter() - t_start,
         "cma": {
             "package_version": cma.__version__.split()[0],
             "space": "x = ln(gain / gain_before), bounded",
@@ -400,7 +510,10 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
 def write_result(doc: dict, path: Path, force: bool = False) -> None:
     """Write the result JSON atomically (a staged file renamed into place)."""
     path = Path(path)
-    if path.exists() and (path.is_dir() or not force):
+    if path.is_dir():
+        raise ConfigError(f"--out {path} is a folder; give a file name" +
+                          (" (--force replaces a file, never a folder)" if force else ""))
+    if path.exists() and not force:
         raise ConfigError(f"--out {path} exists; choose another file or pass --force to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
@@ -444,8 +557,56 @@ def load_gains_file(path: Path, scenario) -> dict:
         if not any(x.name == c or x.kind == c for x in sc.controllers):
             raise ConfigError(f"--gains {path}: {sc.name} does not run {c!r} (its controllers: "
                               f"{', '.join(x.name for x in sc.controllers)})")
+    for k, v in gains.items():
+        _check_gain_entry(path, sc, k, float(v))
     return {"path": str(path), "scenario": src, "controller": controller or ",".join(ctrls),
             "gains": {k: float(v) for k, v in gains.items()}}
 
 
-__all__ = ["DEFAULT_PARAMS", "tune", "task_points", "load_gains_file", "write_result", "objective", "gain_values"]
+def _check_gain_entry(path: Path, sc, key: str, value: float) -> None:
+    """One entry of a gains file against the scenario's controllers (by name, else every one of that
+    kind): a gain they have, an index within its tuple, a value they accept. ConfigError naming --gains."""
+    from dataclasses import fields
+
+    from ..scenarios import registry as R
+    from ..scenarios.tables import ScenarioError
+
+    m = runs._GAIN_KEY.match(key)
+    if not m:
+        raise ConfigError(f"--gains {path}: {key!r} is not a gain name (<controller>.<field> or "
+                          f"<controller>.<field>[i])")
+    ctrl, field, idx = m["ctrl"], m["field"], m["index"]
+    targets = [c for c in sc.controllers if c.name == ctrl] or [c for c in sc.controllers if c.kind == ctrl]
+    family = resolve(sc).family
+    for c in targets:
+        default = R.controller(family, c.kind).gains()
+        names = [f.name for f in fields(default)]
+        if field not in names:
+            from ..scenarios.tables import closest
+
+            guess = closest(field, names)
+            raise ConfigError(f"--gains {path}: {key}: {c.name} ({c.kind}) has no gain {field!r}"
+                              + (f"; {guess}" if guess.startswith("did") else f" (its gains: {', '.join(names)})"))
+        current = c.gains.get(field, getattr(default, field))
+        if isinstance(current, (list, tuple)):
+            if idx is None:
+                raise ConfigError(f"--gains {path}: {key} has {len(current)} values: write {key}[0] ... "
+                                  f"{key}[{len(current) - 1}]")
+            if int(idx) >= len(current):
+                raise ConfigError(f"--gains {path}: {key}: {c.name}.{field} has {len(current)} values "
+                                  f"(indices 0-{len(current) - 1})")
+            new = list(current)
+            new[int(idx)] = value
+            text = repr([float(x) for x in new])
+        else:
+            if idx is not None:
+                raise ConfigError(f"--gains {path}: {key}: {c.name}.{field} is a single value, not a list")
+            text = repr(value)
+        try:
+            sc.override([f"controllers.{c.name}.gains.{field}={text}"])
+        except ScenarioError as e:
+            raise ConfigError(f"--gains {path}: {key} = {value:g}: expected {e.expected}"
+                              + (f" ({e.hint})" if e.hint else "")) from None
+
+
+__all__ = ["DEFAULT_PARAMS", "tune", "estimate", "check_estimate", "task_points", "load_gains_file", "write_result", "objective", "gain_values"]
