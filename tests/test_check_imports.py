@@ -153,3 +153,22 @@ def test_check_on_a_folder_outside_any_run_says_so(tmp_path, combined_run):
         assert r.exit_code == 2 and "lists nothing under notes/" in r.output, r.output
     finally:
         stray.rmdir()
+
+
+def test_a_sweep_and_a_tune_record_the_modules_their_scenario_imported(tmp_path):
+    path = _user_scenario(tmp_path / "plugins", "user_sweep_ctrl")
+    mod = tmp_path / "plugins" / "user_sweep_ctrl.py"
+    want = {"module": "user_sweep_ctrl", "path": os.path.realpath(mod),
+            "sha256": hashlib.sha256(mod.read_bytes()).hexdigest()}
+    out = tmp_path / "sw"
+    r = runner.invoke(app, ["sweep", "--config", str(path), "--param", "controllers.inertia_pd.gains.inertia=0,0.25",
+                            "--workers", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    (rec,) = json.loads((out / "manifest.json").read_text())["imports"]
+    assert {k: rec[k] for k in want} == want
+    tuned = tmp_path / "t.json"
+    r = runner.invoke(app, ["tune", "--config", str(path), "-c", "inertia_pd", "--params", "inertia", "--budget", "2",
+                            "--payloads", "0", "--workers", "1", "--out", str(tuned)])
+    assert r.exit_code == 0, r.output
+    (rec,) = json.loads(tuned.read_text())["imports"]
+    assert {k: rec[k] for k in want} == want

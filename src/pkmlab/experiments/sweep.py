@@ -547,10 +547,11 @@ def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler:
         info["figures"] = [p.name for p in plot_sweep(table, spec, out / "figures")]
     _atomic_write(out / "sweep.json", json.dumps(info, indent=2) + "\n")
     shutil.rmtree(pdir, ignore_errors=True)  # complete: sweep.parquet holds it all (and --resume reads it)
-    from .rundir import write_manifest
+    from .rundir import module_records, write_manifest
 
     write_manifest(out, scenario_toml="", seed=spec.seed, command=list(sys.argv), started=time.time() - elapsed,
-                   ended=time.time(), extra={"sweep": info["spec"]})  # marks the folder as pkmlab's (--force)
+                   ended=time.time(), extra={"sweep": info["spec"]},  # marks the folder as pkmlab's (--force)
+                   imports=module_records([spec.scenario]))  # the user modules its scenario imported
     return table
 
 

@@ -339,6 +339,8 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     starts. The document's ``"estimate"`` is that estimate, ``"wall_s"`` the time the search took [s]."""
     import time
 
+    from .rundir import module_records
+
     t_start = time.perf_counter()
     scenario = runs.scenario_of(scenario)  # derived gains computed here, once, before the workers fork
     keys = _param_keys(scenario, controller, params)
@@ -492,6 +494,7 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         "workers": workers,
         "estimate": est,
         "wall_s": time.perf_counter() - t_start,
+        "imports": module_records([scenario]),
         "cma": {
             "package_version": cma.__version__.split()[0],
             "space": "x = ln(gain / gain_before), bounded",
