@@ -570,7 +570,7 @@ def check(
     of = f" of {root}" if under else ""
     out.print(f"{run_dir}: {n} files match the manifest{of} (pkmlab {man['pkmlab']['version']})", highlight=False)
     if rerun:
-        _exit_on(rundir.verify_imports(man))
+        _exit_on(rundir.verify_imports(man, under))
         try:
             _exit_on(_rerun(root, man, under))
         except PkmlabError as e:

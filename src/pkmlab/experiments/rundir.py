@@ -526,13 +526,16 @@ def module_records(scenarios) -> list[dict]:
     return list(out.values())
 
 
-def verify_imports(manifest: dict) -> list[str]:
+def verify_imports(manifest: dict, scenario: str = "") -> list[str]:
     """The problems of the modules a run imported (its manifest's ``imports``, see
-    :func:`module_records`) against the files there now, ``[]`` when every one is unchanged:
-    ``"missing: import <module>: <path> ..."`` (no such file, or the manifest has no path for it),
-    ``"tampered: import <module>: <path> ..."`` (its SHA-256 differs from the run's)."""
+    :func:`module_records`; ``scenario``: only those that scenario imported) against the files there
+    now, ``[]`` when every one is unchanged: ``"missing: import <module>: <path> ..."`` (no such
+    file, or the manifest has no path for it), ``"tampered: import <module>: <path> ..."`` (its
+    SHA-256 differs from the run's)."""
     problems = []
     for rec in manifest.get("imports") or ():
+        if scenario and scenario not in (rec.get("scenarios") or ()):
+            continue
         name, path, digest = rec.get("module"), rec.get("path"), rec.get("sha256")
         if not path or not digest:
             problems.append(f"missing: import {name}: the run did not record its file; cannot rerun it")
