@@ -114,3 +114,48 @@ def test_calibrate_cli_default_file_and_force(monkeypatch, tmp_path):
     r = runner.invoke(app, ["calibrate", "r4", "--out", str(tmp_path), "--force"])
     assert r.exit_code == 2 and "is a folder" in r.output
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left
+
+
+def test_a_value_the_plant_refuses_ends_the_search_after_both_bounds(monkeypatch):
+    """`calibrate r4 --lo 200 --hi 100000`: at 1e5 Hz the elastic plant needs more RK4 sub-steps than the
+    scenario has (a ConfigError about plant.substeps): no run, so no side of the target. Both bounds are
+    evaluated, nothing more, and the result says which value cannot be simulated."""
+    calls = []
+
+    def evaluate(cal, value, scenario=None):
+        calls.append(value)
+        if value > 850.0:
+            msg = "plant.substeps: expected at least 236 RK4 sub-steps per period for this transmission, got 2"
+            return {"value": value, "metric": math.nan, "gains": {}, "error": msg, "failed": msg, "invalid": msg}
+        return {"value": value, "metric": TARGET * (42.0 / value) ** 2, "gains": {}, "estop": ""}
+
+    monkeypatch.setattr(CAL, "evaluate", evaluate)
+    r = CAL.calibrate("r4", bounds=(200.0, 1e5))
+    assert calls == [200.0, 1e5]
+    assert r["converged"] is False and "= 100000 cannot be simulated (plant.substeps" in r["why"]
+    assert r["ends"][0]["metric"] == pytest.approx(TARGET * (42 / 200) ** 2) and math.isnan(r["ends"][1]["metric"])
+    # a refused value met inside the bracket ends the search there too: refused around the root (42 Hz)
+    monkeypatch.setattr(CAL, "evaluate", lambda cal, v, scenario=None: evaluate(cal, v) if not 30 < v < 60 else
+                        {**evaluate(cal, 1e4), "value": v})
+    r = CAL.calibrate("r4", bounds=(20.0, 800.0))
+    assert r["converged"] is False and "narrow the bounds" in r["why"]
+    assert 30 < r["evaluations"][-1]["value"] < 60 and r["evaluations"][-1].get("invalid")
+
+
+def test_evaluate_tells_a_refused_value_from_a_failed_run(monkeypatch):
+    from pkmlab.errors import ConfigError
+    from pkmlab.experiments import runs
+
+    def refuse(sc, point, controllers=None, seed=0):
+        raise ConfigError("plant.substeps: expected at least 11 RK4 sub-steps per period, got 2")
+
+    monkeypatch.setattr(runs, "run_point", refuse)
+    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5000.0)
+    assert math.isnan(r["metric"]) and r["invalid"].startswith("plant.substeps")
+
+    def soft(sc, point, controllers=None, seed=0):
+        raise ConfigError("K_ffc sweep: no feedforward run finished at any K_ffc of the grid")
+
+    monkeypatch.setattr(runs, "run_point", soft)
+    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5.0)
+    assert math.isnan(r["metric"]) and "invalid" not in r and r["failed"].startswith("K_ffc sweep")

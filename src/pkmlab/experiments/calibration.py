@@ -126,16 +126,22 @@ def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
     """The designated metric at ``cal.parameter = value``: {"value", "metric", "gains", ...}. The
     run is the scenario's own protocol (its K_ffc sweep included). A run that raises, stops (E-stop)
     or does not finish (``result`` other than "ok") has no metric: ``metric`` is nan and ``failed``
-    says why."""
+    says why. A value the plant model refuses (a ConfigError about ``plant.``..., e.g. a transmission
+    too stiff for the scenario's RK4 sub-steps) is no run at all: ``invalid`` holds the message too."""
     from ..scenarios.schema import load
     from .runs import run_point
 
     base = load(cal.scenario) if scenario is None else scenario
-    sc, gains = redesigned(cal, base, value)
+    gains = {}
     try:
+        sc, gains = redesigned(cal, base, value)
         rows = run_point(sc, {}, controllers=(cal.controller,))
-    except ConfigError as e:  # e.g. no feedforward run of the K_ffc sweep finished: too soft a robot
-        return {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e), "failed": str(e)}
+    except ConfigError as e:
+        out = {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e), "failed": str(e)}
+        if str(e).startswith("plant."):  # the plant model refuses the value (e.g. too few sub-steps for it)
+            out["invalid"] = str(e)
+        # else e.g. no feedforward run of the K_ffc sweep finished: too soft a robot, a failed run
+        return out
     row = rows[0]
     m = _metric(row, cal.metric)
     failed = ""
@@ -165,7 +171,8 @@ def calibrate(name: str, bounds: tuple[float, float] | None = None, xtol: float 
               progress: Callable[[dict], None] | None = None, scenario=None) -> dict:
     """Rerun robot ``name``'s calibration: brentq on log(value) of log(metric(value) / target) within
     ``bounds`` (default the plausible range, ``Calibration.bounds``), to a relative tolerance ``xtol``.
-    A run that fails, stops or does not finish counts as above the target (``FAILED``), never below.
+    A run that fails, stops or does not finish counts as above the target (``FAILED``), never below; a
+    value the plant model refuses (``evaluate``'s ``invalid``) ends the search, not converged.
 
     Returns {"robot", "scenario", "controller", "parameter", "unit", "metric_name", "target", "row",
     "bounds", "bounds_given" (bool: ``bounds`` passed, not the plausible range), "ends" ({"value",
@@ -186,30 +193,50 @@ def calibrate(name: str, bounds: tuple[float, float] | None = None, xtol: float 
     evals = []
     seen = {}
 
-    def f(logv):
+    class _Invalid(Exception):
+        pass
+
+    def f(logv, value=None):
         if logv in seen:  # brentq evaluates the bounds again
             return seen[logv]
-        r = evaluate(cal, math.exp(logv), scenario)
+        r = evaluate(cal, math.exp(logv) if value is None else value, scenario)
         evals.append(r)
         if progress:
             progress(r)
         m = r["metric"]
         seen[logv] = math.log(m / cal.target) if math.isfinite(m) and m > 0 else FAILED
+        if r.get("invalid"):
+            raise _Invalid(r)
         return seen[logv]
 
-    flo, fhi = f(math.log(lo)), f(math.log(hi))
+    def at_bound(v):
+        try:
+            return f(math.log(v), v)  # the bound itself, not exp(log(v))
+        except _Invalid:
+            return seen[math.log(v)]
+
+    flo, fhi = at_bound(lo), at_bound(hi)  # both ends, whatever the first gave
     ends = [{"value": float(r["value"]), "metric": r["metric"], "failed": r.get("failed", "")} for r in evals[:2]]
     doc = {"robot": name, "scenario": cal.scenario, "controller": cal.controller, "parameter": cal.parameter,
            "unit": cal.unit, "metric_name": cal.metric, "target": cal.target, "row": cal.row,
            "bounds": [float(lo), float(hi)], "bounds_given": bounds is not None, "ends": ends}
-    if flo * fhi > 0:
+    x, ok = None, False
+    bad = next((r for r in evals[:2] if r.get("invalid")), None)
+    if bad is not None:
+        why = (f"{cal.parameter} = {bad['value']:g} cannot be simulated ({bad['invalid']}): choose bounds the "
+               f"plant model accepts")
+    elif flo * fhi > 0:
         side = "above" if flo > 0 else "below"
         why = (f"{cal.metric} = {cal.target:g} is not reached within {cal.parameter} in [{lo:g}, {hi:g}]: "
                f"{_shown(ends[0])} at {lo:g} and {_shown(ends[1])} at {hi:g}, both {side} the target")
-        x, ok = None, False
     else:
-        x, info = brentq(f, math.log(lo), math.log(hi), xtol=xtol, rtol=xtol, full_output=True, disp=False)
-        ok, why = bool(info.converged), ("" if info.converged else f"brentq did not converge ({info.flag})")
+        try:
+            x, info = brentq(f, math.log(lo), math.log(hi), xtol=xtol, rtol=xtol, full_output=True, disp=False)
+            ok, why = bool(info.converged), ("" if info.converged else f"brentq did not converge ({info.flag})")
+        except _Invalid as e:
+            r = e.args[0]
+            why = (f"the search reached {cal.parameter} = {r['value']:g}, which cannot be simulated "
+                   f"({r['invalid']}): narrow the bounds")
     scored = [r for r in evals if math.isfinite(r["metric"]) and r["metric"] > 0]
     if x is not None:
         final = min(evals, key=lambda r: abs(math.log(r["value"]) - x))
