@@ -719,6 +719,11 @@ def tune(
         if "task" in state:  # a Progress never started prints a blank line when stopped
             bar.stop()
         _fail(e)
+    except KeyboardInterrupt:  # before the search started (while timing the first run): nothing to keep
+        if "task" in state:
+            bar.stop()
+        err.print("interrupted: nothing was written", highlight=False)
+        raise typer.Exit(130)
     if "task" in state:
         bar.stop()
     o = doc["objective"]
