@@ -206,6 +206,8 @@ def test_measured_estimate_known_answers():
     assert est["seconds_each"] == pytest.approx(0.5 + 3.0 / 3) and est["seconds"] == pytest.approx(600 * 1.5 / 2)
     # a measured run faster than the model's estimate: the model's (the larger) is kept
     assert T.measured_estimate(model, run_s=0.001)["seconds"] == pytest.approx(600 * 0.01 / 2)
+    # the time already spent is added once
+    assert T.measured_estimate(model, run_s=0.5, setup_s=4.0)["seconds"] == pytest.approx(4.0 + 600 * 0.5 / 2)
 
 
 def test_a_tune_over_the_time_limit_is_refused_unless_yes(monkeypatch, tmp_path):
@@ -227,7 +229,7 @@ def test_a_tune_over_the_time_limit_is_refused_unless_yes(monkeypatch, tmp_path)
     doc = json.loads(out.read_text())
     est = doc["estimate"]
     assert est["runs"] == 4 == doc["evaluations"] and est["measured"] is True and est["workers"] == 1
-    assert est["seconds"] == pytest.approx(4 * est["seconds_each"]) and doc["wall_s"] > 0
+    assert est["seconds"] == pytest.approx(est["setup_s"] + 4 * est["seconds_each"]) and doc["wall_s"] > est["setup_s"] > 0
 
 
 def test_tune_progress_bar_counts_every_run(monkeypatch, tmp_path):

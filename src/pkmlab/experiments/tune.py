@@ -307,18 +307,20 @@ def _workers(workers) -> int:
     return workers
 
 
-def measured_estimate(model: dict, run_s: float, margins_s: float = 0.0) -> dict:
+def measured_estimate(model: dict, run_s: float, margins_s: float = 0.0, setup_s: float = 0.0) -> dict:
     """:func:`estimate`'s ``model`` with the measured cost of one candidate's work: a closed-loop run of
     ``run_s`` [s] (the larger of it and the model's) and its margins check of ``margins_s`` [s] (elastic
-    plants), spread over the runs. Keys as :func:`estimate`'s, plus "seconds_each_model", "run_s",
-    "margins_s", "measured": True."""
+    plants), spread over the runs; plus ``setup_s`` [s], the time already spent (loading, measuring).
+    Keys as :func:`estimate`'s, plus "seconds_each_model", "run_s", "margins_s", "setup_s", "measured":
+    True. It assumes the workers have their cores to themselves: on a loaded machine a tune takes longer."""
     from .sweep import batch_estimate
 
     per_point = model["runs"] // max(1, model["candidates"])
     each = max(float(run_s), model["seconds_each"]) + float(margins_s) / max(1, per_point)
     est = batch_estimate(model["runs"], each, model["workers"])
-    return {**model, "seconds_each": each, "seconds": est["seconds"], "seconds_each_model": model["seconds_each"],
-            "run_s": float(run_s), "margins_s": float(margins_s), "measured": True}
+    return {**model, "seconds_each": each, "seconds": float(setup_s) + est["seconds"],
+            "seconds_each_model": model["seconds_each"], "run_s": float(run_s), "margins_s": float(margins_s),
+            "setup_s": float(setup_s), "measured": True}
 
 
 def tune(scenario, controller: str, budget: int, params=None, points: list[dict] | None = None,
@@ -332,10 +334,10 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     = 0; start a progress bar's thread then, not before) and after each closed-loop run. ``yes=False``:
     refuse a tune estimated above the limits (:func:`check_estimate`; the CLI passes ``--yes`` here):
     first on the model's estimate (:func:`estimate`, nothing run), then on the measured one
-    (:func:`measured_estimate`: the start gains' run at the first task point, and their margins check
-    on an elastic plant, timed in this process before the workers start; their results are the start
-    candidate's, not run again; on a cold kernel cache the run is timed a second time, without the
-    compilation). ``on_estimate(estimate)`` is called with the measured estimate before the search
+    (:func:`measured_estimate`: the start gains' runs at the first two task points, the second timed
+    (the first loads or compiles the kernels; with one task point, the first again), and their margins
+    check on an elastic plant, in this process before the workers start; their results are the start
+    candidate's, not run again). ``on_estimate(estimate)`` is called with the measured estimate before the search
     starts. The document's ``"estimate"`` is that estimate, ``"wall_s"`` the time the search took [s]."""
     import time
 
@@ -368,22 +370,20 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
     x0 = np.log(np.array([g0[k] for k in keys]))
     elastic = _elastic(scenario)
 
-    # the start candidate's first run (and margins check), timed here: the measured estimate
-    from .._kernel_cache import kernels_cached
-
+    # the start candidate's first runs (and margins check), timed here: the measured estimate. The first
+    # run of a process loads (or compiles) the kernels: the second is timed (the next task point's, or
+    # the first's again when there is one point)
     start = {k: float(v) for k, v in zip(keys, np.exp(x0))}
-    warm = kernels_cached()
     t = time.perf_counter()
     pre_check = _margins(scenario, controller, start) if elastic else None
     margins_s = time.perf_counter() - t if elastic else 0.0
+    pre_rows = [_evaluate(scenario, controller, start, points[0], seed)]
     t = time.perf_counter()
-    pre_row = _evaluate(scenario, controller, start, points[0], seed)
+    second = _evaluate(scenario, controller, start, points[1 if len(points) > 1 else 0], seed)
     run_s = time.perf_counter() - t
-    if not warm:  # that run compiled the kernels: time one without
-        t = time.perf_counter()
-        _evaluate(scenario, controller, start, points[0], seed)
-        run_s = time.perf_counter() - t
-    est = check_estimate(scenario, measured_estimate(model, run_s, margins_s), yes)
+    if len(points) > 1:
+        pre_rows.append(second)
+    est = check_estimate(scenario, measured_estimate(model, run_s, margins_s, time.perf_counter() - t_start), yes)
     if on_estimate:
         on_estimate(est)
 
@@ -401,8 +401,8 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         return {k: float(v) for k, v in zip(keys, np.exp(x0 + np.asarray(x)))}
 
     def run_candidates(pool, xs, first=False) -> list[tuple[float, bool, list[dict]]]:
-        """Evaluate candidates ``xs``; ``first``: xs is the start candidate, whose first run and margins
-        check were done above (``pre_row``, ``pre_check``)."""
+        """Evaluate candidates ``xs``; ``first``: xs is the start candidate, whose first runs and margins
+        check were done above (``pre_rows``, ``pre_check``)."""
         cand = [gains_of(x) for x in xs]
         if first:
             assert cand == [start]
@@ -414,11 +414,12 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         jobs = [(g, pt) for g in cand for pt in points]
         rows_flat = []
         if first:
-            jobs = jobs[1:]
-            rows_flat.append(pre_row)
-            done[0] += 1
-            if progress:
-                progress(done[0], total_runs, best["objective"])
+            jobs = jobs[len(pre_rows):]
+            for row in pre_rows:
+                rows_flat.append(row)
+                done[0] += 1
+                if progress:
+                    progress(done[0], total_runs, best["objective"])
         for row in pool.map(_evaluate, itertools.repeat(scenario), itertools.repeat(controller),
                             [g for g, _ in jobs], [pt for _, pt in jobs], itertools.repeat(seed)):
             rows_flat.append(row)
