@@ -159,3 +159,14 @@ def test_evaluate_tells_a_refused_value_from_a_failed_run(monkeypatch):
     monkeypatch.setattr(runs, "run_point", soft)
     r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5.0)
     assert math.isnan(r["metric"]) and "invalid" not in r and r["failed"].startswith("K_ffc sweep")
+
+
+def test_calibrate_out_file_in_new_folders_or_under_a_file(monkeypatch, tmp_path):
+    _fake(monkeypatch, lambda f: TARGET * (42.0 / f) ** 2)
+    deep = tmp_path / "a" / "b" / "cal.json"
+    r = runner.invoke(app, ["calibrate", "r4", "--out", str(deep)])
+    assert r.exit_code == 0 and json.loads(deep.read_text())["converged"] is True, r.output
+    (tmp_path / "file").write_text("mine\n")
+    r = runner.invoke(app, ["calibrate", "r4", "--out", str(tmp_path / "file" / "cal.json")])
+    assert r.exit_code == 2 and "is a file, not a folder" in r.output
+    assert (tmp_path / "file").read_text() == "mine\n"

@@ -804,15 +804,20 @@ def calibrate(
 
 def _check_out_file(path: Path, force: bool, option: str = "--out") -> None:
     """Refuse, before any work, an output file that cannot be written: a folder, an existing file
-    without ``force``, a missing parent folder or one that is a file."""
+    without ``force``, a path under a file, a folder that is not writable (missing parent folders
+    are created when it is written)."""
     if path.is_dir():
         raise ConfigError(f"{option} {path} is a folder; give a file name" +
                           (" (--force replaces a file, never a folder)" if force else ""))
     if (path.exists() or path.is_symlink()) and not force:
         raise ConfigError(f"{option} {path} exists; choose another file or pass --force to replace it")
-    parent = path.parent if str(path.parent) else Path(".")
+    parent = Path(os.path.abspath(path)).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
     if not parent.is_dir():
-        raise ConfigError(f"{option} {path}: the folder {parent} does not exist" + (" (it is a file)" if parent.exists() else ""))
+        raise ConfigError(f"{option} {path}: {parent} is a file, not a folder; choose another file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {path}: the folder {parent} is not writable; choose another file")
 
 
 def _write_json_file(path: Path, doc: dict, force: bool) -> None:
@@ -832,6 +837,7 @@ def _write_json_file(path: Path, doc: dict, force: bool) -> None:
     _check_out_file(path, force)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(json.dumps(clean(doc), indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else float(o)) + "\n")
         os.replace(tmp, path)
     except OSError as e:

@@ -519,10 +519,17 @@ def write_result(doc: dict, path: Path, force: bool = False) -> None:
                           (" (--force replaces a file, never a folder)" if force else ""))
     if path.exists() and not force:
         raise ConfigError(f"--out {path} exists; choose another file or pass --force to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(doc, indent=2) + "\n")
+        tmp.replace(path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise ConfigError(f"--out {path}: cannot write it ({e.strerror or e})") from None
 
 
 def load_gains_file(path: Path, scenario) -> dict:
