@@ -180,6 +180,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
     from .experiments.report import HEADER
 
     builts = [P.build(s) for s in scenarios]  # every value checked before anything is created
+    imported = rundir.module_records(scenarios)  # the user modules, hashed as loaded (before the run)
     for b in builts:
         P.check_size(b, yes)
     total = sum(P.estimate(b)["closed_loop_runs"] for b in builts)
@@ -241,7 +242,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
                               ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}},
-                              imports=rundir.module_records(scenarios))
+                              imports=imported)
     return results
 
 

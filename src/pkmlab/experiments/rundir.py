@@ -1,7 +1,9 @@
 """Run folders: checking an ``--out`` folder, staging a run beside it, and its manifest.
 
 A *pkmlab run folder* holds a ``manifest.json`` written by :func:`write_manifest`: who wrote it
-(``"pkmlab": {"version": ...}``), what was run, and the SHA-256 of every other file in the folder.
+(``"pkmlab": {"version": ...}``), what was run, the user modules its scenario imported (their files
+and SHA-256, :func:`module_records`, for ``pkmlab check --rerun``), and the SHA-256 of every other
+file in the folder.
 That is how ``--force`` tells a folder pkmlab wrote (which it may replace) from anything else (which
 it never deletes), and how :func:`verify_run_dir` finds a changed, missing or added file.
 

@@ -482,6 +482,9 @@ def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
     pts = points(spec)
+    from .rundir import module_records
+
+    imported = module_records([spec.scenario])  # hashed now, as the workers will import them
     t0 = time.perf_counter()
     done = _prepare_dir(out, spec, resume, force)
     done = {i: rs for i, rs in done.items() if i < len(pts)}
@@ -547,11 +550,11 @@ def run_sweep(spec: SweepSpec, out_dir: Path, backend: str = "local", scheduler:
         info["figures"] = [p.name for p in plot_sweep(table, spec, out / "figures")]
     _atomic_write(out / "sweep.json", json.dumps(info, indent=2) + "\n")
     shutil.rmtree(pdir, ignore_errors=True)  # complete: sweep.parquet holds it all (and --resume reads it)
-    from .rundir import module_records, write_manifest
+    from .rundir import write_manifest
 
     write_manifest(out, scenario_toml="", seed=spec.seed, command=list(sys.argv), started=time.time() - elapsed,
                    ended=time.time(), extra={"sweep": info["spec"]},  # marks the folder as pkmlab's (--force)
-                   imports=module_records([spec.scenario]))  # the user modules its scenario imported
+                   imports=imported)  # the user modules its scenario imported
     return table
 
 

@@ -345,6 +345,7 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
 
     t_start = time.perf_counter()
     scenario = runs.scenario_of(scenario)  # derived gains computed here, once, before the workers fork
+    imported = module_records([scenario])  # the user modules it imports, hashed as loaded
     keys = _param_keys(scenario, controller, params)
     for k in keys:
         if not runs._GAIN_KEY.match(k):
@@ -495,7 +496,7 @@ def tune(scenario, controller: str, budget: int, params=None, points: list[dict]
         "workers": workers,
         "estimate": est,
         "wall_s": time.perf_counter() - t_start,
-        "imports": module_records([scenario]),
+        "imports": imported,
         "cma": {
             "package_version": cma.__version__.split()[0],
             "space": "x = ln(gain / gain_before), bounded",
