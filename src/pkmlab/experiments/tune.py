@@ -591,15 +591,19 @@ def _check_gain_entry(path: Path, sc, key: str, value: float) -> None:
     targets = [c for c in sc.controllers if c.name == ctrl] or [c for c in sc.controllers if c.kind == ctrl]
     family = resolve(sc).family
     for c in targets:
-        default = R.controller(family, c.kind).gains()
-        names = [f.name for f in fields(default)]
+        cls = R.controller(family, c.kind).gains
+        try:
+            default = cls()
+        except Exception:  # noqa: BLE001 - a plug-in's gains without defaults: the scenario's values only
+            default = None
+        names = [f.name for f in fields(cls)]
         if field not in names:
             from ..scenarios.tables import closest
 
             guess = closest(field, names)
             raise ConfigError(f"--gains {path}: {key}: {c.name} ({c.kind}) has no gain {field!r}"
                               + (f"; {guess}" if guess.startswith("did") else f" (its gains: {', '.join(names)})"))
-        current = c.gains.get(field, getattr(default, field))
+        current = c.gains.get(field, getattr(default, field, None))
         if isinstance(current, (list, tuple)):
             if idx is None:
                 raise ConfigError(f"--gains {path}: {key} has {len(current)} values: write {key}[0] ... "
