@@ -219,6 +219,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
     from .experiments.report import HEADER
 
     builts = [P.build(s) for s in scenarios]  # every value checked before anything is created
+    imported = rundir.module_records(scenarios)  # the user modules, hashed as loaded (before the run)
     for b in builts:
         P.check_size(b, yes)
     total = sum(P.estimate(b)["closed_loop_runs"] for b in builts)
@@ -303,7 +304,8 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
-                              ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}})
+                              ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}},
+                              imports=imported)
     return results
 
 
@@ -343,17 +345,22 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 @app.command("list")
-def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List what a scenario file can name instead: robots, controllers, estimators, trajectories, plant models (plug-ins included).")):
+def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List what a scenario file can name instead: robots, controllers, estimators, trajectories, plant models (plug-ins included)."),
+                   gains: bool = typer.Option(False, "--gains", help="With --blocks (or alone): under each controller, its gains: name, unit, default, what it is (as [[controllers]] gains = {...} takes them).")):
     """List the built-in scenarios, one line each, with what they reproduce."""
     from .scenarios import Scenario, builtin_names
 
-    if blocks:
+    if blocks or gains:
         from .scenarios import registry as R
 
         for section, items in R.describe().items():
+            if gains and not blocks and section != "controllers":
+                continue
             out.print(f"[bold]{section}[/]", highlight=False)
             for k, v in items.items():
-                out.print(f"  {k:<34} {v}", highlight=False)
+                out.print(f"  {k:<34} {escape(str(v))}", highlight=False)
+                if gains and section == "controllers":
+                    _print_gains(R.CONTROLLERS[tuple(k.split(":", 1))].gains)
         return
     scs = [Scenario.builtin(name) for name in builtin_names()]
     w_name = max(len(s.name) for s in scs)
@@ -361,6 +368,20 @@ def list_scenarios(blocks: bool = typer.Option(False, "--blocks", help="List wha
     for s in scs:  # columns as wide as their longest entry
         out.print(f"[bold]{escape(s.name):<{w_name}}[/]  {escape(s.reproduces):<{w_rep}}  {escape(s.description)}",
                   highlight=False)
+
+
+def _print_gains(cls) -> None:
+    """The gains of one controller kind, one line each: name, default, [unit], its note (shortened)."""
+    from .gain_docs import format_default, gain_fields
+
+    rows = gain_fields(cls)
+    if not rows:
+        out.print("      (no gains)", highlight=False)
+    for f in rows:
+        unit = f"[{f['unit']}]" if f["unit"] else "[-]"
+        doc = f["doc"] if len(f["doc"]) <= 90 else f["doc"][:87].rstrip() + "..."
+        out.print(f"      {f['name']:<14} = {format_default(f['default']):<24} {unit:<12} {doc}".rstrip(), highlight=False,
+                  markup=False)
 
 
 @app.command()
@@ -593,22 +614,29 @@ def robot(
 
 @app.command()
 def check(
-    run_dir: Path = typer.Argument(..., metavar="DIR", help="A run folder written by pkmlab."),
-    rerun: bool = typer.Option(False, "--rerun", help="Also rerun its scenario and check the signals are bit-identical."),
+    run_dir: Path = typer.Argument(..., metavar="DIR", help="A run folder written by pkmlab, or a scenario's sub-folder of a `pkmlab reproduce` folder."),
+    rerun: bool = typer.Option(False, "--rerun", help="Also rerun its scenario and check the signals are bit-identical (the user modules it imported must be unchanged)."),
 ):
-    """Verify a run folder against its manifest (every file's SHA-256); with --rerun, reproduce it."""
+    """Verify a run folder against its manifest (every file's SHA-256); with --rerun, reproduce it.
+
+    Exit codes: 0 intact (and bit-identical); 1 a file (or an imported module) missing, changed or
+    added, or a signal that differs; 2 bad input (not a run folder)."""
     from .experiments import rundir
 
     try:
-        problems = rundir.verify_run_dir(run_dir)
-        man = rundir.read_manifest(run_dir)
+        root, under = rundir.find_run(run_dir)
+        problems = rundir.verify_run_dir(root, under)
+        man = rundir.read_manifest(root)
     except PkmlabError as e:
         _fail(e)
     _exit_on(problems)
-    out.print(f"{run_dir}: {len(man['files'])} files match the manifest (pkmlab {man['pkmlab']['version']})")
+    n = sum(1 for f in man["files"] if not under or f.startswith(under + "/"))
+    of = f" of {root}" if under else ""
+    out.print(f"{run_dir}: {n} files match the manifest{of} (pkmlab {man['pkmlab']['version']})", highlight=False)
     if rerun:
+        _exit_on(rundir.verify_imports(man, under))
         try:
-            _exit_on(_rerun(run_dir, man))
+            _exit_on(_rerun(root, man, under))
         except PkmlabError as e:
             _fail(e)
         out.print("rerun: every signal is bit-identical")
@@ -622,22 +650,57 @@ def _exit_on(problems: list[str]) -> None:
         raise typer.Exit(1)
 
 
-def _rerun(run_dir: Path, man: dict) -> list[str]:
-    """Rerun the scenario(s) of a run folder's manifest; the signal columns that are not bit-identical."""
+def _rerun(run_dir: Path, man: dict, under: str = "") -> list[str]:
+    """Rerun the scenario(s) of a run folder's manifest (``under``: only that sub-folder's scenario of a
+    combined folder); the signal columns that are not bit-identical. A scenario's ``imports`` are
+    imported from the files the manifest recorded (checked unchanged before, by the caller)."""
     import re
 
-    from .scenarios import Scenario
+    from .experiments import rundir
 
     text = man["scenario_toml"]
     if not text.strip():
         raise ConfigError(f"{run_dir}: its manifest holds no scenario (a sweep folder?): nothing to rerun")
     parts = re.split(r"^# ---- (\S+) ----$", text, flags=re.M)
     if len(parts) > 1:  # a combined reproduce folder: each scenario in its own sub-folder
+        named = list(zip(parts[1::2], parts[2::2]))
+        if under:
+            named = [(n, t) for n, t in named if n == under]
+            if not named:
+                raise ConfigError(f"{run_dir}: its manifest holds no scenario named {under!r}: nothing to rerun")
         bad = []
-        for name, toml in zip(parts[1::2], parts[2::2]):
-            bad += _rerun_one(Path(run_dir) / name, Scenario.from_text(toml, f"{run_dir}/manifest.json ({name})"))
+        for name, toml in named:
+            sc = _rerun_scenario(toml, f"{run_dir}/manifest.json ({name})", man, run_dir)
+            bad += rundir.check_imported(man, sc.imports) or _rerun_one(Path(run_dir) / name, sc)
         return bad
-    return _rerun_one(Path(run_dir), Scenario.from_text(text, f"{run_dir}/manifest.json"))
+    sc = _rerun_scenario(text, f"{run_dir}/manifest.json", man, run_dir)
+    return rundir.check_imported(man, sc.imports) or _rerun_one(Path(run_dir), sc)
+
+
+def _rerun_scenario(toml: str, where: str, man: dict, run_dir: Path):
+    """The scenario of a manifest, its ``imports`` searched first in the folders the run loaded them from."""
+    import tomllib
+
+    from .scenarios import Scenario
+
+    try:
+        names = tomllib.loads(toml).get("imports") or []
+    except tomllib.TOMLDecodeError:
+        names = []
+    recs = {r.get("module"): r for r in man.get("imports") or ()}
+    missing = [n for n in names if not (recs.get(n) or {}).get("root")]
+    if missing:
+        raise ConfigError(f"{run_dir}: the run imports {', '.join(missing)}, but its manifest does not record "
+                          f"{'its file' if len(missing) == 1 else 'their files'} (written by an older pkmlab?): "
+                          f"cannot rerun it")
+    roots = list(dict.fromkeys(recs[n]["root"] for n in names))
+    if len(roots) > 1:  # modules from several folders: the others on the path while importing
+        sys.path[:0] = roots[1:]
+    try:
+        return Scenario.from_text(toml, where, Path(roots[0]) if roots else None)
+    finally:
+        for r in roots[1:]:
+            sys.path.remove(r)
 
 
 def _rerun_one(folder: Path, sc) -> list[str]:
@@ -672,21 +735,24 @@ def _floats(option: str, text: str | None) -> list[float] | None:
 
 @app.command()
 def tune(
-    scenario: str = typer.Argument(..., metavar="SCENARIO", help="Scenario name (see `pkmlab list`)."),
+    scenario: str = typer.Argument(None, metavar="[SCENARIO|FILE]", help="Scenario name (see `pkmlab list`) or a scenario file."),
     controller: str = typer.Option(..., "--controller", "-c", metavar="NAME", help="The scenario's controller whose gains are tuned (its name in the scenario, see `pkmlab show`), e.g. dual_mode, dual_space_adaptive, dual_space_ff_retuned, pd."),
     budget: int = typer.Option(..., "--budget", "-b", help="Closed-loop runs to spend; each candidate costs one run per task point."),
     out_file: Path = typer.Option(..., "--out", "-o", help="Result JSON file: the tuned gains, objective and metrics before/after."),
+    config: Path = typer.Option(None, "--config", metavar="FILE", help="Scenario file (TOML) to tune, instead of a built-in name (as `pkmlab run --config`)."),
     params: str = typer.Option(None, "--params", help="Comma-separated gains to search, e.g. dual_space_adaptive.kp,dual_space_adaptive.gamma[0] (default: the controller's main gains)."),
     payloads: str = typer.Option(None, "--payloads", help="Task payloads [kg], comma-separated (default 0,0.2,0.4)."),
     accelerations: str = typer.Option(None, "--accelerations", help="Task peak accelerations [G], comma-separated (default: the scenario's)."),
     cycles: int = typer.Option(None, "--cycles", help="Pick-and-place cycles per run (default: the scenario's)."),
     seed: int = typer.Option(0, "--seed", help="Seed of CMA-ES and of the runs; the result depends on it only."),
     workers: int = typer.Option(None, "--workers", help="Worker processes (default: all cores)."),
-    force: bool = typer.Option(False, "--force", help="Replace an existing --out file."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --out file (never a folder)."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the tune is estimated above the limits (as `pkmlab sweep`: 1,000,000 runs, 24 h)."),
     set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
 ):
     """Tune one controller's gains by CMA-ES (log space) for the mean tracking RMSE over task points;
-    saturating or failed runs are infeasible. Apply the result with `pkmlab run SCENARIO --gains FILE`."""
+    saturating or failed runs are infeasible. Apply the result with `pkmlab run SCENARIO --gains FILE`.
+    Before starting it prints its estimated time (refused above the limits unless --yes)."""
     from .experiments import tune as T
 
     pay, acc = _floats("--payloads", payloads), _floats("--accelerations", accelerations)
@@ -696,28 +762,34 @@ def tune(
     def progress(done: int, total: int, best: float) -> None:
         if "task" not in state:
             bar.start()
-            state["task"] = bar.add_task(f"{scenario} {controller}: evaluating the start gains", total=total)
-        desc = f"{scenario} {controller}: best {best:.4g}" if best < T.PENALTY else None
+            state["task"] = bar.add_task(f"{name} {controller}: evaluating the start gains", total=total)
+        desc = f"{name} {controller}: best {best:.4g}" if best < T.PENALTY else None
         bar.update(state["task"], completed=done, **({"description": desc} if desc else {}))
 
     from ._process import terminate_on_sigterm
 
     t0 = time.perf_counter()
+    name = scenario or str(config)
     try:
-        if out_file.exists() and (out_file.is_dir() or not force):
-            raise T.ConfigError(f"--out {out_file} exists; choose another file or pass --force to replace it")
-        from .scenarios import load
-
-        sc = load(scenario).override(list(set_)) if set_ else scenario
+        _check_out_file(out_file, force)
+        sc, _ = _scenario(scenario, config, set_, {}, None)
+        name = sc.name
         points = T.task_points(sc, pay, acc, cycles)
         with terminate_on_sigterm():  # SIGTERM stops the workers and writes nothing; Ctrl-C keeps the best so far
             doc = T.tune(sc, controller, budget, params=params.split(",") if params else None, points=points,
-                         seed=seed, workers=workers, progress=progress)
+                         seed=seed, workers=workers, progress=progress, yes=yes, on_estimate=_tune_estimate_line)
         T.write_result(doc, out_file, force=force)
     except PkmlabError as e:
-        bar.stop()
+        if "task" in state:  # a Progress never started prints a blank line when stopped
+            bar.stop()
         _fail(e)
-    bar.stop()
+    except KeyboardInterrupt:  # before the search started (while timing the first run): nothing to keep
+        if "task" in state:
+            bar.stop()
+        err.print("interrupted: nothing was written", highlight=False)
+        raise typer.Exit(130)
+    if "task" in state:
+        bar.stop()
     o = doc["objective"]
     if doc["interrupted"]:
         err.print(f"interrupted after {doc['evaluations']} runs: the best gains found so far are in {out_file}", highlight=False)
@@ -732,14 +804,30 @@ def tune(
         raise typer.Exit(130)
 
 
+def _tune_estimate_line(est: dict) -> None:
+    """`pkmlab tune`'s line before the search: runs, estimated time, what it was measured on."""
+    from .experiments.pipeline import _duration
+
+    per = est["runs"] // max(1, est["candidates"])
+    margins = f" + its margins check {est['margins_s']:.2g} s a candidate" if est.get("margins_s") else ""
+    err.print(f"tune: {est['runs']:,} runs ({est['candidates']:,} candidates x {_plural(per, 'task point')}), "
+              f"about {_duration(est['seconds'])} on {_plural(est['workers'], 'worker')} "
+              f"(one run measured at {est['run_s']:.2g} s{margins})", highlight=False)
+
+
 @app.command()
 def calibrate(
     robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2 (experiments/calibration.py)."),
-    lo: float = typer.Option(None, "--lo", help="Lower bound of the search (default: the plausible range's)."),
-    hi: float = typer.Option(None, "--hi", help="Upper bound of the search (default: the plausible range's)."),
+    lo: float = typer.Option(None, "--lo", help="Lower bound of the search, in the parameter's unit (default: the plausible range's)."),
+    hi: float = typer.Option(None, "--hi", help="Upper bound of the search, in the parameter's unit (default: the plausible range's)."),
+    out_file: Path = typer.Option(None, "--out", "-o", metavar="FILE", help="Result JSON file: value, metric, target, bounds, converged, every run (default: calibration-ROBOT.json in the current folder)."),
+    force: bool = typer.Option(False, "--force", help="Replace the --out file if it exists."),
 ):
     """Rerun a robot's calibration of its elastic transmission on its designated row of the paper
-    (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range)."""
+    (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range).
+
+    Exit codes: 0 calibrated; 3 the target is not reached within the bounds (or the search did not
+    converge): the metric at both bounds is printed and the result file says so; 2 bad input."""
     from ._process import terminate_on_sigterm
     from .experiments import calibration as CAL
 
@@ -752,17 +840,75 @@ def calibrate(
             bounds = (cal.bounds[0] if lo is None else lo, cal.bounds[1] if hi is None else hi)
             if not (math.isfinite(bounds[0]) and math.isfinite(bounds[1]) and 0 < bounds[0] < bounds[1]):
                 raise CAL.ConfigError(f"--lo/--hi: expected finite bounds 0 < lo < hi, got {bounds[0]!r}, {bounds[1]!r}")
+        path = out_file if out_file is not None else Path(f"calibration-{robot}.json")
+        _check_out_file(path, force)
 
         def tick(r):
-            m = r["metric"]
-            err.print(f"  {cal.parameter} = {r['value']:.5g}: {cal.metric} = "
-                      + (f"{m:.4g}" if math.isfinite(m) else f"no result ({r.get('error') or r.get('estop')})"))
+            err.print(f"  {cal.parameter} = {r['value']:.5g}: {cal.metric} = {CAL._shown(r)}", highlight=False)
 
+        unit = f" {cal.unit}" if cal.unit else ""
+        b = bounds or cal.bounds
         err.print(f"calibrating {robot}: {cal.parameter} so that {cal.controller}'s {cal.metric} in {cal.scenario} "
-                  f"= {cal.target:g} ({cal.row})")
+                  f"= {cal.target:g} ({cal.row}), within {b[0]:g}-{b[1]:g}{unit} "
+                  f"({'given bounds' if bounds else 'the plausible range'})", highlight=False)
         res = CAL.calibrate(robot, bounds, progress=tick)
-    out.print(CAL.describe(res))
-    out.print(f"documented value (CALIBRATED): {CAL.CALIBRATED[robot]:g}")
+        from . import __version__
+
+        doc = {"pkmlab": {"version": __version__, "kind": "calibration"}, "command": list(sys.argv),
+               "documented_value": CAL.CALIBRATED[robot], **res}
+        _write_json_file(path, doc, force)
+    out.print(CAL.describe(res), highlight=False)
+    out.print(f"documented value (CALIBRATED): {CAL.CALIBRATED[robot]:g}; wrote {path}", highlight=False)
+    if not res["converged"]:
+        e = res["ends"]
+        err.print(f"[bold red]not calibrated:[/] {escape(cal.metric)} = {CAL._shown(e[0])} at {e[0]['value']:g}{unit} "
+                  f"and {CAL._shown(e[1])} at {e[1]['value']:g}{unit}, target {cal.target:g}", highlight=False)
+        raise typer.Exit(3)
+
+
+def _check_out_file(path: Path, force: bool, option: str = "--out") -> None:
+    """Refuse, before any work, an output file that cannot be written: a folder, an existing file
+    without ``force``, a path under a file, a folder that is not writable (missing parent folders
+    are created when it is written)."""
+    if path.is_dir():
+        raise ConfigError(f"{option} {path} is a folder; give a file name" +
+                          (" (--force replaces a file, never a folder)" if force else ""))
+    if (path.exists() or path.is_symlink()) and not force:
+        raise ConfigError(f"{option} {path} exists; choose another file or pass --force to replace it")
+    parent = Path(os.path.abspath(path)).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {path}: {parent} is a file, not a folder; choose another file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {path}: the folder {parent} is not writable; choose another file")
+
+
+def _write_json_file(path: Path, doc: dict, force: bool) -> None:
+    """Write ``doc`` to ``path`` atomically (a hidden temporary file beside it, then a rename): a
+    reader never sees half a file; non-finite numbers are written as null."""
+    import secrets
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    _check_out_file(path, force)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(clean(doc), indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else float(o)) + "\n")
+        os.replace(tmp, path)
+    except OSError as e:
+        raise ConfigError(f"--out {path}: cannot write it ({e.strerror or e})") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 @app.command()
@@ -797,7 +943,8 @@ def reproduce(
 
 @app.command()
 def sweep(
-    scenario: str = typer.Argument(..., metavar="SCENARIO|FILE", help="Built-in scenario name (see `pkmlab list`) or a scenario file."),
+    scenario: str = typer.Argument(None, metavar="[SCENARIO|FILE]", help="Built-in scenario name (see `pkmlab list`) or a scenario file."),
+    config: Path = typer.Option(None, "--config", "-c", metavar="FILE", help="Scenario file (TOML) to sweep, instead of a built-in name (as `pkmlab run --config`)."),
     param: list[str] = typer.Option(None, "--param", "-p", metavar="NAME=VALUES", help="An axis, repeatable: NAME=START:STOP:COUNT (linspace), NAME=V1,V2,... or 'NAME=~LOW:HIGH' (uniform random, quoted: bash expands an unquoted ~0) or NAME=uniform:LOW:HIGH, --samples draws, each combined with every grid point. NAME: any dotted scenario path, as --set takes (e.g. protocol.payload_kg, controllers.dual_mode.gains.lam), or a short name: payload_kg, peak_acceleration_g, n_cycles, mass_error, inertia_error, encoder_bits, encoder_noise_counts, <controller>.<gain>[i]."),
     yes: bool = typer.Option(False, "--yes", help="Run even when the sweep is above the size or time limits."),
     set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
@@ -817,10 +964,19 @@ def sweep(
     from .experiments.runs import controllers_of
 
     try:
-        spec = sw.make_spec(scenario, list(param or ()), samples=samples, seed=seed, yes=yes, workers=workers,
+        if (scenario is None) == (config is None):
+            raise ConfigError("give a scenario name (see `pkmlab list`) or --config FILE, not both" if scenario else
+                              "give a scenario name (see `pkmlab list`) or --config FILE")
+        source = scenario if config is None else str(config)
+        if config is not None and not config.is_file():
+            from .scenarios import Scenario
+
+            Scenario.from_toml(config)  # its one-line error: no such file, a folder, ...
+        spec = sw.make_spec(source, list(param or ()), samples=samples, seed=seed, yes=yes, workers=workers,
                             overrides=tuple(set_ or ()))
     except PkmlabError as e:
         _fail(e)
+    scenario = spec.scenario.name
     n_ctrl = len(controllers_of(spec.scenario))
     bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("runs"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("left"),
