@@ -272,3 +272,32 @@ def test_only_newer_sequence_numbers_are_ever_accepted(order, base):
 def test_examples_are_valid_and_exactly_sized(d):
     code, m = P.decode(d)
     assert code == P.OK and len(d) == P.MIN_SIZE + 8 * len(m.values) <= P.MAX_SIZE
+
+
+def test_the_replay_window_edge():
+    # WINDOW = 64: the newest sequence number and the 63 before it are remembered, 64 behind is too old
+    assert P.WINDOW == 64
+    s = P.LinkStats()
+    assert all(s.sequence(k) == "new" for k in range(100, 201))
+    assert s.sequence(137) == "duplicate"  # 63 behind 200, received: the window's oldest bit
+    assert s.sequence(136) == "too_old"  # 64 behind: outside, whether received or not
+    assert (s.duplicate, s.too_old, s.reordered, s.missing) == (1, 1, 0, 0)
+
+    s = P.LinkStats()  # a jump of 100: the window restarts at the new number
+    assert s.sequence(100) == "new" and s.sequence(200) == "new" and s.missing == 99
+    assert s.sequence(137) == "reordered"  # 63 behind, never received: late, dropped
+    assert s.sequence(137) == "duplicate"  # and now it was
+    assert s.sequence(136) == "too_old"
+    assert (s.duplicate, s.too_old, s.reordered) == (1, 1, 1)
+
+    s = P.LinkStats()  # a jump of 63: the number before it stays in the window's last bit
+    assert s.sequence(101) == "new" and s.sequence(164) == "new"
+    assert s.sequence(101) == "duplicate" and s.sequence(100) == "too_old"
+    s = P.LinkStats()  # a jump of 64: the number before it falls out
+    assert s.sequence(100) == "new" and s.sequence(164) == "new"
+    assert s.sequence(100) == "too_old" and s.sequence(101) == "reordered"
+
+    s = P.LinkStats()  # the same edge across the wrap of the 32-bit numbers
+    for k in range(-40, 31):
+        assert s.sequence(k % 2**32) == "new"
+    assert s.sequence((30 - 63) % 2**32) == "duplicate" and s.sequence((30 - 64) % 2**32) == "too_old"

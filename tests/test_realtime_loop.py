@@ -93,12 +93,39 @@ def test_loop_gives_the_simulation_signals(name, controller, n):
     assert tm.stale_samples == 0
     flags = res.log.internals["flags"][:, 0].astype(int)
     assert int(np.count_nonzero(flags & FLAG_OVERRUN)) == tm.overruns
-    again = TimingStats.from_arrays(res.log.internals["start"][:, 0], res.log.internals["exec_time"][:, 0], T)
-    assert again.overruns == tm.overruns and again.exec_max_s == tm.exec_max_s
+    assert tm.exec_max_s == res.log.internals["exec_time"][:, 0].max()
     d = json.loads(json.dumps(tm.to_dict()))
     assert d["periods_run"] == n and set(d["exec_time_s"]) == {"min", "mean", "p50", "p99", "p99_9", "max"}
     assert isinstance(res.scheduling, dict) and res.scheduling["policy"]
     assert gc.isenabled()
+
+
+def test_timing_statistics_on_synthetic_start_times():
+    # times in binary fractions of a second, so that every sum below is exact
+    T = 0.5
+    # four periods started late by k/8 s each (a loop running at 1.6 Hz, not 2), each working 1/4 s
+    tm = TimingStats.from_arrays([0.0, 0.625, 1.25, 1.875], [0.25] * 4, T)
+    assert tm.achieved_rate_hz == 3 / 1.875 == 1.6  # (K - 1) periods over the span of their starts
+    assert (tm.jitter_max_s, tm.jitter_p50_s) == (0.375, 0.1875)  # starts minus k T: 0, 1/8, 1/4, 3/8
+    assert tm.period_deviation_max_s == 0.125  # every period lasted 5/8 s
+    # work ends at 1/4, 7/8, 3/2, 17/8 s against next ideal starts 1/2, 1, 3/2, 2: only the last one
+    # is later (ending exactly at the next start is not an overrun)
+    assert (tm.overruns, tm.max_consecutive_overruns) == (1, 1)
+    assert tm.wall_time_s == 2.125 and tm.periods_run == 4
+
+    # periods 0-3 and 7-9 logged (4-6 dropped from the log), each on its ideal start; periods 2, 3, 7
+    # and 8 work 3/4 s (past the next start), the others 1/4 s
+    k = np.array([0, 1, 2, 3, 7, 8, 9])
+    e = np.where(np.isin(k, [2, 3, 7, 8]), 0.75, 0.25)
+    tm = TimingStats.from_arrays(k * T, e, T, k=k)
+    assert tm.overruns == 4
+    assert tm.max_consecutive_overruns == 2  # 2-3 and 7-8: the gap between 3 and 7 breaks the run
+    assert tm.achieved_rate_hz == 2.0  # 9 periods from period 0's start to period 9's, 4.5 s
+    assert tm.jitter_max_s == 0.0
+    assert tm.period_deviation_max_s == 0.0  # 3 -> 7 is not one period: not a deviation of 1.5 s
+    assert tm.periods_run == 7
+    assert longest_run(np.array([True, True, True, True]), np.array([0, 1, 3, 4])) == 2
+    assert longest_run(np.array([True, True, False, True, True, True])) == 3
 
 
 def _stall(at, seconds):
