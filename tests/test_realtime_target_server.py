@@ -1,0 +1,173 @@
+"""The target's safety behaviour, on a TargetServer in a thread of this process (127.0.0.1, a free
+port) serving a plant that does not move and records nothing but what it is given:
+
+- an e-stop cuts the torque by itself, at once: not the last command held until the watchdog;
+- only new datagrams feed the target's watchdog: replays and duplicates of a valid COMMAND do not.
+
+What is checked is what the target says in its STATEs (flags, and the torque it gave the drives
+in the truth block), against expectations written here."""
+
+import contextlib
+import socket
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+from pkmlab.plant.base import PLANT_OK
+from pkmlab.realtime import protocol as P
+from pkmlab.realtime.target import TargetServer
+
+T = 2e-3
+HOLD = np.array([3.0, -4.0])  # [N.m] the torque the controller commands
+
+
+class StillPlant:
+    """Two joints held at (0.1, 0.2) rad whatever the torque: the target's loop without physics."""
+
+    n_joints = 2
+    Ts = T
+    torque_limit = 10.0
+
+    def __init__(self):
+        self.t = 0.0
+        self.q = np.array([0.1, 0.2])
+        self.u = np.zeros(2)
+
+    def reset(self):
+        self.t = 0.0
+
+    def measure(self):
+        return self.q.copy()
+
+    def step(self, u):
+        self.u = np.array(u, dtype=float)
+        self.t += self.Ts
+        return PLANT_OK
+
+    def true_state(self):
+        z = np.zeros(2)
+        return SimpleNamespace(q=self.q, qd=z, tau=self.u, x=z, xdd=z, work=0.0, xd=None)
+
+
+@contextlib.contextmanager
+def served(watchdog_s):
+    plant = StillPlant()
+    srv = TargetServer(plant, port=0, period_s=T, watchdog_s=watchdog_s, reset=plant.reset, realtime=False,
+                       coast_s=1.0)
+    stop = threading.Event()
+    th = threading.Thread(target=srv.serve, kwargs={"stop": stop.is_set}, daemon=True)
+    th.start()
+    try:
+        yield srv
+    finally:
+        stop.set()
+        th.join(5)
+        srv.close()
+    assert not th.is_alive()
+
+
+class Client:
+    def __init__(self, port):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.seq = 0
+        self.states = []
+
+    def next_seq(self):
+        self.seq += 1
+        return self.seq
+
+    def drain(self):
+        while True:
+            try:
+                data = self.sock.recv(4096)
+            except BlockingIOError:
+                return
+            code, m = P.decode(data)
+            assert code == P.OK
+            if m.type == P.STATE:
+                self.states.append(m)
+
+    def connect(self, timeout=5.0):
+        t_end = time.monotonic() + timeout
+        while not self.states:
+            assert time.monotonic() < t_end, "no STATE from the target"
+            self.sock.send(P.encode_hello(self.next_seq(), 0, time.monotonic(), 2))
+            time.sleep(0.01)
+            self.drain()
+
+    def command(self):
+        data = P.encode_command(self.next_seq(), self.states[-1].seq, time.monotonic(), HOLD)
+        self.sock.send(data)
+        return data
+
+    def for_s(self, seconds, send):
+        """Call send() and drain every 1 ms for ``seconds``."""
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            send()
+            time.sleep(0.001)
+            self.drain()
+
+    def close(self):
+        self.sock.send(P.encode_bye(self.next_seq(), 0, time.monotonic()))
+        self.sock.close()
+
+
+def _u(m):
+    return m.truth()["u"]
+
+
+def test_an_estop_cuts_the_torque_at_once_not_at_the_watchdog():
+    with served(watchdog_s=1.0) as srv:  # a watchdog far beyond the test: only the e-stop can cut
+        c = Client(srv.address[1])
+        c.connect()
+        c.for_s(0.1, c.command)
+        before = [m for m in c.states if m.flags & P.RUNNING]
+        c.sock.send(P.encode_estop(c.next_seq(), c.states[-1].seq, time.monotonic(), 2))
+        t_estop = time.monotonic()
+        n_sent = len(c.states)
+        c.for_s(0.2, c.command)  # the controller goes on commanding: ignored from the e-stop on
+        c.close()
+        counters = srv.counters
+    assert len(before) >= 10 and np.array_equal(_u(before[-1]), HOLD)  # the drives had the command
+    after = c.states[n_sent:]
+    flagged = [m for m in after if m.flags & P.ESTOPPED]
+    # every STATE that says e-stopped reports no torque given to the drives, and the target says so
+    # from its first period after the e-stop (allow 20 ms of this machine's scheduling for that)
+    assert len(flagged) >= 20, len(flagged)
+    assert all(np.array_equal(_u(m), np.zeros(2)) for m in flagged)
+    assert all(m.flags & P.ESTOPPED for m in after if m.timestamp > t_estop + 0.02)
+    assert not any(m.flags & P.WATCHDOG for m in after)  # the 1 s watchdog never expired: the e-stop did it
+    assert counters.estops == 1 and counters.ignored_commands >= 50
+
+
+def test_replayed_and_duplicated_commands_do_not_feed_the_watchdog():
+    watchdog = 0.05
+    with served(watchdog_s=watchdog) as srv:
+        c = Client(srv.address[1])
+        c.connect()
+        first = c.command()
+        for _ in range(P.WINDOW + 16):  # so that the first is too old by the end
+            c.command()
+            time.sleep(0.0005)
+            c.drain()
+        last = c.command()
+        t_last = time.monotonic()  # the last new datagram
+
+        def replay():  # the newest COMMAND again (a duplicate) and the first one (a replay, too old)
+            c.sock.send(last)
+            c.sock.send(first)
+
+        c.for_s(0.25, replay)
+        c.close()
+        link = srv.stats.to_dict()
+    wd = [m for m in c.states if m.flags & P.WATCHDOG]
+    assert wd, "the target's watchdog never expired while only replays came"
+    # the first STATE saying so was sent a watchdog period after the last new COMMAND (+ 30 ms of slack)
+    assert watchdog - 1e-3 <= wd[0].timestamp - t_last <= watchdog + 0.03, wd[0].timestamp - t_last
+    assert all(np.array_equal(_u(m), np.zeros(2)) for m in wd)
+    assert link["duplicate"] >= 20 and link["too_old"] >= 20  # the replays were seen, and rejected
