@@ -1,11 +1,15 @@
 """The virtual target over UDP (127.0.0.1 only): a target process (`python -m pkmlab.realtime.cli
 serve`) and clients exchanging packets with it.
 
+- start-up: `target serve` says it listens (its port bound) long before it serves, and a
+  controller connecting in between waits, then is answered; `target run` with no target waits for
+  --connect-timeout saying so, then says what to do in one `error:` line;
 - a flood of garbage interleaved with valid COMMANDs: the target keeps serving STATEs and applying
   the valid commands, and counts the garbage by reason;
 - a controller that stops sending: the target stops applying torque within its watchdog, by itself;
-- a killed target (SIGKILL): the controller side's ControlLoop e-stops on its watchdog and the
-  run folder is written with the cause;
+- a target that dies mid-run (SIGKILL) or freezes (SIGSTOP): the controller side's ControlLoop
+  e-stops, the run is reported as "link lost" first (not as a stale encoder), once, and the run
+  folder is written with the cause;
 - `pkmlab target run` against a live target writes a run folder with the timing statistics;
 - no process is left behind (every target is terminated, or killed, in a finally).
 """
@@ -24,14 +28,44 @@ import zlib
 
 import numpy as np
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from pkmlab._process import die_with_parent
 from pkmlab.realtime import protocol as P
 from pkmlab.realtime.cli import target_app
+from pkmlab.realtime.target import UdpHardware
 
 WATCHDOG_S = 0.05
 HOST = "127.0.0.1"
+
+
+class Lines:
+    """The lines of a child's unbuffered stdout pipe, each with its arrival time [s] after ``t0``."""
+
+    def __init__(self, pipe, t0):
+        self.fd, self.t0, self.buf, self.seen = pipe.fileno(), t0, b"", []
+
+    def next_with(self, prefix, timeout):
+        """(line, arrival time) of the first line not yet returned that starts with ``prefix``."""
+        t_end = time.monotonic() + timeout
+        while True:
+            while b"\n" in self.buf:
+                raw, self.buf = self.buf.split(b"\n", 1)
+                line = raw.decode()
+                self.seen.append(line)
+                if line.startswith(prefix):
+                    return line, self.at
+            left = t_end - time.monotonic()
+            r, _, _ = select.select([self.fd], [], [], max(0.0, left))
+            chunk = os.read(self.fd, 4096) if r else b""
+            assert chunk, f"no line starting with {prefix!r} within {timeout} s (got {self.seen})"
+            self.at = time.monotonic() - self.t0
+            self.buf += chunk
+
+
+def _port(line):
+    return int(line.split("udp://127.0.0.1:")[1].split()[0])
 
 
 class TargetProcess:
@@ -39,20 +73,32 @@ class TargetProcess:
 
     def __init__(self, folder, name):
         self.counters = folder / f"{name}-counters.json"
-        self.err = open(folder / f"{name}-stderr.txt", "w")
+        self.err_path = folder / f"{name}-stderr.txt"
+        self.err = open(self.err_path, "w")
+        t0 = time.monotonic()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "pkmlab.realtime.cli", "serve", "par2-20g", "--port", "0", "--watchdog-ms",
              str(WATCHDOG_S * 1e3), "--counters", str(self.counters)],
-            stdout=subprocess.PIPE, stderr=self.err, text=True, preexec_fn=functools.partial(die_with_parent, os.getpid()))
+            stdout=subprocess.PIPE, stderr=self.err, bufsize=0,
+            preexec_fn=functools.partial(die_with_parent, os.getpid()))
+        self.lines = Lines(self.proc.stdout, t0)
         self.port = None
+        self.listening_s = self.serving_s = None
+        """[s] from the start of the process to its "listening" and "serving" lines"""
+
+    def wait_listening(self, timeout=90.0):
+        if self.port is None:
+            line, self.listening_s = self.lines.next_with("listening on udp://127.0.0.1:", timeout)
+            self.port = _port(line)
+        return self.port
 
     def wait_ready(self, timeout=90.0):
-        if self.port is None:
-            r, _, _ = select.select([self.proc.stdout], [], [], timeout)
-            line = self.proc.stdout.readline() if r else ""
-            assert "udp://127.0.0.1:" in line, f"the target did not start: {line!r}"
-            self.port = int(line.split("udp://127.0.0.1:")[1].split()[0])
-        return self.port
+        """The port, once the target serves (its plant built)."""
+        port = self.wait_listening(timeout)
+        if self.serving_s is None:
+            line, self.serving_s = self.lines.next_with("serving par2-20g on udp://127.0.0.1:", timeout)
+            assert _port(line) == port
+        return port
 
     def stop(self, sig=signal.SIGTERM, timeout=10.0):
         """Signal it and wait; SIGKILL if it does not exit. Returns its exit code."""
@@ -69,6 +115,60 @@ class TargetProcess:
 
     def report(self):
         return json.loads(self.counters.read_text())
+
+
+def test_serve_listens_at_once_and_a_controller_connecting_meanwhile_waits_for_it(tmp_path):
+    early = TargetProcess(tmp_path, "early")
+    try:
+        port = early.wait_listening()
+        notes = []
+        hw = UdpHardware(HOST, port, 2, 100.0, period_s=5e-4)
+        try:
+            s0 = hw.connect(timeout_s=90.0, notice=notes.append)  # the target is still building its plant
+        finally:
+            hw.close()
+        early.wait_ready()
+    finally:
+        code = early.stop()
+    print(f"target serve: listening after {early.listening_s:.2f} s, serving after {early.serving_s:.2f} s; "
+          f"connected after waiting {hw.connect_report['waited_s']:.2f} s")
+    assert code == 143
+    # the port is bound and said first, the plant built after: the listening line comes long before
+    assert early.listening_s < 0.5 * early.serving_s
+    # the controller waited (saying so once), was answered once the target served, and its HELLOs were
+    # never refused: the port was bound from the listening line on, the HELLOs waited in it
+    assert notes[0] == f"waiting for the target at {HOST}:{port} (up to 90 s)..."
+    assert len(notes) == 2 and notes[1].startswith(f"the target at {HOST}:{port} answered after ")
+    assert hw.connect_report["refused"] == 0 and hw.connect_report["hellos"] >= 5
+    assert s0.q.shape == (2,) and s0.truth is not None
+    assert not early.lines.seen[0].startswith("serving") and "Ctrl-C" in early.lines.seen[1]
+
+
+def test_target_run_waits_for_the_target_then_says_what_to_do(tmp_path):
+    runner = CliRunner()
+    cmd = typer.main.get_command(target_app).commands["run"]
+    assert next(p for p in cmd.params if p.name == "connect_timeout").default >= 15.0
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((HOST, 0))
+    free = s.getsockname()[1]
+    s.close()
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # bound, never answers
+    silent.bind((HOST, 0))
+    try:
+        for port, why in ((free, "nothing listens on that port"), (silent.getsockname()[1], "its port is open but "
+                                                                     "nothing answered")):
+            t0 = time.monotonic()
+            r = runner.invoke(target_app, ["run", "par2-20g", "--target", f"{HOST}:{port}", "--out",
+                                           str(tmp_path / "x"), "--connect-timeout", "0.6", "--no-realtime"])
+            assert r.exit_code == 2 and not (tmp_path / "x").exists(), r.output
+            assert f"waiting for the target at {HOST}:{port} (up to 0.6 s)..." in r.output
+            errors = [x for x in r.output.splitlines() if x.startswith("error:")]
+            assert len(errors) == 1 and why in errors[0], r.output
+            assert f"`pkmlab target serve par2-20g --port {port}`" in errors[0] and "--connect-timeout" in errors[0]
+            assert "Traceback" not in r.output and r.output.count("waiting for the target") == 1
+            assert time.monotonic() - t0 < 30
+    finally:
+        silent.close()
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +271,9 @@ def test_a_flood_of_garbage_does_not_stop_the_target_serving_valid_packets(targe
         t0 = time.monotonic()
         n_start = len(c.states)
         i = 0
-        while time.monotonic() - t0 < 0.6:
+        # at least 0.6 s and 5000 garbage datagrams (a loaded machine sends them slower), at most 5 s
+        while (time.monotonic() - t0 < 0.6 or sum(sent.values()) - sent["valid"] < 5000) \
+                and time.monotonic() - t0 < 5.0:
             for data, kind in pool[i:i + 25]:
                 c.send(data)
                 sent[kind] = sent.get(kind, 0) + 1
@@ -235,40 +337,82 @@ def test_a_silent_controller_gets_no_torque_after_the_watchdog(targets):
     SENT["watchdog"] = True
 
 
-def test_a_killed_target_makes_the_controller_e_stop_and_write_its_run_folder(targets, tmp_path):
+def _on_write(monkeypatch, n, action):
+    """Call ``action()`` in the ``n``-th COMMAND a UdpHardware writes (the control loop runs), before
+    it is sent."""
+    count = {"n": 0}
+    write = UdpHardware.write
+
+    def hooked(self, tau):
+        count["n"] += 1
+        if count["n"] == n:
+            action()
+        write(self, tau)
+
+    monkeypatch.setattr(UdpHardware, "write", hooked)
+    return count
+
+
+def test_a_frozen_target_is_told_as_a_lost_link_not_a_stale_encoder(targets, tmp_path, monkeypatch):
     from pkmlab.realtime.target import run_against_target
 
     victim = targets["victim"]
     port = victim.wait_ready()
-    killed = {}
+    frozen = {}
 
-    def progress(name, k, N):
-        if k > 0 and not killed:  # the loop runs (its progress comes every 0.5 s): kill the target
-            victim.proc.kill()
-            killed["k"] = k
+    def freeze():  # alive but silent: no port-unreachable, only silence
+        os.kill(victim.proc.pid, signal.SIGSTOP)
+        frozen["at"] = time.monotonic()
 
-    out = tmp_path / "run"
-    # the supervisor's stale-encoder check off: the loop's own watchdog is what notices (with it on,
-    # the stale encoder would stop the run a few periods earlier, as it should)
-    res = run_against_target("par2-20g", f"{HOST}:{port}", out, controller="pd", watchdog_s=WATCHDOG_S,
-                             overrun_policy="continue", progress=progress, sets=["supervisor.stale_samples=0"])
-    victim.proc.wait(5)
-    assert killed
-    assert res["code"] == "incomplete"
+    _on_write(monkeypatch, 5, freeze)  # early in the run: nothing else has stopped it yet
+    try:
+        res = run_against_target("par2-20g", f"{HOST}:{port}", tmp_path / "run", controller="pd",
+                                 watchdog_s=WATCHDOG_S, overrun_policy="continue")
+    finally:
+        os.kill(victim.proc.pid, signal.SIGCONT)
+    assert frozen
     r = res["runs"]["pd"]
-    assert r["estop"] is not None and "watchdog" in r["estop"]["cause"], r["estop"]
-    assert "no valid packet from the target" in r["result"] and "udp://127.0.0.1" in r["result"]
-    assert r["estop"]["time_s"] >= killed["k"] * 5e-4 - 1e-9
+    assert res["code"] == "incomplete" and r["estop"] is not None
+    # the stop came on the supervisor's stale-encoder check or the loop's watchdog, whichever first;
+    # the result says why first: the silence, told after waiting out the watchdog
+    assert r["result"].startswith(f"link lost: no valid packet from the target at udp://{HOST}:{port} for "), \
+        r["result"]
+    assert r["result"].count("link lost") == 1 and f"; emergency stop: {r['estop']['cause']}" in r["result"]
+    assert r["estop"]["link"] == r["link_lost"] and r["estop"]["time_s"] >= 4 * 5e-4
+
+
+def test_a_killed_target_is_reported_as_a_lost_link_once_and_the_run_folder_written(targets, tmp_path,
+                                                                                      monkeypatch):
+    victim = targets["victim"]
+    port = victim.wait_ready()
+
+    def kill():
+        victim.proc.kill()
+        victim.proc.wait(5)  # gone before this COMMAND is sent: the kernel answers it port-unreachable
+
+    _on_write(monkeypatch, 5, kill)
+    out = tmp_path / "run"
+    r = CliRunner().invoke(target_app, ["run", "par2-20g", "--target", f"{HOST}:{port}", "--out", str(out),
+                                        "--controller", "pd", "--overrun-policy", "continue",
+                                        "--watchdog-ms", str(WATCHDOG_S * 1e3)])
+    assert victim.proc.poll() is not None
+    assert r.exit_code == 3, r.output
+    # the port-unreachable of the first COMMAND after the death tells it at once: the loop stops on the
+    # lost link in the next period, before the stale-encoder check (par2-20g: 2 identical readings) or
+    # the 50 ms watchdog could
+    gone = f"link lost: the target at udp://{HOST}:{port} is gone (its port is closed: the target process ended)"
+    assert r.output.count("link lost") == 1, r.output
+    line = next(x for x in r.output.splitlines() if x.startswith("  pd: "))
+    assert line.startswith(f"  pd: {gone}; emergency stop: watchdog"), line
+    assert "stale encoder" not in r.output and "Traceback" not in r.output
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["result"] == "incomplete"
-    assert metrics["estop"]["pd"]["cause"] == r["estop"]["cause"]
-    assert "no valid packet from the target" in metrics["estop"]["pd"]["link"]
-    assert metrics["controllers"]["pd"]["finished"] is False
+    assert metrics["result"] == "incomplete" and metrics["controllers"]["pd"]["finished"] is False
+    assert metrics["estop"]["pd"]["link"] == gone and "watchdog" in metrics["estop"]["pd"]["cause"]
     rt = metrics["realtime"]["controllers"]["pd"]
-    assert rt["timing"]["periods_run"] > killed["k"] and rt["link"]["accepted"] > 0
-    assert rt["timing"]["stale_samples"] >= WATCHDOG_S / 5e-4
+    assert rt["result"].startswith(gone) and rt["link"]["accepted"] > 0 and rt["link"]["port_unreachable"] >= 1
+    assert rt["link"]["connect"]["refused"] == 0  # the target was serving when this run connected
     report = (out / "report.md").read_text()
-    assert "emergency stop" in report and "no valid packet from the target" in report
+    assert "emergency stop" in report and gone in report
     assert (out / "manifest.json").is_file() and (out / "figures" / "exec_time_pd.png").is_file()
     assert (out / "signals-pd.parquet").is_file()
 
@@ -295,17 +439,15 @@ def test_target_run_cli_writes_a_run_folder_with_the_timing(targets, tmp_path):
 def test_cli_errors_are_one_line(targets, tmp_path):
     runner = CliRunner()
     r = runner.invoke(target_app, ["serve", "no-such-scenario", "--port", "0"])
-    assert r.exit_code == 2 and "error:" in r.output
+    # the port is bound (and said) before the scenario is read: then the error, once
+    assert r.exit_code == 2 and r.output.startswith("listening on udp://127.0.0.1:"), r.output
+    assert [x for x in r.output.splitlines() if x.startswith("error:")] and "Traceback" not in r.output
+    assert r.output.count("error:") == 1 and "no-such-scenario" in r.output
+    r = runner.invoke(target_app, ["serve", "par2-20g", "--port", "0", "--duration", "-1"])
+    assert r.exit_code == 2 and r.output.startswith("error: --duration") and "listening" not in r.output
     busy = targets["shared"].wait_ready()
     r = runner.invoke(target_app, ["serve", "par2-20g", "--port", str(busy), "--duration", "0.1"])
-    assert r.exit_code == 2 and "cannot listen" in r.output
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind((HOST, 0))
-    free = s.getsockname()[1]
-    s.close()
-    r = runner.invoke(target_app, ["run", "par2-20g", "--target", f"{HOST}:{free}", "--out", str(tmp_path / "x"),
-                                   "--connect-timeout", "0.3", "--no-realtime"])
-    assert r.exit_code == 2 and "no answer from a target" in r.output and not (tmp_path / "x").exists()
+    assert r.exit_code == 2 and r.output.startswith("error: cannot listen") and r.output.count("\n") == 1
     r = runner.invoke(target_app, ["run", "par2-20g", "--target", "nohost", "--out", str(tmp_path / "y")])
     assert r.exit_code == 2 and "HOST:PORT" in r.output
     r = runner.invoke(target_app, ["run", "par2-20g", "--target", f"{HOST}:{busy}", "--out", str(tmp_path / "z"),

@@ -7,8 +7,10 @@ Mounted in pkmlab's CLI as ``app.add_typer(target_app, name="target")``; also ru
 
 from __future__ import annotations
 
+import math
 import os
 import sys
+import time
 from pathlib import Path
 
 import typer
@@ -55,28 +57,42 @@ def serve(
 ):
     """Serve a scenario's simulated robot over UDP, in real time, until Ctrl-C, SIGTERM or --duration.
 
-    Every control period it applies the newest valid COMMAND's torques, steps the plant and sends a STATE to the controller that said HELLO. Exit codes: 0 stopped by --duration; 3 the plant failed (left its workspace, a singularity, non-finite); 2 bad input; 130 Ctrl-C; 143 SIGTERM (a clean stop: counters written)."""
-    from .._process import Terminated
-    from ..errors import PkmlabError
-    from . import target as T
+    It binds the port first and prints "listening on udp://HOST:P" (about a second), then builds the plant (seconds the first time: imports, compiled kernels) and prints "serving ... on udp://HOST:P" once it answers; a controller started meanwhile waits (its HELLOs wait in the socket). Every control period it applies the newest valid COMMAND's torques, steps the plant and sends a STATE to the controller that said HELLO. Exit codes: 0 stopped by --duration; 3 the plant failed (left its workspace, a singularity, non-finite); 2 bad input; 130 Ctrl-C; 143 SIGTERM (a clean stop: counters written)."""
+    from .._process import Terminated, terminate_on_sigterm
+    from ..errors import ConfigError, PkmlabError
+    from .address import bind_udp, is_loopback  # no numpy, no numba: the port is bound within a second
 
     cli = _cli()
     if counters is not None and (counters.is_dir() or not counters.parent.is_dir()):
-        cli._fail(T.ConfigError(f"--counters {counters}: expected a file in an existing folder"))
+        cli._fail(ConfigError(f"--counters {counters}: expected a file in an existing folder"))
     if cpu is not None and hasattr(os, "sched_getaffinity") and cpu not in os.sched_getaffinity(0):
-        cli._fail(T.ConfigError(f"--cpu {cpu}: expected one of the CPUs this process may run on "
-                                f"{sorted(os.sched_getaffinity(0))}"))
+        cli._fail(ConfigError(f"--cpu {cpu}: expected one of the CPUs this process may run on "
+                              f"{sorted(os.sched_getaffinity(0))}"))
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        cli._fail(ConfigError(f"--duration {duration!r}: expected a number of seconds > 0"))
+    try:
+        sock = bind_udp(host, port)
+    except PkmlabError as e:
+        cli._fail(e)
+    bound = time.monotonic()
+    addr = sock.getsockname()
+    _say(f"listening on udp://{addr[0]}:{addr[1]} (building {scenario}'s plant; a controller that connects now "
+         "is answered once it is served)")
+    if not is_loopback(addr[0]):
+        _note(f"warning: listening on {addr[0]}, not loopback: anyone who can reach this address can send "
+              "torques to the simulated robot")
 
     def ready(addr):
-        _say(f"serving {scenario} on udp://{addr[0]}:{addr[1]} (watchdog {watchdog_ms:g} ms); Ctrl-C to stop")
-        if not T._is_loopback(addr[0]):
-            _note(f"warning: listening on {addr[0]}, not loopback: anyone who can reach this address can send "
-                  "torques to the simulated robot")
+        _say(f"serving {scenario} on udp://{addr[0]}:{addr[1]} (watchdog {watchdog_ms:g} ms; plant built in "
+             f"{time.monotonic() - bound:.1f} s); Ctrl-C to stop")
 
     try:
-        rep = T.serve(scenario, port, host, sets=set_, watchdog_s=watchdog_ms * 1e-3, duration_s=duration,
-                      counters_path=counters, log=None if quiet else _note, ready=ready, realtime=not no_realtime,
-                      cpu=cpu)
+        with terminate_on_sigterm():  # the imports below take seconds: a SIGTERM there is a clean stop too
+            from . import target as T
+
+            rep = T.serve(scenario, port, host, sets=set_, watchdog_s=watchdog_ms * 1e-3, duration_s=duration,
+                          counters_path=counters, log=None if quiet else _note, ready=ready,
+                          realtime=not no_realtime, cpu=cpu, sock=sock)
     except PkmlabError as e:
         cli._fail(e)
     except KeyboardInterrupt:  # before serving started (building the plant)
@@ -85,6 +101,8 @@ def serve(
     except Terminated as e:
         _note(f"{e} before serving")
         raise typer.Exit(e.code)
+    finally:
+        sock.close()
     c, link = rep["counters"], rep["link"]
     _say(f"{rep['cause']} after {rep['served_s']:.1f} s: {c['sessions']} session(s), {c['periods']} periods stepped, "
          f"{c['overruns']} overruns, {link['watchdog_expiries']} watchdog expiries, {c['estops']} e-stops; received "
@@ -134,7 +152,7 @@ def run(
     max_overruns: int = typer.Option(3, "--max-overruns", metavar="N", help="Consecutive overruns that stop the run (with --overrun-policy stop)."),
     no_realtime: bool = typer.Option(False, "--no-realtime", help="Do not ask for SCHED_FIFO and CPU pinning."),
     cpu: int = typer.Option(None, "--cpu", metavar="N", help="Pin the control loop to CPU N (default: the highest-numbered one allowed)."),
-    connect_timeout: float = typer.Option(3.0, "--connect-timeout", metavar="S", help="How long to wait for the target's first answer [s]."),
+    connect_timeout: float = typer.Option(15.0, "--connect-timeout", metavar="S", help="How long to wait for the target's first answer [s] (a target started at the same time answers once its plant is built: seconds)."),
 ):
     """Run a scenario's controllers against the virtual target and write DIR like `pkmlab run`, with the timing and link statistics.
 
@@ -158,7 +176,7 @@ def run(
                                        period_s=None if period_ms is None else period_ms * 1e-3,
                                        watchdog_s=watchdog_ms * 1e-3, overrun_policy=overrun_policy,
                                        max_consecutive_overruns=max_overruns, realtime=not no_realtime, cpu=cpu,
-                                       connect_timeout_s=connect_timeout, progress=prog)
+                                       connect_timeout_s=connect_timeout, progress=prog, notice=_note)
         finally:
             prog.done()
     _say(f"wrote {out_dir}: metrics.json, report.md, figures/, manifest.json")
@@ -172,9 +190,8 @@ def run(
              f"{link['accepted']}/{link['received']} STATEs accepted, {link['malformed_total']} malformed, "
              f"{link['missing']} missing, {link['late']} late")
     for name, r in res["runs"].items():
-        if r["estop"] is not None:
-            link = f" ({r['link_lost']})" if r.get("link_lost") else ""
-            _note(f"emergency stop ({name}) at t = {r['estop']['time_s']:.4f} s: {r['estop']['cause']}{link}")
+        if r["estop"] is not None:  # a lost link is in the result line above: said once
+            _note(f"emergency stop ({name}) at t = {r['estop']['time_s']:.4f} s: {r['estop']['cause']}")
     if res["code"] != "ok":
         raise typer.Exit(3)
 

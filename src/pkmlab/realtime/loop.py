@@ -6,7 +6,9 @@ time t_k on the reference's grid (spacing Ts, the model's control period). Each 
 order of ``pkmlab.simulation.closed_loop.simulate``:
 
 1. read the newest encoder sample q_k (a sample that is not fresh counts as stale; none fresh
-   for longer than stale_timeout_s trips the watchdog, SUP_WATCHDOG);
+   for longer than stale_timeout_s trips the watchdog, SUP_WATCHDOG; so does a stale sample while
+   the hardware reports a fault, ``hw.fault`` not None -- e.g. UdpHardware's lost link -- at once,
+   before the supervisor's own checks could blame the stale encoder);
 2. the observer's estimate: q'_k (joint observers) or z_k = [x_k, x'_k] (Cartesian; a
    non-finite z_k latches SUP_ESTIMATOR_FAILED);
 3. the controller's command tau_cmd,k from (q_k, estimate, reference row k) (a controller
@@ -298,6 +300,8 @@ class ControlLoop:
         stale_timeout = self.stale_timeout_s
         policy_stop, max_consec = self.overrun_policy == "stop", self.max_consecutive_overruns
         progress_every = max(1, int(round(PROGRESS_EVERY_S / T)))
+        has_fault = hasattr(hw, "fault")  # asked only on stale periods: a lost link is why they are stale
+        fault_seen = None
         clock, sleep, isfinite, nan = time.perf_counter, time.sleep, _all_finite, np.nan
 
         stop_k = -1  # the period of the stop (-1: running)
@@ -332,12 +336,14 @@ class ControlLoop:
                     else:
                         stale += 1
                         flags = FLAG_STALE
+                        if has_fault and fault_seen is None:
+                            fault_seen = hw.fault
                     np.subtract(q, q_prev, out=qd_diff)
                     qd_diff *= inv_Ts
                     qd_sup = qd_diff
                     u = est = x_est = None
                     if not sup.stopped:
-                        if not s.fresh and start - last_fresh > stale_timeout:
+                        if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
                             sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
                         elif isfinite(q):  # a non-finite reading is the supervisor's to catch
                             est = obs.update(q)
@@ -434,7 +440,7 @@ class ControlLoop:
             finally:
                 # the hardware's own fault as the loop ended: read now, not after the statistics (a link
                 # watchdog would count their time as silence)
-                fault = getattr(hw, "fault", None)
+                fault = getattr(hw, "fault", None) or fault_seen
                 if gc_was_enabled:
                     gc.enable()
             scheduling = sched.report()  # inside: what the loop ran with (restore notes join the same list)

@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from .._process import die_with_parent
@@ -26,21 +27,44 @@ from ..errors import ConfigError
 TRACKED = ("rmse_deg", "rmse_mm", "stop_point_errors_deg", "error_peaks_deg", "error_peaks_xy_mm", "torque_peak_nm")
 
 
+def wait_for_line(pipe, prefix: str, timeout_s: float) -> str:
+    """The first line read from ``pipe`` (an unbuffered binary pipe: select sees all it holds) that
+    starts with ``prefix``; else the last line read when the pipe closes or ``timeout_s`` [s] pass
+    ("" if none)."""
+    fd = pipe.fileno()
+    t_end = time.monotonic() + timeout_s
+    buf, last = b"", ""
+    while True:
+        while b"\n" in buf:
+            raw, buf = buf.split(b"\n", 1)
+            last = raw.decode(errors="replace")
+            if last.startswith(prefix):
+                return last
+        r, _, _ = select.select([fd], [], [], max(0.0, t_end - time.monotonic()))
+        chunk = os.read(fd, 4096) if r else b""
+        if not chunk:
+            return last
+        buf += chunk
+
+
 def _start_target(scenario: str, sets: list[str], watchdog_ms: float, folder: Path):
     args = [sys.executable, "-m", "pkmlab.realtime.cli", "serve", scenario, "--port", "0", "--watchdog-ms",
             str(watchdog_ms), "--counters", str(folder / "target-counters.json")]
     for s in sets:
         args += ["--set", s]
     err = open(folder / "target-stderr.txt", "w")
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, text=True,
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, bufsize=0,
                             preexec_fn=functools.partial(die_with_parent, os.getpid()))
-    r, _, _ = select.select([proc.stdout], [], [], 120.0)
-    line = proc.stdout.readline() if r else ""
-    if "udp://" not in line:
+    # its first line says it listens, the next that it serves (the plant built): wait for that one, so
+    # that a scenario it cannot build is said here
+    line = wait_for_line(proc.stdout, "serving", 120.0)
+    if not line.startswith("serving") or "udp://127.0.0.1:" not in line:
         proc.kill()
         proc.wait(5)
         err.close()
-        raise ConfigError(f"the virtual target did not start: {line.strip() or (folder / 'target-stderr.txt').read_text()[-500:]}")
+        proc.stdout.close()
+        why = (folder / "target-stderr.txt").read_text().strip()[-500:] or line.strip() or "no output"
+        raise ConfigError(f"the virtual target did not start: {why}")
     port = int(line.split("udp://127.0.0.1:")[1].split()[0])
     return proc, err, port
 

@@ -44,7 +44,6 @@ served. The server binds to 127.0.0.1 unless another address is given explicitly
 from __future__ import annotations
 
 import dataclasses
-import ipaddress
 import json
 import math
 import os
@@ -62,12 +61,17 @@ from ..errors import ConfigError, PkmlabError
 from .._process import Terminated
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from . import protocol as P
+from .address import RCVBUF, bind_udp, is_loopback, parse_target, resolve_address  # noqa: F401 (re-exported)
 from .interface import Sample
 from .loop import DEFAULT_PRIORITY, _Scheduling
 
 DEFAULT_WATCHDOG_S = 0.05
 """[s] the target's and the controller's default watchdog: no valid datagram for this long."""
-RCVBUF = 1 << 20
+DEFAULT_CONNECT_TIMEOUT_S = 15.0
+"""[s] how long a controller waits for the target's first STATE: a target started at the same time
+binds its port at once but answers only once its plant is built (several seconds on a first start)."""
+WAIT_NOTICE_S = 0.25
+"""[s] a connect not answered within this long says it is waiting (once)."""
 HELD_STATE_EVERY_S = 0.01
 """[s] while a session's plant is held (before its first COMMAND) a STATE goes out this often, and
 in answer to each HELLO: the plant does not move, and a controller starting its loop has no
@@ -83,30 +87,7 @@ class TargetError(PkmlabError):
     serving another robot or period)."""
 
 
-def _is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return host == "localhost"
-
-
-def resolve_address(host: str, port: int, what: str = "--host") -> tuple[str, int]:
-    """(IPv4 address, port), or ConfigError naming the bad part."""
-    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
-        raise ConfigError(f"--port {port!r}: expected a UDP port number 0-65535")
-    try:
-        infos = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
-    except (socket.gaierror, UnicodeError) as e:
-        raise ConfigError(f"{what} {host!r}: not an IPv4 address or host name this machine resolves ({e})") from None
-    return infos[0][4][0], port
-
-
-def parse_target(text: str) -> tuple[str, int]:
-    """"HOST:PORT" (e.g. "127.0.0.1:5555") -> (host, port); ConfigError otherwise."""
-    host, sep, port = str(text).rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) <= 65535:
-        raise ConfigError(f"--target {text!r}: expected HOST:PORT, e.g. --target 127.0.0.1:5555")
-    return resolve_address(host, int(port), "--target")
+_is_loopback = is_loopback  # the name this module's users know
 
 
 class _Ring:
@@ -177,6 +158,8 @@ class TargetServer:
 
     plant: any pkmlab Plant (reset, measure, step, true_state, Ts, n_joints, torque_limit);
     host, port: where to listen (127.0.0.1 by default; port 0 picks a free one: see ``address``);
+    sock: a UDP socket already bound (``address.bind_udp``) to serve on instead (host and port are
+    then not used; the server closes it);
     period_s: the control period (default plant.Ts; the plant advances plant.Ts per period);
     watchdog_s: no valid datagram from the controller for this long -> no torque (see above);
     peer: (host, port) of the only controller accepted (default: whoever sends the first HELLO);
@@ -202,7 +185,7 @@ class TargetServer:
                  hello_timeout_s: float = 5.0, phase: float = 0.5, max_drain: int = 256, truth: bool = True,
                  max_behind_s: float = 0.05, realtime: bool = True, cpu: int | None = None,
                  phase_tracking: bool = True, guard_s: float | None = None,
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None, sock: socket.socket | None = None):
         self.plant = plant
         self.n = int(plant.n_joints)
         self.period = float(plant.Ts if period_s is None else period_s)
@@ -232,16 +215,10 @@ class TargetServer:
         self.truth = bool(truth)
         self.reset_plant = reset
         self._log = log or (lambda line: None)
-        addr = resolve_address(host, port)
         self.fixed_peer = resolve_address(*peer, what="peer") if peer is not None else None
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
-            self.sock.bind(addr)
-        except OSError as e:
-            self.sock.close()
-            raise ConfigError(f"cannot listen on udp://{addr[0]}:{addr[1]} ({e.strerror or e}); choose another "
-                              f"--port (0 picks a free one)") from None
+        # a socket bound beforehand (`target serve` binds before it builds the plant): what came
+        # meanwhile waits in it and is served like anything else
+        self.sock = bind_udp(host, port) if sock is None else sock
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
         self.loopback = _is_loopback(self.address[0])
@@ -479,7 +456,7 @@ class TargetServer:
         self._t0 = start
         self._next = start + T
         self.result = None
-        self._event(start, f"listening on udp://{self.address[0]}:{self.address[1]}, period {T * 1e3:g} ms, "
+        self._event(start, f"serving on udp://{self.address[0]}:{self.address[1]}, period {T * 1e3:g} ms, "
                     f"watchdog {self.watchdog_s * 1e3:g} ms")
         cpu = self.cpu
         if cpu is None and self.realtime and hasattr(os, "sched_getaffinity"):
@@ -635,32 +612,37 @@ def scenario_plant(source, sets=None):
 
 def serve(source, port: int = 0, host: str = "127.0.0.1", *, sets=None, watchdog_s: float = DEFAULT_WATCHDOG_S,
           duration_s: float | None = None, counters_path=None, log: Callable[[str], None] | None = None,
-          ready: Callable[[tuple], None] | None = None, **options) -> dict:
+          ready: Callable[[tuple], None] | None = None, listening: Callable[[tuple], None] | None = None,
+          sock: socket.socket | None = None, **options) -> dict:
     """Serve the simulated robot of scenario ``source`` (a built-in name, a TOML file or a
     Scenario; ``sets``: --set assignments) on UDP ``host:port`` until ``duration_s``, Ctrl-C or
-    SIGTERM, or a plant fault; ``ready(address)`` is called once listening. Writes the counters as
-    JSON to ``counters_path`` at exit if given. Returns ``TargetServer.report()``. ``options`` go
-    to ``TargetServer`` (period_s, spin_s, coast_s, peer, phase, ...)."""
+    SIGTERM, or a plant fault. The port is bound first (``listening(address)`` is called then),
+    the plant built after (seconds the first time: imports, compiled kernels), and ``ready(address)``
+    called once it is served; a controller's datagrams sent in between wait in the socket and are
+    answered then. ``sock``: a socket already bound (``address.bind_udp``; host and port are then
+    not used; it is closed at the end). Writes the counters as JSON to ``counters_path`` at exit
+    if given. Returns ``TargetServer.report()``. ``options`` go to ``TargetServer`` (period_s,
+    spin_s, coast_s, peer, phase, ...)."""
     from .._process import terminate_on_sigterm
 
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"--duration {duration_s!r}: expected a number of seconds > 0")
-    addr = resolve_address(host, port)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:  # a taken port: say so before building
-        try:
-            probe.bind(addr)
-        except OSError as e:
-            raise ConfigError(f"cannot listen on udp://{addr[0]}:{addr[1]} ({e.strerror or e}); choose another "
-                              f"--port (0 picks a free one)") from None
-    with terminate_on_sigterm():  # a SIGTERM while building raises Terminated; while serving, a clean stop
-        plant, reset, b = scenario_plant(source, sets)
-        with TargetServer(plant, host=host, port=port, watchdog_s=watchdog_s, reset=reset, log=log, **options) as srv:
-            if ready is not None:
-                ready(srv.address)
-            rep = srv.serve(duration_s)
-            rep["scenario"] = b.scenario.name
-            if counters_path is not None:
-                Path(counters_path).write_text(json.dumps(rep, indent=2, default=float) + "\n")
+    if sock is None:
+        sock = bind_udp(host, port)  # a taken port: said before building
+        if listening is not None:
+            listening(sock.getsockname())
+    try:
+        with terminate_on_sigterm():  # a SIGTERM while building raises Terminated; while serving, a clean stop
+            plant, reset, b = scenario_plant(source, sets)
+            with TargetServer(plant, sock=sock, watchdog_s=watchdog_s, reset=reset, log=log, **options) as srv:
+                if ready is not None:
+                    ready(srv.address)
+                rep = srv.serve(duration_s)
+                rep["scenario"] = b.scenario.name
+                if counters_path is not None:
+                    Path(counters_path).write_text(json.dumps(rep, indent=2, default=float) + "\n")
+    finally:
+        sock.close()
     return rep
 
 
@@ -673,7 +655,8 @@ class UdpHardware:
     first STATE: n_joints); period_s: the controller's period, checked against the target's;
     watchdog_s: no valid STATE for this long -> ``link_lost`` says why (the control loop stops on
     stale samples; see ``stale_timeout_s`` of ControlLoop); connect_timeout_s: how long ``connect``
-    waits for the first STATE; estop_repeats: ESTOP datagrams sent by ``estop`` (UDP may lose one).
+    waits for the first STATE; estop_repeats: ESTOP datagrams sent by ``estop`` (UDP may lose one);
+    scenario: the scenario's name, for the hint when no target answers.
 
     ``read`` never blocks: it drains the socket and returns the newest valid STATE as a Sample
     (t: the target's send time on its monotonic clock; seq: the STATE's sequence number; truth:
@@ -684,9 +667,10 @@ class UdpHardware:
     """
 
     def __init__(self, host: str, port: int, n_joints: int, torque_limit: float, *, period_s: float | None = None,
-                 watchdog_s: float = DEFAULT_WATCHDOG_S, connect_timeout_s: float = 3.0, estop_repeats: int = 3,
-                 max_drain: int = 256):
+                 watchdog_s: float = DEFAULT_WATCHDOG_S, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S, estop_repeats: int = 3,
+                 max_drain: int = 256, scenario: str | None = None):
         self.address = resolve_address(host, int(port), "--target")
+        self.scenario = scenario
         self.n_joints = int(n_joints)
         self.torque_limit = float(torque_limit)
         self.period_s = period_s
@@ -704,7 +688,13 @@ class UdpHardware:
         self.closed = False
         self.estopped = False
         self.refused = 0
-        """reads that found the target's port closed (ICMP port unreachable): the target is gone"""
+        """reads and sends that found the target's port closed (ICMP port unreachable) since the session
+        started: the target process is gone (counted from the first STATE on; before it, a target
+        still starting)"""
+        self._refused_at: float | None = None
+        self.connect_report: dict | None = None
+        """how the connect went: {"waited_s", "hellos" sent, "refused" (port-unreachable answers, e.g.
+        while the target was not yet bound)}"""
         self.target_flags = 0
         """the flags of every STATE received, or-ed (protocol.WATCHDOG, ESTOPPED, PLANT_FAULT)"""
         self.bye: dict | None = None
@@ -723,19 +713,33 @@ class UdpHardware:
         try:
             self.sock.send(data)
             self.stats.sent += 1
+        except ConnectionRefusedError:  # the port-unreachable of an earlier datagram, reported here
+            self._refusal()
+            self.stats.send_errors += 1
         except OSError:
             self.stats.send_errors += 1
+
+    def _refusal(self) -> None:
+        self.refused += 1
+        self._refused_at = time.monotonic()
 
     def _next_seq(self) -> int:
         self.seq += 1
         return self.seq
 
-    def connect(self, timeout_s: float | None = None) -> Sample:
-        """Start a session: HELLO (repeated every 50 ms) until the first STATE; check it. Raises
-        TargetError when no target answers, or it serves another robot or period."""
+    def connect(self, timeout_s: float | None = None, notice: Callable[[str], None] | None = None) -> Sample:
+        """Start a session: HELLO (repeated every 50 ms) until the first STATE, for at most
+        ``timeout_s`` [s] (default connect_timeout_s); check it. ``notice(line)`` is told once when
+        no answer came within WAIT_NOTICE_S (the target may still be building its plant: its port
+        is bound first, and the HELLOs wait there), and once more when it answers after that.
+        Raises TargetError when no target answers (saying whether its port is closed or silent),
+        or it serves another robot or period."""
         timeout = self.connect_timeout_s if timeout_s is None else float(timeout_s)
-        t_end = time.monotonic() + timeout
+        t_start = time.monotonic()
+        seq0 = self.seq
+        t_end = t_start + timeout
         host, port = self.address
+        waited = False
         while True:
             self._send(P.encode_hello(self._next_seq(), 0, time.monotonic(), self.n_joints))
             t_next = time.monotonic() + 0.05
@@ -747,9 +751,18 @@ class UdpHardware:
                     break
             if self._sample is not None:
                 break
-            if time.monotonic() > t_end:
-                raise TargetError(f"no answer from a target at udp://{host}:{port} within {timeout:g} s: start one "
-                                  f"with `pkmlab target serve SCENARIO --port {port}`")
+            now = time.monotonic()
+            if now > t_end:
+                raise TargetError(self._no_answer(timeout))
+            if not waited and notice is not None and now - t_start >= WAIT_NOTICE_S:
+                waited = True
+                notice(f"waiting for the target at {host}:{port} (up to {timeout:g} s)...")
+        self.connect_report = {"waited_s": time.monotonic() - t_start, "hellos": self.seq - seq0,
+                               "refused": self.refused}
+        if waited:
+            notice(f"the target at {host}:{port} answered after {self.connect_report['waited_s']:.1f} s")
+        self.refused = 0  # refusals before the first STATE were a target still starting, not one gone
+        self._refused_at = None
         s = self._sample
         if s.q.shape[0] != self.n_joints:
             raise TargetError(f"the target at udp://{host}:{port} serves a robot with {s.q.shape[0]} joints, this "
@@ -761,6 +774,20 @@ class UdpHardware:
         self._sample = Sample(s.t, s.q, s.seq, True, s.truth)
         return self._sample
 
+    def _no_answer(self, timeout: float) -> str:
+        """Why ``connect`` gave up, and what to do."""
+        host, port = self.address
+        serve = f"`pkmlab target serve {self.scenario or 'SCENARIO'} --port {port}`"
+        if self._refused_at is not None and time.monotonic() - self._refused_at < 0.5:
+            # ICMP port unreachable for the last HELLOs: no socket on that port
+            return (f"no target at udp://{host}:{port} after waiting {timeout:g} s: nothing listens on that port; "
+                    f"start one with {serve} and run this again (or give --connect-timeout more seconds)")
+        where = ("its port is open but nothing answered (a target still building its plant, or not a pkmlab "
+                 "target)" if _is_loopback(host) else
+                 "nothing answered (no target there, a firewall, or a target still building its plant)")
+        return (f"no answer from a target at udp://{host}:{port} within {timeout:g} s: {where}; start one with "
+                f"{serve} and wait for its 'serving' line, or give --connect-timeout more seconds")
+
     def _drain(self) -> bool:
         """Handle the waiting datagrams; True if a new STATE came."""
         got = None
@@ -771,7 +798,7 @@ class UdpHardware:
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:
-                self.refused += 1
+                self._refusal()
                 continue
             except OSError:
                 continue
@@ -806,7 +833,6 @@ class UdpHardware:
         if self._same_clock:
             self._age.add(time.monotonic() - got.timestamp)
         return True
-        return got is not None
 
     # -- HardwareInterface
     def read(self) -> Sample:
@@ -850,19 +876,40 @@ class UdpHardware:
     # -- diagnosis
     @property
     def link_lost(self) -> str | None:
-        """Why the link is down (the target said bye, its port is closed, or no valid STATE for
-        watchdog_s), or None."""
+        """"link lost: " and why (the target said bye, its port is closed since the session started:
+        the process is gone, or no valid STATE for watchdog_s), or None."""
         host, port = self.address
         if self.bye is not None:
             why = self.bye["reason"]
             if self.bye.get("plant_status_name"):
                 why += f" ({self.bye['plant_status_name']})"
-            return f"the target at udp://{host}:{port} ended the session: {why}"
+            return f"link lost: the target at udp://{host}:{port} ended the session: {why}"
+        if self.connected and self.refused:  # ICMP port unreachable: known at once, not after the watchdog
+            return (f"link lost: the target at udp://{host}:{port} is gone (its port is closed: the target "
+                    f"process ended)")
         if self.last_rx is not None and time.monotonic() - self.last_rx > self.watchdog_s:
-            gone = " (its port is closed: the target process is gone)" if self.refused else ""
-            return (f"no valid packet from the target at udp://{host}:{port} for "
-                    f"{1e3 * (time.monotonic() - self.last_rx):.0f} ms (watchdog {1e3 * self.watchdog_s:g} ms){gone}")
+            return (f"link lost: no valid packet from the target at udp://{host}:{port} for "
+                    f"{1e3 * (time.monotonic() - self.last_rx):.0f} ms (watchdog {1e3 * self.watchdog_s:g} ms)")
         return None
+
+    def link_verdict(self, wait_s: float | None = None) -> str | None:
+        """``link_lost`` after a stop, waiting (at most ``wait_s``, default watchdog_s, past the last
+        valid packet) for a packet that shows the target alive: a live target sends a STATE every
+        period, stopped or not, so a stop soon after the target died (e.g. on a stale encoder) is
+        still told as the lost link it is."""
+        wait = self.watchdog_s if wait_s is None else float(wait_s)
+        t_end = (self.last_rx if self.last_rx is not None else time.monotonic()) + wait + 1e-3
+        accepted = self.stats.accepted
+        while self.link_lost is None and not self.closed:
+            left = t_end - time.monotonic()
+            if left <= 0:
+                break
+            r, _, _ = select.select([self.sock], [], [], left)
+            if r:
+                self._drain()
+                if self.stats.accepted > accepted and self.link_lost is None:
+                    return None
+        return self.link_lost
 
     @property
     def fault(self) -> str | None:
@@ -874,6 +921,7 @@ class UdpHardware:
         d.update({
             "target": f"{self.address[0]}:{self.address[1]}",
             "port_unreachable": self.refused,
+            "connect": self.connect_report,
             "target_watchdog_seen": bool(self.target_flags & P.WATCHDOG),
             "target_estop_seen": bool(self.target_flags & P.ESTOPPED),
             "target_plant_fault": bool(self.target_flags & P.PLANT_FAULT),
@@ -992,9 +1040,10 @@ def _only(sc, name: str):
 def run_against_target(scenario, target, out_dir, *, sets=None, controller: str | None = None, force: bool = False,
                        period_s: float | None = None, watchdog_s: float = DEFAULT_WATCHDOG_S,
                        overrun_policy: str = "stop", max_consecutive_overruns: int = 3, realtime: bool = True,
-                       cpu: int | None = None, spin_s: float | None = None, connect_timeout_s: float = 3.0,
+                       cpu: int | None = None, spin_s: float | None = None,
+                       connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
                        start_tolerance_rad: float = 1e-3, rehearse_s: float | None = None,
-                       progress: Callable | None = None,
+                       progress: Callable | None = None, notice: Callable[[str], None] | None = None,
                        command: list[str] | None = None) -> dict:
     """Run the controllers of ``scenario`` (a built-in name, a TOML file or a Scenario; ``sets``
     --set assignments; ``controller``: only that one) against the virtual target at ``target``
@@ -1009,7 +1058,11 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     ``watchdog_s``: no valid STATE for this long stops the loop (its stale-sample watchdog) and
     e-stops the target. ``rehearse_s``: before connecting, each controller runs this long in
     simulation (default: the settle time and one cycle), so that its compiled functions are loaded
-    before the real-time run (0: no rehearsal). Derived gains ("@step") are computed first, in simulation
+    before the real-time run (0: no rehearsal). ``connect_timeout_s``: how long each connect waits
+    for the target's first STATE (a target started at the same time answers once its plant is
+    built); ``notice(line)`` is told when a connect has to wait, and when it is answered. A run
+    stopped after the link was lost (the target said bye, its process ended, or it fell silent) has
+    a result that says so first: "link lost: ...; emergency stop: <the supervisor's cause>". Derived gains ("@step") are computed first, in simulation
     (``pipeline.freeze``). Raises TargetError when no target answers or it serves another robot,
     period or start point, ConfigError for bad input. Returns {"out", "code", "runs": {name:
     {"result", "estop", "timing", "link", "scheduling"}}}."""
@@ -1032,8 +1085,8 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     rundir.check_out_dir(out_dir, force)  # before anything runs
     b0 = PL.build(sc)
     with UdpHardware(host, port, b0.model.n_joints, b0.resolved.actuator.torque_limit, period_s=b0.Ts,
-                     connect_timeout_s=connect_timeout_s) as probe:
-        probe.connect()  # a missing target, or one serving another robot or period: said now (then BYE)
+                     connect_timeout_s=connect_timeout_s, scenario=sc.name) as probe:
+        probe.connect(notice=notice)  # a missing target, or one serving another robot or period: said now (then BYE)
     refs = {rc.name: tuple(rc.refs) for rc in b0.resolved.controllers}
     sc = PL.freeze(sc, None)
     if controller is not None:
@@ -1061,10 +1114,10 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
             sup = _supervisor(b)
             tick(rc.name, 0, len(ref))
             hw = UdpHardware(host, port, n, lim, period_s=b.Ts, watchdog_s=watchdog_s,
-                             connect_timeout_s=connect_timeout_s)
+                             connect_timeout_s=connect_timeout_s, scenario=sc.name)
             c0 = time.perf_counter()
             try:
-                s0 = hw.connect()
+                s0 = hw.connect(notice=notice)
                 off = float(np.max(np.abs(s0.q - ref.q[0])))
                 if off > start_tolerance_rad:
                     raise TargetError(f"the target's robot is {off:.4g} rad away from {sc.name}'s start point (more "
@@ -1073,13 +1126,15 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                                    max_consecutive_overruns=max_consecutive_overruns, spin_s=spin_s,
                                    realtime=realtime, cpu=cpu, stale_timeout_s=watchdog_s)
                 lr = loop.run(lambda k, N, name=rc.name: tick(name, k, N))
-                lost = hw.link_lost if not lr.ok else None  # after a finished run, silence is not a lost link
+                # after a finished run, silence is not a lost link; after a stop, wait for the verdict: a
+                # stale encoder seen a period after the target died is that death
+                lost = hw.link_verdict() if not lr.ok else None
             finally:
                 hw.close()
             log = lr.log
             estop = lr.estop
-            if lost is not None and not lr.ok:  # the stop's cause names what was seen; this, why
-                log.result = f"{log.result}; {lost}"
+            if lost is not None:  # why first, then what the supervisor saw (the loop's own "; then ..." dropped)
+                log.result = lost if estop is None else f"{lost}; emergency stop: {estop['cause']}"
                 if estop is not None:
                     estop = dict(estop, link=lost)
             mlog = log if log.n_steps <= len(ref) else dataclasses.replace(log, n_steps=len(ref))
