@@ -184,6 +184,30 @@ def test_a_sample_that_never_becomes_fresh_trips_the_watchdog(par2):
     assert res.timing.stale_samples == int(np.count_nonzero(flags & FLAG_STALE))
 
 
+def test_a_stale_sample_while_the_hardware_reports_a_fault_stops_at_once(par2):
+    class LosingLink(SimulatedHardware):  # its link is lost from the first sample it cannot renew
+        @property
+        def fault(self):
+            return "link lost: the test's" if self.reads >= 20 else self._fault
+
+        @fault.setter
+        def fault(self, value):
+            self._fault = value
+
+    # no watchdog of the loop's own: only the hardware's fault can stop it
+    plant, obs, ctrl = par2.objects()
+    hw = LosingLink(plant, q0=par2.ref.q[0], qd0=par2.ref.qd[0], freeze_after=20)
+    loop = ControlLoop(hw, obs, ctrl, default_supervisor(plant), par2.ref, period_s=T, realtime=False,
+                       hold_s=0.01, overrun_policy="continue", stale_timeout_s=math.inf)
+    res = loop.run()
+    flags = res.log.internals["flags"][:, 0].astype(int)
+    k_stop = int(np.argmax(flags & FLAG_STOP))
+    # period k reads sample k + 1: period 19 is the first on a stale sample, and the stop is in it
+    assert k_stop == 19 and flags[19] & FLAG_STALE and not np.any(flags[:19] & FLAG_STALE)
+    assert loop.supervisor.code == SUP_WATCHDOG and hw.estop_calls == 1
+    assert "link lost: the test's" in res.result and res.estop["time_s"] == res.log.t[19]
+
+
 def test_a_nan_reading_stops_in_its_period(par2):
     k_nan = 50  # read 0 is taken before the loop: period k reads sample k + 1
     loop, hw = par2.loop(hw_kw={"corrupt": lambda i, q: q * np.nan if i == k_nan + 1 else q})
