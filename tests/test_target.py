@@ -408,6 +408,9 @@ def test_a_killed_target_is_reported_as_a_lost_link_once_and_the_run_folder_writ
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["result"] == "incomplete" and metrics["controllers"]["pd"]["finished"] is False
     assert metrics["estop"]["pd"]["link"] == gone and "watchdog" in metrics["estop"]["pd"]["cause"]
+    # the kill is in period 4's write: the stop is in period 5, the next read (2 more allowed), not on
+    # a watchdog 50 ms (100 periods) after the last STATE
+    assert 5 * 5e-4 - 1e-9 <= metrics["estop"]["pd"]["time_s"] <= 7 * 5e-4 + 1e-9
     rt = metrics["realtime"]["controllers"]["pd"]
     assert rt["result"].startswith(gone) and rt["link"]["accepted"] > 0 and rt["link"]["port_unreachable"] >= 1
     assert rt["link"]["connect"]["refused"] == 0  # the target was serving when this run connected
