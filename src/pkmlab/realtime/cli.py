@@ -152,7 +152,7 @@ def run(
     max_overruns: int = typer.Option(3, "--max-overruns", metavar="N", help="Consecutive overruns that stop the run (with --overrun-policy stop)."),
     no_realtime: bool = typer.Option(False, "--no-realtime", help="Do not ask for SCHED_FIFO and CPU pinning."),
     cpu: int = typer.Option(None, "--cpu", metavar="N", help="Pin the control loop to CPU N (default: the highest-numbered one allowed)."),
-    connect_timeout: float = typer.Option(15.0, "--connect-timeout", metavar="S", help="How long to wait for the target's first answer [s] (a target started at the same time answers once its plant is built: seconds)."),
+    connect_timeout: float = typer.Option(30.0, "--connect-timeout", metavar="S", help="How long to wait for the target's first answer [s] (a target started at the same time answers once its plant is built: seconds, more on a first start that compiles)."),
 ):
     """Run a scenario's controllers against the virtual target and write DIR like `pkmlab run`, with the timing and link statistics.
 

@@ -67,9 +67,10 @@ from .loop import DEFAULT_PRIORITY, _Scheduling
 
 DEFAULT_WATCHDOG_S = 0.05
 """[s] the target's and the controller's default watchdog: no valid datagram for this long."""
-DEFAULT_CONNECT_TIMEOUT_S = 15.0
+DEFAULT_CONNECT_TIMEOUT_S = 30.0
 """[s] how long a controller waits for the target's first STATE: a target started at the same time
-binds its port at once but answers only once its plant is built (several seconds on a first start)."""
+binds its port at once but answers only once its plant is built (4-9 s measured on a 2-core VM with
+numba's cache warm, 28 s cold: after an edit of a kernel module everything is compiled again)."""
 WAIT_NOTICE_S = 0.25
 """[s] a connect not answered within this long says it is waiting (once)."""
 HELD_STATE_EVERY_S = 0.01
