@@ -415,7 +415,7 @@ def test_a_killed_target_is_reported_as_a_lost_link_once_and_the_run_folder_writ
     assert rt["result"].startswith(gone) and rt["link"]["accepted"] > 0 and rt["link"]["port_unreachable"] >= 1
     assert rt["link"]["connect"]["refused"] == 0  # the target was serving when this run connected
     report = (out / "report.md").read_text()
-    assert "emergency stop" in report and gone in report
+    assert "emergency stop" in report and "L" + gone[1:] in report
     assert (out / "manifest.json").is_file() and (out / "figures" / "exec_time_pd.png").is_file()
     assert (out / "signals-pd.parquet").is_file()
 

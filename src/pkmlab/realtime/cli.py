@@ -156,7 +156,7 @@ def run(
 ):
     """Run a scenario's controllers against the virtual target and write DIR like `pkmlab run`, with the timing and link statistics.
 
-    Exit codes: 0 every controller's run finished; 3 one did not (an emergency stop: see report.md); 2 bad input or no target; 130 Ctrl-C; 143 SIGTERM (nothing written)."""
+    It waits up to --connect-timeout for the target's first answer (a target started at the same time answers once its plant is built), saying so. A target lost mid-run (it ended the session, its process ended, or it fell silent) is said first: "link lost: ...; emergency stop: ...". Exit codes: 0 every controller's run finished; 3 one did not (an emergency stop: see report.md); 2 bad input or no target; 130 Ctrl-C; 143 SIGTERM (nothing written)."""
     from ..errors import ConfigError
     from . import target as T
 

@@ -39,6 +39,12 @@ target sends a last STATE (PLANT_FAULT) and a BYE naming it, and stops serving. 
 old datagrams are counted and ignored; the socket is drained every period, at most ``max_drain``
 datagrams at a time, so a flood of garbage costs time but does not stop valid ones from being
 served. The server binds to 127.0.0.1 unless another address is given explicitly.
+
+Start-up: ``serve`` binds the port first and builds the plant after (seconds: imports, compiled
+kernels); a controller's HELLOs sent meanwhile wait in the socket and are answered once it serves,
+so a controller started at the same time waits (``UdpHardware.connect``, up to
+``DEFAULT_CONNECT_TIMEOUT_S``) instead of failing. A target that dies mid-run is a lost link at
+once (the kernel answers the next COMMAND port-unreachable); one that freezes, after the watchdog.
 """
 
 from __future__ import annotations
@@ -1009,7 +1015,8 @@ def _realtime_section(runs: dict, figs: dict, target: str, watchdog_s: float) ->
     L.append("")
     for name, r in runs.items():
         if r["estop"] is not None:
-            why = f" The link: {r['link_lost']}." if r.get("link_lost") else ""
+            lost = r.get("link_lost")
+            why = f" {lost[:1].upper()}{lost[1:]}." if lost else ""  # "Link lost: ..."
             L.append(f"> **{name}: emergency stop** at t = {r['estop']['time_s']:.4f} s: {r['estop']['cause']}.{why}\n")
         for note in r["scheduling"].get("notes", []):
             L.append(f"- {name}: {note}")
