@@ -674,8 +674,8 @@ class UdpHardware:
     """
 
     def __init__(self, host: str, port: int, n_joints: int, torque_limit: float, *, period_s: float | None = None,
-                 watchdog_s: float = DEFAULT_WATCHDOG_S, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S, estop_repeats: int = 3,
-                 max_drain: int = 256, scenario: str | None = None):
+                 watchdog_s: float = DEFAULT_WATCHDOG_S, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+                 estop_repeats: int = 3, max_drain: int = 256, scenario: str | None = None):
         self.address = resolve_address(host, int(port), "--target")
         self.scenario = scenario
         self.n_joints = int(n_joints)
@@ -1070,8 +1070,8 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     for the target's first STATE (a target started at the same time answers once its plant is
     built); ``notice(line)`` is told when a connect has to wait, and when it is answered. A run
     stopped after the link was lost (the target said bye, its process ended, or it fell silent) has
-    a result that says so first: "link lost: ...; emergency stop: <the supervisor's cause>". Derived gains ("@step") are computed first, in simulation
-    (``pipeline.freeze``). Raises TargetError when no target answers or it serves another robot,
+    a result that says so first: "link lost: ...; emergency stop: <the supervisor's cause>".
+    Derived gains ("@step") are computed first, in simulation (``pipeline.freeze``). Raises TargetError when no target answers or it serves another robot,
     period or start point, ConfigError for bad input. Returns {"out", "code", "runs": {name:
     {"result", "estop", "timing", "link", "scheduling"}}}."""
     from .._process import terminate_on_sigterm
