@@ -900,7 +900,7 @@ class UdpHardware:
         return None
 
     def link_verdict(self, wait_s: float | None = None) -> str | None:
-        """``link_lost`` after a stop, waiting (at most ``wait_s``, default watchdog_s, past the last
+        """``link_lost`` after a stop, waiting (at most ``wait_s`` [s], default watchdog_s, past the last
         valid packet) for a packet that shows the target alive: a live target sends a STATE every
         period, stopped or not, so a stop soon after the target died (e.g. on a stale encoder) is
         still told as the lost link it is."""
