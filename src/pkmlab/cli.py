@@ -184,6 +184,9 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         P.check_size(b, yes)
     total = sum(P.estimate(b)["closed_loop_runs"] for b in builts)
     started_at = time.time()
+    from ._kernel_cache import kernels_cached
+
+    cached_at_start = combined and kernels_cached()  # for reproduce's measured.json
     with _process.terminate_on_sigterm(), rundir.staged_run_dir(out_dir, force) as tmp, _progress() as bar:
         task = bar.add_task(_start_label(), total=total)
         started = {s.name: 0 for s in scenarios}
@@ -237,6 +240,9 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
         bar.update(task, description="done", completed=bar.tasks[0].total)
         if combined:
             (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results, prediction_section(results, tmp)) + "\n")
+            from .experiments import measured  # the README's figures (docs/measured/, README's generated blocks)
+
+            measured.write(tmp, results, time.time() - started_at, cached_at_start)
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,
@@ -845,7 +851,9 @@ def bench(
             _fail(e)
         bar.update(task, completed=n_parts, description="done")
     if json_path is not None:
-        B.write_json(res, json_path)
+        from .experiments.measured import stamp  # where and when (docs/measured/bench.json)
+
+        B.write_json({**res, "stamp": stamp()}, json_path)
     _print_bench(res)
 
 
