@@ -45,13 +45,14 @@ _DROP = ("figures", "rmse_definition", "kffc_sweep", "estimator_study")
 # -- what reproduce and bench write --------------------------------------------------------------
 
 def _git_commit(root: Path = ROOT) -> str | None:
-    """The checkout's commit (with "+dirty" when files differ from it), or None outside a git checkout."""
+    """The checkout's commit (with "+dirty" when files under src/, the code measured, differ from it), or
+    None outside a git checkout."""
     if not (root / ".git").exists():
         return None
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True,
                               text=True, check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", "src"],
                                capture_output=True, text=True, check=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
