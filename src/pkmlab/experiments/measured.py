@@ -384,10 +384,29 @@ RENDERERS = {
 markers: on lines of its own (a blank line either side), or inline in a sentence."""
 
 
+WIDTH = 100
+"""The README's line width: a block's prose lines are wrapped to it (table rows are not)."""
+
+
+def _wrap(text: str) -> str:
+    import textwrap
+
+    out = []
+    for line in text.split("\n"):
+        if not line.strip() or line.startswith("|"):
+            out.append(line)
+            continue
+        prefix = re.match(r"\s*(?:- )?", line)[0]
+        body = re.sub(r"(\d) (?=[A-Za-zµ%])", "\\1\0", line[len(prefix):])  # a number and its unit on one line
+        out.append(textwrap.fill(body, WIDTH, initial_indent=prefix, subsequent_indent=" " * len(prefix),
+                                 break_long_words=False, break_on_hyphens=False).replace("\0", " "))
+    return "\n".join(out)
+
+
 def render(name: str, snap: dict) -> str:
     fn, inline = RENDERERS[name]
     text = fn(snap)
-    return text if inline else "\n\n" + text + "\n\n"
+    return text if inline else "\n\n" + _wrap(text) + "\n\n"
 
 
 def load_snapshot(folder: Path = SNAPSHOT_DIR) -> dict:
