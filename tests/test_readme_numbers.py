@@ -1,0 +1,149 @@
+"""No stale numbers in the README (issue 15, item 6): its measured figures are generated blocks
+rendered from the committed snapshots in docs/measured/ (pkmlab.experiments.measured), the snapshot
+agrees with a fresh run where that is cheap, and the measured sections hold no hand-written
+measurement outside the blocks."""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from pkmlab.experiments import measured as M
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+SNAP = M.load_snapshot(ROOT / "docs" / "measured")
+
+
+# -- (a) the blocks are the rendering of the committed snapshot ---------------------------------------
+
+def test_every_block_is_the_rendering_of_the_committed_snapshot():
+    assert M.update_text(README, SNAP) == README, "stale or hand-edited block: run python -m pkmlab.experiments.measured"
+
+
+def test_every_renderer_has_its_block_once():
+    names = [n for n, _ in M.blocks(README)]
+    assert sorted(names) == sorted(M.RENDERERS), names
+
+
+def test_a_hand_edited_block_is_caught():
+    name, body = next((n, b) for n, b in M.blocks(README) if n == "prediction")
+    edited = README.replace(body, body.replace("| 1.69 |", "| 1.70 |", 1) if "| 1.69 |" in body else body + "x", 1)
+    assert edited != README and M.update_text(edited, SNAP) != edited
+
+
+def test_the_snapshots_say_where_and_when_they_were_measured():
+    for key in ("reproduce", "bench"):
+        st = SNAP[key]["stamp"]
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", st["date_utc"]), st
+        assert st["commit"] and not st["commit"].endswith("+dirty"), f"{key}: measured on uncommitted code: {st}"
+        assert st["cpus"] >= 1
+
+
+def test_the_prediction_rows_are_those_of_the_snapshots_scenarios():
+    """The stored table is what prediction.py computes from the stored metrics (no hand edit of the JSON)."""
+    from pkmlab.experiments import prediction as PR
+
+    sc = SNAP["reproduce"]["scenarios"]
+    elastic = {n: sc[n]["controllers"] for n in PR.PAPER_SCENARIOS}
+    rigid = {n: sc[n + "-rigid"]["controllers"] for n in PR.PAPER_SCENARIOS}
+    p = json.loads(json.dumps({"rows": PR.prediction_rows(elastic, rigid), "comparisons": PR.comparisons(elastic, rigid)}))
+    assert _same(p["rows"], SNAP["reproduce"]["prediction"]["rows"])
+    assert _same(p["comparisons"], SNAP["reproduce"]["prediction"]["comparisons"])
+    assert PR.summary(p["rows"], p["comparisons"]) == SNAP["reproduce"]["prediction"]["summary"]
+
+
+# -- (b) the snapshot against a fresh run --------------------------------------------------------------
+
+def _same(a, b, rel=1e-9, path="") -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), f"{path}: keys {sorted(set(a) ^ set(b))}"
+        return all(_same(a[k], b[k], rel, f"{path}.{k}") for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), path
+        return all(_same(x, y, rel, f"{path}[{i}]") for i, (x, y) in enumerate(zip(a, b)))
+    if isinstance(a, float) or isinstance(b, float):
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+            if math.isnan(a) and math.isnan(b):
+                return True
+            assert math.isclose(a, b, rel_tol=rel, abs_tol=1e-12), f"{path}: fresh {a!r}, snapshot {b!r}"
+            return True
+    assert a == b, f"{path}: fresh {a!r}, snapshot {b!r}"
+    return True
+
+
+FRESH = ("par2-20g", "delta-adept", "r4-100g")
+"""Built-in scenarios cheap enough to rerun here (deterministic seeds: the same code gives the same
+figures to the last bit). The R4 paper scenarios r4-20g-payload and r4-30g (their K_ffc sweeps), the
+rigid twins and the fault scenarios are not rerun."""
+
+
+@pytest.mark.parametrize("name", FRESH)
+def test_the_snapshot_is_a_fresh_run_of(name):
+    from pkmlab.experiments import pipeline as P
+    from pkmlab.experiments.writer import metrics_document
+    from pkmlab.scenarios import Scenario
+
+    doc = metrics_document(P.run(Scenario.builtin(name)), {})
+    fresh = json.loads(json.dumps({k: v for k, v in doc.items() if k not in M._DROP}))
+    _same(fresh, SNAP["reproduce"]["scenarios"][name], path=name)
+
+
+# -- (c) no hand-written measurement in the measured sections ----------------------------------------
+
+SCANNED = ("## Quick start", "## The safety supervisor and faults", "## Real time", "## Results measured",
+           "### Sweeps", "### Gain tuning", "### Benchmarks")
+"""The README sections whose measured figures must all be generated (the model and parameter sections,
+"What is modelled and what was chosen", give chosen values: inputs, checked by the tests that pin them)."""
+
+UNIT = (r"(?:x|\s?%|\s(?:s|ms|us|µs|ns|min|h|mm|um|m|deg|rad|rad/s|m/s|G|g|kg|N\.m(?:\.s/rad)?|N/m|Hz|kHz|dB|"
+        r"runs/s|steps/s))")
+MEASUREMENT = re.compile(r"(?<![\w.^/\[-])-?\d+(?:\.\d+)?(?:-\d+(?:\.\d+)?)?" + UNIT + r"(?![\w/^])")
+
+INPUTS = {
+    "10 kHz", "2 kHz",            # the paper's control rates
+    "6 dB", "30 deg",             # the margins the gains must keep
+    "20 G", "30 G", "100 G",      # the paper's scenarios
+    "0.4 kg",                     # tuning's payloads 0, 0.2 and 0.4 kg
+}
+"""Numbers with a unit in the scanned sections that are inputs (chosen values), not measurements."""
+
+
+def _sections(text: str) -> dict:
+    out = {}
+    lines = text.splitlines()
+    for head in SCANNED:
+        level = head.split()[0]
+        i = next(k for k, line in enumerate(lines) if line.startswith(head))
+        j = next((k for k in range(i + 1, len(lines)) if re.match(r"#{1,%d} " % len(level), lines[k])), len(lines))
+        out[head] = "\n".join(lines[i:j])
+    return out
+
+
+def hand_written_measurements(text: str) -> list[tuple[str, str]]:
+    """(section, number with unit) outside generated blocks, code blocks and inline code, not in INPUTS."""
+    found = []
+    for head, body in _sections(text).items():
+        body = M.BLOCK.sub("", body)
+        body = re.sub(r"```.*?```", "", body, flags=re.S)
+        body = re.sub(r"`[^`\n]*`", "", body)
+        found += [(head, m[0]) for m in MEASUREMENT.finditer(body) if m[0] not in INPUTS]
+    return found
+
+
+def test_the_measured_sections_hold_no_hand_written_measurement():
+    assert hand_written_measurements(README) == []
+
+
+def test_the_scan_finds_a_planted_measurement_and_spares_blocks_code_and_inputs():
+    planted = README.replace("## Results measured: Tables III-V predicted\n",
+                             "## Results measured: Tables III-V predicted\n\nIt took 57 s, 6.4 runs/s, 1.5-3.7x, 83 %, "
+                             "0.17 us each.\n", 1)
+    found = [m for _, m in hand_written_measurements(planted)]
+    assert found == ["57 s", "6.4 runs/s", "1.5-3.7x", "83 %", "0.17 us"], found
+    spared = README.replace("## Results measured: Tables III-V predicted\n",
+                            "## Results measured: Tables III-V predicted\n\nat 10 kHz, `took 57 s`, "
+                            "<!-- measured:velocity -->took 57 s<!-- /measured -->\n```sh\nabout 80 s\n```\n", 1)
+    assert hand_written_measurements(spared) == []
