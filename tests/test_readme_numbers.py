@@ -74,21 +74,35 @@ def _same(a, b, rel=1e-9, path="") -> bool:
     return True
 
 
-FRESH = ("par2-20g", "delta-adept", "r4-100g")
-"""Built-in scenarios cheap enough to rerun here (deterministic seeds: the same code gives the same
-figures to the last bit). The R4 paper scenarios r4-20g-payload and r4-30g (their K_ffc sweeps), the
-rigid twins and the fault scenarios are not rerun."""
+def _scenario(name: str):
+    from pkmlab.experiments.pipeline import RIGID_SUFFIX, rigid_twin
+    from pkmlab.scenarios import Scenario
+
+    if name.endswith(RIGID_SUFFIX):
+        return rigid_twin(Scenario.builtin(name[: -len(RIGID_SUFFIX)]))
+    return Scenario.builtin(name)
+
+
+FRESH = tuple(SNAP["reproduce"]["scenarios"])
+"""Every scenario of the snapshot (reproduce's: the built-in ones and the paper's on the rigid robot),
+rerun without writing figures: a few seconds each warm. Deterministic seeds: the same code gives the
+same figures to the last bit, so a tolerance of 1e-9 only absorbs a different summation order."""
 
 
 @pytest.mark.parametrize("name", FRESH)
 def test_the_snapshot_is_a_fresh_run_of(name):
     from pkmlab.experiments import pipeline as P
     from pkmlab.experiments.writer import metrics_document
-    from pkmlab.scenarios import Scenario
 
-    doc = metrics_document(P.run(Scenario.builtin(name)), {})
+    doc = metrics_document(P.run(_scenario(name)), {})
     fresh = json.loads(json.dumps({k: v for k, v in doc.items() if k not in M._DROP}))
     _same(fresh, SNAP["reproduce"]["scenarios"][name], path=name)
+
+
+def test_every_built_in_scenario_is_in_the_snapshot():
+    from pkmlab.scenarios import builtin_names
+
+    assert set(builtin_names()) <= set(FRESH)
 
 
 # -- (c) no hand-written measurement in the measured sections ----------------------------------------
@@ -147,3 +161,22 @@ def test_the_scan_finds_a_planted_measurement_and_spares_blocks_code_and_inputs(
                             "## Results measured: Tables III-V predicted\n\nat 10 kHz, `took 57 s`, "
                             "<!-- measured:velocity -->took 57 s<!-- /measured -->\n```sh\nabout 80 s\n```\n", 1)
     assert hand_written_measurements(spared) == []
+
+
+def test_the_comparison_catches_a_changed_figure():
+    snap = SNAP["reproduce"]["scenarios"]["delta-adept"]
+    changed = json.loads(json.dumps(snap))
+    changed["controllers"]["pd"]["rmse_mm"] *= 1 + 1e-6
+    assert _same(snap, json.loads(json.dumps(snap)))
+    with pytest.raises(AssertionError, match="rmse_mm"):
+        _same(changed, snap)
+
+
+def test_the_update_command_checks_and_rewrites_a_stale_readme(tmp_path, capsys):
+    stale = tmp_path / "README.md"
+    body = next(b for n, b in M.blocks(README) if n == "faults")
+    stale.write_text(README.replace(body, "\n\n| hand-written | 1.0 mm |\n\n", 1))
+    assert M.main(["--check", "--readme", str(stale)]) == 1
+    assert M.main(["--readme", str(stale)]) == 0
+    assert stale.read_text() == README
+    assert M.main(["--check", "--readme", str(stale)]) == 0
