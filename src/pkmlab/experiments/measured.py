@@ -323,6 +323,16 @@ def _r4_torques(snap: dict) -> str:
             f"({_span(cyc_r, 2)} N.m rigid) with the dual-space controllers")
 
 
+def _r4_cycles(snap: dict) -> str:
+    S = snap["reproduce"]["scenarios"]
+    return " and ".join(f"{S[n]['reference']['cycle_time_s']:.3f} s at {_g(S[n]['peak_acceleration_g'])} G"
+                        for n in ("r4-20g-payload", "r4-30g"))
+
+
+def _r4_100g_frequency(snap: dict) -> str:
+    return f"{snap['reproduce']['scenarios']['r4-100g']['reference']['frequency_hz']:.2f} Hz"
+
+
 _TARGETS = {"r4-30g": "<= 5 us per period (issue 4)", "par2-20g": "as fast as R4 (issue 4)",
             "r4-30g-elastic/2-substeps": "<= 4 us (issue 9)"}
 
@@ -379,6 +389,8 @@ RENDERERS = {
     "par2-swing": (_par2_swing, True),
     "par2-pd-overshoot": (_par2_pd_overshoot, True),
     "r4-torques": (_r4_torques, True),
+    "r4-cycles": (_r4_cycles, True),
+    "r4-100g-frequency": (_r4_100g_frequency, True),
 }
 """Block name -> (renderer of the snapshot, inline). A block's text is the renderer's, between its
 markers: on lines of its own (a blank line either side), or inline in a sentence."""
