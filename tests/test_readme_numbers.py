@@ -42,17 +42,17 @@ def test_the_snapshots_say_where_and_when_they_were_measured():
         assert st["cpus"] >= 1
 
 
-def test_the_prediction_rows_are_those_of_the_snapshots_scenarios():
-    """The stored table is what prediction.py computes from the stored metrics (no hand edit of the JSON)."""
-    from pkmlab.experiments import prediction as PR
-
-    sc = SNAP["reproduce"]["scenarios"]
-    elastic = {n: sc[n]["controllers"] for n in PR.PAPER_SCENARIOS}
-    rigid = {n: sc[n + "-rigid"]["controllers"] for n in PR.PAPER_SCENARIOS}
-    p = json.loads(json.dumps({"rows": PR.prediction_rows(elastic, rigid), "comparisons": PR.comparisons(elastic, rigid)}))
-    assert _same(p["rows"], SNAP["reproduce"]["prediction"]["rows"])
-    assert _same(p["comparisons"], SNAP["reproduce"]["prediction"]["comparisons"])
-    assert PR.summary(p["rows"], p["comparisons"]) == SNAP["reproduce"]["prediction"]["summary"]
+def test_the_snapshots_tables_are_those_of_its_scenarios():
+    """measured.collect over the stored scenarios' metrics gives the stored prediction table, comparisons
+    and counts (prediction.py's): no hand edit of the JSON, and collect keeps what it is given."""
+    rp = SNAP["reproduce"]
+    results = [{"name": n, "metrics": m, "seconds": rp["reproduce"]["seconds"][n]} for n, m in rp["scenarios"].items()]
+    out = json.loads(json.dumps(M.collect(results, rp["reproduce"]["wall_s"], rp["reproduce"]["kernels_cached_at_start"])))
+    assert out.keys() == rp.keys() and out["stamp"].keys() == rp["stamp"].keys()
+    assert out["reproduce"] == rp["reproduce"]
+    assert _same(out["scenarios"], rp["scenarios"], rel=0.0)
+    assert _same(out["prediction"], rp["prediction"], rel=0.0)
+    assert out["prediction"]["summary"]["predicted_rows"] == 25
 
 
 # -- (b) the snapshot against a fresh run --------------------------------------------------------------
