@@ -180,3 +180,23 @@ def test_the_update_command_checks_and_rewrites_a_stale_readme(tmp_path, capsys)
     assert M.main(["--readme", str(stale)]) == 0
     assert stale.read_text() == README
     assert M.main(["--check", "--readme", str(stale)]) == 0
+
+
+def test_the_modelled_sections_modes_are_the_models():
+    """"What is modelled" quotes the calibrated robots' first modes (motors locked), as reproduce's report
+    gives them (prediction.modes_figures): computed here from the model, not copied."""
+    from pkmlab.experiments.pipeline import build
+    from pkmlab.experiments.prediction import MODE_SCENARIOS
+    from pkmlab.plant.modes import first_mode_range
+    from pkmlab.scenarios import Scenario
+
+    text = " ".join(README.split())
+    modes = {}
+    for name, sc in MODE_SCENARIOS.items():
+        b = build(Scenario.builtin(sc))
+        robot = b.true_robot.with_params(payload_mass=0.0)
+        tr = b.resolved.plant_params.resolve(robot)
+        modes[name] = (tr.first_mode_hz, first_mode_range(robot, tr, motors="locked"))
+    f, rng = modes["R4"]
+    assert f"f_1 = {f:.1f} Hz at the reference pose ({rng['min_hz']:.1f}-{rng['max_hz']:.1f} Hz over the workspace)" in text
+    assert f"f_1 = {modes['PAR2'][0]:.1f} Hz from the chosen parts (motors locked)" in text
