@@ -150,14 +150,14 @@ def test_evaluate_tells_a_refused_value_from_a_failed_run(monkeypatch):
         raise ConfigError("plant.substeps: expected at least 11 RK4 sub-steps per period, got 2")
 
     monkeypatch.setattr(runs, "run_point", refuse)
-    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5000.0)
+    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 100.0)  # a value the scenario loads: the run refuses it
     assert math.isnan(r["metric"]) and r["invalid"].startswith("plant.substeps")
 
     def soft(sc, point, controllers=None, seed=0):
         raise ConfigError("K_ffc sweep: no feedforward run finished at any K_ffc of the grid")
 
     monkeypatch.setattr(runs, "run_point", soft)
-    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5.0)
+    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 30.0)
     assert math.isnan(r["metric"]) and "invalid" not in r and r["failed"].startswith("K_ffc sweep")
 
 
@@ -170,3 +170,10 @@ def test_calibrate_out_file_in_new_folders_or_under_a_file(monkeypatch, tmp_path
     r = runner.invoke(app, ["calibrate", "r4", "--out", str(tmp_path / "file" / "cal.json")])
     assert r.exit_code == 2 and "is a file, not a folder" in r.output
     assert (tmp_path / "file").read_text() == "mine\n"
+
+
+def test_a_value_the_scenario_refuses_at_load_is_invalid_not_a_failed_run():
+    """5000 Hz is too stiff for r4's 2 RK4 sub-steps: refused when the scenario is loaded (its key in
+    the ScenarioError), not a run that failed."""
+    r = CAL.evaluate(CAL.CALIBRATIONS["r4"], 5000.0)
+    assert math.isnan(r["metric"]) and "plant.params.first_mode_hz" in r["invalid"] and "sub-steps" in r["invalid"]

@@ -49,14 +49,16 @@ except ImportError:  # the copy with numba's stock caching
     kc = None
 cached_before = kc and kc.kernels_cached()
 from pkmlab.plant.par2_plant import par2_outputs
-from pkmlab.robots.par2 import Par2
+from pkmlab.robots.par2 import Par2Params
 import numba.core.config
-r = Par2()
+# the parameters, not Par2(): its workspace check would run (and compile) the edited _fk in this process
+# first, and the JIT linker would then resolve the cached caller's _fk to that one
+params = Par2Params()
 y = np.array([0.3, -0.2, 0.1, 0.2, 0.5, -0.4, 0.0])
 x = np.empty(2)
 xdd = np.empty(2)
 t = time.perf_counter()
-st = par2_outputs(r.p, float(r.params.assembly_mode), y, x, xdd)
+st = par2_outputs(params.vector(), float(params.assembly_mode), y, x, xdd)
 print(json.dumps({"status": int(st), "x": x.tolist(), "call_s": time.perf_counter() - t,
                   "cached_before": cached_before, "cached_after": kc and kc.kernels_cached(),
                   "cache_dir": kc and kc.CACHE_DIR, "numba_cache_dir": numba.core.config.CACHE_DIR,

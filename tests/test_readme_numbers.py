@@ -121,6 +121,8 @@ INPUTS = {
     "6 dB", "30 deg",             # the margins the gains must keep
     "20 G", "30 G", "100 G",      # the paper's scenarios
     "0.4 kg",                     # tuning's payloads 0, 0.2 and 0.4 kg
+    "24 h",                       # sweep's and tune's time limit (above it, --yes)
+    "30 s",                       # target run's default --connect-timeout
 }
 """Numbers with a unit in the scanned sections that are inputs (chosen values), not measurements."""
 

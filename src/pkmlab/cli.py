@@ -300,11 +300,19 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             order = [s.name for s in scenarios]
             results.sort(key=lambda r: order.index(r["name"]))
         bar.update(task, description="done", completed=bar.tasks[0].total)
-        if combined:
-            (tmp / "report.md").write_text(HEADER + "\n" + combined_body(results, prediction_section(results, tmp)) + "\n")
+        if combined:  # the scenarios' folders are written: what follows may fail without losing them
             from .experiments import measured  # the README's figures (docs/measured/, README's generated blocks)
+            from .experiments.writer import guarded, problem_lines
 
-            measured.write(tmp, results, time.time() - started_at, cached_at_start)
+            problems: list[dict] = []
+            head = guarded(problems, "prediction table", lambda: prediction_section(results, tmp)) or ""
+            (tmp / "report.md").write_text(HEADER + "\n" + "\n".join(problem_lines(problems)) + "\n"
+                                           + combined_body(results, head) + "\n")
+            guarded(problems, "measured.json", lambda: measured.write(tmp, results, time.time() - started_at,
+                                                                      cached_at_start))
+            for p in problems:
+                err.print(f"warning: {p['what']} not written ({escape(p['error'])}); the scenarios' results are written",
+                          highlight=False)
         toml = "\n".join(f"# ---- {r['name']} ----\n{r['toml']}" for r in results) if combined else results[0]["toml"]
         rundir.write_manifest(tmp, scenario_toml=toml, seed=results[0]["seed"] if len(results) == 1 else
                               {r["name"]: r["seed"] for r in results}, command=list(sys.argv), started=started_at,

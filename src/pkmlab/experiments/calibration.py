@@ -138,7 +138,8 @@ def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
         rows = run_point(sc, {}, controllers=(cal.controller,))
     except ConfigError as e:
         out = {"value": float(value), "metric": math.nan, "gains": gains, "error": str(e), "failed": str(e)}
-        if str(e).startswith("plant."):  # the plant model refuses the value (e.g. too few sub-steps for it)
+        key = getattr(e, "path", None) or str(e)  # a ScenarioError names its key; a plain ConfigError starts with it
+        if key.startswith("plant."):  # the plant model refuses the value (e.g. too stiff for the RK4 sub-steps)
             out["invalid"] = str(e)
         # else e.g. no feedforward run of the K_ffc sweep finished: too soft a robot, a failed run
         return out

@@ -55,7 +55,7 @@ def write_figures(result: Result, folder: Path, problems: list[dict] | None = No
     problems = [] if problems is None else problems
     figs: dict[str, str] = {}
     with output_formats(tuple(result.scenario.outputs.figure_formats)):
-        _guard(problems, "figures", lambda: figs.update(_write_figures(result, folder)))
+        guarded(problems, "figures", lambda: figs.update(_write_figures(result, folder)))
         if result.resolved.faults and any(r.log.n_steps > 1 for r in result.runs.values()):
             from .fault_figures import fault_figure
 
@@ -63,14 +63,14 @@ def write_figures(result: Result, folder: Path, problems: list[dict] | None = No
                 fault_figure(result, folder / "figures" / "faults.png")
                 figs["faults"] = "figures/faults.png"
 
-            _guard(problems, "fault figure", faults)
+            guarded(problems, "fault figure", faults)
     fig_dir = folder / "figures"
     if fig_dir.is_dir() and not any(fig_dir.iterdir()):  # nothing to draw (every run stopped in the hold)
         fig_dir.rmdir()
     return figs
 
 
-def _guard(problems: list[dict], what: str, fn):
+def guarded(problems: list[dict], what: str, fn):
     """``fn()``, or None with the failure appended to ``problems``. Ctrl-C and SIGTERM pass through."""
     try:
         return fn()
@@ -182,11 +182,11 @@ def report_section(result: Result, figures: dict, prefix: str = "", problems: li
 
     problems = [] if problems is None else problems
     build = REP.five_bar_section if result.resolved.family == "five_bar" else REP.delta_family_section
-    section = _guard(problems, "report section", lambda: build(result, figures, prefix))
+    section = guarded(problems, "report section", lambda: build(result, figures, prefix))
     if section is None:
-        section = _guard(problems, "generic report section", lambda: REP.generic_section(result, figures, prefix)) \
+        section = guarded(problems, "generic report section", lambda: REP.generic_section(result, figures, prefix)) \
             or f"## {result.scenario.name}\n\nSee metrics.json.\n"
-    status = _guard(problems, "status lines", lambda: "\n".join(
+    status = guarded(problems, "status lines", lambda: "\n".join(
         x for x in [REP.status_block(result), *REP.fault_lines(result)] if x)) or ""
     status = "\n".join([status, *(problem_lines(problems))]) if problems else status
     unlinked = [(k, v) for k, v in figures.items() if f"({prefix}{v})" not in section]
