@@ -670,6 +670,57 @@ def tune(
 
 
 @app.command()
+def gains(
+    scenario: str = typer.Argument(..., metavar="SCENARIO|FILE", help="A built-in scenario name or a scenario file."),
+    controller: str = typer.Option(None, "--controller", "-c", metavar="NAME", help="Only this controller (default: every pkmlab controller of the scenario)."),
+    write: Path = typer.Option(None, "--write", "-w", metavar="FILE", help="Also write the placed gains to FILE (JSON), which `pkmlab run SCENARIO --gains FILE` applies."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing --write file."),
+    set_: list[str] = typer.Option(None, "--set", metavar="KEY.PATH=VALUE", help="Change the scenario first (as `pkmlab run --set`), repeatable."),
+):
+    """Place the controllers' gains with the margins design (what `gains = "auto"` does): the largest
+    bandwidth of each controller's design on this robot and plant with >= 6 dB (both ways) and >= 30 deg
+    in every channel at the nominal and the worst pose. Prints the gains and those margins."""
+    from .experiments import margins as MG
+    from .experiments.tune import write_result
+    from .scenarios import load
+
+    try:
+        if write is not None and write.exists() and (write.is_dir() or not force):
+            raise ConfigError(f"--write {write} exists; choose another file or pass --force to replace it")
+        t0 = time.perf_counter()
+        sc = load(scenario)
+        sc = sc.override(list(set_)) if set_ else sc
+        doc = MG.auto_gains(sc, [controller] if controller else None)
+        if not doc["controllers"]:
+            raise ConfigError(f"{sc.name}: no pkmlab controller to place gains for ("
+                              + "; ".join(f"{k}: {v}" for k, v in doc["skipped"].items()) + ")")
+        doc["controller"] = controller
+        if write is not None:
+            write_result(doc, write, force=force)
+    except PkmlabError as e:
+        _fail(e)
+    unit = "mm"
+    out.print(f"{doc['scenario']} (robot {doc['robot']}, {doc['plant_model']} plant): gains placed by the margins "
+              f"design, >= 6 dB both ways and >= 30 deg in every channel ({time.perf_counter() - t0:.1f} s)", highlight=False)
+    for name, c in doc["controllers"].items():
+        g = ", ".join(f"{k} = {_gain_text(v)}" for k, v in c["gains"].items())
+        out.print(f"  {name} ({c['kind']}): w = {c['w_rad_s']:.1f} rad/s, zeta = {c['zeta']:g}: {g}", highlight=False)
+        for label in ("nominal", "worst"):
+            m = c[label]
+            pose = ", ".join(f"{1000 * v:.0f}" for v in m["pose"])
+            gm = "inf" if m["gm_db"] is None else f"{m['gm_db']:.1f}"
+            out.print(f"    {label:<7} pose ({pose}) {unit}: GM {gm} dB / PM {m['pm_deg']:.1f} deg", highlight=False)
+    for name, why in doc["skipped"].items():
+        out.print(f"  {name}: not placed ({why})", highlight=False)
+    if write is not None:
+        out.print(f"wrote {write}: apply it with `pkmlab run {scenario} --gains {write}`", highlight=False)
+
+
+def _gain_text(v) -> str:
+    return "(" + ", ".join(f"{e:.5g}" for e in v) + ")" if isinstance(v, (list, tuple)) else f"{v:.5g}"
+
+
+@app.command()
 def calibrate(
     robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2 (experiments/calibration.py)."),
     lo: float = typer.Option(None, "--lo", help="Lower bound of the search (default: the plausible range's)."),

@@ -31,6 +31,7 @@ a designer would have), never from the simulated robot's true parameters.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -69,6 +70,22 @@ class DualModeModel:
                      nonnegative=("motor_inertia", "arm_inertia", "viscous_friction", "arm_mass", "forearm_mass",
                                   "gravity"),
                      units=dict(arm_length="m", gravity="m/s^2"))
+
+    @classmethod
+    def for_robot(cls, params) -> "DualModeModel":
+        """The model a designer of the five-bar ``params`` (``Par2Params``) has: PAR2's own datasheet and
+        CAD values (the defaults) for PAR2 itself (``params`` equal to ``Par2Params()``, the payload
+        aside), else that robot's values: I_m = drive_inertia, I_a = arm_inertia [kg m^2], f_v =
+        viscous_friction [N m s/rad], M_arm = arm_mass, M_forearm = rod_mass [kg], l = arm_length [m],
+        g = gravity [m/s^2] (eq. 15-17 neglect the platform). A scenario's [controllers.model] table
+        changes any of them."""
+        from ..robots.par2 import Par2Params
+
+        if dataclasses.replace(params, payload_mass=0.0) == Par2Params():
+            return cls()
+        return cls(motor_inertia=params.drive_inertia, arm_inertia=params.arm_inertia,
+                   viscous_friction=params.viscous_friction, arm_mass=params.arm_mass, forearm_mass=params.rod_mass,
+                   arm_length=params.arm_length, gravity=params.gravity)
 
     def nominal_parameters(self) -> np.ndarray:
         """a_nom of eq. (17)."""

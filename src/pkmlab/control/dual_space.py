@@ -239,6 +239,25 @@ def dual_space_step(kind, p, g, state, q, z, xr, xdr, xddr, qr, qdr, qddr, Ts, J
     return OK
 
 
+_R4_M_TOT, _R4_I_TOT = 0.625, _I_NOM  # pkmlab's R4 model (robots.delta_family.r4_params): M_tot [kg], I_tot [kg m^2]
+
+
+def robot_gain_defaults(kind: str, params) -> dict:
+    """The gains of a dual-space controller that are its model of the robot, for the Delta-family robot
+    ``params`` (``DeltaFamilyParams``), where a scenario leaves them out: the feedforward's K_ffc = the
+    model's M_tot [kg] and K_ffj = its I_tot [kg m^2] (the dataclass defaults are R4's, 0.625 and
+    0.010925); the adaptive's bounds, the paper's (0.525-1.0 kg, 0.006-0.018 kg m^2 around R4's M_tot and
+    I_tot) scaled by M_tot / 0.625 and I_tot / 0.010925 (exactly the paper's for R4). {} for the joint PD."""
+    M, I = params.moving_mass, params.joint_inertia
+    if kind == "dual_space_ff":
+        return {"k_ffc": M, "k_ffj": I}
+    if kind == "dual_space_adaptive":
+        g = DualSpaceAdaptiveGains()
+        sm, si = M / _R4_M_TOT, I / _R4_I_TOT
+        return {"m_tot_bounds": tuple(v * sm for v in g.m_tot_bounds), "i_tot_bounds": tuple(v * si for v in g.i_tot_bounds)}
+    return {}
+
+
 class _DualSpaceBase:
     """Gains (frozen) + state + the compiled step. ``step(q, z, ref)`` with z = [x, x'] the
     Cartesian estimate and ref a RefSample (x, xd, xdd, q, qd, qdd)."""

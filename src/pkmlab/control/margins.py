@@ -750,3 +750,233 @@ def gains_at_bandwidth(kind: str, gains, w: float, design: dict | None = None, z
     if "ki_ratio" in d:
         ch["ki"] = d["ki_ratio"] * M * w**3
     return dataclasses.replace(gains, **ch)
+
+
+# ---------------------------------------------------------------------------
+# One loop from plain objects, and the bandwidth search
+# ---------------------------------------------------------------------------
+
+
+def make_loop(family: str, kind: str, gains, pose, robot, model_robot, transmission, actuator, Ts: float,
+              estimator_kind: str, estimator_params=None, dm_model=None, friction: str = "moving") -> Loop:
+    """The discrete loop (module docstring) of a ``kind`` controller with ``gains`` at the plate
+    position ``pose`` [m]: the plant ``robot`` (with ``transmission``, None = rigid), the drives
+    ``actuator`` (current loop tau_c [s], delay [periods]), the control period ``Ts`` [s], the
+    controllers' kinematic model ``model_robot`` (the nominal robot), the estimator (``estimator_kind``
+    and its parameters: the Delta family's FK differentiator cutoff, the five-bar's HGO) and, for the
+    Dual Mode, its ``dm_model`` (DualModeModel)."""
+    pose = np.asarray(pose, float)
+    A, B, C, D, lam = plant_continuous(robot, pose, transmission, actuator.current_loop_time_constant, friction)
+    P0 = _zoh(A, B, C, D, Ts)
+    if family == "delta":
+        fc = getattr(estimator_params, "velocity_cutoff_hz", 0.0) if estimator_params is not None else 0.0
+        K = delta_controller(kind, gains, model_robot, pose, Ts, fc)
+    else:
+        est = velocity_estimator(estimator_kind, estimator_params, Ts, 2)
+        K = five_bar_controller(kind, gains, dm_model, est, model_robot.inverse_kinematics(pose), Ts)
+    n = P0.B.shape[1]
+    rigid = transmission is None or transmission.rigid
+    info = {"pose": pose, "plant_model": "rigid" if rigid else "elastic", "friction": friction}
+    return Loop(P0, (actuator.delay_samples,) * n, K, Ts, lam, info)
+
+
+def largest_feasible_bandwidth(score, ws, x_nom, grid, rtol: float = 0.01, rounds: int = 6):
+    """The largest w of the increasing bandwidths ``ws`` [rad/s] with ``score(w, x) >= 1`` (the
+    margins met, ``margin_score``) at every plate position x of ``grid`` and at ``x_nom``, or None.
+
+    w is scanned down from the top of ``ws``; the first feasible one is refined by bisection (in log w)
+    to ``rtol`` against the infeasible one above it. The poses checked meanwhile are ``x_nom`` and the
+    worst found so far: the result is then checked over the whole grid, a grid pose that fails joins
+    the checked poses, and the search reruns (a cutting-plane search, at most ``rounds`` times)."""
+    checked = [np.asarray(x_nom, float)]
+
+    def feasible(w):
+        return all(score(w, x) >= 1.0 for x in checked)
+
+    def largest():
+        i = next((j for j in range(len(ws) - 1, -1, -1) if feasible(ws[j])), None)
+        if i is None:
+            return None
+        lo = ws[i]
+        if i + 1 == len(ws):
+            return lo
+        hi = ws[i + 1]
+        while hi / lo - 1.0 > rtol:
+            mid = math.sqrt(lo * hi)
+            if feasible(mid):
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    for _ in range(rounds):
+        w = largest()
+        if w is None:
+            return None
+        scores = [score(w, x) for x in grid]
+        if not scores:
+            return w
+        j = int(np.argmin(scores))
+        if scores[j] >= 1.0:
+            return w
+        checked.append(np.asarray(grid[j], float))
+    return None
+
+
+# ---------------------------------------------------------------------------
+# Gains for any robot (issue 15): the built-in scenarios' design, placed on a robot's own inertia
+# ---------------------------------------------------------------------------
+
+FEEDBACK_FIELDS = {("delta", "dual_space_ff"): ("kp", "ki", "kd"), ("delta", "dual_space_adaptive"): ("kp", "ki", "kd"),
+                   ("delta", "pd"): ("kp", "kd"), ("five_bar", "pd"): ("kp", "kd"), ("five_bar", "dual_mode"): ("lam", "K")}
+"""The gains the margins design places together, per built-in (family, kind): the linear feedback."""
+AUTO_ZETA = {("delta", "dual_space_ff"): 0.5, ("delta", "dual_space_adaptive"): 0.5, ("delta", "pd"): 1.0,
+             ("five_bar", "pd"): 1.0, ("five_bar", "dual_mode"): 1.0}
+"""Damping ratio of each design, the built-in scenarios' (docs/prediction.md section 2): the Cartesian
+PID zeta = 0.5 (R4's; the margins are set by k_d, so it doubles the bandwidth at the same k_d), the
+joint PDs and the Dual Mode zeta = 1 (R4's joint PD at 0.5 is unstable)."""
+AUTO_KI_RATIO = 0.1
+"""r in k_i = r M w^3: the PID's integral zero at w/10 (R4's, ``DualSpaceFFGains``)."""
+AUTO_SCAN_POINTS = 30
+"""Bandwidths scanned, log-spaced over [AUTO_W_SPAN^-1, 1] x ``auto_w_max``."""
+AUTO_W_SPAN = 1000.0
+AUTO_ADAPTIVE_REFERENCE = {"kp": 22930.0, "gamma": (1.0, 7.5e-4), "lambda0": 1000.0, "jtj": 22.0}
+"""The built-in R4 adaptive controller the auto adaptation is scaled from: gamma = 5 x the paper's
+(0.2, 1.5e-4) at K_p = 22 930 N/m, lambda_0 = 1000 1/s, J_m^T J_m ~ 22 m^-2 (experiments/delta_family.py,
+GAMMA_SCALE, LAMBDA0). The adaptation speed goes as gamma / K_p, and the inertia's also as
+(J_m^T J_m)^-2 (``delta_family.delta_gains``: the same rule placed the nominal Delta's)."""
+
+
+def feedback_identity(family: str, kind: str, gains, dm_model=None) -> tuple:
+    """What the linear loop of a built-in controller depends on besides the gains the design places: the
+    dual-space feedforward and adaptive share their Cartesian PID (one placement serves both); the Dual
+    Mode's d, alpha, gamma_4 and model enter its linear feedback (``dual_mode_linear_gains``)."""
+    if family == "delta" and kind in ("dual_space_ff", "dual_space_adaptive"):
+        return ("dual_space_pid",)
+    if kind == "dual_mode":
+        return (kind, gains.d, gains.alpha, gains.gamma[3], dm_model)
+    return (kind,)
+
+
+def auto_w_max(Ts: float, tau_c: float) -> float:
+    """[rad/s] the top of the bandwidth scan: 2 / (1.5 Ts + tau_c), where the phase lag of the delay,
+    the zero-order hold and the current loop, w (1.5 Ts + tau_c), is already ~115 deg; no design meets
+    30 deg of phase margin there."""
+    return 2.0 / (1.5 * Ts + tau_c)
+
+
+def cartesian_inertia(robot, pose) -> tuple[float, float]:
+    """(M [kg], mean eigenvalue of J_m^T J_m [m^-2]) at ``pose``: M = M_tot + I_tot mean eig(J_m^T J_m),
+    the inertia a Delta-family robot's Cartesian feedback sees (``delta_family.nominal_cartesian_mass``)."""
+    Jm = robot.inverse_jacobian(pose)
+    jtj = float(np.mean(np.linalg.eigvalsh(Jm.T @ Jm)))
+    return robot.params.moving_mass + robot.params.joint_inertia * jtj, jtj
+
+
+def auto_design(family: str, kind: str, model_robot, dm_model, x_nom) -> dict:
+    """The design ``gains_at_bandwidth`` re-places for a built-in controller on the robot's own inertia
+    at the nominal pose ``x_nom``: {"inertia", ["ki_ratio"], "zeta", "jtj"}.
+
+    * Delta family, Cartesian PID (feedforward, adaptive): M = M_tot + I_tot mean eig(J_m^T J_m) [kg];
+      k_p = M w^2, k_d = 2 zeta M w, k_i = 0.1 M w^3, zeta = 0.5.
+    * Delta family, joint PD: I = M / mean eig(J_m^T J_m) [kg m^2]; k_p = I w^2, k_d = 2 I w.
+    * Five-bar PD and Dual Mode: I = I_m + I_a of the Dual Mode model (the robot's own,
+      ``DualModeModel.for_robot``) [kg m^2]; PD k_p = I w^2, k_d = 2 I w; Dual Mode lambda = w / 2,
+      K = 2 I w (K lambda = I w^2)."""
+    zeta = AUTO_ZETA[(family, kind)]
+    if family == "delta":
+        M, jtj = cartesian_inertia(model_robot, x_nom)
+        if kind == "pd":
+            return {"inertia": M / jtj, "zeta": zeta, "jtj": jtj}
+        return {"inertia": M, "ki_ratio": AUTO_KI_RATIO, "zeta": zeta, "jtj": jtj}
+    if dm_model is None:  # the PD: the Dual Mode model's inertia, the robot's own
+        from .dual_mode import DualModeModel
+
+        dm_model = DualModeModel.for_robot(model_robot.params)
+    return {"inertia": dm_model.motor_inertia + dm_model.arm_inertia, "zeta": zeta}
+
+
+def auto_extras(family: str, kind: str, placed, design: dict) -> dict:
+    """The gains the design sets besides the feedback: the dual-space adaptive's lambda_0 and gamma,
+    scaled from R4's (``AUTO_ADAPTIVE_REFERENCE``): gamma_1 = 1.0 k_p / 22 930, gamma_2 = 7.5e-4 k_p /
+    22 930 (22 / mean eig(J_m^T J_m))^2. Others: none (their defaults for the robot stand)."""
+    if (family, kind) != ("delta", "dual_space_adaptive"):
+        return {}
+    ref = AUTO_ADAPTIVE_REFERENCE
+    s = placed.kp / ref["kp"]
+    return {"lambda0": ref["lambda0"], "gamma": (ref["gamma"][0] * s, ref["gamma"][1] * s * (ref["jtj"] / design["jtj"]) ** 2)}
+
+
+def loop_score(loop: Loop, band: float = 0.01) -> float:
+    """``margin_score`` of the loop (classical, loop-at-a-time), fast: the crossovers found on the
+    frequency grid by linear interpolation, and refined on the exact response (``loop_margins``) only
+    when the score is within ``band`` of 1, where the decision is made (the grid's interpolation error is
+    ~1e-3 of the margins: 3000 log points plus the dense bands around the robot's modes)."""
+    st = closed_loop_stability(loop)
+    if not st["stable"]:
+        return -1.0 - (st["spectral_radius"] - 1.0)
+    w = frequency_grid(loop)
+    L = loop.loop_gain(w)
+    ch = [siso_margins(loop_at_a_time(L, i), w, loop.Ts) for i in range(loop.n)]
+    s = margin_score({"stable": True, "channels": ch})
+    if abs(s - 1.0) < band:
+        s = margin_score(loop_margins(loop, w, mimo=False))
+    return s
+
+
+def _pose_margins(loop: Loop) -> dict:
+    m = loop_margins(loop, mimo=False)
+    m["score"] = margin_score(m)
+    return m
+
+
+def place_gains(family: str, kind: str, base_gains, x_nom, grid, loop_at, Ts: float, tau_c: float,
+                design: dict, rtol: float = 0.01) -> dict:
+    """The built-in design's gains for one controller: the largest bandwidth w whose gains
+    (``gains_at_bandwidth`` of ``design``, ``auto_design``) meet >= 6 dB both ways and >= 30 deg in
+    every channel (loop-at-a-time, ``margin_score``) at ``x_nom`` and at every pose of ``grid``
+    (``largest_feasible_bandwidth``), with ``auto_extras``. ``loop_at(gains, pose)`` builds the loop
+    (``make_loop``). Returns {"w_rad_s", "zeta", "inertia", "gains" (the dataclass), "nominal",
+    "worst" (each {"pose", "gm_db", "gm_lower_db", "pm_deg", "score", "stable"}), "searched"};
+    ValueError when no scanned w meets the margins."""
+    zeta = design["zeta"]
+    top = auto_w_max(Ts, tau_c)
+    ws = np.geomspace(top / AUTO_W_SPAN, top, AUTO_SCAN_POINTS)
+    cache = {}
+
+    def gains_at(w):
+        g = gains_at_bandwidth(kind, base_gains, w, design, zeta)
+        extra = auto_extras(family, kind, g, design)
+        return dataclasses.replace(g, **extra) if extra else g
+
+    def score(w, x):
+        key = (float(w), tuple(np.round(np.asarray(x, float), 12)))
+        if key not in cache:
+            cache[key] = loop_score(loop_at(gains_at(w), x))
+        return cache[key]
+
+    w = largest_feasible_bandwidth(score, ws, x_nom, grid, rtol)
+    if w is None:
+        raise ValueError(f"no bandwidth in [{ws[0]:.3g}, {ws[-1]:.3g}] rad/s meets {GM_REQUIRED_DB:g} dB / "
+                         f"{PM_REQUIRED_DEG:g} deg for this {kind} on this robot and plant")
+    g = gains_at(w)
+
+    def summary(x):
+        m = _pose_margins(loop_at(g, x))
+        return {"pose": [float(v) for v in x], "stable": m["stable"], "spectral_radius": m["spectral_radius"],
+                "gm_db": m["min"]["gm_db"], "gm_lower_db": m["min"]["gm_lower_db"], "pm_deg": m["min"]["pm_deg"],
+                "score": m["score"]}
+
+    worst_x = x_nom
+    if len(grid):
+        worst_x = grid[int(np.argmin([score(w, x) for x in grid]))]
+    return {"w_rad_s": float(w), "zeta": zeta, "inertia": design["inertia"], "gains": g,
+            "nominal": summary(x_nom), "worst": summary(worst_x), "searched": int(len(grid))}
+
+
+def box_grid(lo, hi, n: int, expand: float = EXPAND, inside=None) -> np.ndarray:
+    """Plate positions on an n-per-axis grid of the box [lo, hi] [m] expanded by ``expand`` on each side,
+    those for which ``inside(x)`` holds (the worst-pose grid, module docstring)."""
+    axes = [np.linspace(a - expand, c + expand, n) for a, c in zip(lo, hi)]
+    X = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
+    return np.array([x for x in X if inside is None or inside(x)])

@@ -20,17 +20,15 @@ from ..control.margins import (
     GRID_POINTS,
     Loop,
     PM_REQUIRED_DEG,
-    _zoh,
-    delta_controller,
+    box_grid,
     design_of,
     dual_mode_linear_gains,
-    five_bar_controller,
     gains_at_bandwidth,
+    largest_feasible_bandwidth,
     loop_margins,
     margin_score,
+    make_loop,
     margins_ok,
-    plant_continuous,
-    velocity_estimator,
 )
 
 
@@ -83,10 +81,7 @@ def pose_grid(b, n: int | None = None, expand: float = EXPAND) -> np.ndarray:
     [m] on each side, inside the workspace (default n: ``GRID_POINTS``)."""
     lo, hi = _trajectory_box(b)
     n = GRID_POINTS[b.family] if n is None else n
-    axes = [np.linspace(a - expand, c + expand, n) for a, c in zip(lo, hi)]
-    X = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
-    keep = [x for x in X if b.true_robot.workspace.contains(x) and b.model.workspace.contains(x)]
-    return np.array(keep)
+    return box_grid(lo, hi, n, expand, lambda x: b.true_robot.workspace.contains(x) and b.model.workspace.contains(x))
 
 
 def _feedback_gains(kind: str, gains, model=None) -> dict:
@@ -111,20 +106,9 @@ def build_loop(b, rc, pose, plant_model: str = "elastic", gains=None, transmissi
     gains = rc.gains if gains is None else gains
     act = b.resolved.actuator if actuator is None else actuator
     tr = scenario_transmission(b, plant_model) if transmission == "auto" else transmission
-    pose = np.asarray(pose, float)
-    A, B, C, D, lam = plant_continuous(b.true_robot, pose, tr, act.current_loop_time_constant, friction)
-    P0 = _zoh(A, B, C, D, b.Ts)
     ep = rc.estimator_params if estimator_params is None else estimator_params
-    kind = rc.kind.kind
-    if b.family == "delta":
-        fc = getattr(ep, "velocity_cutoff_hz", 0.0) if ep is not None else 0.0
-        K = delta_controller(kind, gains, b.model, pose, b.Ts, fc)
-    else:
-        est = velocity_estimator(rc.estimator.kind, ep, b.Ts, 2)
-        K = five_bar_controller(kind, gains, rc.model, est, b.model.inverse_kinematics(pose), b.Ts)
-    n = P0.B.shape[1]
-    info = {"pose": pose, "plant_model": "rigid" if tr is None or tr.rigid else "elastic", "friction": friction}
-    return Loop(P0, (act.delay_samples,) * n, K, b.Ts, lam, info)
+    return make_loop(b.family, rc.kind.kind, gains, pose, b.true_robot, b.model, tr, act, b.Ts, rc.estimator.kind, ep,
+                     rc.model, friction)
 
 
 def _jsonable(v):
@@ -299,44 +283,15 @@ def propose_gains(scenario, controller: str, plant_model: str = "elastic", gm_db
         m = loop_margins(lp, mimo=criterion == "disk_mimo")
         return margin_score(m, gm_db, pm_deg, criterion), m
 
-    def feasible(w, ep, zeta, checked):
-        g = gains_at_bandwidth(kind, rc.gains, w, design, zeta)
-        return all(ok_at(g, ep, x)[0] >= 1.0 for x in checked)
-
-    def largest(ep, zeta, checked):
-        ws = w0 * np.geomspace(w_range[0], w_range[1], n_scan)
-        i = next((j for j in range(len(ws) - 1, -1, -1) if feasible(ws[j], ep, zeta, checked)), None)
-        if i is None:
-            return None
-        lo = ws[i]
-        if i + 1 == len(ws):
-            return lo
-        hi = ws[i + 1]
-        while hi / lo - 1.0 > rtol:
-            mid = math.sqrt(lo * hi)
-            if feasible(mid, ep, zeta, checked):
-                lo = mid
-            else:
-                hi = mid
-        return lo
-
     by_option = {}
     best = None
     for ep in cands:
         for zeta in zetas:
-            checked = [x_nom]
-            for _ in range(6):
-                w = largest(ep, zeta, checked)
-                if w is None:
-                    break
-                g = gains_at_bandwidth(kind, rc.gains, w, design, zeta)
-                scores = [ok_at(g, ep, x)[0] for x in X]
-                j = int(np.argmin(scores))
-                if scores[j] >= 1.0:
-                    break
-                checked.append(X[j])
-            else:
-                w = None
+            def score(w, x, ep=ep, zeta=zeta):
+                return ok_at(gains_at_bandwidth(kind, rc.gains, w, design, zeta), ep, x)[0]
+
+            ws = w0 * np.geomspace(w_range[0], w_range[1], n_scan)
+            w = largest_feasible_bandwidth(score, ws, x_nom, X, rtol)
             label = f"zeta={zeta:g}"
             if b.family == "delta":
                 label = f"cutoff_hz={ep.velocity_cutoff_hz:g}, " + label
@@ -359,6 +314,63 @@ def propose_gains(scenario, controller: str, plant_model: str = "elastic", gm_db
         out["velocity_cutoff_hz"] = ep.velocity_cutoff_hz
     out["margins"] = controller_margins(b, rc, plant_model, ("nominal", "worst"), g, X, friction=friction,
                                         estimator_params=ep, transmission=tr)
+    return _jsonable(out)
+
+
+def auto_gains(scenario, controllers=None) -> dict:
+    """The gains the margins design places ("auto", ``scenarios.schema._place_auto``) for the scenario's
+    controllers (a built-in name, a file or a Scenario; ``controllers``: names, default every built-in
+    controller): each one's linear feedback (and the adaptive's lambda_0, gamma) set to "auto", the
+    rest of its table as the scenario gives it. Returns a JSON-able {"scenario", "robot",
+    "plant_model", "controllers": {name: {"kind", "w_rad_s", "zeta", "inertia", "gains" (the placed
+    values), "nominal", "worst" ({"pose", "gm_db", "gm_lower_db", "pm_deg", ...}), "seconds"}},
+    "skipped": {name: why}, "gains": {"<controller>.<field>[i]": value}} (the last, a `pkmlab tune`-style
+    gains file that `pkmlab run --gains` applies). ConfigError for an unknown or plug-in controller named."""
+    from ..control.margins import FEEDBACK_FIELDS
+    from ..errors import ConfigError
+    from ..scenarios import Scenario, resolve
+    from ..scenarios import registry as R
+    from ..scenarios.schema import AUTO, load
+
+    sc = load(scenario) if isinstance(scenario, str) else scenario
+    if not isinstance(sc, Scenario):
+        raise ConfigError(f"a scenario name, a file or a Scenario, got {type(scenario).__name__}")
+    res = resolve(sc)
+    names = [c.name for c in sc.controllers]
+    for n in controllers or ():
+        if n not in names:
+            raise ConfigError(f"{sc.name} has no controller {n!r} (its controllers: {', '.join(names)})")
+    d = sc.to_dict()
+    chosen, skipped = [], {}
+    for c, rc in zip(d["controllers"], res.controllers):
+        if controllers and c["name"] not in controllers:
+            continue
+        fb = FEEDBACK_FIELDS.get((res.family, rc.kind.kind))
+        if fb is None or not R.is_builtin(rc.kind):
+            why = f"{rc.kind.kind!r} is a plug-in controller: no automatic gains"
+            if controllers:
+                raise ConfigError(f"{sc.name}: controller {c['name']!r}: {why}")
+            skipped[c["name"]] = why
+            continue
+        extra = ("lambda0", "gamma") if rc.kind.kind == "dual_space_adaptive" else ()
+        c["gains"] = {**c["gains"], **{f: AUTO for f in fb + extra}}
+        chosen.append(c["name"])
+    placed = resolve(Scenario.from_dict(d, sc.where, sc.folder)) if chosen else res
+    out = {"scenario": sc.name, "robot": res.robot_name, "family": res.family, "controllers": {}, "skipped": skipped,
+           "gains": {}}
+    for rc in placed.controllers:
+        if rc.name not in chosen:
+            continue
+        a = rc.auto
+        out["plant_model"] = a["plant_model"]
+        out["controllers"][rc.name] = {"kind": rc.kind.kind, "w_rad_s": a["w_rad_s"], "zeta": a["zeta"],
+                                       "inertia": a["inertia"], "gains": dict(a["values"]), "nominal": a["nominal"],
+                                       "worst": a["worst"], "searched": a["searched"], "seconds": a["seconds"]}
+        for f, v in a["values"].items():
+            if isinstance(v, tuple):
+                out["gains"].update({f"{rc.name}.{f}[{i}]": float(e) for i, e in enumerate(v)})
+            else:
+                out["gains"][f"{rc.name}.{f}"] = float(v)
     return _jsonable(out)
 
 
@@ -476,6 +488,6 @@ derivative gain (what the rotor sees above the transmission's resonance), not by
 the bandwidth doubles at the same k_d (an underdamped rigid-robot response: ~16 % overshoot)."""
 
 
-__all__ = ["scenario_transmission", "nominal_pose", "pose_grid", "build_loop", "controller_margins",
+__all__ = ["auto_gains", "scenario_transmission", "nominal_pose", "pose_grid", "build_loop", "controller_margins",
            "scenario_margins", "propose_gains", "markdown_rows", "report_markdown", "PROPOSED_GAINS",
            "PROPOSED_GAINS_ZETA_HALF"]

@@ -75,7 +75,8 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append(f"![Dual Mode adaptive parameters]({prefix}{figs['adaptation']})\n")
     L.append("### Gains: the paper's Table II beside ours\n")
     L.append("The paper's gains come without units; ours are SI, each controller's feedback placed for the "
-             "pkmlab PAR2 model" + (f" ({feedback})" if feedback else "") + ".\n")
+             + (feedback if feedback.startswith("robot ") else "pkmlab PAR2 model" + (f" ({feedback})" if feedback else ""))
+             + ".\n")
     L.append("| Parameter | Paper (Table II) | pkmlab |")
     L.append("|---|---|---|")
     for row in gains:
@@ -278,11 +279,47 @@ def feedback_note(result, rl: dict) -> str:
     as in ``control.margins.gains_at_bandwidth``)."""
     g, p = result.runs[rl["dual_mode"]].gains, result.runs[rl["pd"]].gains
     rc = next(c for c in result.resolved.controllers if c.name == rl["dual_mode"])
+    rcs = [next(c for c in result.resolved.controllers if c.name == rl[k]) for k in ("pd", "dual_mode")]
+    if any(c.auto.get("w_rad_s") for c in rcs):  # "auto": placed by the margins design on this robot
+        return f"robot {result.resolved.robot_name}: " + auto_note(result)
     inertia = rc.model.motor_inertia + rc.model.arm_inertia
     w_pd, w_dm = math.sqrt(p.kp / inertia), math.sqrt(g.K * g.lam / inertia)
-    return (f"on the nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
-            f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s; the built-in scenario "
-            "places each at the largest bandwidth meeting 6 dB / 30 deg on its elastic robot, docs/prediction.md")
+    own = _builtin_gains(result.scenario)
+    return (f"on the Dual Mode model's nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
+            f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s"
+            + ("; the built-in scenario places each at the largest bandwidth meeting 6 dB / 30 deg on its elastic "
+               "robot, docs/prediction.md" if own else "; the scenario's own gains, not placed by pkmlab"))
+
+
+def _builtin_gains(sc) -> bool:
+    """Whether ``sc`` runs a built-in scenario's robot and controllers as that scenario has them (any
+    trajectory, plant or protocol change aside, e.g. its rigid twin or ``--set trajectory.cycles=1``)."""
+    from ..scenarios import Scenario, builtin_names
+    from .pipeline import RIGID_SUFFIX
+
+    name = sc.name[:-len(RIGID_SUFFIX)] if sc.name.endswith(RIGID_SUFFIX) else sc.name
+    if name not in builtin_names():
+        return False
+    b = Scenario.builtin(name)
+    return sc.robot == b.robot and sc.controllers == b.controllers
+
+
+def auto_note(result) -> str:
+    """Where the "auto" gains of a run come from, with the margins they were placed at: "gains placed by the
+    margins design on this robot (elastic plant): PD w = .. rad/s, GM x dB / PM y deg at the nominal pose,
+    .. at the worst; ..." ('' if none is "auto")."""
+    parts = []
+    for rc in result.resolved.controllers:
+        a = rc.auto
+        if not a.get("w_rad_s"):
+            continue
+        n, wst = a["nominal"], a["worst"]
+        parts.append(f"{rc.name} w = {a['w_rad_s']:.1f} rad/s, GM {n['gm_db']:.1f} dB / PM {n['pm_deg']:.1f} deg at "
+                     f"the nominal pose, {wst['gm_db']:.1f} dB / {wst['pm_deg']:.1f} deg at the worst")
+    if not parts:
+        return ""
+    plant = next(rc.auto["plant_model"] for rc in result.resolved.controllers if rc.auto.get("w_rad_s"))
+    return f"gains placed by the margins design on this robot ({plant} plant; >= 6 dB / 30 deg): " + "; ".join(parts)
 
 
 def gains_table(result, rl: dict) -> list[tuple[str, str, str]]:
@@ -318,8 +355,10 @@ def _delta_note(result, exp) -> str | None:
         return None
     what = "the built-in " + sc.robot.preset if sc.robot.preset else "given in the scenario"
     ff = "" if k_ffc is None else f"; the feedforward's K_ffc = {k_ffc:.3f} kg (the model's M_tot = {params.moving_mass:.3f} kg)"
-    return (f"Robot {result.resolved.robot_name} ({what}, {params.n_legs} legs), controllers with the scenario's "
-            f"gains{ff}. No paper values to compare with.")
+    note = auto_note(result)
+    return (f"Robot {result.resolved.robot_name} ({what}, {params.n_legs} legs), controllers with "
+            + (f"{note} (the others: the scenario's gains)" if note else "the scenario's gains")
+            + f"{ff}. No paper values to compare with.")
 
 
 def delta_family_section(result, figs: dict, prefix: str = "") -> str:

@@ -27,6 +27,7 @@ Python: ``Scenario.from_toml(path)``, ``Scenario.builtin("r4-30g")``, ``scenario
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -35,6 +36,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
@@ -173,6 +175,7 @@ class Scenario(Spec):
                 R.import_modules(data["imports"], folder)
             except ScenarioError as e:
                 raise e.located(where) from None
+        data = _expand_auto(data)
         try:
             sc = cls.model_validate(data)
         except ValidationError as e:
@@ -459,6 +462,7 @@ class ResolvedController:
     estimator_params: Any
     refs: dict[str, str] = field(default_factory=dict)  # gain field -> "@step" / "@scenario/step"
     description: str = ""
+    auto: dict = field(default_factory=dict)  # the gains placed by the margins design ("auto"): ``_place_auto``
 
 
 @dataclass(frozen=True)
@@ -513,17 +517,60 @@ def resolve_robot(r: RobotSpec, default_name: str):
     return r.family, r.name or default_name, params
 
 
-def _gains(rec: R.ControllerKind, table: dict, path: str):
-    refs, plain = {}, {}
+AUTO = "auto"
+"""A gain's value (or the whole ``gains``) that the margins design places for the scenario's robot."""
+
+
+def _expand_auto(data: dict) -> dict:
+    """``gains = "auto"`` of a controller as every field of its kind's gains "auto" (a per-field "auto",
+    like a "@step" reference, is the same thing for one field). Left as is when the family or the kind
+    is unknown (the validation then says so)."""
+    ctrls = data.get("controllers")
+    if not isinstance(ctrls, list) or not any(isinstance(c, dict) and c.get("gains") == AUTO for c in ctrls):
+        return data
+    robot = data.get("robot") if isinstance(data.get("robot"), dict) else {}
+    pre = R.ROBOT_PRESETS.get(robot.get("preset")) if isinstance(robot.get("preset"), str) else None
+    family = pre.family if pre is not None else robot.get("family")
+    out = []
+    for c in ctrls:
+        if isinstance(c, dict) and c.get("gains") == AUTO and isinstance(c.get("kind"), str):
+            try:
+                rec = R.controller(family, c["kind"])
+            except (ScenarioError, KeyError, TypeError):
+                out.append(c)
+                continue
+            c = {**c, "gains": {k: AUTO for k in field_names(rec.gains)}}
+        out.append(c)
+    return {**data, "controllers": out}
+
+
+def _robot_defaults(family: str, rec: R.ControllerKind, params):
+    """The gains dataclass with the fields that model the robot at the scenario robot's values (the
+    dual-space feedforward's K_ffc / K_ffj, the adaptive's bounds: ``dual_space.robot_gain_defaults``);
+    None (the dataclass defaults) for the other kinds."""
+    from ..control import dual_space as DS
+
+    if family == "delta" and R.is_builtin(rec) and rec.gains in (DS.DualSpaceFFGains, DS.DualSpaceAdaptiveGains):
+        return rec.gains(**DS.robot_gain_defaults(rec.kind, params))
+    return None
+
+
+def _gains(rec: R.ControllerKind, table: dict, path: str, base=None):
+    """(gains, refs, auto fields) of a controller's table: "@STEP" values are references, "auto" values
+    placed later (``_place_auto``; here their dataclass values, ``base``'s or the defaults, hold)."""
+    refs, plain, auto = {}, {}, []
     names = field_names(rec.gains)
     for k, v in table.items():
-        if isinstance(v, str) and v.startswith("@"):
+        if isinstance(v, str) and (v.startswith("@") or v == AUTO):
             if k not in names:
                 raise unknown_key(path, k, names)
-            refs[k] = v
+            if v == AUTO:
+                auto.append(k)
+            else:
+                refs[k] = v
         else:
             plain[k] = v
-    return build(rec.gains, plain, path, label=f"{rec.kind} gains"), refs
+    return build(rec.gains, plain, path, base=base, label=f"{rec.kind} gains"), refs, tuple(auto)
 
 
 def resolve(sc: Scenario) -> Resolved:
@@ -576,7 +623,8 @@ def resolve(sc: Scenario) -> Resolved:
             raise ScenarioError(f"{path}.name", "a name no other controller of the scenario has", c.name)
         seen.add(c.name)
         rec = R.controller(family, c.kind, f"{path}.kind")
-        gains, refs = _gains(rec, c.gains, f"{path}.gains")
+        gains, refs, auto = _gains(rec, c.gains, f"{path}.gains", _robot_defaults(family, rec, params))
+        _check_auto(family, rec, auto, c.gains, f"{path}.gains")
         for k, ref in refs.items():
             target = ref[1:]
             if "/" in target:
@@ -596,7 +644,9 @@ def resolve(sc: Scenario) -> Resolved:
                                     f"scenario ({', '.join(valued) or 'none'})", ref,
                                     hint=closest(target, valued) if valued else "")
         if rec.model is not None:
-            model = build(rec.model, c.model, f"{path}.model", label=f"{rec.kind} model")
+            # the model defaults to the scenario's own robot (PAR2's datasheet values for PAR2)
+            base = rec.model.for_robot(params) if hasattr(rec.model, "for_robot") else None
+            model = build(rec.model, c.model, f"{path}.model", base=base, label=f"{rec.kind} model")
         elif c.model:
             raise ScenarioError(f"{path}.model", f"no table: controller kind {c.kind!r} has no model of its own", c.model)
         else:
@@ -615,7 +665,8 @@ def resolve(sc: Scenario) -> Resolved:
         _built(lambda: est.build(est_params, sc.plant.Ts, robot), f"{path}.estimator.params", est.params,
                f"{est_kind} parameters {at}")
         _built(lambda: rec.build(gains, model, sc.plant.Ts, robot), f"{path}.gains", rec.gains, f"{rec.kind} gains {at}")
-        ctrls.append(ResolvedController(c.name, rec, gains, model, est, est_params, refs, c.description))
+        ctrls.append(ResolvedController(c.name, rec, gains, model, est, est_params, refs, c.description,
+                                        {"fields": auto} if auto else {}))
 
     steps = {}
     for i, s in enumerate(sc.steps):
@@ -663,8 +714,99 @@ def resolve(sc: Scenario) -> Resolved:
             raise ScenarioError(f"plant.faults[{i}].joint", f"a joint index in 0..{robot.n_joints - 1} (0-based), or -1 "
                                 "(every joint)", fp.joint)
         faults.append(fp)
+    if any(c.auto for c in ctrls):
+        ctrls = [_place_auto(sc, family, robot, plant_params, actuator, traj, tparams, c, f"controllers[{i}].gains")
+                 if c.auto else c for i, c in enumerate(ctrls)]
     return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams,
                     tuple(ctrls), steps, supervisor, tuple(faults))
+
+
+# -- "auto" gains: the margins design on the scenario's robot ----------------------------------------
+
+def _check_auto(family: str, rec: R.ControllerKind, auto: tuple, table: dict, path: str) -> None:
+    """"auto" only for pkmlab's own controllers, and for the linear feedback all together or not at all."""
+    from ..control.margins import FEEDBACK_FIELDS
+
+    if not auto:
+        return
+    fb = FEEDBACK_FIELDS.get((family, rec.kind))
+    if fb is None or not R.is_builtin(rec):
+        raise ScenarioError(f"{path}.{auto[0]}", f"a value: \"auto\" gains are placed for pkmlab's own controllers "
+                            f"only ({', '.join(f'{f}/{k}' for f, k in FEEDBACK_FIELDS)}); {rec.kind!r} is a plug-in "
+                            "controller, give its gains", AUTO)
+    some = [f for f in fb if f in auto]
+    if some and len(some) < len(fb):
+        rest = [f for f in fb if f not in auto]
+        raise ScenarioError(f"{path}.{rest[0]}", f"\"auto\" too: the margins design places {', '.join(fb)} together "
+                            f"(all \"auto\" or none)", table.get(rest[0]))
+
+
+_AUTO_MEMO: dict[str, dict] = {}
+"""Placed gains per process, keyed on everything the design reads (deterministic: a rerun gives the
+same numbers, so the memo only saves time)."""
+
+
+def _place_auto(sc: Scenario, family: str, robot, plant_params, actuator, traj: R.TrajectoryKind, tparams: dict,
+                rc: ResolvedController, path: str) -> ResolvedController:
+    """``rc`` with its "auto" gains placed by the built-in scenarios' margins design
+    (``control.margins.place_gains``) for the scenario's nominal robot (payload and model errors are
+    unknown to a designer) on the scenario's plant: its elastic transmission (``[plant.params]``) when
+    the plant is elastic, else the rigid robot; its drives (current loop, delay), control period and
+    estimator; at the nominal pose (the centre of the trajectory's bounding box) and the worst of a
+    grid over that box (``GRID_POINTS`` per axis, expanded by ``EXPAND``). Feedback fields get the
+    placed values; the adaptive's lambda_0 and gamma scale with them (``auto_extras``); other "auto"
+    fields keep the robot's defaults. ``rc.auto`` then holds the bandwidth, zeta, inertia and the
+    margins at both poses."""
+    import time
+
+    from ..control import margins as MG
+    from ..plant.elastic import ElasticParams
+
+    auto = rc.auto["fields"]
+    kind = rc.kind.kind
+    fb = MG.FEEDBACK_FIELDS[(family, kind)]
+    placing = fb[0] in auto
+    key = repr((family, robot.params, sc.plant.model, plant_params, actuator, sc.plant.Ts, traj.kind, sorted(tparams.items()),
+                sc.trajectory.peak_acceleration_g, sc.trajectory.cycles, rc.estimator.kind, rc.estimator_params,
+                MG.feedback_identity(family, kind, rc.gains, rc.model) if placing else (kind, rc.gains)))
+    if key not in _AUTO_MEMO:
+        t0 = time.perf_counter()
+        try:
+            elastic = isinstance(plant_params, ElasticParams) and not plant_params.is_rigid
+            tr = plant_params.resolve(robot) if elastic else None
+            t = sc.trajectory
+            cyc = traj.make(t.peak_acceleration_g, t.cycles, **tparams) if traj.cycles else \
+                traj.make(t.peak_acceleration_g, **tparams)
+            path_ = getattr(cyc, "trajectory", cyc)
+            X = np.asarray(path_.sample(np.linspace(0.0, path_.duration, 4001))[0], float)
+            lo, hi = X.min(axis=0), X.max(axis=0)
+            x_nom = 0.5 * (lo + hi)
+            design = MG.auto_design(family, kind, robot, rc.model, x_nom)
+            info = {"plant_model": "elastic" if elastic else "rigid", "design": design}
+            if placing:
+                grid = MG.box_grid(lo, hi, MG.GRID_POINTS[family], MG.EXPAND, robot.workspace.contains)
+
+                def loop_at(g, x):
+                    return MG.make_loop(family, kind, g, x, robot, robot, tr, actuator, sc.plant.Ts, rc.estimator.kind,
+                                        rc.estimator_params, rc.model)
+
+                placed = MG.place_gains(family, kind, rc.gains, x_nom, grid, loop_at, sc.plant.Ts,
+                                        actuator.current_loop_time_constant, design)
+                info.update({k: v for k, v in placed.items() if k != "gains"})
+                info["feedback"] = {f: float(getattr(placed["gains"], f)) for f in fb}
+            info["seconds"] = time.perf_counter() - t0
+            _AUTO_MEMO[key] = info
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError, PkmlabError) as e:
+            raise ScenarioError(path, "gains the margins design can place (\"auto\") for this robot, plant and "
+                                "trajectory", None, hint=f"{type(e).__name__}: {e}") from None
+    info = dict(_AUTO_MEMO[key])
+    g = dataclasses.replace(rc.gains, **info["feedback"]) if placing else rc.gains
+    extra = MG.auto_extras(family, kind, g, info["design"])
+    values = {f: getattr(g, f) for f in fb if f in auto}
+    values.update({f: v for f, v in extra.items() if f in auto})
+    values = {f: tuple(float(e) for e in v) if isinstance(v, tuple) else float(v) for f, v in values.items()}
+    info.update(fields=auto, values=values)
+    return dataclasses.replace(rc, gains=dataclasses.replace(rc.gains, **values) if values else rc.gains, auto=info)
 
 
 # The built-in trajectories' own checks (trajectories/), made here so that the message names the key and
