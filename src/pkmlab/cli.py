@@ -369,7 +369,8 @@ def gains_assignments(sc, spec: dict) -> list[str]:
                 continue
             cur = values.get((c.name, field))
             if cur is None:
-                cur = list(c.gains.get(field) or [])
+                cur = c.gains.get(field)
+                cur = [] if isinstance(cur, str) else list(cur or [])  # "auto": from the default, as left out
                 if not cur:  # the dataclass default (the scenario leaves it out)
                     from .scenarios import registry as R
 

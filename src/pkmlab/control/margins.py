@@ -757,22 +757,59 @@ def gains_at_bandwidth(kind: str, gains, w: float, design: dict | None = None, z
 # ---------------------------------------------------------------------------
 
 
+class _MemoPlant:
+    """A DiscreteSS whose frequency response on a grid (more than 64 frequencies) is computed once: the
+    plant at a pose does not change with the gains a search tries (``make_loop``'s ``plant_cache``)."""
+
+    def __init__(self, ss: DiscreteSS):
+        self.ss = ss
+        self._memo: dict[bytes, np.ndarray] = {}
+
+    def __getattr__(self, name):
+        return getattr(self.ss, name)
+
+    def response(self, omega) -> np.ndarray:
+        w = np.atleast_1d(np.asarray(omega, dtype=float))
+        if w.size <= 64:
+            return self.ss.response(w)
+        key = w.tobytes()
+        if key not in self._memo:
+            self._memo[key] = self.ss.response(w)
+        return self._memo[key]
+
+
 def make_loop(family: str, kind: str, gains, pose, robot, model_robot, transmission, actuator, Ts: float,
-              estimator_kind: str, estimator_params=None, dm_model=None, friction: str = "moving") -> Loop:
+              estimator_kind: str, estimator_params=None, dm_model=None, friction: str = "moving",
+              plant_cache: dict | None = None) -> Loop:
     """The discrete loop (module docstring) of a ``kind`` controller with ``gains`` at the plate
     position ``pose`` [m]: the plant ``robot`` (with ``transmission``, None = rigid), the drives
     ``actuator`` (current loop tau_c [s], delay [periods]), the control period ``Ts`` [s], the
     controllers' kinematic model ``model_robot`` (the nominal robot), the estimator (``estimator_kind``
     and its parameters: the Delta family's FK differentiator cutoff, the five-bar's HGO) and, for the
-    Dual Mode, its ``dm_model`` (DualModeModel)."""
+    Dual Mode, its ``dm_model`` (DualModeModel). ``plant_cache``: a dict keeping each pose's discrete
+    plant and its frequency responses for the next call with the same robot, plant and drives (a search
+    over gains)."""
     pose = np.asarray(pose, float)
-    A, B, C, D, lam = plant_continuous(robot, pose, transmission, actuator.current_loop_time_constant, friction)
-    P0 = _zoh(A, B, C, D, Ts)
+    key = pose.tobytes()
+    if plant_cache is not None and key in plant_cache:
+        P0, lam = plant_cache[key]
+    else:
+        A, B, C, D, lam = plant_continuous(robot, pose, transmission, actuator.current_loop_time_constant, friction)
+        P0 = _zoh(A, B, C, D, Ts)
+        if plant_cache is not None:
+            P0 = _MemoPlant(P0)
+            plant_cache[key] = (P0, lam)
     if family == "delta":
         fc = getattr(estimator_params, "velocity_cutoff_hz", 0.0) if estimator_params is not None else 0.0
         K = delta_controller(kind, gains, model_robot, pose, Ts, fc)
     else:
-        est = velocity_estimator(estimator_kind, estimator_params, Ts, 2)
+        if plant_cache is not None:  # the estimator depends on neither the pose nor the gains
+            ek = ("estimator", estimator_kind, repr(estimator_params), Ts)
+            if ek not in plant_cache:
+                plant_cache[ek] = velocity_estimator(estimator_kind, estimator_params, Ts, 2)
+            est = plant_cache[ek]
+        else:
+            est = velocity_estimator(estimator_kind, estimator_params, Ts, 2)
         K = five_bar_controller(kind, gains, dm_model, est, model_robot.inverse_kinematics(pose), Ts)
     n = P0.B.shape[1]
     rigid = transmission is None or transmission.rigid

@@ -356,8 +356,9 @@ def _delta_note(result, exp) -> str | None:
     what = "the built-in " + sc.robot.preset if sc.robot.preset else "given in the scenario"
     ff = "" if k_ffc is None else f"; the feedforward's K_ffc = {k_ffc:.3f} kg (the model's M_tot = {params.moving_mass:.3f} kg)"
     note = auto_note(result)
+    rest = "" if all(rc.auto.get("w_rad_s") for rc in result.resolved.controllers) else " (the others: the scenario's)"
     return (f"Robot {result.resolved.robot_name} ({what}, {params.n_legs} legs), controllers with "
-            + (f"{note} (the others: the scenario's gains)" if note else "the scenario's gains")
+            + (f"{note}{rest}" if note else "the scenario's gains")
             + f"{ff}. No paper values to compare with.")
 
 

@@ -786,9 +786,11 @@ def _place_auto(sc: Scenario, family: str, robot, plant_params, actuator, traj: 
             if placing:
                 grid = MG.box_grid(lo, hi, MG.GRID_POINTS[family], MG.EXPAND, robot.workspace.contains)
 
+                plants: dict = {}
+
                 def loop_at(g, x):
                     return MG.make_loop(family, kind, g, x, robot, robot, tr, actuator, sc.plant.Ts, rc.estimator.kind,
-                                        rc.estimator_params, rc.model)
+                                        rc.estimator_params, rc.model, plant_cache=plants)
 
                 placed = MG.place_gains(family, kind, rc.gains, x_nom, grid, loop_at, sc.plant.Ts,
                                         actuator.current_loop_time_constant, design)
