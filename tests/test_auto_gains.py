@@ -306,3 +306,16 @@ def test_gains_command_refuses_an_existing_write_file(tmp_path):
     f.write_text("{}")
     r = runner.invoke(app, ["gains", "par2-20g", "--write", str(f)])
     assert r.exit_code == 2 and "exists" in r.output and r.output.startswith("error:")
+
+
+def test_freeze_fixes_the_auto_gains_for_sweeps_and_tuning():
+    """``pipeline.freeze`` (what sweeps and ``tune`` evaluate) writes the placed values in, as for "@step":
+    a sweep point (here a heavier payload, a faster cycle) keeps the gains placed at the scenario's own
+    parameters instead of placing new ones."""
+    sc = _auto(Scenario.builtin("par2-20g"))
+    frozen = P.freeze(sc)
+    placed = {c.name: c.gains for c in resolve(sc).controllers}
+    for c in frozen.controllers:
+        assert "auto" not in c.gains.values()
+    moved = frozen.override(["trajectory.peak_acceleration_g=15", "protocol.payload_kg=0.2"])
+    assert {c.name: c.gains for c in resolve(moved).controllers} == placed

@@ -614,7 +614,7 @@ def _memo_key(sc: Scenario) -> str:
 
 
 def freeze(scenario: Scenario, progress: Callable[[str], None] | None = None) -> Scenario:
-    """The scenario with every derived gain ("@step", "@scenario/step") replaced by its value, its steps
+    """The scenario with every derived gain ("@step", "@scenario/step", "auto") replaced by its value, its steps
     and cross-scenario comparison dropped: what sweeps and tuning evaluate at each point (the derived
     values are computed once, at the scenario's own parameters, and then held fixed). Memoised per
     process."""
@@ -635,6 +635,14 @@ def freeze(scenario: Scenario, progress: Callable[[str], None] | None = None) ->
         c = next(c for c in d["controllers"] if c["name"] == rc.name)
         for fieldname in rc.refs:
             c["gains"][fieldname] = float(getattr(gains, fieldname))
+    for rc in b.resolved.controllers:  # "auto" gains: the values placed at the scenario's own parameters
+        c = next(c for c in d["controllers"] if c["name"] == rc.name)
+        for fieldname in rc.auto.get("fields", ()):
+            v = getattr(rc.gains, fieldname)
+            if v is None:  # TOML has no null: left out, the default (None) holds
+                del c["gains"][fieldname]
+            else:
+                c["gains"][fieldname] = list(v) if isinstance(v, tuple) else float(v)
     d["steps"] = []
     d["comparison"] = {k: v for k, v in d.get("comparison", {}).items() if k != "change_from"}
     out = Scenario.from_dict(d, f"{scenario.where} (derived gains fixed)", scenario.folder)

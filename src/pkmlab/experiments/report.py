@@ -285,7 +285,7 @@ def feedback_note(result, rl: dict) -> str:
     inertia = rc.model.motor_inertia + rc.model.arm_inertia
     w_pd, w_dm = math.sqrt(p.kp / inertia), math.sqrt(g.K * g.lam / inertia)
     own = _builtin_gains(result.scenario)
-    return (f"on the Dual Mode model's nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
+    return (f"on the nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
             f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s"
             + ("; the built-in scenario places each at the largest bandwidth meeting 6 dB / 30 deg on its elastic "
                "robot, docs/prediction.md" if own else "; the scenario's own gains, not placed by pkmlab"))
