@@ -293,6 +293,7 @@ def test_gains_command_prints_writes_and_run_accepts_the_file(tmp_path):
     (["gains", "no-such-scenario"], "unknown scenario"),
     (["gains", "par2-20g", "--controller", "nope"], "has no controller 'nope'"),
     (["gains", "missing.toml"], "no such file"),
+    (["gains", "par2-20g", "--set", "trajectory.params.centre=[0.0, -2.0]"], "inside the robot's workspace"),
 ])
 def test_gains_command_bad_input_is_one_error_line(args, words):
     r = runner.invoke(app, args)

@@ -781,6 +781,10 @@ def _place_auto(sc: Scenario, family: str, robot, plant_params, actuator, traj: 
             X = np.asarray(path_.sample(np.linspace(0.0, path_.duration, 4001))[0], float)
             lo, hi = X.min(axis=0), X.max(axis=0)
             x_nom = 0.5 * (lo + hi)
+            if not robot.workspace.contains(x_nom):
+                raise ScenarioError("trajectory.params", "a trajectory inside the robot's workspace (the \"auto\" gains "
+                                    f"of {rc.name} are placed at the centre of its box)",
+                                    [round(float(v), 4) for v in x_nom], hint="`pkmlab robot FILE` shows where it reaches")
             design = MG.auto_design(family, kind, robot, rc.model, x_nom)
             info = {"plant_model": "elastic" if elastic else "rigid", "design": design}
             if placing:
@@ -798,6 +802,8 @@ def _place_auto(sc: Scenario, family: str, robot, plant_params, actuator, traj: 
                 info["feedback"] = {f: float(getattr(placed["gains"], f)) for f in fb}
             info["seconds"] = time.perf_counter() - t0
             _AUTO_MEMO[key] = info
+        except ScenarioError:
+            raise
         except (ValueError, ArithmeticError, np.linalg.LinAlgError, PkmlabError) as e:
             raise ScenarioError(path, "gains the margins design can place (\"auto\") for this robot, plant and "
                                 "trajectory", None, hint=f"{type(e).__name__}: {e}") from None
