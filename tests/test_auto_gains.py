@@ -73,7 +73,7 @@ def test_the_recipe_reads_as_the_test_follows_it():
     assert COMMANDS[0] == "pkmlab show delta-adept > my-delta.toml"
     flat = " ".join(RECIPE.split())
     assert STEP_3 in flat and FIVE_BAR_STEP_3 in flat and "from `par2-20g` (`my-five-bar` for `my-delta`" in flat
-    assert [e["name"] for e in EDITS] == ["my-delta", "my-five-bar"]
+    assert [(e["name"], e["robot"]["name"]) for e in EDITS] == [("my-delta",) * 2, ("my-five-bar",) * 2]
     assert "workspace_box" in EDITS[0]["supervisor"] and "centre" in EDITS[1]["trajectory"]["params"]
 
 
@@ -109,7 +109,7 @@ def test_readme_recipe_runs_as_written(five_bar, tmp_path, monkeypatch):
     assert "gains placed by the margins design on this robot" in report
     assert "0.25 kg m^2" not in report and "the scenario's gains" not in report
     res = resolve(Scenario.from_toml(tmp_path / f"{name}.toml"))
-    assert all(rc.auto.get("w_rad_s") for rc in res.controllers)
+    assert all(rc.auto.get("w_rad_s") for rc in res.controllers) and res.robot_name == name
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -220,7 +220,7 @@ def test_auto_syntax_whole_table_and_per_field():
     assert c["gains"]["k_ffc"] == "@kffc_sweep"
     c["gains"].update(kp="auto", ki="auto", kd="auto")
     sc = Scenario.from_dict(d)
-    rc = next(r for r in resolve(sc).controllers if r.name == "dual_space_ff_tuned")
+    rc = next(r for r in resolve(sc, place=False).controllers if r.name == "dual_space_ff_tuned")
     assert rc.refs == {"k_ffc": "@kffc_sweep"} and rc.auto["fields"] == ("kp", "ki", "kd")
     assert rc.gains.k_ffj == 0.010925
     c["gains"]["kd"] = 100.0
@@ -277,7 +277,8 @@ def test_gains_command_prints_writes_and_run_accepts_the_file(tmp_path):
     f = tmp_path / "g.json"
     r = runner.invoke(app, ["gains", "par2-20g", "--controller", "pd", "--write", str(f)])
     assert r.exit_code == 0, r.output
-    assert re.search(r"pd \(pd\): w = \d+\.\d rad/s, zeta = 1: kp = [\d.]+, kd = [\d.]+", r.output), r.output
+    assert re.search(r"pd \(pd\): w = \d+\.\d rad/s, zeta = 1 on 0\.25 kg m\^2 \(placed in [\d.]+ s\): kp = [\d.]+, "
+                     r"kd = [\d.]+", r.output), r.output
     assert re.search(r"nominal pose \(0, -680\) mm: GM \d+\.\d dB / PM \d+\.\d deg", r.output), r.output
     doc = json.loads(f.read_text())
     assert set(doc["gains"]) == {"pd.kp", "pd.kd"} and doc["controller"] == "pd"

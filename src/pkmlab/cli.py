@@ -705,7 +705,9 @@ def gains(
               f"design, >= 6 dB both ways and >= 30 deg in every channel ({time.perf_counter() - t0:.1f} s)", highlight=False)
     for name, c in doc["controllers"].items():
         g = ", ".join(f"{k} = {_gain_text(v)}" for k, v in c["gains"].items())
-        out.print(f"  {name} ({c['kind']}): w = {c['w_rad_s']:.1f} rad/s, zeta = {c['zeta']:g}: {g}", highlight=False)
+        out.print(f"  {name} ({c['kind']}): w = {c['w_rad_s']:.1f} rad/s, zeta = {c['zeta']:g} on {c['inertia']:.4g} "
+                  f"{'kg' if doc['family'] == 'delta' and c['kind'] != 'pd' else 'kg m^2'} (placed in "
+                  f"{c['seconds']:.1f} s): {g}", highlight=False)
         for label in ("nominal", "worst"):
             m = c[label]
             pose = ", ".join(f"{1000 * v:.0f}" for v in m["pose"])

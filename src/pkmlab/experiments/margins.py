@@ -335,7 +335,7 @@ def auto_gains(scenario, controllers=None) -> dict:
     sc = load(scenario) if isinstance(scenario, str) else scenario
     if not isinstance(sc, Scenario):
         raise ConfigError(f"a scenario name, a file or a Scenario, got {type(scenario).__name__}")
-    res = resolve(sc)
+    res = resolve(sc, place=False)
     names = [c.name for c in sc.controllers]
     for n in controllers or ():
         if n not in names:

@@ -181,7 +181,7 @@ class Scenario(Spec):
         except ValidationError as e:
             raise _with_names(_from_pydantic(e, where), data) from None
         try:
-            resolve(sc)
+            resolve(sc, place=False)  # the "auto" gains are placed when the scenario is resolved to run
         except ScenarioError as e:
             raise _with_names(e.located(where), data) from None
         sc._where = where
@@ -573,9 +573,11 @@ def _gains(rec: R.ControllerKind, table: dict, path: str, base=None):
     return build(rec.gains, plain, path, base=base, label=f"{rec.kind} gains"), refs, tuple(auto)
 
 
-def resolve(sc: Scenario) -> Resolved:
+def resolve(sc: Scenario, place: bool = True) -> Resolved:
     """Check everything the schema alone cannot: the names (robots, controllers, estimators,
-    trajectories, steps, references between them) and every parameter table's values."""
+    trajectories, steps, references between them) and every parameter table's values; and place the
+    "auto" gains (``_place_auto``, memoised; ``place=False``: the check alone, with their fields at
+    the defaults for the robot, as loading a scenario does)."""
     if sc.imports:  # again here: a worker process meets the scenario without its plug-ins imported
         R.import_modules(sc.imports, sc.folder)
     family, rname, params = resolve_robot(sc.robot, sc.name)
@@ -714,7 +716,7 @@ def resolve(sc: Scenario) -> Resolved:
             raise ScenarioError(f"plant.faults[{i}].joint", f"a joint index in 0..{robot.n_joints - 1} (0-based), or -1 "
                                 "(every joint)", fp.joint)
         faults.append(fp)
-    if any(c.auto for c in ctrls):
+    if place and any(c.auto for c in ctrls):
         ctrls = [_place_auto(sc, family, robot, plant_params, actuator, traj, tparams, c, f"controllers[{i}].gains")
                  if c.auto else c for i, c in enumerate(ctrls)]
     return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams,
