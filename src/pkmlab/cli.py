@@ -451,7 +451,7 @@ def _robot_and_limit(source: str):
     if "trajectory" in data:
         from .scenarios import resolve
 
-        res = resolve(Scenario.from_toml(path))
+        res = resolve(Scenario.from_toml(path), place=False)  # the robot only: no "auto" gains placed
         return res.robot, res.actuator.torque_limit
     if "robot" not in data or not isinstance(data["robot"], dict):
         raise ConfigError(f"{path}: expected a [robot] table (preset, or family with params), as in a scenario")

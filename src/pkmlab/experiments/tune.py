@@ -432,7 +432,7 @@ def load_gains_file(path: Path, scenario) -> dict:
     if src is not None:
         from ..scenarios import builtin_names
 
-        mine = resolve(sc).robot_name
+        mine = resolve(sc, place=False).robot_name
         if src in builtin_names() and robot_of(src) != mine:
             raise ConfigError(f"--gains {path}: tuned on {src} (robot {robot_of(src)}), which is not {sc.name}'s "
                               f"robot ({mine})")
