@@ -106,7 +106,8 @@ def test_readme_recipe_runs_as_written(five_bar, tmp_path, monkeypatch):
         # converged: errors far below the cycle's size (five-bar: degrees of a ~40 deg swing; Delta: mm of 250 mm)
         assert (m["rmse_deg"] < 3.0) if five_bar else (m["rmse_mm"] < 1.0), (c, m)
     report = (run / "report.md").read_text()
-    assert "gains placed by the margins design on this robot" in report
+    assert ("feedback placed by the margins design on this robot, my-five-bar" if five_bar else
+            "controllers with gains placed by the margins design on this robot") in report
     assert "0.25 kg m^2" not in report and "the scenario's gains" not in report
     res = resolve(Scenario.from_toml(tmp_path / f"{name}.toml"))
     assert all(rc.auto.get("w_rad_s") for rc in res.controllers) and res.robot_name == name
@@ -321,3 +322,24 @@ def test_freeze_fixes_the_auto_gains_for_sweeps_and_tuning():
         assert "auto" not in c.gains.values()
     moved = frozen.override(["trajectory.peak_acceleration_g=15", "protocol.payload_kg=0.2"])
     assert {c.name: c.gains for c in resolve(moved).controllers} == placed
+
+
+def test_report_says_whose_inertia_and_who_placed_the_gains():
+    """The PAR2 section's sentence on the gains: the built-in's is unchanged (PAR2's 0.25 kg m^2, placed by
+    the built-in design); a user's five-bar with its own gains names its robot and its own inertia (its
+    Dual Mode model defaults to the robot: 0.15 + 0.05 kg m^2) and says pkmlab did not place them."""
+    from pkmlab.experiments.comparison import roles
+    from pkmlab.experiments.report import feedback_note
+
+    d = tomllib.loads(Scenario.builtin("par2-20g").to_toml())
+    _merge(d, EDITS[1])
+    d["trajectory"]["cycles"], d["steps"] = 1, []
+    for c in d["controllers"]:
+        c.pop("model", None)
+    mine = P.run(Scenario.from_dict(d))
+    note = feedback_note(mine, roles(mine))
+    assert note.startswith("placed by the scenario for the robot my-five-bar (on the nominal inertia 0.2 kg m^2")
+    assert "0.25" not in note and "the built-in scenario places" not in note
+    builtin = P.run(Scenario.builtin("par2-20g").override(["trajectory.cycles=1", "steps=[]"]))
+    note = feedback_note(builtin, roles(builtin))
+    assert note.startswith("on the nominal inertia 0.25 kg m^2") and "the built-in scenario places each" in note

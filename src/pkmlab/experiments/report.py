@@ -74,9 +74,9 @@ def par2_section(metrics: dict, paper: dict, info: dict, study: list[dict], gain
     L.append(f"![Fig. 10: torques]({prefix}{figs['torques']})\n")
     L.append(f"![Dual Mode adaptive parameters]({prefix}{figs['adaptation']})\n")
     L.append("### Gains: the paper's Table II beside ours\n")
-    L.append("The paper's gains come without units; ours are SI, each controller's feedback placed for the "
-             + (feedback if feedback.startswith("robot ") else "pkmlab PAR2 model" + (f" ({feedback})" if feedback else ""))
-             + ".\n")
+    L.append("The paper's gains come without units; ours are SI, each controller's feedback "
+             + (feedback if feedback.startswith("placed by") else
+                "placed for the pkmlab PAR2 model" + (f" ({feedback})" if feedback else "")) + ".\n")
     L.append("| Parameter | Paper (Table II) | pkmlab |")
     L.append("|---|---|---|")
     for row in gains:
@@ -280,15 +280,18 @@ def feedback_note(result, rl: dict) -> str:
     g, p = result.runs[rl["dual_mode"]].gains, result.runs[rl["pd"]].gains
     rc = next(c for c in result.resolved.controllers if c.name == rl["dual_mode"])
     rcs = [next(c for c in result.resolved.controllers if c.name == rl[k]) for k in ("pd", "dual_mode")]
+    name = result.resolved.robot_name
     if any(c.auto.get("w_rad_s") for c in rcs):  # "auto": placed by the margins design on this robot
-        return f"robot {result.resolved.robot_name}: " + auto_note(result)
+        rest = "" if all(c.auto.get("w_rad_s") for c in rcs) else "; the other: the scenario's"
+        return auto_note(result, name) + rest
     inertia = rc.model.motor_inertia + rc.model.arm_inertia
     w_pd, w_dm = math.sqrt(p.kp / inertia), math.sqrt(g.K * g.lam / inertia)
-    own = _builtin_gains(result.scenario)
-    return (f"on the nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
-            f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s"
-            + ("; the built-in scenario places each at the largest bandwidth meeting 6 dB / 30 deg on its elastic "
-               "robot, docs/prediction.md" if own else "; the scenario's own gains, not placed by pkmlab"))
+    bands = (f"on the nominal inertia {inertia:g} kg m^2: PD w = {w_pd:.1f} rad/s, zeta = "
+             f"{p.kd / (2.0 * math.sqrt(p.kp * inertia)):.2f}; Dual Mode w = {w_dm:.1f} rad/s")
+    if _builtin_gains(result.scenario):
+        return (bands + "; the built-in scenario places each at the largest bandwidth meeting 6 dB / 30 deg on its "
+                "elastic robot, docs/prediction.md")
+    return f"placed by the scenario for the robot {name} ({bands}; not placed by pkmlab: `gains = \"auto\"` would)"
 
 
 def _builtin_gains(sc) -> bool:
@@ -304,10 +307,10 @@ def _builtin_gains(sc) -> bool:
     return sc.robot == b.robot and sc.controllers == b.controllers
 
 
-def auto_note(result) -> str:
-    """Where the "auto" gains of a run come from, with the margins they were placed at: "gains placed by the
-    margins design on this robot (elastic plant): PD w = .. rad/s, GM x dB / PM y deg at the nominal pose,
-    .. at the worst; ..." ('' if none is "auto")."""
+def auto_note(result, robot: str = "") -> str:
+    """Where the "auto" gains of a run come from, with the margins they were placed at: "placed by the
+    margins design on this robot[, ``robot``] (elastic plant; >= 6 dB / 30 deg): pd w = .. rad/s, GM x dB /
+    PM y deg at the nominal pose, .. at the worst; ..." ('' if none is "auto")."""
     parts = []
     for rc in result.resolved.controllers:
         a = rc.auto
@@ -319,7 +322,8 @@ def auto_note(result) -> str:
     if not parts:
         return ""
     plant = next(rc.auto["plant_model"] for rc in result.resolved.controllers if rc.auto.get("w_rad_s"))
-    return f"gains placed by the margins design on this robot ({plant} plant; >= 6 dB / 30 deg): " + "; ".join(parts)
+    return (f"placed by the margins design on this robot{', ' + robot if robot else ''} ({plant} plant; >= 6 dB / "
+            "30 deg): " + "; ".join(parts))
 
 
 def gains_table(result, rl: dict) -> list[tuple[str, str, str]]:
@@ -358,7 +362,7 @@ def _delta_note(result, exp) -> str | None:
     note = auto_note(result)
     rest = "" if all(rc.auto.get("w_rad_s") for rc in result.resolved.controllers) else " (the others: the scenario's)"
     return (f"Robot {result.resolved.robot_name} ({what}, {params.n_legs} legs), controllers with "
-            + (f"{note}{rest}" if note else "the scenario's gains")
+            + (f"gains {note}{rest}" if note else "the scenario's gains")
             + f"{ff}. No paper values to compare with.")
 
 
