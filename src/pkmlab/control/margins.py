@@ -106,6 +106,15 @@ Returned values are plain dicts (JSON-able): an infinite margin (no crossover) i
 
 This module is the loop algebra; a scenario's poses, loops, margins tables and proposed gains are
 ``pkmlab.experiments.margins`` (it reads scenarios, which a control module does not).
+
+Gains for any robot (issue 15): ``make_loop`` builds the loop from plain objects (robot, transmission,
+drives, estimator), ``largest_feasible_bandwidth`` is the cutting-plane bandwidth search, and
+``auto_design`` / ``place_gains`` / ``auto_extras`` are the built-in scenarios' design placed on a
+robot's own inertia: what a scenario's ``gains = "auto"`` runs (``scenarios.schema._place_auto``) and
+``pkmlab gains`` prints. With k_p = M w^2, k_d = 2 zeta M w (and k_i = 0.1 M w^3; Dual Mode lambda =
+w / (2 zeta), K = 2 zeta M w) the loop's shape is fixed by the design and only w moves, so the margins
+requirement is a one-dimensional search: the largest w with every channel's GM >= 6 dB both ways and
+PM >= 30 deg at the nominal pose and at every pose of the grid.
 """
 
 from __future__ import annotations
