@@ -343,3 +343,14 @@ def test_report_says_whose_inertia_and_who_placed_the_gains():
     builtin = P.run(Scenario.builtin("par2-20g").override(["trajectory.cycles=1", "steps=[]"]))
     note = feedback_note(builtin, roles(builtin))
     assert note.startswith("on the nominal inertia 0.25 kg m^2") and "the built-in scenario places each" in note
+
+
+def test_a_gains_file_sets_an_auto_tuple_gain():
+    """`pkmlab gains --write` lists a tuple gain per index (gamma[0], gamma[1]); applied over "auto" they
+    make the whole tuple (not the letters of "auto")."""
+    from pkmlab.cli import gains_assignments
+
+    sc = _auto(Scenario.builtin("delta-adept"))
+    a = gains_assignments(sc, {"gains": {"dual_space_adaptive.gamma[0]": 2.0, "dual_space_adaptive.gamma[1]": 3.0}})
+    assert a == ["controllers.dual_space_adaptive.gains.gamma=[2.0, 3.0]"]
+    assert resolve(sc.override(a), place=False).controllers[1].gains.gamma == (2.0, 3.0)
