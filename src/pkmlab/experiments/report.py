@@ -316,10 +316,11 @@ def five_bar_section(result, figs: dict, prefix: str = "") -> str:
                                feedback_note(result, rl))
         return section
     info = result.reference_info
+    note = auto_note(result, result.resolved.robot_name)
     return generic_section(result, figs, prefix, (
         f"Reference: {info['duration_s']:.2f} s, peak acceleration on the control samples "
         f"{info['peak_acceleration_g_on_samples']:.2f} G, joints swing {info['joint_swing_deg'][0]:.1f} to "
-        f"{info['joint_swing_deg'][1]:.1f} deg.\n",), head)
+        f"{info['joint_swing_deg'][1]:.1f} deg.\n",) + ((f"Gains: feedback {note}.\n",) if note else ()), head)
 
 
 def feedback_note(result, rl: dict) -> str:
