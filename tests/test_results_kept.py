@@ -249,3 +249,15 @@ def test_a_scenario_that_raises_in_a_combined_run_keeps_the_others(tmp_path, mon
     man = json.loads((out / "manifest.json").read_text())
     assert man["result"]["delta-adept"] == "failed"
     assert runner.invoke(app, ["check", str(out)]).exit_code == 0
+
+
+def test_the_kffc_sweep_tunes_on_the_fault_free_robot():
+    """Issue 15: an actuator fault made r4-30g's K_ffc sweep run on the faulted robot (it failed, or
+    retuned K_ffc on the faulty robot). The sweep's value is the fault-free one."""
+    sets = ["trajectory.cycles=1", "steps.kffc_sweep.params.grid=[0.55, 0.8, 1.05]"]
+    clean = Scenario.builtin("r4-20g-payload").override(sets)
+    fault = clean.override(['plant.faults=[{kind="actuator_gain", start_s=0.35, joint=1, value=0.0}]'])
+    b0, b1 = P.build(clean), P.build(fault)
+    s0 = P._run_step(b0, b0.resolved.steps["kffc_sweep"], None)
+    s1 = P._run_step(b1, b1.resolved.steps["kffc_sweep"], None)
+    assert s1["value"] == s0["value"] and s1["rows"] == s0["rows"]
