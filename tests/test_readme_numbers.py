@@ -178,10 +178,11 @@ def test_the_update_command_checks_and_rewrites_a_stale_readme(tmp_path, capsys)
     stale = tmp_path / "README.md"
     body = next(b for n, b in M.blocks(README) if n == "faults")
     stale.write_text(README.replace(body, "\n\n| hand-written | 1.0 mm |\n\n", 1))
-    assert M.main(["--check", "--readme", str(stale)]) == 1
-    assert M.main(["--readme", str(stale)]) == 0
+    snaps = ["--snapshots", str(ROOT / "docs" / "measured")]  # the clone's (pkmlab may be installed elsewhere)
+    assert M.main(["--check", "--readme", str(stale), *snaps]) == 1
+    assert M.main(["--readme", str(stale), *snaps]) == 0
     assert stale.read_text() == README
-    assert M.main(["--check", "--readme", str(stale)]) == 0
+    assert M.main(["--check", "--readme", str(stale), *snaps]) == 0
 
 
 def test_the_modelled_sections_modes_are_the_models():

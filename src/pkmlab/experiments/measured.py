@@ -29,8 +29,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[3]
-"""The source tree's root (README.md, docs/) when pkmlab runs from a checkout."""
+_PACKAGE_ROOT = Path(__file__).resolve().parents[3]
+ROOT = _PACKAGE_ROOT if (_PACKAGE_ROOT / "pyproject.toml").is_file() else Path.cwd()
+"""The source tree's root (README.md, docs/): pkmlab's own checkout when it runs from one (an editable
+install), else the current folder (pkmlab installed into site-packages, run from a clone)."""
 SNAPSHOT_DIR = ROOT / "docs" / "measured"
 REPRODUCE_FILE, BENCH_FILE = "reproduce.json", "bench.json"
 MEASURED_JSON = "measured.json"
@@ -44,9 +46,9 @@ _DROP = ("figures", "rmse_definition", "kffc_sweep", "estimator_study")
 
 # -- what reproduce and bench write --------------------------------------------------------------
 
-def _git_commit(root: Path = ROOT) -> str | None:
-    """The checkout's commit (with "+dirty" when files under src/, the code measured, differ from it), or
-    None outside a git checkout."""
+def _git_commit(root: Path = _PACKAGE_ROOT) -> str | None:
+    """The commit of the checkout pkmlab runs from (with "+dirty" when files under src/, the code measured,
+    differ from it), or None when pkmlab is installed, not run from a checkout."""
     if not (root / ".git").exists():
         return None
     try:
@@ -450,17 +452,19 @@ def main(argv: list[str] | None = None) -> int:
                     f"{MEASURED_JSON} becomes docs/measured/{REPRODUCE_FILE}")
     ap.add_argument("--bench", type=Path, metavar="FILE", help=f"a `pkmlab bench --json FILE`: becomes docs/measured/{BENCH_FILE}")
     ap.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    ap.add_argument("--snapshots", type=Path, default=SNAPSHOT_DIR, metavar="DIR",
+                    help="the snapshots' folder (default: docs/measured of the source tree)")
     ap.add_argument("--check", action="store_true", help="only check that the README's blocks are up to date (exit 1 if not)")
     a = ap.parse_args(argv)
     if a.check and (a.reproduce or a.bench):
         ap.error("--check takes no new measurement")
-    SNAPSHOT_DIR.mkdir(parents=True, exist_ok=True)
+    a.snapshots.mkdir(parents=True, exist_ok=True)
     if a.reproduce is not None:
-        shutil.copyfile(a.reproduce / MEASURED_JSON, SNAPSHOT_DIR / REPRODUCE_FILE)
+        shutil.copyfile(a.reproduce / MEASURED_JSON, a.snapshots / REPRODUCE_FILE)
     if a.bench is not None:
-        shutil.copyfile(a.bench, SNAPSHOT_DIR / BENCH_FILE)
+        shutil.copyfile(a.bench, a.snapshots / BENCH_FILE)
     text = a.readme.read_text()
-    new = update_text(text, load_snapshot())
+    new = update_text(text, load_snapshot(a.snapshots))
     if a.check:
         if new != text:
             print(f"{a.readme}: generated blocks differ from docs/measured/ (run python -m pkmlab.experiments.measured)")
@@ -469,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if new != text:
         a.readme.write_text(new)
-    print(f"{a.readme}: {len(blocks(new))} generated blocks rendered from {SNAPSHOT_DIR}")
+    print(f"{a.readme}: {len(blocks(new))} generated blocks rendered from {a.snapshots}")
     return 0
 
 
