@@ -77,6 +77,7 @@ def test_the_recipe_reads_as_the_test_follows_it():
     assert "workspace_box" in EDITS[0]["supervisor"] and "centre" in EDITS[1]["trajectory"]["params"]
 
 
+@pytest.mark.slow(reason="about 12 s on the 2-core machine")
 @pytest.mark.parametrize("five_bar", [False, True], ids=["delta", "five_bar"])
 def test_readme_recipe_runs_as_written(five_bar, tmp_path, monkeypatch):
     """Copy, edit as steps 1-3 say, `pkmlab robot`, `pkmlab gains`, `pkmlab run`: every command exits 0,
@@ -128,6 +129,7 @@ def _auto(name_or_sc, edit=None, five_bar=False) -> Scenario:
     return Scenario.from_dict(d)
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_auto_on_par2_reproduces_its_built_in_gains():
     """The design is the one that placed par2-20g's gains (docs/prediction.md section 2): on PAR2, "auto"
     gives them back to the search's tolerance, and their margins meet 6 dB / 30 deg at both poses."""
@@ -144,6 +146,7 @@ def test_auto_on_par2_reproduces_its_built_in_gains():
                                                             own["dual_mode"].gamma)
 
 
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
 def test_user_five_bar_auto_gains_meet_the_margins_on_it_and_differ_from_par2s():
     """Checked independently of the search: the exact margins (``controller_margins``, the nominal pose and
     the worst of the whole grid) of the placed gains on the user's robot meet 6 dB / 30 deg; its Dual Mode
@@ -345,6 +348,7 @@ def test_report_says_whose_inertia_and_who_placed_the_gains():
     assert note.startswith("on the nominal inertia 0.25 kg m^2") and "the built-in scenario places each" in note
 
 
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
 def test_a_gains_file_sets_an_auto_tuple_gain():
     """`pkmlab gains --write` lists a tuple gain per index (gamma[0], gamma[1]); applied over "auto" they
     make the whole tuple (not the letters of "auto")."""

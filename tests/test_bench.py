@@ -10,6 +10,7 @@ from pkmlab import bench
 from pkmlab.cli import _print_bench, app
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_bench_parts_have_the_documented_keys(tmp_path):
     res = {
         "closed_loop": bench.bench_closed_loop(repeats=1, scenarios=("delta-adept",)),

@@ -65,6 +65,7 @@ def test_the_manifest_records_each_imported_module(plugin_run):
     assert "user_rerun_ctrl.py" not in man["files"]  # the module is outside the run folder
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_rerun_imports_the_module_from_its_recorded_file(plugin_run, tmp_path):
     root, out = plugin_run
     # from another folder, in a new process: only the manifest says where the module is
@@ -121,6 +122,7 @@ def combined_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_check_on_a_reproduce_sub_folder_uses_the_parents_manifest(combined_run):
     sub = combined_run / "par2-20g"
     assert not (sub / "manifest.json").exists()
@@ -155,6 +157,7 @@ def test_check_on_a_folder_outside_any_run_says_so(tmp_path, combined_run):
         stray.rmdir()
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_a_sweep_and_a_tune_record_the_modules_their_scenario_imported(tmp_path):
     path = _user_scenario(tmp_path / "plugins", "user_sweep_ctrl")
     mod = tmp_path / "plugins" / "user_sweep_ctrl.py"

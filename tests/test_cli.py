@@ -24,6 +24,7 @@ def test_list_names_the_scenarios():
     assert r.exit_code == 0 and "par2-20g" in r.output and "Table III" in r.output
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_run_writes_metrics_signals_figures_report(run_dir):
     m = json.loads((run_dir / "metrics.json").read_text())
     assert m["scenario"] == "par2-20g" and m["robot"] == "par2" and m["peak_acceleration_g"] == 20
@@ -68,6 +69,7 @@ def test_unreachable_point_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_r4_run_writes_tables_iv_outputs(tmp_path):
     out = tmp_path / "r4"
     r = runner.invoke(app, ["run", "r4-20g-payload", "--out", str(out), "--cycles", "1"])

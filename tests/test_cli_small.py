@@ -83,6 +83,7 @@ def test_gain_fields_reads_docstrings_comments_and_check_fields_units(tmp_path, 
     assert gain_fields(Dyn) == [{"name": "a", "unit": "", "default": 3.5, "doc": ""}]
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_sweep_takes_config(tmp_path):
     scenario = tmp_path / "mine.toml"
     scenario.write_text(runner.invoke(app, ["show", "delta-adept", "--set", "trajectory.cycles=1"]).stdout)

@@ -72,6 +72,7 @@ def test_envelope_keeps_extremes_in_time_order():
     assert np.array_equal(yy, y[:100])
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_figure_functions_options(runs, tmp_path, low_dpi):
     """What the scenario sets do not exercise: explicit labels, the default labels, a bad label."""
     r20, e20 = runs["r20"]
@@ -86,6 +87,7 @@ def test_figure_functions_options(runs, tmp_path, low_dpi):
     assert not (tmp_path / "x.png").exists()
 
 
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
 def test_scenario_figure_sets(runs, tmp_path, low_dpi):
     """Every figure function, through the per-scenario writers; what the real runs' figures show."""
     fig_dir = tmp_path / "figures"

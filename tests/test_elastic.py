@@ -112,6 +112,7 @@ def test_scenario_blocks_build_the_elastic_plants():
 
 # -- the model -----------------------------------------------------------------------------------
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_mechanism_is_the_rigid_kernel_on_the_arm_side_robot():
     """elastic_delta_derivative's plate acceleration is plant_dynamics_kernel's on the arm-side robot
     under the spring torques (E3), at a moving, deflected state."""

@@ -162,6 +162,7 @@ def test_readable_names():
     assert not _snake(F.param_label("some_unknown.param_name"))
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_no_internal_names_in_any_figure(tmp_path):
     """Every label, title and note of every figure function is free of snake_case identifiers."""
     logs = _delta_logs()
@@ -432,6 +433,7 @@ def test_vector_outputs_written_and_small(tmp_path):
     assert (tmp_path / "dense.svg").read_text()[:200].lstrip().startswith("<?xml")
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_write_functions_take_formats(tmp_path):
     log = _vertical_log(duration=20.0)
     result = {"logs": {"dual_space_ff": log}, "reference_info": {"settle_time_s": T0, "frequency_hz": 22.3}}

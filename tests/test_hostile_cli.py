@@ -116,6 +116,7 @@ def test_the_corpus_is_large_enough():
     assert len(CORPUS) >= 60
 
 
+@pytest.mark.slow(reason="about 4 s on the 2-core machine")
 @pytest.mark.parametrize("args", CORPUS, ids=[" ".join(a)[:60] for a in CORPUS])
 def test_no_hostile_input_is_an_internal_error(tmp, args):
     argv = [a.replace("{tmp}", str(tmp)) for a in args]

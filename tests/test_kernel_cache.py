@@ -87,6 +87,7 @@ def _cache_files(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
 
 
+@pytest.mark.slow(reason="about 12 s on the 2-core machine")
 def test_an_edited_callee_kernel_is_recompiled_into_its_caller(tmp_path):
     t0 = time.perf_counter()
     keyed = _copy_package(tmp_path / "keyed")

@@ -336,6 +336,7 @@ def test_scenario_margins_are_json_and_margins_ok_reads_them(par2):
     assert stiff["transmission"]["stiffness"] == pytest.approx(ElasticParams().resolve(par2.true_robot).stiffness)
 
 
+@pytest.mark.slow(reason="about 7 s on the 2-core machine")
 @pytest.mark.parametrize("scenario", ["r4-30g", "par2-20g"])
 def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario):
     """PROPOSED_GAINS (made by propose_gains) are stable with >= 6 dB and >= 30 deg, loop-at-a-time in
@@ -364,6 +365,7 @@ def test_proposed_gains_meet_the_margins_at_the_nominal_and_worst_poses(scenario
         assert mg.margins_ok(r), (name, r["poses"]["worst"]["min"])
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_propose_gains_finds_the_largest_bandwidth_with_margins(par2):
     """The search's answer meets the margins and 3 % more bandwidth does not (on its poses), on the elastic
     robot of the chosen parts (where the scenario's gains, made for the calibrated one, are above it)."""

@@ -14,6 +14,7 @@ from pkmlab.experiments import pipeline as P
 from pkmlab.scenarios import Scenario
 
 
+@pytest.mark.slow(reason="about 8 s on the 2-core machine")
 @pytest.mark.parametrize("scenario", ["par2-20g", "r4-20g-payload", "r4-100g"])
 def test_default_gains_meet_the_margins_on_the_default_robot(scenario):
     """>= 6 dB and >= 30 deg, loop-at-a-time in every channel, at the nominal pose and the worst of

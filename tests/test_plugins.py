@@ -130,6 +130,7 @@ def test_entry_points_register_blocks(monkeypatch):
     assert calls == ["registered"]
 
 
+@pytest.mark.slow(reason="about 6 s on the 2-core machine")
 def test_a_plugin_controller_runs_in_sweep_and_tune_workers(tmp_path):
     """Sweep workers are fresh interpreters (forkserver): the scenario's imports are imported there too."""
     path = _scenario_file(tmp_path, "user_inertia_pd3")

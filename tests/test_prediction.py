@@ -101,6 +101,7 @@ def test_calibration_rejects_a_target_out_of_reach():
         CAL.calibrate("nope")
 
 
+@pytest.mark.slow(reason="about 17 s on the 2-core machine")
 @pytest.mark.parametrize("name", ["par2", "r4"])
 def test_calibration_reruns_and_lands_on_the_documented_value(name):
     """The calibration procedure, rerun within +-8 % of the documented value (the full range's run is

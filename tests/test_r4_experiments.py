@@ -127,6 +127,7 @@ move's acceleration pulse peaks below twice the pulse's peak (the shock response
 smoother pulses less)."""
 
 
+@pytest.mark.slow(reason="about 4 s on the 2-core machine")
 def test_references_reach_the_requested_acceleration(scen_a, scen_b, rigid_a, rigid_b):
     """The references reach 20 and 30 G (whatever the plant); the rigid robot's plate follows them within
     ACC_TOL; the elastic robot's plate (every run finished) reaches at least the request and at most
@@ -277,6 +278,7 @@ def test_dual_space_controllers_beat_the_joint_pd(scen_a, scen_b):
         assert _rmse(res, "dual_space_adaptive") < 0.2 * _rmse(res, "pd")
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_r4_100g_reaches_100_g_without_saturation():
     """Figs 18-19: the 127 N.m motors drive the plate to 100 G without saturating, elastic robot and its
     rigid twin. On the rigid twin the feedforward keeps the z error under 5 mm. On the elastic robot the

@@ -89,6 +89,7 @@ rerun without writing figures: a few seconds each warm. Deterministic seeds: the
 same figures to the last bit, so a tolerance of 1e-9 only absorbs a different summation order."""
 
 
+@pytest.mark.slow(reason="about 20 s on the 2-core machine")
 @pytest.mark.parametrize("name", FRESH)
 def test_the_snapshot_is_a_fresh_run_of(name):
     from pkmlab.experiments import pipeline as P

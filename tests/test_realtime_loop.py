@@ -60,6 +60,7 @@ def par2():
     return Setup("par2-20g", "dual_mode", 300)
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 @pytest.mark.parametrize("name,controller,n", [("par2-20g", "dual_mode", 300),
                                                 ("r4-20g-payload", "dual_space_adaptive", 150)])
 def test_loop_gives_the_simulation_signals(name, controller, n):

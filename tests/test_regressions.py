@@ -70,6 +70,7 @@ def test_an_overshooting_controller_is_named_in_the_report_with_its_measured_cau
     assert "ok" not in lines  # 1 % over: within the tolerance
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_the_100g_report_draws_no_conclusion_from_another_acceleration(tmp_path):
     out = tmp_path / "150g"
     r = runner.invoke(app, ["run", "r4-100g", "--out", str(out), "--set", "trajectory.params.duration=0.5",
@@ -86,6 +87,7 @@ def test_a_huge_sweep_is_refused_at_once_with_its_size():
     assert time.perf_counter() - t0 < 30  # it did not list the points (this is a bound, not a benchmark)
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_sweep_summary_keeps_unfinished_runs_out_and_says_one_point(tmp_path):
     out = tmp_path / "sw"
     # one point whose run stops at once (the encoders' noise defeats the forward kinematics)
@@ -137,6 +139,7 @@ def _raise_after(n, inner):
     return progress
 
 
+@pytest.mark.slow(reason="about 6 s on the 2-core machine")
 def test_sigterm_on_a_sweep_leaves_no_worker(tmp_path):
     exe = Path(sys.executable).with_name("pkmlab")
     out = tmp_path / "sw"

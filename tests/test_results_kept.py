@@ -75,6 +75,7 @@ def test_a_factory_that_raises_at_run_time_stops_that_run():
     assert "m.f raised ValueError: no" in log.estop["cause"] and log.n_steps >= 1
 
 
+@pytest.mark.slow(reason="about 9 s on the 2-core machine")
 @pytest.mark.parametrize("mode", RUN_MODES, ids=[MODES[m] for m in RUN_MODES])
 def test_a_failing_user_controller_stops_only_its_own_run(tmp_path, mode):
     path = scenario_with_flaky(tmp_path, "par2-20g", mode, 0.05, ["trajectory.cycles=1", "steps=[]"])
@@ -100,6 +101,7 @@ def test_a_failing_user_controller_stops_only_its_own_run(tmp_path, mode):
     assert "flaky did not finish" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_the_cli_exits_3_and_writes_the_folder_when_a_plugin_raises(tmp_path):
     path = scenario_with_flaky(tmp_path, "par2-20g", 0, 0.1, ["trajectory.cycles=1", "steps=[]"])
     out = tmp_path / "run"
@@ -175,6 +177,7 @@ def test_every_run_ends_written(tmp_path_factory, base, limit, hold, mode, fail_
     assert runner.invoke(app, ["check", str(out)]).exit_code == 0
 
 
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
 def test_a_failing_plugin_gives_an_error_row_in_a_sweep_and_an_infeasible_tune_candidate(tmp_path):
     import pyarrow.parquet as pq
 
@@ -224,6 +227,7 @@ def test_a_python_loop_run_reports_its_progress_without_counting_a_new_run(tmp_p
     assert fr == sorted(fr) and 0.0 <= fr[0] and fr[-1] < 1.0 and res.runs["flaky"].finished
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_a_scenario_that_raises_in_a_combined_run_keeps_the_others(tmp_path, monkeypatch):
     """reproduce: a bug in one scenario is that scenario's failure (metrics.json, report, manifest say
     so); the other scenarios' results are written."""

@@ -44,6 +44,7 @@ def test_force_on_the_current_folder_deletes_nothing(tmp_path, monkeypatch):
     assert (tmp_path / "notes.txt").read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_force_never_replaces_a_folder_pkmlab_did_not_write(tmp_path, quick_run):
     theirs = tmp_path / "theirs"
     theirs.mkdir()
@@ -124,6 +125,7 @@ def test_a_run_that_does_not_finish_is_reported_as_such(tmp_path):
     assert "did not finish" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_headings_use_the_values_run(tmp_path):
     out = tmp_path / "25g"
     r = runner.invoke(app, ["run", "par2-20g", "--out", str(out), *QUICK, "--peak-acceleration-g", "25"])
@@ -159,6 +161,7 @@ def test_manifest_check_and_tampering(tmp_path, quick_run):
     assert r.exit_code == 1 and "tampered: report.md" in r.output
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_same_scenario_and_seed_give_bit_identical_signals(tmp_path, quick_run):
     r = runner.invoke(app, ["check", str(quick_run), "--rerun"])
     assert r.exit_code == 0 and "bit-identical" in r.output, r.output
@@ -213,6 +216,7 @@ def _gone(pids, timeout=10.0) -> list[int]:
     return alive
 
 
+@pytest.mark.slow(reason="about 10 s on the 2-core machine")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_killed_reproduce_leaves_no_process_and_no_complete_folder(tmp_path, sig):
     out = tmp_path / "results"

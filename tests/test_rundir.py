@@ -402,6 +402,7 @@ def _alive(pid: int, created: float | None) -> bool:
             return False
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux-only")
 @pytest.mark.parametrize("method", ["fork", "forkserver"])
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])

@@ -25,6 +25,7 @@ import re
 import tomllib
 from importlib import resources
 
+import pytest
 import tomli_w
 from hypothesis import HealthCheck, assume, event, given, note, settings
 from hypothesis import strategies as st
@@ -277,6 +278,7 @@ def mutate(doc: dict, data) -> dict:
     return doc
 
 
+@pytest.mark.slow(reason="about 6 s on the 2-core machine")
 @settings(FUZZ, max_examples=examples(300))
 @given(st.sampled_from(DOCS), st.data())
 def test_mutated_builtins(doc, data):
@@ -313,6 +315,7 @@ set_value_st = st.one_of(
 )
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 @settings(FUZZ, max_examples=examples(200))
 @given(st.sampled_from(NAMES), st.data())
 def test_override_assignments(name, data):

@@ -466,6 +466,7 @@ def refusal(case: Case, folder: Path) -> tuple[PkmlabError, str]:
     pytest.fail(f"accepted (up to {stage}): {case.id}")
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_scenario_is_refused_with_a_clear_message(case, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "path", list(sys.path))  # a scenario with imports puts its folder there

@@ -18,6 +18,7 @@ def _short(name: str) -> Scenario:
     return sc
 
 
+@pytest.mark.slow(reason="about 14 s on the 2-core machine")
 @pytest.mark.parametrize("name", builtin_names())
 def test_default_substeps_are_within_1e_6_of_16_times_as_many(name):
     r = S.accuracy(_short(name))

@@ -86,6 +86,7 @@ def benign(n, lim: SupervisorLimits, rng_values):
 
 # ---------------------------------------------------------------- properties
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 @settings(max_examples=750, **FAST)
 @given(lim=LIMITS, Ts=st.sampled_from([1e-4, 1e-3, 0.25]),
        x=arrays(np.float64, st.tuples(st.integers(1, 2), st.sampled_from([5, 9, 13])), elements=WILD),

@@ -114,6 +114,7 @@ def cli_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_cli_writes_table_spec_figures(cli_dir):
     t = pq.read_table(cli_dir / "sweep.parquet")
     assert t.num_rows == 9 and t.column("point_index").to_pylist() == [0, 0, 0, 1, 1, 1, 2, 2, 2]
@@ -142,6 +143,7 @@ def test_cli_unknown_parameter_and_non_empty_out(cli_dir, tmp_path):
     assert "--force" in r.output
 
 
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
 def test_dask_gives_the_same_table(cli_dir, tmp_path):
     from distributed import LocalCluster
 
@@ -153,6 +155,7 @@ def test_dask_gives_the_same_table(cli_dir, tmp_path):
     assert json.loads((tmp_path / "dask" / "sweep.json").read_text())["backend"] == "dask"
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_interrupt_then_resume_runs_only_the_missing_points(cli_dir, tmp_path):
     spec = sw.make_spec(SCENARIO, AXES, seed=3)
     out = tmp_path / "resumed"

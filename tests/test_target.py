@@ -117,6 +117,7 @@ class TargetProcess:
         return json.loads(self.counters.read_text())
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_serve_listens_at_once_and_a_controller_connecting_meanwhile_waits_for_it(tmp_path):
     early = TargetProcess(tmp_path, "early")
     try:
@@ -257,6 +258,7 @@ def _garbage(rng, valid_old):
     return valid_old, "replayed"
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_a_flood_of_garbage_does_not_stop_the_target_serving_valid_packets(targets):
     c = Client(targets["shared"].wait_ready())
     rng = np.random.default_rng(1)
@@ -353,6 +355,7 @@ def _on_write(monkeypatch, n, action):
     return count
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_a_frozen_target_is_told_as_a_lost_link_not_a_stale_encoder(targets, tmp_path, monkeypatch):
     from pkmlab.realtime.target import run_against_target
 
@@ -381,6 +384,7 @@ def test_a_frozen_target_is_told_as_a_lost_link_not_a_stale_encoder(targets, tmp
     assert r["estop"]["link"] == r["link_lost"] and r["estop"]["time_s"] >= 4 * 5e-4
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_a_killed_target_is_reported_as_a_lost_link_once_and_the_run_folder_written(targets, tmp_path,
                                                                                       monkeypatch):
     victim = targets["victim"]
@@ -420,6 +424,7 @@ def test_a_killed_target_is_reported_as_a_lost_link_once_and_the_run_folder_writ
     assert (out / "signals-pd.parquet").is_file()
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_target_run_cli_writes_a_run_folder_with_the_timing(targets, tmp_path):
     port = targets["shared"].wait_ready()
     out = tmp_path / "cli-run"

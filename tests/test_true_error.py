@@ -161,6 +161,7 @@ def rigid_runs():
 # -- (a) elastic: the two errors differ by the transmission's twist ---------------------------------
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_par2_elastic_errors_differ_by_the_twist(par2_elastic):
     """(q_d - q_meas) - (q_d - q_true) = q_true - q_meas = -(theta - q) + (theta - q_meas), and the
     encoders' floor quantisation puts theta - q_meas in [0, quantum): so the errors' difference plus
@@ -209,6 +210,7 @@ def test_par2_elastic_true_metrics_are_of_the_arm_angles(par2_elastic):
         assert m["cycle_growth"] == pytest.approx(cycles[-1]["rmse_deg"] / cycles[0]["rmse_deg"])  # the encoders'
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_r4_elastic_errors_differ_by_the_twist_through_the_fk(r4_elastic):
     """x_est - x_true = FK(q_meas) - FK(q) = [FK(theta) - FK(q)] + [FK(q_meas) - FK(theta)]:
     to first order G (theta - q) + G (q_meas - theta), G = dx/dq of the estimator's least-squares FK.

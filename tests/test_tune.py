@@ -33,6 +33,7 @@ def tuned(tmp_path_factory):
     return path, json.loads(path.read_text())
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_small_tune_improves_and_never_saturates(tuned):
     """The start gains are the first candidate, so "after <= before" holds by construction; what can fail: the
     search moves the gains and strictly improves the objective (this seeded search on this task finds ~14 %
@@ -63,6 +64,7 @@ def test_small_tune_improves_and_never_saturates(tuned):
     assert min(doc["cma"]["objective_history"]) == o["after"]
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_result_file_round_trips_into_run(tuned, tmp_path):
     path, doc = tuned
     out = tmp_path / "run"
@@ -81,6 +83,7 @@ def test_result_file_round_trips_into_run(tuned, tmp_path):
     assert m["controllers"]["dual_space_adaptive"]["rmse_mm"] == pytest.approx(doc["metrics_after"][0]["rmse_mm"], rel=1e-9)
 
 
+@pytest.mark.slow(reason="about 14 s on the 2-core machine")
 def test_same_seed_same_result_whatever_the_workers():
     pts = T.task_points("r4-30g", [0.0], None, 1)
     a = T.tune("r4-30g", "pd", 6, points=pts, seed=1, workers=1)
@@ -158,6 +161,7 @@ def test_load_gains_file_checks_robot_and_controller(tuned, tmp_path):
         T.load_gains_file(r4, "r4-100g")
 
 
+@pytest.mark.slow(reason="about 4 s on the 2-core machine")
 def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
     """tune's margins check (issue 9): on par2-20g's elastic PAR2 (its default plant), the PD with the
     stiff rigid-era gains (2500 / 50) has no margin and is refused; the bandwidth search's proposed

@@ -51,6 +51,7 @@ def test_each_leg_is_checked_for_assembly():
         r4_params(base_radii=(0.3, 0.3, 0.3, 1.2))
 
 
+@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_an_uneven_base_runs_from_a_scenario(tmp_path):
     """r4-20g-payload's rigid twin (the kinematics are what is checked, not the transmissions) with the
     uneven radii, from its file through the command line: it finishes, and the adaptive, whose model has

@@ -435,6 +435,7 @@ def test_five_bar_cycle_sits_where_wide5_is_best_conditioned():
 # -- the Delta-family robot ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_user_delta_runs_every_delta_controller(delta_run):
     m = delta_run["metrics"]
     assert set(DELTA_CONTROLLERS.values()) == _family_controllers("delta")
@@ -481,6 +482,7 @@ def test_user_delta_report_speaks_of_that_robot(delta_run):
 # -- the five-bar --------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow(reason="about 2 s on the 2-core machine")
 def test_user_five_bar_runs_every_five_bar_controller(five_bar_run):
     m = five_bar_run["metrics"]
     assert set(FIVE_BAR_CONTROLLERS.values()) == _family_controllers("five_bar")
