@@ -150,6 +150,13 @@ def test_the_derived_steps_run_on_the_fault_free_robot():
 
 # -- the acceptance property: stops anywhere, hold included, and a failing plug-in ----------------------
 
+def _without_nonfinite_causes(text: str) -> str:
+    """The report without the causes of non-finite stops ("non-finite command: tau_cmd[0] = nan at ...",
+    the offending value itself): every other "nan" would be a metric that was not measured."""
+    import re
+
+    return re.sub(r"non-finite [a-z ]+: [\w\[\] -]+ = [-+]?(nan|inf)", "", text)
+
 BASES = {"par2-20g": ["trajectory.cycles=1", "steps=[]"], "delta-adept": ["trajectory.cycles=1"],
          "r4-100g": [], "r4-payload-drop": []}
 
@@ -173,7 +180,7 @@ def test_every_run_ends_written(tmp_path_factory, base, limit, hold, mode, fail_
     assert "internal error" not in r.output and "warning:" not in r.output, r.output
     doc = json.loads((out / "metrics.json").read_text())
     assert "problems" not in doc
-    assert "nan" not in (out / "report.md").read_text().replace("nanosec", "").lower()
+    assert "nan" not in _without_nonfinite_causes((out / "report.md").read_text()).lower()
     assert runner.invoke(app, ["check", str(out)]).exit_code == 0
 
 
@@ -265,3 +272,23 @@ def test_the_kffc_sweep_tunes_on_the_fault_free_robot():
     s0 = P._run_step(b0, b0.resolved.steps["kffc_sweep"], None)
     s1 = P._run_step(b1, b1.resolved.steps["kffc_sweep"], None)
     assert s1["value"] == s0["value"] and s1["rows"] == s0["rows"]
+
+
+def test_a_derived_step_with_no_finished_run_stops_only_the_controllers_that_need_it(tmp_path):
+    """A supervisor limit that stops every run of r4-20g-payload's K_ffc sweep leaves the tuned
+    feedforward without its K_ffc: its run is a stop in the first period that says so; the other
+    controllers run; exit 3 and the folder written (it was exit 2, "no feedforward run finished",
+    and nothing written)."""
+    out = tmp_path / "r"
+    r = runner.invoke(app, ["run", "r4-20g-payload", "--set", "trajectory.cycles=1", "--set",
+                            "steps.kffc_sweep.params.grid=[0.6, 0.9]", "--set", "supervisor.tracking_error_limit=1e-7",
+                            "--out", str(out)])
+    assert r.exit_code == 3, r.output
+    doc = json.loads((out / "metrics.json").read_text())
+    ff = doc["controllers"]["dual_space_ff_tuned"]
+    assert ff["estop"]["code"] == SUP_CONTROLLER_ERROR and ff["estop"]["time_s"] == 0.0
+    assert "k_ffc = '@kffc_sweep' has no value" in ff["estop"]["cause"] and "tracking error limit" in ff["estop"]["cause"]
+    assert doc["k_ffc_tuned_kg"] is None and "no feedforward run" in doc["steps"]["kffc_sweep"]["failed"]
+    assert "k_ffc" not in ff and doc["controllers"]["dual_space_adaptive"]["n_steps_run"] >= 1
+    assert "problems" not in doc
+    assert runner.invoke(app, ["check", str(out)]).exit_code == 0

@@ -538,8 +538,8 @@ def write_r4_figures(result: dict, exp, fig_dir: Path, prefix: str = "", formats
             "torques": motor_torques(logs, fig_dir / f"{prefix}fig{n_tau}_torques.png", t0,
                                      exp.actuator.torque_limit, main),
         }
-        if result.get("kffc_sweep"):
-            retuned = "dual_space_ff_retuned" in met
+        if result.get("kffc_sweep") and result.get("k_ffc_tuned") is not None:  # None: no run of the sweep finished
+            retuned = "dual_space_ff_retuned" in met and met["dual_space_ff"].get("k_ffc") is not None
             out["kffc_sweep"] = kffc_sweep(
                 result["kffc_sweep"], fig_dir / f"{prefix}kffc_sweep.png", result["k_ffc_tuned"],
                 adaptive_rmse=met.get("dual_space_adaptive", {}).get("rmse_mm"),

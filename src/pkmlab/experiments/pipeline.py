@@ -321,12 +321,13 @@ def _within(label: str, fraction: float) -> RunProgress:
 
 
 def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str | None = None, encoder=None,
-                seed: int | None = None, faults: bool = True, progress=None) -> Log:
+                seed: int | None = None, faults: bool = True, progress=None, failed: str | None = None) -> Log:
     """One closed-loop run of controller ``rc`` (its gains, or ``gains``) on the scenario's plant
-    (without its injected faults if not ``faults``); ``progress(k, n)`` as the Python loop runs."""
+    (without its injected faults if not ``faults``); ``progress(k, n)`` as the Python loop runs.
+    ``failed``: the controller cannot run (why): the run is its stop in the first period."""
     plant = make_plant(b, seed, encoder, faults)
     obs = make_observer(b, rc, estimator)
-    ctrl = make_controller(b, rc, gains)
+    ctrl = make_controller(b, rc, gains) if failed is None else FailedController(f"{rc.name}: {failed}")
     if isinstance(obs, FailedController):
         ctrl = obs
     log = run_closed_loop(plant, obs, ctrl, b.reference(), make_supervisor(b, encoder), progress)
@@ -413,9 +414,10 @@ def per_cycle_errors(b: Built, log: Log) -> list[dict] | None:
 
 # -- derived steps -----------------------------------------------------------------------------
 
-def kffc_search(rmse: Callable[[float], float], grid, tick=None) -> tuple[list[dict], float]:
+def kffc_search(rmse: Callable[[float], float], grid, tick=None) -> tuple[list[dict], float | None]:
     """RMSE of the feedforward against K_ffc: the grid, then a bounded scalar search around its best
-    point (to 1 g). Returns (rows sorted by K_ffc, the minimising K_ffc [kg])."""
+    point (to 1 g). Returns (rows sorted by K_ffc, the minimising K_ffc [kg]); None for the K_ffc when
+    no run of the grid finished (no search then: there is no best point to search around)."""
     seen: dict[float, float] = {}
 
     def f(k):
@@ -428,26 +430,39 @@ def kffc_search(rmse: Callable[[float], float], grid, tick=None) -> tuple[list[d
 
     grid = tuple(float(g) for g in grid)
     vals = [f(k) for k in grid]
-    i = int(np.nanargmin(vals)) if np.any(np.isfinite(vals)) else 0
-    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    if np.any(np.isfinite(vals)):
+        i = int(np.nanargmin(vals))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    rows = [{"k_ffc_kg": k, "rmse_mm": v} for k, v in sorted(seen.items())]
     finite = {k: v for k, v in seen.items() if math.isfinite(v)}
-    if not finite:
-        raise ConfigError("K_ffc sweep: no feedforward run finished at any K_ffc of the grid")
-    best = min(finite, key=finite.get)
-    return [{"k_ffc_kg": k, "rmse_mm": v} for k, v in sorted(seen.items())], float(best)
+    return rows, (float(min(finite, key=finite.get)) if finite else None)
+
+
+class NoDerivedValue(ConfigError):
+    """A controller's gain refers to a derived step ("@step", "@scenario/step") that gave no value (e.g.
+    a K_ffc sweep none of whose runs finished): that controller's run is a stop in its first period,
+    naming why, and the scenario's other runs are kept."""
 
 
 def _run_step(b: Built, step, tick) -> dict:
     rc = next(c for c in b.resolved.controllers if c.name == step.controller)
     if step.kind == "kffc_sweep":
+        stops = []
+
         def rmse(k):
             log = closed_loop(b, rc, dataclasses.replace(rc.gains, k_ffc=k), faults=False)
             m = metrics_of(b, log)
+            if not log.ok:
+                stops.append(log.result)
             return m["rmse_mm"] if log.ok else float("nan")
 
         rows, best = kffc_search(rmse, step.params.get("grid", (0.525, 1.0)), tick)
-        return {"kind": step.kind, "value": best, "rows": rows, "controller": rc.name}
+        out = {"kind": step.kind, "value": best, "rows": rows, "controller": rc.name}
+        if best is None:
+            out["failed"] = f"no feedforward run of its grid finished (the first: {stops[0]})" if stops else \
+                "no feedforward run of its grid finished"
+        return out
     # estimator_study: the controller with each estimator across encoder resolutions
     rows, logs = [], {}
     gains = _resolved_gains(b, rc, {})
@@ -519,9 +534,13 @@ def _resolved_gains(b: Built, rc: ResolvedController, steps: dict, tick=None, re
                 related[other] = res
             if step not in res.steps:
                 raise ConfigError(f"{b.scenario.where}: {rc.name}.gains.{fieldname} = {ref!r}: scenario {other!r} has no step {step!r}")
-            changes[fieldname] = res.steps[step]["value"]
+            done = res.steps[step]
         else:
-            changes[fieldname] = steps[target]["value"]
+            done = steps[target]
+        if done["value"] is None:
+            raise NoDerivedValue(f"its gain {fieldname} = {ref!r} has no value: step {target!r}: "
+                                 f"{done.get('failed', 'it gave none')}")
+        changes[fieldname] = done["value"]
     return dataclasses.replace(rc.gains, **changes) if changes else rc.gains
 
 
@@ -604,15 +623,20 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
         steps[name] = _run_step(b, step, tick)
     runs = {}
     for rc in b.resolved.controllers:
-        gains = _resolved_gains(b, rc, steps, tick, related)
+        try:
+            gains, missing = _resolved_gains(b, rc, steps, tick, related), None
+        except NoDerivedValue as e:  # this controller cannot run: its stop in the first period says why
+            gains, missing = rc.gains, str(e)
         tick(rc.name)
         c0 = time.perf_counter()
-        log = closed_loop(b, rc, gains, progress=lambda k, n, name=rc.name: tick(_within(name, k / n)))
+        log = closed_loop(b, rc, gains, progress=lambda k, n, name=rc.name: tick(_within(name, k / n)),
+                          failed=missing)
         m = metrics_of(b, log)
-        for fieldname in rc.refs:
-            m[fieldname] = float(getattr(gains, fieldname))
-        if rc.kind.kind == "dual_space_ff" and "k_ffc" not in m:
-            m["k_ffc"] = float(gains.k_ffc)
+        if missing is None:
+            for fieldname in rc.refs:
+                m[fieldname] = float(getattr(gains, fieldname))
+            if rc.kind.kind == "dual_space_ff" and "k_ffc" not in m:
+                m["k_ffc"] = float(gains.k_ffc)
         runs[rc.name] = ControllerRun(rc.name, rc.kind.kind, log, m, gains, rc.estimator.kind, time.perf_counter() - c0)
     if scenario.comparison.change_from and scenario.comparison.change_from not in related:
         related[scenario.comparison.change_from] = _other(scenario.comparison.change_from, tick, scenario)
@@ -667,7 +691,10 @@ def freeze(scenario: Scenario, progress: Callable[[str], None] | None = None) ->
         needed = {r[1:] for r in rc.refs.values() if "/" not in r}
         for name in needed - set(steps):
             steps[name] = _run_step(b, b.resolved.steps[name], progress)
-        gains = _resolved_gains(b, rc, steps, progress)
+        try:
+            gains = _resolved_gains(b, rc, steps, progress)
+        except NoDerivedValue as e:  # a sweep or tune point needs the derived value: nothing to evaluate
+            raise ConfigError(f"{scenario.where}: {rc.name}: {e}") from None
         c = next(c for c in d["controllers"] if c["name"] == rc.name)
         for fieldname in rc.refs:
             c["gains"][fieldname] = float(getattr(gains, fieldname))

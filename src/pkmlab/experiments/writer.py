@@ -158,7 +158,8 @@ def metrics_document(result: Result, figures: dict) -> dict:
     for name, s in result.steps.items():
         if s["kind"] == "kffc_sweep":
             doc.setdefault("steps", {})[name] = {"kind": s["kind"], "controller": s["controller"],
-                                                 "k_ffc_kg": s["value"], "rows": s["rows"]}
+                                                 "k_ffc_kg": s["value"], "rows": s["rows"],
+                                                 **({"failed": s["failed"]} if "failed" in s else {})}
             doc["kffc_sweep"], doc["k_ffc_tuned_kg"] = s["rows"], s["value"]
         else:
             doc.setdefault("steps", {})[name] = {"kind": s["kind"], "controller": s["controller"], "rows": s["rows"]}
