@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -11,13 +10,12 @@ import time
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import (BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn,
                            TimeRemainingColumn)
 
-from ._process import Terminated as _Terminated
 from .errors import ConfigError, PkmlabError
+from .exits import err, fail as _fail, out, run_errors as _run_errors
 
 app = typer.Typer(
     add_completion=False,
@@ -28,8 +26,6 @@ app = typer.Typer(
     "Chemori, Sartori Natal & Pierrot (2013). Start with `pkmlab list`, then "
     "`pkmlab run par2-20g --out results/par2` or `pkmlab reproduce --out results`.",
 )
-err = Console(stderr=True, soft_wrap=True)
-out = Console(soft_wrap=True)
 
 
 def _progress():
@@ -319,27 +315,6 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
                               ended=time.time(), extra={"result": {r["name"]: r["code"] for r in results}},
                               imports=imported)
     return results
-
-
-@contextlib.contextmanager
-def _run_errors():
-    """One line for what stops a run: bad input (exit 2), Ctrl-C (130), SIGTERM (143); nothing is
-    written in any of these (the run folder is staged)."""
-    try:
-        yield
-    except PkmlabError as e:
-        _fail(e)
-    except KeyboardInterrupt:
-        err.print("interrupted: nothing was written", highlight=False)
-        raise typer.Exit(130)
-    except _Terminated as e:
-        err.print(f"{e}: nothing was written", highlight=False)
-        raise typer.Exit(e.code)
-
-
-def _fail(e: Exception, code: int = 2) -> None:
-    err.print(f"[bold red]error:[/] {escape(str(e))}", highlight=False)
-    raise typer.Exit(code)
 
 
 def _version(value: bool):

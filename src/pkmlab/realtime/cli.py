@@ -15,6 +15,8 @@ from pathlib import Path
 
 import typer
 
+from ..exits import fail, run_errors
+
 target_app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -24,12 +26,6 @@ target_app = typer.Typer(
     "over UDP, stepping its physics in real time; `run` runs the scenario's controllers against it (the paper's "
     "host and target PCs) and writes a run folder like a simulation's, with the timing statistics added.",
 )
-
-
-def _cli():
-    from .. import cli  # lazily: pkmlab.cli mounts this app
-
-    return cli
 
 
 def _say(text: str) -> None:
@@ -62,18 +58,17 @@ def serve(
     from ..errors import ConfigError, PkmlabError
     from .address import bind_udp, is_loopback  # no numpy, no numba: the port is bound within a second
 
-    cli = _cli()
     if counters is not None and (counters.is_dir() or not counters.parent.is_dir()):
-        cli._fail(ConfigError(f"--counters {counters}: expected a file in an existing folder"))
+        fail(ConfigError(f"--counters {counters}: expected a file in an existing folder"))
     if cpu is not None and hasattr(os, "sched_getaffinity") and cpu not in os.sched_getaffinity(0):
-        cli._fail(ConfigError(f"--cpu {cpu}: expected one of the CPUs this process may run on "
-                              f"{sorted(os.sched_getaffinity(0))}"))
+        fail(ConfigError(f"--cpu {cpu}: expected one of the CPUs this process may run on "
+                         f"{sorted(os.sched_getaffinity(0))}"))
     if duration is not None and not (math.isfinite(duration) and duration > 0):
-        cli._fail(ConfigError(f"--duration {duration!r}: expected a number of seconds > 0"))
+        fail(ConfigError(f"--duration {duration!r}: expected a number of seconds > 0"))
     try:
         sock = bind_udp(host, port)
     except PkmlabError as e:
-        cli._fail(e)
+        fail(e)
     bound = time.monotonic()
     addr = sock.getsockname()
     _say(f"listening on udp://{addr[0]}:{addr[1]} (building {scenario}'s plant; a controller that connects now "
@@ -94,7 +89,7 @@ def serve(
                           counters_path=counters, log=None if quiet else _note, ready=ready,
                           realtime=not no_realtime, cpu=cpu, sock=sock)
     except PkmlabError as e:
-        cli._fail(e)
+        fail(e)
     except KeyboardInterrupt:  # before serving started (building the plant)
         _note("interrupted before serving")
         raise typer.Exit(130)
@@ -160,9 +155,8 @@ def run(
     from ..errors import ConfigError
     from . import target as T
 
-    cli = _cli()
     prog = _Progress()
-    with cli._run_errors():
+    with run_errors():
         if period_ms is not None and not (period_ms > 0 and period_ms < float("inf")):
             raise ConfigError(f"--period-ms {period_ms!r}: expected a number of milliseconds > 0")
         if overrun_policy not in ("stop", "continue"):
