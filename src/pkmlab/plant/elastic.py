@@ -73,6 +73,7 @@ from .base import PLANT_OK, PlantState
 from .delta_plant import (DeltaFamilyPlant, DrivenPlant, _resting_point, delta_hold_torque, plate_derivative,
                           r4_actuator, r4_encoder, rk4_advance)
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
+from .linearised import arm_side_robot, first_mode_rate, max_rate
 from .par2_plant import Par2Plant, par2_mechanism_derivative
 
 STEEL_SHEAR_MODULUS = 80e9
@@ -461,8 +462,6 @@ class ElasticParams:
     def resolve(self, robot) -> "Transmission":
         """The numbers k, c, J_m of this setting on ``robot`` (Transmission). Raises ConfigError if
         J_m exceeds the rotor + arm inertia it is taken from."""
-        from . import modes  # modes imports this module
-
         if self.is_rigid:
             return Transmission(math.inf, 0.0, _rotor_inertia(robot), True, "rigid", self.first_mode_motors,
                                 math.inf, 0.0, math.inf, math.inf)
@@ -476,7 +475,7 @@ class ElasticParams:
         bare = robot.with_params(payload_mass=0.0)
         pose = reference_pose(bare)
         # omega_1 at k = 1 N.m/rad (undamped, no gravity stiffness: omega^2 scales exactly with k)
-        unit = {b: modes.first_mode_rate(bare, 1.0, jm, pose, b) for b in ("locked", "free")}
+        unit = {b: first_mode_rate(bare, 1.0, jm, pose, b) for b in ("locked", "free")}
         w1_unit = unit[self.first_mode_motors]
         if self.stiffness is not None:
             k, source = float(self.stiffness), "stiffness"
@@ -540,9 +539,7 @@ class ElasticParams:
                        f"torque {h:.4g} N.m at the reference pose twists it {math.degrees(twist):.4g} deg ({both}); "
                        f"stiffness >= {k_min:.4g} N.m/rad, first_mode_hz >= {f1 * math.sqrt(k_min / k):.4g} Hz", value)
         if Ts is not None and substeps is not None:
-            from . import modes
-
-            rate = modes.max_rate(robot, tr, pose)
+            rate = max_rate(robot, tr, pose)
             dt = Ts / substeps
             if rate * dt > RK4_MAX_RATE_STEP:
                 need = math.ceil(rate * Ts / RK4_MAX_RATE_STEP)
@@ -581,21 +578,6 @@ class Transmission:
     """the first mode with the motors free [Hz]."""
 
 
-def arm_side_robot(robot, motor_inertia: float):
-    """The mechanism of the elastic robot: ``robot`` with J_m taken off its rotor inertia (off the arm's
-    if J_m exceeds the rotor's) and no joint friction (it acts on the motor side, E4)."""
-    pr = robot.params
-    if isinstance(robot, Par2):
-        rotor, arm = pr.drive_inertia, pr.arm_inertia
-        extra = max(0.0, motor_inertia - rotor)
-        return robot.with_params(drive_inertia=max(0.0, rotor - motor_inertia), arm_inertia=arm - extra,
-                                 viscous_friction=0.0, dry_friction=0.0)
-    rotor, arm = pr.actuator_inertia, pr.arm_inertia
-    extra = max(0.0, motor_inertia - rotor)
-    return robot.with_params(actuator_inertia=max(0.0, rotor - motor_inertia), arm_inertia=arm - extra,
-                             viscous_friction=0.0, dry_friction=0.0)
-
-
 def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
     """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode]: what the kernels read besides the arm-side robot
     (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels do not read it)."""
@@ -628,9 +610,7 @@ class ElasticPlantState(PlantState):
 
 
 def _check_rates(plant, robot, tr: Transmission, pose) -> None:
-    from . import modes
-
-    rate = modes.max_rate(robot, tr, pose)
+    rate = max_rate(robot, tr, pose)
     dt = plant.Ts / plant.substeps
     if rate * dt > RK4_MAX_RATE_STEP:
         need = math.ceil(rate * plant.Ts / RK4_MAX_RATE_STEP)

@@ -32,12 +32,20 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..robots.delta_family import R4_CYLINDER, DELTA_PICK_PLACE_Z, cylinder_grid, plant_kinetic_energy_kernel
+from ..robots.delta_family import R4_CYLINDER, DELTA_PICK_PLACE_Z, cylinder_grid
 from ..robots.par2 import Par2
+from .linearised import (  # noqa: F401 - kept importable from here
+    FRICTION_MODES,
+    LinearModel,
+    _undamped,
+    arm_side_robot,
+    first_mode_rate,
+    linear_model,
+    max_rate,
+)
 from .elastic import (
     Transmission,
     TransmissionParts,
-    arm_side_robot,
     nominal_parts,
     reference_pose,
     rod_axial_stiffness,
@@ -45,26 +53,6 @@ from .elastic import (
     tube_polar_moment,
     tube_second_moment,
 )
-
-FRICTION_MODES = ("moving", "rest", "none")
-
-
-@dataclass(frozen=True)
-class LinearModel:
-    """M z'' + C z' + K z = 0 at a pose (SI; z as ``coordinates``)."""
-
-    M: np.ndarray
-    C: np.ndarray
-    K: np.ndarray
-    coordinates: tuple[str, ...]
-    n_rigid: int
-    """how many rigid-body (zero-frequency) modes the model has."""
-
-    def state_matrix(self) -> np.ndarray:
-        """A of z_s' = A z_s, z_s = (z, z')."""
-        N = self.M.shape[0]
-        Mi = np.linalg.inv(self.M)
-        return np.block([[np.zeros((N, N)), np.eye(N)], [-Mi @ self.K, -Mi @ self.C]])
 
 
 @dataclass(frozen=True)
@@ -95,67 +83,6 @@ class Modes:
         return float(self.frequencies_hz[np.argmax(self.mechanism_share >= share)])
 
 
-def _mechanism(robot, motor_inertia: float, pose, arm=None):
-    """(A, G, coordinate names) of the arm-side mechanism at the plate position ``pose`` (``arm``: the
-    arm-side robot if already built)."""
-    arm = arm_side_robot(robot, motor_inertia) if arm is None else arm
-    if isinstance(robot, Par2):
-        q = robot.inverse_kinematics(pose)
-        return arm.mass_matrix(q), np.eye(2), ("q1", "q2")
-    x = np.asarray(pose, dtype=float)
-    robot.workspace.check(x)
-    n = robot.n_joints
-    scratch = np.empty(n)
-
-    def T(v):
-        return plant_kinetic_energy_kernel(arm.p, x, np.asarray(v, float), scratch)
-
-    E = np.eye(3)
-    A = np.empty((3, 3))
-    for i in range(3):
-        A[i, i] = 2.0 * T(E[i])
-        for j in range(i):
-            A[i, j] = A[j, i] = T(E[i] + E[j]) - 0.5 * (A[i, i] + A[j, j])
-    return A, robot.inverse_jacobian(x), ("x", "y", "z")
-
-
-def _motor_damping(robot, friction: str) -> float:
-    if friction not in FRICTION_MODES:
-        raise ValueError(f"friction must be one of {FRICTION_MODES}, got {friction!r}")
-    pr = robot.params
-    if friction == "none":
-        return 0.0
-    if friction == "moving":
-        return pr.viscous_friction
-    return pr.viscous_friction + pr.dry_friction / pr.dry_friction_velocity
-
-
-def linear_model(robot, k: float, c: float, motor_inertia: float, pose, motors: str = "free",
-                 friction: str = "moving", arm=None) -> LinearModel:
-    """The linearised elastic robot (L1-L3) at the plate position ``pose``: ``motors`` "free" or
-    "locked"; ``friction`` the motor friction's slope ("moving", "rest", "none"); ``arm`` the
-    arm-side robot (``arm_side_robot``) if already built."""
-    A, G, names = _mechanism(robot, motor_inertia, pose, arm)
-    nd = A.shape[0]
-    if motors == "locked":
-        S = G.T @ G
-        return LinearModel(A, c * S, k * S, names, 0)
-    if motors != "free":
-        raise ValueError(f"motors must be 'free' or 'locked', got {motors!r}")
-    n = G.shape[0]
-    S = np.block([[G.T @ G, -G.T], [-G, np.eye(n)]])
-    M = scipy.linalg.block_diag(A, motor_inertia * np.eye(n))
-    C = c * S
-    C[nd:, nd:] += _motor_damping(robot, friction) * np.eye(n)
-    return LinearModel(M, C, k * S, names + tuple(f"theta{i + 1}" for i in range(n)), nd)
-
-
-def _undamped(lm: LinearModel):
-    w2, V = scipy.linalg.eigh(lm.K, lm.M)
-    keep = np.argsort(w2)[lm.n_rigid:]
-    return np.sqrt(np.maximum(w2[keep], 0.0)), V[:, keep]
-
-
 def model_modes(lm: LinearModel, motors: str, pose) -> Modes:
     """The Modes of a LinearModel."""
     w, V = _undamped(lm)
@@ -183,20 +110,6 @@ def modes(robot, transmission: Transmission, pose=None, motors: str = "free", fr
     tr = transmission
     lm = linear_model(robot, tr.stiffness, tr.damping, tr.motor_inertia, pose, motors, friction)
     return model_modes(lm, motors, pose)
-
-
-def first_mode_rate(robot, k: float, motor_inertia: float, pose, motors: str = "free", arm=None) -> float:
-    """omega_1 [rad/s]: the lowest undamped non-zero natural frequency at ``pose`` (no damping)."""
-    w, _ = _undamped(linear_model(robot, k, 0.0, motor_inertia, pose, motors, "none", arm))
-    return float(w[0])
-
-
-def max_rate(robot, transmission: Transmission, pose) -> float:
-    """[1/s] the largest |lambda| of the linearised plant at ``pose``, motors free, friction at rest
-    (its stiffest case): what the RK4 sub-step must resolve."""
-    tr = transmission
-    lm = linear_model(robot, tr.stiffness, tr.damping, tr.motor_inertia, pose, "free", "rest")
-    return float(np.max(np.abs(np.linalg.eigvals(lm.state_matrix()))))
 
 
 # ---------------------------------------------------------------------------
