@@ -21,7 +21,9 @@ class ControllerKind:
     """A controller a scenario can name: ``build(gains, model, Ts, robot)`` -> an object with
     reset() / step(q, estimate, ref) -> tau / signals() (see ``simulation.closed_loop.simulate``);
     ``gains`` is its frozen gains dataclass, ``model`` its own model dataclass (or None), ``robot``
-    the nominal robot model, ``estimator`` the estimator kind it takes by default."""
+    the nominal robot model, ``estimator`` the estimator kind it takes by default; ``reports``: gains
+    fields the run's metrics carry (e.g. the feedforward's K_ffc, which the report and the comparisons
+    read), whether or not a derived step set them."""
 
     family: str
     kind: str
@@ -30,6 +32,7 @@ class ControllerKind:
     model: type | None = None
     estimator: str = ""
     description: str = ""
+    reports: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -351,7 +351,7 @@ class DeltaJointPD(_DualSpaceBase):
 
 BLOCKS = (
     ControllerKind("delta", "dual_space_ff", DualSpaceFFGains, lambda g, m, Ts, robot: DualSpaceFeedforward(g, robot, Ts),
-                   estimator="fk_difference", description="dual-space feedforward (Fig. 6)"),
+                   estimator="fk_difference", description="dual-space feedforward (Fig. 6)", reports=("k_ffc",)),
     ControllerKind("delta", "dual_space_adaptive", DualSpaceAdaptiveGains,
                    lambda g, m, Ts, robot: DualSpaceAdaptive(g, robot, Ts), estimator="fk_difference",
                    description="dual-space adaptive, eq. (18)-(21)"),

@@ -632,11 +632,9 @@ def run(scenario: Scenario, progress: Callable[[str], None] | None = None, *, ye
         log = closed_loop(b, rc, gains, progress=lambda k, n, name=rc.name: tick(_within(name, k / n)),
                           failed=missing)
         m = metrics_of(b, log)
-        if missing is None:
-            for fieldname in rc.refs:
+        if missing is None:  # the derived gains, and those the controller kind reports
+            for fieldname in (*rc.refs, *rc.kind.reports):
                 m[fieldname] = float(getattr(gains, fieldname))
-            if rc.kind.kind == "dual_space_ff" and "k_ffc" not in m:
-                m["k_ffc"] = float(gains.k_ffc)
         runs[rc.name] = ControllerRun(rc.name, rc.kind.kind, log, m, gains, rc.estimator.kind, time.perf_counter() - c0)
     if scenario.comparison.change_from and scenario.comparison.change_from not in related:
         related[scenario.comparison.change_from] = _other(scenario.comparison.change_from, tick, scenario)
