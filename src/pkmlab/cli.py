@@ -200,7 +200,7 @@ def prediction_section(results: list[dict], folder=None) -> str:
 
 
 def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, yes: bool = False,
-                   workers: int = 1, extra: dict | None = None) -> list[dict]:
+                   workers: int = 1, extra: dict | None = None, cached: bool | None = None) -> list[dict]:
     """Run the scenarios into a staged out_dir (nothing is left half-written; see rundir), over
     ``workers`` processes (which die with this one), with one progress bar ticking as each
     closed-loop run starts; then the manifest."""
@@ -222,7 +222,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
     started_at = time.time()
     from ._kernel_cache import kernels_cached
 
-    cached_at_start = combined and kernels_cached()  # for reproduce's measured.json
+    cached_at_start = combined and (kernels_cached() if cached is None else cached)  # for reproduce's measured.json
     if combined:  # a first line at once, in a log too (where the bar is not drawn)
         err.print(f"{len(scenarios)} scenarios, about {total} closed-loop runs, over "
                   f"{_plural(min(workers, len(scenarios)), 'process')}"
@@ -964,11 +964,14 @@ def reproduce(
     from .experiments.pipeline import rigid_twin
     from .scenarios import Scenario, builtin_names
 
+    from ._kernel_cache import kernels_cached
+
+    cached = kernels_cached()  # before loading the scenarios (their robots' checks compile a kernel of their own)
     with _run_errors():
         t0 = time.perf_counter()
         scs = [Scenario.builtin(n) for n in builtin_names()]
         scs += [rigid_twin(s) for s in scs if s.comparison.paper and s.plant.model != "rigid"]
-        res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1)
+        res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1, cached=cached)
     out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
     for r in res:
         _summary(r)
