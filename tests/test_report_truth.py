@@ -76,3 +76,12 @@ def test_a_users_robot_is_headed_by_its_own_name_without_the_papers_columns(tmp_
     head = next(ln for ln in text.splitlines() if ln.startswith("## "))
     assert "wide5" in head and "PAR2" not in head and "Table III" not in head, head
     assert "(paper)" not in text
+
+
+def test_a_changed_preset_is_not_called_the_built_in_robot(tmp_path):
+    out = tmp_path / "d"
+    r = runner.invoke(app, ["run", "delta-adept", "--out", str(out), "--set", "trajectory.cycles=1",
+                            "--set", "robot.params.arm_mass=0.5"])
+    assert r.exit_code in (0, 3), r.output
+    text = (out / "report.md").read_text()
+    assert "the delta preset with arm_mass changed" in text and "the built-in delta" not in text

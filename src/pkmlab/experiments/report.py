@@ -407,7 +407,12 @@ def _delta_note(result, exp) -> str | None:
     if sc.robot.preset == "delta" and not sc.robot.params and k_ffc is not None \
             and math.isclose(k_ffc, params.moving_mass, rel_tol=1e-9):
         return None
-    what = "the built-in " + sc.robot.preset if sc.robot.preset else "given in the scenario"
+    if not sc.robot.preset:
+        what = "given in the scenario"
+    elif sc.robot.params:  # a preset with parameters of the scenario's: not the built-in robot
+        what = f"the {sc.robot.preset} preset with {', '.join(sorted(sc.robot.params))} changed"
+    else:
+        what = "the built-in " + sc.robot.preset
     ff = "" if k_ffc is None else f"; the feedforward's K_ffc = {k_ffc:.3f} kg (the model's M_tot = {params.moving_mass:.3f} kg)"
     note = auto_note(result)
     rest = "" if all(rc.auto.get("w_rad_s") for rc in result.resolved.controllers) else " (the others: the scenario's)"
