@@ -8,7 +8,6 @@ What is checked is what the target says in its STATEs (flags, and the torque it 
 in the truth block), against expectations written here."""
 
 import contextlib
-import socket
 import threading
 import time
 from types import SimpleNamespace
@@ -18,6 +17,7 @@ import numpy as np
 from pkmlab.plant.base import PLANT_OK
 from pkmlab.realtime import protocol as P
 from pkmlab.realtime.target import TargetServer
+from udp_client import RawClient
 
 T = 2e-3
 HOLD = np.array([3.0, -4.0])  # [N.m] the torque the controller commands
@@ -68,53 +68,9 @@ def served(watchdog_s):
     assert not th.is_alive()
 
 
-class Client:
-    def __init__(self, port):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect(("127.0.0.1", port))
-        self.sock.setblocking(False)
-        self.seq = 0
-        self.states = []
-
-    def next_seq(self):
-        self.seq += 1
-        return self.seq
-
-    def drain(self):
-        while True:
-            try:
-                data = self.sock.recv(4096)
-            except BlockingIOError:
-                return
-            code, m = P.decode(data)
-            assert code == P.OK
-            if m.type == P.STATE:
-                self.states.append(m)
-
-    def connect(self, timeout=5.0):
-        t_end = time.monotonic() + timeout
-        while not self.states:
-            assert time.monotonic() < t_end, "no STATE from the target"
-            self.sock.send(P.encode_hello(self.next_seq(), 0, time.monotonic(), 2))
-            time.sleep(0.01)
-            self.drain()
-
+class Client(RawClient):
     def command(self):
-        data = P.encode_command(self.next_seq(), self.states[-1].seq, time.monotonic(), HOLD)
-        self.sock.send(data)
-        return data
-
-    def for_s(self, seconds, send):
-        """Call send() and drain every 1 ms for ``seconds``."""
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            send()
-            time.sleep(0.001)
-            self.drain()
-
-    def close(self):
-        self.sock.send(P.encode_bye(self.next_seq(), 0, time.monotonic()))
-        self.sock.close()
+        return super().command(HOLD)
 
 
 def _u(m):
@@ -126,15 +82,15 @@ def test_an_estop_cuts_the_torque_at_once_not_at_the_watchdog():
         c = Client(srv.address[1])
         c.connect()
         c.for_s(0.1, c.command)
-        before = [m for m in c.states if m.flags & P.RUNNING]
-        c.sock.send(P.encode_estop(c.next_seq(), c.states[-1].seq, time.monotonic(), 2))
+        before = [m for m in c.messages if m.flags & P.RUNNING]
+        c.sock.send(P.encode_estop(c.next_seq(), c.messages[-1].seq, time.monotonic(), 2))
         t_estop = time.monotonic()
         n_sent = len(c.states)
         c.for_s(0.2, c.command)  # the controller goes on commanding: ignored from the e-stop on
         c.close()
         counters = srv.counters
     assert len(before) >= 10 and np.array_equal(_u(before[-1]), HOLD)  # the drives had the command
-    after = c.states[n_sent:]
+    after = c.messages[n_sent:]
     flagged = [m for m in after if m.flags & P.ESTOPPED]
     # every STATE that says e-stopped reports no torque given to the drives, and the target says so
     # from its first period after the e-stop (allow 20 ms of this machine's scheduling for that)
@@ -165,7 +121,7 @@ def test_replayed_and_duplicated_commands_do_not_feed_the_watchdog():
         c.for_s(0.25, replay)
         c.close()
         link = srv.stats.to_dict()
-    wd = [m for m in c.states if m.flags & P.WATCHDOG]
+    wd = [m for m in c.messages if m.flags & P.WATCHDOG]
     assert wd, "the target's watchdog never expired while only replays came"
     # the first STATE saying so was sent a watchdog period after the last new COMMAND (+ 30 ms of slack)
     assert watchdog - 1e-3 <= wd[0].timestamp - t_last <= watchdog + 0.03, wd[0].timestamp - t_last

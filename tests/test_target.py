@@ -33,6 +33,7 @@ from typer.testing import CliRunner
 
 from pkmlab._process import die_with_parent
 from pkmlab.realtime import protocol as P
+from udp_client import RawClient
 from pkmlab.realtime.cli import target_app
 from pkmlab.realtime.target import UdpHardware
 
@@ -186,56 +187,6 @@ def targets(tmp_path_factory):
         assert all(t.proc.poll() is not None for t in procs.values())
 
 
-class Client:
-    """A raw protocol client (no ControlLoop): HELLO, COMMANDs, and the STATEs it gets back."""
-
-    def __init__(self, port):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect((HOST, port))
-        self.sock.setblocking(False)
-        self.seq = 0
-        self.states = []  # (arrival time, message)
-
-    def send(self, data):
-        self.sock.send(data)
-
-    def next_seq(self):
-        self.seq += 1
-        return self.seq
-
-    def hello(self):
-        self.send(P.encode_hello(self.next_seq(), 0, time.monotonic(), 2))
-
-    def command(self, tau):
-        data = P.encode_command(self.next_seq(), self.states[-1][1].seq if self.states else 0, time.monotonic(), tau)
-        self.send(data)
-        return data
-
-    def drain(self):
-        while True:
-            try:
-                data = self.sock.recv(4096)
-            except BlockingIOError:
-                return
-            code, m = P.decode(data)
-            assert code == P.OK, P.CODE_NAMES[code]
-            if m.type == P.STATE:
-                self.states.append((time.monotonic(), m))
-
-    def connect(self, timeout=5.0):
-        t_end = time.monotonic() + timeout
-        while not self.states:
-            assert time.monotonic() < t_end, "no STATE from the target"
-            self.hello()
-            time.sleep(0.02)
-            self.drain()
-        return self.states[-1][1]
-
-    def close(self):
-        self.send(P.encode_bye(self.next_seq(), 0, time.monotonic()))
-        self.sock.close()
-
-
 SENT = {}  # what the tests sent the shared target, checked against its counters at the end
 
 
@@ -260,7 +211,7 @@ def _garbage(rng, valid_old):
 
 @pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_a_flood_of_garbage_does_not_stop_the_target_serving_valid_packets(targets):
-    c = Client(targets["shared"].wait_ready())
+    c = RawClient(targets["shared"].wait_ready())
     rng = np.random.default_rng(1)
     try:
         pool = [_garbage(rng, None) for _ in range(4000)]  # None: a replay of the first valid COMMAND
@@ -304,7 +255,7 @@ def test_a_flood_of_garbage_does_not_stop_the_target_serving_valid_packets(targe
 
 
 def test_a_silent_controller_gets_no_torque_after_the_watchdog(targets):
-    c = Client(targets["shared"].wait_ready())
+    c = RawClient(targets["shared"].wait_ready())
     try:
         s0 = c.connect()
         hold = s0.truth()["tau"]
