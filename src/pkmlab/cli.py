@@ -34,10 +34,6 @@ def _progress():
                     TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=err, transient=True)
 
 
-def _duration(s: float) -> str:
-    return f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min"
-
-
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}es" if word.endswith("s") else f"{n} {word}s"
 
@@ -245,7 +241,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
                     left = spent * max(t.total - t.completed, 0) / t.completed if t.completed else math.nan
                     err.print(f"[{len(done)}/{len(scenarios)}] {name} done in "
                               f"{time.time() - t_start.get(name, started_at):.1f} s"
-                              + (f" (about {_duration(left)} left)" if len(done) < len(scenarios) and left >= 1.0
+                              + (f" (about {P._duration(left)} left)" if len(done) < len(scenarios) and left >= 1.0
                                  else ""), highlight=False)
                 return
             t_start.setdefault(name, time.time())

@@ -11,6 +11,7 @@ The folder itself (staging, manifest) is ``rundir``'s business: this module writ
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pyarrow as pa
@@ -75,8 +76,6 @@ def guarded(problems: list[dict], what: str, fn):
     try:
         return fn()
     except Exception as e:  # noqa: BLE001 - a figure or a report section: recorded, never fatal
-        import os
-
         if os.environ.get("PKMLAB_DEBUG"):
             raise
         problems.append({"what": what, "error": f"{type(e).__name__}: {e}"})

@@ -150,11 +150,11 @@ def _estimate(observer, q_m, size: int, t: float, sup) -> np.ndarray:
     return est
 
 
-def _controller_step(controller, q_m, est, ref, n, t, sup, log, internals, k) -> np.ndarray:
-    """One period of the controller: its command (n,) [N.m], logged with its signals; zeros and a
-    latched stop when it failed (singular pose: SUP_CONTROLLER_FAILED; raised or returned no torque
-    vector: SUP_CONTROLLER_ERROR)."""
-    zeros = np.zeros(n)
+def _controller_step(controller, q_m, est, ref, zeros, t, sup, log, internals, k) -> np.ndarray:
+    """One period of the controller: its command (n,) [N.m], logged with its signals; ``zeros`` (the
+    loop's) and a latched stop when it failed (singular pose: SUP_CONTROLLER_FAILED; raised or returned
+    no torque vector: SUP_CONTROLLER_ERROR)."""
+    n = zeros.shape[0]
     try:
         c = controller.step(q_m, est, ref)
     except Exception as e:  # noqa: BLE001
@@ -358,7 +358,7 @@ def simulate(plant, observer, controller, reference, *, q0=None, progress=None, 
             elif not ok:
                 sup.trigger(SUP_ESTIMATOR_FAILED, t)
             else:
-                u = _controller_step(controller, q_m, est, ref, n, t, sup, log, internals, k)
+                u = _controller_step(controller, q_m, est, ref, zeros, t, sup, log, internals, k)
         if sup.stopped:
             qd_sup = qd_diff  # the observer is no longer trusted (nor run)
         try:
