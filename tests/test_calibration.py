@@ -84,7 +84,7 @@ def test_a_jump_from_a_failed_run_to_one_below_the_target_is_not_a_calibration(m
 def test_calibrate_cli_exit_3_json_and_no_plausible_for_given_bounds(monkeypatch, tmp_path):
     _fake(monkeypatch, lambda f: TARGET * (42.0 / f) ** 2)
     path = tmp_path / "cal.json"
-    r = runner.invoke(app, ["calibrate", "r4", "--lo", "200", "--hi", "100000", "--out", str(path)])
+    r = runner.invoke(app, ["calibrate", "r4", "--row", "--lo", "200", "--hi", "100000", "--out", str(path)])
     assert r.exit_code == 3, r.output
     assert "plausible" not in r.output and "given bounds" in r.output
     lo_m, hi_m = TARGET * (42 / 200) ** 2, TARGET * (42 / 1e5) ** 2
@@ -98,7 +98,7 @@ def test_calibrate_cli_exit_3_json_and_no_plausible_for_given_bounds(monkeypatch
 def test_calibrate_cli_default_file_and_force(monkeypatch, tmp_path):
     calls = _fake(monkeypatch, lambda f: TARGET * (42.0 / f) ** 2)
     monkeypatch.chdir(tmp_path)
-    r = runner.invoke(app, ["calibrate", "r4"])
+    r = runner.invoke(app, ["calibrate", "r4", "--row"])
     assert r.exit_code == 0, r.output
     assert "plausible range 20-150 Hz" in r.output
     doc = json.loads((tmp_path / "calibration-r4.json").read_text())
@@ -106,12 +106,12 @@ def test_calibrate_cli_default_file_and_force(monkeypatch, tmp_path):
     # the file exists now: refused before any run, the file untouched; --force replaces it
     (tmp_path / "calibration-r4.json").write_text("mine\n")
     n = len(calls)
-    r = runner.invoke(app, ["calibrate", "r4"])
+    r = runner.invoke(app, ["calibrate", "r4", "--row"])
     assert r.exit_code == 2 and r.output.startswith("error:") and "--force" in r.output, r.output
     assert len(calls) == n and (tmp_path / "calibration-r4.json").read_text() == "mine\n"
-    r = runner.invoke(app, ["calibrate", "r4", "--force"])
+    r = runner.invoke(app, ["calibrate", "r4", "--row", "--force"])
     assert r.exit_code == 0 and json.loads((tmp_path / "calibration-r4.json").read_text())["converged"] is True
-    r = runner.invoke(app, ["calibrate", "r4", "--out", str(tmp_path), "--force"])
+    r = runner.invoke(app, ["calibrate", "r4", "--row", "--out", str(tmp_path), "--force"])
     assert r.exit_code == 2 and "is a folder" in r.output
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left
 
@@ -164,10 +164,10 @@ def test_evaluate_tells_a_refused_value_from_a_failed_run(monkeypatch):
 def test_calibrate_out_file_in_new_folders_or_under_a_file(monkeypatch, tmp_path):
     _fake(monkeypatch, lambda f: TARGET * (42.0 / f) ** 2)
     deep = tmp_path / "a" / "b" / "cal.json"
-    r = runner.invoke(app, ["calibrate", "r4", "--out", str(deep)])
+    r = runner.invoke(app, ["calibrate", "r4", "--row", "--out", str(deep)])
     assert r.exit_code == 0 and json.loads(deep.read_text())["converged"] is True, r.output
     (tmp_path / "file").write_text("mine\n")
-    r = runner.invoke(app, ["calibrate", "r4", "--out", str(tmp_path / "file" / "cal.json")])
+    r = runner.invoke(app, ["calibrate", "r4", "--row", "--out", str(tmp_path / "file" / "cal.json")])
     assert r.exit_code == 2 and "is a file, not a folder" in r.output
     assert (tmp_path / "file").read_text() == "mine\n"
 

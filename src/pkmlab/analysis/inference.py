@@ -22,6 +22,7 @@ Ctrl-C returns the best candidate so far, marked interrupted.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -56,6 +57,10 @@ class Unknown:
     unit: str = ""
     log: bool = True
     source: str = ""
+    also: tuple[str, ...] = ()
+    """More scenario keys set to the same value (one friction coefficient for two kinds of joint)."""
+    listed: bool = False
+    """The key takes a list: the value is assigned as ``[v]`` (a one-harmonic cogging amplitude)."""
 
     def __post_init__(self):
         """lo and hi finite with lo < hi (and lo > 0 on a log scale); a name and a path."""
@@ -120,28 +125,106 @@ class Hypothesis:
         return np.array([u.unit_of(self.start[u.name]) if u.name in self.start else 0.5 for u in self.unknowns])
 
 
+R4_SUBSTEPS = "plant.substeps=6"
+"""Every R4 hypothesis integrates the transmissions at 6 RK4 sub-steps: enough for f_1 up to about
+104 Hz (the plant's eigenvalue check), so no candidate of a range is refused for its step size."""
 R4_FIRST_MODE = Unknown(
-    "first_mode_hz", "plant.params.first_mode_hz", 20.0, 150.0, "Hz",
+    "first_mode_hz", "plant.params.first_mode_hz", 20.0, 100.0, "Hz",
     source="light carbon-arm Delta robots: tens of Hz (analysis/calibration.py); the parts' own stiffness "
            "gives 87.5 Hz (plant/elastic_parts.py)")
+R4_PARTS_MODE = Unknown(
+    "first_mode_hz", "plant.params.first_mode_hz", 50.0, 100.0, "Hz",
+    source="the parts' own stiffness, 87.5 Hz (plant/elastic_parts.py: the arm tube, the motor's hub and the "
+           "forearms' axial stiffness in series), within -40 % / +15 % for the joints the estimate lumps")
+R4_FF_BANDWIDTH = Unknown(
+    "ff_bandwidth", "controllers.dual_space_ff.bandwidth", 0.3, 1.0, "of the design", log=False,
+    source="from a floor of 30 % (a PID at a third of the bandwidth the margins allow) up to the margin-limited "
+           "design (w = 159.6 rad/s, 6 dB / 30 deg on the 30.8 Hz robot; 162.8 rad/s on the 87.5 Hz one, so "
+           "every fraction <= 1 meets the margins on every candidate with f_1 >= 30.8 Hz)")
+R4_ADAPTIVE_BANDWIDTH = Unknown(
+    "adaptive_bandwidth", "controllers.dual_space_adaptive.bandwidth", 0.3, 1.0, "of the design", log=False,
+    source="as ff_bandwidth")
+R4_MOTOR_FRICTION = Unknown(
+    "motor_coulomb", "robot.params.dry_friction", 0.05, 5.0, "N.m",
+    source="each actuated joint's Coulomb friction (the direct-drive motor's bearing, seal and the arm's "
+           "pivot): preloaded crossed-roller bearings of 100-200 mm bore start at ~0.5-3 N.m (catalogue "
+           "figures quoted from memory: to check); today's chosen value 0.2 N.m; at most 4 % of 127 N.m")
+R4_PASSIVE_FRICTION = Unknown(
+    "passive_coulomb", "plant.passive_friction.elbow_coulomb", 0.003, 0.3, "N.m",
+    also=("plant.passive_friction.ball_coulomb",),
+    source="each passive joint's Coulomb friction, elbows and plate joints alike (docs/passive-friction.md: "
+           "0.01-0.1 N.m for ball joints / rod ends, 1e-3 - 1e-2 N.m for rolling bearings)")
+R4_COGGING = Unknown(
+    "cogging", "plant.actuator.drive_errors.cogging_amplitude", 0.1, 2.5, "N.m", listed=True,
+    source="the motors' cogging + ripple at 48 per revolution (plant/drive_errors.py: 0.5-2 % of the rated "
+           "torque; up to 2 % of 127 N.m)")
+_FRICTION_SMOOTH = "robot.params.dry_friction_velocity=0.05"
+"""The motors' Coulomb friction smoothed over 0.05 rad/s (today 0.02): up to 5 N.m its slope f_d / v_s
+stays inside what 6 sub-steps resolve; still small against the 10-50 rad/s of a cycle."""
+_ELASTIC = ('plant.model="elastic"', "plant.params.damping_ratio=0.02", R4_SUBSTEPS)
+
+PAR2_DAMPING = Unknown(
+    "damping_ratio", "plant.params.damping_ratio", 0.005, 0.2, "",
+    source="a transmission's first-mode damping ratio: 0.5-5 % for bolted steel and aluminium structures, "
+           "up to ~10-20 % with the drives' own damping (analysis/calibration.py)")
+PAR2_DRIVE_INERTIA = Unknown(
+    "drive_inertia", "robot.params.drive_inertia", 0.05, 0.5, "kg m^2",
+    source="the rotor of a 500 N.m direct-drive torque motor: catalogue rotors of that class are ~0.05-0.4 "
+           "kg m^2 (from memory: to check); chosen today 0.2")
+PAR2_ARM_INERTIA = Unknown(
+    "arm_inertia", "robot.params.arm_inertia", 0.03, 0.12, "kg m^2",
+    source="an arm of 0.28 m built for 20 G: 1-3 kg, M L^2 / 3 = 0.026-0.078 kg m^2, plus the hub clamp")
+PAR2_PLATE_MASS = Unknown(
+    "plate_mass", "robot.params.plate_mass", 0.2, 1.5, "kg",
+    source="the travelling plate with its joints and gripper: 0.2-1.5 kg on planar PKMs of this size")
+PAR2_DRY = Unknown(
+    "dry_friction", "robot.params.dry_friction", 0.3, 15.0, "N.m",
+    source="each joint's Coulomb friction: 0.1-3 % of the 500 N.m torque (bearings, seals)")
+PAR2_VISCOUS = Unknown(
+    "viscous_friction", "robot.params.viscous_friction", 0.1, 5.0, "N.m s/rad",
+    source="each joint's viscous friction (bearings, the motor's eddy currents): chosen today 1.5")
+_PAR2_ELASTIC = ('plant.model="elastic"',)
 
 HYPOTHESES = {
     "r4-soft-transmission": Hypothesis(
         "r4-soft-transmission", "r4",
         "today's elastic R4: the transmissions' first mode alone, at the scenarios' margin-limited gains",
-        (R4_FIRST_MODE,), fixed=('plant.model="elastic"', "plant.params.damping_ratio=0.02"),
-        start={"first_mode_hz": 30.8}),
+        (R4_FIRST_MODE,), fixed=_ELASTIC, start={"first_mode_hz": 30.8}),
     "r4-stiffness-and-gains": Hypothesis(
         "r4-stiffness-and-gains", "r4",
         "the transmissions' first mode and the Cartesian PID's bandwidth of both dual-space controllers "
         "(a fraction of the margin-limited design: the prototype's gains are not given)",
-        (R4_FIRST_MODE,
-         Unknown("ff_bandwidth", "controllers.dual_space_ff.bandwidth", 0.3, 1.0, "of the design", log=False,
-                 source="from a floor of 30 % (a PID at a third of the bandwidth the margins allow) up to the "
-                        "margin-limited design"),
-         Unknown("adaptive_bandwidth", "controllers.dual_space_adaptive.bandwidth", 0.3, 1.0, "of the design",
-                 log=False, source="as ff_bandwidth")),
-        fixed=('plant.model="elastic"', "plant.params.damping_ratio=0.02")),
+        (R4_FIRST_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH), fixed=_ELASTIC),
+    "r4-parts-gains-friction": Hypothesis(
+        "r4-parts-gains-friction", "r4",
+        "the parts' stiffness (f_1 near 87.5 Hz), the unknown PID bandwidths and the motors' Coulomb friction",
+        (R4_PARTS_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH, R4_MOTOR_FRICTION),
+        fixed=(*_ELASTIC, _FRICTION_SMOOTH),
+        start={"first_mode_hz": 87.5, "ff_bandwidth": 0.9, "adaptive_bandwidth": 0.9, "motor_coulomb": 2.0}),
+    "r4-parts-gains-friction-drives": Hypothesis(
+        "r4-parts-gains-friction-drives", "r4",
+        "that + the passive joints' Coulomb friction + the motors' cogging",
+        (R4_PARTS_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH, R4_MOTOR_FRICTION, R4_PASSIVE_FRICTION, R4_COGGING),
+        fixed=(*_ELASTIC, _FRICTION_SMOOTH, "plant.actuator.drive_errors.cogging_harmonic=[48]"),
+        start={"first_mode_hz": 87.5, "ff_bandwidth": 0.9, "adaptive_bandwidth": 0.9, "motor_coulomb": 2.0,
+               "passive_coulomb": 0.03, "cogging": 1.0}),
+    "par2-damping": Hypothesis(
+        "par2-damping", "par2",
+        "today's elastic PAR2: the chosen dynamic parameters, the transmissions' damping ratio alone",
+        (PAR2_DAMPING,), fixed=_PAR2_ELASTIC, start={"damping_ratio": 0.033}),
+    "par2-dynamics": Hypothesis(
+        "par2-dynamics", "par2",
+        "PAR2's dynamic parameters (the paper gives none): the rotors' and arms' inertias, the plate's mass, "
+        "and the transmissions' damping",
+        (PAR2_DRIVE_INERTIA, PAR2_ARM_INERTIA, PAR2_PLATE_MASS, PAR2_DAMPING), fixed=_PAR2_ELASTIC,
+        start={"drive_inertia": 0.2, "arm_inertia": 0.06, "plate_mass": 0.5, "damping_ratio": 0.033}),
+    "par2-dynamics-friction": Hypothesis(
+        "par2-dynamics-friction", "par2",
+        "that + the joints' Coulomb and viscous friction",
+        (PAR2_DRIVE_INERTIA, PAR2_ARM_INERTIA, PAR2_PLATE_MASS, PAR2_DAMPING, PAR2_DRY, PAR2_VISCOUS),
+        fixed=_PAR2_ELASTIC,
+        start={"drive_inertia": 0.2, "arm_inertia": 0.06, "plate_mass": 0.5, "damping_ratio": 0.033,
+               "dry_friction": 3.0, "viscous_friction": 1.5}),
 }
 """The built-in hypotheses, by name. More mechanisms (passive-joint friction, play, drive errors)
 join as they become plant options (issue 17, item 1)."""
@@ -162,7 +245,8 @@ def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str
     for u in hyp.unknowns:
         v = values[u.name]
         if not u.path.endswith(BANDWIDTH_SUFFIX):
-            out.append(f"{u.path}={float(v)!r}")
+            text = f"[{float(v)!r}]" if u.listed else f"{float(v)!r}"
+            out.extend(f"{p}={text}" for p in (u.path, *u.also))
             continue
         res = res or resolve(scenario)
         kind = _controller_kind(u.path)
@@ -235,8 +319,57 @@ def loss(scored: dict, split: str = "train") -> float:
     return float(np.mean([item_loss(r) for r in rows])) if rows else math.nan
 
 
-def _key(hyp: Hypothesis, values: dict[str, float]) -> str:
-    blob = json.dumps({"h": hyp.name, "fixed": hyp.fixed, "v": {k: round(v, 12) for k, v in sorted(values.items())}})
+def record(scored: dict, values: dict[str, float]) -> dict:
+    """What the cache keeps of one evaluation: the values, both losses, the summary and each item's
+    prediction (id, split, predicted, ratio, holds, item loss, signed residual)."""
+    return {"values": values, "train_loss": loss(scored, "train"), "heldout_loss": loss(scored, "heldout"),
+            "summary": scored["summary"],
+            "items": [{"id": r["id"], "split": r["split"], "predicted": _finite_or_none(r.get("predicted")),
+                       "ratio": _finite_or_none(r.get("ratio")), "holds": r["holds"], "loss": item_loss(r),
+                       "residual": residual(r)} for r in scored["items"]]}
+
+
+def _finite_or_none(v):
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+
+def residual(r: dict) -> float:
+    """The signed residual of one scored item, whose square is ``item_loss``: log(predicted / paper) for
+    an item compared by ratio, +sqrt(loss) for a bound missed, 0 for a bound met."""
+    ratio = r.get("ratio", math.nan)
+    if (r["holds"] is not None and r.get("compare") in ("ratio_within", "same_side")
+            and isinstance(ratio, float) and math.isfinite(ratio) and ratio > 0):
+        return math.log(ratio)
+    return math.sqrt(item_loss(r))
+
+
+CACHE_FORMAT = 2
+
+
+@functools.lru_cache(maxsize=1)
+def code_stamp() -> str:
+    """What a cached evaluation's result depends on besides the candidate: the version, the kernels'
+    source hash (``_kernel_cache``) and the built-in scenarios' text. A change of any gives new keys,
+    so a cache never serves a result of other code."""
+    from importlib import resources
+
+    from .. import __version__
+    from .._kernel_cache import SOURCE_HASH
+
+    h = hashlib.sha256(f"{__version__}|{SOURCE_HASH}".encode())
+    for f in sorted(resources.files("pkmlab.scenarios.builtin").iterdir(), key=lambda f: f.name):
+        if f.name.endswith(".toml"):
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _key(hyp: Hypothesis, values: dict[str, float], evidence: Evidence | None = None, splits=("train",)) -> str:
+    """The cache key of an evaluation: the hypothesis (name, fixed assignments, unknowns' paths), the
+    values, the evidence's items, the splits run and ``code_stamp``."""
+    ev = "" if evidence is None else repr(evidence.items)
+    blob = json.dumps({"f": CACHE_FORMAT, "h": hyp.name, "fixed": hyp.fixed, "paths": [u.path for u in hyp.unknowns],
+                       "v": {k: round(v, 12) for k, v in sorted(values.items())}, "splits": list(splits),
+                       "ev": hashlib.sha256(ev.encode()).hexdigest(), "code": code_stamp()})
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -255,44 +388,64 @@ def read_cache(path: Path | None) -> dict[str, dict]:
     return out
 
 
+class Evaluator:
+    """Evaluations of one hypothesis' candidates on the evidence, cached: ``self(values)`` is the
+    ``record`` of the runs the items of ``splits`` need (default: the training items), read from the
+    JSON-lines ``cache`` when it holds it, else run and appended to it as it finishes (so a killed
+    run loses at most the evaluation under way). ``run(values)`` replaces the runs (tests):
+    {scenario: {controller: metrics}}. ``progress(record)`` is called after each evaluation;
+    ``n_cached`` / ``n_run`` count them."""
+
+    def __init__(self, hyp: Hypothesis, evidence: Evidence | None = None, splits=("train",),
+                 cache: Path | None = None, run: Callable[[dict[str, float]], dict] | None = None,
+                 progress: Callable[[dict], None] | None = None):
+        self.hyp, self.ev, self.splits = hyp, evidence or load_evidence(hyp.robot), tuple(splits)
+        scen = training_scenarios(self.ev, self.splits)
+        self.run = run or (lambda values: run_candidate(hyp, values, scen))
+        self.cache, self.progress = cache, progress
+        self.seen = read_cache(cache)
+        self.n_cached = self.n_run = 0
+
+    def __call__(self, values: dict[str, float]) -> dict:
+        k = _key(self.hyp, values, self.ev, self.splits)
+        if k in self.seen and "items" in self.seen[k]:
+            d = self.seen[k]
+            self.n_cached += 1
+        else:
+            d = {"key": k, **record(score(self.ev, self.run(values)), values)}
+            self.seen[k] = d
+            self.n_run += 1
+            if self.cache is not None:
+                with open(self.cache, "a") as fh:
+                    fh.write(json.dumps(d) + "\n")
+        if self.progress:
+            self.progress(d)
+        return d
+
+
 def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, seed: int = 0,
         cache: Path | None = None, progress: Callable[[dict], None] | None = None,
-        evaluate: Callable[[dict[str, float]], dict] | None = None, sigma0: float = 0.25) -> dict:
+        evaluate: Callable[[dict[str, float]], dict] | None = None, sigma0: float = 0.25,
+        x0=None) -> dict:
     """Fit ``hyp``'s unknowns on the training items of ``evidence`` (default: the robot's built-in
     file) by CMA-ES (one unknown: scipy's bounded scalar search), for about ``budget`` evaluations
-    (CMA-ES stops after the population that reaches it: up to one population more). ``evaluate(values)`` gives the metrics of a
+    (CMA-ES stops after the population that reaches it: up to one population more), from ``x0`` (a
+    point of the unit box; default ``hyp.x0()``). ``evaluate(values)`` gives the metrics of a
     candidate ({scenario: {controller: metrics}}; default ``run_candidate`` on the training scenarios).
 
-    Returns {"hypothesis", "best" ({"values", "train_loss", "scored"}), "evaluations" (each {"values",
-    "train_loss"}), "interrupted", "cached" (how many came from the cache)}."""
+    Returns {"hypothesis", "best" (a ``record`` with its key), "evaluations" (every record, in order),
+    "interrupted", "cached" (how many came from the cache)}."""
     import cma
 
-    ev = evidence or load_evidence(hyp.robot)
-    scen = training_scenarios(ev)
-    run = evaluate or (lambda values: run_candidate(hyp, values, scen))
-    seen = read_cache(cache)
-    evals, n_cached, interrupted = [], 0, False
+    E = Evaluator(hyp, evidence, ("train",), cache, evaluate, progress)
+    evals, interrupted = [], False
 
     def f(x) -> float:
-        nonlocal n_cached
-        values = hyp.values(x)
-        k = _key(hyp, values)
-        if k in seen:
-            d = seen[k]
-            n_cached += 1
-        else:
-            scored = score(ev, run(values))
-            d = {"key": k, "values": values, "train_loss": loss(scored, "train"),
-                 "heldout_loss": loss(scored, "heldout"), "summary": scored["summary"]}
-            seen[k] = d
-            if cache is not None:
-                with open(cache, "a") as fh:
-                    fh.write(json.dumps(d) + "\n")
+        d = E(hyp.values(x))
         evals.append(d)
-        if progress:
-            progress(d)
         return d["train_loss"] if math.isfinite(d["train_loss"]) else 1e3
 
+    start = hyp.x0() if x0 is None else np.clip(np.asarray(x0, float), 0.0, 1.0)
     opts = {"bounds": [[0.0] * len(hyp.unknowns), [1.0] * len(hyp.unknowns)], "seed": seed + 1, "verbose": -9,
             "maxfevals": budget}
     try:
@@ -302,7 +455,7 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
             minimize_scalar(lambda u: f([u]), bounds=(0.0, 1.0), method="bounded",
                             options={"maxiter": budget, "xatol": 1e-3})
         else:
-            es = cma.CMAEvolutionStrategy(hyp.x0(), sigma0, opts)
+            es = cma.CMAEvolutionStrategy(start, sigma0, opts)
             while not es.stop() and len(evals) < budget:
                 xs = es.ask()
                 es.tell(xs, [f(x) for x in xs])
@@ -310,8 +463,9 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
         interrupted = True
     best = min(evals, key=lambda d: d["train_loss"] if math.isfinite(d["train_loss"]) else math.inf, default=None)
     return {"hypothesis": hyp.name, "best": best, "evaluations": evals, "interrupted": interrupted,
-            "cached": n_cached}
+            "cached": E.n_cached}
 
 
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
-           "training_scenarios", "run_candidate", "predict", "item_loss", "loss", "read_cache", "fit"]
+           "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
+           "Evaluator", "fit", "code_stamp"]

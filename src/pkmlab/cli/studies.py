@@ -252,12 +252,153 @@ def _gain_text(v) -> str:
 
 @studies_app.command()
 def calibrate(
-    robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2 (analysis/calibration.py)."),
-    lo: float = typer.Option(None, "--lo", help="Lower bound of the search, in the parameter's unit (default: the plausible range's)."),
-    hi: float = typer.Option(None, "--hi", help="Upper bound of the search, in the parameter's unit (default: the plausible range's)."),
-    out_file: Path = typer.Option(None, "--out", "-o", metavar="FILE", help="Result JSON file: value, metric, target, bounds, converged, every run (default: calibration-ROBOT.json in the current folder)."),
+    robot: str = typer.Argument(..., metavar="ROBOT", help="r4 or par2."),
+    hypothesis: list[str] = typer.Option(None, "--hypothesis", "-H", metavar="NAME", help="Fit only this hypothesis (repeatable; default: every built-in hypothesis of ROBOT, see docs/prediction.md)."),
+    budget: int = typer.Option(120, "--budget", "-b", help="CMA-ES evaluations per hypothesis (each runs every training scenario once)."),
+    sobol: int = typer.Option(16, "--sobol", help="Sobol base sample N (a power of 2; N (p + 2) runs of every item for the chosen hypothesis); 0 skips the sensitivity table."),
+    range_: list[str] = typer.Option(None, "--range", metavar="NAME=LO:HI", help="Another stated range for an unknown (repeatable), in its unit, e.g. motor_coulomb=0.1:3."),
+    evidence: Path = typer.Option(None, "--evidence", metavar="FILE", help="An evidence file (TOML, the format of pkmlab/data/evidence/ROBOT.toml) instead of the built-in one."),
+    seed: int = typer.Option(0, "--seed", help="Seed of CMA-ES and of the Sobol sample."),
+    out_file: Path = typer.Option(None, "--out", "-o", metavar="FILE", help="Result JSON file (default: calibration-ROBOT.json in the current folder)."),
+    cache: Path = typer.Option(None, "--cache", metavar="FILE", help="Evaluations cache, JSON lines, appended as each run finishes; a rerun with it evaluates nothing twice (default: the --out file with .evaluations.jsonl)."),
     force: bool = typer.Option(False, "--force", help="Replace the --out file if it exists."),
+    row: bool = typer.Option(False, "--row", help="Instead: the single-number calibration of the elastic transmission on one row of the paper (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD range), with --lo/--hi."),
+    lo: float = typer.Option(None, "--lo", help="With --row: lower bound of the search."),
+    hi: float = typer.Option(None, "--hi", help="With --row: upper bound of the search."),
 ):
+    """Fit the prototype's unknowns jointly on the training half of the paper's evidence, for every
+    hypothesis (mechanism set) of ROBOT, and predict the held-out half: fitted values with 95 %
+    intervals, a leave-one-out table, the hypothesis table and a Sobol sensitivity table
+    (studies/inference.py, docs/prediction.md).
+
+    Exit codes: 0 done; 2 bad input (nothing written); 3 no hypothesis has every value inside its
+    range; 130 interrupted (the best so far is written, marked interrupted)."""
+    if row:
+        with _run_errors():
+            if hypothesis or range_ or evidence is not None or cache is not None:
+                raise ConfigError("--row is the single-number calibration: it takes --lo/--hi/--out/--force only")
+        return _calibrate_row(robot, lo, hi, out_file, force)
+    from .._process import terminate_on_sigterm
+    from ..analysis.evidence import ROBOTS, load_evidence
+    from ..studies import inference as SI
+
+    with _run_errors():
+        if lo is not None or hi is not None:
+            raise ConfigError("--lo/--hi go with --row; an unknown's range is --range NAME=LO:HI")
+        if robot not in ROBOTS:
+            raise ConfigError(f"ROBOT must be one of {', '.join(ROBOTS)}, got {robot!r}")
+        if budget < 1:
+            raise ConfigError(f"--budget must be at least 1 evaluation, got {budget}")
+        if sobol < 0 or (sobol and sobol & (sobol - 1)):
+            raise ConfigError(f"--sobol must be 0 or a power of 2 (Saltelli's sample), got {sobol}")
+        ev = load_evidence(evidence if evidence is not None else robot)
+        if ev.robot != robot:
+            raise ConfigError(f"--evidence {evidence} is {ev.robot}'s evidence, not {robot}'s")
+        hyps = _calibration_hypotheses(robot, hypothesis, range_)
+        path = out_file if out_file is not None else Path(f"calibration-{robot}.json")
+        _check_out_file(path, force)
+        cache_path = cache if cache is not None else path.with_name(path.stem + ".evaluations.jsonl")
+        _check_cache_file(cache_path)
+    n_total = sum(budget + 2 * len(h.unknowns) + 1 for h in hyps) + sobol * (max(len(h.unknowns) for h in hyps) + 2)
+    bar = _progress()
+    task = bar.add_task(f"calibrating {robot}", total=n_total)
+    best: dict[str, float] = {}
+
+    def tick(name: str, d: dict) -> None:
+        l = d["train_loss"]
+        if math.isfinite(l):
+            best[name] = min(best.get(name, math.inf), l)
+        bar.update(task, advance=1, description=f"{escape(name)}: best training loss {best.get(name, math.nan):.3g}")
+
+    with _run_errors(), terminate_on_sigterm():
+        interrupted = False
+        try:
+            with bar:
+                res = SI.calibrate(robot, hyps, ev, budget, sobol, cache_path, seed, tick)
+        except KeyboardInterrupt:  # between steps: the fits done so far are in the cache
+            err.print(f"interrupted: the evaluations so far are in {cache_path}; rerun the same command to resume",
+                      highlight=False)
+            raise typer.Exit(130)
+        interrupted = res["interrupted"]
+        from .. import __version__
+
+        doc = {"pkmlab": {"version": __version__, "kind": "calibration-inference"}, "command": list(sys.argv),
+               "cache": str(cache_path), **res}
+        _write_json_file(path, doc, force)
+    from ..report.inference import calibration_markdown
+
+    out.print(calibration_markdown(res), highlight=False, markup=False)
+    out.print(f"wrote {path} (evaluations: {cache_path})", highlight=False)
+    if interrupted:
+        err.print("interrupted: the result holds the best candidates so far, marked interrupted", highlight=False)
+        raise typer.Exit(130)
+    if res["chosen"] is None:
+        err.print("[bold red]no hypothesis[/] has every fitted value inside its range and a held-out prediction",
+                  highlight=False)
+        raise typer.Exit(3)
+
+
+def _calibration_hypotheses(robot: str, names, ranges) -> list:
+    """The hypotheses to fit, with the --range changes applied (every hypothesis holding that unknown)."""
+    import dataclasses
+
+    from ..analysis import inference as INF
+    from ..studies.inference import hypotheses_of
+
+    hyps = hypotheses_of(robot)
+    if names:
+        known = {h.name: h for h in hyps}
+        bad = [n for n in names if n not in known]
+        if bad:
+            raise ConfigError(f"--hypothesis {bad[0]!r}: {robot} has the hypotheses {', '.join(known) or 'none'}")
+        hyps = [known[n] for n in dict.fromkeys(names)]
+    if not hyps:
+        raise ConfigError(f"{robot} has no built-in hypothesis yet")
+    for text in ranges or ():
+        name, sep, rng = text.partition("=")
+        a, sep2, b = rng.partition(":")
+        try:
+            lo_v, hi_v = float(a), float(b)
+        except ValueError:
+            lo_v = hi_v = math.nan
+        if not sep or not sep2 or not (math.isfinite(lo_v) and math.isfinite(hi_v)):
+            raise ConfigError(f"--range {text!r}: expected NAME=LO:HI with finite numbers, e.g. motor_coulomb=0.1:3")
+        names_all = {u.name for h in hyps for u in h.unknowns}
+        if name not in names_all:
+            raise ConfigError(f"--range {text!r}: no unknown {name!r}; the unknowns: {', '.join(sorted(names_all))}")
+        out_h = []
+        for h in hyps:
+            us = tuple(dataclasses.replace(u, lo=lo_v, hi=hi_v) if u.name == name else u for u in h.unknowns)
+            start = {k: v for k, v in h.start.items() if k != name or lo_v <= v <= hi_v}
+            out_h.append(dataclasses.replace(h, unknowns=us, start=start))
+        hyps = out_h
+    return hyps
+
+
+def _check_cache_file(path: Path) -> None:
+    """An evaluations cache must be a file pkmlab wrote (JSON lines, each with a "key"), or absent."""
+    import json
+
+    if path.is_dir():
+        raise ConfigError(f"--cache {path} is a folder; give a file name")
+    if not path.exists():
+        _check_out_file(path, False, "--cache")
+        return
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"--cache {path}: cannot read it ({e})") from None
+    for n, line in enumerate(lines[:-1] if lines else [], 1):  # the last line may be half-written (killed)
+        try:
+            ok = isinstance(json.loads(line), dict) and "key" in json.loads(line)
+        except json.JSONDecodeError:
+            ok = False
+        if not ok:
+            raise ConfigError(f"--cache {path}: line {n} is not a pkmlab evaluation; it is not a calibration cache "
+                              "(choose another file)")
+
+
+def _calibrate_row(robot: str, lo, hi, out_file: Path, force: bool):
     """Rerun a robot's calibration of its elastic transmission on its designated row of the paper
     (R4: f_1 on Table IV's feedforward RMSE; PAR2: zeta_1 on Table III's PD stop-point range).
 
