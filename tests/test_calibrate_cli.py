@@ -75,12 +75,14 @@ def _toy(values):
 def test_a_calibration_writes_its_result_and_resumes_from_its_cache(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(I, "run_candidate", lambda hyp, values, scen: calls.append(values) or _toy(values))
+    monkeypatch.setattr(I, "run_fixed", lambda assigns, scen: calls.append({}) or _toy({}))
     out = tmp_path / "r4.json"
     args = ["calibrate", "r4", "-H", "r4-soft-transmission", "--budget", "6", "--sobol", "0", "--out", str(out)]
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     doc = json.loads(out.read_text())
     assert doc["chosen"] == "r4-soft-transmission" and doc["pkmlab"]["kind"] == "calibration-inference"
+    assert set(doc["baselines"]) == set(I.BASELINES["r4"])
     (h,) = doc["hypotheses"]
     assert 20.0 <= h["fitted"]["first_mode_hz"] <= 100.0 and h["intervals"] and h["loo"]
     assert "| hypothesis |" in r.output and "Leave-one-out" in r.output

@@ -289,6 +289,62 @@ def run_candidate(hyp: Hypothesis, values: dict[str, float], scenarios: dict[str
     return out
 
 
+def _gains(names: tuple[str, ...], kp: float, ki: float, kd: float) -> list[str]:
+    return [f"controllers.{n}.gains.{k}={v!r}" for n in names for k, v in (("kp", kp), ("ki", ki), ("kd", kd))]
+
+
+_R4_TODAY_PLANT = ['plant.model="elastic"', "plant.params.first_mode_hz=30.8", "plant.params.damping_ratio=0.02",
+                   "plant.substeps=2", "robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02"]
+_R4_TODAY_PICK = ("dual_space_ff_tuned", "dual_space_ff_retuned", "dual_space_ff_not_retuned", "dual_space_adaptive")
+BASELINES: dict[str, dict[str, dict[str, list[str]]]] = {
+    "r4": {
+        "rigid": {s: ['plant.model="rigid"'] for s in ("r4-20g-payload", "r4-30g", "r4-100g")},
+        "today's elastic (f_1 = 30.8 Hz)": {
+            "r4-20g-payload": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[:1] + _R4_TODAY_PICK[3:], 22930.0, 366100.0, 143.6),
+            "r4-30g": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[1:], 22930.0, 366100.0, 143.6),
+            "r4-100g": _R4_TODAY_PLANT + _gains(("dual_space_ff",), 17360.0, 241200.0, 125.0)},
+    },
+    "par2": {
+        "rigid": {"par2-20g": ['plant.model="rigid"']},
+        "today's elastic (zeta_1 = 0.033)": {"par2-20g": ['plant.model="elastic"', "plant.params.damping_ratio=0.033"]},
+    },
+}
+"""The robots a calibration's new default is compared with, as explicit per-scenario assignments (so
+they stay these robots whatever the built-in scenarios become): the rigid robot at the scenarios'
+gains, and the elastic robot of the scenarios before issue 17 (its plant and gains, written out)."""
+
+
+def run_fixed(assigns: dict[str, list[str]], scenarios: dict[str, set[str]]) -> dict:
+    """``run_candidate`` for fixed per-scenario assignments (a baseline)."""
+    from ..scenarios.schema import load
+    from ..studies.pipeline import run_controllers
+
+    out = {}
+    for name, ctrls in sorted(scenarios.items()):
+        base = load(name)
+        try:
+            out[name] = run_controllers(base.override(list(assigns.get(name, ()))), sorted(ctrls))
+        except ConfigError:
+            continue
+    return out
+
+
+def baseline_record(robot: str, name: str, evidence: Evidence | None = None, cache: Path | None = None) -> dict:
+    """The ``record`` of a baseline robot (``BASELINES``) on every item, through the cache."""
+    ev = evidence or load_evidence(robot)
+    assigns = BASELINES[robot][name]
+    k = hashlib.sha256(json.dumps({"f": CACHE_FORMAT, "baseline": name, "a": assigns, "code": code_stamp(),
+                                   "ev": hashlib.sha256(repr(ev.items).encode()).hexdigest()}).encode()).hexdigest()[:20]
+    seen = read_cache(cache)
+    if k in seen:
+        return seen[k]
+    d = {"key": k, "baseline": name, **record(score(ev, run_fixed(assigns, training_scenarios(ev, ("train", "heldout")))), {})}
+    if cache is not None:
+        with open(cache, "a") as fh:
+            fh.write(json.dumps(d) + "\n")
+    return d
+
+
 def predict(hyp: Hypothesis, values: dict[str, float], evidence: Evidence | None = None) -> dict:
     """Every item of the evidence (training and held-out) scored at ``values``: ``score``'s result with
     "train_loss" and "heldout_loss" added."""
@@ -468,4 +524,5 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
 
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
            "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
-           "Evaluator", "fit", "code_stamp"]
+           "Evaluator", "fit", "code_stamp", "BASELINES",
+           "run_fixed", "baseline_record"]

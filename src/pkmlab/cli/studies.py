@@ -299,7 +299,9 @@ def calibrate(
         _check_out_file(path, force)
         cache_path = cache if cache is not None else path.with_name(path.stem + ".evaluations.jsonl")
         _check_cache_file(cache_path)
-    n_total = sum(budget + 2 * len(h.unknowns) + 1 for h in hyps) + sobol * (max(len(h.unknowns) for h in hyps) + 2)
+    from ..analysis.inference import BASELINES
+
+    n_total = len(BASELINES.get(robot, {})) + sum(budget + 2 * len(h.unknowns) + 1 for h in hyps) + sobol * (max(len(h.unknowns) for h in hyps) + 2)
     bar = _progress()
     task = bar.add_task(f"calibrating {robot}", total=n_total)
     best: dict[str, float] = {}
@@ -342,7 +344,6 @@ def _calibration_hypotheses(robot: str, names, ranges) -> list:
     """The hypotheses to fit, with the --range changes applied (every hypothesis holding that unknown)."""
     import dataclasses
 
-    from ..analysis import inference as INF
     from ..studies.inference import hypotheses_of
 
     hyps = hypotheses_of(robot)

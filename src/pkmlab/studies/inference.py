@@ -102,13 +102,24 @@ def sensitivity(hyp: INF.Hypothesis, ev: Evidence, n: int, cache: Path | None, s
 
 def calibrate(robot: str, hypotheses: list[INF.Hypothesis] | None = None, evidence: Evidence | None = None,
               budget: int = 120, sobol_n: int = 16, cache: Path | None = None, seed: int = 0,
-              progress: Callable[[str, dict], None] | None = None, run: Callable[[dict], dict] | None = None) -> dict:
+              progress: Callable[[str, dict], None] | None = None, run: Callable[[dict], dict] | None = None,
+              baselines_too: bool = True) -> dict:
     """The whole protocol (module docstring) for ``robot``: {"robot", "evidence", "protocol",
     "hypotheses" (``fit_hypothesis`` each), "chosen", "sensitivity", "interrupted"}. ``sobol_n`` = 0
-    skips the sensitivity table."""
+    skips the sensitivity table; ``baselines_too`` runs the robots it is compared with first
+    (``inference.BASELINES``: rigid, and the elastic robot before issue 17; not with ``run``)."""
     ev = evidence or load_evidence(robot)
     hyps = hypotheses or hypotheses_of(robot)
     results, interrupted = [], False
+    baselines = {}
+    try:
+        for name in (INF.BASELINES.get(robot, {}) if baselines_too and run is None else {}):
+            baselines[name] = INF.baseline_record(robot, name, ev, cache)
+            if progress:
+                progress(name, baselines[name])
+    except KeyboardInterrupt:
+        return {"robot": robot, "evidence": ev.path, "protocol": {}, "baselines": baselines, "hypotheses": [],
+                "chosen": None, "sensitivity": None, "interrupted": True}
     for h in hyps:
         r = fit_hypothesis(h, ev, budget, cache, seed, progress, run=run)
         results.append(r)
@@ -124,7 +135,7 @@ def calibrate(robot: str, hypotheses: list[INF.Hypothesis] | None = None, eviden
     return {"robot": robot, "evidence": ev.path, "protocol": {"budget": budget, "sobol_n": sobol_n, "seed": seed,
             "loss": "mean squared log-ratio over the training items (analysis/inference.py)",
             "split": {s: [i.id for i in ev.split(s)] for s in ("train", "heldout")}},
-            "hypotheses": results, "chosen": chosen, "sensitivity": sens, "interrupted": interrupted}
+            "baselines": baselines, "hypotheses": results, "chosen": chosen, "sensitivity": sens, "interrupted": interrupted}
 
 
 __all__ = ["hypotheses_of", "fit_hypothesis", "inside", "choose", "sensitivity", "calibrate"]
