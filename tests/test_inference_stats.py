@@ -132,3 +132,24 @@ def test_choose_refuses_a_value_outside_its_range():
 
     assert SI.choose([result("a", 120.0, 0.1), result("b", 50.0, 0.3)]) == "b"
     assert SI.choose([result("a", 120.0, 0.1)]) is None
+
+
+def test_the_result_renders_as_tables_and_a_scatter(tmp_path):
+    from pkmlab.report import inference as R
+    from pkmlab.studies import inference as SI
+
+    f = I.Unknown("f", "plant.params.first_mode_hz", 10.0, 100.0)
+    res = SI.calibrate("r4", [I.Hypothesis("toy-f", "r4", "toy", (f,))], EV, budget=8, sobol_n=4, run=_toy_run)
+    res["baselines"] = {"rigid": res["hypotheses"][0]["train"]}
+    res["pkmlab"] = {"version": "test"}
+    md = R.calibration_markdown(res)
+    assert "| toy-f (**chosen**) | 1 |" in md and "Leave-one-out" in md and "Sobol" in md
+    table = R.prediction_table(res, EV)
+    assert table.count("\n| ") == len(EV.items) and "**v-ff-rmse**" in table  # held out in bold
+    from pkmlab.report.figures.calibration import prediction_scatter
+
+    p = prediction_scatter([("rigid", "rigid", res["baselines"]["rigid"]),
+                            ("new default", "default", res["hypotheses"][0]["all"])], EV, tmp_path / "s.png", "t")
+    assert p.stat().st_size > 10_000
+    sens = res["sensitivity"]["items"]
+    assert len(sens) == len(EV.items) and res["sensitivity"]["samples"] == 4 * 3

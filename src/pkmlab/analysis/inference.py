@@ -273,17 +273,40 @@ def training_scenarios(ev: Evidence, splits: tuple[str, ...] = ("train",)) -> di
 
 
 def run_candidate(hyp: Hypothesis, values: dict[str, float], scenarios: dict[str, set[str]]) -> dict:
-    """{scenario: {controller: metrics row}} of the training runs at ``values``; a scenario that cannot be
-    built or run at these values (ConfigError: e.g. a transmission too stiff for its sub-steps, or a
-    sweep none of whose runs finished) is left out (its items: not measured)."""
+    """{scenario: {controller: metrics row}} of the runs at ``values`` (``run_assigned``)."""
+    return run_assigned(lambda base: assignments(base, hyp, values), scenarios)
+
+
+def run_assigned(assigns_of: Callable, scenarios: dict[str, set[str]]) -> dict:
+    """{scenario: {controller: metrics row}}: each scenario's controllers run with the assignments
+    ``assigns_of(built-in scenario)``. A gain one scenario derives from another's step (r4-30g's
+    not-retuned feedforward takes the K_ffc of r4-20g-payload's sweep) is taken from that scenario's
+    run *here*, on the same candidate (its plant, drives, friction and gains): the scenarios another
+    refers to run first. A scenario that cannot be built or run (ConfigError: e.g. a transmission too
+    stiff for its sub-steps, or a sweep none of whose runs finished) is left out (its items: not
+    measured)."""
+    from ..scenarios import resolve
     from ..scenarios.schema import load
     from ..studies.pipeline import run_controllers
 
-    out = {}
-    for name, ctrls in sorted(scenarios.items()):
-        base = load(name)
+    bases = {n: load(n) for n in scenarios}
+    cross = {n: [(c.name, f, ref[1:].split("/", 1)) for c in resolve(b).controllers for f, ref in c.refs.items()
+                 if "/" in ref and c.name in scenarios[n]] for n, b in bases.items()}
+    referred = {o for refs in cross.values() for _, _, (o, _) in refs}
+    out, built = {}, {}
+    for name in sorted(scenarios, key=lambda n: (n not in referred, n)):
         try:
-            out[name] = run_controllers(base.override(assignments(base, hyp, values)), sorted(ctrls))
+            sc = bases[name].override(list(assigns_of(bases[name])))
+            extra = []
+            for ctrl, f, (other, step) in cross[name]:
+                src = next((c.name for c in resolve(built[other]).controllers if c.refs.get(f) == "@" + step), None) \
+                    if other in out else None
+                v = out[other].get(src, {}).get(f) if src else None
+                if isinstance(v, (int, float)) and math.isfinite(v):
+                    extra.append(f"controllers.{ctrl}.gains.{f}={float(v)!r}")
+            sc = sc.override(extra) if extra else sc
+            built[name] = sc
+            out[name] = run_controllers(sc, sorted(scenarios[name]))
         except ConfigError:
             continue
     return out
@@ -298,14 +321,14 @@ _R4_TODAY_PLANT = ['plant.model="elastic"', "plant.params.first_mode_hz=30.8", "
 _R4_TODAY_PICK = ("dual_space_ff_tuned", "dual_space_ff_retuned", "dual_space_ff_not_retuned", "dual_space_adaptive")
 BASELINES: dict[str, dict[str, dict[str, list[str]]]] = {
     "r4": {
-        "rigid": {s: ['plant.model="rigid"'] for s in ("r4-20g-payload", "r4-30g", "r4-100g")},
+        "rigid": {s: ['plant.model="rigid"', "plant.params={}"] for s in ("r4-20g-payload", "r4-30g", "r4-100g")},
         "today's elastic (f_1 = 30.8 Hz)": {
             "r4-20g-payload": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[:1] + _R4_TODAY_PICK[3:], 22930.0, 366100.0, 143.6),
             "r4-30g": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[1:], 22930.0, 366100.0, 143.6),
             "r4-100g": _R4_TODAY_PLANT + _gains(("dual_space_ff",), 17360.0, 241200.0, 125.0)},
     },
     "par2": {
-        "rigid": {"par2-20g": ['plant.model="rigid"']},
+        "rigid": {"par2-20g": ['plant.model="rigid"', "plant.params={}"]},
         "today's elastic (zeta_1 = 0.033)": {"par2-20g": ['plant.model="elastic"', "plant.params.damping_ratio=0.033"]},
     },
 }
@@ -315,18 +338,8 @@ gains, and the elastic robot of the scenarios before issue 17 (its plant and gai
 
 
 def run_fixed(assigns: dict[str, list[str]], scenarios: dict[str, set[str]]) -> dict:
-    """``run_candidate`` for fixed per-scenario assignments (a baseline)."""
-    from ..scenarios.schema import load
-    from ..studies.pipeline import run_controllers
-
-    out = {}
-    for name, ctrls in sorted(scenarios.items()):
-        base = load(name)
-        try:
-            out[name] = run_controllers(base.override(list(assigns.get(name, ()))), sorted(ctrls))
-        except ConfigError:
-            continue
-    return out
+    """``run_assigned`` for fixed per-scenario assignments (a baseline)."""
+    return run_assigned(lambda base: assigns.get(base.name, ()), scenarios)
 
 
 def baseline_record(robot: str, name: str, evidence: Evidence | None = None, cache: Path | None = None) -> dict:
@@ -402,20 +415,33 @@ def residual(r: dict) -> float:
 CACHE_FORMAT = 2
 
 
+CODE_EXCLUDED = ("cli", "report", "realtime")
+"""Packages whose code no evaluation runs (commands, reports, the real-time target)."""
+
+
 @functools.lru_cache(maxsize=1)
 def code_stamp() -> str:
-    """What a cached evaluation's result depends on besides the candidate: the version, the kernels'
-    source hash (``_kernel_cache``) and the built-in scenarios' text. A change of any gives new keys,
-    so a cache never serves a result of other code."""
+    """What a cached evaluation's result depends on besides the candidate: pkmlab's version and the
+    source of every module an evaluation may run (all of the package but ``CODE_EXCLUDED``), the
+    built-in scenarios' text included. Any edit of them gives new keys, so a cache never serves a
+    result of other code."""
     from importlib import resources
 
     from .. import __version__
-    from .._kernel_cache import SOURCE_HASH
 
-    h = hashlib.sha256(f"{__version__}|{SOURCE_HASH}".encode())
-    for f in sorted(resources.files("pkmlab.scenarios.builtin").iterdir(), key=lambda f: f.name):
-        if f.name.endswith(".toml"):
-            h.update(f.name.encode() + f.read_bytes())
+    root = resources.files("pkmlab")
+    h = hashlib.sha256(__version__.encode())
+
+    def walk(d, rel=""):
+        for f in sorted(d.iterdir(), key=lambda f: f.name):
+            name = f"{rel}{f.name}"
+            if f.is_dir():
+                if name not in CODE_EXCLUDED and f.name != "__pycache__":
+                    walk(f, name + "/")
+            elif f.name.endswith((".py", ".toml")):
+                h.update(name.encode() + b"\0" + f.read_bytes())
+
+    walk(root)
     return h.hexdigest()[:16]
 
 
@@ -525,4 +551,4 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
            "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
            "Evaluator", "fit", "code_stamp", "BASELINES",
-           "run_fixed", "baseline_record"]
+           "run_fixed", "run_assigned", "baseline_record"]

@@ -161,6 +161,13 @@ def prediction_section(results: list[dict], folder=None) -> str:
         rows, comps, PR.transmissions_text(), None if folder is None else PR.modes_figures(folder))
 
 
+def calibration_section(folder) -> str:
+    """The stored calibrations (report/inference.py), shown only when reproduce runs the default robots."""
+    from ..report.inference import calibration_section as section
+
+    return section(folder)
+
+
 def evidence_section(results: list[dict]) -> str:
     """The paper's evidence item by item (``src/pkmlab/data/evidence/*.toml``, analysis/evidence.py)
     on reproduce's runs of the default robots, training and held-out items marked; "" when no run
@@ -286,7 +293,8 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             problems: list[dict] = []
             head = guarded(problems, "prediction table", lambda: prediction_section(results, tmp)) or ""
             evidence = guarded(problems, "evidence table", lambda: evidence_section(results)) or ""
-            head = "\n".join(x for x in (head, evidence) if x)
+            calib = guarded(problems, "calibration section", lambda: calibration_section(tmp)) or ""
+            head = "\n".join(x for x in (head, evidence, calib) if x)
             (tmp / "report.md").write_text(HEADER + "\n" + "\n".join(problem_lines(problems)) + "\n"
                                            + combined_body(results, head) + "\n")
             guarded(problems, "measured.json", lambda: measured.write(tmp, results, time.time() - started_at,

@@ -306,7 +306,12 @@ def calibrate(
     task = bar.add_task(f"calibrating {robot}", total=n_total)
     best: dict[str, float] = {}
 
+    last = [None]
+
     def tick(name: str, d: dict) -> None:
+        if name != last[0]:  # a line per step: visible in a log too, where the bar is not drawn
+            last[0] = name
+            err.print(f"  {escape(name)}", highlight=False)
         l = d["train_loss"]
         if math.isfinite(l):
             best[name] = min(best.get(name, math.inf), l)

@@ -111,4 +111,86 @@ def calibration_markdown(res: dict) -> str:
     return "\n".join(L)
 
 
-__all__ = ["hypothesis_table", "intervals_table", "loo_table", "sensitivity_table", "calibration_markdown"]
+def _mark(rec: dict | None, item_id: str) -> str:
+    if not rec:
+        return "-"
+    r = next((x for x in rec["items"] if x["id"] == item_id), None)
+    if r is None:
+        return "-"
+    h = {True: "", False: " ✗", None: " (not measured)"}[r["holds"]]
+    return _g(r["predicted"]) + h
+
+
+def prediction_table(res: dict, evidence) -> str:
+    """Every item: paper, then the baselines' and the new default's predictions (✗: outside the item's
+    criterion); held-out items in bold."""
+    base = res.get("baselines") or {}
+    chosen = next((h for h in res["hypotheses"] if h["hypothesis"] == res.get("chosen")), None)
+    cols = list(base) + ([f"new default ({chosen['hypothesis']})"] if chosen else [])
+    recs = list(base.values()) + ([chosen["all"]] if chosen else [])
+    L = ["| item | split | criterion | paper | " + " | ".join(cols) + " |", "|---|---|---|---|" + "---|" * len(cols)]
+    for it in evidence.items:
+        name = f"**{it.id}**" if it.split == "heldout" else it.id
+        L.append(f"| {name} | {it.split} | {it.criterion()} | {_g(it.paper)} | "
+                 + " | ".join(_mark(r, it.id) for r in recs) + " |")
+    L.append("")
+    for split in ("train", "heldout"):
+        L.append(f"- {split}: " + "; ".join(f"{c} {_holds(r, split)} hold" for c, r in zip(cols, recs)))
+    return "\n".join(L) + "\n"
+
+
+def stored(robot: str) -> dict | None:
+    """The calibration result shipped with pkmlab (``pkmlab/data/calibration/ROBOT.json``, written by
+    ``pkmlab calibrate ROBOT``), None if there is none."""
+    import json
+    from importlib import resources
+
+    f = resources.files("pkmlab.data").joinpath("calibration", f"{robot}.json")
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def calibration_section(folder=None) -> str:
+    """reproduce's section on the stored calibrations: per robot, the hypothesis table, the chosen
+    hypothesis' values and intervals, every item on the baselines and the new default, the sensitivity
+    table, and the predicted-vs-paper scatter (written into ``folder``/figures when given)."""
+    from pathlib import Path
+
+    from ..analysis.evidence import load_evidence
+
+    parts = []
+    for robot, title in (("r4", "R4"), ("par2", "PAR2")):
+        res = stored(robot)
+        if res is None:
+            continue
+        ev = load_evidence(robot)
+        chosen = next((h for h in res["hypotheses"] if h["hypothesis"] == res.get("chosen")), None)
+        P = [f"### {title}", "",
+             f"Stored result of `pkmlab calibrate {robot}` (pkmlab {res['pkmlab']['version']}; "
+             f"{res['protocol']['budget']} CMA-ES evaluations per hypothesis); rerun it to refit.", "",
+             hypothesis_table(res),
+             f"Chosen: **{res.get('chosen') or 'none'}**.", ""]
+        if chosen:
+            P += [intervals_table(chosen)]
+        P += ["Every item (held-out ones in bold) on the baselines and the new default:", "", prediction_table(res, ev)]
+        if folder is not None:
+            from .figures.calibration import prediction_scatter
+
+            keys = {"rigid": "rigid"}
+            series = [(n, keys.get(n, "today"), r) for n, r in (res.get("baselines") or {}).items()]
+            if chosen and chosen.get("all"):
+                series.append(("new default", "default", chosen["all"]))
+            fig = Path(folder) / "figures" / f"calibration-{robot}.png"
+            fig.parent.mkdir(parents=True, exist_ok=True)
+            prediction_scatter(series, ev, fig, f"{title}: pkmlab against the paper, item by item")
+            P += [f"![{title} predicted against the paper](figures/{fig.name})", ""]
+        if res.get("sensitivity"):
+            P += ["Sensitivity of each item to each unknown (Sobol total index ST, first-order S1 in brackets):",
+                  "", sensitivity_table(res)]
+        parts.append("\n".join(P))
+    if not parts:
+        return ""
+    return ("## Calibration as inference (issue 17)\n\nThe prototypes' unknowns fitted on the training half of "
+            "the paper's evidence, the held-out half predicted (docs/prediction.md).\n\n" + "\n".join(parts))
+
+
+__all__ = ["prediction_table", "stored", "calibration_section", "hypothesis_table", "intervals_table", "loo_table", "sensitivity_table", "calibration_markdown"]

@@ -7,6 +7,7 @@
 - ``modes``: the elastic robot's first-mode map;
 - ``timing``: a real-time run's execution-time histogram;
 - ``faults``: a run with injected faults;
+- ``calibration``: a calibration's predicted-vs-paper scatter;
 - ``sets``: which of these a run gets (by its robot, trajectory and controllers);
 - ``style``: what they share (labels, styles, output formats, saving).
 
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import importlib
 
-SUBMODULES = ("style", "tracking", "torques", "estimates", "modes", "timing", "faults", "sets")
+SUBMODULES = ("style", "tracking", "torques", "estimates", "modes", "timing", "faults", "calibration", "sets")
 
 
 def __getattr__(name: str):
