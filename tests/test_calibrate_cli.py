@@ -92,3 +92,17 @@ def test_a_calibration_writes_its_result_and_resumes_from_its_cache(tmp_path, mo
     r = runner.invoke(app, args + ["--force"])
     assert r.exit_code == 0 and len(calls) == n  # everything from the cache
     assert json.loads(out.read_text())["hypotheses"][0]["fitted"] == h["fitted"]
+
+
+def test_a_named_variant_is_the_baseline_robot_and_set_applies_after_it():
+    from pkmlab.cli.common import _scenario
+    from pkmlab.errors import ConfigError
+
+    sc, _ = _scenario("r4-30g", None, ["plant.substeps=3"], {}, None, "r4-soft-30.8hz")
+    assert sc.plant.params["first_mode_hz"] == 30.8 and sc.plant.substeps == 3
+    ff = next(c for c in sc.controllers if c.name == "dual_space_ff_retuned")
+    assert ff.gains["kp"] == 22930.0 and ff.gains["kd"] == 143.6
+    rigid, _ = _scenario("r4-30g", None, [], {}, None, "r4-rigid")
+    assert rigid.plant.model == "rigid" and not rigid.plant.params
+    with pytest.raises(ConfigError, match="defined for the scenarios"):
+        _scenario("r4-payload-drop", None, [], {}, None, "r4-soft-30.8hz")

@@ -337,6 +337,23 @@ they stay these robots whatever the built-in scenarios become): the rigid robot 
 gains, and the elastic robot of the scenarios before issue 17 (its plant and gains, written out)."""
 
 
+VARIANTS = {"r4-rigid": ("r4", "rigid"), "r4-soft-30.8hz": ("r4", "today's elastic (f_1 = 30.8 Hz)"),
+            "par2-rigid": ("par2", "rigid"), "par2-zeta-0.033": ("par2", "today's elastic (zeta_1 = 0.033)")}
+"""The baselines by short name, for ``pkmlab run SCENARIO --variant NAME``."""
+
+
+def variant_assignments(name: str, scenario: str) -> list[str]:
+    """The assignments of the named variant (``VARIANTS``) for ``scenario``; a ConfigError names the
+    variants, or the scenarios the variant is defined for."""
+    if name not in VARIANTS:
+        raise ConfigError(f"--variant {name!r}: the variants are {', '.join(VARIANTS)}")
+    robot, label = VARIANTS[name]
+    table = BASELINES[robot][label]
+    if scenario not in table:
+        raise ConfigError(f"--variant {name!r} is defined for the scenarios {', '.join(table)}, not {scenario!r}")
+    return list(table[scenario])
+
+
 def run_fixed(assigns: dict[str, list[str]], scenarios: dict[str, set[str]]) -> dict:
     """``run_assigned`` for fixed per-scenario assignments (a baseline)."""
     return run_assigned(lambda base: assigns.get(base.name, ()), scenarios)
@@ -550,5 +567,5 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
 
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
            "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
-           "Evaluator", "fit", "code_stamp", "BASELINES",
+           "Evaluator", "fit", "code_stamp", "BASELINES", "VARIANTS", "variant_assignments",
            "run_fixed", "run_assigned", "baseline_record"]

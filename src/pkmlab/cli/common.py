@@ -24,14 +24,20 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}es" if word.endswith("s") else f"{n} {word}s"
 
 
-def _scenario(name: str | None, config: Path | None, sets, legacy: dict, gains_file: Path | None):
+def _scenario(name: str | None, config: Path | None, sets, legacy: dict, gains_file: Path | None,
+              variant: str | None = None):
     from ..scenarios import Scenario, load
 
     if (name is None) == (config is None):
         raise ConfigError("give a scenario name (see `pkmlab list`) or --config FILE, not both" if name else
                           "give a scenario name (see `pkmlab list`) or --config FILE")
     sc = Scenario.from_toml(config) if config is not None else load(name)
-    assignments = [f"{k}={v!r}" if isinstance(v, str) else f"{k}={_toml_value(v)}" for k, v in legacy.items() if v is not None]
+    assignments = []
+    if variant is not None:  # a named robot variant first: the user's --set may change it further
+        from ..analysis.inference import variant_assignments
+
+        assignments += variant_assignments(variant, sc.name)
+    assignments += [f"{k}={v!r}" if isinstance(v, str) else f"{k}={_toml_value(v)}" for k, v in legacy.items() if v is not None]
     assignments += list(sets or ())
     extra = {}
     if gains_file is not None:

@@ -86,6 +86,7 @@ def run(
     payload_kg: float = typer.Option(None, "--payload-kg", metavar="KG", help="Shorthand for --set protocol.payload_kg=KG (the controllers are not told)."),
     cycles: int = typer.Option(None, "--cycles", metavar="N", help="Shorthand for --set trajectory.cycles=N."),
     gains_file: Path = typer.Option(None, "--gains", metavar="FILE", help="Apply the gains in FILE (a `pkmlab tune` result) to the scenario's controllers."),
+    variant: str = typer.Option(None, "--variant", metavar="NAME", help="Run on a named robot variant instead of the default robot: r4-rigid, r4-soft-30.8hz (the elastic R4 before issue 17's calibration), par2-rigid, par2-zeta-0.033 (analysis/inference.py's BASELINES); --set applies after it."),
     formats: str = typer.Option(None, "--format", metavar="pdf,svg", help="Also write every figure in these formats (shorthand for --set outputs.figure_formats=[...]); PNG is always written."),
 ):
     """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md, manifest.json.
@@ -97,7 +98,7 @@ def run(
         fmts = ["png"] + [f.strip().lower() for f in formats.split(",") if f.strip() and f.strip().lower() != "png"]
         set_ = list(set_ or ()) + ["outputs.figure_formats=[" + ", ".join(f'"{f}"' for f in fmts) + "]"]
     with _run_errors():
-        sc, extra = _scenario(scenario, config, set_, legacy, gains_file)
+        sc, extra = _scenario(scenario, config, set_, legacy, gains_file, variant)
         res = _run_scenarios([sc], out_dir, force, combined=False, yes=yes, extra=extra)
     r = res[0]
     out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/, manifest.json")
