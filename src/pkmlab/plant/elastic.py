@@ -48,7 +48,8 @@ of the model is in
   the bounds a setting is checked against;
 * ``plant/elastic_kernels.py``: the compiled kernels of (E1)-(E5) (derivative, RK4 advance, outputs).
 
-Every name of those is importable from here too.
+Every name of those is importable from here too. Play (a dead band in the spring, P1-P5) is an option
+of both plants, ``play`` (``plant/play.py``; off by default: the plants unchanged bit for bit).
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ from .elastic_kernels import (  # noqa: F401 - the kernels, importable from here
     E_JM,
     E_K,
     E_MODE,
+    E_PLAY,
     E_RTS,
     E_VS,
     _angle_from,
@@ -124,6 +126,8 @@ from .elastic_parts import (  # noqa: F401 - the parts, importable from here as 
 from .drive_errors import pack
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from .passive_friction import PassiveFrictionParams, checked, vector_of
+from . import play as PL
+from .play import PlayParams
 from .linearised import arm_side_robot, max_rate
 from .par2_plant import Par2Plant
 
@@ -194,7 +198,15 @@ class _ElasticPlant(DrivenPlant):
         check_timing(self.Ts, self.substeps)
         self.transmission = self.elastic.check_against(self.robot)  # the rates: _check_rates, below
         self._rigid = None
+        pl = PL.checked(self, self.play)
+        if pl is not None:
+            pl.check_joints(self.n_joints, type(self).__name__ + ".play")
+        self._play = pl if pl is not None and pl.active else None
         if self.transmission.rigid:
+            if self._play is not None:
+                raise ConfigError(f"{type(self).__name__}.play: expected no play with a rigid setting (play is a dead "
+                                  "band in the elastic transmission's spring), got width = "
+                                  f"{self._play.width!r}")
             self._rigid = rigid_cls(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed,
                                     **rigid_kw)
             return True
@@ -204,6 +216,26 @@ class _ElasticPlant(DrivenPlant):
                                   pack(self.actuator.drive_errors, self.n_joints)])  # drive errors from E_DRV
         self._q_meas = np.empty(self.n_joints)
         return False
+
+    def _append_play(self) -> None:
+        """Append the play's vector (if any) last to e and store its offset in e[E_PLAY]."""
+        if self._play is not None:
+            o = self._e.shape[0]
+            self._e = np.concatenate([self._e, PL.pack(self._play, self.n_joints)])
+            self._e[E_PLAY] = float(o)
+
+    def _twist_at_rest(self, hold) -> np.ndarray:
+        """theta - q [rad] of the springs carrying the torques ``hold`` [N.m] at rest: hold / k (E1), with
+        play the dead zone's inverse (P2, P5)."""
+        if self._play is None:
+            return hold / self.transmission.stiffness
+        return PL.twist_for(self._play, hold / self.transmission.stiffness)
+
+    def _spring_energy(self, d) -> float:
+        """[J] the springs' potential at the twists d: 1/2 k |d|^2 (E5), with play sum V (P3, P5)."""
+        if self._play is None:
+            return 0.5 * self.transmission.stiffness * float(d @ d)
+        return float(np.sum(PL.potential(self._play, self.transmission.stiffness, d)))
 
     @property
     def saturated(self) -> bool:
@@ -278,7 +310,8 @@ class ElasticDeltaPlant(_ElasticPlant):
     theta = q. Not a DeltaFamilyPlant: the compiled loop ``simulation.delta_loop.simulate_delta``
     runs it with the elastic kernels (``dispatch.compiled_loop_for``). ``passive_friction``: the
     passive joints' friction (plant/passive_friction.py; None or all 0: none), its dissipation in
-    the state's ``loss`` with the transmission's.
+    the state's ``loss`` with the transmission's. ``play``: a dead band in each spring
+    (plant/play.py; None or width 0: none).
     """
 
     robot: DeltaFamily
@@ -289,6 +322,7 @@ class ElasticDeltaPlant(_ElasticPlant):
     seed: int = 0
     elastic: ElasticParams = field(default_factory=ElasticParams)
     passive_friction: PassiveFrictionParams | None = None
+    play: PlayParams | None = None
 
     def __post_init__(self):
         n = self.robot.n_joints
@@ -298,6 +332,7 @@ class ElasticDeltaPlant(_ElasticPlant):
         if self._init_transmission(DeltaFamilyPlant, passive_friction=pf):
             return
         self._e = np.concatenate([self._e, vector_of(pf)])  # + the passive friction, if any, after the drive errors
+        self._append_play()
         m = 8 + 3 * n
         self._m = m
         self._ith = 6
@@ -331,7 +366,7 @@ class ElasticDeltaPlant(_ElasticPlant):
         hold = np.empty(n)
         if delta_hold_torque(self.robot.p, x, hold) != OK or ik_kernel(self._pa, x, self._q) != OK:
             self.robot.workspace.check(x)  # raises the specific error
-        y[6:6 + n] = self._q + hold / self.transmission.stiffness
+        y[6:6 + n] = self._q + self._twist_at_rest(hold)
         y[6 + n:6 + 2 * n] = self.robot.inverse_jacobian(x) @ y[3:6]
         y[6 + 2 * n:6 + 3 * n] = hold
         self.y = y
@@ -398,14 +433,15 @@ class ElasticDeltaPlant(_ElasticPlant):
 
     def energy(self) -> dict[str, float]:
         """[J] the terms of the energy balance (E5) now: kinetic (mechanism, motors), gravity, spring,
-        and the work and losses integrated since reset. work - loss - the rest is constant."""
+        and the work and losses integrated since reset. work - loss - the rest is constant. With play the
+        spring term is the dead zone's potential (P3, P5 of plant/play.py)."""
         self._elastic_only("energy")
         n, y, tr = self.n_joints, self.y, self.transmission
         x, xd = y[0:3].copy(), y[3:6].copy()
         d = y[6:6 + n] - self._q
         return {"kinetic_mechanism": float(plant_kinetic_energy_kernel(self._pa, x, xd, np.empty(n))),
                 "kinetic_motors": 0.5 * tr.motor_inertia * float(y[6 + n:6 + 2 * n] @ y[6 + n:6 + 2 * n]),
-                "gravity": delta_potential_energy(self.robot, x), "spring": 0.5 * tr.stiffness * float(d @ d),
+                "gravity": delta_potential_energy(self.robot, x), "spring": self._spring_energy(d),
                 "work": float(y[6 + 3 * n]), "loss": float(y[7 + 3 * n])}
 
 
@@ -419,7 +455,8 @@ class ElasticPar2Plant(_ElasticPlant):
     """PAR2 with elastic transmissions: torque commands in, quantised encoder angles of the *motors* out
     (the drives and encoders of ``Par2Plant``). ``elastic`` as for ``ElasticDeltaPlant``; a rigid
     setting is a ``Par2Plant`` inside. Not a Par2Plant: the compiled loop
-    ``simulation.par2_loop.simulate_par2`` runs it with the elastic kernels."""
+    ``simulation.par2_loop.simulate_par2`` runs it with the elastic kernels. ``play``: as for
+    ``ElasticDeltaPlant`` (plant/play.py)."""
 
     robot: Par2
     Ts: float = 0.5e-3
@@ -428,12 +465,14 @@ class ElasticPar2Plant(_ElasticPlant):
     encoder: EncoderParams = field(default_factory=EncoderParams)
     seed: int = 0
     elastic: ElasticParams = field(default_factory=ElasticParams)
+    play: PlayParams | None = None
 
     def __post_init__(self):
         self.n_joints = 2
         self.n_dof = 2
         if self._init_transmission(Par2Plant):
             return
+        self._append_play()
         self._ith = 4
         self._K = np.empty(48)
         self._scratch = (np.empty(12), np.empty(2), np.empty(2), np.empty((4, 2)))
@@ -466,7 +505,7 @@ class ElasticPar2Plant(_ElasticPlant):
         if qd0 is not None:
             y[2:4] = qd0
         hold = self.robot.gravity_torque(y[0:2])
-        y[4:6] = y[0:2] + hold / self.transmission.stiffness
+        y[4:6] = y[0:2] + self._twist_at_rest(hold)
         y[6:8] = y[2:4]
         y[8:10] = hold
         self.y = y
@@ -501,7 +540,7 @@ class ElasticPar2Plant(_ElasticPlant):
         d = y[4:6] - y[0:2]
         return {"kinetic_mechanism": self.arm_robot.kinetic_energy(y[0:2], y[2:4]),
                 "kinetic_motors": 0.5 * tr.motor_inertia * float(y[6:8] @ y[6:8]),
-                "gravity": par2_potential_energy(self.robot, y[0:2]), "spring": 0.5 * tr.stiffness * float(d @ d),
+                "gravity": par2_potential_energy(self.robot, y[0:2]), "spring": self._spring_energy(d),
                 "work": float(y[10]), "loss": float(y[11])}
 
 

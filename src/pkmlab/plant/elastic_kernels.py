@@ -14,6 +14,10 @@ packed in e from E_DRV on, (1 + e_j) tau_j + tau_cog,j(theta_j) (plant/drive_err
 (the Delta family's loss' also - the passive joints' friction power where e carries it after the
 drive errors, from ``packed_end(e, E_DRV, n)``: plant/passive_friction.py)
 
+With play (plant/play.py) packed last in e from e[E_PLAY] on (E_PLAY: 0 without it), (E1) becomes the
+dead-zone spring tau_s,i = k dz(theta_i - q_i) + c g (theta_i' - q_i') (P1) and the loss' term
+c g |theta' - q'|^2 (P4); without it the kernels take E1's own branch (bit for bit).
+
 States (SI): Delta family (n legs) y = [x (3), x' (3), theta (n), theta' (n), tau (n), work, loss];
 five-bar y = [q (2), q' (2), theta (2), theta' (2), tau (2), work, loss]. The mechanism is the rigid
 plants' own code (``plant_legs_kernel`` / ``plate_derivative``, ``par2_mechanism_derivative``) and the
@@ -35,18 +39,20 @@ from .drive_errors import drive_errors_on, drive_torque, packed_end
 from .elastic_params import Transmission
 from .par2_plant import par2_mechanism_derivative
 from .passive_friction import passive_friction_legs
+from .play import dead_zone
 
 def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
-    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode]: what the kernels read besides the arm-side robot
-    (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels do not read it)."""
+    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode, play offset]: what the kernels read besides the
+    arm-side robot (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels do not read
+    it; the play offset: 0, set by the plant when it appends the play, plant/play.py)."""
     pr = robot.params
     mode = float(pr.assembly_mode) if isinstance(robot, Par2) else 0.0
     return np.array([tr.stiffness, tr.damping, tr.motor_inertia, 1.0 / tr.motor_inertia, pr.viscous_friction,
-                     pr.dry_friction, pr.dry_friction_velocity, mode])
+                     pr.dry_friction, pr.dry_friction_velocity, mode, 0.0])
 
 
-E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE = range(8)
-E_DRV = 8
+E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE, E_PLAY = range(9)
+E_DRV = 9
 """where the drive errors (``drive_errors.pack``) start in the plants' e (``_elastic_vector`` + them); a
 Delta plant's passive-joint friction vector may follow them (from ``packed_end(e, E_DRV, n)``)."""
 E_RTS = 2
@@ -98,6 +104,7 @@ def elastic_delta_derivative(pa, e, src, tau, R, K, o, W):
     # spring torques (E1) and motors (E2)
     k, c, ijm, fv, fd, vs = e[E_K], e[E_C], e[E_IJM], e[E_FV], e[E_FD], e[E_VS]
     drv = e.shape[0] > E_DRV and drive_errors_on(e, E_DRV)
+    po = int(e[E_PLAY])  # the play's offset (plant/play.py), 0: none
     P = LEG_PITCH
     pw = 0.0
     loss = 0.0
@@ -106,18 +113,23 @@ def elastic_delta_derivative(pa, e, src, tau, R, K, o, W):
         th = src[6 + i]
         thd = src[6 + n + i]
         dv = thd - W[W_W * P + i]
-        ts = k * (th - qi) + c * dv
         fr = joint_friction(fv, fd, vs, thd)
+        if po:  # the dead-zone spring (P1) and its damping loss (P4)
+            z, g = dead_zone(e, po, n, i, th - qi)
+            ts = k * z + c * g * dv
+            loss += c * g * dv * dv + fr * thd
+        else:
+            ts = k * (th - qi) + c * dv
+            loss += c * dv * dv + fr * thd
         tm = drive_torque(e, E_DRV, n, i, tau[i], th) if drv else tau[i]  # the motor's torque (D1), at the rotor angle
         K[o + 6 + i] = thd
         K[o + 6 + n + i] = (tm - fr - ts) * ijm
         K[o + 6 + 2 * n + i] = 0.0
         pw += tm * thd
-        loss += c * dv * dv + fr * thd
         W[W_Q * P + i] = qi
         W[W_TS * P + i] = ts
     fo = packed_end(e, E_DRV, n) if e.shape[0] > E_DRV else E_DRV  # where the passive friction starts, if any
-    if fo < e.shape[0]:  # the passive joints' friction (plant/passive_friction.py), after the drive errors
+    if fo < (po if po else e.shape[0]):  # the passive joints' friction (plant/passive_friction.py), after the drive errors
         loss -= passive_friction_legs(pa, e, fo, src[3], src[4], src[5], W)
     st = plate_derivative(pa, False, src, K, o, W)  # the mechanism under the spring torques (E3)
     if st != OK:
@@ -174,20 +186,26 @@ def elastic_par2_derivative(pa, e, src, tau, R, K, o, W):
     (``rk4_advance``'s signature). Returns OK or the dynamics' status."""
     k, c, ijm, fv, fd, vs = e[E_K], e[E_C], e[E_IJM], e[E_FV], e[E_FD], e[E_VS]
     drv = e.shape[0] > E_DRV and drive_errors_on(e, E_DRV)
+    po = int(e[E_PLAY])  # the play's offset (plant/play.py), 0: none
     ts = R[E_RTS]
     pw = 0.0
     loss = 0.0
     for i in range(2):
         thd = src[6 + i]
         dv = thd - src[2 + i]
-        ts[i] = k * (src[4 + i] - src[i]) + c * dv
         fr = joint_friction(fv, fd, vs, thd)
+        if po:  # the dead-zone spring (P1) and its damping loss (P4)
+            z, g = dead_zone(e, po, 2, i, src[4 + i] - src[i])
+            ts[i] = k * z + c * g * dv
+            loss += c * g * dv * dv + fr * thd
+        else:
+            ts[i] = k * (src[4 + i] - src[i]) + c * dv
+            loss += c * dv * dv + fr * thd
         tm = drive_torque(e, E_DRV, 2, i, tau[i], src[4 + i]) if drv else tau[i]  # the motor's torque (D1)
         K[o + 4 + i] = thd
         K[o + 6 + i] = (tm - fr - ts[i]) * ijm
         K[o + 8 + i] = 0.0
         pw += tm * thd
-        loss += c * dv * dv + fr * thd
     st = par2_mechanism_derivative(pa, e[E_MODE], src, ts, R, K, o)  # under the spring torques (E3)
     if st != OK:
         return st

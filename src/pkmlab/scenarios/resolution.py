@@ -13,7 +13,8 @@
 - the derived steps: which kinds give a value a gain can take (``VALUE_STEPS``), a built-in
   scenario's steps, each kind's parameters (``_step_params``: masses [kg], encoder bits);
 - ``_built``: a built object's own error re-raised at its key;
-- ``passive_friction``: the ``[plant.passive_friction]`` table, where the plant has it (the Delta plants).
+- ``passive_friction``: the ``[plant.passive_friction]`` table, where the plant has it (the Delta plants);
+- ``play``: the ``[plant.play]`` table, where the plant has it (the elastic plants).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from ..control.supervisor import SupervisorLimits
 from ..plant.faults import FaultParams
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..plant.passive_friction import PassiveFrictionParams
+from ..plant.play import PlayParams
 from ..trajectories.cartesian import G_EARTH
 from . import registry as R
 from .sections import RobotSpec, StepSpec, TrajectorySpec
@@ -68,6 +70,7 @@ class Resolved:
     supervisor: SupervisorLimits | None = None
     faults: tuple[FaultParams, ...] = ()
     passive_friction: PassiveFrictionParams | None = None  # [plant.passive_friction] (the Delta plants)
+    play: PlayParams | None = None  # [plant.play] (the elastic plants)
 
     @property
     def robot(self):
@@ -265,3 +268,26 @@ def passive_friction(family: str, plant: R.PlantKind, table: dict | None) -> Pas
         raise ScenarioError("plant.passive_friction", f"no table: passive-joint friction is not available on {what} "
                             "yet (only on the Delta family's rigid and elastic plants)", table)
     return build(PassiveFrictionParams, table, "plant.passive_friction", label="passive friction")
+
+
+PLAY_PLANTS = (("delta", "elastic"), ("five_bar", "elastic"))
+"""The plants (family, plant.model) that model play in the transmissions (plant/play.py)."""
+
+
+def play(family: str, plant: R.PlantKind, plant_params, table: dict | None, n_joints: int) -> PlayParams | None:
+    """The ``[plant.play]`` table built (None if absent), its per-joint widths against the robot's
+    ``n_joints``; ScenarioError on a plant without an elastic transmission (the rigid plants, an elastic
+    one with ``rigid = true``, plug-in plants): a given table is never ignored."""
+    if table is None:
+        return None
+    if (family, plant.kind) not in PLAY_PLANTS or not R.is_builtin(plant):
+        raise ScenarioError("plant.play", f"no table: play is a dead band in the elastic transmission, not available "
+                            f"on the {family} {plant.kind!r} plant (set plant.model = \"elastic\")", table)
+    if getattr(plant_params, "is_rigid", False):
+        raise ScenarioError("plant.play", "no table with plant.params.rigid = true (play is a dead band in the elastic "
+                            "transmission's spring)", table)
+    pl = build(PlayParams, table, "plant.play", label="play")
+    if isinstance(pl.width, tuple) and len(pl.width) != n_joints:
+        raise ScenarioError("plant.play.width", f"one value, or {n_joints} (one per joint of this {n_joints}-joint "
+                            "robot)", table.get("width"))
+    return pl

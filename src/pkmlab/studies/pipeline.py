@@ -33,7 +33,7 @@ from ..control.supervisor import Supervisor
 from ..errors import ConfigError
 from ..plant.faults import FaultyPlant
 from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration
-from ..plant.elastic import ElasticDeltaPlant
+from ..plant.elastic import ElasticDeltaPlant, ElasticPar2Plant
 from ..scenarios import Scenario, resolve
 from ..scenarios.consistency import check_run
 from ..scenarios.resolution import Resolved, ResolvedController
@@ -254,6 +254,11 @@ def make_plant(b: Built, seed: int | None = None, encoder=None, faults: bool = T
         if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)):
             raise ConfigError(f"{sc.where}: plant.passive_friction: not available on the {sc.plant.model} plant yet")
         plant = dataclasses.replace(plant, passive_friction=res.passive_friction)
+    if res.play is not None:  # [plant.play]: resolve admits it on the elastic plants only
+        if not isinstance(plant, (ElasticDeltaPlant, ElasticPar2Plant)):
+            raise ConfigError(f"{sc.where}: plant.play: not available on the {sc.plant.model} plant (play needs the "
+                              "elastic transmission)")
+        plant = dataclasses.replace(plant, play=res.play)
     # faults wrap the plant (and send the run to the Python loop); their noise has a seed of its own
     return FaultyPlant(plant, res.faults, seed + 1) if res.faults and faults else plant
 
@@ -504,19 +509,20 @@ def _plant_model(sc: Scenario, model: str, params: dict) -> dict:
 def rigid_twin(sc: Scenario) -> Scenario:
     """The scenario on the rigid robot, named <name>-rigid: ``plant.model = "rigid"`` without the elastic
     ``[plant.params]``, everything else (gains included) unchanged. What reproduce shows beside the
-    elastic default (the rigid column of the prediction table)."""
-    return sc.replace(name=sc.name + RIGID_SUFFIX, plant=_plant_model(sc, "rigid", {}))
+    elastic default (the rigid column of the prediction table). A ``[plant.play]`` is dropped (the rigid
+    robot has no transmission to put it in)."""
+    return sc.replace(name=sc.name + RIGID_SUFFIX, plant={**_plant_model(sc, "rigid", {}), "play": None})
 
 
 def on_plant_of(other: Scenario, sc: Scenario | None) -> Scenario:
     """``other`` on ``sc``'s plant model and parameters (when they differ): r4-30g's not-retuned
     feedforward takes the K_ffc tuned in r4-20g-payload *on the same robot*, rigid or elastic, with
-    the same passive-joint friction."""
-    if sc is None or (other.plant.model, other.plant.params, other.plant.passive_friction) == \
-            (sc.plant.model, sc.plant.params, sc.plant.passive_friction):
+    the same passive-joint friction and play."""
+    if sc is None or (other.plant.model, other.plant.params, other.plant.passive_friction, other.plant.play) == \
+            (sc.plant.model, sc.plant.params, sc.plant.passive_friction, sc.plant.play):
         return other
     return other.replace(plant={**_plant_model(other, sc.plant.model, sc.plant.params),
-                                "passive_friction": sc.plant.passive_friction})
+                                "passive_friction": sc.plant.passive_friction, "play": sc.plant.play})
 
 
 def _other(name: str, tick, sc: Scenario | None = None) -> Result:
