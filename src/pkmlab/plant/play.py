@@ -30,11 +30,16 @@ so dz is C2 (its slope, the contact stiffness fraction g, rises as a smoothstep)
 band |delta| <= h - w/2 and exactly delta -+ h beyond |delta| >= h + w/2: the static results (P2) hold
 exactly outside the corners, and V differs from k/2 dz^2 there by the constant k w^2 / 40 (that is the
 potential of the smoothed law, the one whose gradient the plant integrates: the energy balance is
-exact with it). A C2 law keeps RK4's order away from the corners' sub-steps; with w of 2e-5 rad a
-corner takes a few of R4's sub-steps (2.5e-5 s) at the twist rates of a 30 G run (< 0.5 rad/s through
-the band), and halving the sub-step changes a run by < 1e-6 of its signals (tests/test_play.py).
-Event detection would be exact at any width but would break the fixed sub-step that the compiled
-loops, the substeps analysis and the rate check share.
+exact with it). A C2 law keeps RK4 accurate as long as a corner spans a few sub-steps of the twist's
+motion. The default w = 1e-4 rad (10 % of the plausible top width) was chosen by measuring R4 (Ts
+1e-4 s, 4 sub-steps) with b = 1 mrad: replaying a 30 G run's torque commands open loop, 4 against 8
+sub-steps changes the twist by 3e-5 rad with w = 1e-4 (4e-5 with w = 2e-5, 3e-6 with w = 3e-4) and the
+plate position about twice what it does without play (~1e-5 m against ~6e-6 m, the open-loop
+drift); under random torques
+the energy balance closes to 3e-6 of the work at 4 sub-steps and 2e-9 at 8 (w = 2e-5: 4e-6 and 2e-6).
+tests/test_play.py checks these bounds. A smaller w (a sharper corner) needs more sub-steps. Event
+detection would be exact at any width but would break the fixed sub-step that the compiled loops, the
+substeps analysis and the rate check share.
 
 Plausible range. R4's motors are direct drives (no gearbox backlash): the play lumps the arm's hub
 (key and clamp: a keyed hub with a sliding fit has ~10-20 um of clearance at the key, over a 10 mm
@@ -66,7 +71,7 @@ from ..validation import check_in_range, fail, fmt
 
 MAX_WIDTH = 0.05
 """[rad] the widest play accepted (plausible <= 1e-3 for a direct drive, module docstring)."""
-DEFAULT_SMOOTHING = 2e-5
+DEFAULT_SMOOTHING = 1e-4
 """[rad] the default corner width w of (P5): the convergence test's choice (module docstring)."""
 MAX_SMOOTHING = 1e-3
 """[rad] the widest corner accepted."""
