@@ -317,15 +317,15 @@ def _gains(names: tuple[str, ...], kp: float, ki: float, kd: float) -> list[str]
 
 
 _R4_TODAY_PLANT = ['plant.model="elastic"', "plant.params.first_mode_hz=30.8", "plant.params.damping_ratio=0.02",
-                   "plant.substeps=2", "robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02"]
+                   "robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02"]
 _R4_TODAY_PICK = ("dual_space_ff_tuned", "dual_space_ff_retuned", "dual_space_ff_not_retuned", "dual_space_adaptive")
 BASELINES: dict[str, dict[str, dict[str, list[str]]]] = {
     "r4": {
         "rigid": {s: ['plant.model="rigid"', "plant.params={}"] for s in ("r4-20g-payload", "r4-30g", "r4-100g")},
         "today's elastic (f_1 = 30.8 Hz)": {
-            "r4-20g-payload": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[:1] + _R4_TODAY_PICK[3:], 22930.0, 366100.0, 143.6),
-            "r4-30g": _R4_TODAY_PLANT + _gains(_R4_TODAY_PICK[1:], 22930.0, 366100.0, 143.6),
-            "r4-100g": _R4_TODAY_PLANT + _gains(("dual_space_ff",), 17360.0, 241200.0, 125.0)},
+            "r4-20g-payload": _R4_TODAY_PLANT + ["plant.substeps=2"] + _gains(_R4_TODAY_PICK[:1] + _R4_TODAY_PICK[3:], 22930.0, 366100.0, 143.6),
+            "r4-30g": _R4_TODAY_PLANT + ["plant.substeps=2"] + _gains(_R4_TODAY_PICK[1:], 22930.0, 366100.0, 143.6),
+            "r4-100g": _R4_TODAY_PLANT + ["plant.substeps=6"] + _gains(("dual_space_ff",), 17360.0, 241200.0, 125.0)},
     },
     "par2": {
         "rigid": {"par2-20g": ['plant.model="rigid"', "plant.params={}"]},
