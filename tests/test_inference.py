@@ -151,3 +151,26 @@ def test_running_some_controllers_gives_run_s_metrics():
     assert "k_ffc" in full
     with pytest.raises(ConfigError, match="no controller 'nope'"):
         P.run_controllers(sc, ["nope"])
+
+
+def test_a_gain_derived_in_another_scenario_comes_from_that_scenario_s_run_on_the_candidate(monkeypatch):
+    """r4-30g's not-retuned feedforward takes the K_ffc that r4-20g-payload's sweep finds on the *same*
+    candidate: r4-20g-payload runs first and its K_ffc is assigned, whatever the alphabet says."""
+    from pkmlab.studies import pipeline as P
+
+    order, seen = [], {}
+
+    def fake(sc, names, tick=None):
+        order.append(sc.name)
+        if sc.name == "r4-20g-payload":
+            return {n: {"k_ffc": 0.777, "first_mode_hz": sc.plant.params["first_mode_hz"]} for n in names}
+        seen.update({c.name: c.gains.get("k_ffc") for c in sc.controllers})
+        return {n: {} for n in names}
+
+    monkeypatch.setattr(P, "run_controllers", fake)
+    h = I.HYPOTHESES["r4-soft-transmission"]
+    out = I.run_candidate(h, {"first_mode_hz": 33.0}, {"r4-30g": {"dual_space_ff_not_retuned"},
+                                                         "r4-20g-payload": {"dual_space_ff_tuned"}})
+    assert order == ["r4-20g-payload", "r4-30g"] and out["r4-20g-payload"]["dual_space_ff_tuned"]["first_mode_hz"] == 33.0
+    assert seen["dual_space_ff_not_retuned"] == 0.777
+    assert seen["dual_space_ff_retuned"] == "@kffc_sweep"  # its own sweep: untouched
