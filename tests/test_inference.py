@@ -174,3 +174,18 @@ def test_a_gain_derived_in_another_scenario_comes_from_that_scenario_s_run_on_th
     assert order == ["r4-20g-payload", "r4-30g"] and out["r4-20g-payload"]["dual_space_ff_tuned"]["first_mode_hz"] == 33.0
     assert seen["dual_space_ff_not_retuned"] == 0.777
     assert seen["dual_space_ff_retuned"] == "@kffc_sweep"  # its own sweep: untouched
+
+
+def test_a_hypothesis_is_the_same_robot_whatever_the_built_in_scenario_holds():
+    """Its base robot's assignments come first: a built-in scenario with other friction, stiffness and
+    gains gives the same candidate (what lets the default robot become a fitted hypothesis)."""
+    from pkmlab.scenarios.schema import load
+
+    h = I.HYPOTHESES["r4-stiffness-and-gains"]
+    v = {"first_mode_hz": 60.0, "ff_bandwidth": 0.5, "adaptive_bandwidth": 0.8}
+    plain = load("r4-30g")
+    other = plain.override(["robot.params.dry_friction=3.0", "plant.params.first_mode_hz=70.0", "plant.substeps=6",
+                            "controllers.dual_space_ff_retuned.gains.kp=1000.0", "plant.passive_friction.ball_coulomb=0.1"])
+    a, b = (s.override(I.assignments(s, h, v)) for s in (plain, other))
+    assert a.to_dict() == b.to_dict()
+    assert a.plant.params["first_mode_hz"] == 60.0 and a.get("robot.params.dry_friction") == 0.2

@@ -80,13 +80,16 @@ def test_press_residuals_are_the_refits_without_each_item():
 def test_sobol_indices_of_an_additive_model_are_its_variance_shares():
     X = ST.sobol_samples(H, 256, seed=1)
     assert X.shape == (256 * 4, 2)
-    recs = [{"items": [{"id": "x", "split": "train", "predicted": math.exp(2.0 * x[0] + 0.5 * x[1])}]} for x in X]
-    (row,) = ST.sobol_indices(H, recs)
+    recs = [{"items": [{"id": "x", "split": "train", "loss": 2.0 * x[0] + 0.5 * x[1], "holds": True},
+                       {"id": "flat", "split": "train", "loss": 0.0, "holds": True}]} for x in X]
+    row, flat = ST.sobol_indices(H, recs)
     share_a = 4.0 / 4.25  # var(2 u) / (var(2 u) + var(u / 2)), u uniform
     assert row["S1"]["a"][0] == pytest.approx(share_a, abs=0.05)
     assert row["ST"]["b"][0] == pytest.approx(1 - share_a, abs=0.03)
-    recs[3]["items"][0]["predicted"] = None  # a candidate that could not measure it
-    assert ST.sobol_indices(H, recs)[0]["S1"] is None
+    assert flat["S1"] is None and row["failed"] == 0  # a loss no unknown moves: no indices
+    recs[3]["items"][0].update(loss=I.UNMEASURED_LOSS, holds=None)  # a candidate that could not measure it
+    again = ST.sobol_indices(H, recs)[0]
+    assert again["failed"] == 1 and again["S1"] is not None
 
 
 def _toy_run(values):

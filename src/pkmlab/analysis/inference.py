@@ -104,6 +104,10 @@ class Hypothesis:
     fixed: tuple[str, ...] = ()
     start: dict = field(default_factory=dict)
     """Optional starting values {unknown name: value} (default: the middle of each box)."""
+    base: str = ""
+    """A baseline robot of ``BASELINES`` (its per-scenario assignments applied before ``fixed`` and the
+    unknowns), so that a hypothesis means the same robot whatever the built-in scenarios hold; a
+    bandwidth fraction is of that robot's gains."""
 
     def __post_init__(self):
         if not 1 <= len(self.unknowns) <= MAX_UNKNOWNS:
@@ -125,6 +129,10 @@ class Hypothesis:
         return np.array([u.unit_of(self.start[u.name]) if u.name in self.start else 0.5 for u in self.unknowns])
 
 
+R4_BEFORE = "elastic before issue 17 (f_1 = 30.8 Hz)"
+PAR2_BEFORE = "elastic before issue 17 (zeta_1 = 0.033)"
+"""The baselines' labels (``BASELINES``): every hypothesis starts from its robot's, so it is the same
+robot whatever the built-in scenarios become."""
 R4_SUBSTEPS = "plant.substeps=6"
 """Every R4 hypothesis integrates the transmissions at 6 RK4 sub-steps: enough for f_1 up to about
 104 Hz (the plant's eigenvalue check), so no candidate of a range is refused for its step size."""
@@ -189,40 +197,40 @@ HYPOTHESES = {
     "r4-soft-transmission": Hypothesis(
         "r4-soft-transmission", "r4",
         "today's elastic R4: the transmissions' first mode alone, at the scenarios' margin-limited gains",
-        (R4_FIRST_MODE,), fixed=_ELASTIC, start={"first_mode_hz": 30.8}),
+        (R4_FIRST_MODE,), base=R4_BEFORE, fixed=_ELASTIC, start={"first_mode_hz": 30.8}),
     "r4-stiffness-and-gains": Hypothesis(
         "r4-stiffness-and-gains", "r4",
         "the transmissions' first mode and the Cartesian PID's bandwidth of both dual-space controllers "
         "(a fraction of the margin-limited design: the prototype's gains are not given)",
-        (R4_FIRST_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH), fixed=_ELASTIC),
+        (R4_FIRST_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH), base=R4_BEFORE, fixed=_ELASTIC),
     "r4-parts-gains-friction": Hypothesis(
         "r4-parts-gains-friction", "r4",
         "the parts' stiffness (f_1 near 87.5 Hz), the unknown PID bandwidths and the motors' Coulomb friction",
         (R4_PARTS_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH, R4_MOTOR_FRICTION),
-        fixed=(*_ELASTIC, _FRICTION_SMOOTH),
+        base=R4_BEFORE, fixed=(*_ELASTIC, _FRICTION_SMOOTH),
         start={"first_mode_hz": 87.5, "ff_bandwidth": 0.9, "adaptive_bandwidth": 0.9, "motor_coulomb": 2.0}),
     "r4-parts-gains-friction-drives": Hypothesis(
         "r4-parts-gains-friction-drives", "r4",
         "that + the passive joints' Coulomb friction + the motors' cogging",
         (R4_PARTS_MODE, R4_FF_BANDWIDTH, R4_ADAPTIVE_BANDWIDTH, R4_MOTOR_FRICTION, R4_PASSIVE_FRICTION, R4_COGGING),
-        fixed=(*_ELASTIC, _FRICTION_SMOOTH, "plant.actuator.drive_errors.cogging_harmonic=[48]"),
+        base=R4_BEFORE, fixed=(*_ELASTIC, _FRICTION_SMOOTH, "plant.actuator.drive_errors.cogging_harmonic=[48]"),
         start={"first_mode_hz": 87.5, "ff_bandwidth": 0.9, "adaptive_bandwidth": 0.9, "motor_coulomb": 2.0,
                "passive_coulomb": 0.03, "cogging": 1.0}),
     "par2-damping": Hypothesis(
         "par2-damping", "par2",
         "today's elastic PAR2: the chosen dynamic parameters, the transmissions' damping ratio alone",
-        (PAR2_DAMPING,), fixed=_PAR2_ELASTIC, start={"damping_ratio": 0.033}),
+        (PAR2_DAMPING,), base=PAR2_BEFORE, fixed=_PAR2_ELASTIC, start={"damping_ratio": 0.033}),
     "par2-dynamics": Hypothesis(
         "par2-dynamics", "par2",
         "PAR2's dynamic parameters (the paper gives none): the rotors' and arms' inertias, the plate's mass, "
         "and the transmissions' damping",
-        (PAR2_DRIVE_INERTIA, PAR2_ARM_INERTIA, PAR2_PLATE_MASS, PAR2_DAMPING), fixed=_PAR2_ELASTIC,
+        (PAR2_DRIVE_INERTIA, PAR2_ARM_INERTIA, PAR2_PLATE_MASS, PAR2_DAMPING), base=PAR2_BEFORE, fixed=_PAR2_ELASTIC,
         start={"drive_inertia": 0.2, "arm_inertia": 0.06, "plate_mass": 0.5, "damping_ratio": 0.033}),
     "par2-dynamics-friction": Hypothesis(
         "par2-dynamics-friction", "par2",
         "that + the joints' Coulomb and viscous friction",
         (PAR2_DRIVE_INERTIA, PAR2_ARM_INERTIA, PAR2_PLATE_MASS, PAR2_DAMPING, PAR2_DRY, PAR2_VISCOUS),
-        fixed=_PAR2_ELASTIC,
+        base=PAR2_BEFORE, fixed=_PAR2_ELASTIC,
         start={"drive_inertia": 0.2, "arm_inertia": 0.06, "plate_mass": 0.5, "damping_ratio": 0.033,
                "dry_friction": 3.0, "viscous_friction": 1.5}),
 }
@@ -235,12 +243,14 @@ def _controller_kind(path: str) -> str:
 
 
 def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str]:
-    """The scenario assignments of a candidate: the hypothesis' ``fixed``, each scenario-key unknown,
-    and each bandwidth fraction as the re-placed gains of every controller of that kind."""
+    """The scenario assignments of a candidate: the hypothesis' base robot's and ``fixed``, each
+    scenario-key unknown, and each bandwidth fraction as the re-placed gains of every controller of
+    that kind (on the base robot's gains)."""
     from ..control.gain_placement import design_of, gains_at_bandwidth
     from ..scenarios import resolve
 
-    out = list(hyp.fixed)
+    out = list(BASELINES[hyp.robot][hyp.base].get(scenario.name, ()) if hyp.base else ()) + list(hyp.fixed)
+    base = scenario.override(out) if out else scenario
     res = None
     for u in hyp.unknowns:
         v = values[u.name]
@@ -248,7 +258,7 @@ def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str
             text = f"[{float(v)!r}]" if u.listed else f"{float(v)!r}"
             out.extend(f"{p}={text}" for p in (u.path, *u.also))
             continue
-        res = res or resolve(scenario)
+        res = res or resolve(base)
         kind = _controller_kind(u.path)
         for c in res.controllers:
             if c.kind.kind != kind:
@@ -317,19 +327,23 @@ def _gains(names: tuple[str, ...], kp: float, ki: float, kd: float) -> list[str]
 
 
 _R4_TODAY_PLANT = ['plant.model="elastic"', "plant.params.first_mode_hz=30.8", "plant.params.damping_ratio=0.02",
-                   "robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02"]
+                   "robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02",
+                   "plant.passive_friction={}", "plant.actuator.drive_errors={}"]
 _R4_TODAY_PICK = ("dual_space_ff_tuned", "dual_space_ff_retuned", "dual_space_ff_not_retuned", "dual_space_adaptive")
 BASELINES: dict[str, dict[str, dict[str, list[str]]]] = {
     "r4": {
         "rigid": {s: ['plant.model="rigid"', "plant.params={}"] for s in ("r4-20g-payload", "r4-30g", "r4-100g")},
-        "today's elastic (f_1 = 30.8 Hz)": {
+        R4_BEFORE: {
             "r4-20g-payload": _R4_TODAY_PLANT + ["plant.substeps=2"] + _gains(_R4_TODAY_PICK[:1] + _R4_TODAY_PICK[3:], 22930.0, 366100.0, 143.6),
             "r4-30g": _R4_TODAY_PLANT + ["plant.substeps=2"] + _gains(_R4_TODAY_PICK[1:], 22930.0, 366100.0, 143.6),
             "r4-100g": _R4_TODAY_PLANT + ["plant.substeps=6"] + _gains(("dual_space_ff",), 17360.0, 241200.0, 125.0)},
     },
     "par2": {
         "rigid": {"par2-20g": ['plant.model="rigid"', "plant.params={}"]},
-        "today's elastic (zeta_1 = 0.033)": {"par2-20g": ['plant.model="elastic"', "plant.params.damping_ratio=0.033"]},
+        PAR2_BEFORE: {"par2-20g": ['plant.model="elastic"', "plant.params.damping_ratio=0.033",
+                                   "robot.params.drive_inertia=0.2", "robot.params.arm_inertia=0.06",
+                                   "robot.params.plate_mass=0.5", "robot.params.dry_friction=3.0",
+                                   "robot.params.viscous_friction=1.5"]},
     },
 }
 """The robots a calibration's new default is compared with, as explicit per-scenario assignments (so
@@ -337,8 +351,8 @@ they stay these robots whatever the built-in scenarios become): the rigid robot 
 gains, and the elastic robot of the scenarios before issue 17 (its plant and gains, written out)."""
 
 
-VARIANTS = {"r4-rigid": ("r4", "rigid"), "r4-soft-30.8hz": ("r4", "today's elastic (f_1 = 30.8 Hz)"),
-            "par2-rigid": ("par2", "rigid"), "par2-zeta-0.033": ("par2", "today's elastic (zeta_1 = 0.033)")}
+VARIANTS = {"r4-rigid": ("r4", "rigid"), "r4-soft-30.8hz": ("r4", R4_BEFORE),
+            "par2-rigid": ("par2", "rigid"), "par2-zeta-0.033": ("par2", PAR2_BEFORE)}
 """The baselines by short name, for ``pkmlab run SCENARIO --variant NAME``."""
 
 
@@ -432,8 +446,9 @@ def residual(r: dict) -> float:
 CACHE_FORMAT = 2
 
 
-CODE_EXCLUDED = ("cli", "report", "realtime")
-"""Packages whose code no evaluation runs (commands, reports, the real-time target)."""
+CODE_EXCLUDED = ("cli", "report", "realtime", "analysis/inference_stats.py", "studies/inference.py")
+"""Code no evaluation runs: the commands, reports, the real-time target, and what only reads the
+evaluations (the intervals, leave-one-out and Sobol tables, the protocol's driver)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -455,7 +470,7 @@ def code_stamp() -> str:
             if f.is_dir():
                 if name not in CODE_EXCLUDED and f.name != "__pycache__":
                     walk(f, name + "/")
-            elif f.name.endswith((".py", ".toml")):
+            elif f.name.endswith((".py", ".toml")) and name not in CODE_EXCLUDED:
                 h.update(name.encode() + b"\0" + f.read_bytes())
 
     walk(root)
@@ -466,7 +481,8 @@ def _key(hyp: Hypothesis, values: dict[str, float], evidence: Evidence | None = 
     """The cache key of an evaluation: the hypothesis (name, fixed assignments, unknowns' paths), the
     values, the evidence's items, the splits run and ``code_stamp``."""
     ev = "" if evidence is None else repr(evidence.items)
-    blob = json.dumps({"f": CACHE_FORMAT, "h": hyp.name, "fixed": hyp.fixed, "paths": [u.path for u in hyp.unknowns],
+    blob = json.dumps({"f": CACHE_FORMAT, "h": hyp.name, "base": hyp.base, "fixed": hyp.fixed,
+                       "paths": [u.path for u in hyp.unknowns],
                        "v": {k: round(v, 12) for k, v in sorted(values.items())}, "splits": list(splits),
                        "ev": hashlib.sha256(ev.encode()).hexdigest(), "code": code_stamp()})
     return hashlib.sha256(blob.encode()).hexdigest()[:20]

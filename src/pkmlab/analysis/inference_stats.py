@@ -20,9 +20,12 @@ Jacobian's; it is the linearised leave-one-out, not a refit per item.
 
 **Sensitivity: Sobol indices** (SALib, Saltelli's sampling without second-order terms): N (p + 2)
 candidates drawn over the whole box of the unknowns, each run on every item's scenario (training and
-held out). Per item, the first-order index S1 (the share of the variance of log |predicted| that one
-unknown explains alone) and the total index ST (with its interactions), with SALib's 95 % confidence
-half-widths. An item some candidate could not measure gets no indices.
+held out). Per item, the first-order index S1 (the share of the variance of the item's loss, the
+squared log-ratio to the paper (``inference.item_loss``), that one unknown explains alone) and the
+total index ST (with its interactions), with SALib's 95 % confidence half-widths. The loss is defined
+for every candidate (a run that could not measure the item counts ``UNMEASURED_LOSS``), so a few
+failed corners of the box do not void the table; an item whose loss is the same for every candidate
+gets no indices.
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ import numpy as np
 from .inference import Hypothesis
 
 Z95 = 1.959964
+MAX_LEVERAGE = 0.99
+"""An item whose leverage h_ii exceeds this alone determines a direction of the unknowns: its PRESS
+residual r_i / (1 - h_ii) is not a prediction (reported as none)."""
 STEP = 0.05
 """[unit box] the central-difference step of the Jacobian: 5 % of each unknown's range (log range
 for a log-scale unknown), large enough to step over the runs' discretisation noise."""
@@ -93,9 +99,14 @@ def leave_one_out(jac: dict, evidence) -> list[dict]:
     out = []
     for i, item_id in enumerate(jac["ids"]):
         it = evidence[item_id]
-        h = float(min(H[i, i], 0.999))
-        rl = r[i] / (1.0 - h)
+        h = float(H[i, i])
         ratio_item = it.compare in ("ratio_within", "same_side")
+        if h > MAX_LEVERAGE:  # the item alone fixes a direction of the unknowns: no prediction without it
+            out.append({"id": item_id, "paper": it.paper, "leverage": h, "residual": float(r[i]),
+                        "left_out_residual": None, "fit": it.paper * math.exp(r[i]) if ratio_item else None,
+                        "left_out": None, "fit_holds": None, "left_out_holds": None})
+            continue
+        rl = r[i] / (1.0 - h)
         row = {"id": item_id, "paper": it.paper, "leverage": h, "residual": float(r[i]), "left_out_residual": float(rl)}
         if ratio_item:
             f = it.factor if it.factor else math.inf
@@ -122,20 +133,20 @@ def sobol_samples(hyp: Hypothesis, n: int, seed: int = 0) -> np.ndarray:
 
 
 def sobol_indices(hyp: Hypothesis, records: list[dict], seed: int = 0) -> list[dict]:
-    """Per item, S1 and ST of each unknown on log |predicted| over the Saltelli ``records`` (in the
-    samples' order): [{"id", "split", "S1": {name: (value, conf)}, "ST": {...}}]; an item not measured
-    by every candidate, or constant over them, gets None indices."""
+    """Per item, S1 and ST of each unknown on the item's loss over the Saltelli ``records`` (in the
+    samples' order): [{"id", "split", "S1": {name: (value, conf)}, "ST": {...}, "failed" (how many
+    candidates could not measure it)}]; an item whose loss is constant over them gets None indices."""
     from SALib.analyze import sobol as analyze
 
     prob = sobol_problem(hyp)
     out = []
     for j, item in enumerate(records[0]["items"]):
-        y = np.array([rec["items"][j]["predicted"] if rec["items"][j]["predicted"] is not None else np.nan
-                      for rec in records], float)
-        row = {"id": item["id"], "split": item["split"], "S1": None, "ST": None}
-        if np.all(np.isfinite(y)) and np.all(y != 0.0):
-            ly = np.log(np.abs(y))
-            if np.ptp(ly) > 1e-9:
+        y = np.array([rec["items"][j]["loss"] for rec in records], float)
+        row = {"id": item["id"], "split": item["split"], "S1": None, "ST": None,
+               "failed": sum(rec["items"][j]["holds"] is None for rec in records)}
+        if np.all(np.isfinite(y)):
+            ly = y
+            if np.ptp(ly) > 1e-12:
                 res = analyze.analyze(prob, ly, calc_second_order=False, print_to_console=False, seed=seed)
                 row["S1"] = {n: (float(res["S1"][k]), float(res["S1_conf"][k])) for k, n in enumerate(prob["names"])}
                 row["ST"] = {n: (float(res["ST"][k]), float(res["ST_conf"][k])) for k, n in enumerate(prob["names"])}
@@ -143,4 +154,4 @@ def sobol_indices(hyp: Hypothesis, records: list[dict], seed: int = 0) -> list[d
     return out
 
 
-__all__ = ["Z95", "STEP", "jacobian", "intervals", "leave_one_out", "sobol_problem", "sobol_samples", "sobol_indices"]
+__all__ = ["Z95", "MAX_LEVERAGE", "STEP", "jacobian", "intervals", "leave_one_out", "sobol_problem", "sobol_samples", "sobol_indices"]

@@ -71,7 +71,8 @@ def loo_table(h: dict) -> str:
          "|---|---|---|---|---|---|"]
     yn = {True: "yes", False: "**no**", None: "-"}
     for r in h.get("loo") or []:
-        L.append(f"| {r['id']} | {_g(r['paper'])} | {_g(r['fit'])} | {_g(r['left_out'])} | {r['leverage']:.2f} | "
+        left = "- (leverage 1: it alone fixes a direction)" if r["left_out_residual"] is None else _g(r["left_out"])
+        L.append(f"| {r['id']} | {_g(r['paper'])} | {_g(r['fit'])} | {left} | {r['leverage']:.2f} | "
                  f"{yn[r['fit_holds']]} / {yn[r['left_out_holds']]} |")
     return "\n".join(L) + "\n"
 
@@ -82,13 +83,15 @@ def sensitivity_table(res: dict) -> str:
     if not s or not s.get("items"):
         return "(no sensitivity table: " + ("interrupted" if s else "not computed") + ")\n"
     names = next((list(r["ST"]) for r in s["items"] if r["ST"]), [])
-    L = ["| item | split | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    L = ["| item | split | " + " | ".join(names) + " | runs that could not measure it |",
+         "|---|---|" + "---|" * len(names) + "---|"]
     for r in s["items"]:
+        fails = str(r.get("failed", "-"))
         if r["ST"] is None:
-            L.append(f"| {r['id']} | {r['split']} | " + " | ".join("-" for _ in names) + " |")
+            L.append(f"| {r['id']} | {r['split']} | " + " | ".join("-" for _ in names) + f" | {fails} |")
             continue
         L.append(f"| {r['id']} | {r['split']} | " + " | ".join(
-            f"{max(r['ST'][n][0], 0):.2f} ({max(r['S1'][n][0], 0):.2f})" for n in names) + " |")
+            f"{max(r['ST'][n][0], 0):.2f} ({max(r['S1'][n][0], 0):.2f})" for n in names) + f" | {fails} |")
     return "\n".join(L) + "\n"
 
 
@@ -106,7 +109,7 @@ def calibration_markdown(res: dict) -> str:
         if h["hypothesis"] == res.get("chosen") and h.get("loo"):
             L += ["Leave-one-out (PRESS residuals of the linearised fit):", "", loo_table(h)]
     if res.get("sensitivity"):
-        L += ["### Sensitivity (Sobol total index ST, first-order S1 in brackets, on log |predicted|; "
+        L += ["### Sensitivity (Sobol total index ST, first-order S1 in brackets, of each item's loss; "
               f"N = {res['sensitivity']['n']}, {res['sensitivity']['samples']} runs)", "", sensitivity_table(res)]
     return "\n".join(L)
 
