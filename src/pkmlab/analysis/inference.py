@@ -446,9 +446,10 @@ def residual(r: dict) -> float:
 CACHE_FORMAT = 2
 
 
-CODE_EXCLUDED = ("cli", "report", "realtime", "analysis/inference_stats.py", "studies/inference.py")
-"""Code no evaluation runs: the commands, reports, the real-time target, and what only reads the
-evaluations (the intervals, leave-one-out and Sobol tables, the protocol's driver)."""
+CODE_EXCLUDED = ("cli", "report", "realtime", "analysis/inference_stats.py", "studies/inference.py", "_kernel_cache.py")
+"""Code no evaluation runs: the commands, reports, the real-time target, what only reads the
+evaluations (the intervals, leave-one-out and Sobol tables, the protocol's driver), and where the
+compiled kernels are cached."""
 
 
 @functools.lru_cache(maxsize=1)
