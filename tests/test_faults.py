@@ -41,7 +41,9 @@ def par2():
 
 @pytest.fixture(scope="module")
 def r4_payload():
-    return P.build(_rigid("r4-20g-payload"))
+    # without the cogging and the passive joints' friction: the payload test checks the plant against the
+    # rigid robot's own acceleration (plant_acceleration), which has neither
+    return P.build(_rigid("r4-20g-payload").override(["plant.passive_friction={}", "plant.actuator.drive_errors={}"]))
 
 
 def _run(b, ctl, plant, N):

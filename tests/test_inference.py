@@ -61,7 +61,9 @@ def test_a_bandwidth_fraction_re_places_the_pid_on_its_design():
     h = I.HYPOTHESES["r4-stiffness-and-gains"]
     a = I.assignments(sc, h, {"first_mode_hz": 87.5, "ff_bandwidth": 0.5, "adaptive_bandwidth": 1.0})
     assert "plant.params.first_mode_hz=87.5" in a
+    sc = sc.override(I.BASELINES["r4"][h.base]["r4-20g-payload"])  # the fraction is of the base robot's gains
     g = next(c for c in resolve(sc).controllers if c.name == "dual_space_ff_tuned").gains
+    assert g.kp == 22930.0
     got = _gains(a, "dual_space_ff_tuned")
     assert float(got["kp"]) == pytest.approx(g.kp * 0.25) and float(got["kd"]) == pytest.approx(g.kd * 0.5)
     assert float(got["ki"]) == pytest.approx(g.ki * 0.125)

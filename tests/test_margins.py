@@ -26,14 +26,24 @@ from pkmlab.scenarios import Scenario
 from pkmlab.simulation.closed_loop import RefSample
 
 
+def _before(name: str) -> Scenario:
+    """A built-in scenario on the robot of docs/margins.md: the elastic robot before issue 17 (its
+    friction, inertias and gains; analysis/inference.py's baseline), which this analysis characterises."""
+    from pkmlab.analysis.inference import VARIANTS, variant_assignments
+
+    variant = "r4-soft-30.8hz" if name.startswith("r4") else "par2-zeta-0.033"
+    assert variant in VARIANTS
+    return Scenario.builtin(name).override(variant_assignments(variant, name))
+
+
 @pytest.fixture(scope="module")
 def r4():
-    return P.build(Scenario.builtin("r4-30g"))
+    return P.build(_before("r4-30g"))
 
 
 @pytest.fixture(scope="module")
 def par2():
-    return P.build(Scenario.builtin("par2-20g"))
+    return P.build(_before("par2-20g"))
 
 
 def _rc(b, name):
@@ -124,7 +134,7 @@ def test_linear_plant_matches_the_elastic_plant(scenario):
     """Torque pulses on the nonlinear elastic plant (exact encoders read from its state) against the
     discrete plant with its delay and current loop: within 2 % (the linearisation leaves out gravity's
     stiffness and the velocity terms)."""
-    b = P.build(Scenario.builtin(scenario))
+    b = P.build(_before(scenario))
     rob = b.true_robot.with_params(dry_friction=0.0)
     x0 = smg.nominal_pose(b)
     res = b.resolved

@@ -253,9 +253,9 @@ def test_a_scenario_reaches_the_plant():
     to_toml; absent, the scenario's TOML has no such table (existing scenarios' text unchanged)."""
     from pkmlab.studies.pipeline import build, make_plant
 
+    assert "passive_friction" not in Scenario.builtin("r4-payload-drop").to_toml()
     sc = Scenario.builtin("r4-30g")
-    assert "passive_friction" not in sc.to_toml()
-    sc = sc.override(RIGID + ["plant.passive_friction.elbow_coulomb=0.03", "plant.passive_friction.ball_viscous=3e-4"])
+    sc = sc.override(RIGID + ["plant.passive_friction={}","plant.passive_friction.elbow_coulomb=0.03", "plant.passive_friction.ball_viscous=3e-4"])
     assert Scenario.from_text(sc.to_toml()) == sc
     plant = make_plant(build(sc))
     assert plant.passive_friction == PassiveFrictionParams(elbow_coulomb=0.03, ball_viscous=3e-4)

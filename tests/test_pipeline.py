@@ -39,9 +39,14 @@ def _with_gains_of(sc: Scenario, gains: dict) -> Scenario:
 
 
 def _like_the_objects(sc: Scenario, exp) -> Scenario:
-    """``sc``'s rigid twin (the objects are the rigid robot) integrated as the object integrates its
+    """``sc``'s rigid twin (the objects are the rigid robot) of the robot before issue 17 (the objects'
+    robot parameters: the default robots since are fitted ones), integrated as the object integrates its
     plant (its substeps: the elastic default may take others)."""
-    return P.rigid_twin(sc.override(["trajectory.cycles=1", f"plant.substeps={exp.substeps}"]))
+    from pkmlab.analysis.inference import variant_assignments
+
+    variant = {"par2-20g": "par2-zeta-0.033"}.get(sc.name, "r4-soft-30.8hz")
+    before = variant_assignments(variant, sc.name) if sc.name in ("par2-20g", "r4-20g-payload", "r4-30g", "r4-100g") else []
+    return P.rigid_twin(sc.override(before + ["trajectory.cycles=1", f"plant.substeps={exp.substeps}"]))
 
 
 def test_par2_toml_gives_the_experiment_objects_signals_bitwise():

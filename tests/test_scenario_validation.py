@@ -155,7 +155,7 @@ CASES = [
     # -- NaN and inf, at several depths ---------------------------------------------------------
     Case("nan-peak-acceleration", Edit("r4-30g", [("peak_acceleration_g = 30.0", "peak_acceleration_g = nan")]),
          "trajectory.peak_acceleration_g", "a finite number, found nan", cli=True),
-    Case("inf-forearm-length", Edit("r4-30g", [('preset = "r4"\n', 'preset = "r4"\n\n[robot.params]\nforearm_length = inf\n')]),
+    Case("inf-forearm-length", Edit("r4-30g", [('[robot.params]\n', '[robot.params]\nforearm_length = inf\n')]),
          "robot.params.forearm_length", "a finite number, found inf"),
     Case("nan-gain-kp", Sets("r4-30g", ["controllers.pd.gains.kp=nan"]), f"{R4_PD}.gains.kp",
          "a finite number, found nan"),
@@ -172,7 +172,7 @@ CASES = [
     # -- negative masses and lengths ------------------------------------------------------------
     Case("negative-plate-mass", Sets("r4-30g", ["robot.params.plate_mass=-0.2"]), "robot.params.plate_mass",
          "a finite value >= 0, got -0.2"),
-    Case("negative-arm-length", Edit("par2-20g", [('preset = "par2"\n', 'preset = "par2"\n\n[robot.params]\narm_length = -0.28\n')]),
+    Case("negative-arm-length", Edit("par2-20g", [('[robot.params]\n', '[robot.params]\narm_length = -0.28\n')]),
          "robot.params.arm_length", "a finite value > 0 m, got -0.28", cli=True),
     Case("negative-model-mass", Sets("par2-20g", ["controllers.dual_mode.model.arm_mass=-1.9"]),
          "controllers[1] (dual_mode).model.arm_mass", "a finite value >= 0, got -1.9"),
@@ -191,7 +191,7 @@ CASES = [
     Case("elastic-stiffness-of-1e-9", Sets("r4-30g", ["plant.params={stiffness=1e-9}"]), "plant.params.stiffness",
          "expected a transmission whose first mode f_1 >= 5 Hz (here k = 1e-09 N.m/rad, f_1 = 2.53877e-05 Hz (locked "
          "motors); stiffness >= 38.79 N.m/rad), got 1e-09", cli=True),
-    Case("elastic-first-mode-of-a-hundredth-hz", Edit("r4-30g", [("first_mode_hz = 30.8", "first_mode_hz = 0.01")]),
+    Case("elastic-first-mode-of-a-hundredth-hz", Edit("r4-30g", [("first_mode_hz = 69.401", "first_mode_hz = 0.01")]),
          "plant.params.first_mode_hz", "expected a transmission whose first mode f_1 >= 5 Hz", cli=True),
     Case("elastic-twist-under-gravity", Sets("r4-20g-payload", ["plant.params={stiffness=50.0}"]), "plant.params.stiffness",
          "expected a transmission that holds the robot against gravity with a twist <= 1 deg (0.01745 rad): here the "
@@ -199,8 +199,8 @@ CASES = [
          "motors)); stiffness >= 64.27 N.m/rad, first_mode_hz >= 6.436 Hz, got 50.0"),
     Case("elastic-first-mode-beyond-the-substeps", Sets("r4-100g", ["plant.params.first_mode_hz=3000.0"]),
          "plant.params.first_mode_hz", "expected a transmission the plant's RK4 sub-steps resolve: its fastest eigenvalue "
-         "7.135e+04 1/s times the sub-step Ts / substeps = 1.667e-05 s must stay <= 1 (here 1.19; k = 1.39636e+07 N.m/rad, "
-         "f_1 = 3000 Hz (locked motors)): at plant.substeps = 6, f_1 <= about 2523 Hz; or plant.substeps >= 8, got 3000.0"),
+         "7.094e+04 1/s times the sub-step Ts / substeps = 1.667e-05 s must stay <= 1 (here 1.18; k = 1.39636e+07 N.m/rad, "
+         "f_1 = 3000 Hz (locked motors)): at plant.substeps = 6, f_1 <= about 2537 Hz; or plant.substeps >= 8, got 3000.0"),
     # -- observers ---------------------------------------------------------------------------------
     Case("zero-observer-eps", Edit("par2-20g", [("eps = 0.002", "eps = 0.0", 0)]), "controllers[0] (pd).estimator.params.eps",
          "a finite value > 0 s, got 0.0"),
@@ -225,11 +225,11 @@ CASES = [
          "robot.params.forearm_length", "a plate that can close on the z axis"),
     Case("two-legs", Sets("r4-30g", ["robot.params.leg_angles=[0.0, 3.14159]"]), "robot.params.leg_angles",
          "at least 3 values"),
-    Case("two-legs-at-one-angle", Edit("r4-30g", [('preset = "r4"\n', 'preset = "r4"\n\n[robot.params]\nleg_angles = [0.0, 0.0, 2.0, 4.0]\n')]),
+    Case("two-legs-at-one-angle", Edit("r4-30g", [('[robot.params]\n', '[robot.params]\nleg_angles = [0.0, 0.0, 2.0, 4.0]\n')]),
          "robot.params.leg_angles", "distinct legs (legs 0 and 1 are at the same angle"),
     Case("rods-too-short", Sets("par2-20g", ["robot.params.rod_length=0.02"]), "robot.params.rod_length",
          "a geometry that can close on the axis"),
-    Case("family-robot-missing-a-length", Edit("r4-30g", [('[robot]\npreset = "r4"\n', R4_NO_PRESET)]),
+    Case("family-robot-missing-a-length", Edit("r4-30g", [('[robot]\npreset = "r4"\n\n[robot.params]\n', R4_NO_PRESET)]),
          "robot.params.forearm_length", "a robot without preset lists its whole geometry"),
     Case("preset-of-another-family", Sets("r4-30g", ["robot.family=five_bar"]), "robot.family", "the family of preset 'r4'"),
     Case("no-preset-no-family", Edit("r4-30g", [('[robot]\npreset = "r4"\n', '[robot]\nname = "r4"\n')]), "robot",
@@ -281,7 +281,7 @@ CASES = [
     Case("ratio-of-a-missing-controller", Sets("par2-20g", ["comparison.ratios[0].num=pid.rmse_deg"]),
          "comparison.ratios[0].num", "CONTROLLER.METRIC or paper.ENTRY.METRIC, found 'pid.rmse_deg'"),
     Case("unknown-robot-preset", Sets("r4-30g", ["robot.preset=r5"]), "robot.preset", "did you mean 'r4'?"),
-    Case("unknown-family", Edit("r4-30g", [('[robot]\npreset = "r4"\n', R4_NO_PRESET.replace('"delta"', '"delat"'))]),
+    Case("unknown-family", Edit("r4-30g", [('[robot]\npreset = "r4"\n\n[robot.params]\n', R4_NO_PRESET.replace('"delta"', '"delat"'))]),
          "robot.family", "did you mean 'delta'?"),
     Case("controller-of-the-other-family", Sets("r4-30g", ["controllers.pd.kind=dual_mode"]), f"{R4_PD}.kind",
          "'dual_mode' is a five_bar controller, not a delta one", cli=True),
@@ -417,7 +417,7 @@ CASES = [
          "(-0.1871, -0.6967) m, outside (0.4, 1.6) rad (the joint reference spans [0.3911, 1.0460] rad)", stage="limits",
          cli=True),
     Case("elastic-motor-start-outside-joint-limits", Sets("par2-20g", ["supervisor.joint_limits=[0.4042, 1.6]"]),
-         "supervisor.joint_limits", "found motor 0 starting at theta_0 = 0.404133 rad (23.16 deg), the arm's 0.404208 rad "
+         "supervisor.joint_limits", "found motor 0 starting at theta_0 = 0.404106 rad (23.15 deg), the arm's 0.404208 rad "
          "plus the elastic transmission's twist holding gravity, outside (0.4042, 1.6) rad", stage="limits"),
     Case("supervisor-torque-above-the-drives", Sets("delta-adept", ["supervisor.torque_limit=200"]),
          "supervisor.torque_limit", "a limit <= the drives' plant.actuator.torque_limit = 150 N.m", cli=True),

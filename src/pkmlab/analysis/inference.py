@@ -346,9 +346,11 @@ BASELINES: dict[str, dict[str, dict[str, list[str]]]] = {
                                    "robot.params.viscous_friction=1.5"]},
     },
 }
-"""The robots a calibration's new default is compared with, as explicit per-scenario assignments (so
-they stay these robots whatever the built-in scenarios become): the rigid robot at the scenarios'
-gains, and the elastic robot of the scenarios before issue 17 (its plant and gains, written out)."""
+"""The robots a calibration's new default is compared with, as per-scenario assignments: "rigid", the
+rigid twin of the default robot (its transmissions rigid, its friction, drives and gains the
+default's: what the elasticity adds, as reproduce's rigid column), and the elastic robot of the
+scenarios before issue 17 (its plant and gains written out, so it stays that robot whatever the
+built-in scenarios become)."""
 
 
 VARIANTS = {"r4-rigid": ("r4", "rigid"), "r4-soft-30.8hz": ("r4", R4_BEFORE),

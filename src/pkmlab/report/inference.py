@@ -148,7 +148,7 @@ def stored(robot: str) -> dict | None:
     import json
     from importlib import resources
 
-    f = resources.files("pkmlab.data").joinpath("calibration", f"{robot}.json")
+    f = resources.files("pkmlab").joinpath("data").joinpath("calibration").joinpath(f"{robot}.json")
     return json.loads(f.read_text()) if f.is_file() else None
 
 
