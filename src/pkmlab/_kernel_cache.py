@@ -29,8 +29,41 @@ A folder created here holds a marker file (``.pkmlab-kernel-cache``, touched at 
 use); when a new folder is created, sibling folders with exactly this naming pattern and a marker
 untouched for more than 30 days are removed. Nothing else is ever deleted.
 
+Several processes, one folder (pytest-xdist workers, the workers of a sweep, a dask cluster, two
+pkmlab commands at once). numba's ``IndexDataCacheFile.save`` is a read-modify-write: it reads the
+function's index (``<function>-<line>.pyXY.nbi``: numba's version, the source file's stamp, and a
+dict {(signature, target, bytecode hash): data file name}), picks the first name
+``<function>-<line>.pyXY.<n>.nbc`` that the index does not use, writes the index and then the data
+file (each through a temporary file and an atomic ``os.replace``). Two processes saving different
+overloads of one function at once both read the same index: the last index written wins, so one
+entry is lost (compiled again by the next run that needs it), and both pick the
+same data file name, so the surviving entry can name a file holding the other overload's code; numba
+then loads it for the wrong signature (silent garbage or a crash, not a recompile). ``load`` (index,
+then data file) copes with a data file that is missing (a recompile) but not with one replaced by
+another key's data, which happens whenever names are reused: after that race, or when an index whose
+stamp or numba version does not match is discarded and its names are reused (the stamp is a SHA-256
+of the source file's content; within a folder of this module's hash it cannot differ, except for
+code of other projects sharing the folder). So this module wraps, once per process (a marker on the
+wrapper: importing or reloading it again wraps nothing):
+
+* ``IndexDataCacheFile.save`` under an exclusive ``fcntl.flock`` on ``.pkmlab-index.lock`` in the
+  function's cache folder (numba's subfolder per source directory, next to the index): the
+  index read, the choice of the data file name, the index write and the data write are one step;
+* ``IndexDataCacheFile.load`` under a shared lock on the same file: the index and the data file it
+  names are read as one consistent pair, never between a writer's index and data writes.
+
+A lock is held for a save's pickling and two file writes (milliseconds), never during a compilation,
+and only one lock at a time, so it cannot deadlock; concurrent loads do not wait for each other.
+numba itself is not imported by ``import pkmlab``: a ``sys.meta_path`` hook installs the wrap right
+after ``numba.core.caching`` is first executed (directly, if numba was imported before pkmlab), then
+removes itself. The wrap applies to every ``cache=True`` function of the process (it only adds the
+lock). When the lock file cannot be opened or locked (a read-only folder, a file system without
+locks) the call goes on unlocked, as stock numba does. Without ``fcntl`` (Windows) nothing is wrapped
+(``INDEX_LOCK`` is False): processes sharing a folder there have numba's own, unlocked behaviour.
+
 Cost at import: a walk of the package, a read of its ``.py`` files (~50, 0.6 MB) and a hash of the
 kernel sources, about 3 ms (plus loading hashlib, which numba needs anyway); numba is not imported.
+A locked save or load costs an ``open`` and a ``flock`` (microseconds).
 """
 
 from __future__ import annotations
@@ -40,7 +73,7 @@ import os
 import sys
 import time
 
-__all__ = ["CACHE_DIR", "SOURCE_HASH", "cache_dir", "kernel_sources", "kernels_cached", "source_hash"]
+__all__ = ["CACHE_DIR", "INDEX_LOCK", "SOURCE_HASH", "cache_dir", "kernel_sources", "kernels_cached", "source_hash"]
 
 PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 PACKAGE_NAME = "pkmlab"
@@ -48,6 +81,8 @@ HASH_LEN = 16
 PREFIX_DEFAULT = "numba-"  # <user cache>/pkmlab/numba-<hash16>, <tempdir>/pkmlab-<uid>/numba-<hash16>
 PREFIX_USER = "pkmlab-"  # $NUMBA_CACHE_DIR/pkmlab-<hash16>
 MARKER = ".pkmlab-kernel-cache"
+LOCK_NAME = ".pkmlab-index.lock"  # in each numba cache subfolder (next to the .nbi/.nbc files)
+_CACHING = "numba.core.caching"
 PRUNE_AGE_S = 30 * 86400.0
 _TOUCH_EVERY_S = 86400.0
 # The folder chosen here and the user's own NUMBA_CACHE_DIR, exported so that a child process that
@@ -383,6 +418,122 @@ except Exception as exc:  # never break `import pkmlab` (e.g. imported from a zi
     warnings.warn(f"pkmlab: could not key numba's kernel cache to the sources ({exc!r}); numba's own "
                   "cache can serve stale kernels after an edit", RuntimeWarning, stacklevel=2)
     SOURCE_HASH, CACHE_DIR, _SOURCES = None, None, []
+
+
+# ---------------------------------------------------------------------------
+# Several processes, one cache: a file lock around numba's index updates
+# ---------------------------------------------------------------------------
+
+
+def _lock(folder: str, exclusive: bool):
+    """An open descriptor on ``folder``'s lock file holding an exclusive (or shared) ``flock``,
+    or None when the file cannot be opened or locked (then the caller goes on unlocked, as numba
+    does)."""
+    path = os.path.join(folder, LOCK_NAME)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        try:  # a read-only cache folder prepared by someone else: a shared lock needs no write access
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            return None
+    try:
+        _fcntl.flock(fd, _fcntl.LOCK_EX if exclusive else _fcntl.LOCK_SH)
+    except OSError:  # e.g. ENOLCK on a network file system without locks
+        os.close(fd)
+        return None
+    return fd
+
+
+def _with_lock(method, exclusive: bool):
+    def locked(self, *args, **kwargs):
+        fd = _lock(self._cache_path, exclusive)
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            if fd is not None:
+                os.close(fd)  # releases the lock
+
+    locked.__name__, locked.__qualname__ = method.__name__, method.__qualname__
+    locked.__doc__ = (method.__doc__ or "") + "\n(pkmlab: under the lock file of the cache folder)"
+    locked.__wrapped__ = method
+    locked._pkmlab_index_lock = True
+    return locked
+
+
+def _install_index_lock(caching) -> bool:
+    """Wrap ``caching.IndexDataCacheFile.save`` (exclusive lock) and ``.load`` (shared lock), once:
+    a second import of this module finds the marker and wraps nothing. True if the lock is in place."""
+    cls = getattr(caching, "IndexDataCacheFile", None)
+    if _fcntl is None or cls is None:
+        return False
+    for name, exclusive in (("save", True), ("load", False)):
+        method = getattr(cls, name)
+        if not getattr(method, "_pkmlab_index_lock", False):
+            setattr(cls, name, _with_lock(method, exclusive))
+    return True
+
+
+class _NumbaCachingHook:
+    """A ``sys.meta_path`` finder that installs the lock right after ``numba.core.caching`` is
+    executed (numba is imported by the first kernel module, not by ``import pkmlab``), then leaves
+    ``sys.meta_path``."""
+
+    _pkmlab_index_lock_hook = True
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != _CACHING:
+            return None
+        for finder in sys.meta_path:  # the finders after this one, as the import system would
+            if finder is self or getattr(finder, "_pkmlab_index_lock_hook", False):
+                continue
+            find = getattr(finder, "find_spec", None)
+            spec = find(fullname, path, target) if find is not None else None
+            if spec is not None:
+                break
+        else:
+            return None
+        loader = spec.loader
+        exec_module = getattr(loader, "exec_module", None)
+        if exec_module is None:  # cannot happen with a normal install: import it unlocked
+            return spec
+
+        def exec_and_lock(module):
+            exec_module(module)
+            _remove_hooks()  # during the module's execution, not while a finder loop runs
+            _install_index_lock(module)
+
+        loader.exec_module = exec_and_lock  # on this spec's own loader object
+        return spec
+
+
+def _remove_hooks() -> None:
+    sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, "_pkmlab_index_lock_hook", False)]
+
+
+def _setup_index_lock() -> bool:
+    if _fcntl is None:
+        return False
+    caching = sys.modules.get(_CACHING)
+    if caching is not None:  # numba imported before pkmlab
+        return _install_index_lock(caching)
+    if not any(getattr(f, "_pkmlab_index_lock_hook", False) for f in sys.meta_path):
+        sys.meta_path.insert(0, _NumbaCachingHook())
+    return True
+
+
+try:
+    import fcntl as _fcntl
+except ImportError:  # Windows: numba's own, unlocked index updates
+    _fcntl = None
+try:
+    INDEX_LOCK = _setup_index_lock()
+except Exception as exc:  # never break `import pkmlab`
+    import warnings
+
+    warnings.warn(f"pkmlab: could not lock numba's cache index ({exc!r}); parallel processes sharing "
+                  "the cache can lose or mix up entries", RuntimeWarning, stacklevel=2)
+    INDEX_LOCK = False
 
 
 def cache_dir() -> str | None:
