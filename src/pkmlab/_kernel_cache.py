@@ -469,9 +469,21 @@ def _install_index_lock(caching) -> bool:
         return False
     for name, exclusive in (("save", True), ("load", False)):
         method = getattr(cls, name)
-        if not getattr(method, "_pkmlab_index_lock", False):
+        if not _is_locked(method):
             setattr(cls, name, _with_lock(method, exclusive))
     return True
+
+
+def _is_locked(method) -> bool:
+    """True if ``method`` is our wrapper or wraps it (a second lock would wait for the first:
+    ``flock`` locks of two descriptors conflict even within one process)."""
+    for _ in range(20):
+        if getattr(method, "_pkmlab_index_lock", False):
+            return True
+        method = getattr(method, "__wrapped__", None)
+        if method is None:
+            return False
+    return False
 
 
 class _NumbaCachingHook:
@@ -480,19 +492,24 @@ class _NumbaCachingHook:
     ``sys.meta_path``."""
 
     _pkmlab_index_lock_hook = True
+    _busy = False  # another finder that asks the finders of sys.meta_path in turn asks this one again
 
     def find_spec(self, fullname, path=None, target=None):
-        if fullname != _CACHING:
+        if fullname != _CACHING or self._busy:
             return None
-        for finder in sys.meta_path:  # the finders after this one, as the import system would
-            if finder is self or getattr(finder, "_pkmlab_index_lock_hook", False):
-                continue
-            find = getattr(finder, "find_spec", None)
-            spec = find(fullname, path, target) if find is not None else None
-            if spec is not None:
-                break
-        else:
-            return None
+        self._busy = True  # (the import system holds the module's import lock: one thread at a time)
+        try:
+            for finder in sys.meta_path:  # the other finders, in order, as the import system would
+                if finder is self or getattr(finder, "_pkmlab_index_lock_hook", False):
+                    continue
+                find = getattr(finder, "find_spec", None)
+                spec = find(fullname, path, target) if find is not None else None
+                if spec is not None:
+                    break
+            else:
+                return None
+        finally:
+            self._busy = False
         loader = spec.loader
         exec_module = getattr(loader, "exec_module", None)
         if exec_module is None:  # cannot happen with a normal install: import it unlocked
