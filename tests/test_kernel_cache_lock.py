@@ -9,6 +9,11 @@ overload's data. The child below compiles two overloads of one ``cache=True`` fu
 writers that, released together by a barrier, save one overload each into a fresh folder, many times;
 the parent then checks every folder: both keys in the index, each pointing at data of its own
 signature, and loads both overloads back through numba's cache in a fresh dispatcher.
+
+The same child with stock numba (``run_writers(tmp_path, "unlocked", 300)``, not a test: a race
+need not show on every run) lost 3 to 186 of the 600 entries and mixed up 0 to 19 on each of 9
+runs on the 2-core machine (loaded); a mixed-up entry runs the other overload's code on the
+arguments: ``total`` of an int64 array gave 7.4e-323, of a float64 array 4574531321501581312.
 """
 
 import json
@@ -46,6 +51,7 @@ def total(a):
 SIGS = [(types.int64[::1],), (types.float64[::1],)]
 ARGS = [np.arange(1, 6, dtype=np.int64), np.arange(1, 6, dtype=np.float64) / 4.0]
 cache = total._cache
+cache.disable()  # compile here whatever its own cache holds: a loaded overload has no object code to save
 for s in SIGS:
     total.compile(s)
 entries = []  # (key, payload): exactly what numba's Cache._save_overload hands to IndexDataCacheFile.save
