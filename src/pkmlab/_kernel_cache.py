@@ -447,7 +447,8 @@ def _lock(folder: str, exclusive: bool):
 
 def _with_lock(method, exclusive: bool):
     def locked(self, *args, **kwargs):
-        fd = _lock(self._cache_path, exclusive)
+        folder = getattr(self, "_cache_path", None)  # numba's private attribute: if renamed, no lock
+        fd = _lock(folder, exclusive) if isinstance(folder, str) else None
         try:
             return method(self, *args, **kwargs)
         finally:
