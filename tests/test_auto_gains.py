@@ -259,6 +259,11 @@ def test_default_models_are_the_robots_own():
     d = tomllib.loads(Scenario.builtin("par2-20g").to_toml())
     dm = next(c for c in d["controllers"] if c["kind"] == "dual_mode")
     del dm["model"]
+    own = next(c for c in resolve(Scenario.from_dict(d)).controllers if c.kind.kind == "dual_mode").model
+    p = d["robot"]["params"]  # PAR2's fitted parameters (issue 17): the model is the robot's, not the datasheet's
+    assert (own.motor_inertia, own.arm_inertia) == (p["drive_inertia"], p["arm_inertia"]) != \
+        (DualModeModel().motor_inertia, DualModeModel().arm_inertia)
+    d["robot"]["params"] = {}
     assert next(c for c in resolve(Scenario.from_dict(d)).controllers if c.kind.kind == "dual_mode").model == DualModeModel()
     d["robot"]["params"] = {"drive_inertia": 0.3}
     m = next(c for c in resolve(Scenario.from_dict(d)).controllers if c.kind.kind == "dual_mode").model
@@ -282,7 +287,7 @@ def test_gains_command_prints_writes_and_run_accepts_the_file(tmp_path):
     f = tmp_path / "g.json"
     r = runner.invoke(app, ["gains", "par2-20g", "--controller", "pd", "--write", str(f)])
     assert r.exit_code == 0, r.output
-    assert re.search(r"pd \(pd\): w = \d+\.\d rad/s, zeta = 1 on 0\.25 kg m\^2 \(placed in [\d.]+ s\): kp = [\d.]+, "
+    assert re.search(r"pd \(pd\): w = \d+\.\d rad/s, zeta = 1 on 0\.\d+ kg m\^2 \(placed in [\d.]+ s\): kp = [\d.]+, "
                      r"kd = [\d.]+", r.output), r.output
     assert re.search(r"nominal pose \(0, -680\) mm: GM \d+\.\d dB / PM \d+\.\d deg", r.output), r.output
     doc = json.loads(f.read_text())

@@ -191,3 +191,17 @@ def test_a_hypothesis_is_the_same_robot_whatever_the_built_in_scenario_holds():
     a, b = (s.override(I.assignments(s, h, v)) for s in (plain, other))
     assert a.to_dict() == b.to_dict()
     assert a.plant.params["first_mode_hz"] == 60.0 and a.get("robot.params.dry_friction") == 0.2
+
+
+@pytest.mark.parametrize("name", [k for k in I.HYPOTHESES])
+def test_every_hypothesis_builds_on_every_scenario_of_its_evidence(name):
+    """At the middle and the corners of its box, on every scenario its robot's evidence names: a
+    candidate the protocol cannot even build would be a fit of nothing (every item unmeasured)."""
+    from pkmlab.scenarios.schema import load
+    from pkmlab.studies.pipeline import build
+
+    h = I.HYPOTHESES[name]
+    for scenario in I.training_scenarios(load_evidence(h.robot), ("train", "heldout")):
+        base = load(scenario)
+        for u in (0.5, 0.0, 1.0):
+            build(base.override(I.assignments(base, h, h.values([u] * len(h.unknowns)))))

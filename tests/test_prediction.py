@@ -34,8 +34,9 @@ def test_rows_cover_every_row_of_tables_iii_to_v():
         assert r["elastic_ratio"] == pytest.approx(1.0)
         assert r["rigid_ratio"] == pytest.approx(2.0)
     cal = [r for r in rows if r["calibrated"]]
-    assert {(r["table"], r["controller"], r["calibrated"]) for r in cal} == {
-        ("IV", "dual_space_ff_tuned", "r4"), ("III", "pd", "par2")}
+    assert {(r["table"], r["controller"], r["calibrated"]) for r in cal} == {  # the training rows (issue 17)
+        ("IV", "dual_space_ff_tuned", "r4"), ("IV", "dual_space_adaptive", "r4"), ("III", "pd", "par2")}
+    assert len(cal) == 10 + 4
     s = PR.summary(rows, PR.comparisons(_paper_like(1.0), _paper_like(2.0)))
     assert s["predicted_rows"] == len(rows) - len(cal)
     assert s["elastic_within"] == s["predicted_rows"] and s["rigid_within"] == 0
@@ -59,21 +60,21 @@ def test_comparisons_sides():
 def test_markdown_marks_rows_outside_the_goal():
     md = PR.markdown(PR.prediction_rows(_paper_like(1.0), _paper_like(2.0)),
                      PR.comparisons(_paper_like(1.0), _paper_like(2.0)), PR.transmissions_text())
-    assert "**2**" in md and "*calibrated*" in md  # 2 is outside x1.5
-    assert "Predicted rows within x1.5 of the paper's: **25 of 25** on the elastic robot, 0 of 25" in md
-    assert f"{CAL.CALIBRATED['r4']:g} Hz" in md
+    assert "**2**" in md and "*training*" in md  # 2 is outside x1.5
+    assert "Predicted rows within x1.5 of the paper's: **14 of 14** on the elastic robot, 0 of 14" in md
+    assert "R4 (r4-parts-gains-friction-drives): first_mode_hz = 69.4 Hz" in md
 
 
 def test_missing_metrics_are_dashes_not_errors():
     rows = PR.prediction_rows({}, {})
     assert all(math.isnan(r["elastic"]) for r in rows)
     md = PR.markdown(rows, PR.comparisons({}, {}))
-    assert "| - |" in md and "0 of 25" in md
+    assert "| - |" in md and "0 of 14" in md
 
 
 def test_rigid_twin_and_plant_of_dependencies():
     sc = Scenario.builtin("r4-30g")
-    assert sc.plant.model == "elastic" and sc.plant.params["first_mode_hz"] == CAL.CALIBRATED["r4"]
+    assert sc.plant.model == "elastic" and sc.plant.params["first_mode_hz"] == 69.401  # the default since issue 17
     twin = rigid_twin(sc)
     assert twin.name == "r4-30g" + RIGID_SUFFIX and twin.plant.model == "rigid" and twin.plant.params == {}
     assert twin.controllers == sc.controllers and twin.plant.Ts == sc.plant.Ts
@@ -85,11 +86,16 @@ def test_rigid_twin_and_plant_of_dependencies():
     assert _memo_key(rigid_twin(Scenario.builtin("r4-20g-payload"))) == _memo_key(other)
 
 
-def test_calibrated_values_sit_in_their_plausible_ranges_and_in_the_scenarios():
+def test_calibrated_values_sit_in_their_plausible_ranges_and_in_the_robots_before_issue_17():
+    """The single-number calibration is of the robots before issue 17 (``--variant r4-soft-30.8hz``,
+    ``par2-zeta-0.033``): its documented values are in their ranges and in those robots."""
+    from pkmlab.analysis.inference import variant_assignments
+
     for name, cal in CAL.CALIBRATIONS.items():
         lo, hi = cal.bounds
         assert lo < CAL.CALIBRATED[name] < hi
         sc = Scenario.builtin(cal.scenario)
+        sc = sc.override(variant_assignments({"r4": "r4-soft-30.8hz", "par2": "par2-zeta-0.033"}[name], sc.name))
         assert sc.plant.model == "elastic"
         assert sc.plant.params[cal.parameter.rsplit(".", 1)[1]] == CAL.CALIBRATED[name]
 
@@ -119,13 +125,14 @@ def test_modes_figures_of_the_calibrated_robots(tmp_path):
     assert set(paths) == {"R4", "PAR2"}
     for p in paths.values():
         assert (tmp_path / p).stat().st_size > 1000
-    assert f"R4: f_1 = {CAL.CALIBRATED['r4']:.1f} Hz at the reference pose" in text
+    f1 = Scenario.builtin("r4-20g-payload").plant.params["first_mode_hz"]
+    assert f"R4: f_1 = {f1:.1f} Hz at the reference pose" in text
     lo, hi = (float(v) for v in text.split("R4: f_1 = ")[1].split("pose, ")[1].split(" Hz")[0].split("-"))
-    assert lo < CAL.CALIBRATED["r4"] < hi
+    assert lo < f1 < hi
 
 
-@pytest.mark.parametrize("args, msg", [(["nope"], "ROBOT must be one of"), (["r4", "--lo", "nan"], "finite bounds"),
-                                       (["par2", "--lo", "0.2", "--hi", "0.1"], "0 < lo < hi")])
+@pytest.mark.parametrize("args, msg", [(["nope"], "ROBOT must be one of"), (["r4", "--row", "--lo", "nan"], "finite bounds"),
+                                       (["par2", "--row", "--lo", "0.2", "--hi", "0.1"], "0 < lo < hi")])
 def test_calibrate_cli_refuses_bad_input_in_one_line(args, msg):
     from typer.testing import CliRunner
 

@@ -9,7 +9,7 @@ import pytest
 
 from pkmlab.analysis import inference as I
 from pkmlab.analysis.evidence import load_evidence
-from pkmlab.report.inference import stored
+from pkmlab.analysis.inference import stored
 from pkmlab.scenarios.schema import load
 
 ROBOTS = ("r4", "par2")

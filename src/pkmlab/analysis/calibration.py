@@ -131,7 +131,13 @@ def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
     from ..scenarios.schema import load
     from ..studies.runs import run_point
 
-    base = load(cal.scenario) if scenario is None else scenario
+    if scenario is None:  # the robot this single-number calibration is of: the one before issue 17
+        from .inference import BASELINES, PAR2_BEFORE, R4_BEFORE
+
+        base = load(cal.scenario)
+        base = base.override(BASELINES[cal.robot][R4_BEFORE if cal.robot == "r4" else PAR2_BEFORE][cal.scenario])
+    else:
+        base = scenario
     gains = {}
     try:
         sc, gains = redesigned(cal, base, value)

@@ -249,8 +249,9 @@ def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str
     from ..control.gain_placement import design_of, gains_at_bandwidth
     from ..scenarios import resolve
 
-    out = list(BASELINES[hyp.robot][hyp.base].get(scenario.name, ()) if hyp.base else ()) + list(hyp.fixed)
-    base = scenario.override(out) if out else scenario
+    before = list(BASELINES[hyp.robot][hyp.base].get(scenario.name, ()) if hyp.base else ())
+    out = before + list(hyp.fixed)
+    base = scenario.override(before) if before else scenario  # the gains a fraction is of (fixed may be partial)
     res = None
     for u in hyp.unknowns:
         v = values[u.name]
@@ -368,6 +369,15 @@ def variant_assignments(name: str, scenario: str) -> list[str]:
     if scenario not in table:
         raise ConfigError(f"--variant {name!r} is defined for the scenarios {', '.join(table)}, not {scenario!r}")
     return list(table[scenario])
+
+
+def stored(robot: str) -> dict | None:
+    """The calibration result shipped with pkmlab (``pkmlab/data/calibration/ROBOT.json``, written by
+    ``pkmlab calibrate ROBOT``), None if there is none."""
+    from importlib import resources
+
+    f = resources.files("pkmlab").joinpath("data").joinpath("calibration").joinpath(f"{robot}.json")
+    return json.loads(f.read_text()) if f.is_file() else None
 
 
 def run_fixed(assigns: dict[str, list[str]], scenarios: dict[str, set[str]]) -> dict:
@@ -587,4 +597,4 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
            "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
            "Evaluator", "fit", "code_stamp", "BASELINES", "VARIANTS", "variant_assignments",
-           "run_fixed", "run_assigned", "baseline_record"]
+           "run_fixed", "run_assigned", "baseline_record", "stored"]

@@ -2,9 +2,9 @@
 and the elastic robot's figure, the ratio of each to the paper's, and the paper's comparisons on both
 robots.
 
-One row per robot is calibrated (``analysis/calibration.py``: R4's feedforward RMSE in Table IV,
-PAR2's PD stop-point range in Table III); the table marks them, and every other row is a
-prediction of the model. The errors compared are the encoder-measured ones (FK of the motor angles
+The default robots are fitted on the training half of the paper's evidence (issue 17,
+``analysis/inference.py``): R4 on Table IV, PAR2 on Table III's PD rows; the table marks those rows
+*training*, and every other row is a prediction of the model. The errors compared are the encoder-measured ones (FK of the motor angles
 for R4, the motor angles for PAR2): what a robot without an external sensor reports, most likely
 what the paper's tables show.
 
@@ -46,9 +46,10 @@ ROWS = (_TABLE_III
 """Every row of Tables III-V: (table, scenario, controller, paper controller, quantity, metric, index,
 paper key, paper index); index None for a scalar, 0/1 for the min/max of a range."""
 
-CALIBRATED_ROWS = {("IV", "dual_space_ff_tuned", "RMSE"): "r4",
-                   ("III", "pd", "stop-point error"): "par2"}
-"""The rows a calibrated number was fitted on (PAR2's: the range of the PD's stop-point errors)."""
+def fitted_on(table: str, controller: str) -> str:
+    """The robot whose default was fitted on this row ("" for a predicted row): R4 on every row of
+    Table IV, PAR2 on Table III's PD rows (the evidence files' training split)."""
+    return "r4" if table == "IV" else "par2" if (table, controller) == ("III", "pd") else ""
 
 PAPER_SCENARIOS = ("par2-20g", "r4-20g-payload", "r4-30g")
 
@@ -74,7 +75,7 @@ def _ratio(a: float, b: float) -> float:
 def prediction_rows(elastic: dict, rigid: dict, paper: dict | None = None) -> list[dict]:
     """One dict per row of ``ROWS``: table, scenario, controller, quantity, which ("min"/"max"/""),
     paper, rigid, elastic (floats, nan if missing), rigid_ratio, elastic_ratio (ours / paper's),
-    calibrated (the robot's name or "")."""
+    calibrated (the robot fitted on the row, ``fitted_on``, or "": a prediction)."""
     paper = paper_results() if paper is None else paper
     out = []
     for table, sc, c, pc, q, m, i, pk, pi in ROWS:
@@ -84,7 +85,7 @@ def prediction_rows(elastic: dict, rigid: dict, paper: dict | None = None) -> li
         out.append({"table": table, "scenario": sc, "controller": c, "quantity": q,
                     "which": "" if i is None else ("min" if i == 0 else "max"), "paper": p, "rigid": r,
                     "elastic": e, "rigid_ratio": _ratio(r, p), "elastic_ratio": _ratio(e, p),
-                    "calibrated": CALIBRATED_ROWS.get((table, c, q), "")})
+                    "calibrated": fitted_on(table, c)})
     return out
 
 
@@ -150,16 +151,23 @@ def comparisons(elastic: dict, rigid: dict, paper: dict | None = None) -> list[d
 
 
 def transmissions_text() -> str:
-    """The calibrated numbers, their plausible ranges and rows, in one paragraph."""
-    from .calibration import CALIBRATED, CALIBRATIONS
+    """The default robots' fitted values (the stored calibrations' chosen hypotheses), in one paragraph."""
+    from .inference import stored
 
     parts = []
-    for name, cal in CALIBRATIONS.items():
-        unit = f" {cal.unit}" if cal.unit else ""
-        parts.append(f"{name.upper()}: `{cal.parameter}` = {CALIBRATED[name]:g}{unit}, calibrated on {cal.row} "
-                     f"(plausible range {cal.bounds[0]:g}-{cal.bounds[1]:g}{unit})")
-    return ("Calibrated numbers, one per robot (`analysis/calibration.py`; the others are chosen from the "
-            "parts, `docs/elastic.md`): " + "; ".join(parts) + ".")
+    for name in ("r4", "par2"):
+        res = stored(name)
+        if not res or not res.get("chosen"):
+            continue
+        h = next(h for h in res["hypotheses"] if h["hypothesis"] == res["chosen"])
+        units = {u["name"]: u["unit"] for u in h["unknowns"]}
+        vals = ", ".join(f"{k} = {v:.4g}{' ' + units[k] if units[k] and not units[k].startswith('of') else ''}"
+                         for k, v in h["fitted"].items())
+        parts.append(f"{name.upper()} ({res['chosen']}): {vals}")
+    if not parts:
+        return ""
+    return ("The default robots, fitted on the training rows (`pkmlab calibrate`, docs/prediction.md §8; the "
+            "other numbers are chosen from the parts, `docs/elastic.md`): " + "; ".join(parts) + ".")
 
 
 MODE_SCENARIOS = {"R4": "r4-20g-payload", "PAR2": "par2-20g"}
@@ -203,7 +211,7 @@ def _within(r: float) -> bool:
 
 
 def summary(rows: list[dict], comps: list[dict]) -> dict:
-    """Counts: predicted rows (not calibrated) within the goal, per robot model; comparisons on the
+    """Counts: predicted rows (not training rows) within the goal, per robot model; comparisons on the
     paper's side."""
     pred = [r for r in rows if not r["calibrated"]]
     return {"predicted_rows": len(pred),
@@ -227,9 +235,9 @@ def summary_paragraph(rows: list[dict], comps: list[dict], verdicts: tuple[str, 
     by_robot: dict[str, list[dict]] = {}
     for r in cal:
         by_robot.setdefault(r["calibrated"], []).append(r)
-    if by_robot:  # one number per robot, calibrated on one row (a range's two ends are one row)
-        L[-1] += "; " + ", ".join(f"{robot} is calibrated on Table {rs[0]['table']}'s {rs[0]['controller']} "
-                                  f"{rs[0]['quantity']}" for robot, rs in by_robot.items())
+    if by_robot:  # the training rows, per robot
+        L[-1] += "; " + ", ".join(f"{robot} is fitted on {len(rs)} rows of Table {rs[0]['table']}"
+                                  for robot, rs in by_robot.items())
     L[-1] += "."
     L.append(f"The paper's comparisons: {s['elastic_same_side']} of {s['comparisons']} come out on the paper's side on "
              f"the elastic robot, {s['rigid_same_side']} of {s['comparisons']} on the rigid one.")
@@ -257,8 +265,8 @@ def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes
     L = ["## Tables III-V predicted: rigid and elastic robots beside the paper\n",
          "Every row of the paper's Tables III-V, the encoder-measured errors (FK of the motor angles for R4). "
          "The elastic robot is the default plant (`[plant] model = \"elastic\"`); the rigid one is the same scenario "
-         "with `plant.model=\"rigid\"` and the same gains. One row per robot is calibrated (marked *calibrated*, "
-         "`pkmlab calibrate`); every other row is a prediction. Ratio = ours / the paper's; the goal is every "
+         "with `plant.model=\"rigid\"` and the same gains. The default robots are fitted on the rows marked "
+         "*training* (`pkmlab calibrate`); every other row is a prediction. Ratio = ours / the paper's; the goal is every "
          f"predicted row within x{GOAL:g} (bold: outside).\n"]
     if transmissions:
         L.append(transmissions + "\n")
@@ -272,7 +280,7 @@ def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes
             t = _fmt(v, 3)
             return t if cal or _within(v) or t == "-" else f"**{t}**"
 
-        mark = " *calibrated*" if r["calibrated"] else ""
+        mark = " *training*" if r["calibrated"] else ""
         L.append(f"| {r['table']} | {r['controller']} | {q}{unit}{mark} | {_fmt(r['paper'])} | {_fmt(r['rigid'])} | "
                  f"{_fmt(r['elastic'])} | {rat(r['rigid_ratio'])} | {rat(r['elastic_ratio'])} |")
     L.append("")
@@ -298,5 +306,5 @@ def markdown(rows: list[dict], comps: list[dict], transmissions: str = "", modes
     return "\n".join(L)
 
 
-__all__ = ["ROWS", "CALIBRATED_ROWS", "PAPER_SCENARIOS", "COMPARISONS", "GOAL", "paper_results", "prediction_rows",
+__all__ = ["ROWS", "fitted_on", "PAPER_SCENARIOS", "COMPARISONS", "GOAL", "paper_results", "prediction_rows",
            "comparisons", "summary", "summary_paragraph", "markdown", "transmissions_text", "modes_figures"]

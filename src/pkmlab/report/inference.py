@@ -142,16 +142,6 @@ def prediction_table(res: dict, evidence) -> str:
     return "\n".join(L) + "\n"
 
 
-def stored(robot: str) -> dict | None:
-    """The calibration result shipped with pkmlab (``pkmlab/data/calibration/ROBOT.json``, written by
-    ``pkmlab calibrate ROBOT``), None if there is none."""
-    import json
-    from importlib import resources
-
-    f = resources.files("pkmlab").joinpath("data").joinpath("calibration").joinpath(f"{robot}.json")
-    return json.loads(f.read_text()) if f.is_file() else None
-
-
 def calibration_section(folder=None) -> str:
     """reproduce's section on the stored calibrations: per robot, the hypothesis table, the chosen
     hypothesis' values and intervals, every item on the baselines and the new default, the sensitivity
@@ -159,6 +149,7 @@ def calibration_section(folder=None) -> str:
     from pathlib import Path
 
     from ..analysis.evidence import load_evidence
+    from ..analysis.inference import stored
 
     parts = []
     for robot, title in (("r4", "R4"), ("par2", "PAR2")):
@@ -196,4 +187,4 @@ def calibration_section(folder=None) -> str:
             "the paper's evidence, the held-out half predicted (docs/prediction.md).\n\n" + "\n".join(parts))
 
 
-__all__ = ["prediction_table", "stored", "calibration_section", "hypothesis_table", "intervals_table", "loo_table", "sensitivity_table", "calibration_markdown"]
+__all__ = ["prediction_table", "calibration_section", "hypothesis_table", "intervals_table", "loo_table", "sensitivity_table", "calibration_markdown"]
