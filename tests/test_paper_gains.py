@@ -38,7 +38,11 @@ def test_table_ii_pd_read_per_degree_is_unstable_even_rigid():
     """Table II's Kp = 94.5, Kd = 2.1 read per degree (5414 N.m/rad, 120 N.m.s/rad): with the HGO's
     eps = 2 ms and one period of delay the loop is unstable on PAR2 even without the transmission,
     which is why the scenario runs the largest PD bandwidth meeting the margins instead."""
-    b = P.build(Scenario.builtin("par2-20g"))
+    from pkmlab.analysis.inference import variant_assignments
+
+    # on the robot of the chosen parts (before issue 17's fit; the fitted PAR2's lighter rotors and 18 %
+    # transmission damping change the loop)
+    b = P.build(Scenario.builtin("par2-20g").override(variant_assignments("par2-zeta-0.033", "par2-20g")))
     rc = next(c for c in b.resolved.controllers if c.name == "pd")
     g = dataclasses.replace(rc.gains, kp=94.5 / DEG, kd=2.1 / DEG)
     x = smg.nominal_pose(b)

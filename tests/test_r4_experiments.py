@@ -63,6 +63,10 @@ def _rigid_era(sc: Scenario, exp: D.DeltaExperiment, not_retuned_kffc: float | N
     if not_retuned_kffc is not None:
         sets += [f"controllers.dual_space_ff_not_retuned.gains.k_ffc={not_retuned_kffc!r}", 'comparison.change_from=""']
     sets.append(f"plant.substeps={exp.substeps}")
+    # the rigid era's robot: the experiment object's friction, no cogging, no passive-joint friction (the
+    # default robot since issue 17 has fitted ones)
+    sets += ["robot.params.dry_friction=0.2", "robot.params.dry_friction_velocity=0.02", "plant.passive_friction={}",
+             "plant.actuator.drive_errors={}"]
     twin = P.rigid_twin(sc).override(sets)
     assert twin.plant.model == "rigid"
     return twin

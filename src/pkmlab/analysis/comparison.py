@@ -4,6 +4,7 @@ figures) and by the report; depends on neither."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from importlib import resources
@@ -38,6 +39,12 @@ def paper_results() -> dict:
 
 PAPER_ROBOT = {"par2-20g": "par2", "r4-20g-payload": "r4", "r4-30g": "r4", "r4-100g": "r4"}
 """The preset each of the paper's entries was measured on."""
+PROTOTYPE_UNKNOWNS = {"r4": ("dry_friction", "dry_friction_velocity", "viscous_friction"),
+                      "par2": ("drive_inertia", "arm_inertia", "plate_mass", "dry_friction", "dry_friction_velocity",
+                               "viscous_friction")}
+"""The robot parameters the paper does not give, which a calibration infers (issue 17; analysis/inference.py):
+a run with other values of these is still of the paper's robot; any other change (the geometry, a
+mass the paper gives) makes it a robot of the user's."""
 
 
 def is_papers_robot(result: Result, key: str) -> bool:
@@ -46,8 +53,12 @@ def is_papers_robot(result: Result, key: str) -> bool:
     from ..scenarios import registry as R
 
     preset = R.ROBOT_PRESETS.get(PAPER_ROBOT.get(key, ""))
-    return preset is not None and result.resolved.family == preset.family \
-        and result.resolved.robot_params == preset.params()
+    if preset is None or result.resolved.family != preset.family:
+        return False
+    nominal = preset.params()
+    unknown = PROTOTYPE_UNKNOWNS.get(PAPER_ROBOT[key], ())
+    mine = result.resolved.robot_params
+    return dataclasses.replace(mine, **{f: getattr(nominal, f) for f in unknown}) == nominal
 
 
 def paper_entry(result: Result) -> dict | None:

@@ -64,12 +64,12 @@ NOT_COMPARABLE = (
     "that should carry over is the relative one: which controller wins, and by what ratio."
 )
 NOT_COMPARABLE_ELASTIC = (
-    "Absolute errors: pkmlab's R4 here has elastic transmissions whose stiffness was calibrated on one "
-    "figure, Table IV's feedforward RMSE (docs/prediction.md){ratios}. Every other absolute error is a "
-    "prediction of that one mechanism, which leaves out what the prototype also has (joint play, friction "
-    "in the passive joints, sensor noise, other structural modes): see the prediction table for how far "
-    "each lands. The relative comparison, which controller wins and by what ratio, is the one the paper "
-    "makes."
+    "Absolute errors: pkmlab's R4 here has elastic transmissions, friction and cogging at its motors and a "
+    "PID bandwidth fitted jointly on the training half of the paper's evidence: Table IV and the two best "
+    "K_ffc (`pkmlab calibrate r4`, docs/prediction.md §8){ratios}. Table V and the 100 G run are "
+    "predictions. The fitted robot's errors are X-Y-heavy where the paper's Table IV is Z-heavy, a "
+    "mechanism it lacks: see the prediction table for how far each row lands. The relative comparison, "
+    "which controller wins and by what ratio, is the one the paper makes."
 )
 ERRORS_NOTE = (
     "Errors twice: from the encoders, x_d - FK(encoder angles) (the rows without \"true plate\": what the "
