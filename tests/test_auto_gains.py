@@ -46,6 +46,13 @@ STEP_3 = 'In every `[[controllers]]`, replace its `[controllers.gains]` table by
 FIVE_BAR_STEP_3 = "in step 3 also delete the Dual Mode's `[controllers.model]` table"
 
 
+def _before(name: str):
+    """A built-in scenario on its robot before issue 17's fit (analysis/inference.py's variants)."""
+    from pkmlab.analysis.inference import variant_assignments
+
+    return Scenario.builtin(name).override(variant_assignments("par2-zeta-0.033" if name == "par2-20g" else "r4-soft-30.8hz", name))
+
+
 def _merge(d: dict, patch: dict) -> None:
     """The recipe's TOML block applied to the copy: its tables' keys replace the copy's."""
     for k, v in patch.items():
@@ -133,8 +140,8 @@ def _auto(name_or_sc, edit=None, five_bar=False) -> Scenario:
 def test_auto_on_par2_reproduces_its_built_in_gains():
     """The design is the one that placed par2-20g's gains (docs/prediction.md section 2): on PAR2, "auto"
     gives them back to the search's tolerance, and their margins meet 6 dB / 30 deg at both poses."""
-    res = resolve(_auto("par2-20g"))
-    own = {c.name: c.gains for c in resolve(Scenario.builtin("par2-20g")).controllers}
+    res = resolve(_auto(_before("par2-20g")))  # the robot the built-in gains were placed on (before issue 17)
+    own = {c.name: c.gains for c in resolve(_before("par2-20g")).controllers}
     for rc in res.controllers:
         for f in mg.FEEDBACK_FIELDS[("five_bar", rc.kind.kind)]:
             assert getattr(rc.gains, f) == pytest.approx(getattr(own[rc.name], f), rel=0.02), (rc.name, f)
@@ -152,9 +159,9 @@ def test_user_five_bar_auto_gains_meet_the_margins_on_it_and_differ_from_par2s()
     the worst of the whole grid) of the placed gains on the user's robot meet 6 dB / 30 deg; its Dual Mode
     model is its own (I_m + I_a = 0.2 kg m^2, not PAR2's 0.25) and the gains are not PAR2's; one placement
     more (at 1.2 x the bandwidth) does not meet them, so the placement is the largest."""
-    sc = _auto(Scenario.builtin("par2-20g"), EDITS[1], five_bar=True)
+    sc = _auto(_before("par2-20g"), EDITS[1], five_bar=True)
     b = P.build(sc)
-    par2 = {c.name: c.gains for c in resolve(Scenario.builtin("par2-20g")).controllers}
+    par2 = {c.name: c.gains for c in resolve(_before("par2-20g")).controllers}
     for rc in b.resolved.controllers:
         m = smg.controller_margins(b, rc, "elastic", mimo=False)
         assert mg.margins_ok(m), (rc.name, m["poses"]["worst"]["min"])

@@ -18,6 +18,13 @@ SMALL = ["tune", "delta-adept", "--controller", "dual_space_adaptive", "--payloa
          "--seed", "3", "--workers", "2"]
 
 
+def _before(name: str):
+    """A built-in scenario on its robot before issue 17's fit (analysis/inference.py's variants)."""
+    from pkmlab.analysis.inference import variant_assignments
+
+    return Scenario.builtin(name).override(variant_assignments("par2-zeta-0.033" if name == "par2-20g" else "r4-soft-30.8hz", name))
+
+
 def _one_line_error(r):
     assert r.exit_code == 2, r.output
     lines = [x for x in r.output.splitlines() if x.strip() and "━" not in x]
@@ -170,7 +177,7 @@ def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
     from pkmlab.analysis.margins import PROPOSED_GAINS
     from pkmlab.studies.pipeline import rigid_twin
 
-    sc = Scenario.builtin("par2-20g")
+    sc = _before("par2-20g")  # the robot of the chosen parts (before issue 17's fit)
     assert T._elastic(sc) and not T._elastic(rigid_twin(sc))
     stiff = T._margins(sc, "pd", {"pd.kp": 2500.0, "pd.kd": 50.0})
     proposed = T._margins(sc, "pd", {f"pd.{k}": v for k, v in PROPOSED_GAINS["par2-20g"]["pd"].items()})
@@ -178,7 +185,7 @@ def test_on_an_elastic_plant_a_loop_without_margins_is_infeasible():
     assert not stiff["ok"] and stiff["why"] and proposed["ok"] and proposed["why"] == ""
     assert own["ok"] and own["why"] == ""
     # R4 (r4-30g, elastic): the rigid-era 300 rad/s PID is refused, the scenario's PID accepted
-    r4 = Scenario.builtin("r4-30g")
+    r4 = _before("r4-30g")
     ad = "dual_space_adaptive"
     stiff = T._margins(r4, ad, {f"{ad}.kp": 81000.0, f"{ad}.ki": 2430000.0, f"{ad}.kd": 540.0})
     own = T._margins(r4, ad, {f"{ad}.{k}": r4.get(f"controllers.{ad}.gains.{k}") for k in ("kp", "ki", "kd")})

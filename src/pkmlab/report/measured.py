@@ -235,12 +235,12 @@ def _results(snap: dict) -> str:
              f"  The reports and the error figures show both.")
     ad = a["dual_space_adaptive"]
     c20 = comps["adaptive_ff_20g"]
-    L.append(f"- **The feedforward's tuning says the prototype's errors are not mainly a soft transmission.** The "
-             f"paper's best K_ffc, 0.825 and 0.625 kg (20 G with the 200 g payload, 30 G without), differ by the payload, "
-             f"as a rigid robot's would. Our calibrated elastic R4 wants {S['r4-20g-payload']['k_ffc_tuned_kg']:.3g} and "
-             f"{b['dual_space_ff_retuned']['k_ffc']:.3g} kg: the plate lags on its transmissions. With the adaptive's "
-             f"upper bound at the paper's 1.0 kg, its M̂_tot ({ad['m_tot_hat_kg']:.3g} kg at the end) cannot follow. So "
-             f"at 20 G the adaptive / feedforward RMSE is {_g(c20['elastic'])} (paper {_g(c20['paper'])}).")
+    L.append(f"- **The feedforward's tuning.** The paper's best K_ffc, 0.825 and 0.625 kg (20 G with the 200 g "
+             f"payload, 30 G without), differ by the payload, as a stiff robot's would. The fitted R4 (issue 17) finds "
+             f"{S['r4-20g-payload']['k_ffc_tuned_kg']:.3g} and {b['dual_space_ff_retuned']['k_ffc']:.3g} kg; the robot "
+             f"before it, soft enough for its plate to lag on the transmissions (f_1 = 30.8 Hz), wanted 1.09 and "
+             f"0.842 kg. The adaptive's M̂_tot ends at {ad['m_tot_hat_kg']:.3g} kg. At 20 G the adaptive / "
+             f"feedforward RMSE is {_g(c20['elastic'])} (paper {_g(c20['paper'])}).")
     e, r = _ctrl(snap, "r4-100g", "dual_space_ff"), _ctrl(snap, "r4-100g-rigid", "dual_space_ff")
     lim = S["r4-100g"]["paper"]["torque_limit_nm"]
     sat = "saturated" if e["saturated"] else "no saturation"
@@ -253,14 +253,15 @@ def _results(snap: dict) -> str:
              f"true plate;\n"
              f"  - {e['vibration_rms_g']:.1f} G RMS of acceleration beyond the reference's, at {e['vibration_hz']:.1f} Hz "
              f"(the reference's frequency: {S['r4-100g']['reference']['frequency_hz']:.1f} Hz): a forced response below the "
-             f"transmissions' first modes.\n\n"
+             f"transmissions' first modes;\n"
+             f"  - from the encoders, as Fig. 19: {e['peak_acceleration_encoder_g']:.1f} G.\n\n"
              f"  On the rigid robot: {r['peak_acceleration_g']:.1f} G, {r['torque_peak_nm']:.0f} N.m, RMSE "
              f"{_g(r['rmse_mm'])} mm.")
     p2 = S["par2-20g"]["controllers"]
-    L.append(f"- **PAR2.** Its figures barely change between the two robots (the prediction table). The transmission's "
-             f"effect is on which gains are possible (`docs/prediction.md` §2): Table II's PD read per degree is "
-             f"unstable even on the rigid robot, and its scalar gamma shakes the elastic plate. The margin-limited gains "
-             f"give PD peaks {_r(p2['pd']['error_peaks_deg'])} deg against the paper's [-4.15, +3.3], Dual Mode "
+    L.append(f"- **PAR2** (fitted on Table III's PD rows, issue 17). Its figures barely change between the two robots "
+             f"(the prediction table). The transmission's effect is on which gains are possible (`docs/prediction.md` "
+             f"§2): on the robot of the chosen parts, Table II's PD read per degree is unstable even rigid, and its "
+             f"scalar gamma shakes the elastic plate. The margin-limited gains give PD peaks {_r(p2['pd']['error_peaks_deg'])} deg against the paper's [-4.15, +3.3], Dual Mode "
              f"{_r(p2['dual_mode']['error_peaks_deg'])} deg against [-2.8, +1.9].")
     d = S["delta-adept"]["controllers"]
     L.append(f"- **delta-adept** (not in the paper, rigid): RMSE {_g(d['dual_space_ff']['rmse_mm'])} mm (feedforward), "
