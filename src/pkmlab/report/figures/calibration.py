@@ -50,7 +50,7 @@ def prediction_scatter(series: list[tuple[str, str, dict]], evidence, path: Path
     ax.set_yscale("log")
     ax.set_xlim(a, b)
     ax.set_ylim(a, b)
-    ax.set_xlabel("|paper| (mm, kg or ratio)")
+    ax.set_xlabel("|paper| (in the item's unit: mm, deg, kg, G or a ratio)")
     ax.set_ylabel("|pkmlab| (same unit)")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=6.5, loc="upper left")
