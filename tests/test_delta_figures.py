@@ -164,8 +164,9 @@ def test_r4_table_sections(runs):
     assert ("beats it" if ad / ff < 0.995 else "does not beat" if ad / ff > 1.005 else "matches") in verdict
     assert f"| K_ffc [kg] | - | - | 0.825 | {r20['k_ffc_tuned']:.3f} |" in s20
     assert f"{m['pd']['rmse_mm']:.3f} mm" in s20
-    # the elastic robot's absolute errors are calibrated on one figure, not "not comparable"
-    assert ("calibrated on one figure" in s20 and "not comparable" not in s20) if e20.elastic else "not comparable" in s20
+    # the elastic robot's absolute errors are fitted on the training evidence, not "not comparable"
+    assert ("fitted jointly on the training half" in s20 and "not comparable" not in s20) if e20.elastic \
+        else "not comparable" in s20
     assert "![Feedforward RMSE against K_ffc](figures/k.png)" in s20
     assert f"{m['dual_space_adaptive']['m_tot_hat_kg']:.3f}" in s20
     assert f"{r20['reference_info']['cycle_time_s']:.3f} s" in s20

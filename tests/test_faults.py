@@ -221,7 +221,8 @@ def test_a_payload_drop_mid_run_changes_the_true_robots_plate_mass(r4_payload):
 
 
 def test_a_payload_drop_at_the_start_is_the_scenario_without_payload(r4_payload):
-    b0 = P.build(_rigid("r4-20g-payload").override(["protocol.payload_kg=0"]))
+    b0 = P.build(_rigid("r4-20g-payload").override(["protocol.payload_kg=0", "plant.passive_friction={}",
+                                                    "plant.actuator.drive_errors={}"]))
     fp = FaultyPlant(P.make_plant(r4_payload), [FaultParams("payload", 0.0, value=0.0)])
     _same(_run(r4_payload, "dual_space_adaptive", fp, 300), _run(b0, "dual_space_adaptive", P.make_plant(b0), 300))
     assert fp.events == [_ev(0.0, "payload", -1, "started", 0.0)]

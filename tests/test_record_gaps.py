@@ -83,7 +83,7 @@ def _scaled(scale: float) -> dict:
 def test_within_the_goal_means_between_one_over_1_5_and_1_5(scale, within):
     rows = PR.prediction_rows(_scaled(scale), _scaled(1.0))
     n_pred = sum(1 for r in rows if not r["calibrated"])
-    assert n_pred == 25
+    assert n_pred == 14  # 28 rows, 14 of them training rows (issue 17: Table IV, Table III's PD)
     s = PR.summary(rows, PR.comparisons(_scaled(scale), _scaled(1.0)))
     assert s["elastic_within"] == (n_pred if within else 0), scale
     assert s["rigid_within"] == n_pred  # ratio 1 exactly

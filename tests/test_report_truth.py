@@ -70,7 +70,7 @@ def test_the_summary_paragraph_counts_what_is_and_is_not_reproduced():
              dict(label="C / D", paper=1.4, rigid=2.0, elastic=1.3, rigid_same=True, elastic_same=True)]
     text = PR.summary_paragraph(rows, comps, ("The 100 G run: x.",))
     assert "3 predicted rows" in text and "**1** land within x1.5" in text and ", 1 on the rigid one" in text
-    assert "r4 is calibrated on Table IV's ff RMSE" in text
+    assert "r4 is fitted on 1 row of Table IV" in text
     assert "1 of 2 come out on the paper's side on the elastic robot, 2 of 2 on the rigid one" in text
     assert "Not reproduced on the elastic robot: A / B (paper 0.8, pkmlab 1.1)" in text
     assert "Table V ad RMSE x3" in text and "1 predicted rows were not measured" in text

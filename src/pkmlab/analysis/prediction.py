@@ -236,8 +236,8 @@ def summary_paragraph(rows: list[dict], comps: list[dict], verdicts: tuple[str, 
     for r in cal:
         by_robot.setdefault(r["calibrated"], []).append(r)
     if by_robot:  # the training rows, per robot
-        L[-1] += "; " + ", ".join(f"{robot} is fitted on {len(rs)} rows of Table {rs[0]['table']}"
-                                  for robot, rs in by_robot.items())
+        L[-1] += "; " + ", ".join(f"{robot} is fitted on {len(rs)} row{'s' if len(rs) != 1 else ''} of Table "
+                                  f"{rs[0]['table']}" for robot, rs in by_robot.items())
     L[-1] += "."
     L.append(f"The paper's comparisons: {s['elastic_same_side']} of {s['comparisons']} come out on the paper's side on "
              f"the elastic robot, {s['rigid_same_side']} of {s['comparisons']} on the rigid one.")
