@@ -36,6 +36,7 @@ LOOP_SCENARIOS = {
     "r4-30g/1-substep": ("r4-30g", "dual_space_adaptive", "rigid", 1),
     "r4-30g-elastic": ("r4-30g", "dual_space_adaptive", "elastic", 4),
     "r4-30g-elastic/2-substeps": ("r4-30g", "dual_space_adaptive", "elastic", 2),
+    "r4-30g-elastic/default": ("r4-30g", "dual_space_adaptive", "elastic", 3),
     "r4-100g": ("r4-100g", "dual_space_ff", "rigid", 4),
     "delta-adept": ("delta-adept", "dual_space_adaptive", "rigid", 4),
 }
@@ -43,7 +44,10 @@ LOOP_SCENARIOS = {
 file says, so that a label times the same work in every pkmlab (``--baseline``): the rigid labels are
 the rigid plant at 4 sub-steps, as the scenarios had it before the elastic plants; the elastic ones
 take the scenario's [plant.params] when it is elastic, the transmission's chosen parts otherwise.
-The 2- and 1-sub-step labels show what a lower sub-step count would cost."""
+The 2- and 1-sub-step labels show what a lower sub-step count would cost. Every label but
+"/default" runs the robot before issue 17's fit (the same work as before it); "r4-30g-elastic/default" the
+default robot since (f_1 = 69.4 Hz at 3 sub-steps, the motors' friction and cogging, the passive joints'
+friction)."""
 
 
 def _stats(values) -> dict:
@@ -51,10 +55,16 @@ def _stats(values) -> dict:
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
-def _plant_variant(sc, model: str, substeps: int):
-    """The scenario with its plant's model and sub-steps set (a rigid plant takes no [plant.params])."""
+def _plant_variant(sc, model: str, substeps: int, default: bool = False):
+    """The scenario with its plant's model and sub-steps set (a rigid plant takes no [plant.params]), on
+    the robot before issue 17's fit (``analysis.inference``'s variants) so that a label times the same
+    work in every pkmlab; ``default``: on the default robot instead (its fitted friction and cogging)."""
+    from .analysis.inference import BASELINES, PAR2_BEFORE, R4_BEFORE
     from .scenarios.schema import Scenario
 
+    before = {**BASELINES["r4"][R4_BEFORE], **BASELINES["par2"][PAR2_BEFORE]}
+    if not default and sc.name in before:
+        sc = sc.override(before[sc.name])
     d = sc.to_dict()
     plant = d["plant"]
     if plant.get("model", "rigid") != model:
@@ -76,7 +86,7 @@ def bench_closed_loop(repeats: int = 5, scenarios=None) -> dict:
     for label, (scenario, ctrl, model, substeps) in LOOP_SCENARIOS.items():
         if scenarios is not None and label not in scenarios:
             continue
-        b = build(scenario_of(_plant_variant(load(scenario), model, substeps)))
+        b = build(scenario_of(_plant_variant(load(scenario), model, substeps, label.endswith("/default"))))
         rc = next(c for c in b.resolved.controllers if c.name == ctrl)
         b.reference()
         closed_loop(b, rc)  # warm-up (loads the compiled kernels)
