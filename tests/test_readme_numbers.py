@@ -52,7 +52,7 @@ def test_the_snapshots_tables_are_those_of_its_scenarios():
     assert out["reproduce"] == rp["reproduce"]
     assert _same(out["scenarios"], rp["scenarios"], rel=0.0)
     assert _same(out["prediction"], rp["prediction"], rel=0.0)
-    assert out["prediction"]["summary"]["predicted_rows"] == 25
+    assert out["prediction"]["summary"]["predicted_rows"] == 14  # 28 rows, 14 training rows (issue 17)
 
 
 # -- (b) the snapshot against a fresh run --------------------------------------------------------------
