@@ -32,9 +32,13 @@ from typing import Callable
 
 import numpy as np
 
+from .._process import Terminated
 from ..errors import ConfigError
 from .evidence import Evidence, load_evidence, score
 
+STOPS = (KeyboardInterrupt, Terminated)
+"""What stops a fit and keeps the best so far: Ctrl-C, or SIGTERM / SIGHUP under
+``_process.terminate_on_sigterm`` (a kill -9 keeps the cache, which a rerun reads)."""
 MAX_UNKNOWNS = 6
 """The issue's bound: at most 6 unknowns per robot, fitted jointly."""
 UNMEASURED_LOSS = 4.0
@@ -587,7 +591,7 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
             while not es.stop() and len(evals) < budget:
                 xs = es.ask()
                 es.tell(xs, [f(x) for x in xs])
-    except KeyboardInterrupt:
+    except STOPS:
         interrupted = True
     best = min(evals, key=lambda d: d["train_loss"] if math.isfinite(d["train_loss"]) else math.inf, default=None)
     return {"hypothesis": hyp.name, "best": best, "evaluations": evals, "interrupted": interrupted,

@@ -272,7 +272,8 @@ def calibrate(
     (studies/inference.py, docs/prediction.md).
 
     Exit codes: 0 done; 2 bad input (nothing written); 3 no hypothesis has every value inside its
-    range; 130 interrupted (the best so far is written, marked interrupted)."""
+    range; 130 interrupted by Ctrl-C or SIGTERM (the best so far is written, marked interrupted; the
+    evaluations cache keeps every run, and the same command resumes from it)."""
     if row:
         with _run_errors():
             if hypothesis or range_ or evidence is not None or cache is not None:
@@ -280,6 +281,7 @@ def calibrate(
         return _calibrate_row(robot, lo, hi, out_file, force)
     from .._process import terminate_on_sigterm
     from ..analysis.evidence import ROBOTS, load_evidence
+    from ..analysis.inference import STOPS
     from ..studies import inference as SI
 
     with _run_errors():
@@ -323,7 +325,7 @@ def calibrate(
         try:
             with bar:
                 res = SI.calibrate(robot, hyps, ev, budget, sobol, cache_path, seed, tick)
-        except KeyboardInterrupt:  # between steps: the fits done so far are in the cache
+        except STOPS:  # between steps: the fits done so far are in the cache
             err.print(f"interrupted: the evaluations so far are in {cache_path}; rerun the same command to resume",
                       highlight=False)
             raise typer.Exit(130)

@@ -27,6 +27,7 @@ from typing import Callable
 from ..analysis import inference as INF
 from ..analysis import inference_stats as ST
 from ..analysis.evidence import Evidence, load_evidence
+from ..analysis.inference import STOPS
 
 
 def hypotheses_of(robot: str) -> list[INF.Hypothesis]:
@@ -63,7 +64,7 @@ def fit_hypothesis(hyp: INF.Hypothesis, ev: Evidence, budget: int, cache: Path |
             out["intervals"] = ST.intervals(hyp, jac)
             out["loo"] = ST.leave_one_out(jac, ev)
         out["all"] = INF.Evaluator(hyp, ev, ("train", "heldout"), cache, run, tick)(best["values"])
-    except KeyboardInterrupt:
+    except STOPS:
         out["interrupted"] = True
     return out
 
@@ -94,7 +95,7 @@ def sensitivity(hyp: INF.Hypothesis, ev: Evidence, n: int, cache: Path | None, s
     try:
         for x in X:
             recs.append(E(hyp.values(x)))
-    except KeyboardInterrupt:
+    except STOPS:
         return {"n": n, "samples": len(X), "evaluated": len(recs), "items": None, "interrupted": True}
     return {"n": n, "samples": len(X), "evaluated": len(recs), "items": ST.sobol_indices(hyp, recs, seed),
             "interrupted": False}
@@ -117,7 +118,7 @@ def calibrate(robot: str, hypotheses: list[INF.Hypothesis] | None = None, eviden
             baselines[name] = INF.baseline_record(robot, name, ev, cache)
             if progress:
                 progress(name, baselines[name])
-    except KeyboardInterrupt:
+    except STOPS:
         return {"robot": robot, "evidence": ev.path, "protocol": {}, "baselines": baselines, "hypotheses": [],
                 "chosen": None, "sensitivity": None, "interrupted": True}
     for h in hyps:
