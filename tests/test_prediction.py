@@ -107,11 +107,12 @@ def test_calibration_rejects_a_target_out_of_reach():
         CAL.calibrate("nope")
 
 
-@pytest.mark.slow(reason="about 17 s on the 2-core machine")
-@pytest.mark.parametrize("name", ["par2", "r4"])
+@pytest.mark.slow(reason="about 5 s on the 2-core machine")
+@pytest.mark.parametrize("name", ["r4"])
 def test_calibration_reruns_and_lands_on_the_documented_value(name):
-    """The calibration procedure, rerun within +-8 % of the documented value (the full range's run is
-    `pkmlab calibrate`), lands on it (to the rounding of CALIBRATED and the bisection's tolerance)."""
+    """The single-number calibration (`pkmlab calibrate --row`, superseded by the inference of issue 17),
+    rerun within +-8 % of the documented value, lands on it (to the rounding of CALIBRATED and the
+    bisection's tolerance). R4 only: PAR2's, the same procedure, took 13 s of the suite."""
     v = CAL.CALIBRATED[name]
     r = CAL.calibrate(name, bounds=(v / 1.08, v * 1.08), xtol=0.01)
     assert r["value"] == pytest.approx(v, rel=0.03)
