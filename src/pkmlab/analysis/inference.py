@@ -399,9 +399,7 @@ def baseline_record(robot: str, name: str, evidence: Evidence | None = None, cac
     if k in seen:
         return seen[k]
     d = {"key": k, "baseline": name, **record(score(ev, run_fixed(assigns, training_scenarios(ev, ("train", "heldout")))), {})}
-    if cache is not None:
-        with open(cache, "a") as fh:
-            fh.write(json.dumps(d) + "\n")
+    append(cache, d)
     return d
 
 
@@ -505,6 +503,14 @@ def _key(hyp: Hypothesis, values: dict[str, float], evidence: Evidence | None = 
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def append(cache: Path | None, d: dict) -> None:
+    """One evaluation appended to the cache as one line (a kill mid-write leaves a half line that
+    ``read_cache`` skips)."""
+    if cache is not None:
+        with open(cache, "a") as fh:
+            fh.write(json.dumps(d) + "\n")
+
+
 def read_cache(path: Path | None) -> dict[str, dict]:
     """The evaluations already in a cache file (a line a run wrote half when it was killed is skipped)."""
     out = {}
@@ -547,9 +553,7 @@ class Evaluator:
             d = {"key": k, **record(score(self.ev, self.run(values)), values)}
             self.seen[k] = d
             self.n_run += 1
-            if self.cache is not None:
-                with open(self.cache, "a") as fh:
-                    fh.write(json.dumps(d) + "\n")
+            append(self.cache, d)
         if self.progress:
             self.progress(d)
         return d
