@@ -319,7 +319,9 @@ def calibrate(
             best[name] = min(best.get(name, math.inf), l)
         bar.update(task, advance=1, description=f"{escape(name)}: best training loss {best.get(name, math.nan):.3g}")
 
-    t_start = time.time()
+    from ..report.measured import stamp
+
+    t_start, started = time.time(), stamp()
     with _run_errors(), terminate_on_sigterm():
         interrupted = False
         try:
@@ -333,10 +335,10 @@ def calibrate(
         from .. import __version__
 
         from ..analysis.inference import code_stamp
-        from ..report.measured import stamp
 
         doc = {"pkmlab": {"version": __version__, "kind": "calibration-inference"}, "command": list(sys.argv),
-               "stamp": {**stamp(), "wall_s": round(time.time() - t_start, 1), "code_stamp": code_stamp()},
+               "stamp": {**stamp(), "wall_s": round(time.time() - t_start, 1), "code_stamp": code_stamp(),
+                         "started_at_commit": started["commit"], "started_utc": started["date_utc"]},
                "cache": str(cache_path), **res}
         _write_json_file(path, doc, force)
     from ..report.inference import calibration_markdown
