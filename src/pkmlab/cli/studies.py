@@ -273,7 +273,8 @@ def calibrate(
 
     Exit codes: 0 done; 2 bad input (nothing written); 3 no hypothesis has every value inside its
     range; 130 interrupted by Ctrl-C or SIGTERM (the best so far is written, marked interrupted; the
-    evaluations cache keeps every run, and the same command resumes from it)."""
+    evaluations cache keeps every run, and the same command, with --force once a result was written,
+    resumes from it)."""
     if row:
         with _run_errors():
             if hypothesis or range_ or evidence is not None or cache is not None:
@@ -328,8 +329,8 @@ def calibrate(
             with bar:
                 res = SI.calibrate(robot, hyps, ev, budget, sobol, cache_path, seed, tick)
         except STOPS:  # between steps: the fits done so far are in the cache
-            err.print(f"interrupted: the evaluations so far are in {cache_path}; rerun the same command to resume",
-                      highlight=False)
+            err.print(f"interrupted: the evaluations so far are in {cache_path}; rerun the same command to resume "
+                      "from them", highlight=False)
             raise typer.Exit(130)
         interrupted = res["interrupted"]
         from .. import __version__
@@ -346,7 +347,8 @@ def calibrate(
     out.print(calibration_markdown(res), highlight=False, markup=False)
     out.print(f"wrote {path} (evaluations: {cache_path})", highlight=False)
     if interrupted:
-        err.print("interrupted: the result holds the best candidates so far, marked interrupted", highlight=False)
+        err.print("interrupted: the result holds the best candidates so far, marked interrupted; the same command "
+                  "with --force resumes from the cache", highlight=False)
         raise typer.Exit(130)
     if res["chosen"] is None:
         err.print("[bold red]no hypothesis[/] has every fitted value inside its range and a held-out prediction",
