@@ -48,9 +48,9 @@ FIVE_BAR_STEP_3 = "in step 3 also delete the Dual Mode's `[controllers.model]` t
 
 def _before(name: str):
     """A built-in scenario on its robot before issue 17's fit (analysis/inference.py's variants)."""
-    from pkmlab.analysis.inference import variant_assignments
+    from pkmlab.analysis.inference import before_issue_17
 
-    return Scenario.builtin(name).override(variant_assignments("par2-zeta-0.033" if name == "par2-20g" else "r4-soft-30.8hz", name))
+    return Scenario.builtin(name).override(before_issue_17(name))
 
 
 def _merge(d: dict, patch: dict) -> None:

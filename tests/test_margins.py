@@ -29,11 +29,9 @@ from pkmlab.simulation.closed_loop import RefSample
 def _before(name: str) -> Scenario:
     """A built-in scenario on the robot of docs/margins.md: the elastic robot before issue 17 (its
     friction, inertias and gains; analysis/inference.py's baseline), which this analysis characterises."""
-    from pkmlab.analysis.inference import VARIANTS, variant_assignments
+    from pkmlab.analysis.inference import before_issue_17
 
-    variant = "r4-soft-30.8hz" if name.startswith("r4") else "par2-zeta-0.033"
-    assert variant in VARIANTS
-    return Scenario.builtin(name).override(variant_assignments(variant, name))
+    return Scenario.builtin(name).override(before_issue_17(name))
 
 
 @pytest.fixture(scope="module")

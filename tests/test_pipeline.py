@@ -42,10 +42,9 @@ def _like_the_objects(sc: Scenario, exp) -> Scenario:
     """``sc``'s rigid twin (the objects are the rigid robot) of the robot before issue 17 (the objects'
     robot parameters: the default robots since are fitted ones), integrated as the object integrates its
     plant (its substeps: the elastic default may take others)."""
-    from pkmlab.analysis.inference import variant_assignments
+    from pkmlab.analysis.inference import before_issue_17
 
-    variant = {"par2-20g": "par2-zeta-0.033"}.get(sc.name, "r4-soft-30.8hz")
-    before = variant_assignments(variant, sc.name) if sc.name in ("par2-20g", "r4-20g-payload", "r4-30g", "r4-100g") else []
+    before = before_issue_17(sc.name) or []
     return P.rigid_twin(sc.override(before + ["trajectory.cycles=1", f"plant.substeps={exp.substeps}"]))
 
 

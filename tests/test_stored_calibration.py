@@ -53,7 +53,7 @@ def test_the_default_robot_is_the_chosen_hypothesis_at_its_fitted_values(robot):
     res = stored(robot)
     hyp = I.HYPOTHESES[res["chosen"]]
     fitted = next(h for h in res["hypotheses"] if h["hypothesis"] == res["chosen"])["fitted"]
-    for name in I.BASELINES[robot][I.R4_BEFORE if robot == "r4" else I.PAR2_BEFORE]:
+    for name in (n for n in I.BASELINES[robot]["rigid"] if I.before_issue_17(n) is not None):
         default = load(name)
         fit = default.override(I.assignments(default, hyp, fitted))
         a, b = _numbers(default.to_dict()), _numbers(fit.to_dict())

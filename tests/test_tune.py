@@ -20,9 +20,9 @@ SMALL = ["tune", "delta-adept", "--controller", "dual_space_adaptive", "--payloa
 
 def _before(name: str):
     """A built-in scenario on its robot before issue 17's fit (analysis/inference.py's variants)."""
-    from pkmlab.analysis.inference import variant_assignments
+    from pkmlab.analysis.inference import before_issue_17
 
-    return Scenario.builtin(name).override(variant_assignments("par2-zeta-0.033" if name == "par2-20g" else "r4-soft-30.8hz", name))
+    return Scenario.builtin(name).override(before_issue_17(name))
 
 
 def _one_line_error(r):

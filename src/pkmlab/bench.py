@@ -59,12 +59,12 @@ def _plant_variant(sc, model: str, substeps: int, default: bool = False):
     """The scenario with its plant's model and sub-steps set (a rigid plant takes no [plant.params]), on
     the robot before issue 17's fit (``analysis.inference``'s variants) so that a label times the same
     work in every pkmlab; ``default``: on the default robot instead (its fitted friction and cogging)."""
-    from .analysis.inference import BASELINES, PAR2_BEFORE, R4_BEFORE
+    from .analysis.inference import before_issue_17
     from .scenarios.schema import Scenario
 
-    before = {**BASELINES["r4"][R4_BEFORE], **BASELINES["par2"][PAR2_BEFORE]}
-    if not default and sc.name in before:
-        sc = sc.override(before[sc.name])
+    before = None if default else before_issue_17(sc.name)
+    if before is not None:
+        sc = sc.override(before)
     d = sc.to_dict()
     plant = d["plant"]
     if plant.get("model", "rigid") != model:

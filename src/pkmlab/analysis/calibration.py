@@ -132,10 +132,9 @@ def evaluate(cal: Calibration, value: float, scenario=None) -> dict:
     from ..studies.runs import run_point
 
     if scenario is None:  # the robot this single-number calibration is of: the one before issue 17
-        from .inference import BASELINES, PAR2_BEFORE, R4_BEFORE
+        from .inference import before_issue_17
 
-        base = load(cal.scenario)
-        base = base.override(BASELINES[cal.robot][R4_BEFORE if cal.robot == "r4" else PAR2_BEFORE][cal.scenario])
+        base = load(cal.scenario).override(before_issue_17(cal.scenario))
     else:
         base = scenario
     gains = {}

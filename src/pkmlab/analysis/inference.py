@@ -255,7 +255,6 @@ def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str
 
     before = list(BASELINES[hyp.robot][hyp.base].get(scenario.name, ()) if hyp.base else ())
     out = before + list(hyp.fixed)
-    base = scenario.override(before) if before else scenario  # the gains a fraction is of (fixed may be partial)
     res = None
     for u in hyp.unknowns:
         v = values[u.name]
@@ -263,7 +262,8 @@ def assignments(scenario, hyp: Hypothesis, values: dict[str, float]) -> list[str
             text = f"[{float(v)!r}]" if u.listed else f"{float(v)!r}"
             out.extend(f"{p}={text}" for p in (u.path, *u.also))
             continue
-        res = res or resolve(base)
+        # the gains a fraction is of: the base robot's (fixed may be a partial table, so not with it)
+        res = res or resolve(scenario.override(before) if before else scenario)
         kind = _controller_kind(u.path)
         for c in res.controllers:
             if c.kind.kind != kind:
@@ -361,6 +361,15 @@ built-in scenarios become)."""
 VARIANTS = {"r4-rigid": ("r4", "rigid"), "r4-soft-30.8hz": ("r4", R4_BEFORE),
             "par2-rigid": ("par2", "rigid"), "par2-zeta-0.033": ("par2", PAR2_BEFORE)}
 """The baselines by short name, for ``pkmlab run SCENARIO --variant NAME``."""
+
+
+def before_issue_17(scenario: str) -> list[str] | None:
+    """The assignments that put a built-in paper scenario on its robot before issue 17's fit (the
+    ``R4_BEFORE`` / ``PAR2_BEFORE`` baseline); None for a scenario that has none."""
+    for robot, label in (("r4", R4_BEFORE), ("par2", PAR2_BEFORE)):
+        if scenario in BASELINES[robot][label]:
+            return list(BASELINES[robot][label][scenario])
+    return None
 
 
 def variant_assignments(name: str, scenario: str) -> list[str]:
@@ -604,5 +613,5 @@ def fit(hyp: Hypothesis, evidence: Evidence | None = None, budget: int = 60, see
 
 __all__ = ["MAX_UNKNOWNS", "UNMEASURED_LOSS", "Unknown", "Hypothesis", "HYPOTHESES", "assignments",
            "training_scenarios", "run_candidate", "predict", "item_loss", "residual", "record", "loss", "read_cache",
-           "Evaluator", "fit", "code_stamp", "BASELINES", "VARIANTS", "variant_assignments",
+           "Evaluator", "fit", "code_stamp", "BASELINES", "VARIANTS", "variant_assignments", "before_issue_17",
            "run_fixed", "run_assigned", "baseline_record", "stored"]
