@@ -122,3 +122,39 @@ def test_plate_acceleration_is_second_derivative_of_fk():
     x = lambda t: ROBOT.forward_kinematics(q0 + qd * t + 0.5 * qdd * t**2)  # noqa: E731
     fd = (x(h) - 2 * x(0) + x(-h)) / h**2
     assert _rel(ROBOT.plate_acceleration(q0, qd, qdd), fd) < 1e-5
+
+
+def _sample_by_sample(robot, X, Xd, Xdd):
+    """The joint motion as ``Par2``'s one-point methods give it, and the first sample ``contains`` refuses."""
+    ws = robot.workspace
+    Q, Qd, Qdd = (np.empty_like(X) for _ in range(3))
+    for k in range(len(X)):
+        if not ws.contains(X[k]):
+            return k, None
+        Q[k] = robot.inverse_kinematics(X[k])
+        J = robot.jacobian(Q[k])
+        Qd[k] = np.linalg.solve(J, Xd[k])
+        Qdd[k] = np.linalg.solve(J, Xdd[k] - robot.jacobian_derivative(Q[k], Qd[k]) @ Qd[k])
+    return -1, (Q, Qd, Qdd)
+
+
+def test_joint_motion_is_the_one_point_methods_bit_for_bit_and_refuses_the_same_first_sample():
+    robot = Par2()
+    rng = np.random.default_rng(3)
+    X = robot.workspace.sample(200, rng)
+    Xd, Xdd = rng.normal(0, 2.0, X.shape), rng.normal(0, 200.0, X.shape)
+    bad, want = _sample_by_sample(robot, X, Xd, Xdd)
+    assert bad == -1
+    for a, b in zip(robot.joint_motion(X, Xd, Xdd), want):
+        assert np.array_equal(a, b)
+    # one point outside in each way contains() knows: unreachable, beyond a joint limit, near a singularity
+    box = rng.uniform([-0.6, -1.35], [0.6, -0.25], (4000, 2))
+    outside = [x for x in box if not robot.workspace.contains(x)]
+    assert len(outside) > 100
+    for x in outside[:40] + [np.array([np.nan, -0.7])]:
+        Y = X.copy()
+        Y[57] = x
+        if np.all(np.isfinite(x)):  # (the one-point methods refuse a NaN point with a ValueError)
+            assert _sample_by_sample(robot, Y, Xd, Xdd)[0] == 57
+        with pytest.raises(WorkspaceError, match=r"leaves the workspace at t = 0\.0570 s, point \("):
+            robot.joint_motion(Y, Xd, Xdd, t=np.arange(len(Y)) * 1e-3)

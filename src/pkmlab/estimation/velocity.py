@@ -20,6 +20,7 @@ quantisation noise amplified by 1/Ts.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -75,16 +76,26 @@ class HGOGains:
         if self.method == "euler":
             # z_k = z_{k-1} + Ts (A z_{k-1} + B q_k)
             return np.eye(2) + Ts * A, Ts * B, Ts * Ts * B
-        F = np.zeros((4, 4))
-        F[:2, :2] = A
-        F[:2, 2] = B
-        F[2, 3] = 1.0
-        E = expm(F * Ts)
+        E = _foh_exponential(self.alpha1, self.alpha2, self.eps, float(Ts))
         return E[:2, :2].copy(), E[:2, 2].copy(), E[:2, 3].copy()
 
     def lag_under_constant_acceleration(self, qdd: float) -> float:
         """Steady-state velocity error q' - x2 [rad/s] of the continuous observer under q'' = const."""
         return self.alpha1 * self.eps * qdd / self.alpha2
+
+
+@functools.lru_cache(maxsize=256)
+def _foh_exponential(alpha1: float, alpha2: float, eps: float, Ts: float) -> np.ndarray:
+    """expm(F Ts) of the observer's first-order-hold augmentation F = [[A, B, 0], [0, 0, 1], [0, 0, 0]]
+    (read only: shared by every observer of these gains; a calibration builds hundreds of them)."""
+    A = np.array([[-alpha1 / eps, 1.0], [-alpha2 / eps**2, 0.0]])
+    F = np.zeros((4, 4))
+    F[:2, :2] = A
+    F[:2, 2] = [alpha1 / eps, alpha2 / eps**2]
+    F[2, 3] = 1.0
+    E = expm(F * Ts)
+    E.setflags(write=False)
+    return E
 
 
 @njit(cache=True)

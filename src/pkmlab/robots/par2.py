@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
@@ -107,6 +108,10 @@ class Par2Params:
     """Forward-kinematics branch: -1 = plate below the elbows (the robot's assembly mode), +1 = above."""
     joint_limits: tuple[float, float] = (math.radians(-15.0), math.radians(95.0))
     """[rad]: mechanical stops of each actuated joint (same for both). Chosen."""
+
+    KINEMATIC: ClassVar[tuple[str, ...]] = ("base_half_width", "plate_half_width", "arm_length", "rod_length",
+                                            "working_mode", "assembly_mode", "joint_limits")
+    """The fields the kinematics and the workspace depend on (``robots.validation.check_workspace``'s cache)."""
 
     def __post_init__(self):
         """Refuse values without a meaning (ConfigError naming the field, what was expected and
@@ -392,6 +397,30 @@ def _forward_dynamics(p, q, qd, tau, assembly, qdd):
     return OK
 
 
+@njit(cache=True)
+def _motion_kinematics(p, mode, assembly, lo, hi, X, Q, XF, J):
+    """Pass 1 of ``Par2.joint_motion``, per sample k: Q[k] = IK(X[k]), the joint limits [lo, hi],
+    XF[k] = FK(Q[k]) and J[k] = J(Q[k]) (at XF[k], as ``Par2.jacobian``). Returns the first sample that
+    fails one of them (or is not finite), -1 if none."""
+    for k in range(X.shape[0]):
+        if not (math.isfinite(X[k, 0]) and math.isfinite(X[k, 1])):
+            return k
+        if _ik(p, X[k], mode, Q[k]) != OK:
+            return k
+        if Q[k, 0] < lo or Q[k, 0] > hi or Q[k, 1] < lo or Q[k, 1] > hi:
+            return k
+        if _fk(p, Q[k], assembly, XF[k]) != OK or _jacobian(p, Q[k], XF[k], J[k]) != OK:
+            return k
+    return -1
+
+
+@njit(cache=True)
+def _motion_jacobian_dot(p, Q, Qd, XF, J, Jd):
+    """Pass 2 of ``Par2.joint_motion``: Jd[k] = J'(Q[k], Qd[k]) (as ``Par2.jacobian_derivative``)."""
+    for k in range(Q.shape[0]):
+        _jacobian_dot(p, Q[k], Qd[k], XF[k], J[k], Jd[k])
+
+
 def _at_x(x) -> str:
     return f"point x = ({x[0]:.4f}, {x[1]:.4f}) m"
 
@@ -476,6 +505,41 @@ class Par2:
         Jd = np.empty((2, 2))
         _jacobian_dot(self._p, q, qd, x, J, Jd)
         return Jd
+
+    def joint_motion(self, X, Xd, Xdd, t=None):
+        """Joint motion (Q, Qd, Qdd) (N x 2) [rad, rad/s, rad/s^2] of the plate motion X, Xd, Xdd (N x 2):
+        q = IK(x), q' = J^-1 x', q'' = J^-1 (x'' - J' q') (the forward Jacobian, x' = J q'), every sample
+        checked as ``workspace.contains`` does (a solution in the working mode, the joint limits, the
+        inverse condition number >= ``workspace.min_conditioning``, FK(q) back at x). The kinematics are
+        compiled, the 2x2 solves and the condition numbers batched in numpy: ~100x faster than sample by
+        sample. t (N,) [s], optional: only to name the time of a bad sample. Raises WorkspaceError naming
+        the first sample outside the workspace (its time or index and its point)."""
+        X, Xd, Xdd = (np.ascontiguousarray(np.asarray(a, dtype=float)) for a in (X, Xd, Xdd))
+        for name, a in (("X", X), ("Xd", Xd), ("Xdd", Xdd)):
+            if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] != X.shape[0]:
+                raise ValueError(f"{name} must be N x 2 with the same N as X {X.shape}, got shape {a.shape}")
+        if not (np.all(np.isfinite(Xd)) and np.all(np.isfinite(Xdd))):
+            raise ValueError(f"{self.name}: non-finite plate velocity or acceleration in the motion")
+        N = X.shape[0]
+        Q, XF, J, Jd = np.empty((N, 2)), np.empty((N, 2)), np.empty((N, 2, 2)), np.empty((N, 2, 2))
+        lo, hi = self.params.joint_limits
+        bad = _motion_kinematics(self._p, self._mode, float(self.params.assembly_mode), float(lo), float(hi), X, Q,
+                                 XF, J)
+        m = N if bad < 0 else bad  # the samples before the first failure: the checks numpy does
+        ok = np.ones(m, bool)
+        if m:
+            sv = np.linalg.svd(J[:m], compute_uv=False)
+            ok = (sv[:, -1] / sv[:, 0] >= Par2Workspace.min_conditioning) & np.all(
+                np.abs(XF[:m] - X[:m]) <= 1e-9 + 1e-5 * np.abs(X[:m]), axis=1)  # np.allclose(FK(q), x, atol=1e-9)
+        if not np.all(ok) or bad >= 0:
+            k = int(np.argmin(ok)) if not np.all(ok) else bad
+            pt = ", ".join(f"{v:.4f}" for v in X[k])
+            where = f"t = {float(np.asarray(t, float).reshape(-1)[k]):.4f} s" if t is not None else f"sample {k}"
+            raise WorkspaceError(f"{self.name}: the trajectory leaves the workspace at {where}, point ({pt}) m")
+        Qd = np.linalg.solve(J, Xd[:, :, None])[:, :, 0]
+        _motion_jacobian_dot(self._p, Q, Qd, XF, J, Jd)
+        Qdd = np.linalg.solve(J, Xdd[:, :, None] - Jd @ Qd[:, :, None])[:, :, 0]
+        return Q, Qd, Qdd
 
     # -- dynamics -----------------------------------------------------------
     def _terms(self, q, qd):

@@ -24,7 +24,8 @@ AXIS_SAMPLES = 201
 """Points of the robot's axis where a workspace is looked for (``check_workspace``)."""
 _GOOD: set = set()
 """(class name, params) of the robots found to have a workspace (the parameters are frozen and hashable:
-a robot's copies, with_params or a payload, cost nothing more)."""
+a robot's copies, with_params or a payload, cost nothing more); (class name, the ``KINEMATIC`` fields'
+values) where the parameters name them (PAR2: a calibration's candidates differ in masses only)."""
 
 
 def check_workspace(robot) -> None:
@@ -38,8 +39,9 @@ def check_workspace(robot) -> None:
     point is beyond its joint limits or singular, and every trajectory would then be refused point by
     point. The message names the field (joint_limits when every point is beyond them, else the
     forearm's or the rods' length), the workspace's bound and the best point found."""
+    kin = getattr(type(robot.params), "KINEMATIC", None)  # the fields the workspace depends on, where known
     try:
-        key = (type(robot).__name__, robot.params)
+        key = (type(robot).__name__, robot.params if kin is None else tuple(getattr(robot.params, f) for f in kin))
         if key in _GOOD:
             return
     except TypeError:  # a list inside the parameters: not cached

@@ -59,8 +59,8 @@ def joint_reference(robot, traj: CartesianTrajectory, t: np.ndarray) -> Referenc
     """Sample ``traj`` (a CartesianTrajectory, VerticalOscillation or anything with ``sample``) at t
     and map it to the joints of ``robot``.
 
-    Robots with a compiled ``joint_motion`` (the Delta family) map all samples in one call (~1.5 us per
-    sample, with the same workspace checks); the others (PAR2) go sample by sample in Python.
+    Robots with a compiled ``joint_motion`` (the Delta family, PAR2) map all samples in one call (~1.5 us
+    per sample, with the same workspace checks); any other robot goes sample by sample in Python.
     Raises WorkspaceError naming the first sample (time and point) outside the robot's workspace.
     """
     t = np.asarray(t, dtype=float)
