@@ -238,16 +238,6 @@ def test_bad_scenario_tables(sets, expected):
     assert expected in msg and "\n" not in msg, msg
 
 
-@pytest.mark.parametrize("model", ["elastic", "rigid"])
-def test_the_five_bar_refuses_the_table(model):
-    """Not modelled on PAR2 yet: a given table is refused, not ignored (even all zeros)."""
-    sets = [f"plant.model={model}"] + (["plant.params={}"] if model == "rigid" else [])
-    with pytest.raises(ConfigError) as e:
-        resolve(Scenario.builtin("par2-20g").override(sets + ["plant.passive_friction={}"]), place=False)
-    assert "plant.passive_friction: expected no table: passive-joint friction is not available on the five-bar " \
-           "plant yet" in str(e.value) and "\n" not in str(e.value)
-
-
 def test_a_scenario_reaches_the_plant():
     """``[plant.passive_friction]`` on the rigid plant: resolved, built into the plant, and written back by
     to_toml; absent, the scenario's TOML has no such table (existing scenarios' text unchanged)."""

@@ -455,8 +455,9 @@ class ElasticPar2Plant(_ElasticPlant):
     """PAR2 with elastic transmissions: torque commands in, quantised encoder angles of the *motors* out
     (the drives and encoders of ``Par2Plant``). ``elastic`` as for ``ElasticDeltaPlant``; a rigid
     setting is a ``Par2Plant`` inside. Not a Par2Plant: the compiled loop
-    ``simulation.par2_loop.simulate_par2`` runs it with the elastic kernels. ``play``: as for
-    ``ElasticDeltaPlant`` (plant/play.py)."""
+    ``simulation.par2_loop.simulate_par2`` runs it with the elastic kernels. ``passive_friction``: the
+    passive joints' friction (plant/passive_friction.py, "The five-bar"; None or all 0: none), its
+    dissipation in the state's ``loss``. ``play``: as for ``ElasticDeltaPlant`` (plant/play.py)."""
 
     robot: Par2
     Ts: float = 0.5e-3
@@ -465,17 +466,20 @@ class ElasticPar2Plant(_ElasticPlant):
     encoder: EncoderParams = field(default_factory=EncoderParams)
     seed: int = 0
     elastic: ElasticParams = field(default_factory=ElasticParams)
+    passive_friction: PassiveFrictionParams | None = None
     play: PlayParams | None = None
 
     def __post_init__(self):
         self.n_joints = 2
         self.n_dof = 2
-        if self._init_transmission(Par2Plant):
+        pf = checked(self, self.passive_friction)
+        if self._init_transmission(Par2Plant, passive_friction=pf):
             return
+        self._e = np.concatenate([self._e, vector_of(pf)])  # + the passive friction, if any, after the drive errors
         self._append_play()
         self._ith = 4
         self._K = np.empty(48)
-        self._scratch = (np.empty(12), np.empty(2), np.empty(2), np.empty((4, 2)))
+        self._scratch = (np.empty(12), np.empty(2), np.empty(2), np.empty((5, 2)))
         self._J = np.empty((2, 2))
         self._Jd = np.empty((2, 2))
         self._x = np.empty(2)
@@ -527,7 +531,7 @@ class ElasticPar2Plant(_ElasticPlant):
         y = np.array(self.y if y is None else y, dtype=float)
         tau = y[8:10].copy() if tau is None else np.asarray(tau, dtype=float)
         K = np.empty(12)
-        R = np.empty((4, 2))
+        R = np.empty((5, 2))
         st = elastic_par2_derivative(self._pa, self._e, y, tau, R, K, 0, R)
         if st != OK:
             raise ValueError(f"the elastic plant's dynamics failed at q = {y[0:2]} (status {st})")

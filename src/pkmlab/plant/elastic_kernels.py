@@ -11,8 +11,8 @@ and the five-bar, and the parameter vector e they read (``_elastic_vector``, ind
 tau_m is the motors' torque: the drives' tau (the current loop's state), or with the drive errors
 packed in e from E_DRV on, (1 + e_j) tau_j + tau_cog,j(theta_j) (plant/drive_errors.py, D1).
 
-(the Delta family's loss' also - the passive joints' friction power where e carries it after the
-drive errors, from ``packed_end(e, E_DRV, n)``: plant/passive_friction.py)
+(loss' also - the passive joints' friction power, where e carries it after the drive errors, from
+``packed_end(e, E_DRV, n)``: plant/passive_friction.py; on the five-bar its torques Q join tau_s in E3)
 
 With play (plant/play.py) packed last in e from e[E_PLAY] on (E_PLAY: 0 without it), (E1) becomes the
 dead-zone spring tau_s,i = k dz(theta_i - q_i) + c g (theta_i' - q_i') (P1) and the loss' term
@@ -37,8 +37,8 @@ from ..robots.par2 import Par2, _fk, _jacobian, _jacobian_dot
 from .delta_plant import plate_derivative, rk4_advance
 from .drive_errors import drive_errors_on, drive_torque, packed_end
 from .elastic_params import Transmission
-from .par2_plant import par2_mechanism_derivative
-from .passive_friction import passive_friction_legs
+from .par2_plant import R_PF, par2_mechanism_derivative
+from .passive_friction import par2_passive_friction, passive_friction_legs
 from .play import dead_zone
 
 def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
@@ -53,8 +53,8 @@ def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
 
 E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE, E_PLAY = range(9)
 E_DRV = 9
-"""where the drive errors (``drive_errors.pack``) start in the plants' e (``_elastic_vector`` + them); a
-Delta plant's passive-joint friction vector may follow them (from ``packed_end(e, E_DRV, n)``)."""
+"""where the drive errors (``drive_errors.pack``) start in the plants' e (``_elastic_vector`` + them); the
+passive-joint friction vector may follow them (from ``packed_end(e, E_DRV, n)``)."""
 E_RTS = 2
 """the row of the elastic PAR2 kernels' scratch R that holds the spring torques."""
 
@@ -182,8 +182,10 @@ def elastic_par2_derivative(pa, e, src, tau, R, K, o, W):
     """K[o:o + 12] = dy/dt of y = [q, q', theta, theta', tau, work, loss] under the applied torques
     tau (2,): the arm-side robot pa's dynamics (``par2._forward_dynamics``, no friction) under the
     spring torques (E1, E3), the motors (E2). e: ``_elastic_vector`` with the assembly mode at
-    E_MODE; R (4, 2): scratch (q, q', tau_s, q''), left holding tau_s in R[E_RTS] = R[2]; W: unused
-    (``rk4_advance``'s signature). Returns OK or the dynamics' status."""
+    E_MODE (+ the drive errors, the passive friction and the play, each if on); with a passive-joint
+    friction the mechanism sees tau_s + Q (F5 of plant/passive_friction.py, in R[R_PF]) and its
+    dissipation joins the loss. R (5, 2): scratch (q, q', tau_s, q'', tau_s + Q), left holding tau_s in
+    R[E_RTS] = R[2]; W: unused (``rk4_advance``'s signature). Returns OK or the dynamics' status."""
     k, c, ijm, fv, fd, vs = e[E_K], e[E_C], e[E_IJM], e[E_FV], e[E_FD], e[E_VS]
     drv = e.shape[0] > E_DRV and drive_errors_on(e, E_DRV)
     po = int(e[E_PLAY])  # the play's offset (plant/play.py), 0: none
@@ -206,7 +208,17 @@ def elastic_par2_derivative(pa, e, src, tau, R, K, o, W):
         K[o + 6 + i] = (tm - fr - ts[i]) * ijm
         K[o + 8 + i] = 0.0
         pw += tm * thd
-    st = par2_mechanism_derivative(pa, e[E_MODE], src, ts, R, K, o)  # under the spring torques (E3)
+    mech = ts
+    fo = packed_end(e, E_DRV, 2) if e.shape[0] > E_DRV else E_DRV  # where the passive friction starts, if any
+    if fo < (po if po else e.shape[0]):  # the passive joints' friction (plant/passive_friction.py), after the drive errors
+        st, Q0, Q1, power = par2_passive_friction(pa, e, fo, e[E_MODE], src)
+        if st != OK:
+            return st
+        mech = R[R_PF]
+        mech[0] = ts[0] + Q0
+        mech[1] = ts[1] + Q1
+        loss -= power
+    st = par2_mechanism_derivative(pa, e[E_MODE], src, mech, R, K, o)  # under the spring torques (E3)
     if st != OK:
         return st
     K[o + 10] = pw
@@ -217,14 +229,14 @@ def elastic_par2_derivative(pa, e, src, tau, R, K, o, W):
 @njit(cache=True, error_model="numpy", _nrt=False)
 def elastic_par2_advance(pa, e, y, u, ftab, dt, nsub, K, yt, tau0, tau, R):
     """nsub RK4 sub-steps of dt on the elastic PAR2 state y (12,) with the command u held
-    (``rk4_advance``, as ``par2_advance``). K (48,), yt (12,), tau0, tau (2,), R (4, 2): scratch.
+    (``rk4_advance``, as ``par2_advance``). K (48,), yt (12,), tau0, tau (2,), R (5, 2): scratch.
     Returns the first non-OK status."""
     return rk4_advance(elastic_par2_derivative, pa, e, y, u, ftab, dt, nsub, 8, False, K, yt, tau0, tau, R, R)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def elastic_par2_outputs(pa, e, y, x_out, xdd_out, K, R, J, Jd):
-    """Plate position and acceleration x'' = J q'' + J' q' at y (q'' of the elastic dynamics); R (4, 2)
+    """Plate position and acceleration x'' = J q'' + J' q' at y (q'' of the elastic dynamics); R (5, 2)
     and K (12 or more,): ``elastic_par2_derivative``'s, left holding tau_s and f(y); J, Jd (2, 2): scratch."""
     st = elastic_par2_derivative(pa, e, y, y[8:10], R, K, 0, R)
     if st != OK:

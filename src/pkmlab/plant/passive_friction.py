@@ -59,6 +59,9 @@ from numba import njit
 from ..robots.delta_dynamics import (LEG_PITCH, TANH_ONE, TANH_SMALL, W_BT, W_BX, W_BY, W_BZ, W_J0, W_J1, W_J2, W_TX,
                                      W_TY, W_TZ, W_W, _TP, _TQ, leg_scratch, plant_legs_kernel)
 from ..robots.delta_parameters import LG_CA, LG_SA, N_LEG, N_SCALAR, OK, P_N
+from ..robots.par2 import OK as P2_OK, P_B as P2_B
+from ..robots.par2 import _closure_leg as _p2_closure_leg, _fk_elbows as _p2_fk_elbows
+from ..robots.par2 import _jacobian_scalars as _p2_jacobian_scalars, _leg as _p2_leg
 from ..errors import ConfigError
 from ..validation import check_in_range, check_positive
 
@@ -114,6 +117,9 @@ class PassiveFrictionParams:
 
 TYPICAL = PassiveFrictionParams(elbow_coulomb=0.03, elbow_viscous=3e-4, ball_coulomb=0.03, ball_viscous=3e-4)
 """Plausible values for a small fast Delta (module docstring): chosen, not measured."""
+TYPICAL_PAR2 = PassiveFrictionParams(elbow_coulomb=0.02, elbow_viscous=5e-4, ball_coulomb=0.02, ball_viscous=5e-4)
+"""Plausible values for the five-bar PAR2's passive revolute joints (rolling bearings; module docstring,
+"The five-bar"): chosen, not measured."""
 
 
 @njit(cache=True, inline="always")
@@ -233,6 +239,91 @@ def passive_friction_force_kernel(p, e, s, W, Q):
     return power
 
 
+# ---------------------------------------------------------------------------
+# The five-bar (PAR2): planar revolute joints, scalar rates
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _par2_rates(p, mode, src):
+    """The five-bar's passive joint rates at src = [q (2), q' (2), ...] (module docstring, "The five-bar"):
+    (status, w_E,1, w_E,2, theta_1', theta_2', k_1, k_2, J (4), r_1 / |r_1|^2 (2), r_2 / |r_2|^2 (2)),
+    k_i = (r_i x t_i) / |r_i|^2 [-]. Status: the forward kinematics' or the Jacobian's (par2.py)."""
+    s0, c0, sn0, bx0, bz0 = _p2_leg(p, src, 0)
+    s1, c1, sn1, bx1, bz1 = _p2_leg(p, src, 1)
+    st, x0, x1 = _p2_fk_elbows(p, bx0, bz0, bx1, bz1, mode)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r0x, r0z, t0x, t0z, b0 = _p2_closure_leg(p, s0, c0, sn0, bx0, bz0, x0, x1)
+    r1x, r1z, t1x, t1z, b1 = _p2_closure_leg(p, s1, c1, sn1, bx1, bz1, x0, x1)
+    st, J00, J01, J10, J11, _ = _p2_jacobian_scalars(p, r0x, r0z, b0, r1x, r1z, b1)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    qd0, qd1 = src[2], src[3]
+    vx = J00 * qd0 + J01 * qd1  # x' = J q'
+    vz = J10 * qd0 + J11 * qd1
+    il0 = 1.0 / (r0x * r0x + r0z * r0z)
+    il1 = 1.0 / (r1x * r1x + r1z * r1z)
+    u0x, u0z, u1x, u1z = r0x * il0, r0z * il0, r1x * il1, r1z * il1
+    k0 = u0x * t0z - u0z * t0x
+    k1 = u1x * t1z - u1z * t1x
+    th0 = u0x * vz - u0z * vx - k0 * qd0  # theta_i' = r_i x (x' - t_i q_i') / |r_i|^2   (F2)
+    th1 = u1x * vz - u1z * vx - k1 * qd1
+    return (P2_OK, th0 + s0 * qd0, th1 + s1 * qd1, th0, th1, k0, k1, J00, J01, J10, J11,  # w_E,i   (F3)
+            u0x, u0z, u1x, u1z)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def par2_passive_friction(p, e, eo, mode, src):
+    """The five-bar's generalised passive friction torques (Q_1, Q_2) [N m] on the joint-space dynamics
+    (F5) at src = [q (2), q' (2), ...], and their power Q . q' = sum_k tau_k w_k <= 0 [W] (F6):
+    (status, Q_1, Q_2, power). e[eo:eo + N_PF]: ``PassiveFrictionParams.vector()`` (in the PAR2 plants'
+    vectors after the drive errors, as the Delta plants'); elbow_* at both elbows, ball_* at the plate
+    joints (plate_half_width b > 0) or at the one end joint (b = 0); mode: the assembly mode."""
+    (st, wE0, wE1, th0, th1, k0, k1, J00, J01, J10, J11,
+     u0x, u0z, u1x, u1z) = _par2_rates(p, mode, src)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0
+    ec, ev, es, bc, bv, bs = e[eo + PF_EC], e[eo + PF_EV], e[eo + PF_ES], e[eo + PF_BC], e[eo + PF_BV], e[eo + PF_BS]
+    vst, vs = e[eo + PF_VST], e[eo + PF_VS]
+    cE0 = _friction_factor(ec, ev, es, vst, vs, wE0 * wE0)
+    cE1 = _friction_factor(ec, ev, es, vst, vs, wE1 * wE1)
+    tE0, tE1 = -cE0 * wE0, -cE1 * wE1  # (F4)
+    if p[P2_B] > 0.0:  # two plate joints, w_P,i = theta_i' (the plate translates)
+        cP0 = _friction_factor(bc, bv, bs, vst, vs, th0 * th0)
+        cP1 = _friction_factor(bc, bv, bs, vst, vs, th1 * th1)
+        T0 = tE0 - cP0 * th0  # the torques on theta_1', theta_2'
+        T1 = tE1 - cP1 * th1
+        power = -(cE0 * wE0 * wE0 + cE1 * wE1 * wE1 + cP0 * th0 * th0 + cP1 * th1 * th1)
+    else:  # one end joint between the two rods, w_P = theta_1' - theta_2'
+        wP = th0 - th1
+        cP = _friction_factor(bc, bv, bs, vst, vs, wP * wP)
+        T0 = tE0 - cP * wP
+        T1 = tE1 + cP * wP
+        power = -(cE0 * wE0 * wE0 + cE1 * wE1 * wE1 + cP * wP * wP)
+    mx = -(T0 * u0z + T1 * u1z)  # sum_i T_i d theta_i' / dx' = sum_i T_i (-r_iz, r_ix) / |r_i|^2
+    mz = T0 * u0x + T1 * u1x
+    Q0 = J00 * mx + J10 * mz - T0 * k0 - tE0  # + s_i tau_E,i: s_1 = -1, s_2 = +1   (F5)
+    Q1 = J01 * mx + J11 * mz - T1 * k1 + tE1
+    return P2_OK, Q0, Q1, power
+
+
+@njit(cache=True, error_model="numpy")
+def par2_passive_rates_kernel(p, mode, src, out):
+    """out = (w_E,1, w_E,2, theta_1', theta_2') [rad/s] at src = [q, q'] (the plate joints' rates are
+    theta_i', the end joint's theta_1' - theta_2'); returns the kinematics' status."""
+    st, wE0, wE1, th0, th1, _, _, _, _, _, _, _, _, _, _ = _par2_rates(p, mode, src)
+    out[0], out[1], out[2], out[3] = wE0, wE1, th0, th1
+    return st
+
+
+@njit(cache=True, error_model="numpy")
+def par2_passive_force_kernel(p, e, mode, src, Q):
+    """Q [N m] (2,) and the power [W] (returned; NaN off the workspace) of the friction e[0:N_PF] at src."""
+    st, Q[0], Q[1], power = par2_passive_friction(p, e, 0, mode, src)
+    return power if st == P2_OK else np.nan
+
+
 def checked(owner, value) -> "PassiveFrictionParams | None":
     """A plant's ``passive_friction`` field: PassiveFrictionParams or None, else ConfigError."""
     if value is not None and not isinstance(value, PassiveFrictionParams):
@@ -266,5 +357,25 @@ def passive_friction_force(robot, params: PassiveFrictionParams, x, xd) -> tuple
     return Q, float(power)
 
 
+def par2_passive_joint_rates(robot, q, qd) -> np.ndarray:
+    """(4,): the elbows' relative rates w_E,1, w_E,2 and the rods' absolute rates theta_1', theta_2'
+    [rad/s] of the five-bar ``robot`` (``Par2``) at the joint angles q [rad] and rates qd [rad/s]
+    (module docstring, F2-F3)."""
+    out = np.empty(4)
+    s = np.concatenate([np.asarray(q, float), np.asarray(qd, float)])
+    if par2_passive_rates_kernel(robot.p, float(robot.params.assembly_mode), s, out) != P2_OK:
+        raise ValueError(f"{robot.name}: no closure or a singular pose at q = {s[0:2]}")
+    return out
+
+
+def par2_passive_friction_force(robot, params: PassiveFrictionParams, q, qd) -> tuple[np.ndarray, float]:
+    """(Q [N m] (2,), power [W]) of the passive friction ``params`` on the five-bar ``robot`` at (q, q')."""
+    Q = np.empty(2)
+    s = np.concatenate([np.asarray(q, float), np.asarray(qd, float)])
+    power = par2_passive_force_kernel(robot.p, params.vector(), float(robot.params.assembly_mode), s, Q)
+    return Q, float(power)
+
+
 __all__ = ["PassiveFrictionParams", "TYPICAL", "N_PF", "checked", "vector_of", "passive_friction_legs", "passive_rates_kernel",
-           "passive_friction_force_kernel", "passive_joint_rates", "passive_friction_force"]
+           "passive_friction_force_kernel", "passive_joint_rates", "passive_friction_force", "par2_passive_friction",
+           "par2_passive_joint_rates", "par2_passive_friction_force", "TYPICAL_PAR2"]

@@ -13,7 +13,7 @@
 - the derived steps: which kinds give a value a gain can take (``VALUE_STEPS``), a built-in
   scenario's steps, each kind's parameters (``_step_params``: masses [kg], encoder bits);
 - ``_built``: a built object's own error re-raised at its key;
-- ``passive_friction``: the ``[plant.passive_friction]`` table, where the plant has it (the Delta plants);
+- ``passive_friction``: the ``[plant.passive_friction]`` table, where the plant has it (the built-in plants);
 - ``play``: the ``[plant.play]`` table, where the plant has it (the elastic plants).
 """
 
@@ -69,7 +69,7 @@ class Resolved:
     steps: dict[str, StepSpec]
     supervisor: SupervisorLimits | None = None
     faults: tuple[FaultParams, ...] = ()
-    passive_friction: PassiveFrictionParams | None = None  # [plant.passive_friction] (the Delta plants)
+    passive_friction: PassiveFrictionParams | None = None  # [plant.passive_friction] (the built-in plants)
     play: PlayParams | None = None  # [plant.play] (the elastic plants)
 
     @property
@@ -254,19 +254,19 @@ def _step_params(s: StepSpec, path: str, family: str) -> None:
             R.estimator(family, e, f"{path}.estimators[{j}]")
 
 
-PASSIVE_FRICTION_PLANTS = (("delta", "rigid"), ("delta", "elastic"))
+PASSIVE_FRICTION_PLANTS = (("delta", "rigid"), ("delta", "elastic"), ("five_bar", "rigid"), ("five_bar", "elastic"))
 """The plants (family, plant.model) that model the passive joints' friction (plant/passive_friction.py)."""
 
 
 def passive_friction(family: str, plant: R.PlantKind, table: dict | None) -> PassiveFrictionParams | None:
     """The ``[plant.passive_friction]`` table built (None if absent); ScenarioError on a plant that does
-    not model it (the five-bar's and plug-in plants, for now): a given table is never ignored."""
+    not model it (plug-in plants): a given table is never ignored."""
     if table is None:
         return None
     if (family, plant.kind) not in PASSIVE_FRICTION_PLANTS or not R.is_builtin(plant):
-        what = "the five-bar plant" if family == "five_bar" else f"the {family} {plant.kind!r} plant"
-        raise ScenarioError("plant.passive_friction", f"no table: passive-joint friction is not available on {what} "
-                            "yet (only on the Delta family's rigid and elastic plants)", table)
+        raise ScenarioError("plant.passive_friction", f"no table: passive-joint friction is not available on the "
+                            f"{family} {plant.kind!r} plant (only on the built-in rigid and elastic plants of the "
+                            "Delta family and the five-bar)", table)
     return build(PassiveFrictionParams, table, "plant.passive_friction", label="passive friction")
 
 

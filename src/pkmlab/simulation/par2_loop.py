@@ -69,8 +69,9 @@ def par2_closed_loop(elastic, p, e, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts,
                      y, Qr, Qdr, Qddr, sup_lim, sup_state, th_lo, th_hi, hold_n,
                      L_qm, L_q, L_qd, L_qde, L_x, L_xdd, L_u, L_tau, L_work, L_int):
     """Run len(Qr) periods from the plant state y, updated in place: rigid (elastic False: y = [q, q',
-    tau, work] (7,), p the robot's packed vector, e = [assembly mode, drive errors]) or elastic (y = [q, q', theta,
-    theta', tau, work, loss] (12,), p the arm-side robot's vector, e the elastic vector).
+    tau, work] (7,), or [q, q', tau, work, loss] (8,) with a passive-joint friction, p the robot's packed
+    vector, e = ``Par2Plant._e``) or elastic (y = [q, q', theta, theta', tau, work, loss] (12,), p the
+    arm-side robot's vector, e the elastic vector).
 
     obs: OBS_HGO (Phi, Gu, Gv: its discrete matrices) or OBS_BD. noise (N + 1 or 1, 2) [rad]. The
     supervisor (sup_lim, sup_state: see delta_closed_loop; the Dual Mode's ||theta|| is its one
@@ -85,7 +86,7 @@ def par2_closed_loop(elastic, p, e, kind, g, a_nom, theta, obs, Phi, Gu, Gv, Ts,
     yt = np.empty(m)
     tau0 = np.empty(2)
     taus = np.empty(2)
-    R = np.empty((4, 2))
+    R = np.empty((5, 2))  # the PAR2 kernels' scratch (R_PF: the torques with the passive friction)
     J = np.empty((2, 2))
     Jd = np.empty((2, 2))
     ftab = np.empty(2 * nsub + 1)
