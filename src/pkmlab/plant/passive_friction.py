@@ -1,7 +1,8 @@
-"""Friction in the passive joints of the Delta family (elbows and plate joints), mapped through the
-kinematics: a plant option, off by default (``DeltaFamilyPlant(passive_friction=...)`` and
-``ElasticDeltaPlant(..., passive_friction=...)``, a scenario's ``[plant.passive_friction]``; not on the
-five-bar yet).
+"""Friction in the passive joints of the Delta family (elbows and plate joints) and of the five-bar PAR2
+(elbows and plate joints, or the one end joint), mapped through the kinematics: a plant option, off by
+default (``DeltaFamilyPlant(passive_friction=...)``, ``ElasticDeltaPlant(..., passive_friction=...)``,
+``Par2Plant(..., passive_friction=...)``, ``ElasticPar2Plant(..., passive_friction=...)``, a scenario's
+``[plant.passive_friction]``). The five-bar's model is in its own section below ("The five-bar").
 
 Units: N m, N m s/rad, rad/s, W. The motor-side friction of ``delta_parameters`` (f_v, f_d) acts on
 the actuated joints; this acts on the 2 n passive joints, which the thin-rod forearm of
@@ -46,6 +47,61 @@ representative joint load, since the model's torques do not depend on the joint 
 Default: all 0 (off: every plant unchanged bit for bit). ``TYPICAL``, the values the docs and tests
 use as "plausible": f_c = 0.03 N m and f_v = 3e-4 N m s/rad at both kinds, no Stribeck, v_s = 0.02 rad/s
 (the motor friction's smoothing velocity of R4) -- the middle of the ranges above, chosen, not measured.
+
+The five-bar (PAR2, robots/par2.py; state q = (q_1, q_2), side s_1 = -1, s_2 = +1). Every passive joint
+is a revolute joint about the plane's normal, so each relative rate is a scalar [rad/s]. Angles are
+measured in the plane xOz from +x towards +z (one convention for every link): the arm's angle alpha_i of
+B_i - A_i = L (s_i cos q_i, -sin q_i) has rate
+
+    alpha_i' = -s_i q_i'                                                                  (F1)
+
+(q_i is positive downwards on both sides, mirrored on the left). The rod r_i = C_i - B_i (|r_i| = l,
+C_i = x + (s_i b, 0), x = FK(q)) has the absolute angle theta_i = atan2(r_iz, r_ix). Differentiating the
+closure |r_i| = l is what gives the plate velocity x' = J q' (par2.py, J = A^-1 B); the rod's rate is
+then r_i' = x' - t_i q_i' (t_i = dB_i/dq_i) and, the plane's cross product r x v = r_x v_z - r_z v_x,
+
+    theta_i' = r_i x r_i' / |r_i|^2 = (r_i x J q') / |r_i|^2 - k_i q_i',   k_i = (r_i x t_i) / |r_i|^2      (F2)
+
+linear in q'. The passive joints and their relative rates w_k = A_k q' (A_k (1, 2) rows):
+
+    elbow i (rod i relative to arm i):              w_E,i = theta_i' - alpha_i' = theta_i' + s_i q_i'
+    plate joint i (rod i relative to the plate):    w_P,i = theta_i'          (b > 0: the plate translates)
+    end joint (rod 1 relative to rod 2):            w_P   = theta_1' - theta_2'  (b = 0)              (F3)
+
+In the leg's own convention (phi_i the rod's angle measured as q_i is) w_E,i = -s_i (phi_i' - q_i'):
+the same magnitude. Which joints exist at the plate depends on the geometry: with b > 0 the rods end
+on a plate that only translates (par2.py: on the real robot two passive arms keep it in its plane), at
+two joints C_i, each turning by theta_i'; with b = 0 (the classic five-bar, par2.py) the two rods meet
+at one joint, which turns by theta_1' - theta_2'. The parameters: ``elbow_*`` at both elbows, ``ball_*``
+at the plate joints (each) or the end joint; the same friction law as above, in one dimension,
+
+    tau_k = -c_k(|w_k|) w_k,   c_k the bracket above (f_c, f_v, f_s of the joint's kind)          (F4)
+
+The generalised torques on the joint-space dynamics D q'' + h = tau_m + Q (eq. 1 of par2.py; the elastic
+plant: tau_s + Q in E3) by virtual power, Q = sum_k A_k^T tau_k: with T_i the torque on theta_i'
+(T_i = tau_E,i + tau_P,i at plate joints; T_1 = tau_E,1 + tau_P, T_2 = tau_E,2 - tau_P at the end joint)
+and m = sum_i T_i (-r_iz, r_ix) / |r_i|^2,
+
+    Q_j = (J^T m)_j - T_j k_j + s_j tau_E,j                                                         (F5)
+    Q . q' = sum_k tau_k w_k = -sum_k c_k w_k^2 <= 0                                                (F6)
+
+The rigid plant adds Q to the motor torques the mechanism sees and integrates -Q . q' in a last state
+entry (``Par2Plant.passive_loss``: y = [q, q', tau, work, loss]), the elastic plant adds it to the spring
+torques and to its ``loss`` (E5), so work = kinetic + gravity (+ spring) energy change + the losses.
+The kinematics are evaluated again for Q (FK, J) at each RK4 stage: about 1.7-1.9 x the cost of a
+period with the option on, nothing with it off.
+
+Plausible ranges for PAR2 (direct drives of ~500 N m, arms of 0.28 m: joint loads F of ~0.2-1.5 kN
+over a 20 G cycle; the paper gives no number): PAR2's passive joints are revolute, on rolling bearings
+(ball or needle bearings, shaft d of 10-20 mm), whose running torque is M = mu F d / 2 with mu ~
+0.0015 (deep groove ball), 0.0020 (angular contact), 0.0025 (needle roller with cage) (SKF rolling
+bearings catalogue, "Friction", the constant-coefficient estimate): 1.5e-3 - 4e-2 N m per joint, plus
+the seals' M_seal = K_S1 d_s^beta + K_S2 (same catalogue; of the order of 5e-3 - 1.5e-2 N m per
+contact seal at d_s of 12-20 mm) and more with preloaded pairs: f_c ~ 2e-3 - 5e-2 N m; viscous (grease
+drag) 1e-4 - 1e-3 N m s/rad; no Stribeck data (a rolling bearing's breakaway torque is close to its
+running torque: f_s 0). ``TYPICAL_PAR2``: f_c = 0.02 N m, f_v = 5e-4 N m s/rad at every joint, chosen in
+these ranges, not measured. The torque does not grow with the joint load here (a limitation, as for
+the Delta family).
 """
 
 from __future__ import annotations
@@ -74,7 +130,8 @@ _FIELDS = ("elbow_coulomb", "elbow_viscous", "elbow_stribeck", "ball_coulomb", "
 @dataclass(frozen=True)
 class PassiveFrictionParams:
     """Friction of the passive joints (module docstring): per joint kind, ``elbow_*`` (forearm-arm)
-    and ``ball_*`` (forearm-plate).
+    and ``ball_*`` (forearm-plate). On the five-bar: ``elbow_*`` at both elbows (rod-arm), ``ball_*`` at
+    each rod-plate joint (plate_half_width b > 0) or at the one end joint between the rods (b = 0).
 
     *_coulomb: f_c [N m] in [0, 10]; *_viscous: f_v [N m s/rad] in [0, 1]; *_stribeck: f_s [N m] in
     [0, 10], the breakaway torque's excess over f_c; stribeck_velocity v_st [rad/s] and
