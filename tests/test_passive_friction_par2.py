@@ -91,6 +91,12 @@ def test_compiled_loop_is_the_python_plant_bit_for_bit_with_friction(par2, elast
     assert float(np.max(np.abs(b.x_true - c.x_true))) > 1e-5
     loss = plant.energy()["loss"] if elastic else plant.passive_loss
     assert loss > 0.0
+    if elastic:  # a rigid setting runs the rigid plant inside, with the friction
+        rig = E.ElasticPar2Plant(exp.true_robot, exp.Ts, exp.substeps, exp.actuator, exp.encoder, exp.seed,
+                                 E.ElasticParams(rigid=True), passive_friction=STRONG)
+        _same(simulate_par2(rig, exp.observer(), exp.controller("pd"), ref),
+              simulate_par2(_plant(exp, STRONG), exp.observer(), exp.controller("pd"), ref))
+        assert rig._rigid.passive_loss > 0.0
 
 
 def test_with_drive_errors_and_play_the_loops_agree(par2):

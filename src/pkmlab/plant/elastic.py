@@ -49,7 +49,9 @@ of the model is in
 * ``plant/elastic_kernels.py``: the compiled kernels of (E1)-(E5) (derivative, RK4 advance, outputs).
 
 Every name of those is importable from here too. Play (a dead band in the spring, P1-P5) is an option
-of both plants, ``play`` (``plant/play.py``; off by default: the plants unchanged bit for bit).
+of both plants, ``play`` (``plant/play.py``; off by default: the plants unchanged bit for bit), and so
+is the passive joints' friction, ``passive_friction`` (``plant/passive_friction.py``; its dissipation in
+``loss``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""The simulated PAR2: the full model (1) with friction, gravity, payload, actuators and encoders."""
+"""The simulated PAR2: the full model (1) with friction, gravity, payload, actuators and encoders (and,
+as options, the drive errors and the passive joints' friction: plant/drive_errors.py,
+plant/passive_friction.py)."""
 
 from __future__ import annotations
 
