@@ -1,7 +1,8 @@
-"""Friction in the passive joints of the Delta family (elbows and plate joints), mapped through the
-kinematics: a plant option, off by default (``DeltaFamilyPlant(passive_friction=...)`` and
-``ElasticDeltaPlant(..., passive_friction=...)``, a scenario's ``[plant.passive_friction]``; not on the
-five-bar yet).
+"""Friction in the passive joints of the Delta family (elbows and plate joints) and of the five-bar PAR2
+(elbows and plate joints, or the one end joint), mapped through the kinematics: a plant option, off by
+default (``DeltaFamilyPlant(passive_friction=...)``, ``ElasticDeltaPlant(..., passive_friction=...)``,
+``Par2Plant(..., passive_friction=...)``, ``ElasticPar2Plant(..., passive_friction=...)``, a scenario's
+``[plant.passive_friction]``). The five-bar's model is in its own section below ("The five-bar").
 
 Units: N m, N m s/rad, rad/s, W. The motor-side friction of ``delta_parameters`` (f_v, f_d) acts on
 the actuated joints; this acts on the 2 n passive joints, which the thin-rod forearm of
@@ -46,6 +47,61 @@ representative joint load, since the model's torques do not depend on the joint 
 Default: all 0 (off: every plant unchanged bit for bit). ``TYPICAL``, the values the docs and tests
 use as "plausible": f_c = 0.03 N m and f_v = 3e-4 N m s/rad at both kinds, no Stribeck, v_s = 0.02 rad/s
 (the motor friction's smoothing velocity of R4) -- the middle of the ranges above, chosen, not measured.
+
+The five-bar (PAR2, robots/par2.py; state q = (q_1, q_2), side s_1 = -1, s_2 = +1). Every passive joint
+is a revolute joint about the plane's normal, so each relative rate is a scalar [rad/s]. Angles are
+measured in the plane xOz from +x towards +z (one convention for every link): the arm's angle alpha_i of
+B_i - A_i = L (s_i cos q_i, -sin q_i) has rate
+
+    alpha_i' = -s_i q_i'                                                                  (F1)
+
+(q_i is positive downwards on both sides, mirrored on the left). The rod r_i = C_i - B_i (|r_i| = l,
+C_i = x + (s_i b, 0), x = FK(q)) has the absolute angle theta_i = atan2(r_iz, r_ix). Differentiating the
+closure |r_i| = l is what gives the plate velocity x' = J q' (par2.py, J = A^-1 B); the rod's rate is
+then r_i' = x' - t_i q_i' (t_i = dB_i/dq_i) and, the plane's cross product r x v = r_x v_z - r_z v_x,
+
+    theta_i' = r_i x r_i' / |r_i|^2 = (r_i x J q') / |r_i|^2 - k_i q_i',   k_i = (r_i x t_i) / |r_i|^2      (F2)
+
+linear in q'. The passive joints and their relative rates w_k = A_k q' (A_k (1, 2) rows):
+
+    elbow i (rod i relative to arm i):              w_E,i = theta_i' - alpha_i' = theta_i' + s_i q_i'
+    plate joint i (rod i relative to the plate):    w_P,i = theta_i'          (b > 0: the plate translates)
+    end joint (rod 1 relative to rod 2):            w_P   = theta_1' - theta_2'  (b = 0)              (F3)
+
+In the leg's own convention (phi_i the rod's angle measured as q_i is) w_E,i = -s_i (phi_i' - q_i'):
+the same magnitude. Which joints exist at the plate depends on the geometry: with b > 0 the rods end
+on a plate that only translates (par2.py: on the real robot two passive arms keep it in its plane), at
+two joints C_i, each turning by theta_i'; with b = 0 (the classic five-bar, par2.py) the two rods meet
+at one joint, which turns by theta_1' - theta_2'. The parameters: ``elbow_*`` at both elbows, ``ball_*``
+at the plate joints (each) or the end joint; the same friction law as above, in one dimension,
+
+    tau_k = -c_k(|w_k|) w_k,   c_k the bracket above (f_c, f_v, f_s of the joint's kind)          (F4)
+
+The generalised torques on the joint-space dynamics D q'' + h = tau_m + Q (eq. 1 of par2.py; the elastic
+plant: tau_s + Q in E3) by virtual power, Q = sum_k A_k^T tau_k: with T_i the torque on theta_i'
+(T_i = tau_E,i + tau_P,i at plate joints; T_1 = tau_E,1 + tau_P, T_2 = tau_E,2 - tau_P at the end joint)
+and m = sum_i T_i (-r_iz, r_ix) / |r_i|^2,
+
+    Q_j = (J^T m)_j - T_j k_j + s_j tau_E,j                                                         (F5)
+    Q . q' = sum_k tau_k w_k = -sum_k c_k w_k^2 <= 0                                                (F6)
+
+The rigid plant adds Q to the motor torques the mechanism sees and integrates -Q . q' in a last state
+entry (``Par2Plant.passive_loss``: y = [q, q', tau, work, loss]), the elastic plant adds it to the spring
+torques and to its ``loss`` (E5), so work = kinetic + gravity (+ spring) energy change + the losses.
+The kinematics are evaluated again for Q (FK, J) at each RK4 stage: about 1.7-1.9 x the cost of a
+period with the option on, nothing with it off.
+
+Plausible ranges for PAR2 (direct drives of ~500 N m, arms of 0.28 m: joint loads F of ~0.2-1.5 kN
+over a 20 G cycle; the paper gives no number): PAR2's passive joints are revolute, on rolling bearings
+(ball or needle bearings, shaft d of 10-20 mm), whose running torque is M = mu F d / 2 with mu ~
+0.0015 (deep groove ball), 0.0020 (angular contact), 0.0025 (needle roller with cage) (SKF rolling
+bearings catalogue, "Friction", the constant-coefficient estimate): 1.5e-3 - 4e-2 N m per joint, plus
+the seals' M_seal = K_S1 d_s^beta + K_S2 (same catalogue; of the order of 5e-3 - 1.5e-2 N m per
+contact seal at d_s of 12-20 mm) and more with preloaded pairs: f_c ~ 2e-3 - 5e-2 N m; viscous (grease
+drag) 1e-4 - 1e-3 N m s/rad; no Stribeck data (a rolling bearing's breakaway torque is close to its
+running torque: f_s 0). ``TYPICAL_PAR2``: f_c = 0.02 N m, f_v = 5e-4 N m s/rad at every joint, chosen in
+these ranges, not measured. The torque does not grow with the joint load here (a limitation, as for
+the Delta family).
 """
 
 from __future__ import annotations
@@ -59,6 +115,9 @@ from numba import njit
 from ..robots.delta_dynamics import (LEG_PITCH, TANH_ONE, TANH_SMALL, W_BT, W_BX, W_BY, W_BZ, W_J0, W_J1, W_J2, W_TX,
                                      W_TY, W_TZ, W_W, _TP, _TQ, leg_scratch, plant_legs_kernel)
 from ..robots.delta_parameters import LG_CA, LG_SA, N_LEG, N_SCALAR, OK, P_N
+from ..robots.par2 import OK as P2_OK, P_B as P2_B
+from ..robots.par2 import _closure_leg as _p2_closure_leg, _fk_elbows as _p2_fk_elbows
+from ..robots.par2 import _jacobian_scalars as _p2_jacobian_scalars, _leg as _p2_leg
 from ..errors import ConfigError
 from ..validation import check_in_range, check_positive
 
@@ -71,7 +130,8 @@ _FIELDS = ("elbow_coulomb", "elbow_viscous", "elbow_stribeck", "ball_coulomb", "
 @dataclass(frozen=True)
 class PassiveFrictionParams:
     """Friction of the passive joints (module docstring): per joint kind, ``elbow_*`` (forearm-arm)
-    and ``ball_*`` (forearm-plate).
+    and ``ball_*`` (forearm-plate). On the five-bar: ``elbow_*`` at both elbows (rod-arm), ``ball_*`` at
+    each rod-plate joint (plate_half_width b > 0) or at the one end joint between the rods (b = 0).
 
     *_coulomb: f_c [N m] in [0, 10]; *_viscous: f_v [N m s/rad] in [0, 1]; *_stribeck: f_s [N m] in
     [0, 10], the breakaway torque's excess over f_c; stribeck_velocity v_st [rad/s] and
@@ -114,6 +174,9 @@ class PassiveFrictionParams:
 
 TYPICAL = PassiveFrictionParams(elbow_coulomb=0.03, elbow_viscous=3e-4, ball_coulomb=0.03, ball_viscous=3e-4)
 """Plausible values for a small fast Delta (module docstring): chosen, not measured."""
+TYPICAL_PAR2 = PassiveFrictionParams(elbow_coulomb=0.02, elbow_viscous=5e-4, ball_coulomb=0.02, ball_viscous=5e-4)
+"""Plausible values for the five-bar PAR2's passive revolute joints (rolling bearings; module docstring,
+"The five-bar"): chosen, not measured."""
 
 
 @njit(cache=True, inline="always")
@@ -233,6 +296,91 @@ def passive_friction_force_kernel(p, e, s, W, Q):
     return power
 
 
+# ---------------------------------------------------------------------------
+# The five-bar (PAR2): planar revolute joints, scalar rates
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _par2_rates(p, mode, src):
+    """The five-bar's passive joint rates at src = [q (2), q' (2), ...] (module docstring, "The five-bar"):
+    (status, w_E,1, w_E,2, theta_1', theta_2', k_1, k_2, J (4), r_1 / |r_1|^2 (2), r_2 / |r_2|^2 (2)),
+    k_i = (r_i x t_i) / |r_i|^2 [-]. Status: the forward kinematics' or the Jacobian's (par2.py)."""
+    s0, c0, sn0, bx0, bz0 = _p2_leg(p, src, 0)
+    s1, c1, sn1, bx1, bz1 = _p2_leg(p, src, 1)
+    st, x0, x1 = _p2_fk_elbows(p, bx0, bz0, bx1, bz1, mode)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r0x, r0z, t0x, t0z, b0 = _p2_closure_leg(p, s0, c0, sn0, bx0, bz0, x0, x1)
+    r1x, r1z, t1x, t1z, b1 = _p2_closure_leg(p, s1, c1, sn1, bx1, bz1, x0, x1)
+    st, J00, J01, J10, J11, _ = _p2_jacobian_scalars(p, r0x, r0z, b0, r1x, r1z, b1)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    qd0, qd1 = src[2], src[3]
+    vx = J00 * qd0 + J01 * qd1  # x' = J q'
+    vz = J10 * qd0 + J11 * qd1
+    il0 = 1.0 / (r0x * r0x + r0z * r0z)
+    il1 = 1.0 / (r1x * r1x + r1z * r1z)
+    u0x, u0z, u1x, u1z = r0x * il0, r0z * il0, r1x * il1, r1z * il1
+    k0 = u0x * t0z - u0z * t0x
+    k1 = u1x * t1z - u1z * t1x
+    th0 = u0x * vz - u0z * vx - k0 * qd0  # theta_i' = r_i x (x' - t_i q_i') / |r_i|^2   (F2)
+    th1 = u1x * vz - u1z * vx - k1 * qd1
+    return (P2_OK, th0 + s0 * qd0, th1 + s1 * qd1, th0, th1, k0, k1, J00, J01, J10, J11,  # w_E,i   (F3)
+            u0x, u0z, u1x, u1z)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def par2_passive_friction(p, e, eo, mode, src):
+    """The five-bar's generalised passive friction torques (Q_1, Q_2) [N m] on the joint-space dynamics
+    (F5) at src = [q (2), q' (2), ...], and their power Q . q' = sum_k tau_k w_k <= 0 [W] (F6):
+    (status, Q_1, Q_2, power). e[eo:eo + N_PF]: ``PassiveFrictionParams.vector()`` (in the PAR2 plants'
+    vectors after the drive errors, as the Delta plants'); elbow_* at both elbows, ball_* at the plate
+    joints (plate_half_width b > 0) or at the one end joint (b = 0); mode: the assembly mode."""
+    (st, wE0, wE1, th0, th1, k0, k1, J00, J01, J10, J11,
+     u0x, u0z, u1x, u1z) = _par2_rates(p, mode, src)
+    if st != P2_OK:
+        return st, 0.0, 0.0, 0.0
+    ec, ev, es, bc, bv, bs = e[eo + PF_EC], e[eo + PF_EV], e[eo + PF_ES], e[eo + PF_BC], e[eo + PF_BV], e[eo + PF_BS]
+    vst, vs = e[eo + PF_VST], e[eo + PF_VS]
+    cE0 = _friction_factor(ec, ev, es, vst, vs, wE0 * wE0)
+    cE1 = _friction_factor(ec, ev, es, vst, vs, wE1 * wE1)
+    tE0, tE1 = -cE0 * wE0, -cE1 * wE1  # (F4)
+    if p[P2_B] > 0.0:  # two plate joints, w_P,i = theta_i' (the plate translates)
+        cP0 = _friction_factor(bc, bv, bs, vst, vs, th0 * th0)
+        cP1 = _friction_factor(bc, bv, bs, vst, vs, th1 * th1)
+        T0 = tE0 - cP0 * th0  # the torques on theta_1', theta_2'
+        T1 = tE1 - cP1 * th1
+        power = -(cE0 * wE0 * wE0 + cE1 * wE1 * wE1 + cP0 * th0 * th0 + cP1 * th1 * th1)
+    else:  # one end joint between the two rods, w_P = theta_1' - theta_2'
+        wP = th0 - th1
+        cP = _friction_factor(bc, bv, bs, vst, vs, wP * wP)
+        T0 = tE0 - cP * wP
+        T1 = tE1 + cP * wP
+        power = -(cE0 * wE0 * wE0 + cE1 * wE1 * wE1 + cP * wP * wP)
+    mx = -(T0 * u0z + T1 * u1z)  # sum_i T_i d theta_i' / dx' = sum_i T_i (-r_iz, r_ix) / |r_i|^2
+    mz = T0 * u0x + T1 * u1x
+    Q0 = J00 * mx + J10 * mz - T0 * k0 - tE0  # + s_i tau_E,i: s_1 = -1, s_2 = +1   (F5)
+    Q1 = J01 * mx + J11 * mz - T1 * k1 + tE1
+    return P2_OK, Q0, Q1, power
+
+
+@njit(cache=True, error_model="numpy")
+def par2_passive_rates_kernel(p, mode, src, out):
+    """out = (w_E,1, w_E,2, theta_1', theta_2') [rad/s] at src = [q, q'] (the plate joints' rates are
+    theta_i', the end joint's theta_1' - theta_2'); returns the kinematics' status."""
+    st, wE0, wE1, th0, th1, _, _, _, _, _, _, _, _, _, _ = _par2_rates(p, mode, src)
+    out[0], out[1], out[2], out[3] = wE0, wE1, th0, th1
+    return st
+
+
+@njit(cache=True, error_model="numpy")
+def par2_passive_force_kernel(p, e, mode, src, Q):
+    """Q [N m] (2,) and the power [W] (returned; NaN off the workspace) of the friction e[0:N_PF] at src."""
+    st, Q[0], Q[1], power = par2_passive_friction(p, e, 0, mode, src)
+    return power if st == P2_OK else np.nan
+
+
 def checked(owner, value) -> "PassiveFrictionParams | None":
     """A plant's ``passive_friction`` field: PassiveFrictionParams or None, else ConfigError."""
     if value is not None and not isinstance(value, PassiveFrictionParams):
@@ -266,5 +414,25 @@ def passive_friction_force(robot, params: PassiveFrictionParams, x, xd) -> tuple
     return Q, float(power)
 
 
+def par2_passive_joint_rates(robot, q, qd) -> np.ndarray:
+    """(4,): the elbows' relative rates w_E,1, w_E,2 and the rods' absolute rates theta_1', theta_2'
+    [rad/s] of the five-bar ``robot`` (``Par2``) at the joint angles q [rad] and rates qd [rad/s]
+    (module docstring, F2-F3)."""
+    out = np.empty(4)
+    s = np.concatenate([np.asarray(q, float), np.asarray(qd, float)])
+    if par2_passive_rates_kernel(robot.p, float(robot.params.assembly_mode), s, out) != P2_OK:
+        raise ValueError(f"{robot.name}: no closure or a singular pose at q = {s[0:2]}")
+    return out
+
+
+def par2_passive_friction_force(robot, params: PassiveFrictionParams, q, qd) -> tuple[np.ndarray, float]:
+    """(Q [N m] (2,), power [W]) of the passive friction ``params`` on the five-bar ``robot`` at (q, q')."""
+    Q = np.empty(2)
+    s = np.concatenate([np.asarray(q, float), np.asarray(qd, float)])
+    power = par2_passive_force_kernel(robot.p, params.vector(), float(robot.params.assembly_mode), s, Q)
+    return Q, float(power)
+
+
 __all__ = ["PassiveFrictionParams", "TYPICAL", "N_PF", "checked", "vector_of", "passive_friction_legs", "passive_rates_kernel",
-           "passive_friction_force_kernel", "passive_joint_rates", "passive_friction_force"]
+           "passive_friction_force_kernel", "passive_joint_rates", "passive_friction_force", "par2_passive_friction",
+           "par2_passive_joint_rates", "par2_passive_friction_force", "TYPICAL_PAR2"]
