@@ -1,6 +1,17 @@
 """The fixed-rate control loop: the simulations' observer, controller and supervisor objects run
 against a ``HardwareInterface`` at a period T, timed by a monotonic clock.
 
+The hardware's lifecycle (realtime/lifecycle.py, after ros2_control): ``run`` configures the
+hardware if it is UNCONFIGURED, activates it, runs, then deactivates it and cleans up what it
+configured itself (hardware the caller configured is left INACTIVE for the caller), also after a
+stop, an exception or Ctrl-C. A configure or activate that fails raises ``HardwareError`` with
+the hook's cause: nothing was written to the drives. A ``read``/``write`` that raises during the
+run (``HardwareError``), or hardware that leaves ACTIVE (its driver's ``error()``), ends the run in
+an emergency stop: ``hw.estop()`` at once, no hold (the hardware cannot be trusted to be read),
+the cause "hardware failure: ..." in the result and its estop record, then the deactivate and
+cleanup as always. An object with only read/write/estop (the interface before the lifecycle) is
+run through ``LegacyHardware``: its transitions do nothing, as before.
+
 Period k has the ideal start t0 + k T (time.perf_counter: CLOCK_MONOTONIC on Linux) and the
 time t_k on the reference's grid (spacing Ts, the model's control period). Each period, in the
 order of ``pkmlab.simulation.closed_loop.simulate``:
@@ -47,16 +58,18 @@ import gc
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ..control.supervisor import (SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, SUP_OVERRUN, SUP_WATCHDOG, Supervisor,
                                   supervised_estimates)
-from ..simulation.closed_loop import RESULT_OK, Log, RefSample, finish_supervised
+from ..simulation.closed_loop import RESULT_ESTOP, RESULT_OK, Log, RefSample, finish_supervised
 from ..validation import check_choice, check_int, check_nonnegative, check_period, check_reference, fail, fmt
 from .interface import HardwareInterface
+from .lifecycle import (ACTIVE, FINALIZED, INACTIVE, UNCONFIGURED, HardwareError, HardwareLifecycle, LegacyHardware,
+                        NotActiveError)
 from .ringlog import (FLAG_HOLD, FLAG_OVERRUN, FLAG_STALE, FLAG_STOP, ON_FULL, RingLog)
 from .timing import TimingStats
 
@@ -83,7 +96,10 @@ class LoopResult:
     {"time_s", "cause", "code", "values"} (the supervisor's record; code None for an exception);
     result: "ok", or why the run stopped ("emergency stop: <cause>", as ``simulate`` says it);
     scheduling: what was requested and obtained ({"requested": {...}, "policy", "priority",
-    "cpus", "notes": [...], ...}); interrupted: a KeyboardInterrupt ended the run (re-raised)."""
+    "cpus", "notes": [...], ...}); interrupted: a KeyboardInterrupt ended the run (re-raised);
+    hardware_error: what failed when the hardware failed mid-run (a read/write raised, or it left
+    ACTIVE), else None; lifecycle: the hardware's transitions during the run, (transition, outcome,
+    state after) as ``HardwareLifecycle.history``."""
 
     log: Log
     timing: TimingStats
@@ -91,6 +107,8 @@ class LoopResult:
     result: str
     scheduling: dict
     interrupted: bool = False
+    hardware_error: str | None = None
+    lifecycle: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -196,9 +214,13 @@ class ControlLoop:
     log_capacity: rows of the ring log (default: every period of the run, the hold included, so
     nothing is dropped); on_full: "drop" (count newer rows) or "overwrite" (keep the newest).
 
+    hw: a ``HardwareLifecycle`` (configured and activated by ``run`` as needed, see the module
+    docstring), or an object with read, write, estop and n_joints (run as it is, through
+    ``LegacyHardware``; ``loop.hw`` is the object given either way).
+
     The loop resets the observer (at the first sample, with the reference velocity q'_d,0), the
-    controller and the supervisor; it does not reset the hardware, whose robot must be at rest
-    at the reference's first point. The period T is wall-clock time, the reference's grid Ts the
+    controller and the supervisor; it does not reset the hardware (a SimulatedHardware resets its
+    plant when configured), whose robot must be at rest at the reference's first point. The period T is wall-clock time, the reference's grid Ts the
     model's: on real hardware they must be equal; a SimulatedHardware (logical time) may run at
     any T.
     """
@@ -208,10 +230,15 @@ class ControlLoop:
                  spin_s: float | None = None, realtime: bool = True, cpu: int | None = None,
                  stale_timeout_s: float | None = None, hold_s: float = DEFAULT_HOLD_S,
                  log_capacity: int | None = None, on_full: str = "drop", priority: int = DEFAULT_PRIORITY):
-        for name in ("read", "write", "estop", "n_joints"):
-            if not hasattr(hw, name):
-                raise fail("ControlLoop", "hw", f"a HardwareInterface (read, write, estop, n_joints; {name!r} missing)",
-                           type(hw).__name__)
+        if isinstance(hw, HardwareLifecycle):
+            managed = hw
+        else:
+            for name in ("read", "write", "estop", "n_joints"):
+                if not hasattr(hw, name):
+                    raise fail("ControlLoop", "hw", "a HardwareInterface: a pkmlab.realtime.lifecycle.HardwareLifecycle "
+                               "(the on_* hooks, read, write) or an object with read, write, estop and n_joints "
+                               f"({name!r} missing)", type(hw).__name__)
+            managed = LegacyHardware(hw)
         if not isinstance(supervisor, Supervisor):
             raise fail("ControlLoop", "supervisor", "a pkmlab.control.supervisor.Supervisor", type(supervisor).__name__)
         n = int(hw.n_joints)
@@ -252,7 +279,46 @@ class ControlLoop:
         self.priority = int(priority)
         self.hw, self.observer, self.controller, self.supervisor, self.reference = \
             hw, observer, controller, supervisor, reference
+        self._hw = managed  # what the loop drives: hw itself, or its LegacyHardware
         self.last_result: LoopResult | None = None
+
+    def _bring_up(self) -> bool:
+        """configure (if UNCONFIGURED) and activate the hardware; returns whether the loop
+        configured it. Raises HardwareError (the hook's cause) if either fails."""
+        hw = self._hw
+        if hw.state is FINALIZED:
+            raise HardwareError(f"ControlLoop.run: {type(self.hw).__name__} is FINALIZED (closed): nothing to run; "
+                                "no torque was written")
+        configured = False
+        if hw.state is UNCONFIGURED:
+            if hw.configure() is not INACTIVE:
+                self._start_failed("configure")
+            configured = True
+        if hw.state is INACTIVE and hw.activate() is not ACTIVE:
+            cause = hw.last_error
+            self._wind_down(configured)
+            self._start_failed("activate", cause)
+        return configured
+
+    def _start_failed(self, step: str, cause: str | None = None):
+        hw = self._hw
+        self.last_result = None
+        e = HardwareError(f"ControlLoop.run: {type(self.hw).__name__} did not {step} "
+                          f"({cause or hw.last_error}); the loop did not start, no torque was written "
+                          f"(the hardware is {hw.state.name})")
+        raise e from hw.last_exception
+
+    def _wind_down(self, configured: bool) -> None:
+        """deactivate (e-stop if that fails: the run is over, the torque off either way) and cleanup
+        if the loop configured the hardware. Idempotent."""
+        hw = self._hw
+        if hw.state is ACTIVE and hw.deactivate() is ACTIVE:
+            try:
+                hw.estop()
+            except Exception:  # noqa: BLE001 - the deactivate's failure is in hw.last_error already
+                pass
+        if configured and hw.state is INACTIVE:
+            hw.cleanup()
 
     def run(self, progress=None) -> LoopResult:
         """Run the reference once (see the class and module docstrings); returns a LoopResult.
@@ -260,8 +326,19 @@ class ControlLoop:
         not block).
 
         The Python GC is disabled during the loop (gc.disable) and re-enabled after it (if it was
-        enabled); with ``realtime`` the thread runs under SCHED_FIFO on one CPU where permitted."""
-        hw, obs, ctrl, sup, ref = self.hw, self.observer, self.controller, self.supervisor, self.reference
+        enabled); with ``realtime`` the thread runs under SCHED_FIFO on one CPU where permitted.
+        The hardware goes through its lifecycle (module docstring): HardwareError if it does not
+        configure or activate."""
+        mark = len(self._hw.history)
+        configured = self._bring_up()
+        try:
+            return self._run_active(progress, lambda: self._wind_down(configured), mark)
+        finally:
+            self._wind_down(configured)  # (already done on the way out, unless the loop never started)
+
+    def _run_active(self, progress, wind_down, mark: int) -> LoopResult:
+        """``run`` on ACTIVE hardware; ``wind_down()`` once the loop has ended."""
+        hw, obs, ctrl, sup, ref = self._hw, self.observer, self.controller, self.supervisor, self.reference
         N, n, m = len(ref), int(hw.n_joints), ref.x.shape[1]
         T, Ts, spin = self.period_s, sup.Ts, self.spin_s
         inv_Ts = 1.0 / Ts
@@ -300,14 +377,15 @@ class ControlLoop:
         stale_timeout = self.stale_timeout_s
         policy_stop, max_consec = self.overrun_policy == "stop", self.max_consecutive_overruns
         progress_every = max(1, int(round(PROGRESS_EVERY_S / T)))
-        has_fault = hasattr(hw, "fault")  # asked only on stale periods: a lost link is why they are stale
+        user_hw = self.hw
+        has_fault = hasattr(user_hw, "fault")  # asked only on stale periods: a lost link is why they are stale
         fault_seen = None
         clock, sleep, isfinite, nan = time.perf_counter, time.sleep, _all_finite, np.nan
 
         stop_k = -1  # the period of the stop (-1: running)
         consec = stale = 0  # overruns in a row, periods on a stale sample
         k = -1
-        error = None
+        error = hw_failure = None
         gc_was_enabled = gc.isenabled()
         sched = _Scheduling(self.realtime, self.cpu, self.priority)
         with sched:
@@ -337,7 +415,7 @@ class ControlLoop:
                         stale += 1
                         flags = FLAG_STALE
                         if has_fault and fault_seen is None:
-                            fault_seen = hw.fault
+                            fault_seen = user_hw.fault
                     np.subtract(q, q_prev, out=qd_diff)
                     qd_diff *= inv_Ts
                     qd_sup = qd_diff
@@ -432,7 +510,10 @@ class ControlLoop:
                     if progress is not None and k % progress_every == 0:
                         progress(k, N)
             except BaseException as exc:  # KeyboardInterrupt included: the drives first, then the report
-                error = exc
+                if isinstance(exc, (HardwareError, NotActiveError)):  # the hardware's own failure: a stop
+                    hw_failure = exc
+                else:
+                    error = exc
                 try:
                     hw.estop()
                 except Exception as e2:  # noqa: BLE001 - the original exception is the one to report
@@ -440,14 +521,15 @@ class ControlLoop:
             finally:
                 # the hardware's own fault as the loop ended: read now, not after the statistics (a link
                 # watchdog would count their time as silence)
-                fault = getattr(hw, "fault", None) or fault_seen
+                fault = getattr(user_hw, "fault", None) or fault_seen
                 if gc_was_enabled:
                     gc.enable()
             scheduling = sched.report()  # inside: what the loop ran with (restore notes join the same list)
+        wind_down()  # the torque off (deactivate) before the statistics
         scheduling.update(period_s=T, reference_period_s=Ts, spin_s=spin, gc_disabled=True,
                           overrun_policy=self.overrun_policy, max_consecutive_overruns=max_consec,
                           stale_timeout_s=stale_timeout, hold_s=self.hold_s)
-        out = self._finish(ring, starts, execs, k, stale, error, scheduling, fault)
+        out = self._finish(ring, starts, execs, k, stale, error, scheduling, fault, hw_failure, mark)
         if error is not None:
             try:
                 error.loop_result = out
@@ -479,11 +561,12 @@ class ControlLoop:
             scratch.trigger(SUP_WATCHDOG, 0.0, 0.0)
 
     def _finish(self, ring: RingLog, starts, execs, k: int, stale: int, error, scheduling: dict,
-                fault: str | None = None) -> LoopResult:
-        """The LoopResult of a run that ended in period k (or raised ``error`` there)."""
+                fault: str | None = None, hw_failure=None, mark: int = 0) -> LoopResult:
+        """The LoopResult of a run that ended in period k (or raised ``error``, or the hardware
+        failed with ``hw_failure``, there)."""
         hw, sup, ref, T = self.hw, self.supervisor, self.reference, self.period_s
         K = max(k + 1, 0)
-        if error is not None:
+        if error is not None or hw_failure is not None:
             K = int(np.count_nonzero(np.isfinite(execs[:K])))  # the period that raised has no timing
         timing = TimingStats.from_arrays(starts[:K], execs[:K], T, samples_logged=min(len(ring), K),
                                          stale_samples=stale)
@@ -494,15 +577,25 @@ class ControlLoop:
         log = ring.to_log(ref, result=fault or RESULT_OK, saturated=bool(sat))
         finish_supervised(log, sup)
         interrupted = isinstance(error, KeyboardInterrupt)
+        j = min(max(k, 0), len(ref) - 1)
+        t_k = float(ref.t[j] + (max(k, 0) - j) * sup.Ts)
+        hardware_error = None
+        if hw_failure is not None:
+            hardware_error = str(hw_failure)
+            what = f"hardware failure: {hardware_error}"
+            if log.estop is None:
+                log.estop = {"time_s": t_k, "cause": f"{what} at t = {fmt(t_k)} s", "code": None, "values": None}
+                log.result = f"{RESULT_ESTOP}: {log.estop['cause']}"
+            else:
+                log.result = f"{log.result}; then {what} at t = {fmt(t_k)} s"
         if error is not None:
-            j = min(max(k, 0), len(ref) - 1)
-            t_k = float(ref.t[j] + (max(k, 0) - j) * sup.Ts)
             what = RESULT_INTERRUPTED if interrupted else f"error: {type(error).__name__}: {error}"
             if log.estop is None:
                 log.estop = {"time_s": t_k, "cause": f"{what} at t = {fmt(t_k)} s", "code": None, "values": None}
                 log.result = log.estop["cause"]
             else:
                 log.result = f"{log.result}; then {what} at t = {fmt(t_k)} s"
-        out = LoopResult(log, timing, log.estop, log.result, scheduling, interrupted)
+        out = LoopResult(log, timing, log.estop, log.result, scheduling, interrupted, hardware_error,
+                         list(self._hw.history[mark:]))
         self.last_result = out
         return out

@@ -7,6 +7,10 @@ encoder sample of the plant as it is, as an encoder card read directly on a real
 does. The plant's time is logical: a loop may run at any wall-clock period, the plant still
 advances Ts per write.
 
+The lifecycle (realtime/lifecycle.py): ``configure`` resets the plant to q0 (if given) and loads
+its compiled functions; ``activate`` switches the drives on; ``deactivate`` off (no write is
+accepted until the next ``activate``); ``cleanup`` forgets the last sample.
+
 Faults for tests of the loop: ``delay_s`` (a stall inside ``write``: for overrun tests) and
 ``freeze_after`` (the encoder link goes quiet: every later ``read`` repeats the last sample with
 ``fresh = False``, for the watchdog), ``corrupt`` (a function that may alter a sample's angles,
@@ -24,16 +28,17 @@ import numpy as np
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..validation import check_choice, check_int, check_nonnegative
 from .interface import Sample
+from .lifecycle import SUCCESS, HardwareLifecycle
 
 SAMPLE_CLOCKS = ("plant", "wall")
 
 
-class SimulatedHardware:
-    """``plant`` (any pkmlab Plant) behind the HardwareInterface.
+class SimulatedHardware(HardwareLifecycle):
+    """``plant`` (any pkmlab Plant) behind the HardwareInterface, with the lifecycle.
 
     sample_clock: the Sample's timestamp t [s]: "plant" (plant.t, the simulated robot's clock)
     or "wall" (time.monotonic()).
-    q0, qd0: if given, the plant is reset to rest at q0 [rad] (velocity qd0 [rad/s]) first;
+    q0, qd0: if given, ``configure`` resets the plant to q0 [rad] (velocity qd0 [rad/s]);
     otherwise it is used in the state it is in.
     delay_s: a stall [s] in each write (after the plant step): a number, or a function of the
     write's index (0, 1, ...) giving it.
@@ -61,17 +66,44 @@ class SimulatedHardware:
         self.delay_s = delay_s
         self.freeze_after = freeze_after
         self.corrupt = corrupt
-        if q0 is not None:
-            plant.reset(np.asarray(q0, dtype=float), None if qd0 is None else np.asarray(qd0, dtype=float))
+        self.q0 = None if q0 is None else np.array(q0, dtype=float)
+        self.qd0 = None if qd0 is None else np.array(qd0, dtype=float)
         self.reads = 0
         self.writes = 0
-        self.estopped = False
         self.estop_calls = 0
-        self.closed = False
+        self.torque_on = False
+        """the drives are switched on (ACTIVE)"""
         self.fault: str | None = None
         self._last: Sample | None = None
         self._zero = np.zeros(self.n_joints)
+
+    # -- the lifecycle
+    def on_configure(self):
+        if self.q0 is not None:
+            self.plant.reset(self.q0.copy(), None if self.qd0 is None else self.qd0.copy())
         self._warm_up()
+        return SUCCESS
+
+    def on_activate(self):
+        self.torque_on = True
+        return SUCCESS
+
+    def on_deactivate(self):
+        self.torque_on = False
+        return SUCCESS
+
+    def on_cleanup(self):
+        self._last = None
+        return SUCCESS
+
+    def on_error(self, previous_state):
+        self.torque_on = False
+        self._last = None
+        return SUCCESS
+
+    def on_estop(self) -> None:
+        self.estop_calls += 1
+        self.torque_on = False
 
     def _warm_up(self) -> None:
         """Step a copy of the plant once, so that its compiled functions are loaded now and not in
@@ -115,10 +147,8 @@ class SimulatedHardware:
         return s
 
     def write(self, tau) -> None:
-        """Step the plant one period with tau [N.m] (zero after an e-stop; nothing once closed or
-        failed), then stall for delay_s."""
-        if self.closed:
-            return
+        """Step the plant one period with tau [N.m] (zero after an e-stop; the plant is not
+        stepped once failed), then stall for delay_s."""
         i = self.writes
         self.writes = i + 1
         if self.fault is None:
@@ -128,10 +158,3 @@ class SimulatedHardware:
         d = self.delay_s(i) if callable(self.delay_s) else self.delay_s
         if d > 0:
             time.sleep(d)
-
-    def estop(self) -> None:
-        self.estopped = True
-        self.estop_calls += 1
-
-    def close(self) -> None:
-        self.closed = True

@@ -171,7 +171,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     b0 = PL.build(sc)
     with UdpHardware(host, port, b0.model.n_joints, b0.resolved.actuator.torque_limit, period_s=b0.Ts,
                      connect_timeout_s=connect_timeout_s, scenario=sc.name) as probe:
-        probe.connect(notice=notice)  # a missing target, or one serving another robot or period: said now (then BYE)
+        probe.start_session(notice=notice)  # a missing target, or one serving another robot or period: said now (BYE)
     refs = {rc.name: tuple(rc.refs) for rc in b0.resolved.controllers}
     sc = PL.freeze(sc, None)
     if controller is not None:
@@ -202,7 +202,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                              connect_timeout_s=connect_timeout_s, scenario=sc.name)
             c0 = time.perf_counter()
             try:
-                s0 = hw.connect(notice=notice)
+                s0 = hw.start_session(notice=notice)  # configured (INACTIVE): the loop activates it
                 off = float(np.max(np.abs(s0.q - ref.q[0])))
                 if off > start_tolerance_rad:
                     raise TargetError(f"the target's robot is {off:.4g} rad away from {sc.name}'s start point (more "
@@ -210,7 +210,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                 loop = ControlLoop(hw, obs, ctrl, sup, ref, period_s=b.Ts, overrun_policy=overrun_policy,
                                    max_consecutive_overruns=max_consecutive_overruns, spin_s=spin_s,
                                    realtime=realtime, cpu=cpu, stale_timeout_s=watchdog_s)
-                lr = loop.run(lambda k, N, name=rc.name: tick(name, k, N))
+                lr = loop.run(lambda k, N, name=rc.name: tick(name, k, N))  # leaves it INACTIVE: the link is ours
                 # after a finished run, silence is not a lost link; after a stop, wait for the verdict: a
                 # stale encoder seen a period after the target died is that death
                 lost = hw.link_verdict() if not lr.ok else None

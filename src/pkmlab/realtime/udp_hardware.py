@@ -2,10 +2,14 @@
 speaking ``pkmlab.realtime.protocol``) as a ``HardwareInterface`` for ``ControlLoop``, and
 ``TargetError`` for a link the user has to fix.
 
-``connect`` says HELLO until the first STATE (at most ``DEFAULT_CONNECT_TIMEOUT_S`` [s] by
-default, telling ``notice`` once after ``WAIT_NOTICE_S`` [s] that it waits); ``read`` returns the
-newest STATE's encoder angles [rad], ``write`` sends a COMMAND's torques [N.m]; ``link_lost`` /
-``link_verdict`` tell a target gone, silent or finished from a stale sample.
+The lifecycle (realtime/lifecycle.py): ``configure`` opens the socket and says HELLO until the
+first STATE (a session; at most ``DEFAULT_CONNECT_TIMEOUT_S`` [s] by default, telling ``notice``
+once after ``WAIT_NOTICE_S`` [s] that it waits), ``activate`` checks the session may drive (alive,
+not e-stopped), ``deactivate`` sends zero torque, ``cleanup`` says BYE and closes the socket.
+``start_session`` is configure raising TargetError, ``connect`` start_session and activate in one
+call (the interface before the lifecycle). While ACTIVE, ``read`` returns the newest STATE's encoder angles [rad], ``write`` sends
+a COMMAND's torques [N.m]; ``link_lost`` / ``link_verdict`` tell a target gone, silent or finished
+from a stale sample.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from ..plant.base import STATUS_NAMES
 from . import protocol as P
 from .address import RCVBUF, resolve_address
 from .interface import Sample
+from .lifecycle import ACTIVE, FAILURE, INACTIVE, SUCCESS, UNCONFIGURED, HardwareLifecycle
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
 
 DEFAULT_CONNECT_TIMEOUT_S = 30.0
@@ -40,27 +45,31 @@ class TargetError(PkmlabError):
 
 # -- the controller's side -------------------------------------------------------------------------
 
-class UdpHardware:
-    """The virtual target (or any robot speaking the protocol) as a ``HardwareInterface``.
+class UdpHardware(HardwareLifecycle):
+    """The virtual target (or any robot speaking the protocol) as a ``HardwareInterface``, with the
+    lifecycle (configure: a session; cleanup: its end).
 
     host, port: the target's address; n_joints, torque_limit: the robot's (checked against the
     first STATE: n_joints); period_s: the controller's period, checked against the target's;
     watchdog_s: no valid STATE for this long -> ``link_lost`` says why (the control loop stops on
     stale samples; see ``stale_timeout_s`` of ControlLoop); connect_timeout_s: how long ``connect``
     waits for the first STATE; estop_repeats: ESTOP datagrams sent by ``estop`` (UDP may lose one);
-    scenario: the scenario's name, for the hint when no target answers.
+    scenario: the scenario's name, for the hint when no target answers; notice: told (one line)
+    when a configure has to wait for the target, and when it is answered.
 
     ``read`` never blocks: it drains the socket and returns the newest valid STATE as a Sample
     (t: the target's send time on its monotonic clock; seq: the STATE's sequence number; truth:
     the true state the target sent, for the log only), ``fresh`` False when nothing new came.
-    ``write`` sends a COMMAND with the next sequence number, ``estop`` ESTOPs, ``close`` a BYE.
+    ``write`` sends a COMMAND with the next sequence number, ``estop`` ESTOPs (the target then
+    applies no torque until the session ends), ``cleanup`` (and ``close``) a BYE.
     ``stats`` (a LinkStats) counts everything; late = a fresh STATE that does not answer the
     previous period's COMMAND yet (it is older than one period).
     """
 
     def __init__(self, host: str, port: int, n_joints: int, torque_limit: float, *, period_s: float | None = None,
                  watchdog_s: float = DEFAULT_WATCHDOG_S, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-                 estop_repeats: int = 3, max_drain: int = 256, scenario: str | None = None):
+                 estop_repeats: int = 3, max_drain: int = 256, scenario: str | None = None,
+                 notice: Callable[[str], None] | None = None):
         self.address = resolve_address(host, int(port), "--target")
         self.scenario = scenario
         self.n_joints = int(n_joints)
@@ -70,15 +79,16 @@ class UdpHardware:
         self.connect_timeout_s = float(connect_timeout_s)
         self.estop_repeats = int(estop_repeats)
         self.max_drain = int(max_drain)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
-        self.sock.connect(self.address)  # the kernel drops datagrams from any other address
-        self.sock.setblocking(False)
+        self.notice = notice
+        self.sock: socket.socket | None = None
         self.stats = P.LinkStats()
         self.seq = 0
         self.connected = False
-        self.closed = False
-        self.estopped = False
+        self.session_estopped = False
+        """an ESTOP was sent in this session: the target applies no torque until it ends"""
+        self.first_sample: Sample | None = None
+        """the session's first STATE (configure)"""
+        self._connect_timeout: float | None = None
         self.refused = 0
         """reads and sends that found the target's port closed (ICMP port unreachable) since the session
         started: the target process is gone (counted from the first STATE on; before it, a target
@@ -100,6 +110,107 @@ class UdpHardware:
         self._same_clock = _is_loopback(self.address[0])  # the target's timestamps are on our clock
         self._age = _Ring(1 << 18)
 
+    # -- the lifecycle
+    def on_configure(self):
+        self._open()
+        self.first_sample = self._connect(self._connect_timeout, self.notice)
+        return SUCCESS
+
+    def on_activate(self):
+        if self.session_estopped:
+            self.last_error = "the target was e-stopped in this session: cleanup and configure again (a new session)"
+            return FAILURE
+        lost = self.link_lost
+        if lost is not None:
+            self.last_error = lost
+            return FAILURE
+        return SUCCESS
+
+    def on_deactivate(self):
+        if self._last_cmd and not self.session_estopped:
+            # zero torque now, not the last command until the target's watchdog (and none sent in a
+            # session that never commanded: the target's plant starts at its first COMMAND)
+            self._send_command(np.zeros(self.n_joints))
+        return SUCCESS
+
+    def on_cleanup(self):
+        self._release(bye=True)
+        return SUCCESS
+
+    def on_error(self, previous_state):
+        self._release(bye=True)  # the target ends the session: torque off, plant held
+        return SUCCESS
+
+    def on_shutdown(self):
+        self._release(bye=True)
+        return SUCCESS
+
+    def on_estop(self) -> None:
+        if self.sock is None:  # no session: no torque
+            return
+        self.session_estopped = True
+        for _ in range(max(1, self.estop_repeats)):
+            self._send(P.encode_estop(self._next_seq(), self._sample.seq if self._sample is not None else 0,
+                                      time.monotonic(), self.n_joints))
+
+    def start_session(self, timeout_s: float | None = None, notice: Callable[[str], None] | None = None) -> Sample:
+        """``configure`` (waiting at most ``timeout_s`` [s], default connect_timeout_s, for the
+        first STATE; ``notice`` instead of the constructor's), raising what made it fail
+        (TargetError: no target answers, it serves another robot or period); returns the first
+        sample. The hardware is then INACTIVE."""
+        self._connect_timeout, saved = timeout_s, self.notice
+        self.notice = notice if notice is not None else saved
+        try:
+            self.configure()
+        finally:
+            self._connect_timeout, self.notice = None, saved
+        if self.state is not INACTIVE:
+            e = self.last_exception
+            raise e if isinstance(e, TargetError) else TargetError(f"udp://{self.address[0]}:{self.address[1]}: "
+                                                                   f"{self.last_error}")
+        return self.first_sample
+
+    def connect(self, timeout_s: float | None = None, notice: Callable[[str], None] | None = None) -> Sample:
+        """``start_session`` (if UNCONFIGURED) and ``activate``, in one call; returns the first sample.
+        Raises TargetError as start_session does, or when the session may not drive."""
+        if self.state is UNCONFIGURED:
+            self.start_session(timeout_s, notice)
+        if self.state is INACTIVE:
+            self.activate()
+        if self.state is not ACTIVE:
+            raise TargetError(f"udp://{self.address[0]}:{self.address[1]}: cannot connect: the hardware is "
+                              f"{self.state.name}" + (f" ({self.last_error})" if self.last_error else ""))
+        return self.first_sample
+
+    def _open(self) -> None:
+        """A fresh socket and session counters."""
+        self._release(bye=False)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
+        sock.connect(self.address)  # the kernel drops datagrams from any other address
+        sock.setblocking(False)
+        self.sock = sock
+        self.stats = P.LinkStats()
+        self.connected = self.session_estopped = False
+        self.refused, self._refused_at, self.target_flags = 0, None, 0
+        self.bye = self.last_rx = self._sample = self.first_sample = None
+        self._last_cmd = 0
+        self._sent_at[:] = 0.0
+
+    def _release(self, bye: bool) -> None:
+        """BYE (if a session is up and ``bye``) and close the socket."""
+        if self.sock is None:
+            return
+        if bye and self.connected:
+            for _ in range(2):
+                self._send(P.encode_bye(self._next_seq(), self._sample.seq if self._sample else 0, time.monotonic()))
+        self.connected = False
+        try:
+            self.sock.close()
+        except OSError:  # pragma: no cover
+            pass
+        self.sock = None
+
     # -- link
     def _send(self, data: bytes) -> None:
         try:
@@ -119,7 +230,7 @@ class UdpHardware:
         self.seq += 1
         return self.seq
 
-    def connect(self, timeout_s: float | None = None, notice: Callable[[str], None] | None = None) -> Sample:
+    def _connect(self, timeout_s: float | None = None, notice: Callable[[str], None] | None = None) -> Sample:
         """Start a session: HELLO (repeated every 50 ms) until the first STATE, for at most
         ``timeout_s`` [s] (default connect_timeout_s); check it. ``notice(line)`` is told once when
         no answer came within WAIT_NOTICE_S (the target may still be building its plant: its port
@@ -226,10 +337,8 @@ class UdpHardware:
             self._age.add(time.monotonic() - got.timestamp)
         return True
 
-    # -- HardwareInterface
+    # -- HardwareInterface (while ACTIVE)
     def read(self) -> Sample:
-        if not self.connected:
-            return self.connect()
         if self._drain():
             return self._sample
         self.stats.stale_reads += 1
@@ -237,33 +346,16 @@ class UdpHardware:
         return Sample(s.t, s.q, s.seq, False, s.truth)
 
     def write(self, tau) -> None:
-        if self.closed or self.estopped:
+        if self.session_estopped:  # the target ignores COMMANDs after an ESTOP: none sent
             return
+        self._send_command(tau)
+
+    def _send_command(self, tau) -> None:
         seq = self._next_seq()
         now = time.monotonic()
         self._sent_at[seq % 1024] = now
         self._last_cmd = seq
         self._send(P.encode_command(seq, self._sample.seq if self._sample is not None else 0, now, tau))
-
-    def estop(self) -> None:
-        if self.closed:
-            return
-        self.estopped = True
-        for _ in range(max(1, self.estop_repeats)):
-            self._send(P.encode_estop(self._next_seq(), self._sample.seq if self._sample is not None else 0,
-                                      time.monotonic(), self.n_joints))
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        if self.connected:
-            for _ in range(2):
-                self._send(P.encode_bye(self._next_seq(), self._sample.seq if self._sample else 0, time.monotonic()))
-        self.closed = True
-        try:
-            self.sock.close()
-        except OSError:  # pragma: no cover
-            pass
 
     # -- diagnosis
     @property
@@ -292,7 +384,7 @@ class UdpHardware:
         wait = self.watchdog_s if wait_s is None else float(wait_s)
         t_end = (self.last_rx if self.last_rx is not None else time.monotonic()) + wait + 1e-3
         accepted = self.stats.accepted
-        while self.link_lost is None and not self.closed:
+        while self.link_lost is None and self.sock is not None:
             left = t_end - time.monotonic()
             if left <= 0:
                 break
@@ -324,9 +416,3 @@ class UdpHardware:
             d["state_age_us"] = dict(self._age.stats_us(), definition="a fresh STATE's age when read: the read's "
                                      "time minus the target's send time (same machine, same monotonic clock)")
         return d
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
