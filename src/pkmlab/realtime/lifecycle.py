@@ -110,20 +110,25 @@ def _guard(fn, what: str):
 
     @functools.wraps(fn)
     def guarded(self, *args):
+        if self._lc_io:  # a subclass's read calling its base's: checked once, in the outer call
+            return fn(self, *args)
         if self._lc_state is not ACTIVE:
             raise NotActiveError(f"{type(self).__name__}.{what}: the hardware is {self._lc_state.name}; "
                                  f"{what} is allowed only while ACTIVE" +
                                  ("" if self.last_error is None else f" (last error: {self.last_error})"))
         if args and self.estopped:  # write after an e-stop: zero torque, whatever the caller sends
             args = (self._lc_zeros(),)
+        self._lc_io = True
         try:
             out = fn(self, *args)
-        except LifecycleError:  # already ours (a subclass's read calling the guarded base read)
+        except LifecycleError:  # already ours (e.g. the driver's own error() raising a TransitionError)
             raise
         except Exception as e:
             self.last_error = f"{type(self).__name__}.{what}: {type(e).__name__}: {e}"
             self.last_exception = e
             raise HardwareError(self.last_error) from e
+        finally:
+            self._lc_io = False
         if self._lc_state is not ACTIVE:  # the driver went through error() inside the call
             raise HardwareError(f"{type(self).__name__}.{what}: {self.last_error}")
         return out
@@ -141,6 +146,7 @@ class HardwareLifecycle:
 
     _lc_state: State = UNCONFIGURED
     _lc_busy: str | None = None
+    _lc_io = False  # inside a guarded read/write
     last_error: str | None = None
     """why the last transition failed, or the hardware failed (None: nothing failed yet)"""
     last_exception: BaseException | None = None
