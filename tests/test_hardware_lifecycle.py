@@ -113,11 +113,9 @@ def test_shutdown_from_lower_states(start):
     assert d.calls == (["on_cleanup"] if start is INACTIVE else []) + ["on_shutdown"]
 
 
-@pytest.mark.parametrize("state", list(State))
-@pytest.mark.parametrize("transition", ["configure", "activate", "deactivate", "cleanup"])
+@pytest.mark.parametrize("state,transition", [(s, t) for s in State for t in ("configure", "activate", "deactivate",
+                                                                             "cleanup") if t not in LEGAL[s]])
 def test_an_illegal_transition_is_refused_naming_the_state(state, transition):
-    if transition in LEGAL[state]:
-        pytest.skip("legal")
     d = _in(state)
     with pytest.raises(TransitionError, match=f"{transition}: not available from {state.name}"):
         getattr(d, transition)()

@@ -4,7 +4,11 @@ A ``HardwareInterface`` is the boundary where a real robot's drives would be. pk
 ``ControlLoop`` (realtime/loop.py) runs the simulations' own observer, controller and
 supervisor objects against one, at a fixed period. Implementations: ``SimulatedHardware``
 (a pkmlab plant in the same process, stepped one period per write), ``UdpHardware`` (the
-virtual target over UDP, realtime/udp_hardware.py), and a user's own drives.
+virtual target over UDP, realtime/udp_hardware.py), and a user's own drives. Each follows the
+lifecycle of realtime/lifecycle.py (ros2_control's: configure, activate, deactivate, cleanup;
+``HardwareLifecycle``); an object with only the methods of ``HardwareInterface`` below (the
+interface before the lifecycle) still runs in ControlLoop, wrapped in ``LegacyHardware``. See
+docs/hardware.md, also for how a fieldbus driver plugs in.
 
 Units: seconds, radians, N.m.
 """
@@ -39,7 +43,8 @@ class Sample:
 
 @runtime_checkable
 class HardwareInterface(Protocol):
-    """The drives and encoders of one robot."""
+    """The drives and encoders of one robot: what ControlLoop calls while it runs (a
+    ``HardwareLifecycle`` has these, and the transitions around them)."""
 
     n_joints: int
     torque_limit: float
