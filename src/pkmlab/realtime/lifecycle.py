@@ -21,7 +21,8 @@ A hook returns a ``CallbackReturn`` (None counts as SUCCESS): FAILURE leaves the
 the hook, or anything else returned goes through error processing: ``estop()`` (torque off), then
 ``on_error(previous_state)``: SUCCESS -> UNCONFIGURED, otherwise FINALIZED. A transition not
 listed for the current state raises ``TransitionError``; the reason of the last FAILURE or ERROR
-is ``last_error`` (and its exception ``last_exception``); ``history`` lists every transition.
+is ``last_error`` (and its exception ``last_exception``); ``history`` lists every transition
+(configure, activate, deactivate, cleanup, shutdown, error, and on_error for error processing).
 
 ``read``/``write`` are allowed only while ACTIVE (``NotActiveError`` names the state otherwise;
 ros2_control also lets INACTIVE hardware be read: here one consumer, ControlLoop, takes every
@@ -106,33 +107,56 @@ def _available(state: State) -> str:
 
 
 def _guard(fn, what: str):
-    """``fn`` (a driver's read or write) refused unless ACTIVE, its exceptions as HardwareError."""
+    """``fn`` (a driver's read or write) refused unless ACTIVE, its exceptions as HardwareError.
+    (Two closures, no *args: they run twice a period, about 0.3 µs each.)"""
 
-    @functools.wraps(fn)
-    def guarded(self, *args):
-        if self._lc_io:  # a subclass's read calling its base's: checked once, in the outer call
-            return fn(self, *args)
-        if self._lc_state is not ACTIVE:
-            raise NotActiveError(f"{type(self).__name__}.{what}: the hardware is {self._lc_state.name}; "
-                                 f"{what} is allowed only while ACTIVE" +
-                                 ("" if self.last_error is None else f" (last error: {self.last_error})"))
-        if args and self.estopped:  # write after an e-stop: zero torque, whatever the caller sends
-            args = (self._lc_zeros(),)
-        self._lc_io = True
-        try:
-            out = fn(self, *args)
-        except LifecycleError:  # already ours (e.g. the driver's own error() raising a TransitionError)
-            raise
-        except Exception as e:
-            self.last_error = f"{type(self).__name__}.{what}: {type(e).__name__}: {e}"
-            self.last_exception = e
-            raise HardwareError(self.last_error) from e
-        finally:
-            self._lc_io = False
-        if self._lc_state is not ACTIVE:  # the driver went through error() inside the call
-            raise HardwareError(f"{type(self).__name__}.{what}: {self.last_error}")
-        return out
+    def failed(self, e):
+        self.last_error = f"{type(self).__name__}.{what}: {type(e).__name__}: {e}"
+        self.last_exception = e
+        return HardwareError(self.last_error)
 
+    def left_active(self):
+        return HardwareError(f"{type(self).__name__}.{what}: {self.last_error}")
+
+    if what == "read":
+        def guarded(self):
+            if self._lc_io:  # a subclass's read calling its base's: checked once, in the outer call
+                return fn(self)
+            if self._lc_state is not ACTIVE:
+                raise self._not_active(what)
+            self._lc_io = True
+            try:
+                out = fn(self)
+            except LifecycleError:  # already ours (e.g. the driver's own error() refused)
+                raise
+            except Exception as e:
+                raise failed(self, e) from e
+            finally:
+                self._lc_io = False
+            if self._lc_state is not ACTIVE:  # the driver went through error() inside the call
+                raise left_active(self)
+            return out
+    else:
+        def guarded(self, tau):
+            if self._lc_io:
+                return fn(self, tau)
+            if self._lc_state is not ACTIVE:
+                raise self._not_active(what)
+            if self.estopped:  # after an e-stop: zero torque, whatever the caller sends
+                tau = self._lc_zeros()
+            self._lc_io = True
+            try:
+                fn(self, tau)
+            except LifecycleError:  # already ours (e.g. the driver's own error() refused)
+                raise
+            except Exception as e:
+                raise failed(self, e) from e
+            finally:
+                self._lc_io = False
+            if self._lc_state is not ACTIVE:
+                raise left_active(self)
+
+    functools.update_wrapper(guarded, fn)
     guarded._lifecycle_guard = True
     return guarded
 
@@ -203,6 +227,11 @@ class HardwareLifecycle:
     @property
     def closed(self) -> bool:
         return self._lc_state is FINALIZED
+
+    def _not_active(self, what: str) -> NotActiveError:
+        return NotActiveError(f"{type(self).__name__}.{what}: the hardware is {self._lc_state.name}; {what} is "
+                              "allowed only while ACTIVE" +
+                              ("" if self.last_error is None else f" (last error: {self.last_error})"))
 
     def _lc_zeros(self) -> np.ndarray:
         z = self.__dict__.get("_lc_zero")
@@ -392,8 +421,3 @@ class LegacyHardware(HardwareLifecycle):
         if close is not None:
             close()
         return SUCCESS
-
-
-def as_lifecycle(hw) -> HardwareLifecycle:
-    """``hw`` itself if it follows the lifecycle, else ``LegacyHardware(hw)``."""
-    return hw if isinstance(hw, HardwareLifecycle) else LegacyHardware(hw)
