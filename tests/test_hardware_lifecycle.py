@@ -265,6 +265,22 @@ def test_close_is_shutdown_idempotent_and_final_even_when_a_step_fails():
     assert d.state is FINALIZED
 
 
+def test_a_read_from_a_mixin_is_guarded_too():
+    class Reads:
+        def read(self):
+            return "sample"
+
+    class D(Reads, Driver):
+        pass
+
+    d = D()
+    with pytest.raises(NotActiveError, match="D.read: the hardware is UNCONFIGURED"):
+        d.read()
+    d.configure()
+    d.activate()
+    assert d.read() == "sample"
+
+
 def test_a_plain_object_behind_legacy_hardware():
     class Plain:
         n_joints = 2
@@ -299,6 +315,91 @@ def test_a_plain_object_behind_legacy_hardware():
     assert p.log == ["read", "write", "estop"]  # the transitions do nothing to it
     h.close()
     assert p.log[-1] == "close"
+
+
+# -- UdpHardware's lifecycle, against a stand-in target (a socket of this test) ---------------------
+
+class _Target:
+    """Answers a HELLO with one STATE (2 joints, period 5e-4 s); ``got()`` the types received since."""
+
+    def __init__(self):
+        import socket
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(2.0)
+        self.port = self.sock.getsockname()[1]
+        self.peer = None
+
+    def answer_hello(self):
+        from pkmlab.realtime import protocol as P
+
+        while True:
+            data, self.peer = self.sock.recvfrom(4096)
+            if P.decode(data)[1].type == P.HELLO:
+                break
+        self.sock.sendto(P.encode_state(1, 0, 0.0, 0.0, 5e-4, [0.1, 0.2]), self.peer)
+
+    def got(self):
+        from pkmlab.realtime import protocol as P
+
+        self.sock.settimeout(0.05)
+        out = []
+        try:
+            while True:
+                m = P.decode(self.sock.recvfrom(4096)[0])[1]
+                out.append({P.HELLO: "HELLO", P.COMMAND: "COMMAND", P.ESTOP: "ESTOP", P.BYE: "BYE"}[m.type])
+        except OSError:  # timeout: nothing more
+            pass
+        self.sock.settimeout(2.0)
+        return [t for t in out if t != "HELLO"]  # (HELLOs repeat until the STATE came)
+
+
+def test_udp_hardware_follows_the_lifecycle():
+    import threading
+
+    from pkmlab.realtime.udp_hardware import TargetError, UdpHardware
+
+    tgt = _Target()
+    hw = UdpHardware("127.0.0.1", tgt.port, 2, 10.0, period_s=5e-4, connect_timeout_s=2.0)
+    try:
+        assert hw.state is UNCONFIGURED and hw.sock is None
+        with pytest.raises(NotActiveError):
+            hw.read()
+        th = threading.Thread(target=tgt.answer_hello)
+        th.start()
+        assert hw.configure() is INACTIVE  # a session: its first STATE
+        th.join()
+        np.testing.assert_array_equal(hw.first_sample.q, [0.1, 0.2])
+        with pytest.raises(NotActiveError):
+            hw.write(np.zeros(2))
+        assert hw.activate() is ACTIVE
+        hw.write(np.array([1.0, 2.0]))
+        assert hw.deactivate() is INACTIVE
+        assert tgt.got() == ["COMMAND", "COMMAND"]  # the command, then the zero torque of deactivate
+        assert hw.cleanup() is UNCONFIGURED and hw.sock is None and tgt.got() == ["BYE", "BYE"]
+        # a new session, e-stopped: it may not drive again
+        th = threading.Thread(target=tgt.answer_hello)
+        th.start()
+        hw.connect()
+        th.join()
+        assert hw.state is ACTIVE
+        hw.estop()
+        hw.write(np.array([1.0, 2.0]))  # none sent: the target ignores COMMANDs after an ESTOP
+        assert hw.deactivate() is INACTIVE and tgt.got() == ["ESTOP"] * 3
+        assert hw.activate() is INACTIVE and "e-stopped in this session" in hw.last_error
+        hw.close()
+        assert hw.state is FINALIZED and tgt.got() == ["BYE", "BYE"]
+    finally:
+        hw.close()
+        tgt.sock.close()
+    # no target: configure goes through on_error (the socket released), the TargetError kept
+    hw = UdpHardware("127.0.0.1", tgt.port, 2, 10.0, connect_timeout_s=0.2)
+    assert hw.configure() is UNCONFIGURED and hw.sock is None
+    assert isinstance(hw.last_exception, TargetError) and "on_configure raised TargetError" in hw.last_error
+    with pytest.raises(TargetError, match="no target"):
+        hw.start_session()
+    hw.close()
 
 
 # -- ControlLoop drives it ----------------------------------------------------------------------------

@@ -5,16 +5,17 @@ communication up, drives not powered), ACTIVE (drives powered: ``read``/``write`
 FINALIZED (shut down, released: nothing more is possible). Transitions, each calling a hook the
 driver writes:
 
-================  =====================  ===============  ===============================
-transition        from                   hook             to, on SUCCESS
-================  =====================  ===============  ===============================
-``configure()``   UNCONFIGURED           ``on_configure`` INACTIVE
-``activate()``    INACTIVE               ``on_activate``  ACTIVE
-``deactivate()``  ACTIVE                 ``on_deactivate`` INACTIVE
-``cleanup()``     INACTIVE               ``on_cleanup``   UNCONFIGURED
-``shutdown()``    any but FINALIZED      ``on_shutdown``  FINALIZED (always; see below)
-``error(cause)``  any but FINALIZED      ``on_error``     UNCONFIGURED (FINALIZED if it fails)
-================  =====================  ===============  ===============================
+================  =================  ===================  ====================================
+transition        from               hook                 to, on SUCCESS
+================  =================  ===================  ====================================
+``configure()``   UNCONFIGURED       ``on_configure``     INACTIVE
+``activate()``    INACTIVE           ``on_activate``      ACTIVE
+``deactivate()``  ACTIVE             ``on_deactivate``    INACTIVE
+``cleanup()``     INACTIVE           ``on_cleanup``       UNCONFIGURED
+``shutdown()``    any but FINALIZED  ``on_shutdown``      FINALIZED (always; see below)
+``error(cause)``  any but FINALIZED  ``on_error``         UNCONFIGURED (FINALIZED if it fails)
+``estop()``       any                ``on_estop``         (the same state; latched)
+================  =================  ===================  ====================================
 
 A hook returns a ``CallbackReturn`` (None counts as SUCCESS): FAILURE leaves the previous state
 (the hook undoes what it did; the transition may be tried again); ERROR, an exception raised in
@@ -180,7 +181,7 @@ class HardwareLifecycle:
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         for what in ("read", "write"):
-            fn = cls.__dict__.get(what)
+            fn = getattr(cls, what, None)  # (through the MRO: a read from a mixin is guarded too)
             if fn is not None and not getattr(fn, "_lifecycle_guard", False):
                 setattr(cls, what, _guard(fn, what))
 
@@ -289,6 +290,7 @@ class HardwareLifecycle:
             self._lc_state = dst
             if dst is ACTIVE:
                 self.estopped = False  # the drives were switched on again, on purpose
+                self._lc_zeros()  # what a write after an e-stop sends: allocated now, not in the loop
             return self._note(transition, "SUCCESS")
         if r is FAILURE:
             return self._note(transition, f"FAILURE ({self.last_error})")
