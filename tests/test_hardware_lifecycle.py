@@ -140,7 +140,8 @@ def test_error_is_refused_once_finalized_and_a_hook_may_not_start_a_transition()
 @pytest.mark.parametrize("state", [UNCONFIGURED, INACTIVE, FINALIZED])
 def test_read_and_write_are_refused_unless_active(state):
     d = _in(state)
-    with pytest.raises(NotActiveError, match=f"Driver.read: the hardware is {state.name}; read is allowed only while ACTIVE"):
+    with pytest.raises(NotActiveError,
+                       match=f"Driver.read: the hardware is {state.name}; read is allowed only while ACTIVE"):
         d.read()
     with pytest.raises(NotActiveError, match=f"Driver.write: the hardware is {state.name}"):
         d.write(np.ones(2))

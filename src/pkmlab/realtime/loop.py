@@ -220,9 +220,9 @@ class ControlLoop:
 
     The loop resets the observer (at the first sample, with the reference velocity q'_d,0), the
     controller and the supervisor; it does not reset the hardware (a SimulatedHardware resets its
-    plant when configured), whose robot must be at rest at the reference's first point. The period T is wall-clock time, the reference's grid Ts the
-    model's: on real hardware they must be equal; a SimulatedHardware (logical time) may run at
-    any T.
+    plant when configured), whose robot must be at rest at the reference's first point. The
+    period T is wall-clock time, the reference's grid Ts the model's: on real hardware they must
+    be equal; a SimulatedHardware (logical time) may run at any T.
     """
 
     def __init__(self, hw: HardwareInterface, observer, controller, supervisor: Supervisor, reference, *,
@@ -235,9 +235,9 @@ class ControlLoop:
         else:
             for name in ("read", "write", "estop", "n_joints"):
                 if not hasattr(hw, name):
-                    raise fail("ControlLoop", "hw", "a HardwareInterface: a pkmlab.realtime.lifecycle.HardwareLifecycle "
-                               "(the on_* hooks, read, write) or an object with read, write, estop and n_joints "
-                               f"({name!r} missing)", type(hw).__name__)
+                    raise fail("ControlLoop", "hw", "a HardwareInterface: a pkmlab.realtime.lifecycle."
+                               "HardwareLifecycle (the on_* hooks, read, write) or an object with read, write, "
+                               f"estop and n_joints ({name!r} missing)", type(hw).__name__)
             managed = LegacyHardware(hw)
         if not isinstance(supervisor, Supervisor):
             raise fail("ControlLoop", "supervisor", "a pkmlab.control.supervisor.Supervisor", type(supervisor).__name__)

@@ -7,9 +7,9 @@ first STATE (a session; at most ``DEFAULT_CONNECT_TIMEOUT_S`` [s] by default, te
 once after ``WAIT_NOTICE_S`` [s] that it waits), ``activate`` checks the session may drive (alive,
 not e-stopped), ``deactivate`` sends zero torque, ``cleanup`` says BYE and closes the socket.
 ``start_session`` is configure raising TargetError, ``connect`` start_session and activate in one
-call (the interface before the lifecycle). While ACTIVE, ``read`` returns the newest STATE's encoder angles [rad], ``write`` sends
-a COMMAND's torques [N.m]; ``link_lost`` / ``link_verdict`` tell a target gone, silent or finished
-from a stale sample.
+call (the interface before the lifecycle). While ACTIVE, ``read`` returns the newest STATE's
+encoder angles [rad], ``write`` sends a COMMAND's torques [N.m]; ``link_lost`` / ``link_verdict``
+tell a target gone, silent or finished from a stale sample.
 """
 
 from __future__ import annotations
