@@ -7,6 +7,8 @@ Measured (each a median over repeats, with its spread, since shared machines are
                       control periods per second and the real-time factor (simulated / wall time)
   controller_step_us  one period of each controller called from Python as a real-time loop would,
                       observer (or FK + differentiation) included: p50 and p99 over many calls
+  realtime_step_us    one real-time period (observer + controller + supervisor + the log row) as the
+                      compiled step and as ControlLoop's Python calls, alternately: p50, p99, ratio
   batch               runs with different parameters over all cores (a process pool, as
                       `pkmlab sweep --backend local`) against the same runs one after another:
                       robot control steps per second and the speed-up
@@ -150,6 +152,105 @@ def bench_controller_step(calls: int = 20000, repeats: int = 3) -> dict:  # noqa
         p99 = [float(np.percentile(s, 99)) for s in samples]
         out[label] = {"p50": float(np.median(p50)), "p99": float(np.median(p99)),
                       "p50_spread": _stats(p50), "p99_spread": _stats(p99), "calls": calls * repeats}
+    return out
+
+
+REALTIME_STEP_CASES = (("r4/dual_space_adaptive", "r4-30g", "dual_space_adaptive"),
+                       ("par2/dual_mode", "par2-20g", "dual_mode"))
+"""label -> (scenario, controller) of ``bench_realtime_step``: issue 18's two step targets."""
+
+
+def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
+    """One ControlLoop period of observer + controller + supervisor + the ring-log row, from Python, per
+    case of REALTIME_STEP_CASES [us]: the compiled step (``realtime.step.CompiledStep``, one call) and,
+    measured alternately in the same run, the Python calls ControlLoop makes without it (the blocks'
+    methods, ``supervised_estimates``, ``Supervisor.step`` and the row's column writes). The encoder
+    readings are a closed-loop run's, replayed along its reference; p50 / p99 of each, and their ratio."""
+    from .control.supervisor import supervised_estimates
+    from .realtime.ringlog import RingLog
+    from .realtime.step import CompiledStep
+    from .simulation.closed_loop import RefSample, default_supervisor, simulate
+    from .studies.pipeline import build, make_controller, make_observer, make_plant
+    from .studies.runs import scenario_of
+
+    out = {}
+    for label, scenario, name in REALTIME_STEP_CASES:
+        b = build(scenario_of(scenario))
+        rc = next(c for c in b.resolved.controllers if c.name == name)
+        r = b.reference()
+        m = min(len(r), periods)
+        plant, obs, ctrl = make_plant(b), make_observer(b, rc), make_controller(b, rc)
+        sup = default_supervisor(plant)
+        qs = [np.ascontiguousarray(q) for q in simulate(plant, obs, ctrl, r, supervisor=sup).q_meas[:m]]
+        cart = bool(getattr(obs, "cartesian", False))
+        n = qs[0].shape[0]
+        sig = {k: int(np.size(v)) for k, v in ctrl.signals().items()}
+        ring = RingLog.for_loop(n, m, cartesian=cart, m=r.x.shape[1], internals=sig)
+        refs = [RefSample(r.x[k], r.xd[k], r.xdd[k], r.q[k], r.qd[k], r.qdd[k]) for k in range(m)]
+        A = ring.arrays
+        zeros = np.zeros(n)
+
+        def start():
+            ctrl.reset()
+            est_b = supervised_estimates(ctrl)
+            sup.reset()
+            sup.resize(0 if est_b is None else est_b[0].shape[0])
+            obs.reset(qs[0].copy(), r.qd[0])
+            ring.pushed = 0
+            return qs[0].copy()
+
+        def python_pass():
+            q_prev = start()
+            ts = np.empty(m)
+            for k in range(m):
+                q = qs[k]
+                t0 = time.perf_counter_ns()
+                est = obs.update(q)
+                qd = np.zeros(n) if cart else est
+                c = ctrl.step(q, est, refs[k])
+                est_b = supervised_estimates(ctrl)
+                th, bd = (None, None) if est_b is None else (est_b[0], est_b[1:])
+                tau = sup.step(r.t[k], q, qd, r.q[k], c if c is not None else zeros, th, bd,
+                               est[:3] if cart else None)
+                q_prev[:] = q
+                i = ring.claim()
+                A["q_meas"][i] = q
+                if cart:
+                    A["x_est"][i] = est[:3]
+                    A["xd_est"][i] = est[3:]
+                else:
+                    A["qd_est"][i] = est
+                A["qd_sup"][i] = qd
+                A["tau_cmd"][i] = c
+                A["tau_out"][i] = tau
+                for key, v in ctrl.signals().items():
+                    A[key][i] = v
+                ts[k] = time.perf_counter_ns() - t0
+            return ts / 1000.0
+
+        def compiled_pass():
+            q_prev = start()
+            step = CompiledStep.build(obs, ctrl, sup, r, ring, q_prev, cart)
+            ts = np.empty(m)
+            for k in range(m):
+                q = qs[k]
+                t0 = time.perf_counter_ns()
+                step(True, r.t[k], k, q, ring.claim())
+                ts[k] = time.perf_counter_ns() - t0
+            return ts / 1000.0
+
+        res = {"python": [], "compiled": []}
+        for rep in range(repeats + 1):
+            for key, f in (("python", python_pass), ("compiled", compiled_pass)):
+                ts = f()
+                if rep:  # the first pass warms up
+                    res[key].append((float(np.percentile(ts, 50)), float(np.percentile(ts, 99))))
+        row = {"periods": m * repeats}
+        for key, v in res.items():
+            p50, p99 = [x[0] for x in v], [x[1] for x in v]
+            row[key] = {"p50": float(np.median(p50)), "p99": float(np.median(p99)), "p99_spread": _stats(p99)}
+        row["ratio_p50"] = row["python"]["p50"] / row["compiled"]["p50"]
+        out[label] = row
     return out
 
 
@@ -333,6 +434,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "controller_step" in parts:
         tick("controller step")
         res["controller_step_us"] = bench_controller_step()
+    if "realtime_step" in parts:
+        tick("real-time step (compiled vs Python)")
+        res["realtime_step_us"] = bench_realtime_step()
     if "batch" in parts:
         tick("batch")
         res["batch"] = bench_batch()

@@ -32,7 +32,8 @@ def bench(
 
     if realtime:
         return _bench_realtime(json_path, seconds)
-    parts = ("closed_loop", "controller_step", "batch", "supervisor") + (() if quick else ("reproduce",))
+    parts = ("closed_loop", "controller_step", "realtime_step", "batch", "supervisor") + \
+        (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
         task = bar.add_task("starting", total=n_parts)
@@ -113,6 +114,15 @@ def _print_bench(res: dict) -> None:
         for name, r in res["controller_step_us"].items():
             sp = r["p99_spread"]
             t.add_row(name, f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{sp['min']:.2f}-{sp['max']:.2f}")
+        out.print(t)
+    if "realtime_step_us" in res:
+        t = Table(title="real-time period from Python: observer + controller + supervisor + log row [us]")
+        for c in ("case", "compiled p50", "compiled p99", "Python p50", "Python p99", "Python / compiled"):
+            t.add_column(c)
+        for name, r in res["realtime_step_us"].items():
+            c, p = r["compiled"], r["python"]
+            t.add_row(name, f"{c['p50']:.2f}", f"{c['p99']:.2f}", f"{p['p50']:.2f}", f"{p['p99']:.2f}",
+                      f"x{r['ratio_p50']:.1f}")
         out.print(t)
     if "batch" in res:
         b = res["batch"]

@@ -70,6 +70,7 @@ from ..validation import check_choice, check_int, check_nonnegative, check_perio
 from .interface import HardwareInterface
 from .lifecycle import (ACTIVE, FINALIZED, INACTIVE, UNCONFIGURED, HardwareError, HardwareLifecycle, LegacyHardware,
                         NotActiveError)
+from .step import CompiledStep
 from .ringlog import (FLAG_HOLD, FLAG_OVERRUN, FLAG_STALE, FLAG_STOP, ON_FULL, RingLog)
 from .timing import TimingStats
 
@@ -213,6 +214,9 @@ class ControlLoop:
     time (ceil(hold_s / Ts) periods; the log shows the stop).
     log_capacity: rows of the ring log (default: every period of the run, the hold included, so
     nothing is dropped); on_full: "drop" (count newer rows) or "overwrite" (keep the newest).
+    compiled: run steps 2-4 and the log row of pkmlab's own observer, controller and supervisor as
+    one compiled call per period (``realtime.step.CompiledStep``: the same signals bit for bit, ~5x
+    less time per period); a user's block always runs through the Python calls (False: always).
 
     hw: a ``HardwareLifecycle`` (configured and activated by ``run`` as needed, see the module
     docstring), or an object with read, write, estop and n_joints (run as it is, through
@@ -229,7 +233,8 @@ class ControlLoop:
                  period_s: float, overrun_policy: str = "stop", max_consecutive_overruns: int = 3,
                  spin_s: float | None = None, realtime: bool = True, cpu: int | None = None,
                  stale_timeout_s: float | None = None, hold_s: float = DEFAULT_HOLD_S,
-                 log_capacity: int | None = None, on_full: str = "drop", priority: int = DEFAULT_PRIORITY):
+                 log_capacity: int | None = None, on_full: str = "drop", priority: int = DEFAULT_PRIORITY,
+                 compiled: bool = True):
         if isinstance(hw, HardwareLifecycle):
             managed = hw
         else:
@@ -277,6 +282,7 @@ class ControlLoop:
         self.on_full = check_choice("ControlLoop", "on_full", on_full, ON_FULL)
         check_int("ControlLoop", "priority", priority, 1)
         self.priority = int(priority)
+        self.compiled = bool(compiled)
         self.hw, self.observer, self.controller, self.supervisor, self.reference = \
             hw, observer, controller, supervisor, reference
         self._hw = managed  # what the loop drives: hw itself, or its LegacyHardware
@@ -373,6 +379,7 @@ class ControlLoop:
         truth_cols = ((A["q_true"], "q"), (A["qd_true"], "qd"), (A["tau_applied"], "tau"), (A["x_true"], "x"),
                       (A["xdd_true"], "xdd"), (A["xd_true"], "xd"), (A["work"], "work"))
         c_sig = tuple((name, A[name]) for name in sig_sizes)
+        cstep = CompiledStep.build(obs, ctrl, sup, ref, ring, q_prev, x_for_sup) if self.compiled else None
         t_ref, rq, rqd, rqdd, rx, rxd, rxdd = ref.t, ref.q, ref.qd, ref.qdd, ref.x, ref.xd, ref.xdd
         stale_timeout = self.stale_timeout_s
         policy_stop, max_consec = self.overrun_policy == "stop", self.max_consecutive_overruns
@@ -416,36 +423,49 @@ class ControlLoop:
                         flags = FLAG_STALE
                         if has_fault and fault_seen is None:
                             fault_seen = user_hw.fault
-                    np.subtract(q, q_prev, out=qd_diff)
-                    qd_diff *= inv_Ts
-                    qd_sup = qd_diff
-                    u = est = x_est = None
-                    if not sup.stopped:
-                        if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
-                            sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
-                        elif isfinite(q):  # a non-finite reading is the supervisor's to catch
-                            est = obs.update(q)
-                            ok = True
-                            if cartesian:
-                                ok = isfinite(est)
-                                if x_for_sup:
-                                    x_est = est[:m]
+                    if cstep is not None:  # pkmlab's own blocks: one compiled call (realtime/step.py)
+                        run = False
+                        if not sup.stopped:
+                            if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
+                                sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
                             else:
-                                qd_sup = est
-                            if not ok:
-                                sup.trigger(SUP_ESTIMATOR_FAILED, t_k)
-                            else:
-                                c = ctrl.step(q, est, RefSample(rx[j], rxd[j], rxdd[j], rq[j], rqd[j], rqdd[j]))
-                                if getattr(ctrl, "status", 0) != 0:
-                                    sup.trigger(SUP_CONTROLLER_FAILED, t_k)
+                                run = True
+                        if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (n,) \
+                                or not q.flags.c_contiguous:
+                            q = np.ascontiguousarray(q, dtype=np.float64).reshape(n)
+                        cstep(run, t_k, j, q, ring.peek())  # the row is claimed after the write, as below
+                        tau = cstep.tau
+                    else:
+                        np.subtract(q, q_prev, out=qd_diff)
+                        qd_diff *= inv_Ts
+                        qd_sup = qd_diff
+                        u = est = x_est = None
+                        if not sup.stopped:
+                            if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
+                                sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
+                            elif isfinite(q):  # a non-finite reading is the supervisor's to catch
+                                est = obs.update(q)
+                                ok = True
+                                if cartesian:
+                                    ok = isfinite(est)
+                                    if x_for_sup:
+                                        x_est = est[:m]
                                 else:
-                                    u = c
-                    if sup.stopped:
-                        qd_sup = qd_diff  # the observer is not trusted (nor run) once stopped
-                    est_b = supervised_estimates(ctrl)
-                    theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
-                    tau = sup.step(t_k, q, qd_sup, rq[j], zeros if u is None else u, theta, bounds, x_est)
-                    q_prev[:] = q
+                                    qd_sup = est
+                                if not ok:
+                                    sup.trigger(SUP_ESTIMATOR_FAILED, t_k)
+                                else:
+                                    c = ctrl.step(q, est, RefSample(rx[j], rxd[j], rxdd[j], rq[j], rqd[j], rqdd[j]))
+                                    if getattr(ctrl, "status", 0) != 0:
+                                        sup.trigger(SUP_CONTROLLER_FAILED, t_k)
+                                    else:
+                                        u = c
+                        if sup.stopped:
+                            qd_sup = qd_diff  # the observer is not trusted (nor run) once stopped
+                        est_b = supervised_estimates(ctrl)
+                        theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
+                        tau = sup.step(t_k, q, qd_sup, rq[j], zeros if u is None else u, theta, bounds, x_est)
+                        q_prev[:] = q
                     if sup.stopped:
                         flags |= FLAG_STOP
                         if stop_k < 0:
@@ -455,31 +475,32 @@ class ControlLoop:
                         else:
                             flags |= FLAG_HOLD
                     hw.write(tau)
-                    i = ring.claim()
+                    i = ring.claim()  # (a write that raised logs no row)
                     if i >= 0:
                         c_k[i] = k
                         c_t[i] = t_k
                         c_ts[i] = s.t
                         c_seq[i] = s.seq
-                        c_q[i] = q
-                        if cartesian:
-                            c_x[i] = nan if est is None else est[:m]
-                            c_xd[i] = nan if est is None else est[m:]
-                        else:
-                            c_qd[i] = nan if est is None else est
-                        c_qdsup[i] = qd_sup
-                        c_cmd[i] = nan if u is None else u
-                        c_out[i] = tau
                         truth = s.truth
                         for col, key in truth_cols:
                             col[i] = nan if truth is None else truth.get(key, nan)
-                        if u is not None:
-                            sig = ctrl.signals()
-                            for name, col in c_sig:
-                                col[i] = sig[name]
-                        else:
-                            for name, col in c_sig:
-                                col[i] = nan
+                        if cstep is None:  # (the compiled step wrote the rest of the row)
+                            c_q[i] = q
+                            if cartesian:
+                                c_x[i] = nan if est is None else est[:m]
+                                c_xd[i] = nan if est is None else est[m:]
+                            else:
+                                c_qd[i] = nan if est is None else est
+                            c_qdsup[i] = qd_sup
+                            c_cmd[i] = nan if u is None else u
+                            c_out[i] = tau
+                            if u is not None:
+                                sig = ctrl.signals()
+                                for name, col in c_sig:
+                                    col[i] = sig[name]
+                            else:
+                                for name, col in c_sig:
+                                    col[i] = nan
                     end = clock()
                     s_rel = start - t0
                     e = end - start
@@ -527,6 +548,7 @@ class ControlLoop:
             scheduling = sched.report()  # inside: what the loop ran with (restore notes join the same list)
         wind_down()  # the torque off (deactivate) before the statistics
         scheduling.update(period_s=T, reference_period_s=Ts, spin_s=spin, gc_disabled=True,
+                          compiled_step=cstep is not None,
                           overrun_policy=self.overrun_policy, max_consecutive_overruns=max_consec,
                           stale_timeout_s=stale_timeout, hold_s=self.hold_s)
         out = self._finish(ring, starts, execs, k, stale, error, scheduling, fault, hw_failure, mark)

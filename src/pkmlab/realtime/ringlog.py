@@ -66,6 +66,13 @@ class RingLog:
         self.lost += 1
         return -1 if self.on_full == "drop" else i % self.capacity
 
+    def peek(self) -> int:
+        """The row index the next ``claim`` will return (-1: it will drop), without claiming it."""
+        i = self.pushed
+        if i < self.capacity:
+            return i
+        return -1 if self.on_full == "drop" else i % self.capacity
+
     def push(self, *values) -> bool:
         """Write one row, the values in the columns' order (arrays are copied into the row,
         no allocation). Returns False when the row was dropped."""

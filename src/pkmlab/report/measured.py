@@ -357,6 +357,12 @@ def _bench(snap: dict) -> str:
         sp = r["p99_spread"]
         L.append(f"| controller step from Python, observer included, {label}, p50 / p99 | {r['p50']:.2f} / "
                  f"{r['p99']:.2f} us [p99 {sp['min']:.2f}-{sp['max']:.2f}] | p99 <= 10 us (issue 4) |")
+    for label, r in b.get("realtime_step_us", {}).items():
+        c, p = r["compiled"], r["python"]
+        L.append(f"| real-time step (observer + controller + supervisor + log row), {label}, compiled p50 / p99 | "
+                 f"{c['p50']:.2f} / {c['p99']:.2f} us [p99 {c['p99_spread']['min']:.2f}-{c['p99_spread']['max']:.2f}]; "
+                 f"ControlLoop's Python calls {p['p50']:.2f} / {p['p99']:.2f} us (x{r['ratio_p50']:.1f}) | "
+                 f"p99 <= 10 us (issue 18) |")
     if "batch" in b:
         r = b["batch"]
         L.append(f"| batch of {r['batch_size']} runs of {r['scenario']} over {r['workers']} processes | "

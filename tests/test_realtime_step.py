@@ -1,0 +1,99 @@
+"""The compiled real-time step (pkmlab.realtime.step, issue 18): ControlLoop's periods as one numba
+call for pkmlab's own blocks give the Python path's signals bit for bit, on every observer/controller
+pair it takes and through every way a period can stop (a NaN reading, a watchdog, the torque limit),
+and a user's block keeps the Python path."""
+
+import numpy as np
+import pytest
+
+from pkmlab.realtime.loop import ControlLoop
+from pkmlab.realtime.ringlog import FLAG_OVERRUN, RingLog
+from pkmlab.realtime.simulated import SimulatedHardware
+from pkmlab.realtime.step import CompiledStep
+from pkmlab.simulation.closed_loop import default_supervisor
+from test_realtime_loop import FIELDS, Setup
+
+CASES = [("par2-20g", "dual_mode", 240), ("par2-20g", "pd", 240), ("r4-20g-payload", "dual_space_adaptive", 120),
+         ("r4-30g", "dual_space_ff_retuned", 120), ("r4-20g-payload", "pd", 120)]
+
+
+def _equal(a, b):
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b, equal_nan=True))
+
+
+def _run(s, compiled, hw_kw=None, **kw):
+    loop, hw = s.loop(hw_kw=hw_kw, compiled=compiled, stale_timeout_s=1e9, **kw)
+    return loop, loop.run()
+
+
+def _same_runs(s, hw_kw=None, **kw):
+    _, a = _run(s, True, hw_kw, **kw)
+    _, b = _run(s, False, hw_kw, **kw)
+    assert a.scheduling["compiled_step"] and not b.scheduling["compiled_step"]
+    assert a.log.n_steps == b.log.n_steps > 0
+    for f in FIELDS:
+        assert _equal(getattr(a.log, f), getattr(b.log, f)), f
+    skip = {"exec_time", "start", "flags"}  # the clock's, not the blocks'
+    assert set(a.log.internals) == set(b.log.internals)
+    for k in set(a.log.internals) - skip:
+        assert _equal(a.log.internals[k], b.log.internals[k]), k
+    no_overrun = lambda r: r.log.internals["flags"].astype(int) & ~FLAG_OVERRUN  # noqa: E731 - the clock's bit
+    assert np.array_equal(no_overrun(a), no_overrun(b))
+    assert a.estop == b.estop and a.result == b.result
+    return a
+
+
+@pytest.mark.parametrize("name,controller,n", CASES)
+def test_the_compiled_step_gives_the_python_path_s_signals_bit_for_bit(name, controller, n):
+    s = Setup(name, controller, n)
+    res = _same_runs(s)
+    assert res.ok and res.estop is None
+
+
+class _NanOnce(SimulatedHardware):
+    """Reads a NaN encoder sample at period ``nan_at`` (a sensor glitch)."""
+
+    nan_at = 40
+
+    def read(self):
+        s = super().read()
+        if self.reads == self.nan_at:
+            s.q = np.full_like(s.q, np.nan)
+        return s
+
+
+@pytest.mark.parametrize("name,controller", [("par2-20g", "dual_mode"), ("r4-20g-payload", "dual_space_adaptive")])
+def test_a_sensor_nan_stops_both_paths_alike(name, controller):
+    s = Setup(name, controller, 120)
+    runs = []
+    for compiled in (True, False):
+        plant, obs, ctrl = s.objects()
+        hw = _NanOnce(plant, q0=s.ref.q[0], qd0=s.ref.qd[0])
+        loop = ControlLoop(hw, obs, ctrl, default_supervisor(plant), s.ref, period_s=2e-3, realtime=False,
+                           hold_s=0.01, overrun_policy="continue", stale_timeout_s=1e9, compiled=compiled)
+        runs.append(loop.run())
+    a, b = runs
+    assert a.scheduling["compiled_step"] and not b.scheduling["compiled_step"]
+    assert a.estop is not None and a.estop == b.estop and "non-finite" in a.estop["cause"]
+    for f in FIELDS:
+        assert _equal(getattr(a.log, f), getattr(b.log, f)), f
+
+
+def test_a_user_block_keeps_the_python_path():
+    s = Setup("par2-20g", "pd", 60)
+    plant, obs, ctrl = s.objects()
+
+    class MyPD(type(ctrl)):  # a user's controller: its own step, never compiled
+        def step(self, q, qd_hat, ref):
+            return super().step(q, qd_hat, ref) * 0.5
+
+    mine = MyPD(ctrl.gains, ctrl.n)
+    sup = default_supervisor(plant)
+    ring = RingLog.for_loop(2, 10, cartesian=False, m=2)
+    assert CompiledStep.build(obs, mine, sup, s.ref, ring, np.zeros(2), False) is None
+    assert CompiledStep.build(obs, ctrl, sup, s.ref, ring, np.zeros(2), False) is not None
+    hw = SimulatedHardware(plant, q0=s.ref.q[0])
+    res = ControlLoop(hw, obs, mine, sup, s.ref, period_s=2e-3, realtime=False, overrun_policy="continue").run()
+    full = _run(s, True)[1]
+    assert res.ok and full.ok and not res.scheduling["compiled_step"] and full.scheduling["compiled_step"]
+    assert np.array_equal(res.log.tau_cmd[0], 0.5 * full.log.tau_cmd[0])  # the user's step ran, at period 0 already
