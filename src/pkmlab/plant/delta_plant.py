@@ -45,6 +45,8 @@ from ..errors import SingularityError
 from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .drive_errors import drive_errors_on, drive_torque, has_cogging, pack, packed_end
 from .passive_friction import PassiveFrictionParams, checked, passive_friction_legs, vector_of
+from . import structure as ST
+from .structure import N_S, StructureParams, add_plate, mount_force_legs, mount_rates, rigid_offset
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from ..blocks import PlantKind
 
@@ -147,7 +149,9 @@ def _rigid_derivative(p, e, src, tau, K, o, W):
     ``packed_end(e, 0, n)``. Decided at run time, not by a second compiled variant: one
     specialisation of ``rk4_advance`` and of the compiled loop serves both (half the compile)."""
     n = tau.shape[0]
-    passive = e.shape[0] > packed_end(e, 0, n)
+    end = packed_end(e, 0, n)
+    so = rigid_offset(e, end)  # the plate mount's vector (plant/structure.py), 0: none; it ends e
+    passive = e.shape[0] - (N_S if so else 0) > end
     st = plant_legs_kernel(p, src, W)
     if st != OK:
         return st
@@ -166,14 +170,20 @@ def _rigid_derivative(p, e, src, tau, K, o, W):
     loss = 0.0
     if passive:
         loss = -passive_friction_legs(p, e, packed_end(e, 0, n), src[3], src[4], src[5], W)
+    f0 = f1 = f2 = 0.0
+    if so:  # the mount's force on the chain's end point (S1, S3) and its damping loss (S5)
+        f0, f1, f2, ml = mount_force_legs(e, so, src, W)
+        loss += ml
     st = plate_derivative(p, True, src, K, o, W)
     if st != OK:
         return st
     for i in range(n):
         K[o + 6 + i] = 0.0
     K[o + 6 + n] = pw
-    if passive:
+    if passive or so:
         K[o + 7 + n] = loss
+    if so:  # the plate body (S2)
+        mount_rates(p, e, so, src, f0, f1, f2, K, o)
     return OK
 
 
@@ -214,6 +224,9 @@ def _rigid_outputs(p, e, y, q_out, qd_out, xdd_out, K, W):
     xdd_out[0] = K[3]
     xdd_out[1] = K[4]
     xdd_out[2] = K[5]
+    so = rigid_offset(e, packed_end(e, 0, n))
+    if so:  # the plate body's x_p'' = x'' + u'' (plant/structure.py)
+        add_plate(e, so, y, xdd_out, K)
     S = N_SCALAR + N_LEG * n  # soa_base(n)
     P = LEG_PITCH
     for i in range(n):
@@ -325,7 +338,10 @@ class DeltaFamilyPlant(DrivenPlant):
     Encoders per ``encoder``; the noise (if any) is drawn from ``seed``. ``passive_friction``: the
     friction of the passive joints (plant/passive_friction.py; None or all coefficients 0: none, the
     plant as without the option, bit for bit); when active the state carries its dissipated energy
-    as a last entry (``passive_loss``).
+    as a last entry (``passive_loss``). ``structure``: a compliant plate mount (plant/structure.py; None
+    or disabled: none): the plate its own body on a Cartesian spring-damper, the state [x, x', tau, work,
+    loss, u, u'] (u = x_p - x; loss: the passive joints' and the mount's damping), the true plate reported
+    the plate body's; the kernels' mechanism is then the chain without the plate's mass (``_p``).
     """
 
     robot: DeltaFamily
@@ -335,17 +351,30 @@ class DeltaFamilyPlant(DrivenPlant):
     encoder: EncoderParams = field(default_factory=r4_encoder)
     seed: int = 0
     passive_friction: PassiveFrictionParams | None = None
+    structure: StructureParams | None = None
 
     def __post_init__(self):
         check_timing(self.Ts, self.substeps)
         pf = checked(self, self.passive_friction)
+        mount = ST.checked(self, self.structure)
         n = self.robot.n_joints
         self.n_joints = n
         self.n_dof = 3
-        self._p = self.robot.p
+        self._mount_on = mount is not None
+        self._p = self._mechanism()
         self._e = rigid_vector(self.actuator.drive_errors, pf, n)  # the loops' ``e`` of the rigid plant
         self._fo = int(packed_end(self._e, 0, n))  # where the passive friction starts in _e if on (``_passive``)
+        self._passive = self._e.size > self._fo
         m = 7 + n + (1 if self._passive else 0)
+        self._so = 0
+        if mount is not None:  # the mount's vector ends e; the state gets a loss entry and [u, u'] (plant/structure.py)
+            self.mount = mount.mount(self.robot)
+            self._so = self._e.size
+            self._e = np.concatenate([self._e, ST.pack(self.mount, ST.plate_mass(self.robot), 8 + n)])
+            m = 14 + n
+            from .elastic_parts import reference_pose
+            ST.check_substeps(self, self._p, self._e[self._so:], reference_pose(self.robot))
+        self._m = m
         self._K = np.empty(4 * m)
         self._W = leg_scratch(n)
         self._scratch = (np.empty(m), np.empty(n), np.empty(n))
@@ -360,20 +389,29 @@ class DeltaFamilyPlant(DrivenPlant):
         n = self.n_joints
         self.t = 0.0
         self.rng = np.random.default_rng(self.seed)
-        self.y = np.zeros(7 + n + (1 if self._passive else 0))
+        self.y = np.zeros(self._m)
         self.y[0:3] = x0
         if xd0 is not None:
             self.y[3:6] = xd0
-        st = delta_hold_torque(self._p, self.y[0:3].copy(), self.y[6:6 + n])
+        st = delta_hold_torque(self.robot.p, self.y[0:3].copy(), self.y[6:6 + n])  # the whole robot's statics
         if st != OK:
             self.robot.workspace.check(self.y[0:3])  # raises the specific error
+        if self._so:  # the plate hangs at its static sag (S6), at rest on the chain's end point
+            self.y[10 + n] = -ST.plate_mass(self.robot) * self.robot.params.gravity / self._e[self._so + ST.S_KZ]
         self.drives = Drives(self.actuator, self.y[6:6 + n])
         self.status = self._outputs()
 
-    @property
-    def _passive(self) -> bool:
-        """Whether the passive friction is on: its vector follows the drive errors in _e."""
-        return self._e.size > self._fo
+    def _mechanism(self):
+        """The packed vector the kernels integrate: the robot's, or with a plate mount the chain's (no plate
+        mass, plant/structure.py)."""
+        return ST.chain_robot(self.robot).p if self._mount_on else self.robot.p
+
+    def _plate(self, i: int) -> np.ndarray:
+        """The true plate's position (i = 0) or velocity (i = 3): x, or with a mount the plate body's x + u."""
+        if self._so:
+            o = 8 + self.n_joints + i
+            return self.y[i:i + 3] + self.y[o:o + 3]
+        return self.y[i:i + 3].copy()
 
     def _outputs(self) -> int:
         return delta_outputs(self._p, self._e, self.y, self._q, self._qd, self._xdd, self._K, self._W)
@@ -401,17 +439,18 @@ class DeltaFamilyPlant(DrivenPlant):
 
     def true_state(self) -> PlantState:
         y, n = self.y, self.n_joints
-        return PlantState(self._q.copy(), self._qd.copy(), y[6:6 + n].copy(), y[0:3].copy(), self._xdd.copy(),
-                          float(y[6 + n]), y[3:6].copy())
+        return PlantState(self._q.copy(), self._qd.copy(), y[6:6 + n].copy(), self._plate(0), self._xdd.copy(),
+                          float(y[6 + n]), self._plate(3))
 
     @property
     def plate_velocity(self) -> np.ndarray:
-        return self.y[3:6].copy()
+        return self._plate(3)
 
     @property
     def passive_loss(self) -> float:
-        """[J] the energy the passive joints' friction has dissipated since reset (0 without it)."""
-        return float(self.y[7 + self.n_joints]) if self._passive else 0.0
+        """[J] the energy the passive joints' friction has dissipated since reset (0 without it); with a plate
+        mount, the mount's damping loss too (the state's one loss entry)."""
+        return float(self.y[7 + self.n_joints]) if self._passive or self._so else 0.0
 
     def set_payload(self, kg: float) -> None:
         """From now on the true robot carries ``kg`` [kg] of payload (a pick, or a drop to 0, mid-run;
@@ -419,7 +458,10 @@ class DeltaFamilyPlant(DrivenPlant):
         given, which other plants may share, is not changed); the state, the drives and the time go on.
         The outputs and the first RK4 stage ``delta_advance`` reuses are recomputed with the new mass."""
         self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
-        self._p = self.robot.p
+        self._p = self._mechanism()
+        if self._so:  # the payload is on the plate body (plant/structure.py)
+            m = ST.plate_mass(self.robot)
+            self._e[self._so + ST.S_M], self._e[self._so + ST.S_IM] = m, 1.0 / m
         st = self._outputs()
         if self.status == PLANT_OK:
             self.status = st

@@ -84,6 +84,7 @@ from .elastic_kernels import (  # noqa: F401 - the kernels, importable from here
     E_K,
     E_MODE,
     E_PLAY,
+    E_STRUCT,
     E_RTS,
     E_VS,
     _angle_from,
@@ -127,7 +128,9 @@ from .drive_errors import pack
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from .passive_friction import PassiveFrictionParams, checked, vector_of
 from . import play as PL
+from . import structure as ST
 from .play import PlayParams
+from .structure import StructureParams
 from .linearised import arm_side_robot, max_rate
 from .par2_plant import Par2Plant
 
@@ -210,12 +213,17 @@ class _ElasticPlant(DrivenPlant):
             self._rigid = rigid_cls(self.robot, self.Ts, self.substeps, self.actuator, self.encoder, self.seed,
                                     **rigid_kw)
             return True
-        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
+        self.arm_robot = self._arm_side()
         self._pa = self.arm_robot.p
         self._e = np.concatenate([_elastic_vector(self.robot, self.transmission),
                                   pack(self.actuator.drive_errors, self.n_joints)])  # drive errors from E_DRV
         self._q_meas = np.empty(self.n_joints)
         return False
+
+    def _arm_side(self):
+        """The mechanism the kernels integrate: the arm-side robot (``arm_side_robot``); with a plate mount
+        the chain's (``ElasticDeltaPlant``)."""
+        return arm_side_robot(self.robot, self.transmission.motor_inertia)
 
     def _append_play(self) -> None:
         """Append the play's vector (if any) last to e and store its offset in e[E_PLAY]."""
@@ -293,8 +301,11 @@ class _ElasticPlant(DrivenPlant):
             self.robot = self._rigid.robot
             return
         self.robot = dataclasses.replace(self.robot, params=self.robot.params.replace(payload_mass=kg))
-        self.arm_robot = arm_side_robot(self.robot, self.transmission.motor_inertia)
+        self.arm_robot = self._arm_side()
         self._pa = self.arm_robot.p
+        if getattr(self, "_so", 0):  # the plate mount: the payload is on the plate body (plant/structure.py)
+            m = ST.plate_mass(self.robot)
+            self._e[self._so + ST.S_M], self._e[self._so + ST.S_IM] = m, 1.0 / m
         st = self._outputs()
         if self._status == PLANT_OK:
             self._status = st
@@ -311,7 +322,9 @@ class ElasticDeltaPlant(_ElasticPlant):
     runs it with the elastic kernels (``dispatch.compiled_loop_for``). ``passive_friction``: the
     passive joints' friction (plant/passive_friction.py; None or all 0: none), its dissipation in
     the state's ``loss`` with the transmission's. ``play``: a dead band in each spring
-    (plant/play.py; None or width 0: none).
+    (plant/play.py; None or width 0: none). ``structure``: a compliant plate mount (plant/structure.py;
+    None or disabled: none): the plate becomes its own body on a Cartesian spring-damper, the state ends
+    with [u, u'] (u = x_p - x), the true plate reported is the plate body.
     """
 
     robot: DeltaFamily
@@ -323,17 +336,27 @@ class ElasticDeltaPlant(_ElasticPlant):
     elastic: ElasticParams = field(default_factory=ElasticParams)
     passive_friction: PassiveFrictionParams | None = None
     play: PlayParams | None = None
+    structure: StructureParams | None = None
 
     def __post_init__(self):
         n = self.robot.n_joints
         self.n_joints = n
         self.n_dof = 3
         pf = checked(self, self.passive_friction)
-        if self._init_transmission(DeltaFamilyPlant, passive_friction=pf):
+        mount = ST.checked(self, self.structure)
+        self._so = 0  # the mount's offset in e (0: none), set below
+        self._mount_on = mount is not None
+        if self._init_transmission(DeltaFamilyPlant, passive_friction=pf, structure=mount):
             return
         self._e = np.concatenate([self._e, vector_of(pf)])  # + the passive friction, if any, after the drive errors
         self._append_play()
         m = 8 + 3 * n
+        if mount is not None:  # the mount's vector last, its state [u, u'] after the loss (plant/structure.py)
+            self.mount = mount.mount(self.robot)
+            self._so = self._e.shape[0]
+            self._e = np.concatenate([self._e, ST.pack(self.mount, ST.plate_mass(self.robot), m)])
+            self._e[E_STRUCT] = float(self._so)
+            m += 6
         self._m = m
         self._ith = 6
         self._K = np.empty(4 * m)
@@ -345,7 +368,13 @@ class ElasticDeltaPlant(_ElasticPlant):
         self._xdd = np.empty(3)
         x0 = reference_pose(self.robot)
         _check_rates(self, self.robot, self.transmission, x0)
+        if self._so:
+            ST.check_substeps(self, self._pa, self._e[self._so:], x0)
         self.reset_cartesian(x0)
+
+    def _arm_side(self):
+        r = ST.chain_robot(self.robot) if self._mount_on else self.robot
+        return arm_side_robot(r, self.transmission.motor_inertia)
 
     # -- the Plant interface ---------------------------------------------------------------------
     def reset_cartesian(self, x0, xd0=None) -> None:
@@ -369,6 +398,8 @@ class ElasticDeltaPlant(_ElasticPlant):
         y[6:6 + n] = self._q + self._twist_at_rest(hold)
         y[6 + n:6 + 2 * n] = self.robot.inverse_jacobian(x) @ y[3:6]
         y[6 + 2 * n:6 + 3 * n] = hold
+        if self._so:  # the plate hangs at its static sag (S6), at rest on the chain's end point
+            y[8 + 3 * n + 2] = -ST.plate_mass(self.robot) * self.robot.params.gravity / self._e[self._so + ST.S_KZ]
         self.y = y
         self._R[0] = self._q
         self._R[1] = np.cos(self._q)
@@ -404,13 +435,21 @@ class ElasticDeltaPlant(_ElasticPlant):
         if self._rigid is not None:
             return self._rigid_state()
         y, n = self.y, self.n_joints
-        return ElasticPlantState(self._q.copy(), self._qd.copy(), y[6 + 2 * n:6 + 3 * n].copy(), y[0:3].copy(),
-                                 self._xdd.copy(), float(y[6 + 3 * n]), y[3:6].copy(), y[6:6 + n].copy(),
+        return ElasticPlantState(self._q.copy(), self._qd.copy(), y[6 + 2 * n:6 + 3 * n].copy(), self._plate(0),
+                                 self._xdd.copy(), float(y[6 + 3 * n]), self._plate(3), y[6:6 + n].copy(),
                                  y[6 + n:6 + 2 * n].copy(), self.spring_torques(), float(y[7 + 3 * n]))
+
+    def _plate(self, i: int) -> np.ndarray:
+        """The true plate's position (i = 0) or velocity (i = 3): the chain's end point, or with a mount the
+        plate body's, x + u (the loop's arithmetic)."""
+        if self._so:
+            o = 8 + 3 * self.n_joints + i
+            return self.y[i:i + 3] + self.y[o:o + 3]
+        return self.y[i:i + 3].copy()
 
     @property
     def plate_velocity(self) -> np.ndarray:
-        return self._rigid.plate_velocity if self._rigid is not None else self.y[3:6].copy()
+        return self._rigid.plate_velocity if self._rigid is not None else self._plate(3)
 
     # -- diagnostics -----------------------------------------------------------------------------
     def state_derivative(self, y=None, tau=None) -> np.ndarray:
@@ -434,15 +473,21 @@ class ElasticDeltaPlant(_ElasticPlant):
     def energy(self) -> dict[str, float]:
         """[J] the terms of the energy balance (E5) now: kinetic (mechanism, motors), gravity, spring,
         and the work and losses integrated since reset. work - loss - the rest is constant. With play the
-        spring term is the dead zone's potential (P3, P5 of plant/play.py)."""
+        spring term is the dead zone's potential (P3, P5 of plant/play.py). With a plate mount the
+        mechanism is the chain, and the plate body's kinetic energy and the mount's potential 1/2 u^T K u
+        (S5) are two more terms ("kinetic_plate", "mount"), its gravity in "gravity"."""
         self._elastic_only("energy")
         n, y, tr = self.n_joints, self.y, self.transmission
         x, xd = y[0:3].copy(), y[3:6].copy()
         d = y[6:6 + n] - self._q
-        return {"kinetic_mechanism": float(plant_kinetic_energy_kernel(self._pa, x, xd, np.empty(n))),
-                "kinetic_motors": 0.5 * tr.motor_inertia * float(y[6 + n:6 + 2 * n] @ y[6 + n:6 + 2 * n]),
-                "gravity": delta_potential_energy(self.robot, x), "spring": self._spring_energy(d),
-                "work": float(y[6 + 3 * n]), "loss": float(y[7 + 3 * n])}
+        out = {"kinetic_mechanism": float(plant_kinetic_energy_kernel(self._pa, x, xd, np.empty(n))),
+               "kinetic_motors": 0.5 * tr.motor_inertia * float(y[6 + n:6 + 2 * n] @ y[6 + n:6 + 2 * n]),
+               "gravity": delta_potential_energy(self.robot, x), "spring": self._spring_energy(d),
+               "work": float(y[6 + 3 * n]), "loss": float(y[7 + 3 * n])}
+        if self._so:
+            out.update(ST.energy_terms(self.robot, self._e[self._so:], x, xd, y[8 + 3 * n:14 + 3 * n]))
+            out["gravity"] = delta_potential_energy(self.arm_robot, x) + out.pop("gravity_plate")
+        return out
 
 
 # ---------------------------------------------------------------------------

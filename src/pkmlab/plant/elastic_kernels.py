@@ -18,6 +18,10 @@ With play (plant/play.py) packed last in e from e[E_PLAY] on (E_PLAY: 0 without 
 dead-zone spring tau_s,i = k dz(theta_i - q_i) + c g (theta_i' - q_i') (P1) and the loss' term
 c g |theta' - q'|^2 (P4); without it the kernels take E1's own branch (bit for bit).
 
+With a compliant plate mount (plant/structure.py, S1-S6) packed last in e from e[E_STRUCT] on
+(E_STRUCT: 0 without it), the Delta family's pa is the chain's (no plate mass), the state ends with
+[u, u'] (u = x_p - x), the mount's force acts on the chain's end point and its damping loss joins loss'.
+
 States (SI): Delta family (n legs) y = [x (3), x' (3), theta (n), theta' (n), tau (n), work, loss];
 five-bar y = [q (2), q' (2), theta (2), theta' (2), tau (2), work, loss]. The mechanism is the rigid
 plants' own code (``plant_legs_kernel`` / ``plate_derivative``, ``par2_mechanism_derivative``) and the
@@ -40,19 +44,21 @@ from .elastic_params import Transmission
 from .par2_plant import par2_mechanism_derivative
 from .passive_friction import passive_friction_legs
 from .play import dead_zone
+from .structure import add_plate, mount_force_legs, mount_rates
 
 def _elastic_vector(robot, tr: Transmission) -> np.ndarray:
-    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode, play offset]: what the kernels read besides the
-    arm-side robot (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels do not read
-    it; the play offset: 0, set by the plant when it appends the play, plant/play.py)."""
+    """e = [k, c, J_m, 1 / J_m, f_v, f_d, v_s, mode, play offset, mount offset]: what the kernels read
+    besides the arm-side robot (mode: the five-bar's assembly mode; 0 for the Delta family, whose kernels
+    do not read it; the play and the plate mount's offsets: 0, set by the plant when it appends them,
+    plant/play.py, plant/structure.py)."""
     pr = robot.params
     mode = float(pr.assembly_mode) if isinstance(robot, Par2) else 0.0
     return np.array([tr.stiffness, tr.damping, tr.motor_inertia, 1.0 / tr.motor_inertia, pr.viscous_friction,
-                     pr.dry_friction, pr.dry_friction_velocity, mode, 0.0])
+                     pr.dry_friction, pr.dry_friction_velocity, mode, 0.0, 0.0])
 
 
-E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE, E_PLAY = range(9)
-E_DRV = 9
+E_K, E_C, E_JM, E_IJM, E_FV, E_FD, E_VS, E_MODE, E_PLAY, E_STRUCT = range(10)
+E_DRV = 10
 """where the drive errors (``drive_errors.pack``) start in the plants' e (``_elastic_vector`` + them); a
 Delta plant's passive-joint friction vector may follow them (from ``packed_end(e, E_DRV, n)``)."""
 E_RTS = 2
@@ -129,11 +135,18 @@ def elastic_delta_derivative(pa, e, src, tau, R, K, o, W):
         W[W_Q * P + i] = qi
         W[W_TS * P + i] = ts
     fo = packed_end(e, E_DRV, n) if e.shape[0] > E_DRV else E_DRV  # where the passive friction starts, if any
-    if fo < (po if po else e.shape[0]):  # the passive joints' friction (plant/passive_friction.py), after the drive errors
+    so = int(e[E_STRUCT])  # the plate mount's offset (plant/structure.py), 0: none; it follows the play
+    if fo < (po if po else so if so else e.shape[0]):  # the passive joints' friction (plant/passive_friction.py)
         loss -= passive_friction_legs(pa, e, fo, src[3], src[4], src[5], W)
+    f0 = f1 = f2 = 0.0
+    if so:  # the mount's force on the chain's end point (S1, S3) and its damping loss (S5)
+        f0, f1, f2, ml = mount_force_legs(e, so, src, W)
+        loss += ml
     st = plate_derivative(pa, False, src, K, o, W)  # the mechanism under the spring torques (E3)
     if st != OK:
         return st
+    if so:  # the plate body (S2)
+        mount_rates(pa, e, so, src, f0, f1, f2, K, o)
     K[o + 6 + 3 * n] = pw
     K[o + 7 + 3 * n] = loss
     return OK
@@ -162,6 +175,8 @@ def elastic_delta_outputs(pa, e, y, R, q_out, qd_out, xdd_out, K, W):
     xdd_out[0] = K[3]
     xdd_out[1] = K[4]
     xdd_out[2] = K[5]
+    if e[E_STRUCT]:  # the plate body's x_p'' = x'' + u'' (plant/structure.py)
+        add_plate(e, int(e[E_STRUCT]), y, xdd_out, K)
     P = LEG_PITCH
     for i in range(n):
         q_out[i] = W[W_Q * P + i]

@@ -14,7 +14,8 @@
   scenario's steps, each kind's parameters (``_step_params``: masses [kg], encoder bits);
 - ``_built``: a built object's own error re-raised at its key;
 - ``passive_friction``: the ``[plant.passive_friction]`` table, where the plant has it (the Delta plants);
-- ``play``: the ``[plant.play]`` table, where the plant has it (the elastic plants).
+- ``play``: the ``[plant.play]`` table, where the plant has it (the elastic plants);
+- ``structure``: the ``[plant.structure]`` table, where the plant has it (the Delta plants).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ..plant.faults import FaultParams
 from ..plant.hardware import ActuatorParams, EncoderParams
 from ..plant.passive_friction import PassiveFrictionParams
 from ..plant.play import PlayParams
+from ..plant.structure import StructureParams
 from ..trajectories.cartesian import G_EARTH
 from . import registry as R
 from .sections import RobotSpec, StepSpec, TrajectorySpec
@@ -71,6 +73,7 @@ class Resolved:
     faults: tuple[FaultParams, ...] = ()
     passive_friction: PassiveFrictionParams | None = None  # [plant.passive_friction] (the Delta plants)
     play: PlayParams | None = None  # [plant.play] (the elastic plants)
+    structure: StructureParams | None = None  # [plant.structure] (the Delta plants)
 
     @property
     def robot(self):
@@ -291,3 +294,20 @@ def play(family: str, plant: R.PlantKind, plant_params, table: dict | None, n_jo
         raise ScenarioError("plant.play.width", f"one value, or {n_joints} (one per joint of this {n_joints}-joint "
                             "robot)", table.get("width"))
     return pl
+
+
+STRUCTURE_PLANTS = (("delta", "rigid"), ("delta", "elastic"))
+"""The plants (family, plant.model) that model a compliant plate mount (plant/structure.py)."""
+
+
+def structure(family: str, plant: R.PlantKind, table: dict | None) -> StructureParams | None:
+    """The ``[plant.structure]`` table built (None if absent); ScenarioError on a plant that does not model
+    it (the five-bar's, plug-in plants): a given table is never ignored."""
+    if table is None:
+        return None
+    if (family, plant.kind) not in STRUCTURE_PLANTS or not R.is_builtin(plant):
+        what = "the five-bar plant (its plate is the joint of its two rods)" if family == "five_bar" else \
+            f"the {family} {plant.kind!r} plant"
+        raise ScenarioError("plant.structure", f"no table: a compliant plate mount is not available on {what} (only "
+                            "on the Delta family's rigid and elastic plants)", table)
+    return build(StructureParams, table, "plant.structure", label="plate mount")

@@ -55,7 +55,8 @@ from .consistency import check_torque_limit
 from .dotted import _named, _walk, get_path, parse_assignment, set_path
 from .resolution import (AUTO, PAR2_MAX_TRAJECTORY_S, STEP_PARAMS, TRAJECTORY_RULES, VALUE_STEPS, _RULES, Resolved,
                          ResolvedController, _built, _builtin_steps, _expand_auto, _gains, _robot_defaults,
-                         _step_params, _trajectory_checks, passive_friction, play, resolve_robot)
+                         _step_params, _trajectory_checks, passive_friction, play, resolve_robot,
+                         structure)
 from .sections import (NAME_RE, ComparisonSpec, ControllerSpec, EstimatorSpec, MetricsSpec, OutputSpec, PlantSpec,
                        ProtocolSpec, RatioSpec, RobotSpec, Spec, StepSpec, Table, TrajectorySpec)
 from .tables import ScenarioError, build, check_error, closest, convert, field_names, is_number, key_text, unknown_key
@@ -336,6 +337,7 @@ def resolve(sc: Scenario, place: bool = True) -> Resolved:
     else:
         plant_params = build(plant.params, sc.plant.params, "plant.params", label=f"{sc.plant.model} plant")
     pfriction = passive_friction(family, plant, sc.plant.passive_friction)
+    mount = structure(family, plant, sc.plant.structure)
     actuator = build(ActuatorParams, sc.plant.actuator, "plant.actuator", label="actuator")
     encoder = build(EncoderParams, sc.plant.encoder, "plant.encoder", label="encoder")
     if sc.protocol.payload_kg > 0 and family == "five_bar":
@@ -489,7 +491,7 @@ def resolve(sc: Scenario, place: bool = True) -> Resolved:
                  if c.auto else c for i, c in enumerate(ctrls)]
     return Resolved(family, rname, params, plant, plant_params, space, window, actuator, encoder, traj, tparams,
                     tuple(ctrls), steps, supervisor, tuple(faults), pfriction,
-                    play(family, plant, plant_params, sc.plant.play, robot.n_joints))
+                    play(family, plant, plant_params, sc.plant.play, robot.n_joints), mount)
 
 
 # -- "auto" gains: the margins design on the scenario's robot ----------------------------------------

@@ -6,8 +6,9 @@ are refused. Units as the keys say (SI): ``PlantSpec.Ts`` [s] in [1e-6, 0.1], ``
 ``inertia_error`` as fractions (0.1 = 10 % heavier than the controllers believe),
 ``TrajectorySpec.peak_acceleration_g`` [G], ``ProtocolSpec.payload_kg`` [kg] and
 ``settle_time_s`` [s]; ``[plant.passive_friction]`` (the passive joints' friction, N m and
-N m s/rad: plant/passive_friction.py) and ``[plant.play]`` (play in the elastic transmissions, rad:
-plant/play.py) are absent unless given. The whole document, ``Scenario``, and how it is loaded, copied and resolved
+N m s/rad: plant/passive_friction.py), ``[plant.play]`` (play in the elastic transmissions, rad:
+plant/play.py) and ``[plant.structure]`` (a compliant plate mount, N/m or Hz: plant/structure.py) are
+absent unless given. The whole document, ``Scenario``, and how it is loaded, copied and resolved
 are in ``schema.py``; the values inside the free tables (``params``, ``gains``, ``actuator``, ...)
 are checked when the scenario is resolved.
 """
@@ -45,6 +46,7 @@ class PlantSpec(Spec):
     faults: list[Table] = Field(default_factory=list, max_length=1000)
     passive_friction: Table | None = None  # [plant.passive_friction]: plant/passive_friction.py (absent: none)
     play: Table | None = None  # [plant.play]: plant/play.py, the elastic plants only (absent: none)
+    structure: Table | None = None  # [plant.structure]: plant/structure.py, the Delta plants only (absent: none)
 
 
 class TrajectorySpec(Spec):

@@ -21,7 +21,9 @@ from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import DeltaFamilyPlant, current_loop_factors, delta_advance, delta_outputs
 from ..plant.elastic import ElasticDeltaPlant
-from ..plant.elastic_kernels import elastic_delta_advance, elastic_delta_outputs
+from ..plant.drive_errors import packed_end
+from ..plant.elastic_kernels import E_STRUCT, elastic_delta_advance, elastic_delta_outputs
+from ..plant.structure import S_Y, rigid_offset
 from ..plant.hardware import drive_command, quantize
 from ..errors import ConfigError
 from ..robots.delta_dynamics import leg_scratch
@@ -60,7 +62,8 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
     """Run len(Xr) control periods from the plant state y, updated in place: rigid (elastic False:
     y = [x, x', tau, work] (7 + n,), p_true the true robot's packed vector, e its drive errors
     (``rigid_vector``), R unused; or with a passive-joint friction after the drive errors in e,
-    y = [x, x', tau, work, loss]) or elastic
+    y = [x, x', tau, work, loss]; with a plate mount (plant/structure.py) at the end of e, y = [x, x', tau,
+    work, loss, u, u'] and p_true the chain's, the logged plate the plate body's x + u) or elastic
     (y = [x, x', theta, theta', tau, work, loss] (8 + 3n,), p_true the arm-side robot's vector, e
     the elastic vector + the drive errors (+ the passive-joint friction's), R (3, n) the reference
     angles of ``elastic_delta_derivative``, updated).
@@ -79,6 +82,8 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
     n = Qr.shape[1]
     m = y.shape[0]
     it = 6 + 2 * n if elastic else 6  # the applied torques in y; the work follows them
+    so = int(e[E_STRUCT]) if elastic else rigid_offset(e, packed_end(e, 0, n))  # a plate mount (plant/structure.py)
+    yo = int(e[so + S_Y]) if so else 0  # then the true plate is the plate body, x + y[yo:yo + 3]
     K = np.empty(4 * m)
     Wp = leg_scratch(n)
     yt = np.empty(m)
@@ -154,8 +159,12 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
             L_qd[k, i] = qd[i]
             L_tau[k, i] = y[it + i]
         for c in range(3):
-            L_x[k, c] = y[c]
-            L_xd[k, c] = y[3 + c]
+            if yo:
+                L_x[k, c] = y[c] + y[yo + c]
+                L_xd[k, c] = y[3 + c] + y[yo + 3 + c]
+            else:
+                L_x[k, c] = y[c]
+                L_xd[k, c] = y[3 + c]
             L_xdd[k, c] = xdd[c]
         L_work[k] = y[it + n]
         running = sup_state[0] == 0.0
@@ -248,7 +257,7 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
     if elastic:
         p, e, R = plant._pa, plant._e, plant._R
     else:
-        p, e, R = plant.robot.p, plant._e, np.zeros((3, n))
+        p, e, R = plant._p, plant._e, np.zeros((3, n))  # _p: the robot's, or with a plate mount the chain's
     code, n_steps, sat = delta_closed_loop(
         elastic, p, e, R, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
         plant.actuator.current_loop_time_constant, plant.actuator.torque_limit, plant.actuator.delay_samples,

@@ -259,6 +259,10 @@ def make_plant(b: Built, seed: int | None = None, encoder=None, faults: bool = T
             raise ConfigError(f"{sc.where}: plant.play: not available on the {sc.plant.model} plant (play needs the "
                               "elastic transmission)")
         plant = dataclasses.replace(plant, play=res.play)
+    if res.structure is not None:  # [plant.structure]: resolve admits it on the Delta plants only
+        if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)):
+            raise ConfigError(f"{sc.where}: plant.structure: not available on the {sc.plant.model} plant")
+        plant = dataclasses.replace(plant, structure=res.structure)
     # faults wrap the plant (and send the run to the Python loop); their noise has a seed of its own
     return FaultyPlant(plant, res.faults, seed + 1) if res.faults and faults else plant
 
@@ -517,12 +521,14 @@ def rigid_twin(sc: Scenario) -> Scenario:
 def on_plant_of(other: Scenario, sc: Scenario | None) -> Scenario:
     """``other`` on ``sc``'s plant model and parameters (when they differ): r4-30g's not-retuned
     feedforward takes the K_ffc tuned in r4-20g-payload *on the same robot*, rigid or elastic, with
-    the same passive-joint friction and play."""
-    if sc is None or (other.plant.model, other.plant.params, other.plant.passive_friction, other.plant.play) == \
-            (sc.plant.model, sc.plant.params, sc.plant.passive_friction, sc.plant.play):
+    the same passive-joint friction, play and plate mount."""
+    if sc is None or (other.plant.model, other.plant.params, other.plant.passive_friction, other.plant.play,
+                      other.plant.structure) == \
+            (sc.plant.model, sc.plant.params, sc.plant.passive_friction, sc.plant.play, sc.plant.structure):
         return other
     return other.replace(plant={**_plant_model(other, sc.plant.model, sc.plant.params),
-                                "passive_friction": sc.plant.passive_friction, "play": sc.plant.play})
+                                "passive_friction": sc.plant.passive_friction, "play": sc.plant.play,
+                                "structure": sc.plant.structure})
 
 
 def _other(name: str, tick, sc: Scenario | None = None) -> Result:
