@@ -186,8 +186,8 @@ def _zero_crossing_rate(t, s):
 def test_a_mode_measured_is_the_two_body_prediction():
     """Free vibration of the plate body (undamped mount, the motors' torques held) at 16 sub-steps of 1e-4
     s: the lateral and vertical frequencies are those of u'' = -(M_c^-1 + 1 / m_p) K u (M_c the chain's
-    Cartesian mass matrix, the transmissions neglected), within 3 % (measured 0.4 % and 1.3 %: the
-    transmissions' springs stiffen the chain a little), and above sqrt(k / m_p) (the chain's end moves)."""
+    Cartesian mass matrix, the transmissions neglected), within 3 % (measured 806 Hz against 797, 845
+    against 838: +1.1 % and +0.8 %, the transmissions' springs hold the chain a little), and above sqrt(k / m_p) (the chain's end moves)."""
     r = R4()
     st = StructureParams(damping_ratio=0.0)
     plant = E.ElasticDeltaPlant(r, substeps=16, structure=st)

@@ -364,9 +364,8 @@ class DeltaFamilyPlant(DrivenPlant):
         self._p = self._mechanism()
         self._e = rigid_vector(self.actuator.drive_errors, pf, n)  # the loops' ``e`` of the rigid plant
         self._fo = int(packed_end(self._e, 0, n))  # where the passive friction starts in _e if on (``_passive``)
-        self._passive = self._e.size > self._fo
-        m = 7 + n + (1 if self._passive else 0)
         self._so = 0
+        m = 7 + n + (1 if self._passive else 0)
         if mount is not None:  # the mount's vector ends e; the state gets a loss entry and [u, u'] (plant/structure.py)
             self.mount = mount.mount(self.robot)
             self._so = self._e.size
@@ -374,7 +373,6 @@ class DeltaFamilyPlant(DrivenPlant):
             m = 14 + n
             from .elastic_parts import reference_pose
             ST.check_substeps(self, self._p, self._e[self._so:], reference_pose(self.robot))
-        self._m = m
         self._K = np.empty(4 * m)
         self._W = leg_scratch(n)
         self._scratch = (np.empty(m), np.empty(n), np.empty(n))
@@ -389,7 +387,7 @@ class DeltaFamilyPlant(DrivenPlant):
         n = self.n_joints
         self.t = 0.0
         self.rng = np.random.default_rng(self.seed)
-        self.y = np.zeros(self._m)
+        self.y = np.zeros(self._size)
         self.y[0:3] = x0
         if xd0 is not None:
             self.y[3:6] = xd0
@@ -400,6 +398,16 @@ class DeltaFamilyPlant(DrivenPlant):
             self.y[10 + n] = -ST.plate_mass(self.robot) * self.robot.params.gravity / self._e[self._so + ST.S_KZ]
         self.drives = Drives(self.actuator, self.y[6:6 + n])
         self.status = self._outputs()
+
+    @property
+    def _passive(self) -> bool:
+        """Whether the passive friction is on: its vector follows the drive errors in _e (before the mount's)."""
+        return self._e.size - (N_S if self._so else 0) > self._fo
+
+    @property
+    def _size(self) -> int:
+        """The state's length: 7 + n, + 1 with a loss entry (passive friction or a mount), + 6 with a mount."""
+        return 7 + self.n_joints + (1 if self._passive or self._so else 0) + (6 if self._so else 0)
 
     def _mechanism(self):
         """The packed vector the kernels integrate: the robot's, or with a plate mount the chain's (no plate

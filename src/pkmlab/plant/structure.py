@@ -33,17 +33,23 @@ summed along the forearms' directions n_i at the reference pose and reduced to t
 
     K_full = sum_i k_leg n_i n_i^T,   k_xy = (K_xx + K_yy) / 2,   k_z = K_zz                  (S7)
 
-R4 (R4_PARTS: 12 x 0.75 mm pultruded carbon rods, 130 GPa, l = 0.70 m, 5e6 N/m ball joints) at
-(0, 0, -0.54): k_leg = 3.32e6 N/m, k_xy = 1.77e6 N/m, k_z = 9.72e6 N/m; with m_p = 0.495 kg the
-plate's frequencies on a held chain sqrt(k / m_p) / 2 pi are 301 Hz (lateral) and 705 Hz (vertical),
-and the mount's modes with the chain free (arm side: motors on their springs) are higher (the chain's
-end is light, the reduced mass smaller; ``mount_rate``). Both are far above the transmissions' 30.8-69
-Hz: the structure warrants this option for the plate's small high-frequency motion, not for the
-tracking. The range (PARTS_RANGE's soft and stiff R4: 1e6 and 3e7 N/m ball joints) gives k_z 3.9e6 -
-1.5e7 N/m; accepted: [1e3, 1e10] N/m.
+R4 (R4_PARTS: 12 x 0.75 mm pultruded carbon rods, 130 GPa, l = 0.70 m: E A / l = 4.92e6 N/m, in series
+with two 5e6 N/m ball joints) at (0, 0, -0.54), the forearms 50 deg from vertical (n_i = (0.766 radial,
+-0.643)): k_leg = 3.32e6 N/m, K_full = diag(3.89e6, 3.89e6, 5.48e6) N/m (diagonal by the four legs'
+symmetry), a static sag of 0.89 um. With m_p = 0.495 kg the plate's frequencies on a held chain
+sqrt(k / m_p) / 2 pi are 446 Hz (lateral) and 530 Hz (vertical); with the chain free (its end's mass
+matrix diag(0.226, 0.226, 0.329) kg on the arm side of the elastic plant, diag(0.281, 0.281, 0.407) kg
+with the rotors on the rigid one) the mount's modes are 797 and 838 Hz (elastic; 742 and 789 Hz rigid;
+``mount_rate``). Both are an order above the transmissions' 30.8-69 Hz first modes: the structure warrants
+the option for the plate's small high-frequency motion, not as a second low mode. The range
+(PARTS_RANGE's soft and stiff R4: 1e6 and 3e7 N/m ball joints, softer and stiffer layups) gives k_xy
+1.07e6 - 8.70e6 N/m, k_z 1.50e6 - 1.23e7 N/m; accepted: [1e3, 1e10] N/m. The ball joints' contact
+stiffness (5e6 N/m for a preloaded ~10 mm steel ball in a lined cup; ~1e6 polymer, ~3e7 steel on steel)
+dominates the rods' own (its two joints are 4e-7 of each rod's 6e-7 m/N): catalogue orders of magnitude for spherical
+plain bearings and rod ends, from memory, to be checked against the parts' data sheets; none measured.
 
 Note: ``transmission_stiffness`` (plant/elastic_parts.py) already puts the rods' axial compliance in
-series in each joint's k (k_rods = k_leg lever^2: 8 % of R4's compliance). An elastic plant whose k
+series in each joint's k (k_rods = k_leg lever^2: 4.6 % of R4's joint compliance). An elastic plant whose k
 comes from the parts and that adds this mount counts the rods twice (a few % on the first mode); one
 whose k comes from a fitted first mode (the built-in scenarios) has it inside the fit.
 
@@ -104,9 +110,9 @@ class StructureParams:
     as without the option, bit for bit)."""
 
     lateral_stiffness: float | None = None
-    """k_xy [N/m] in [1e3, 1e10] (R4's parts: 1.77e6)."""
+    """k_xy [N/m] in [1e3, 1e10] (R4's parts: 3.89e6)."""
     vertical_stiffness: float | None = None
-    """k_z [N/m] in [1e3, 1e10] (R4's parts: 9.72e6)."""
+    """k_z [N/m] in [1e3, 1e10] (R4's parts: 5.48e6)."""
     lateral_frequency: float | None = None
     """f_xy [Hz] in (0, 2e4]: sqrt(k_xy / m_p) / 2 pi, the plate on a held chain."""
     vertical_frequency: float | None = None
