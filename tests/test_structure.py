@@ -335,6 +335,12 @@ def test_plants_refuse_what_they_cannot_integrate():
      "too"),
     ("r4-30g", ["plant.structure.stiffness=1e6"], "plant.structure.stiffness: expected one of the known keys"),
     ("r4-30g", ["plant.structure=3"], "plant.structure: expected a table"),
+    ("r4-30g", ["plant.structure.vertical_stiffness=nan", "plant.structure.lateral_stiffness=1e6"],
+     "plant.structure.vertical_stiffness: expected a finite number, found nan"),
+    ("r4-30g", ["plant.structure.vertical_stiffness=1e6", "plant.structure.lateral_stiffness=inf"],
+     "plant.structure.lateral_stiffness: expected a finite number, found inf"),
+    ("r4-30g", ["plant.model=rigid", "plant.params={}", "plant.structure.damping_ratio=2"],
+     "plant.structure.damping_ratio: expected a finite value in [0.0, 1.0], got 2.0"),
 ])
 def test_bad_scenario_tables(base, sets, expected):
     with pytest.raises(ConfigError) as e:
@@ -364,3 +370,7 @@ def test_a_scenario_with_a_mount_runs():
     tw = rigid_twin(sc)
     assert tw.plant.structure == {"damping_ratio": 0.03}
     assert isinstance(make_plant(build(tw)), DeltaFamilyPlant)
+    stiff = sc.override(["plant.structure.vertical_stiffness=1e10", "plant.structure.lateral_stiffness=1e10"])
+    with pytest.raises(ConfigError, match=r"plant.substeps: expected at least \d+ RK4 sub-steps per period for this "
+                                          "plate mount"):
+        make_plant(build(stiff))
