@@ -187,7 +187,8 @@ def test_a_mode_measured_is_the_two_body_prediction():
     """Free vibration of the plate body (undamped mount, the motors' torques held) at 16 sub-steps of 1e-4
     s: the lateral and vertical frequencies are those of u'' = -(M_c^-1 + 1 / m_p) K u (M_c the chain's
     Cartesian mass matrix, the transmissions neglected), within 3 % (measured 806 Hz against 797, 845
-    against 838: +1.1 % and +0.8 %, the transmissions' springs hold the chain a little), and above sqrt(k / m_p) (the chain's end moves)."""
+    against 838: +1.1 % and +0.8 %, the transmissions' springs hold the chain a little), and above
+    sqrt(k / m_p) (the chain's end moves)."""
     r = R4()
     st = StructureParams(damping_ratio=0.0)
     plant = E.ElasticDeltaPlant(r, substeps=16, structure=st)
@@ -312,6 +313,7 @@ def test_bad_parameters(kw, expected):
 def test_plants_refuse_what_they_cannot_integrate():
     """Too few sub-steps for the mount's fastest mode: refused with the number needed; not StructureParams."""
     r = R4()
+    assert ST.RK4_MAX_RATE_STEP == E.RK4_MAX_RATE_STEP  # the elastic plant's bound
     with pytest.raises(ConfigError, match=r"plant.substeps: expected at least \d+ RK4 sub-steps per period for this "
                                           "plate mount") as e:
         E.ElasticDeltaPlant(r, structure=StructureParams(lateral_stiffness=1e9, vertical_stiffness=1e9))

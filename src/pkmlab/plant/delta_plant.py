@@ -46,6 +46,7 @@ from .base import PLANT_NONFINITE, PLANT_OK, PlantState
 from .drive_errors import drive_errors_on, drive_torque, has_cogging, pack, packed_end
 from .passive_friction import PassiveFrictionParams, checked, passive_friction_legs, vector_of
 from . import structure as ST
+from .elastic_parts import _resting_point, reference_pose  # noqa: F401 - _resting_point: importable from here as before
 from .structure import N_S, StructureParams, add_plate, mount_force_legs, mount_rates, rigid_offset
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
 from ..blocks import PlantKind
@@ -279,15 +280,6 @@ def delta_hold_torque(p, x, tau_out):
     return inverse_dynamics_kernel(p, x, z, z, True, tau_out)
 
 
-def _resting_point(robot: DeltaFamily) -> np.ndarray:
-    """A point the robot reaches: the best-conditioned point of its axis (any geometry, uneven bases included)."""
-    pr = robot.params
-    zs = np.linspace(-(pr.arm_length + pr.forearm_length), 0.0, 201)
-    X = np.column_stack([np.zeros_like(zs), np.zeros_like(zs), zs])
-    c = robot.workspace.conditioning_map(X)
-    return X[int(np.argmax(c))]
-
-
 def r4_actuator() -> ActuatorParams:
     """R4's drives: 127 N m peak (paper), the same current loop and delay as PAR2's (chosen)."""
     return ActuatorParams(torque_limit=R4_TORQUE_LIMIT)
@@ -371,7 +363,6 @@ class DeltaFamilyPlant(DrivenPlant):
             self._so = self._e.size
             self._e = np.concatenate([self._e, ST.pack(self.mount, ST.plate_mass(self.robot), 8 + n)])
             m = 14 + n
-            from .elastic_parts import reference_pose
             ST.check_substeps(self, self._p, self._e[self._so:], reference_pose(self.robot))
         self._K = np.empty(4 * m)
         self._W = leg_scratch(n)

@@ -29,7 +29,6 @@ import numpy as np
 
 from ..robots.delta_family import DELTA_PICK_PLACE_Z, R4_CYLINDER
 from ..robots.par2 import Par2
-from .delta_plant import _resting_point
 
 STEEL_SHEAR_MODULUS = 80e9
 """[Pa] G of a quenched and tempered steel shaft (42CrMo4 class)."""
@@ -267,6 +266,17 @@ def transmission_stiffness(robot, parts: TransmissionParts | None = None, pose=N
     k_rods = k_ax * lever**2
     total = 1.0 / (1.0 / k_shaft + 1.0 / k_hub + 1.0 / parts.gearbox_stiffness + 1.0 / k_arm + 1.0 / k_rods)
     return StiffnessBudget(k_shaft, k_hub, parts.gearbox_stiffness, k_arm, k_rods, k_ax, lever, total)
+
+
+def _resting_point(robot) -> np.ndarray:
+    """A point a Delta-family robot reaches: the best-conditioned point of its axis (any geometry, uneven
+    bases included). Here, not in plant/delta_plant.py, so that the parts import no plant (the plate
+    mount, plant/structure.py, reads the parts and the plants read it)."""
+    pr = robot.params
+    zs = np.linspace(-(pr.arm_length + pr.forearm_length), 0.0, 201)
+    X = np.column_stack([np.zeros_like(zs), np.zeros_like(zs), zs])
+    c = robot.workspace.conditioning_map(X)
+    return X[int(np.argmax(c))]
 
 
 def reference_pose(robot) -> np.ndarray:

@@ -45,12 +45,14 @@ the option for the plate's small high-frequency motion, not as a second low mode
 (PARTS_RANGE's soft and stiff R4: 1e6 and 3e7 N/m ball joints, softer and stiffer layups) gives k_xy
 1.07e6 - 8.70e6 N/m, k_z 1.50e6 - 1.23e7 N/m; accepted: [1e3, 1e10] N/m. The ball joints' contact
 stiffness (5e6 N/m for a preloaded ~10 mm steel ball in a lined cup; ~1e6 polymer, ~3e7 steel on steel)
-dominates the rods' own (its two joints are 4e-7 of each rod's 6e-7 m/N): catalogue orders of magnitude for spherical
-plain bearings and rod ends, from memory, to be checked against the parts' data sheets; none measured.
+dominates the rods' own (its two joints are 4e-7 of each rod's 6e-7 m/N): catalogue orders of
+magnitude for spherical plain bearings and rod ends, from memory, to be checked against the parts'
+data sheets; none measured. On r4-30g the parts' mount changes the true plate RMSE by <= 1.2 % and the
+encoders' by <= 0.15 % (docs/structure.md).
 
 Note: ``transmission_stiffness`` (plant/elastic_parts.py) already puts the rods' axial compliance in
-series in each joint's k (k_rods = k_leg lever^2: 4.6 % of R4's joint compliance). An elastic plant whose k
-comes from the parts and that adds this mount counts the rods twice (a few % on the first mode); one
+series in each joint's k (k_rods = k_leg lever^2: 4.6 % of R4's joint compliance). An elastic plant
+whose k comes from the parts and that adds this mount counts the rods twice (its first mode ~2 % low); one
 whose k comes from a fitted first mode (the built-in scenarios) has it inside the fit.
 
 The user may instead give the stiffness directly (``lateral_stiffness``, ``vertical_stiffness``
@@ -80,6 +82,7 @@ from ..robots.delta_dynamics import (LEG_PITCH, W_BX, W_BY, W_BZ, W_M00, W_M01, 
                                      leg_scratch, plant_legs_kernel)
 from ..robots.delta_parameters import OK, P_G
 from ..validation import check_in_range, check_positive, fail
+from .elastic_parts import nominal_parts, reference_pose, rod_axial_stiffness
 from .passive_friction import N_PF
 
 MIN_STIFFNESS = 1e3
@@ -99,6 +102,9 @@ S_KXY, S_KZ, S_CXY, S_CZ, S_M, S_IM, S_Y = range(7)
 N_S = 7
 """its length: must differ from N_PF and 0 so that the rigid plant's e tells its blocks apart by length."""
 assert N_S != N_PF
+RK4_MAX_RATE_STEP = 1.0
+"""Largest |lambda| dt accepted: the elastic plant's bound (``elastic_params.RK4_MAX_RATE_STEP``, which imports
+the plants: tests/test_structure.py checks the two agree)."""
 
 
 @dataclass(frozen=True)
@@ -144,8 +150,8 @@ class StructureParams:
                                   (f, ("lateral_frequency", "vertical_frequency"), "Hz")):
             if (pair[0] is None) != (pair[1] is None):
                 missing = names[0] if pair[0] is None else names[1]
-                raise fail(self, missing, f"a value [{unit}] too (the stiffness is given in pairs: lateral and vertical)",
-                           None)
+                raise fail(self, missing, f"a value [{unit}] too (the stiffness is given in pairs: lateral and "
+                           "vertical)", None)
         if k[0] is not None and f[0] is not None:
             raise fail(self, "lateral_frequency", "no frequency when the stiffness is given (one or the other)",
                        self.lateral_frequency)
@@ -227,8 +233,6 @@ def forearm_directions(robot, pose) -> np.ndarray:
 def stiffness_matrix(robot, parts=None, pose=None) -> np.ndarray:
     """K_full [N/m] (3, 3) of (S7): sum_i k_leg n_i n_i^T, k_leg of ``parts`` (default the robot's chosen
     parts), at ``pose`` (default ``reference_pose``)."""
-    from .elastic_parts import nominal_parts, reference_pose, rod_axial_stiffness
-
     parts = parts or nominal_parts(robot)
     pose = reference_pose(robot) if pose is None else pose
     k_leg = rod_axial_stiffness(parts, robot.params.forearm_length)
@@ -278,8 +282,6 @@ def mount_rate(p, vector, x) -> float:
 def check_substeps(plant, p, vector, x) -> float:
     """ConfigError unless the mount's fastest mode (``mount_rate``) times the plant's RK4 sub-step is <=
     RK4_MAX_RATE_STEP; returns the rate [1/s]."""
-    from .elastic_params import RK4_MAX_RATE_STEP
-
     rate = mount_rate(p, vector, x)
     dt = plant.Ts / plant.substeps
     if rate * dt > RK4_MAX_RATE_STEP:
@@ -360,5 +362,5 @@ def add_plate(e, so, y, xdd, K):
 
 __all__ = ["StructureParams", "Mount", "N_S", "MIN_STIFFNESS", "MAX_STIFFNESS", "DEFAULT_DAMPING_RATIO", "checked",
            "plate_mass", "chain_robot", "forearm_directions", "stiffness_matrix", "from_parts", "pack",
-           "chain_mass_matrix", "mount_rate", "check_substeps", "energy_terms", "rigid_offset", "mount_force_legs", "mount_rates",
-           "add_plate"]
+           "chain_mass_matrix", "mount_rate", "check_substeps", "energy_terms", "rigid_offset", "mount_force_legs",
+           "mount_rates", "add_plate"]
