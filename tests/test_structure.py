@@ -13,6 +13,8 @@ from pkmlab.plant import elastic as E
 from pkmlab.plant import structure as ST
 from pkmlab.plant.delta_plant import DeltaFamilyPlant, plant_kinetic_energy
 from pkmlab.plant.elastic_parts import R4_PARTS, reference_pose, rod_axial_stiffness
+from pkmlab.plant.passive_friction import TYPICAL as PF_TYPICAL
+from pkmlab.plant.play import PlayParams
 from pkmlab.plant.structure import StructureParams
 from pkmlab.robots.delta_family import R4
 from pkmlab.scenarios import Scenario, resolve
@@ -36,12 +38,14 @@ def r4():
     return exp, Reference(**{f: getattr(full, f)[:900] for f in REFERENCE_FIELDS})
 
 
-def _plant(exp, structure=None, rigid=False, substeps=None, elastic=R4_MODE):
+def _plant(exp, structure=None, rigid=False, substeps=None, elastic=R4_MODE, **options):
+    """R4's plant of ``exp``; ``options``: passive_friction (both), play (elastic)."""
     nsub = substeps or exp.substeps
     if rigid:
-        return DeltaFamilyPlant(exp.true_robot, exp.Ts, nsub, exp.actuator, exp.encoder, exp.seed, structure=structure)
+        return DeltaFamilyPlant(exp.true_robot, exp.Ts, nsub, exp.actuator, exp.encoder, exp.seed, structure=structure,
+                                **options)
     return E.ElasticDeltaPlant(exp.true_robot, exp.Ts, nsub, exp.actuator, exp.encoder, exp.seed, elastic,
-                               structure=structure)
+                               structure=structure, **options)
 
 
 def _same(a, b, signals=SIGNALS):
@@ -252,15 +256,18 @@ def test_off_is_the_plant_bit_for_bit(r4, rigid):
         _same(a, b)
 
 
-@pytest.mark.parametrize("rigid", [False, True])
-def test_the_compiled_loop_is_the_python_plant_bit_for_bit(r4, rigid):
-    """With the mount on: the compiled loop's true plate (the plate body) is, bit for bit, what the Python
-    plant's steps give under the loop's own torque commands; the Python loop agrees within 1e-9 (it starts
-    by another route, tests/test_elastic_loops.py); and the mount shows in the plate."""
+@pytest.mark.parametrize("rigid, options", [(False, {}), (True, {}), (True, {"passive_friction": PF_TYPICAL}),
+                                             (False, {"passive_friction": PF_TYPICAL, "play": PlayParams(width=1e-3)})])
+def test_the_compiled_loop_is_the_python_plant_bit_for_bit(r4, rigid, options):
+    """With the mount on (alone, or after the passive friction and the play in e): the compiled loop's true
+    plate (the plate body) is, bit for bit, what the Python plant's steps give under the loop's own torque
+    commands; the Python loop agrees within 1e-9 (it starts by another route, tests/test_elastic_loops.py);
+    and the mount shows in the plate."""
     exp, ref = r4
-    a = simulate_delta(_plant(exp, MOUNT, rigid=rigid), exp.observer(), exp.controller("dual_space_ff"), ref)
+    a = simulate_delta(_plant(exp, MOUNT, rigid=rigid, **options), exp.observer(), exp.controller("dual_space_ff"),
+                       ref)
     assert a.ok
-    p = _plant(exp, MOUNT, rigid=rigid)
+    p = _plant(exp, MOUNT, rigid=rigid, **options)
     p.reset_cartesian(ref.x[0], ref.xd[0])
     x, xdd, work = [], [], []
     for k in range(a.n_steps):
@@ -273,12 +280,15 @@ def test_the_compiled_loop_is_the_python_plant_bit_for_bit(r4, rigid):
     n = a.n_steps
     assert np.array_equal(np.array(x), a.x_true[:n]) and np.array_equal(np.array(xdd), a.xdd_true[:n])
     assert np.array_equal(np.array(work), a.work[:n])
-    b = simulate(_plant(exp, MOUNT, rigid=rigid), exp.observer(), exp.controller("dual_space_ff"), ref)
+    b = simulate(_plant(exp, MOUNT, rigid=rigid, **options), exp.observer(), exp.controller("dual_space_ff"), ref)
     assert b.ok and b.n_steps == n
     for f in ("q_meas", "x_true", "tau_applied", "work"):
         u, v = getattr(a, f), getattr(b, f)
         assert float(np.max(np.abs(u - v))) <= 1e-9 * float(np.max(np.abs(u))), f
     assert a.x_true[0, 2] - ref.x[0, 2] == pytest.approx(-p.mount.sag * p.robot.params.gravity / 9.81, rel=1e-9)
+    if options.get("passive_friction"):  # the passive friction still acts, and its loss adds to the mount's
+        c = simulate_delta(_plant(exp, MOUNT, rigid=rigid), exp.observer(), exp.controller("dual_space_ff"), ref)
+        assert np.max(np.abs(c.x_true - a.x_true)) > 1e-6
 
 
 # -- configuration -----------------------------------------------------------------------------------
