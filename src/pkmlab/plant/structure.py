@@ -287,7 +287,7 @@ def check_substeps(plant, p, vector, x) -> float:
     if rate * dt > RK4_MAX_RATE_STEP:
         need = math.ceil(rate * plant.Ts / RK4_MAX_RATE_STEP)
         raise ConfigError(f"plant.substeps: expected at least {need} RK4 sub-steps per period for this plate mount "
-                          f"(its fastest mode {rate / (2 * math.pi):.4g} Hz, |lambda| = {rate:.4g} 1/s, times the "
+                          f"(its fastest eigenvalue |lambda| = {rate:.4g} 1/s, {rate / (2 * math.pi):.4g} Hz, times the "
                           f"sub-step {dt:.3g} s must stay <= {RK4_MAX_RATE_STEP}; or a softer mount), got "
                           f"{plant.substeps}")
     return rate
