@@ -430,8 +430,9 @@ class ElasticDeltaPlant(_ElasticPlant):
         return self._W[W_TS * P:W_TS * P + self.n_joints].copy()
 
     def true_state(self) -> ElasticPlantState:
-        """The arm angles q = IK(x) and their velocities, the applied torques, the plate, the work, and the
-        motor side (theta, theta', spring torques, losses)."""
+        """The arm angles q = IK(x) and their velocities, the applied torques, the plate (with a mount the
+        plate body's x + u, x' + u', x'' + u''), the work, and the motor side (theta, theta', spring
+        torques, losses)."""
         if self._rigid is not None:
             return self._rigid_state()
         y, n = self.y, self.n_joints

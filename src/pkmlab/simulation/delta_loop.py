@@ -218,7 +218,8 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
 
     The plant starts at rest at the first reference point, holding it against gravity; the
     plant's state vector is left as the run ends. Same Log as ``simulate`` (x_est, xd_est
-    filled; for the elastic plant q_true, qd_true are the arm's, q_meas the motor encoders').
+    filled; for the elastic plant q_true, qd_true are the arm's, q_meas the motor encoders'; with a plate
+    mount, plant/structure.py, x_true, xd_true, xdd_true are the plate body's).
     The reference is checked as by ``simulate`` (ConfigError off the plant's control grid or
     non-finite).
     """
