@@ -97,3 +97,22 @@ def test_a_user_block_keeps_the_python_path():
     full = _run(s, True)[1]
     assert res.ok and full.ok and not res.scheduling["compiled_step"] and full.scheduling["compiled_step"]
     assert np.array_equal(res.log.tau_cmd[0], 0.5 * full.log.tau_cmd[0])  # the user's step ran, at period 0 already
+
+
+def test_time_step_measures_the_compiled_step_and_a_period_it_cannot_hold_is_refused():
+    from pkmlab.errors import ConfigError
+    from pkmlab.realtime.step import time_step
+    from pkmlab.realtime.target_run import check_period_holds
+
+    s = Setup("par2-20g", "dual_mode", 400)
+    plant, obs, ctrl = s.objects()
+    sup = default_supervisor(plant)
+    t = time_step(obs, ctrl, sup, s.ref, periods=400)
+    assert t["compiled"] and t["periods"] == 400 and 0 < t["p50"] <= t["p99"] <= t["max"]
+    assert not sup.stopped and np.array_equal(ctrl.theta, np.zeros(4))  # the blocks are left reset
+    assert check_period_holds(t, 4 * t["p99"], "dual_mode", True) is t
+    with pytest.raises(ConfigError, match=r"--period-ms .*dual_mode's control step takes p99 .* us on this machine "
+                                          r"\(compiled, measured over 400 periods\).*at least"):
+        check_period_holds(t, 1.5 * t["p99"], "dual_mode", True)
+    mine = type("MyPD", (type(s.objects()[2]),), {})(ctrl.gains, ctrl.model, ctrl.Ts)  # a user's subclass
+    assert not time_step(obs, mine, sup, s.ref, periods=100)["compiled"]

@@ -31,6 +31,7 @@ Units: s, rad, rad/s, m, m/s, N.m.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numba import njit
@@ -240,3 +241,63 @@ class CompiledStep:
         j, ring row i (-1: dropped). Returns True if the controller ran (its command went to the
         supervisor)."""
         return bool(self._kernel(run, t_k, j, q, self.q_prev, self.qd_diff, *self._head, i, *self._tail))
+
+
+STEP_SHARE = 0.5
+"""A control period must leave at least this share of itself to the link and the OS: the step's p99
+may take the rest (``time_step``; ``pkmlab target run`` refuses a shorter --period-ms)."""
+
+
+def time_step(observer, controller, supervisor: Supervisor, reference, periods: int = 1000) -> dict:
+    """How long one ControlLoop period of these blocks takes here [s], hardware excluded: the compiled
+    step (pkmlab's own blocks) or the blocks' Python calls (observer ``update``, controller ``step``,
+    ``Supervisor.step``), replayed along ``reference``'s first ``periods`` joint angles after one
+    warm-up pass. The blocks are reset before and after. Returns {"p50", "p99", "max", "compiled",
+    "periods"}."""
+    from ..control.supervisor import supervised_estimates
+    from ..simulation.closed_loop import RefSample
+    from .ringlog import RingLog
+
+    r = reference
+    m = int(max(2, min(len(r), periods)))
+    cart = bool(getattr(observer, "cartesian", False))
+    n = supervisor.n
+    qs = [np.ascontiguousarray(r.q[k], dtype=np.float64) for k in range(m)]
+
+    def reset():
+        controller.reset()
+        est_b = supervised_estimates(controller)
+        supervisor.reset()
+        supervisor.resize(0 if est_b is None else est_b[0].shape[0])
+        observer.reset(qs[0].copy(), r.qd[0])
+
+    reset()
+    sig = {k: int(np.size(v)) for k, v in controller.signals().items()}
+    ring = RingLog.for_loop(n, m, cartesian=cart, m=r.x.shape[1], internals=sig)
+    step = CompiledStep.build(observer, controller, supervisor, r, ring, qs[0].copy(), cart and r.x.shape[1] == 3)
+    refs = None if step is not None else [RefSample(r.x[k], r.xd[k], r.xdd[k], r.q[k], r.qd[k], r.qdd[k])
+                                          for k in range(m)]
+    zeros = np.zeros(n)
+    ts = np.empty(m)
+    clock = time.perf_counter
+    for rep in range(2):  # the first pass loads every compiled function
+        reset()
+        if step is not None:
+            step = CompiledStep.build(observer, controller, supervisor, r, ring, qs[0].copy(),
+                                      cart and r.x.shape[1] == 3)
+        for k in range(m):
+            q = qs[k]
+            t0 = clock()
+            if step is not None:
+                step(True, float(r.t[k]), k, q, k)
+            else:
+                est = observer.update(q)
+                u = controller.step(q, est, refs[k])
+                est_b = supervised_estimates(controller)
+                th, bd = (None, None) if est_b is None else (est_b[0], est_b[1:])
+                supervisor.step(float(r.t[k]), q, zeros if cart else est, r.q[k], u, th, bd,
+                                est[:3] if cart and r.x.shape[1] == 3 else None)
+            ts[k] = clock() - t0
+    reset()
+    return {"p50": float(np.percentile(ts, 50)), "p99": float(np.percentile(ts, 99)), "max": float(ts.max()),
+            "compiled": step is not None, "periods": m}

@@ -62,6 +62,34 @@ def _rehearse(b, rc, ref, seconds: float) -> float:
     return time.perf_counter() - c0
 
 
+def _check_step(b, rc, ref, period_given: bool) -> dict | None:
+    """The measured time of controller ``rc``'s step at the run's period (``step.time_step``); ConfigError
+    when its p99 takes more than ``STEP_SHARE`` of the period (the rest is the link's and the OS's). None
+    when the blocks cannot be timed in simulation (a user's block that raises: the run reports it)."""
+    from ..studies import pipeline as PL
+    from .step import time_step
+
+    try:
+        t = time_step(PL.make_observer(b, rc), PL.make_controller(b, rc), _supervisor(b), ref)
+    except Exception:  # noqa: BLE001 - the run itself reports a block that fails
+        return None
+    return check_period_holds(t, b.Ts, rc.name, period_given)
+
+
+def check_period_holds(t: dict, Ts: float, name: str, period_given: bool) -> dict:
+    """``t`` (a ``step.time_step`` result) when its p99 fits in ``STEP_SHARE`` of the period Ts [s];
+    ConfigError saying the measured step time and the shortest period otherwise."""
+    from .step import STEP_SHARE
+
+    if t["p99"] > STEP_SHARE * Ts:
+        what = f"--period-ms {Ts * 1e3:g}" if period_given else f"the scenario's period (plant.Ts = {Ts:g} s)"
+        raise ConfigError(f"{what}: {name}'s control step takes p99 {t['p99'] * 1e6:.1f} us on this machine "
+                          f"({'compiled' if t['compiled'] else 'Python blocks'}, measured over {t['periods']} "
+                          f"periods); a period must leave {100 * (1 - STEP_SHARE):.0f} % of itself to the link and "
+                          f"the OS: at least {t['p99'] / STEP_SHARE * 1e3:.3g} ms")
+    return t
+
+
 def _realtime_section(runs: dict, figs: dict, target: str, watchdog_s: float) -> str:
     """report.md's section on the real-time run: timing, link, stops."""
     L = ["## Real-time run against the virtual target", "",
@@ -185,6 +213,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     rcs = list(b.resolved.controllers)
     n = b.model.n_joints
     lim = b.resolved.actuator.torque_limit
+    steps = {rc.name: _check_step(b, rc, ref, period_s is not None) for rc in rcs}  # before any session
     if rehearse_s is None:  # one cycle of the trajectory (every mode of the motion), after the settle time
         rehearse_s = b.settle + float(getattr(b.cycle, "cycle_time", 1.0))
     tick = progress or (lambda *a: None)
@@ -231,7 +260,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                 m["k_ffc"] = float(rc.gains.k_ffc)
             link = hw.link_report()
             info = {"result": log.result, "estop": estop, "timing": lr.timing.to_dict(), "link": link,
-                    "link_lost": lost, "scheduling": lr.scheduling}
+                    "link_lost": lost, "scheduling": lr.scheduling, "step": steps[rc.name]}
             m["estop"] = estop
             m["realtime"] = {k: v for k, v in info.items() if k != "estop"}
             rt[rc.name] = info
