@@ -23,15 +23,16 @@ def bench(
     json_path: Path = typer.Option(None, "--json", help="Also write the figures to this JSON file."),
     quick: bool = typer.Option(False, "--quick", help="Skip the reproduce timings (cold + warm, about a minute)."),
     baseline: Path = typer.Option(None, "--baseline", metavar="DIR", help="Also time the closed loops of another pkmlab source tree (e.g. a checkout of an earlier commit) side by side with this one, in alternating fresh processes."),
-    realtime: bool = typer.Option(False, "--realtime", help="Instead: the real-time soak against the virtual target over UDP on 127.0.0.1 (par2-20g, Dual Mode, at 2 kHz for --seconds; then r4-30g's adaptive at 10 kHz for one cycle), beside the same runs in simulation."),
-    seconds: float = typer.Option(60.0, "--seconds", help="With --realtime: seconds of par2-20g trajectory (whole cycles)."),
+    realtime: bool = typer.Option(False, "--realtime", help="Instead: the real-time soaks against the virtual target over UDP on 127.0.0.1 (r4-30g's adaptive at 10 kHz for --r4-seconds, then par2-20g's Dual Mode at 2 kHz for --seconds), beside the same runs in simulation, each with its verdict."),
+    seconds: float = typer.Option(600.0, "--seconds", help="With --realtime: seconds of par2-20g trajectory (whole cycles; issue 18: 10 min)."),
+    r4_seconds: float = typer.Option(60.0, "--r4-seconds", help="With --realtime: seconds of r4-30g trajectory at 10 kHz (whole cycles; issue 18: 60 s)."),
 ):
     """Measure the numerical core on this machine: closed-loop speed, controller step latency, batch
     throughput over all cores, reproduce time (cold and warm). Medians over repeats, with spreads."""
     from .. import bench as B
 
     if realtime:
-        return _bench_realtime(json_path, seconds)
+        return _bench_realtime(json_path, seconds, r4_seconds)
     parts = ("closed_loop", "controller_step", "realtime_step", "batch", "supervisor") + \
         (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
@@ -58,20 +59,49 @@ def bench(
     _print_bench(res)
 
 
-def _bench_realtime(json_path: Path | None, seconds: float) -> None:
-    """`pkmlab bench --realtime`: the soaks of realtime/soak.py, printed and optionally saved."""
+SOAK_TARGETS = {"on_time": 0.999, "exec_p99_s": 50e-6, "jitter_p99_s": 20e-6, "rmse_rel": 0.01}
+"""Issue 18's soak targets: the share of periods on time, the execution and start-jitter p99 [s], and
+the tracking RMSE's relative distance to the simulation's."""
+
+
+def soak_verdict(r: dict) -> dict:
+    """Each of SOAK_TARGETS measured on a soak's result (``realtime.soak.soak``) and whether it holds,
+    plus "stopped" (the run did not finish): {name: {"value", "target", "holds"}}."""
+    t = r["timing"]
+    n = max(int(t["periods_run"]), 1)
+    on_time = 1.0 - t["overruns"] / n
+    rm = [k for k in ("rmse_mm", "rmse_deg") if k in r["metrics"]["target"]]
+    rel = None
+    if rm and r["metrics"]["simulation"].get(rm[0]):
+        a, b = r["metrics"]["target"][rm[0]], r["metrics"]["simulation"][rm[0]]
+        rel = abs(a - b) / abs(b) if a is not None and b else None
+    T = SOAK_TARGETS
+    return {"finished": {"value": r["result"], "target": "ok", "holds": r["result"] == "ok"},
+            "on_time": {"value": on_time, "target": T["on_time"], "holds": on_time >= T["on_time"]},
+            "exec_p99_s": {"value": t["exec_time_s"]["p99"], "target": T["exec_p99_s"],
+                           "holds": t["exec_time_s"]["p99"] <= T["exec_p99_s"]},
+            "jitter_p99_s": {"value": t["start_jitter_s"]["p99"], "target": T["jitter_p99_s"],
+                             "holds": t["start_jitter_s"]["p99"] <= T["jitter_p99_s"]},
+            "rmse_rel": {"value": rel, "target": T["rmse_rel"], "holds": rel is not None and rel <= T["rmse_rel"]}}
+
+
+def _bench_realtime(json_path: Path | None, seconds: float, r4_seconds: float = 60.0) -> None:
+    """`pkmlab bench --realtime`: the soaks of realtime/soak.py, printed with their verdicts and
+    optionally saved."""
     from ..realtime.soak import soak
 
-    if not (math.isfinite(seconds) and 0 < seconds <= 3600):
-        _fail(ValueError(f"--seconds {seconds!r}: expected a duration in (0, 3600] s"))
+    for name, v in (("--seconds", seconds), ("--r4-seconds", r4_seconds)):
+        if not (math.isfinite(v) and 0 < v <= 3600):
+            _fail(ValueError(f"{name} {v!r}: expected a duration in (0, 3600] s"))
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "soaks": []}
     with _run_errors():
-        for label, kw in ((f"par2-20g, Dual Mode, 2 kHz, {seconds:g} s", dict(scenario="par2-20g", controller="dual_mode",
-                                                                              seconds=seconds)),
-                          ("r4-30g, adaptive, 10 kHz, one cycle", dict(scenario="r4-30g", controller="dual_space_adaptive",
-                                                                       seconds=1e-9, sets=("trajectory.cycles=1",)))):
+        for label, kw in ((f"r4-30g, adaptive, 10 kHz, {r4_seconds:g} s",
+                           dict(scenario="r4-30g", controller="dual_space_adaptive", seconds=r4_seconds)),
+                          (f"par2-20g, Dual Mode, 2 kHz, {seconds:g} s",
+                           dict(scenario="par2-20g", controller="dual_mode", seconds=seconds))):
             err.print(f"soak: {label} ...", highlight=False)
             r = soak(**kw)
+            r["verdict"] = soak_verdict(r)
             res["soaks"].append(r)
             _print_soak(r)
     if json_path is not None:
@@ -93,6 +123,20 @@ def _print_soak(r: dict) -> None:
     for k in sorted(set(r["metrics"]["target"]) | set(r["metrics"]["simulation"])):
         out.print(f"    {k}: target {r['metrics']['target'].get(k)}, simulation {r['metrics']['simulation'].get(k)}",
                   highlight=False)
+    v = r.get("verdict")
+    if v:
+        def show(name, d):
+            x = d["value"]
+            if name.endswith("_s") and isinstance(x, float):
+                return f"{name[:-2]} {1e6 * x:.1f} us (<= {1e6 * d['target']:.0f})"
+            if name == "on_time":
+                return f"on time {100 * x:.3f} % (>= {100 * d['target']:.1f})"
+            if name == "rmse_rel":
+                return f"RMSE vs simulation {'-' if x is None else f'{100 * x:.2f} %'} (<= {100 * d['target']:.0f} %)"
+            return f"{name} {x}"
+        bad = [show(k, d) for k, d in v.items() if not d["holds"]]
+        out.print("    verdict: " + ("every target holds" if not bad else "misses " + "; ".join(bad)) +
+                  " (" + "; ".join(show(k, d) for k, d in v.items() if d["holds"]) + ")", highlight=False)
 
 
 def _print_bench(res: dict) -> None:
