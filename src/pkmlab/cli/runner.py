@@ -88,8 +88,10 @@ def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: d
             out.append(_failed_scenario(sc, e, target, time.perf_counter() - t0))
             queue.put((sc.name, None))
             continue
+        t1 = time.perf_counter()
         res = W.write_run(result, target, extra)
-        res.update(name=sc.name, seconds=time.perf_counter() - t0, code=result.code, unfinished=result.unfinished,
+        res.update(name=sc.name, seconds=time.perf_counter() - t0, write_seconds=time.perf_counter() - t1,
+                   code=result.code, unfinished=result.unfinished,
                    seed=sc.protocol.seed, toml=sc.to_toml(), faults=bool(result.resolved.faults))
         queue.put((sc.name, None))
         out.append(res)

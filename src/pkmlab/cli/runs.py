@@ -128,7 +128,11 @@ def reproduce(
         scs = [Scenario.builtin(n) for n in builtin_names()]
         scs += [rigid_twin(s) for s in scs if s.comparison.paper and s.plant.model != "rigid"]
         res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1, cached=cached)
-    out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s)")
+    busy = sum(r.get("seconds", 0.0) for r in res)
+    writing = sum(r.get("write_seconds", 0.0) for r in res)
+    out.print(f"wrote {out_dir / 'report.md'} ({time.perf_counter() - t0:.1f} s; the workers' time {busy:.1f} s, of "
+              f"which writing figures and files {writing:.1f} s, {100 * writing / max(busy, 1e-9):.0f} %)",
+              highlight=False)
     for r in res:
         _summary(r)
     failed = [r for r in res if r["code"] == "failed"]
