@@ -116,3 +116,14 @@ def test_time_step_measures_the_compiled_step_and_a_period_it_cannot_hold_is_ref
         check_period_holds(t, 1.5 * t["p99"], "dual_mode", True)
     mine = type("MyPD", (type(s.objects()[2]),), {})(ctrl.gains, ctrl.model, ctrl.Ts)  # a user's subclass
     assert not time_step(obs, mine, sup, s.ref, periods=100)["compiled"]
+
+
+def test_target_run_refuses_a_period_too_short_for_the_step_before_it_asks_the_target(tmp_path):
+    from pkmlab.errors import ConfigError
+    from pkmlab.realtime.target_run import run_against_target
+
+    # nothing listens on the port: the period is refused first, and nothing is written
+    with pytest.raises(ConfigError, match=r"--period-ms 0\.002: dual_mode's control step takes p99 .* us"):
+        run_against_target("par2-20g", "127.0.0.1:9", tmp_path / "out", controller="dual_mode", period_s=2e-6,
+                           connect_timeout_s=0.5)
+    assert not (tmp_path / "out").exists()

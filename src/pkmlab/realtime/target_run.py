@@ -62,6 +62,10 @@ def _rehearse(b, rc, ref, seconds: float) -> float:
     return time.perf_counter() - c0
 
 
+STEP_TIMING_PERIODS = 1000
+"""Periods of the reference's start the step is timed over before a run (``_check_step``)."""
+
+
 def _check_step(b, rc, ref, period_given: bool) -> dict | None:
     """The measured time of controller ``rc``'s step at the run's period (``step.time_step``); ConfigError
     when its p99 takes more than ``STEP_SHARE`` of the period (the rest is the link's and the OS's). None
@@ -70,7 +74,7 @@ def _check_step(b, rc, ref, period_given: bool) -> dict | None:
     from .step import time_step
 
     try:
-        t = time_step(PL.make_observer(b, rc), PL.make_controller(b, rc), _supervisor(b), ref)
+        t = time_step(PL.make_observer(b, rc), PL.make_controller(b, rc), _supervisor(b), ref, STEP_TIMING_PERIODS)
     except Exception:  # noqa: BLE001 - the run itself reports a block that fails
         return None
     return check_period_holds(t, b.Ts, rc.name, period_given)
@@ -197,6 +201,14 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
         raise ConfigError(f"--watchdog-ms {watchdog_s * 1e3!r}: expected a number of milliseconds > 0")
     rundir.check_out_dir(out_dir, force)  # before anything runs
     b0 = PL.build(sc)
+    try:  # a period the control step cannot hold is bad input: said before the target is asked
+        from ..trajectories.reference import joint_reference
+
+        ref0 = joint_reference(b0.model, b0.held, np.arange(STEP_TIMING_PERIODS) * b0.Ts)
+    except (ValueError, ArithmeticError):
+        ref0 = None  # (the full reference says what is wrong, below)
+    steps = {rc.name: _check_step(b0, rc, ref0, period_s is not None) for rc in b0.resolved.controllers
+             if ref0 is not None and (controller is None or rc.name == controller)}
     with UdpHardware(host, port, b0.model.n_joints, b0.resolved.actuator.torque_limit, period_s=b0.Ts,
                      connect_timeout_s=connect_timeout_s, scenario=sc.name) as probe:
         probe.start_session(notice=notice)  # a missing target, or one serving another robot or period: said now (BYE)
@@ -213,7 +225,9 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     rcs = list(b.resolved.controllers)
     n = b.model.n_joints
     lim = b.resolved.actuator.torque_limit
-    steps = {rc.name: _check_step(b, rc, ref, period_s is not None) for rc in rcs}  # before any session
+    for rc in rcs:  # (those whose gains only the frozen scenario has: timed now)
+        if steps.get(rc.name) is None:
+            steps[rc.name] = _check_step(b, rc, ref, period_s is not None)
     if rehearse_s is None:  # one cycle of the trajectory (every mode of the motion), after the settle time
         rehearse_s = b.settle + float(getattr(b.cycle, "cycle_time", 1.0))
     tick = progress or (lambda *a: None)
