@@ -168,7 +168,7 @@ def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
     readings are a closed-loop run's, replayed along its reference; p50 / p99 of each, and their ratio."""
     from .control.supervisor import supervised_estimates
     from .realtime.ringlog import RingLog
-    from .realtime.step import CompiledStep
+    from .realtime.step import CompiledStep, reset_blocks
     from .simulation.closed_loop import RefSample, default_supervisor, simulate
     from .studies.pipeline import build, make_controller, make_observer, make_plant
     from .studies.runs import scenario_of
@@ -191,11 +191,7 @@ def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
         zeros = np.zeros(n)
 
         def start():
-            ctrl.reset()
-            est_b = supervised_estimates(ctrl)
-            sup.reset()
-            sup.resize(0 if est_b is None else est_b[0].shape[0])
-            obs.reset(qs[0].copy(), r.qd[0])
+            reset_blocks(obs, ctrl, sup, qs[0], r.qd[0])
             ring.pushed = 0
             return qs[0].copy()
 

@@ -70,7 +70,7 @@ from ..validation import check_choice, check_int, check_nonnegative, check_perio
 from .interface import HardwareInterface
 from .lifecycle import (ACTIVE, FINALIZED, INACTIVE, UNCONFIGURED, HardwareError, HardwareLifecycle, LegacyHardware,
                         NotActiveError)
-from .step import CompiledStep
+from .step import CompiledStep, reset_blocks
 from .ringlog import (FLAG_HOLD, FLAG_OVERRUN, FLAG_STALE, FLAG_STOP, ON_FULL, RingLog)
 from .timing import TimingStats
 
@@ -358,11 +358,7 @@ class ControlLoop:
         s0 = hw.read()
         q_prev = np.array(s0.q, dtype=float)
         self._warm_up(q_prev, cartesian, x_for_sup)
-        ctrl.reset()
-        est_b = supervised_estimates(ctrl)
-        sup.reset()
-        sup.resize(0 if est_b is None else est_b[0].shape[0])
-        obs.reset(q_prev.copy(), ref.qd[0])
+        reset_blocks(obs, ctrl, sup, q_prev, ref.qd[0])
         sig_sizes = {name: int(np.size(v)) for name, v in ctrl.signals().items()}
         ring = RingLog.for_loop(n, self.log_capacity or total, cartesian=cartesian, m=m, internals=sig_sizes,
                                 on_full=self.on_full)

@@ -248,6 +248,19 @@ STEP_SHARE = 0.5
 may take the rest (``time_step``; ``pkmlab target run`` refuses a shorter --period-ms)."""
 
 
+def reset_blocks(observer, controller, supervisor: Supervisor, q0: np.ndarray, qd0: np.ndarray) -> None:
+    """The resets ``ControlLoop.run`` makes before its clock starts: the controller, the supervisor
+    (sized for the controller's supervised estimates) and the observer at the first reading q0 [rad]
+    with the reference velocity qd0 [rad/s]."""
+    from ..control.supervisor import supervised_estimates
+
+    controller.reset()
+    est_b = supervised_estimates(controller)
+    supervisor.reset()
+    supervisor.resize(0 if est_b is None else est_b[0].shape[0])
+    observer.reset(np.array(q0, dtype=float), qd0)
+
+
 def time_step(observer, controller, supervisor: Supervisor, reference, periods: int = 1000) -> dict:
     """How long one ControlLoop period of these blocks takes here [s], hardware excluded: the compiled
     step (pkmlab's own blocks) or the blocks' Python calls (observer ``update``, controller ``step``,
@@ -265,11 +278,7 @@ def time_step(observer, controller, supervisor: Supervisor, reference, periods: 
     qs = [np.ascontiguousarray(r.q[k], dtype=np.float64) for k in range(m)]
 
     def reset():
-        controller.reset()
-        est_b = supervised_estimates(controller)
-        supervisor.reset()
-        supervisor.resize(0 if est_b is None else est_b[0].shape[0])
-        observer.reset(qs[0].copy(), r.qd[0])
+        reset_blocks(observer, controller, supervisor, qs[0], r.qd[0])
 
     reset()
     sig = {k: int(np.size(v)) for k, v in controller.signals().items()}
