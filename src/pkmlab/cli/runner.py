@@ -21,10 +21,11 @@ def _start_label() -> str:
     return "starting" if kernels_cached() else "starting (the first run compiles the numerical kernels, about 20 s)"
 
 
-def _groups(scenarios: list, workers: int) -> list[list]:
-    """Share the scenarios among ``workers`` processes. A scenario that needs another's result (its
-    comparison's change_from, a gain "@other/step") runs in the same process, after it, so that the
-    other's result is computed once; groups go to the least loaded process by estimated time."""
+def _groups(scenarios: list) -> list[list]:
+    """The scenarios in groups that run in one process each. A scenario that needs another's result
+    (its comparison's change_from, a gain "@other/step") runs in the same group, after it, so that the
+    other's result is computed once. Longest first (by estimated time): a pool of fewer processes that
+    takes them in this order keeps its processes busy until the end (longest-processing-time first)."""
     by_name = {s.name: s for s in scenarios}
     parent = {}
     for s in scenarios:
@@ -39,18 +40,12 @@ def _groups(scenarios: list, workers: int) -> list[list]:
             root = parent[root]
         groups.setdefault(root, []).append(s)
     order = {s.name: i for i, s in enumerate(scenarios)}
-    bins: list[list] = [[] for _ in range(max(1, workers))]
-    load = [0.0] * len(bins)
     from ..studies import pipeline as P
 
     def cost(g):
         return sum(P.estimate(P.build(s))["seconds"] for s in g)
 
-    for g in sorted(groups.values(), key=lambda g: -cost(g)):
-        i = load.index(min(load))
-        bins[i] += g
-        load[i] += cost(g)
-    return [sorted(b, key=lambda s: order[s.name]) for b in bins if b]
+    return [sorted(g, key=lambda s: order[s.name]) for g in sorted(groups.values(), key=lambda g: -cost(g))]
 
 
 def _on_same_plant(dep: str, s, by_name: dict) -> str:
@@ -256,7 +251,7 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
                 bar.update(task, total=t.total + 1)
             bar.update(task, description=f"{name}: {label}")
 
-        plan = _groups(scenarios, workers) if workers > 1 and len(scenarios) > 1 else [scenarios]
+        plan = _groups(scenarios) if workers > 1 and len(scenarios) > 1 else [scenarios]
         if len(plan) == 1:
             class _Direct:
                 def put(self, msg):
@@ -267,7 +262,9 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
             manager = SyncManager(ctx=ctx)
             manager.start(_process.die_with_parent)
-            pool = ProcessPoolExecutor(len(plan), mp_context=ctx, initializer=_process.pool_initializer)
+            # one task per group, longest first, to as many processes as asked: a process that ends its
+            # group takes the next one (the load balances itself, whatever the estimates' errors)
+            pool = ProcessPoolExecutor(min(workers, len(plan)), mp_context=ctx, initializer=_process.pool_initializer)
             try:
                 q = manager.Queue()
                 futures = [pool.submit(_run_group, group, tmp, combined, yes, q) for group in plan]
