@@ -63,6 +63,7 @@ from . import protocol as P
 from .address import bind_udp, resolve_address
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
 from .loop import DEFAULT_PRIORITY, _Scheduling
+from .target_period import CompiledPeriod, Receiver
 
 HELD_STATE_EVERY_S = 0.01
 """[s] while a session's plant is held (before its first COMMAND) a STATE goes out this often, and
@@ -138,6 +139,10 @@ class TargetServer:
     ``report()["scheduling"]``;
     truth: send the true state in every STATE (for the controller side's log).
     log: called with a line for each event (session, watchdog, e-stop, fault).
+    compiled: parse the datagrams and run each period (the plant's step and its STATE) in numba calls
+    on preallocated buffers (realtime/target_period.py), for pkmlab's own plants (any other, e.g. one
+    with injected faults, keeps the Python path: ``compiled_period`` says which); False: the Python
+    path throughout. The STATEs are the same bit for bit but for their timestamps.
     """
 
     def __init__(self, plant, *, host: str = "127.0.0.1", port: int = 0, period_s: float | None = None,
@@ -146,7 +151,8 @@ class TargetServer:
                  hello_timeout_s: float = 5.0, phase: float = 0.5, max_drain: int = 256, truth: bool = True,
                  max_behind_s: float = 0.05, realtime: bool = True, cpu: int | None = None,
                  phase_tracking: bool = True, guard_s: float | None = None,
-                 log: Callable[[str], None] | None = None, sock: socket.socket | None = None):
+                 log: Callable[[str], None] | None = None, sock: socket.socket | None = None,
+                 compiled: bool = True):
         self.plant = plant
         self.n = int(plant.n_joints)
         self.period = float(plant.Ts if period_s is None else period_s)
@@ -187,8 +193,12 @@ class TargetServer:
         self.counters = TargetCounters()
         self.wake_late = _Ring()
         self.work = _Ring()
-        self._buf = bytearray(P.MAX_SIZE + 1)
+        self._rcv = Receiver() if compiled else None  # the compiled parse, on its preallocated buffer
+        self._buf = self._rcv.rx if compiled else bytearray(P.MAX_SIZE + 1)
         self._view = memoryview(self._buf)
+        self._rx_tau = self._rcv.values[:self.n] if compiled else None  # a COMMAND's torques, where they arrive
+        self._cp = CompiledPeriod.build(plant, self.period, self.truth) if compiled else None
+        self.compiled_period = self._cp is not None
         self._zero = np.zeros(self.n)
         self._tau = np.zeros(self.n)
         self._u = np.zeros(self.n)
@@ -199,6 +209,8 @@ class TargetServer:
             plant.measure()
             plant.true_state()
             reset()
+        if compiled:
+            _warm_up(self._rcv, self._cp)
         self._end_session()
         self.seq = 0
         self._t0 = time.monotonic()
@@ -248,43 +260,55 @@ class TargetServer:
     def _handle(self, nbytes: int, addr, now: float) -> None:
         st = self.stats
         st.received += 1
-        code, msg = P.decode(self._view[:nbytes])
-        if code != P.OK:
-            st.count_malformed(code)
-            return
+        r = self._rcv
+        if r is not None:  # parsed in place: no Message, no new array
+            code = r.parse(nbytes)
+            if code != P.OK:
+                st.count_malformed(code)
+                return
+            h = r.h
+            t, seq, echo, flags, n = h[0], h[1], h[2], h[3], h[4]
+        else:
+            code, msg = P.decode(self._view[:nbytes])
+            if code != P.OK:
+                st.count_malformed(code)
+                return
+            t, seq, echo, flags, n = msg.type, msg.seq, msg.echo, msg.flags, msg.n_joints
         st.valid += 1
         if not self.session:
             if self.fixed_peer is not None and addr != self.fixed_peer:
                 st.foreign += 1
                 return
-            if msg.type != P.HELLO:
+            if t != P.HELLO:
                 self.counters.no_session += 1
                 return
             self._start_session(addr, now)
         elif addr != self.peer:
             st.foreign += 1
             return
-        if st.sequence(msg.seq) != "new":
+        if st.sequence(seq) != "new":
             return
         self.last_rx = now
-        t = msg.type
         if t == P.HELLO:
             self._hello = True
         elif t == P.COMMAND:
-            if msg.n_joints != self.n:
+            if n != self.n:
                 self.counters.wrong_joints += 1
                 return
-            if msg.estop:
+            if flags & P.F_ESTOP:
                 self._estop(now)
             if self.watchdog_at is not None or self.estopped:
                 self.counters.ignored_commands += 1
                 return
-            self._tau[:] = msg.tau  # copied: the message is a view on the receive buffer
+            if r is not None:  # copied: the receive buffer is the next datagram's
+                self._tau[:] = self._rx_tau
+            else:
+                self._tau[:] = msg.tau
             if self._new_cmd:
                 self.counters.commands_superseded += 1
             self._new_cmd = True
             self._have_cmd = True
-            if msg.echo != self.seq:
+            if echo != self.seq:
                 self.counters.late_commands += 1
             if not self.running:
                 self.running = True
@@ -374,12 +398,25 @@ class TargetServer:
             elif self._have_cmd:
                 c.commands_repeated += 1
         self._new_cmd = False
-        self._u[:] = u
-        status = self.plant.step(u)
-        c.periods += 1
+        flags = (P.WATCHDOG if self.watchdog_at is not None else 0) | (P.ESTOPPED if self.estopped else 0)
+        cp = self._cp
+        if cp is not None:  # the step and its STATE (flags as _send_state's) in one compiled call
+            self.seq += 1
+            status = cp.step(off, self._tau, self._u, self.seq, st.last_seq or 0, flags | P.RUNNING,
+                             P.PLANT_FAULT | P.RUNNING)
+            c.periods += 1
+            cp.seal(time.monotonic())
+            self._send(cp.view)
+        else:
+            self._u[:] = u
+            status = self.plant.step(u)
+            c.periods += 1
+            if status != PLANT_OK:
+                self._send_state(self._u, P.PLANT_FAULT)
+            else:
+                self._send_state(self._u, flags)
         if status != PLANT_OK:
             why = STATUS_NAMES.get(status, f"plant status {status}")
-            self._send_state(self._u, P.PLANT_FAULT)
             self.seq += 1
             self._send(P.encode_bye(self.seq, st.last_seq or 0, time.monotonic(), P.BYE_PLANT_FAULT, status))
             self._event(now, f"plant fault at t = {self.plant.t:.4f} s: {why}; serving stopped")
@@ -387,8 +424,6 @@ class TargetServer:
                            "plant_time_s": float(self.plant.t)}
             self._end_session()
             return False
-        self._send_state(self._u, (P.WATCHDOG if self.watchdog_at is not None else 0) |
-                         (P.ESTOPPED if self.estopped else 0))
         if self.watchdog_at is not None and now - self.watchdog_at >= self.coast_s:
             self._event(now, f"watchdog: {self.coast_s:g} s without torque, plant held, session ended")
             self._end_session()
@@ -536,6 +571,19 @@ class TargetServer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _warm_up(rcv: Receiver, cp: CompiledPeriod | None) -> None:
+    """Call the compiled parse, period and seal once now (numba loads them from its cache, tens of ms
+    each), not in a session's first periods: the period on a copy of the plant, which stays as it is."""
+    rcv.parse(0)
+    if cp is None:
+        return
+    import copy
+
+    twin = CompiledPeriod(copy.deepcopy(cp.plant), 1.0, True)
+    twin.step(True, np.zeros(twin.n), np.zeros(twin.n), 1, 0, 0, 0)
+    twin.seal(0.0)
 
 
 # -- serving a scenario ----------------------------------------------------------------------------
