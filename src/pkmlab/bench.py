@@ -9,6 +9,10 @@ Measured (each a median over repeats, with its spread, since shared machines are
                       observer (or FK + differentiation) included: p50 and p99 over many calls
   realtime_step_us    one real-time period (observer + controller + supervisor + the log row) as the
                       compiled step and as ControlLoop's Python calls, alternately: p50, p99, ratio
+  target_period_us    the virtual target's own work per period (realtime/target_server.py): a COMMAND
+                      received, parsed and applied, the plant stepped, its STATE built and sent, with
+                      the compiled period and the Python path alternately: p50, p99, and the part of
+                      it in the socket calls (recvfrom_into, the readiness checks, sendto)
   batch               runs with different parameters over all cores (a process pool, as
                       `pkmlab sweep --backend local`) against the same runs one after another:
                       robot control steps per second and the speed-up
@@ -254,6 +258,116 @@ def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
     return out
 
 
+TARGET_PERIOD_CASES = (("r4-30g", "r4-30g"), ("par2-20g", "par2-20g"))
+"""label -> scenario of ``bench_target_period``: the scenarios' default plants (elastic), R4 at 10 kHz and
+PAR2 at 2 kHz."""
+
+
+def bench_target_period(periods: int = 3000, repeats: int = 3, realtime: bool = True) -> dict:
+    """The virtual target's own work per period [us], per case of TARGET_PERIOD_CASES: from the start of
+    the drain that finds the period's COMMAND to its STATE sent (``TargetServer._drain`` then ``_tick``,
+    their own steps: the readiness check, ``recvfrom_into``, ``_handle``, the check that ends the drain,
+    ``_tick``), the waiting before excluded. A client socket of this process sends a COMMAND (the
+    drives' holding torque) each period and the server handles it at once, not on a real-time grid;
+    the compiled period (``compiled=True``) and the Python path alternately, one session each pass, on
+    the same plant. p50 / p99 of the whole ("work"), of its socket calls ("socket": the two readiness
+    checks, recvfrom_into and sendto) and of the rest ("own": parse, session logic, plant, STATE).
+    ``realtime``: SCHED_FIFO and one CPU, as ``pkmlab target serve`` asks (``report()["scheduling"]``), so
+    that a time-sharing neighbour's 4 ms tick does not land in the percentiles; what was obtained is
+    in each row's "scheduling"."""
+    import select
+    import socket
+
+    from .realtime import protocol as P
+    from .realtime.loop import DEFAULT_PRIORITY, _Scheduling
+    from .realtime.target_server import TargetServer, scenario_plant
+
+    out = {}
+    for label, scenario in TARGET_PERIOD_CASES:
+        plant, reset, _ = scenario_plant(scenario)
+        servers = {key: TargetServer(plant, reset=reset, realtime=False, compiled=key == "compiled",
+                                     watchdog_s=10.0) for key in ("python", "compiled")}
+        hold = plant.true_state().tau.copy()
+
+        def one_pass(srv):
+            c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            c.connect(srv.address)
+            sent = []
+
+            def timed_send(data, send=srv._send):
+                t0 = time.perf_counter_ns()
+                send(data)
+                sent.append(time.perf_counter_ns() - t0)
+
+            srv._send = timed_send
+            waiting, sock, view = srv._waiting, srv.sock, srv._view
+            work, sock_ns = np.empty(periods), np.empty(periods)
+            try:
+                seq = 1
+                c.send(P.encode_hello(seq, 0, time.monotonic(), srv.n))
+                select.select([sock], [], [], 2.0)
+                srv._drain(time.monotonic() + 1.0)
+                srv._next = time.monotonic()
+                for k in range(periods + 1):
+                    seq += 1
+                    c.send(P.encode_command(seq, srv.seq, time.monotonic(), hold))
+                    select.select([sock], [], [], 2.0)
+                    del sent[:]
+                    t0 = time.perf_counter_ns()
+                    waiting(0)
+                    nbytes, addr = sock.recvfrom_into(view)
+                    t1 = time.perf_counter_ns()
+                    now = time.monotonic()
+                    srv._handle(nbytes, addr, now)
+                    t2 = time.perf_counter_ns()
+                    waiting(0)
+                    t3 = time.perf_counter_ns()
+                    srv._rephase = None  # (the period grid: what _wait does)
+                    srv._tick(now)
+                    t4 = time.perf_counter_ns()
+                    srv._next += srv.period
+                    if len(srv._arrivals) >= 200:
+                        srv._arrivals.clear()
+                    while select.select([c], [], [], 0)[0]:
+                        c.recv(4096)
+                    if k:  # the first period starts the plant (and the grid): not a usual one
+                        work[k - 1] = t4 - t0
+                        sock_ns[k - 1] = (t1 - t0) + (t3 - t2) + sum(sent)
+                assert srv.counters.commands_applied >= periods and srv.stats.send_errors == 0
+                c.send(P.encode_bye(seq + 1, 0, time.monotonic()))
+                select.select([sock], [], [], 2.0)
+                srv._drain(time.monotonic() + 1.0)
+            finally:
+                del srv._send
+                c.close()
+            return work / 1e3, sock_ns / 1e3
+
+        res = {"python": [], "compiled": []}
+        cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+        sched = _Scheduling(realtime, min(cpus) if cpus else None, DEFAULT_PRIORITY)  # serve's CPU
+        try:
+            sched.__enter__()
+            for rep in range(repeats + 1):
+                for key, srv in servers.items():
+                    w, sk = one_pass(srv)
+                    if rep:  # the first pass warms up
+                        res[key].append([float(np.percentile(v, q)) for v in (w, sk, w - sk) for q in (50, 99)])
+        finally:
+            scheduling = sched.report()
+            sched.__exit__(None, None, None)
+            for srv in servers.values():
+                srv.close()
+        row = {"periods": periods * repeats, "plant": type(plant).__name__, "period_s": float(plant.Ts),
+               "scheduling": scheduling}
+        for key, v in res.items():
+            m = np.median(np.array(v), axis=0)
+            row[key] = {part: {"p50": float(m[2 * i]), "p99": float(m[2 * i + 1])}
+                        for i, part in enumerate(("work", "socket", "own"))}
+        row["ratio_p50"] = row["python"]["work"]["p50"] / row["compiled"]["work"]["p50"]
+        out[label] = row
+    return out
+
+
 def _batch_run(point, scenario: str = "r4-30g"):
     from .studies.runs import run_point
 
@@ -437,6 +551,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "realtime_step" in parts:
         tick("real-time step (compiled vs Python)")
         res["realtime_step_us"] = bench_realtime_step()
+    if "target_period" in parts:
+        tick("virtual target's period (compiled vs Python)")
+        res["target_period_us"] = bench_target_period()
     if "batch" in parts:
         tick("batch")
         res["batch"] = bench_batch()

@@ -32,7 +32,7 @@ def bench(
 
     if realtime:
         return _bench_realtime(json_path, seconds)
-    parts = ("closed_loop", "controller_step", "realtime_step", "batch", "supervisor") + \
+    parts = ("closed_loop", "controller_step", "realtime_step", "target_period", "batch", "supervisor") + \
         (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
@@ -123,6 +123,16 @@ def _print_bench(res: dict) -> None:
             c, p = r["compiled"], r["python"]
             t.add_row(name, f"{c['p50']:.2f}", f"{c['p99']:.2f}", f"{p['p50']:.2f}", f"{p['p99']:.2f}",
                       f"x{r['ratio_p50']:.1f}")
+        out.print(t)
+    if "target_period_us" in res:
+        t = Table(title="virtual target's work per period: COMMAND received to STATE sent [us] (socket calls: of which)")
+        for c in ("case", "compiled p50", "compiled p99", "socket p50", "Python p50", "Python p99", "Python / compiled"):
+            t.add_column(c)
+        for name, r in res["target_period_us"].items():
+            c, p = r["compiled"], r["python"]
+            t.add_row(f"{name} ({r['plant']}, {1 / r['period_s']:g} Hz)", f"{c['work']['p50']:.1f}",
+                      f"{c['work']['p99']:.1f}", f"{c['socket']['p50']:.1f}", f"{p['work']['p50']:.1f}",
+                      f"{p['work']['p99']:.1f}", f"x{r['ratio_p50']:.1f}")
         out.print(t)
     if "batch" in res:
         b = res["batch"]

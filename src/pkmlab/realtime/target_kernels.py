@@ -8,16 +8,17 @@ calls on preallocated buffers, for pkmlab's own plants (``Par2Plant``, ``Elastic
 ``DeltaFamilyPlant``, ``ElasticDeltaPlant``; an elastic plant with a rigid setting is its rigid plant
 inside):
 
-* ``parse(rx, size, hdr, f8, b8)``: the checks of ``protocol.decode`` in its order, on the receive
+* ``parse(rx, size, hdr, values)``: the checks of ``protocol.decode`` in its order, on the receive
   buffer ``rx`` (uint8) where ``recvfrom_into`` left the datagram; the header's fields go into
-  ``hdr`` (int64: type, seq, echo, flags, n_joints, n_values) and the payload stays where it is (the
-  float64 view of ``rx`` from byte 24). Returns the code (``protocol.OK`` or why it is rejected).
+  ``hdr`` (int64: type, seq, echo, flags, n_joints, n_values) and the payload stays where it is
+  (``values``, the float64 view of ``rx`` from byte 24). Returns the code (``protocol.OK`` or why it is
+  rejected).
 * ``*_period(...)``: one period of a plant, what ``plant.step`` and the server's ``_send_state`` do:
   the drives (clip, the delay queue: ``hardware.drive_command``), the plant's RK4 sub-steps and
   outputs (the plant's own kernels, on its own arrays, updated in place), the encoders
   (``hardware.quantize``), and the STATE's header (all but the timestamp) and payload written into
   the transmit buffer ``tx``.
-* ``seal(tx, end, ts, f8, b8)``: the timestamp [s] (taken after the period, as the Python path does)
+* ``seal(tx, end, ts, tsv)``: the timestamp [s] (taken after the period, as the Python path does)
   and the CRC32 (zlib's) of bytes [0, end), written after them. Returns the datagram's size.
 
 The arithmetic is the plants' own kernels in the same order, so the STATEs are the Python path's bit
@@ -50,18 +51,22 @@ _SEQ_MASK = P.SEQ_MOD - 1
 _PLANT_OK = 0
 
 
-def _crc_table() -> np.ndarray:
-    """zlib's CRC-32 (polynomial 0xEDB88320, reflected), one entry per byte value."""
-    t = np.empty(256, np.int64)
+def _crc_tables() -> np.ndarray:
+    """zlib's CRC-32 (polynomial 0xEDB88320, reflected) by 8 bytes at a time ("slicing by 8"): row 0 the
+    byte-wise table, row k the CRC of a byte followed by k zero bytes."""
+    t = np.empty((8, 256), np.int64)
     for i in range(256):
         c = i
         for _ in range(8):
             c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
-        t[i] = c
+        t[0, i] = c
+    for k in range(1, 8):
+        for i in range(256):
+            t[k, i] = (t[k - 1, i] >> 8) ^ t[0, t[k - 1, i] & 0xFF]
     return t
 
 
-_CRC = _crc_table()
+_CRC = _crc_tables()
 
 # ``_nrt=False``: no reference counting in kernels called every period (robots/delta_kinematics.py).
 
@@ -70,8 +75,15 @@ _CRC = _crc_table()
 def crc32(buf, end) -> int:
     """``zlib.crc32(buf[:end])`` (buf: uint8)."""
     c = 0xFFFFFFFF
-    for i in range(end):
-        c = _CRC[(c ^ buf[i]) & 0xFF] ^ (c >> 8)
+    i = 0
+    while i + 8 <= end:
+        lo = c ^ (buf[i] | (buf[i + 1] << 8) | (buf[i + 2] << 16) | (np.int64(buf[i + 3]) << 24))
+        c = (_CRC[7, lo & 0xFF] ^ _CRC[6, (lo >> 8) & 0xFF] ^ _CRC[5, (lo >> 16) & 0xFF] ^ _CRC[4, lo >> 24]
+             ^ _CRC[3, buf[i + 4]] ^ _CRC[2, buf[i + 5]] ^ _CRC[1, buf[i + 6]] ^ _CRC[0, buf[i + 7]])
+        i += 8
+    while i < end:
+        c = _CRC[0, (c ^ buf[i]) & 0xFF] ^ (c >> 8)
+        i += 1
     return c ^ 0xFFFFFFFF
 
 
@@ -88,12 +100,18 @@ def _put_u32(buf, o, v) -> None:
     buf[o + 3] = (v >> 24) & 0xFF
 
 
+@njit(cache=True, inline="always")
+def _finite_at(buf, o) -> bool:
+    """Whether the little-endian float64 at buf[o:o + 8] is finite: its exponent is not all ones."""
+    return (buf[o + 7] & 0x7F) != 0x7F or (buf[o + 6] & 0xF0) != 0xF0
+
+
 @njit(cache=True, _nrt=False)
-def parse(rx, size, hdr, f8, b8) -> int:
+def parse(rx, size, hdr, values) -> int:
     """``protocol.decode`` of rx[:size] without a Message: the code (OK or the rejection, checked in
     decode's order), the header's type, seq, echo, flags, n_joints, n_values into hdr (int64 (6,),
-    set from the first check that reads them on); the timestamp into f8[0] (b8: f8's bytes). The
-    payload is rx's float64s from byte 24 on."""
+    set from the first check that reads them on). The payload is ``values``, the float64 view of rx
+    from byte 24 on; the timestamp is at bytes 12-19 (checked finite, not read: the target does not use it)."""
     if size < _MIN:
         return P.TRUNCATED
     if rx[0] != 0x50 or rx[1] != 0x4B:
@@ -120,9 +138,6 @@ def parse(rx, size, hdr, f8, b8) -> int:
         return P.BAD_CRC
     if typ < 1 or typ > 5:
         return P.BAD_TYPE
-    for i in range(8):
-        b8[i] = rx[12 + i]
-    ts = f8[0]
     n_checked = 0
     if typ == _STATE:
         if n == 0 or flags & ~_STATE_FLAGS:
@@ -135,7 +150,7 @@ def parse(rx, size, hdr, f8, b8) -> int:
         elif nv != 2 + n or flags & _TRUTH_XD:
             return P.BAD_PAYLOAD
         n_checked = 2 + n
-        period = _f64(rx, 24 + 8, f8, b8)
+        period = values[1]
         if not period > 0.0 and math.isfinite(period):  # decode's test, as written there
             return P.BAD_PAYLOAD
     elif typ == _COMMAND:
@@ -148,29 +163,19 @@ def parse(rx, size, hdr, f8, b8) -> int:
     else:  # HELLO, ESTOP
         if nv != 0 or flags:
             return P.BAD_PAYLOAD
-    if not math.isfinite(ts):
+    if not _finite_at(rx, 12):
         return P.NONFINITE
     for j in range(n_checked):
-        if not math.isfinite(_f64(rx, 24 + 8 * j, f8, b8)):
+        if not math.isfinite(values[j]):
             return P.NONFINITE
-    f8[0] = ts
     return _OK
 
 
-@njit(cache=True, inline="always")
-def _f64(buf, o, f8, b8) -> float:
-    for i in range(8):
-        b8[i] = buf[o + i]
-    return f8[0]
-
-
 @njit(cache=True, _nrt=False)
-def seal(tx, end, ts, f8, b8) -> int:
-    """Write the timestamp ts [s] at byte 12 of the datagram tx[:end + 4] and its CRC32 at ``end``
-    (after the payload); returns the datagram's size."""
-    f8[0] = ts
-    for i in range(8):
-        tx[12 + i] = b8[i]
+def seal(tx, end, ts, tsv) -> int:
+    """Write the timestamp ts [s] at byte 12 of the datagram tx[:end + 4] (tsv: the float64 view of
+    tx[12:20]) and its CRC32 at ``end`` (after the payload); returns the datagram's size."""
+    tsv[0] = ts
     _put_u32(tx, end, crc32(tx, end))
     return end + 4
 

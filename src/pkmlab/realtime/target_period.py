@@ -11,6 +11,7 @@ updated in place by the kernels, its time, status and the drives' head and satur
 
 from __future__ import annotations
 
+import struct
 import sys
 
 import numpy as np
@@ -21,6 +22,8 @@ from ..plant.par2_plant import Par2Plant
 from . import protocol as P
 from . import target_kernels as TK
 
+_parse, _seal = TK.parse, TK.seal
+_TS = struct.Struct("<d")
 _PAY_AT = P.HEADER_SIZE  # the payload's first byte: a multiple of 8, so a float64 view of it is aligned
 
 
@@ -40,15 +43,13 @@ class Receiver:
         self.rx, self.values = buffer()
         self.hdr = np.zeros(6, np.int64)
         self.h = memoryview(self.hdr)  # its items as Python ints, without numpy scalars
-        self._f8 = np.zeros(1)
-        self._b8 = self._f8.view(np.uint8)
 
     def parse(self, nbytes: int) -> int:
-        return TK.parse(self.rx, nbytes, self.hdr, self._f8, self._b8)
+        return _parse(self.rx, nbytes, self.hdr, self.values)
 
     @property
     def timestamp(self) -> float:
-        return float(self._f8[0])
+        return _TS.unpack_from(self.rx, 12)[0]
 
     def message(self) -> P.Message:
         """The Message of the last OK parse (for tests: ``protocol.decode``'s, field by field)."""
@@ -94,8 +95,7 @@ class CompiledPeriod:
         self.qm = np.empty(n)
         self.u = np.empty(n)
         self.tx, self.pay = buffer()
-        self._f8 = np.zeros(1)
-        self._b8 = self._f8.view(np.uint8)
+        self._tsv = self.tx[12:20].view(np.float64)  # the timestamp's bytes (not aligned: numpy and numba cope)
         d = 3 if self.kind.endswith("delta") else 2
         nv = 2 + n + ((4 * n + 2 * d + 1 + (d if d == 3 else 0)) if truth else 0)
         if nv > P.MAX_VALUES:
@@ -145,4 +145,4 @@ class CompiledPeriod:
 
     def seal(self, ts: float) -> None:
         """The timestamp ts [s] and the CRC, into the STATE ``step`` built."""
-        TK.seal(self.tx, self.end, ts, self._f8, self._b8)
+        _seal(self.tx, self.end, ts, self._tsv)

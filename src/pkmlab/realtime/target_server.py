@@ -75,6 +75,9 @@ PHASE_WINDOW = 200
 """COMMAND arrivals per adjustment of the target's period grid (``phase_tracking``)."""
 
 
+_OK, _HELLO, _COMMAND, _ESTOP, _BYE, _F_ESTOP = P.OK, P.HELLO, P.COMMAND, P.ESTOP, P.BYE, P.F_ESTOP
+
+
 # -- the target ------------------------------------------------------------------------------------
 
 @dataclass
@@ -187,6 +190,7 @@ class TargetServer:
         # meanwhile waits in it and is served like anything else
         self.sock = bind_udp(host, port) if sock is None else sock
         self.sock.setblocking(False)
+        self._waiting, self._close_waiting = _readiness(self.sock)
         self.address = self.sock.getsockname()
         self.loopback = _is_loopback(self.address[0])
         self.stats = P.LinkStats()
@@ -263,14 +267,14 @@ class TargetServer:
         r = self._rcv
         if r is not None:  # parsed in place: no Message, no new array
             code = r.parse(nbytes)
-            if code != P.OK:
+            if code != _OK:
                 st.count_malformed(code)
                 return
             h = r.h
             t, seq, echo, flags, n = h[0], h[1], h[2], h[3], h[4]
         else:
             code, msg = P.decode(self._view[:nbytes])
-            if code != P.OK:
+            if code != _OK:
                 st.count_malformed(code)
                 return
             t, seq, echo, flags, n = msg.type, msg.seq, msg.echo, msg.flags, msg.n_joints
@@ -279,7 +283,7 @@ class TargetServer:
             if self.fixed_peer is not None and addr != self.fixed_peer:
                 st.foreign += 1
                 return
-            if t != P.HELLO:
+            if t != _HELLO:
                 self.counters.no_session += 1
                 return
             self._start_session(addr, now)
@@ -289,13 +293,13 @@ class TargetServer:
         if st.sequence(seq) != "new":
             return
         self.last_rx = now
-        if t == P.HELLO:
+        if t == _HELLO:
             self._hello = True
-        elif t == P.COMMAND:
+        elif t == _COMMAND:
             if n != self.n:
                 self.counters.wrong_joints += 1
                 return
-            if flags & P.F_ESTOP:
+            if flags & _F_ESTOP:
                 self._estop(now)
             if self.watchdog_at is not None or self.estopped:
                 self.counters.ignored_commands += 1
@@ -317,9 +321,9 @@ class TargetServer:
                 self._event(now, "first command: the plant runs")
             elif self.phase_tracking and self._rephase is None:
                 self._arrivals.append((now - self._next) % self.period)
-        elif t == P.ESTOP:
+        elif t == _ESTOP:
             self._estop(now)
-        elif t == P.BYE:
+        elif t == _BYE:
             self._event(now, "controller said bye: torque off, plant held")
             self._end_session()
 
@@ -331,8 +335,10 @@ class TargetServer:
 
     def _drain(self, deadline: float) -> None:
         """Handle the datagrams waiting (at most max_drain, and not past ``deadline``)."""
-        sock, view = self.sock, self._view
+        sock, view, waiting = self.sock, self._view, self._waiting
         for _ in range(self.max_drain):
+            if not waiting(0):  # asked first: a recv that finds nothing raises, which costs twice as much
+                return
             try:
                 nbytes, addr = sock.recvfrom_into(view)
             except (BlockingIOError, InterruptedError):
@@ -343,13 +349,12 @@ class TargetServer:
             self._handle(nbytes, addr, now)
             if now > deadline:
                 break
-        if select.select([sock], [], [], 0)[0]:  # stopped with datagrams still waiting
+        if waiting(0):  # stopped with datagrams still waiting
             self.counters.drain_limited += 1
 
     def _wait(self, deadline: float) -> None:
         """Until ``deadline`` (which a first COMMAND may move: ``_rephase``): handle datagrams as
         they come, then spin for the last spin_s (only while a session runs)."""
-        sock = self.sock
         while True:
             if self._rephase is not None:
                 deadline = self._next = self._rephase
@@ -359,8 +364,7 @@ class TargetServer:
             left = deadline - spin - now
             if left <= 0:
                 break
-            r, _, _ = select.select([sock], [], [], left)
-            if r:
+            if self._waiting(left):
                 self._drain(deadline - spin)
         while time.monotonic() < deadline:
             pass
@@ -561,6 +565,7 @@ class TargetServer:
         Path(path).write_text(json.dumps(self.report(), indent=2, default=float) + "\n")
 
     def close(self) -> None:
+        self._close_waiting()
         try:
             self.sock.close()
         except OSError:  # pragma: no cover
@@ -571,6 +576,21 @@ class TargetServer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _readiness(sock):
+    """(waiting, close): ``waiting(timeout_s)`` is true if a datagram (or an error) waits in the socket
+    within timeout_s [s] (0: now). epoll registered once where there is one (Linux: a check costs half a
+    select's, and nothing is built per call), else select."""
+    if hasattr(select, "epoll"):
+        ep = select.epoll()
+        ep.register(sock.fileno(), select.EPOLLIN)
+
+        def waiting(timeout_s, poll=ep.poll):
+            return poll(timeout_s, 1)  # maxevents 1: else epoll makes room for 1023 events (12 kB) each call
+
+        return waiting, ep.close
+    return (lambda timeout_s: select.select([sock], [], [], timeout_s)[0]), (lambda: None)
 
 
 def _warm_up(rcv: Receiver, cp: CompiledPeriod | None) -> None:
