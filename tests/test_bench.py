@@ -55,3 +55,15 @@ def test_supervisor_soak_counts_what_it_claims():
     assert r["outputs_outside_limits"] == 0 and r["nonfinite_inputs_missed"] == 0
     assert 0 < r["stops"] < r["inputs"]  # the calm half of the periods mostly runs
     _print_bench({"supervisor_soak": r})
+
+
+def test_the_target_period_bench_has_its_parts():
+    r = bench.bench_target_period(periods=50, repeats=1, realtime=False)
+    assert set(r) == {"r4-30g", "par2-20g"}
+    for name, row in r.items():
+        assert row["periods"] == 50 and row["plant"].startswith("Elastic"), name
+        for key in ("python", "compiled"):
+            w, s, o = (row[key][p] for p in ("work", "socket", "own"))
+            assert 0 < s["p50"] < w["p50"] and 0 < o["p50"] < w["p50"] and w["p50"] <= w["p99"], (name, key)
+        assert row["ratio_p50"] > 0 and row["scheduling"]["policy"] == "SCHED_OTHER"
+    _print_bench({"target_period_us": r})

@@ -85,11 +85,17 @@ def _print_soak(r: dict) -> None:
     out.print(f"  {r['scenario']} / {r['controller']}: {t['periods_run']} periods at {t['achieved_rate_hz']:.1f} Hz "
               f"(period {1e6 * t['period_s']:.0f} us), {r['scheduling']['policy']} on CPUs {r['scheduling']['cpus']}",
               highlight=False)
-    out.print(f"    execution time [us]: min {e['min']:.1f}, mean {e['mean']:.1f}, p99 {e['p99']:.1f}, p99.9 {e['p99_9']:.1f}, "
+    out.print(f"    execution time \\[us]: min {e['min']:.1f}, mean {e['mean']:.1f}, p99 {e['p99']:.1f}, p99.9 {e['p99_9']:.1f}, "
               f"max {e['max']:.1f}; start jitter p99 {j['p99']:.1f}, max {j['max']:.1f}", highlight=False)
     out.print(f"    overruns {t['overruns']} (longest run {t['max_consecutive_overruns']}), stale samples {t['stale_samples']}; "
               f"link: {r['link']['valid']} valid, {r['link']['malformed_total']} malformed, {r['link']['late']} late, "
               f"{r['link']['missing']} missing; result: {r['result']}", highlight=False)
+    tg = r.get("target") or {}
+    w = tg.get("work_us") or {}
+    if w.get("count"):
+        out.print(f"    the target's work per period \\[us] ({'compiled' if tg.get('compiled_period') else 'Python'} period, "
+                  f"{(tg.get('scheduling') or {}).get('policy', '?')}): p50 {w['p50']:.1f}, p99 {w['p99']:.1f}, "
+                  f"max {w['max']:.1f}", highlight=False)
     for k in sorted(set(r["metrics"]["target"]) | set(r["metrics"]["simulation"])):
         out.print(f"    {k}: target {r['metrics']['target'].get(k)}, simulation {r['metrics']['simulation'].get(k)}",
                   highlight=False)
@@ -125,13 +131,13 @@ def _print_bench(res: dict) -> None:
                       f"x{r['ratio_p50']:.1f}")
         out.print(t)
     if "target_period_us" in res:
-        t = Table(title="virtual target's work per period: COMMAND received to STATE sent [us] (socket calls: of which)")
-        for c in ("case", "compiled p50", "compiled p99", "socket p50", "Python p50", "Python p99", "Python / compiled"):
+        t = Table(title="virtual target's work per period: COMMAND received to STATE sent \\[us] (socket calls: of which)")
+        for c in ("case", "compiled p50", "p99", "socket p50", "own p50", "Python p50", "p99", "Python / compiled"):
             t.add_column(c)
         for name, r in res["target_period_us"].items():
             c, p = r["compiled"], r["python"]
-            t.add_row(f"{name} ({r['plant']}, {1 / r['period_s']:g} Hz)", f"{c['work']['p50']:.1f}",
-                      f"{c['work']['p99']:.1f}", f"{c['socket']['p50']:.1f}", f"{p['work']['p50']:.1f}",
+            t.add_row(f"{name}, {1e-3 / r['period_s']:g} kHz", f"{c['work']['p50']:.1f}", f"{c['work']['p99']:.1f}",
+                      f"{c['socket']['p50']:.1f}", f"{c['own']['p50']:.1f}", f"{p['work']['p50']:.1f}",
                       f"{p['work']['p99']:.1f}", f"x{r['ratio_p50']:.1f}")
         out.print(t)
     if "batch" in res:

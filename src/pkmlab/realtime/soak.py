@@ -82,11 +82,26 @@ def _stop_target(proc, err) -> int:
     return proc.returncode
 
 
+def _target_side(path: Path) -> dict | None:
+    """The target's own report of the soak (its counters file, written at its exit): its work per period
+    and wake-up lateness [us], whether its period ran compiled, its scheduling; None if it wrote none."""
+    import json
+
+    try:
+        rep = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    t = rep.get("timing", {})
+    return {"work_us": t.get("work_us"), "wake_late_us": t.get("wake_late_us"),
+            "compiled_period": rep.get("compiled_period"), "scheduling": rep.get("scheduling")}
+
+
 def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: float = 60.0, out_dir=None,
          overrun_policy: str = "continue", sets=(), watchdog_ms: float = 50.0) -> dict:
     """Run ``controller`` of ``scenario`` against the virtual target for about ``seconds`` of
     trajectory (whole cycles) and in simulation; returns {"scenario", "controller", "cycles",
-    "result", "estop", "timing", "link", "scheduling", "metrics": {"target": ..., "simulation": ...}}.
+    "result", "estop", "timing", "link", "scheduling", "target" (the target's own work per period and
+    wake-up lateness [us], ``_target_side``), "metrics": {"target": ..., "simulation": ...}}.
     ``out_dir``: the run folder of the real-time run (a temporary one if None). The overrun policy is
     "continue" by default: a soak measures the overruns (the default of a run, "stop", would end it at
     the first burst of them)."""
@@ -114,11 +129,12 @@ def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: flo
         import json
 
         metrics = json.loads((out / "metrics.json").read_text())["controllers"][controller]
+        target = _target_side(folder / "target-counters.json")
     sim = PL.run(sc.override(sets))
     sim_m = sim.runs[controller].metrics
     r = res["runs"][controller]
     return {"scenario": str(scenario), "controller": controller, "cycles": int(extra[0].split("=")[1]) if extra else None,
             "result": r["result"], "estop": r.get("estop"), "timing": r["timing"], "link": r["link"],
-            "scheduling": r["scheduling"],
+            "scheduling": r["scheduling"], "target": target,
             "metrics": {"target": {k: metrics.get(k) for k in TRACKED if k in metrics},
                         "simulation": {k: sim_m.get(k) for k in TRACKED if k in sim_m}}}

@@ -11,7 +11,8 @@ Two ends, as the paper's host and target PCs (messages: ``pkmlab.realtime.protoc
   writes a run folder like a simulation's.
 
 Where the code is: ``target_server`` (the target: ``TargetServer``, its session, ``serve``),
-``udp_hardware`` (the controller's side: ``UdpHardware``, ``TargetError``), ``target_run``
+``target_period`` and ``target_kernels`` (the target's period compiled), ``udp_hardware`` (the
+controller's side: ``UdpHardware``, ``TargetError``), ``target_run``
 (``run_against_target``), ``link`` (what both ends share: the default watchdog). Every name is
 importable from here as before.
 """

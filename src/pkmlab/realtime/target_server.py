@@ -35,6 +35,13 @@ old datagrams are counted and ignored; the socket is drained every period, at mo
 datagrams at a time, so a flood of garbage costs time but does not stop valid ones from being
 served. The server binds to 127.0.0.1 unless another address is given explicitly.
 
+The period's work is compiled for pkmlab's own plants (``compiled``, realtime/target_period.py): a
+datagram is parsed where ``recvfrom_into`` left it, and the plant's step, its encoders and the STATE are
+one numba call writing into a preallocated buffer, sent as is; no bytes, array, Message or dict is made
+per packet. A plant with injected faults (``FaultyPlant``) or a user's plant keeps the Python path
+(``plant.step``, ``measure``, ``true_state``, ``protocol.encode_state``); the STATEs are the same bit for
+bit but for their timestamps (tests/test_target_compiled.py).
+
 Start-up: ``serve`` binds the port first and builds the plant after (seconds: imports, compiled
 kernels); a controller's HELLOs sent meanwhile wait in the socket and are answered once it serves,
 so a controller started at the same time waits (``UdpHardware.connect``, up to
@@ -546,13 +553,15 @@ class TargetServer:
         out.update({
             "address": f"{self.address[0]}:{self.address[1]}",
             "scheduling": self.scheduling,
+            "compiled_period": self.compiled_period,
             "period_s": self.period,
             "watchdog_s": self.watchdog_s,
             "link": self.stats.to_dict(),
             "counters": {k: v for k, v in vars(c).items() if k != "events"},
             "timing": {"wake_late_us": self.wake_late.stats_us(), "work_us": self.work.stats_us(),
                        "definition": "wake_late: the period's start minus its deadline; work: draining, "
-                                     "stepping the plant and sending the STATE"},
+                                     "stepping the plant and sending the STATE (the datagrams handled while "
+                                     "waiting for the period's start are not in it)"},
             "phase": {"tracking": self.phase_tracking, "guard_us": self.guard_s * 1e6,
                       "last": self.phase_log[-1] if self.phase_log else None,
                       "definition": "lead: the mean time from a COMMAND's arrival to the start of the period "
