@@ -245,72 +245,102 @@ def _plate(y, i, so, o, out) -> None:
 
 
 # The periods' arguments: first what changes every period or with a reset (the command, the STATE's
-# numbers, the drives' queue and the plant's vectors), then what a plant keeps (``CompiledPeriod``).
+# numbers, the drives' queue and the plant's vectors), then what the server keeps (cfg, io, ftab, tx,
+# pay: ``CompiledPeriod``), then the plant's own arrays. Few arguments: each costs numba's dispatch
+# ~25 ns (a number) to ~50 ns (an array) a call.
+C_LIM, C_DELAY, C_DT, C_NSUB, C_QUANTUM, C_TRUTH, C_PERIOD, C_SO, N_CFG = range(9)
+"""cfg: the drives' torque limit [N.m] and delay [periods], the RK4 sub-step [s] and count, the encoders'
+quantum [rad], whether the STATE has the truth block (1/0), the control period [s], the plate mount's
+offset in e (0: none)."""
+
+
+@njit(cache=True, inline="always")
+def io_layout(n, m):
+    """The offsets in io of: q_meas (n), the encoders' noise (n), x and xd (3 each), then the RK4 scratch
+    yt (m), tau0 and tau (n each); and io's size."""
+    o_noise = n
+    o_x = 2 * n
+    o_xd = o_x + 3
+    o_yt = o_xd + 3
+    o_t0 = o_yt + m
+    o_t = o_t0 + n
+    return o_noise, o_x, o_xd, o_yt, o_t0, o_t, o_t + n
+
+
+@njit(cache=True, inline="always")
+def _begin(off, tau, u, head, queue, cmd, cfg, io, y):
+    """The drives (``_drives``) and io's parts: returns (head, saturated, dt, nsub, qm, noise, x, xd, yt, tau0,
+    taus)."""
+    n = u.shape[0]
+    o_noise, o_x, o_xd, o_yt, o_t0, o_t, _ = io_layout(n, y.shape[0])
+    head, sat = _drives(off, tau, u, cfg[C_LIM], int(cfg[C_DELAY]), queue, head, cmd)
+    return (head, sat, cfg[C_DT], int(cfg[C_NSUB]), io[0:n], io[o_noise:o_x], io[o_x:o_xd], io[o_xd:o_yt],
+            io[o_yt:o_t0], io[o_t0:o_t], io[o_t:o_t + n])
+
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def delta_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, p, e, y, lim, delay, ftab, dt, nsub,
-                 quantum, noise, qm, tx, pay, truth, period, K, yt, tau0, taus, W, q, qd, xdd, so, x, xd):
+def delta_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, p, e, y, cfg, io, ftab, tx, pay, K,
+                 W, q, qd, xdd):
     """One period of a ``DeltaFamilyPlant`` and its STATE (module docstring): its ``step`` (the drives,
-    ``delta_advance``, ``delta_outputs``), ``measure`` (into qm) and ``true_state`` (x, xd: scratch (3,))
-    into the STATE [t, period, qm, truth] with seq, echo and flags (fault_flags if the plant fails).
-    Returns (the plant's status, the drives' new head, whether u saturated)."""
-    head, sat = _drives(off, tau, u, lim, delay, queue, head, cmd)
+    ``delta_advance``, ``delta_outputs``), ``measure`` and ``true_state`` into the STATE [t, period,
+    q_meas, truth] with seq, echo and flags (fault_flags if the plant fails). Returns (the plant's status,
+    the drives' new head, whether u saturated)."""
+    head, sat, dt, nsub, qm, noise, x, xd, yt, tau0, taus = _begin(off, tau, u, head, queue, cmd, cfg, io, y)
     st = delta_advance(p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, taus, W)
     if st == _PLANT_OK:
         st = delta_outputs(p, e, y, q, qd, xdd, K, W)
-    quantize(q, quantum, noise, qm)
+    quantize(q, cfg[C_QUANTUM], noise, qm)
     n = q.shape[0]
-    o = 8 + n
-    _plate(y, 0, so, o, x)
-    _plate(y, 3, so, o, xd)
-    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, truth, t, period, qm, q, qd, y[6:6 + n], u,
-           x, xdd, y[6 + n], xd, True)
+    so = int(cfg[C_SO])
+    _plate(y, 0, so, 8 + n, x)
+    _plate(y, 3, so, 8 + n, xd)
+    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, cfg[C_TRUTH] != 0.0, t, cfg[C_PERIOD], qm,
+           q, qd, y[6:6 + n], u, x, xdd, y[6 + n], xd, True)
     return st, head, sat
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def elastic_delta_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, pa, e, y, lim, delay, ftab,
-                         dt, nsub, quantum, noise, qm, tx, pay, truth, period, K, yt, tau0, taus, R, W, q, qd, xdd, so,
-                         x, xd):
+def elastic_delta_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, pa, e, y, cfg, io, ftab, tx,
+                         pay, K, R, W, q, qd, xdd):
     """``delta_period`` of an ``ElasticDeltaPlant`` (its kernels; the encoders on the motors, theta)."""
-    head, sat = _drives(off, tau, u, lim, delay, queue, head, cmd)
+    head, sat, dt, nsub, qm, noise, x, xd, yt, tau0, taus = _begin(off, tau, u, head, queue, cmd, cfg, io, y)
     st = elastic_delta_advance(pa, e, y, cmd, ftab, dt, nsub, K, yt, tau0, taus, R, W)
     if st == _PLANT_OK:
         st = elastic_delta_outputs(pa, e, y, R, q, qd, xdd, K, W)
     n = q.shape[0]
-    quantize(y[6:6 + n], quantum, noise, qm)
-    o = 8 + 3 * n
-    _plate(y, 0, so, o, x)
-    _plate(y, 3, so, o, xd)
-    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, truth, t, period, qm, q, qd,
-           y[6 + 2 * n:6 + 3 * n], u, x, xdd, y[6 + 3 * n], xd, True)
+    quantize(y[6:6 + n], cfg[C_QUANTUM], noise, qm)
+    so = int(cfg[C_SO])
+    _plate(y, 0, so, 8 + 3 * n, x)
+    _plate(y, 3, so, 8 + 3 * n, xd)
+    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, cfg[C_TRUTH] != 0.0, t, cfg[C_PERIOD], qm,
+           q, qd, y[6 + 2 * n:6 + 3 * n], u, x, xdd, y[6 + 3 * n], xd, True)
     return st, head, sat
 
 
 @njit(cache=True, error_model="numpy")
-def par2_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, p, e, y, lim, delay, ftab, dt, nsub,
-                quantum, noise, qm, tx, pay, truth, period, K, yt, tau0, taus, R, x, xdd, tq):
+def par2_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, p, e, y, cfg, io, ftab, tx, pay, K,
+                R, x, xdd, tq):
     """``delta_period`` of a ``Par2Plant`` (``par2_advance``, ``par2_driven_outputs``; its outputs allocate
     their Jacobians, hence no ``_nrt=False`` here)."""
-    head, sat = _drives(off, tau, u, lim, delay, queue, head, cmd)
+    head, sat, dt, nsub, qm, noise, _, _, yt, tau0, taus = _begin(off, tau, u, head, queue, cmd, cfg, io, y)
     st = par2_advance(p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, taus, R)
     if st == _PLANT_OK:
         st = par2_driven_outputs(p, e, y, x, xdd, tq)
-    quantize(y[0:2], quantum, noise, qm)
-    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, truth, t, period, qm, y[0:2], y[2:4], y[4:6],
-           u, x, xdd, y[6], x, False)
+    quantize(y[0:2], cfg[C_QUANTUM], noise, qm)
+    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, cfg[C_TRUTH] != 0.0, t, cfg[C_PERIOD], qm,
+           y[0:2], y[2:4], y[4:6], u, x, xdd, y[6], x, False)
     return st, head, sat
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def elastic_par2_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, pa, e, y, lim, delay, ftab,
-                        dt, nsub, quantum, noise, qm, tx, pay, truth, period, K, yt, tau0, taus, R, J, Jd, x, xdd):
+def elastic_par2_period(off, tau, u, seq, echo, flags, fault_flags, t, head, queue, cmd, pa, e, y, cfg, io, ftab, tx,
+                        pay, K, R, J, Jd, x, xdd):
     """``delta_period`` of an ``ElasticPar2Plant`` (its kernels; the encoders on the motors, theta)."""
-    head, sat = _drives(off, tau, u, lim, delay, queue, head, cmd)
+    head, sat, dt, nsub, qm, noise, _, _, yt, tau0, taus = _begin(off, tau, u, head, queue, cmd, cfg, io, y)
     st = elastic_par2_advance(pa, e, y, cmd, ftab, dt, nsub, K, yt, tau0, taus, R)
     if st == _PLANT_OK:
         st = elastic_par2_outputs(pa, e, y, x, xdd, K, R, J, Jd)
-    quantize(y[4:6], quantum, noise, qm)
-    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, truth, t, period, qm, y[0:2], y[2:4],
-           y[8:10], u, x, xdd, y[10], x, False)
+    quantize(y[4:6], cfg[C_QUANTUM], noise, qm)
+    _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, cfg[C_TRUTH] != 0.0, t, cfg[C_PERIOD], qm,
+           y[0:2], y[2:4], y[8:10], u, x, xdd, y[10], x, False)
     return st, head, sat

@@ -91,9 +91,10 @@ class CompiledPeriod:
         self.Ts = float(s.Ts)
         enc = s.encoder
         self.sigma = enc.noise_counts * enc.quantum
-        self.noise = np.zeros(n)
-        self.qm = np.empty(n)
-        self.u = np.empty(n)
+        m = int(s.y.shape[0])
+        self.io = np.zeros(4 * n + 6 + m)  # ``target_kernels.io_layout``: q_meas, noise, x, xd, RK4 scratch
+        self.qm = self.io[0:n]
+        self.noise = self.io[n:2 * n]
         self.tx, self.pay = buffer()
         self._tsv = self.tx[12:20].view(np.float64)  # the timestamp's bytes (not aligned: numpy and numba cope)
         d = 3 if self.kind.endswith("delta") else 2
@@ -103,32 +104,38 @@ class CompiledPeriod:
         self.end = P.HEADER_SIZE + 8 * nv
         self.view = memoryview(self.tx)[:self.end + P.CRC_SIZE]
         act = s.actuator
-        common = (float(act.torque_limit), int(act.delay_samples), s.current_loop_table(), self.Ts / s.substeps,
-                  int(s.substeps), float(enc.quantum), self.noise, self.qm, self.tx, self.pay, bool(truth),
-                  float(period_s))
+        cfg = np.zeros(TK.N_CFG)
+        cfg[TK.C_LIM] = act.torque_limit
+        cfg[TK.C_DELAY] = act.delay_samples
+        cfg[TK.C_DT] = self.Ts / s.substeps  # the plant's own quotient (``step``)
+        cfg[TK.C_NSUB] = s.substeps
+        cfg[TK.C_QUANTUM] = enc.quantum
+        cfg[TK.C_TRUTH] = 1.0 if truth else 0.0
+        cfg[TK.C_PERIOD] = period_s
+        cfg[TK.C_SO] = getattr(s, "_so", 0)
+        common = (cfg, self.io, s.current_loop_table(), self.tx, self.pay)
         if self.kind == "delta":
-            yt, tau0, tau = s._scratch
-            rest = (s._K, yt, tau0, tau, s._W, s._q, s._qd, s._xdd, int(s._so), np.empty(3), np.empty(3))
+            rest = (s._K, s._W, s._q, s._qd, s._xdd)
             self._kernel = TK.delta_period
         elif self.kind == "elastic_delta":
-            yt, tau0, tau = s._scratch
-            rest = (s._K, yt, tau0, tau, s._R, s._W, s._q, s._qd, s._xdd, int(s._so), np.empty(3), np.empty(3))
+            rest = (s._K, s._R, s._W, s._q, s._qd, s._xdd)
             self._kernel = TK.elastic_delta_period
         elif self.kind == "par2":
-            rest = (s._K, *s._scratch, s._x, s._xdd, s._tq)
+            rest = (s._K, s._scratch[3], s._x, s._xdd, s._tq)
             self._kernel = TK.par2_period
         else:
-            rest = (s._K, *s._scratch, s._J, s._Jd, s._x, s._xdd)
+            rest = (s._K, s._scratch[3], s._J, s._Jd, s._x, s._xdd)
             self._kernel = TK.elastic_par2_period
         self._static = common + rest
 
     def step(self, off: bool, tau, u, seq: int, echo: int, flags: int, fault_flags: int) -> int:
         s = self.stepper
         d = s.drives
-        t = s.t + self.Ts  # the plant's own sum (``step``: t += Ts)
-        if self.elastic:
+        if self.elastic:  # the plant's own sum (``step``: t += Ts)
+            t = s._t + self.Ts
             s._t = t
         else:
+            t = s.t + self.Ts
             s.t = t
         if self.sigma > 0:  # ``read_encoders``' draw, from the plant's generator
             self.noise[:] = s.rng.normal(0.0, self.sigma, self.n)
