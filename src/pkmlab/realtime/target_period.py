@@ -91,12 +91,13 @@ class CompiledPeriod:
         self.Ts = float(s.Ts)
         enc = s.encoder
         self.sigma = enc.noise_counts * enc.quantum
+        self.noisy = enc.noise_counts > 0
         m = int(s.y.shape[0])
         self.io = np.zeros(4 * n + 6 + m)  # ``target_kernels.io_layout``: q_meas, noise, x, xd, RK4 scratch
         self.qm = self.io[0:n]
         self.noise = self.io[n:2 * n]
         self.tx, self.pay = buffer()
-        self._tsv = self.tx[12:20].view(np.float64)  # the timestamp's bytes (not aligned: numpy and numba cope)
+        self.tsv = self.tx[12:20].view(np.float64)  # the timestamp's bytes (not aligned: numpy and numba cope)
         d = 3 if self.kind.endswith("delta") else 2
         nv = 2 + n + ((4 * n + 2 * d + 1 + (d if d == 3 else 0)) if truth else 0)
         if nv > P.MAX_VALUES:
@@ -137,7 +138,7 @@ class CompiledPeriod:
         else:
             t = s.t + self.Ts
             s.t = t
-        if self.sigma > 0:  # ``read_encoders``' draw, from the plant's generator
+        if self.noisy:  # ``read_encoders``' draw, from the plant's generator
             self.noise[:] = s.rng.normal(0.0, self.sigma, self.n)
         st, head, sat = self._kernel(off, tau, u, seq, echo, flags, fault_flags, t, d._head, d._queue, d._cmd,
                                      s._pa if self.elastic else s._p, s._e, s.y, *self._static)
@@ -152,4 +153,4 @@ class CompiledPeriod:
 
     def seal(self, ts: float) -> None:
         """The timestamp ts [s] and the CRC, into the STATE ``step`` built."""
-        _seal(self.tx, self.end, ts, self._tsv)
+        _seal(self.tx, self.end, ts, self.tsv)

@@ -70,7 +70,7 @@ from . import protocol as P
 from .address import bind_udp, resolve_address
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
 from .loop import DEFAULT_PRIORITY, _Scheduling
-from .target_period import CompiledPeriod, Receiver
+from .target_period import CompiledPeriod, Receiver, _seal
 
 HELD_STATE_EVERY_S = 0.01
 """[s] while a session's plant is held (before its first COMMAND) a STATE goes out this often, and
@@ -83,6 +83,8 @@ PHASE_WINDOW = 200
 
 
 _OK, _HELLO, _COMMAND, _ESTOP, _BYE, _F_ESTOP = P.OK, P.HELLO, P.COMMAND, P.ESTOP, P.BYE, P.F_ESTOP
+_WATCHDOG, _ESTOPPED, _RUNNING, _FAULT_FLAGS = P.WATCHDOG, P.ESTOPPED, P.RUNNING, P.PLANT_FAULT | P.RUNNING
+_monotonic = time.monotonic
 
 
 # -- the target ------------------------------------------------------------------------------------
@@ -352,7 +354,7 @@ class TargetServer:
                 return
             except OSError:  # e.g. ICMP port unreachable from an earlier send: nothing to read
                 continue
-            now = time.monotonic()
+            now = _monotonic()
             self._handle(nbytes, addr, now)
             if now > deadline:
                 break
@@ -409,14 +411,13 @@ class TargetServer:
             elif self._have_cmd:
                 c.commands_repeated += 1
         self._new_cmd = False
-        flags = (P.WATCHDOG if self.watchdog_at is not None else 0) | (P.ESTOPPED if self.estopped else 0)
+        flags = (_WATCHDOG if self.watchdog_at is not None else 0) | (_ESTOPPED if self.estopped else 0)
         cp = self._cp
         if cp is not None:  # the step and its STATE (flags as _send_state's) in one compiled call
             self.seq += 1
-            status = cp.step(off, self._tau, self._u, self.seq, st.last_seq or 0, flags | P.RUNNING,
-                             P.PLANT_FAULT | P.RUNNING)
+            status = cp.step(off, self._tau, self._u, self.seq, st.last_seq or 0, flags | _RUNNING, _FAULT_FLAGS)
             c.periods += 1
-            cp.seal(time.monotonic())
+            _seal(cp.tx, cp.end, _monotonic(), cp.tsv)  # the timestamp and the CRC (cp.seal, without its call)
             self._send(cp.view)
         else:
             self._u[:] = u
