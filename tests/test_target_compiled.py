@@ -6,6 +6,8 @@ Python path, on TargetServers of this process driven period by period (127.0.0.1
 - a session's STATEs are the Python path's bit for bit (but their timestamps and so CRCs) on PAR2 and
   R4, rigid and elastic (the scenarios' default plants, a plate mount, noisy encoders), through
   saturated commands, an e-stop and the end of the session; the plants end in the same state;
+- a plant's fault ends the session as on the Python path (its last STATE, non-finite values included,
+  and the BYE), and so do two sessions in a row (the plant reset between them) without the truth block;
 - a plant with injected faults, or a user's plant, keeps the Python path;
 - the compiled period allocates nothing per packet that lives on, and no datagram-sized object.
 """
@@ -204,6 +206,50 @@ def test_the_compiled_period_sends_the_python_paths_states_bit_for_bit(name):
     for k in ("q", "qd", "tau", "x", "xdd", "xd"):
         assert np.array_equal(getattr(s_py, k), getattr(s_nb, k)), k
     assert np.array_equal(p_py.measure(), p_nb.measure())
+
+
+def _run(name, compiled, drive, **options):
+    plant, reset = PLANTS[name]()
+    srv = TargetServer(plant, reset=reset, realtime=False, compiled=compiled, watchdog_s=10.0, **options)
+    try:
+        assert srv.compiled_period is compiled
+        got = drive(srv, plant)
+        return got, plant, srv.report()
+    finally:
+        srv.close()
+
+
+@pytest.mark.parametrize("name", ["par2/rigid", "r4-30g/elastic"])
+def test_a_plant_fault_ends_as_on_the_python_path(name):
+    def drive(srv, plant):  # the drives at their limits, opposite ways, until the plant fails
+        d = Driver(srv)
+        d.period(P.encode_hello(d.next_seq(), 0, 0.0, srv.n))
+        tau = 3 * plant.torque_limit * np.array([1.0, -1.0] * (srv.n // 2))
+        while srv.result is None and srv.counters.periods < 3000:
+            d.period(P.encode_command(d.next_seq(), srv.seq, 0.0, tau))
+        return d.got
+
+    (py, p_py, r_py), (nb, p_nb, r_nb) = (_run(name, c, drive) for c in (False, True))
+    assert r_nb["result"] == "plant fault" and r_nb["plant_time_s"] < 0.2
+    for k in ("result", "cause", "plant_status", "plant_time_s", "counters", "link"):
+        assert r_py[k] == r_nb[k], k
+    assert len(py) == len(nb) and all(_strip(a) == _strip(b) for a, b in zip(py, nb))
+    last, bye = P.decode(nb[-2])[1], P.decode(nb[-1])[1]
+    assert last.flags & P.PLANT_FAULT and bye.type == P.BYE and bye.reason == P.BYE_PLANT_FAULT
+    assert np.array_equal(p_py.y, p_nb.y, equal_nan=True)
+
+
+def test_two_sessions_without_the_truth_block_as_on_the_python_path():
+    def drive(srv, plant):
+        got = []
+        for _ in range(2):  # the second session resets the plant: new state and drives, the same arrays' roles
+            got += Driver(srv).session(_commands(plant, srv.n, 40))
+        return got
+
+    (py, _, r_py), (nb, _, r_nb) = (_run("par2-20g/elastic", c, drive, truth=False) for c in (False, True))
+    assert len(py) == len(nb) > 80 and all(_strip(a) == _strip(b) for a, b in zip(py, nb))
+    assert all(P.decode(b)[1].truth() is None for b in nb) and r_py["counters"] == r_nb["counters"]
+    assert r_nb["counters"]["sessions"] == 2
 
 
 def test_a_plant_with_faults_or_a_users_plant_keeps_the_python_path():

@@ -611,7 +611,10 @@ def _warm_up(rcv: Receiver, cp: CompiledPeriod | None) -> None:
         return
     import copy
 
-    twin = CompiledPeriod(copy.deepcopy(cp.plant), 1.0, True)
+    try:
+        twin = CompiledPeriod(copy.deepcopy(cp.plant), 1.0, True)
+    except Exception:  # noqa: BLE001 - a plant that cannot be copied: its kernels load in its first period instead
+        return
     twin.step(True, np.zeros(twin.n), np.zeros(twin.n), 1, 0, 0, 0)
     twin.seal(0.0)
 
