@@ -363,6 +363,13 @@ def _bench(snap: dict) -> str:
                  f"{c['p50']:.2f} / {c['p99']:.2f} us [p99 {c['p99_spread']['min']:.2f}-{c['p99_spread']['max']:.2f}]; "
                  f"ControlLoop's Python calls {p['p50']:.2f} / {p['p99']:.2f} us (x{r['ratio_p50']:.1f}) | "
                  f"p99 <= 10 us (issue 18) |")
+    for label, r in b.get("target_period_us", {}).items():
+        c, p = r["compiled"], r["python"]
+        L.append(f"| virtual target's work per period (COMMAND received to STATE sent), {label} ({r['plant']}), compiled "
+                 f"p50 / p99 | {c['work']['p50']:.1f} / {c['work']['p99']:.1f} us, of which the socket calls "
+                 f"{c['socket']['p50']:.1f} and its own work {c['own']['p50']:.1f} / {c['own']['p99']:.1f}; the Python path "
+                 f"{p['work']['p50']:.1f} / {p['work']['p99']:.1f} us (x{r['ratio_p50']:.1f}) | own work <= 15 us on R4 "
+                 f"(issue 18) |")
     if "batch" in b:
         r = b["batch"]
         L.append(f"| batch of {r['batch_size']} runs of {r['scenario']} over {r['workers']} processes | "
