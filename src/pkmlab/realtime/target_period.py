@@ -36,8 +36,9 @@ def buffer() -> tuple[np.ndarray, np.ndarray]:
 
 class Receiver:
     """``protocol.decode`` on a preallocated buffer: ``rx`` (give it to ``recvfrom_into``), then
-    ``parse(nbytes)`` -> the code; if OK the header's fields are ``type``, ``seq``, ``echo``, ``flags``,
-    ``n_joints`` (properties reading ``hdr``) and the payload is ``values[:n_values]`` (a view on rx)."""
+    ``parse(nbytes)`` -> the code; if OK the header's fields are ``h[0:6]`` (type, seq, echo, flags,
+    n_joints, n_values, as Python ints: ``h`` is a memoryview of ``hdr``) and the payload is
+    ``values[:n_values]`` (float64, a view on rx)."""
 
     def __init__(self):
         self.rx, self.values = buffer()
