@@ -35,6 +35,13 @@ old datagrams are counted and ignored; the socket is drained every period, at mo
 datagrams at a time, so a flood of garbage costs time but does not stop valid ones from being
 served. The server binds to 127.0.0.1 unless another address is given explicitly.
 
+The period's work is compiled for pkmlab's own plants (``compiled``, realtime/target_period.py): a
+datagram is parsed where ``recvfrom_into`` left it, and the plant's step, its encoders and the STATE are
+one numba call writing into a preallocated buffer, sent as is; no bytes, array, Message or dict is made
+per packet. A plant with injected faults (``FaultyPlant``) or a user's plant keeps the Python path
+(``plant.step``, ``measure``, ``true_state``, ``protocol.encode_state``); the STATEs are the same bit for
+bit but for their timestamps (tests/test_target_compiled.py).
+
 Start-up: ``serve`` binds the port first and builds the plant after (seconds: imports, compiled
 kernels); a controller's HELLOs sent meanwhile wait in the socket and are answered once it serves,
 so a controller started at the same time waits (``UdpHardware.connect``, up to
@@ -63,6 +70,7 @@ from . import protocol as P
 from .address import bind_udp, resolve_address
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
 from .loop import DEFAULT_PRIORITY, _Scheduling
+from .target_period import CompiledPeriod, Receiver, _seal
 
 HELD_STATE_EVERY_S = 0.01
 """[s] while a session's plant is held (before its first COMMAND) a STATE goes out this often, and
@@ -72,6 +80,11 @@ IDLE_POLL_S = 0.02
 """[s] how often an idle target (no session) wakes up to check for --duration."""
 PHASE_WINDOW = 200
 """COMMAND arrivals per adjustment of the target's period grid (``phase_tracking``)."""
+
+
+_OK, _HELLO, _COMMAND, _ESTOP, _BYE, _F_ESTOP = P.OK, P.HELLO, P.COMMAND, P.ESTOP, P.BYE, P.F_ESTOP
+_WATCHDOG, _ESTOPPED, _RUNNING, _FAULT_FLAGS = P.WATCHDOG, P.ESTOPPED, P.RUNNING, P.PLANT_FAULT | P.RUNNING
+_monotonic = time.monotonic
 
 
 # -- the target ------------------------------------------------------------------------------------
@@ -138,6 +151,10 @@ class TargetServer:
     ``report()["scheduling"]``;
     truth: send the true state in every STATE (for the controller side's log).
     log: called with a line for each event (session, watchdog, e-stop, fault).
+    compiled: parse the datagrams and run each period (the plant's step and its STATE) in numba calls
+    on preallocated buffers (realtime/target_period.py), for pkmlab's own plants (any other, e.g. one
+    with injected faults, keeps the Python path: ``compiled_period`` says which); False: the Python
+    path throughout. The STATEs are the same bit for bit but for their timestamps.
     """
 
     def __init__(self, plant, *, host: str = "127.0.0.1", port: int = 0, period_s: float | None = None,
@@ -146,7 +163,8 @@ class TargetServer:
                  hello_timeout_s: float = 5.0, phase: float = 0.5, max_drain: int = 256, truth: bool = True,
                  max_behind_s: float = 0.05, realtime: bool = True, cpu: int | None = None,
                  phase_tracking: bool = True, guard_s: float | None = None,
-                 log: Callable[[str], None] | None = None, sock: socket.socket | None = None):
+                 log: Callable[[str], None] | None = None, sock: socket.socket | None = None,
+                 compiled: bool = True):
         self.plant = plant
         self.n = int(plant.n_joints)
         self.period = float(plant.Ts if period_s is None else period_s)
@@ -181,14 +199,19 @@ class TargetServer:
         # meanwhile waits in it and is served like anything else
         self.sock = bind_udp(host, port) if sock is None else sock
         self.sock.setblocking(False)
+        self._waiting, self._close_waiting = _readiness(self.sock)
         self.address = self.sock.getsockname()
         self.loopback = _is_loopback(self.address[0])
         self.stats = P.LinkStats()
         self.counters = TargetCounters()
         self.wake_late = _Ring()
         self.work = _Ring()
-        self._buf = bytearray(P.MAX_SIZE + 1)
+        self._rcv = Receiver() if compiled else None  # the compiled parse, on its preallocated buffer
+        self._buf = self._rcv.rx if compiled else bytearray(P.MAX_SIZE + 1)
         self._view = memoryview(self._buf)
+        self._rx_tau = self._rcv.values[:self.n] if compiled else None  # a COMMAND's torques, where they arrive
+        self._cp = CompiledPeriod.build(plant, self.period, self.truth) if compiled else None
+        self.compiled_period = self._cp is not None
         self._zero = np.zeros(self.n)
         self._tau = np.zeros(self.n)
         self._u = np.zeros(self.n)
@@ -199,6 +222,8 @@ class TargetServer:
             plant.measure()
             plant.true_state()
             reset()
+        if compiled:
+            _warm_up(self._rcv, self._cp)
         self._end_session()
         self.seq = 0
         self._t0 = time.monotonic()
@@ -248,43 +273,55 @@ class TargetServer:
     def _handle(self, nbytes: int, addr, now: float) -> None:
         st = self.stats
         st.received += 1
-        code, msg = P.decode(self._view[:nbytes])
-        if code != P.OK:
-            st.count_malformed(code)
-            return
+        r = self._rcv
+        if r is not None:  # parsed in place: no Message, no new array
+            code = r.parse(nbytes)
+            if code != _OK:
+                st.count_malformed(code)
+                return
+            h = r.h
+            t, seq, echo, flags, n = h[0], h[1], h[2], h[3], h[4]
+        else:
+            code, msg = P.decode(self._view[:nbytes])
+            if code != _OK:
+                st.count_malformed(code)
+                return
+            t, seq, echo, flags, n = msg.type, msg.seq, msg.echo, msg.flags, msg.n_joints
         st.valid += 1
         if not self.session:
             if self.fixed_peer is not None and addr != self.fixed_peer:
                 st.foreign += 1
                 return
-            if msg.type != P.HELLO:
+            if t != _HELLO:
                 self.counters.no_session += 1
                 return
             self._start_session(addr, now)
         elif addr != self.peer:
             st.foreign += 1
             return
-        if st.sequence(msg.seq) != "new":
+        if st.sequence(seq) != "new":
             return
         self.last_rx = now
-        t = msg.type
-        if t == P.HELLO:
+        if t == _HELLO:
             self._hello = True
-        elif t == P.COMMAND:
-            if msg.n_joints != self.n:
+        elif t == _COMMAND:
+            if n != self.n:
                 self.counters.wrong_joints += 1
                 return
-            if msg.estop:
+            if flags & _F_ESTOP:
                 self._estop(now)
             if self.watchdog_at is not None or self.estopped:
                 self.counters.ignored_commands += 1
                 return
-            self._tau[:] = msg.tau  # copied: the message is a view on the receive buffer
+            if r is not None:  # copied: the receive buffer is the next datagram's
+                self._tau[:] = self._rx_tau
+            else:
+                self._tau[:] = msg.tau
             if self._new_cmd:
                 self.counters.commands_superseded += 1
             self._new_cmd = True
             self._have_cmd = True
-            if msg.echo != self.seq:
+            if echo != self.seq:
                 self.counters.late_commands += 1
             if not self.running:
                 self.running = True
@@ -293,9 +330,9 @@ class TargetServer:
                 self._event(now, "first command: the plant runs")
             elif self.phase_tracking and self._rephase is None:
                 self._arrivals.append((now - self._next) % self.period)
-        elif t == P.ESTOP:
+        elif t == _ESTOP:
             self._estop(now)
-        elif t == P.BYE:
+        elif t == _BYE:
             self._event(now, "controller said bye: torque off, plant held")
             self._end_session()
 
@@ -307,25 +344,26 @@ class TargetServer:
 
     def _drain(self, deadline: float) -> None:
         """Handle the datagrams waiting (at most max_drain, and not past ``deadline``)."""
-        sock, view = self.sock, self._view
+        sock, view, waiting = self.sock, self._view, self._waiting
         for _ in range(self.max_drain):
+            if not waiting(0):  # asked first: a recv that finds nothing raises, which costs twice as much
+                return
             try:
                 nbytes, addr = sock.recvfrom_into(view)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # e.g. ICMP port unreachable from an earlier send: nothing to read
                 continue
-            now = time.monotonic()
+            now = _monotonic()
             self._handle(nbytes, addr, now)
             if now > deadline:
                 break
-        if select.select([sock], [], [], 0)[0]:  # stopped with datagrams still waiting
+        if waiting(0):  # stopped with datagrams still waiting
             self.counters.drain_limited += 1
 
     def _wait(self, deadline: float) -> None:
         """Until ``deadline`` (which a first COMMAND may move: ``_rephase``): handle datagrams as
         they come, then spin for the last spin_s (only while a session runs)."""
-        sock = self.sock
         while True:
             if self._rephase is not None:
                 deadline = self._next = self._rephase
@@ -335,8 +373,7 @@ class TargetServer:
             left = deadline - spin - now
             if left <= 0:
                 break
-            r, _, _ = select.select([sock], [], [], left)
-            if r:
+            if self._waiting(left):
                 self._drain(deadline - spin)
         while time.monotonic() < deadline:
             pass
@@ -374,12 +411,24 @@ class TargetServer:
             elif self._have_cmd:
                 c.commands_repeated += 1
         self._new_cmd = False
-        self._u[:] = u
-        status = self.plant.step(u)
-        c.periods += 1
+        flags = (_WATCHDOG if self.watchdog_at is not None else 0) | (_ESTOPPED if self.estopped else 0)
+        cp = self._cp
+        if cp is not None:  # the step and its STATE (flags as _send_state's) in one compiled call
+            self.seq += 1
+            status = cp.step(off, self._tau, self._u, self.seq, st.last_seq or 0, flags | _RUNNING, _FAULT_FLAGS)
+            c.periods += 1
+            _seal(cp.tx, cp.end, _monotonic(), cp.tsv)  # the timestamp and the CRC (cp.seal, without its call)
+            self._send(cp.view)
+        else:
+            self._u[:] = u
+            status = self.plant.step(u)
+            c.periods += 1
+            if status != PLANT_OK:
+                self._send_state(self._u, P.PLANT_FAULT)
+            else:
+                self._send_state(self._u, flags)
         if status != PLANT_OK:
             why = STATUS_NAMES.get(status, f"plant status {status}")
-            self._send_state(self._u, P.PLANT_FAULT)
             self.seq += 1
             self._send(P.encode_bye(self.seq, st.last_seq or 0, time.monotonic(), P.BYE_PLANT_FAULT, status))
             self._event(now, f"plant fault at t = {self.plant.t:.4f} s: {why}; serving stopped")
@@ -387,8 +436,6 @@ class TargetServer:
                            "plant_time_s": float(self.plant.t)}
             self._end_session()
             return False
-        self._send_state(self._u, (P.WATCHDOG if self.watchdog_at is not None else 0) |
-                         (P.ESTOPPED if self.estopped else 0))
         if self.watchdog_at is not None and now - self.watchdog_at >= self.coast_s:
             self._event(now, f"watchdog: {self.coast_s:g} s without torque, plant held, session ended")
             self._end_session()
@@ -507,13 +554,15 @@ class TargetServer:
         out.update({
             "address": f"{self.address[0]}:{self.address[1]}",
             "scheduling": self.scheduling,
+            "compiled_period": self.compiled_period,
             "period_s": self.period,
             "watchdog_s": self.watchdog_s,
             "link": self.stats.to_dict(),
             "counters": {k: v for k, v in vars(c).items() if k != "events"},
             "timing": {"wake_late_us": self.wake_late.stats_us(), "work_us": self.work.stats_us(),
                        "definition": "wake_late: the period's start minus its deadline; work: draining, "
-                                     "stepping the plant and sending the STATE"},
+                                     "stepping the plant and sending the STATE (the datagrams handled while "
+                                     "waiting for the period's start are not in it)"},
             "phase": {"tracking": self.phase_tracking, "guard_us": self.guard_s * 1e6,
                       "last": self.phase_log[-1] if self.phase_log else None,
                       "definition": "lead: the mean time from a COMMAND's arrival to the start of the period "
@@ -526,6 +575,7 @@ class TargetServer:
         Path(path).write_text(json.dumps(self.report(), indent=2, default=float) + "\n")
 
     def close(self) -> None:
+        self._close_waiting()
         try:
             self.sock.close()
         except OSError:  # pragma: no cover
@@ -536,6 +586,37 @@ class TargetServer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _readiness(sock):
+    """(waiting, close): ``waiting(timeout_s)`` is true if a datagram (or an error) waits in the socket
+    within timeout_s [s] (0: now). epoll registered once where there is one (Linux: a check costs half a
+    select's, and nothing is built per call), else select."""
+    if hasattr(select, "epoll"):
+        ep = select.epoll()
+        ep.register(sock.fileno(), select.EPOLLIN)
+
+        def waiting(timeout_s, poll=ep.poll):
+            return poll(timeout_s, 1)  # maxevents 1: else epoll makes room for 1023 events (12 kB) each call
+
+        return waiting, ep.close
+    return (lambda timeout_s: select.select([sock], [], [], timeout_s)[0]), (lambda: None)
+
+
+def _warm_up(rcv: Receiver, cp: CompiledPeriod | None) -> None:
+    """Call the compiled parse, period and seal once now (numba loads them from its cache, tens of ms
+    each), not in a session's first periods: the period on a copy of the plant, which stays as it is."""
+    rcv.parse(0)
+    if cp is None:
+        return
+    import copy
+
+    try:
+        twin = CompiledPeriod(copy.deepcopy(cp.plant), 1.0, True)
+    except Exception:  # noqa: BLE001 - a plant that cannot be copied: its kernels load in its first period instead
+        return
+    twin.step(True, np.zeros(twin.n), np.zeros(twin.n), 1, 0, 0, 0)
+    twin.seal(0.0)
 
 
 # -- serving a scenario ----------------------------------------------------------------------------
