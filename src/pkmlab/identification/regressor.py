@@ -149,6 +149,8 @@ def _delta_legs(robot, q, qd, qdd):
     x0 = np.zeros(3)
     for k in range(N):  # the FK from the previous sample's point (a sampled motion is continuous)
         st = fk_kernel(p, q[k], x0, k > 0, X[k])
+        if st != DELTA_OK and k > 0:  # a jump (random states): from the closed form of legs 0-2
+            st = fk_kernel(p, q[k], x0, False, X[k])
         if st != DELTA_OK:
             raise IdentificationError(f"{robot.name}: sample {k}: the forward kinematics of q = {q[k]} failed "
                                       f"(status {st}): not a configuration of this robot")
