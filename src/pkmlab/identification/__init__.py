@@ -1,0 +1,40 @@
+"""Identification of a parallel robot's dynamic parameters from its own logs (issue 19, the numerical core).
+
+``regressor`` (tau = Y(q, q', q'') beta for the Delta family, any number of legs, and PAR2; the
+standard parameter vector), ``base`` (the identifiable combinations, by pivoted QR), ``data`` (a log
+to filtered samples q, q', q'', tau), ``estimators`` (IDIM-OLS, IDIM-WLS, bounded WLS, with sigma,
+sigma %, the condition number and the residual). ``identify`` chains them.
+
+Layer: above the models and the loops (it imports robots/ and, for a log, nothing else); nothing
+below imports it.
+"""
+
+from __future__ import annotations
+
+from .base import BaseParameters, base_parameters, true_base_parameters
+from .data import Samples, from_log, prepare
+from .estimators import COND_LIMIT, Estimate, check_excitation, idim_ols, idim_wls, idim_wls_bounded
+from .regressor import IdentificationError, data_equation, regressor, standard_parameters
+
+METHODS = {"ols": idim_ols, "wls": idim_wls, "bounded": idim_wls_bounded}
+
+
+def identify(robot, samples: Samples, method: str = "wls", model: str = "plant", base: BaseParameters | None = None,
+             cond_limit: float = COND_LIMIT) -> tuple[Estimate, BaseParameters]:
+    """The base parameters of ``robot``'s model (its geometry known, its dynamics unknown) from
+    ``samples``: the data equation (``regressor.data_equation``), the base columns (``base``, by
+    default ``base_parameters(robot, model)``), the excitation check (cond(W) <= cond_limit) and the
+    estimator ``method`` ("ols", "wls", "bounded"). The robot's own dynamic parameters are not used
+    (only its geometry, g and the friction's v_s)."""
+    if method not in METHODS:
+        raise IdentificationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    bp = base_parameters(robot, model) if base is None else base
+    W, y = data_equation(robot, samples.q, samples.qd, samples.qdd, samples.tau, model)
+    Wb = bp.columns(W)
+    check_excitation(Wb, cond_limit)
+    return METHODS[method](Wb, y, bp.names, robot.n_joints), bp
+
+
+__all__ = ["IdentificationError", "regressor", "data_equation", "standard_parameters", "BaseParameters",
+           "base_parameters", "true_base_parameters", "Samples", "prepare", "from_log", "Estimate", "idim_ols",
+           "idim_wls", "idim_wls_bounded", "check_excitation", "identify", "METHODS"]

@@ -1,0 +1,155 @@
+"""From a log to the samples of the identification model: q, q', q'', tau at the same instants.
+
+A robot's log holds the encoder angles q_meas (quantised, noisy) and the motor torques (the drives'
+current times the torque constant, or the commands), one row per control period Ts. The IDIM needs
+q' and q'' too, which no sensor gives; the standard recipe (Gautier & Khalil; BIRDy's
+``filtfilt`` + central differences) is:
+
+1. a zero-phase low-pass on q: Butterworth of order ``order`` at ``cutoff_hz``, run forward and
+   backward (``scipy.signal.filtfilt``: no delay, the amplitude squared), so that the
+   differentiation does not amplify the encoder's quantisation (a count differentiated twice at
+   10 kHz is ~1e-6 rad x 1e8 /s^2);
+2. q' and q'' by central differences of the filtered q (``numpy.gradient``, second order);
+3. the same low-pass on tau (the "parallel" filter: the equation y = W beta holds for the filtered
+   signals too as long as both sides see the same filter, up to the model's nonlinearity within
+   the filter's band);
+4. the filter's start and end transients trimmed (``edge_s``), then decimation by slicing every
+   ``decimation``-th sample: after the low-pass the band above the new Nyquist frequency is empty
+   (refused if cutoff_hz is above it), and the rows are fewer and less correlated.
+
+5. the samples where a joint turns slower than ``min_speed`` dropped: around a velocity reversal
+   the Coulomb term f_c tanh(q' / v_s) switches within a few ms, faster than the filter, so the
+   filtered torque and the regressor of the filtered q' disagree there most (and the tanh model of
+   sticking is the least accurate part of any friction model).
+
+Defaults (chosen on R4's 30 G pick-and-place at 10 kHz, tests/test_identification.py): cutoff
+200 Hz, order 4, decimation 10 (a 1 kHz data set, its Nyquist frequency 500 Hz above the cutoff),
+edges 0.02 s (~20 periods of the cutoff), min_speed 1 rad/s (20-50 v_s of these models). A lower
+cutoff biases the estimates: the cycle's jerk-limited accelerations have content up to ~100 Hz
+(at 40 Hz the viscous friction comes out 5x too large, the plate mass within 0.3 %).
+
+Refusals (``IdentificationError``, one line each): shapes that do not match, NaN or infinite rows,
+time that is not strictly increasing or not uniform, a log too short for the filter and the number
+of parameters, saturated torques (the regressor's torque would not be the one that moved the robot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from .regressor import IdentificationError
+
+CUTOFF_HZ = 200.0
+ORDER = 4
+DECIMATION = 10
+EDGE_S = 0.02
+MIN_SPEED = 1.0
+"""[rad/s]: samples with a joint slower than this are dropped (module docstring, step 5)."""
+SATURATION_MARGIN = 1e-6
+"""A torque within this fraction of the limit counts as saturated."""
+
+
+@dataclass(frozen=True)
+class Samples:
+    """The identification data: t (N,) [s], q, qd, qdd, tau (N, n) [rad, rad/s, rad/s^2, N m]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+
+
+def _check_log(t, q, tau, min_samples):
+    t = np.asarray(t, dtype=float).reshape(-1)
+    q = np.asarray(q, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    if q.ndim != 2 or tau.ndim != 2:
+        raise IdentificationError(f"q and tau must be N x n arrays, got shapes {q.shape} and {tau.shape}")
+    if not (q.shape == tau.shape and q.shape[0] == t.size):
+        raise IdentificationError(f"mismatched shapes: t {t.shape}, q {q.shape}, tau {tau.shape} (one row per "
+                                  "sample, one column per motor)")
+    bad = ~(np.isfinite(t) & np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(tau), axis=1))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise IdentificationError(f"{int(bad.sum())} rows hold NaN or infinite values (the first at row {k}): cut "
+                                  "the log to a clean window")
+    if t.size < min_samples:
+        raise IdentificationError(f"the log is too short: {t.size} samples, at least {min_samples} needed (the "
+                                  "filter's edges, the decimation and the parameters)")
+    dt = np.diff(t)
+    if not np.all(dt > 0):
+        k = int(np.argmax(~(dt > 0)))
+        raise IdentificationError(f"time is not strictly increasing (row {k + 1}: t = {t[k + 1]:.6g} s after "
+                                  f"{t[k]:.6g} s)")
+    Ts = float(np.median(dt))
+    if np.max(np.abs(dt - Ts)) > 1e-6 * Ts + 1e-12:
+        raise IdentificationError(f"time is not uniformly sampled (steps from {dt.min():.6g} to {dt.max():.6g} s): "
+                                  "the filter and the differences need a fixed period")
+    return t, q, tau, Ts
+
+
+def prepare(t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, order: int = ORDER, decimation: int = DECIMATION,
+            edge_s: float = EDGE_S, min_speed: float = MIN_SPEED, torque_limit=None,
+            tau_cutoff_hz: float | None = None) -> Samples:
+    """The identification samples of a log (module docstring): t (N,) [s], q (N, n) [rad] (the
+    encoders), tau (N, n) [N m]; torque_limit [N m] (scalar or (n,)): refuse saturated samples;
+    tau_cutoff_hz: the torque's low-pass (default cutoff_hz, the parallel filter); min_speed [rad/s]
+    (0: keep every sample)."""
+    if not cutoff_hz > 0 or order < 1 or decimation < 1 or edge_s < 0:
+        raise IdentificationError(f"cutoff_hz > 0, order >= 1, decimation >= 1 and edge_s >= 0 expected, got "
+                                  f"{cutoff_hz}, {order}, {decimation}, {edge_s}")
+    t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
+    fs = 1.0 / Ts
+    if not cutoff_hz < 0.5 * fs / decimation:
+        raise IdentificationError(f"cutoff {cutoff_hz:g} Hz is not below the decimated Nyquist frequency "
+                                  f"{0.5 * fs / decimation:g} Hz (fs {fs:g} Hz / 2 / decimation {decimation}): "
+                                  "lower it or decimate less")
+    if torque_limit is not None:
+        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (tau.shape[1],))
+        sat = np.any(np.abs(tau) >= (1.0 - SATURATION_MARGIN) * lim, axis=1)
+        if sat.any():
+            k = int(np.argmax(sat))
+            raise IdentificationError(f"{int(sat.sum())} samples have a saturated torque (the first at t = {t[k]:.4g} "
+                                      "s): the regressor's torque is not the one that moved the robot; cut them")
+    edge = int(round(edge_s / Ts))
+    if t.size - 2 * edge < 3 * (order + 1) * decimation:
+        raise IdentificationError(f"the log is too short: {t.size} samples, {2 * edge} of them the filter's edges "
+                                  f"({edge_s:g} s each side)")
+    b, a = scipy.signal.butter(order, cutoff_hz, fs=fs)
+    qf = scipy.signal.filtfilt(b, a, q, axis=0)
+    qd = np.gradient(qf, Ts, axis=0, edge_order=2)
+    qdd = np.gradient(qd, Ts, axis=0, edge_order=2)
+    tc = cutoff_hz if tau_cutoff_hz is None else tau_cutoff_hz
+    bt, at = scipy.signal.butter(order, tc, fs=fs)
+    tf = scipy.signal.filtfilt(bt, at, tau, axis=0)
+    keep = np.zeros(t.size, dtype=bool)
+    keep[edge:t.size - edge:decimation] = True
+    keep &= np.all(np.abs(qd) >= min_speed, axis=1)
+    if keep.sum() < 3 * (order + 1):
+        raise IdentificationError(f"only {int(keep.sum())} samples left with every joint faster than min_speed = "
+                                  f"{min_speed:g} rad/s: the motion is too slow (lower min_speed)")
+    return Samples(t[keep], qf[keep], qd[keep], qdd[keep], tf[keep])
+
+
+def from_log(log, *, torque: str = "tau_applied", **kw) -> Samples:
+    """``prepare`` on a pkmlab Log (simulation/closed_loop.py): t, q_meas and ``torque`` (its
+    "tau_applied", the drives' torque, or "tau_cmd"), the first n_steps rows."""
+    n = log.n_steps or len(log.t)
+    tau = getattr(log, torque, None)
+    if tau is None:
+        raise IdentificationError(f"the log has no {torque!r}")
+    return prepare(log.t[:n], log.q_meas[:n], tau[:n], **kw)
+
+
+def exact_samples(robot, t, x, xd, xdd, tau) -> Samples:
+    """Samples from a Delta-family plant's true plate motion (x, x', x'') (N, 3) and true torques (no
+    filtering): q = IK(x), q' = J_m x', q'' = J_m x'' + J_m' x' (the noise-free reference)."""
+    Q, Qd, Qdd = robot.joint_motion(np.asarray(x), np.asarray(xd), np.asarray(xdd), min_conditioning=0.0)
+    return Samples(np.asarray(t, float), Q, Qd, Qdd, np.asarray(tau, float))
+
+
+__all__ = ["CUTOFF_HZ", "ORDER", "DECIMATION", "EDGE_S", "MIN_SPEED", "Samples", "prepare", "from_log", "exact_samples"]
