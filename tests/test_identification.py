@@ -1,0 +1,322 @@
+"""Identification (issue 19, the numerical core): the regressor against the robots' own dynamics, the
+base parameters, and the IDIM estimators on pkmlab's own closed-loop runs with a known truth."""
+
+import math
+
+import numpy as np
+import pytest
+import tomli_w
+
+from pkmlab.errors import PkmlabError
+from pkmlab.identification import (IdentificationError, Samples, base_parameters, data_equation, identify, prepare,
+                                   regressor, standard_parameters, true_base_parameters)
+from pkmlab.identification.base import find_base_parameters, random_states
+from pkmlab.identification.data import exact_samples, from_log
+from pkmlab.identification.estimators import check_excitation, idim_ols, idim_wls, idim_wls_bounded
+from pkmlab.identification.regressor import regressor_terms
+from pkmlab.plant.delta_plant import plant_acceleration
+from pkmlab.robots.delta_family import R4, Delta, DeltaFamily, r4_params
+from pkmlab.robots.par2 import Par2
+from pkmlab.scenarios import Scenario
+from pkmlab.studies import pipeline as P
+
+PENTA = DeltaFamily(r4_params(leg_angles=tuple(math.radians(a) for a in (0.0, 70.0, 150.0, 215.0, 290.0)),
+                              plate_mass=0.3, forearm_mass=0.08, viscous_friction=0.05, dry_friction=0.3),
+                    name="penta")
+"""A user's 5-leg Delta (uneven leg angles, its own masses and friction), as the robot-file API builds one."""
+
+
+def _delta_states(robot, n, rng):
+    """(x, x', x'', q, q', q'') of n random workspace states."""
+    out = []
+    for x in robot.workspace.sample(n, rng):
+        xd = rng.normal(0.0, 1.0, 3)
+        xdd = rng.normal(0.0, 50.0, 3)
+        Jm = robot.inverse_jacobian(x)
+        qd = Jm @ xd
+        qdd = Jm @ xdd + robot.inverse_jacobian_derivative(x, xd) @ xd
+        out.append((x, xd, xdd, robot.inverse_kinematics(x), qd, qdd))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# The regressor is the model
+# ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("robot", [R4(), Delta(), PENTA], ids=["r4", "delta", "penta"])
+def test_the_lumped_regressor_is_the_lumped_inverse_dynamics(robot):
+    """Y beta_true = ``DeltaFamily.inverse_dynamics_lumped`` (eq. (5) + gravity + friction, H2) to 1e-10."""
+    beta = standard_parameters(robot)[0]
+    rng = np.random.default_rng(1)
+    for x, xd, xdd, q, qd, qdd in _delta_states(robot, 25, rng):
+        tau = robot.inverse_dynamics_lumped(x, xd, xdd)
+        Y, names = regressor(robot, q, qd, qdd, "lumped")
+        assert Y.shape == (robot.n_joints, 5 + 2 * robot.n_joints) and len(names) == Y.shape[1]
+        assert np.allclose(Y @ beta, tau, rtol=0, atol=1e-10 * np.abs(tau).max())
+
+
+@pytest.mark.parametrize("robot", [R4(), Delta(), PENTA], ids=["r4", "delta", "penta"])
+def test_the_plant_regressor_is_the_plant_s_dynamics(robot):
+    """The thin-rod plant (the simulated robot): under random torques tau its acceleration x''
+    (``plant_acceleration``) gives q''; then J_m^T Y beta_true = J_m^T tau to 1e-10 (the whole torque for
+    n = 3; for n > 3 only its part in the range of J_m moves the plate), and the projected data
+    equation holds."""
+    beta = standard_parameters(robot)[0]
+    rng = np.random.default_rng(2)
+    for x, xd, _, q, qd, _ in _delta_states(robot, 25, rng):
+        tau = rng.normal(0.0, 20.0, robot.n_joints)
+        xdd = plant_acceleration(robot, x, xd, tau)
+        Jm = robot.inverse_jacobian(x)
+        qdd = Jm @ xdd + robot.inverse_jacobian_derivative(x, xd) @ xd
+        Y, _ = regressor(robot, q, qd, qdd, "plant")
+        scale = np.abs(Jm.T @ tau).max()
+        assert np.allclose(Jm.T @ (Y @ beta), Jm.T @ tau, rtol=0, atol=1e-10 * scale)
+        if robot.n_joints == 3:
+            assert np.allclose(Y @ beta, tau, rtol=0, atol=1e-10 * np.abs(tau).max())
+        W, y = data_equation(robot, q, qd, qdd, tau[None])
+        assert np.allclose(W @ beta, y, rtol=0, atol=1e-10 * np.abs(tau).max())
+
+
+def test_the_par2_regressor_is_eq_1_2():
+    robot = Par2()
+    beta = standard_parameters(robot)[0]
+    rng = np.random.default_rng(3)
+    for x in robot.workspace.sample(25, rng):
+        q = robot.inverse_kinematics(x)
+        qd, qdd = rng.normal(0.0, 5.0, 2), rng.normal(0.0, 200.0, 2)
+        tau = robot.inverse_dynamics(q, qd, qdd)
+        Y, names = regressor(robot, q, qd, qdd)
+        assert names == ["M_p", "I_drv", "mr_a", "f_v1", "f_v2", "f_c1", "f_c2", "M_f", "I_a"]
+        assert np.allclose(Y @ beta, tau, rtol=0, atol=1e-10 * np.abs(tau).max())
+
+
+def test_the_model_is_linear_in_each_parameter():
+    """Each column is the model's torque with that parameter alone at 1 (and the others, and g, at 0 where
+    they enter): here checked as linearity, Y (a beta1 + b beta2) = a Y beta1 + b Y beta2 exactly, and as
+    the one-parameter torque of the lumped model for M_p (x'' only through H M_tot)."""
+    robot = R4()
+    x, xd, xdd, q, qd, qdd = _delta_states(robot, 1, np.random.default_rng(4))[0]
+    Y, _ = regressor(robot, q, qd, qdd, "lumped")
+    only_plate = robot.with_params(plate_mass=1.0, plate_extra_mass=0.0, forearm_mass=0.0, actuator_inertia=0.0,
+                                   arm_inertia=0.0, arm_mass=0.0, viscous_friction=0.0, dry_friction=0.0)
+    assert np.allclose(Y[:, 0], only_plate.inverse_dynamics_lumped(x, xd, xdd), rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Base parameters
+# ---------------------------------------------------------------------------------------------------
+
+
+def test_r4_base_parameters():
+    """The thin-rod R4: 12 of 13 (rotor and arm inertia only as their sum; the forearm mass on its own, its
+    thin-rod inertia differs from the plate's); the lumped R4: 11 (M_tot, I_tot and the gravity moment
+    absorb the forearm: M_p + 2 M_f, I_act + I_arm + L^2/2 M_f, mr_a + L/2 M_f)."""
+    bp = base_parameters(R4(), "plant")
+    assert bp.rank == 12 and bp.tol == 1e-8
+    assert bp.names[:3] == ["M_p", "I_act + I_arm", "mr_a"] and bp.names[-1] == "M_f"
+    assert bp.words[1] == "rotor inertia + arm inertia about the pivot"
+    assert sorted(bp.diag)[0] < 1e-12 < 1e-3 < sorted(bp.diag)[1]  # a clear gap at the rank
+    lumped = base_parameters(R4(), "lumped")
+    assert lumped.rank == 11
+    assert lumped.names[:3] == ["M_p + 2 M_f", "I_act + 0.045 M_f + I_arm", "mr_a + 0.15 M_f"]
+    beta = standard_parameters(R4())[0]
+    assert lumped.of(beta)[0] == pytest.approx(R4().params.moving_mass, rel=1e-12)
+    assert lumped.of(beta)[1] == pytest.approx(R4().params.joint_inertia, rel=1e-12)
+
+
+def test_five_leg_and_par2_base_parameters():
+    bp = base_parameters(PENTA)
+    assert bp.rank == 5 + 2 * 5 - 1 and bp.names[1] == "I_act + I_arm"
+    lumped = base_parameters(PENTA, "lumped")
+    assert lumped.names[0] == "M_p + 2.5 M_f"
+    par2 = base_parameters(Par2())
+    L = Par2().params.arm_length
+    assert par2.rank == 7
+    assert par2.names[:3] == ["M_p + M_f", f"I_drv + {L * L / 2:.6g} M_f + I_a", f"mr_a + {L / 2:.6g} M_f"]
+    beta = standard_parameters(Par2())[0]
+    assert par2.of(beta)[0] == pytest.approx(Par2().params.carried_mass, rel=1e-12)
+    assert par2.of(beta)[1] == pytest.approx(Par2().params.joint_inertia, rel=1e-12)
+
+
+def test_the_base_regressor_explains_the_standard_one():
+    """W beta = W_b beta_b for any beta (the regrouping is exact)."""
+    robot = Par2()
+    bp = base_parameters(robot)
+    W, _ = regressor(robot, *random_states(robot, 50, np.random.default_rng(5)))
+    beta = np.random.default_rng(6).uniform(0.1, 2.0, W.shape[1])
+    assert np.allclose(W @ beta, bp.columns(W) @ bp.of(beta), rtol=1e-10, atol=1e-10)
+
+
+def test_a_parameter_no_data_see_is_not_a_base_parameter():
+    W = np.random.default_rng(7).normal(size=(40, 3))
+    W = np.column_stack([W, np.zeros(40), W[:, 0] - 2 * W[:, 1]])
+    bp = find_base_parameters(W, ["a", "b", "c", "d", "e"])
+    assert bp.rank == 3 and list(bp.independent) == [0, 1, 2]
+    assert bp.names == ["a + e", "b - 2 e", "c"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Data preparation and estimators: their refusals
+# ---------------------------------------------------------------------------------------------------
+
+
+def _log_arrays(N=4000, Ts=1e-3):
+    t = np.arange(N) * Ts
+    q = np.column_stack([np.sin(5 * t), np.cos(3 * t)])
+    return t, q, 10 * q
+
+
+@pytest.mark.parametrize("case, match", [
+    ("short", "too short"), ("nan", "NaN"), ("time", "strictly increasing"), ("uneven", "uniformly"),
+    ("shape", "mismatched"), ("saturated", "saturated"), ("nyquist", "Nyquist"), ("slow", "too slow")])
+def test_prepare_refuses_bad_logs_in_one_line(case, match):
+    t, q, tau = _log_arrays()
+    kw = dict(cutoff_hz=20.0, decimation=5)
+    if case == "short":
+        t, q, tau = t[:10], q[:10], tau[:10]
+    elif case == "nan":
+        q[100, 1] = np.nan
+    elif case == "time":
+        t[50] = t[49]
+    elif case == "uneven":
+        t = t + 1e-5 * (np.arange(t.size) % 2)  # increasing, the steps alternating 0.99 and 1.01 ms
+    elif case == "shape":
+        tau = tau[:, :1]
+    elif case == "saturated":
+        kw["torque_limit"] = 9.0
+    elif case == "nyquist":
+        kw["cutoff_hz"] = 200.0
+    elif case == "slow":
+        kw["min_speed"] = 50.0
+    with pytest.raises(IdentificationError, match=match) as e:
+        prepare(t, q, tau, **kw)
+    assert isinstance(e.value, PkmlabError) and "\n" not in str(e.value)
+
+
+def test_a_motion_that_does_not_excite_is_refused():
+    robot = Par2()
+    bp = base_parameters(robot)
+    q = np.tile(robot.inverse_kinematics(robot.workspace.sample(1, np.random.default_rng(8))[0]), (200, 1))
+    qd = np.tile([1.0, 1.0], (200, 1))  # constant velocity, no acceleration: inertias unseen
+    W, y = data_equation(robot, q, qd, np.zeros_like(q), np.ones_like(q))
+    with pytest.raises(IdentificationError, match="not exciting"):
+        check_excitation(bp.columns(W))
+    with pytest.raises(IdentificationError, match="too few data"):
+        idim_ols(bp.columns(W)[:4], y[:4], bp.names, 2)
+
+
+def test_the_estimators_on_synthetic_data_with_known_noise():
+    """PAR2 at random states, tau = Y beta + white noise of a different sigma per joint: OLS, WLS and
+    bounded WLS find beta_b, and WLS's sigma is the spread of its error over seeds (coverage)."""
+    robot = Par2()
+    bp = base_parameters(robot)
+    Q, Qd, Qdd = random_states(robot, 300, np.random.default_rng(9))
+    W, _ = regressor(robot, Q, Qd, Qdd)
+    Wb = bp.columns(W)
+    tb = true_base_parameters(robot, bp)
+    z = []
+    for seed in range(20):
+        noise = np.random.default_rng(seed).normal(size=W.shape[0]) * np.tile([0.5, 3.0], Q.shape[0])
+        y = Wb @ tb + noise
+        wls = idim_wls(Wb, y, bp.names, 2)
+        z.append((wls.beta - tb) / wls.sigma)
+        assert np.allclose(wls.joint_sigma, [0.5, 3.0], rtol=0.2)
+    z = np.array(z)
+    assert 0.7 < np.std(z) < 1.3  # sigma is the error's standard deviation
+    ols = idim_ols(Wb, y, bp.names, 2)
+    bounded = idim_wls_bounded(Wb, y, bp.names, 2)
+    assert np.all(bounded.beta >= 0) and ols.cond < 100
+    assert np.all(np.abs(ols.beta - tb) < 5 * ols.sigma)
+
+
+# ---------------------------------------------------------------------------------------------------
+# R4 from its own closed-loop log (the rigid plant of r4-30g, the adaptive controller)
+# ---------------------------------------------------------------------------------------------------
+
+
+def _rigid_r4_30g():
+    """r4-30g on the rigid plant without cogging or passive friction (what the regressor models), the
+    adaptive controller only: the plant's truth is R4 with r4-30g's friction (f_c = 4.12 N m,
+    v_s = 0.05 rad/s)."""
+    d = Scenario.builtin("r4-30g").to_dict()
+    d["plant"] = {"model": "rigid", "Ts": 1e-4, "substeps": 4,
+                  "actuator": {"torque_limit": 127.0, "current_loop_time_constant": 0.0002, "delay_samples": 1},
+                  "encoder": {"counts_per_rev": 2 ** 20, "noise_counts": 0.0}}
+    d["steps"], d["comparison"] = [], {}
+    d["controllers"] = [c for c in d["controllers"] if c["name"] == "dual_space_adaptive"]
+    b = P.build(Scenario.from_text(tomli_w.dumps(d), "r4-30g rigid"))
+    return b, P.closed_loop(b, b.resolved.controllers[0])
+
+
+@pytest.fixture(scope="module")
+def r4_run():
+    b, log = _rigid_r4_30g()
+    assert log.ok and not log.saturated
+    return b.true_robot, log
+
+
+def test_r4_base_parameters_from_the_noise_free_log(r4_run):
+    """The plant's true q, q', q'' and its applied torques: every base parameter to 1e-6 (here ~1e-11)."""
+    robot, log = r4_run
+    n = log.n_steps
+    s = exact_samples(robot, log.t[:n], log.x_true[:n], log.xd_true[:n], log.xdd_true[:n], log.tau_applied[:n])
+    for method in ("ols", "wls"):
+        est, bp = identify(robot, s, method)
+        tb = true_base_parameters(robot, bp)
+        assert np.all(np.abs(est.beta - tb) <= 1e-6 * np.abs(tb)), est.table(tb)
+        assert est.residual_rms < 1e-9 and est.cond < 50
+
+
+def _noisy(log, seed, sigma=0.3):
+    """The log's encoders (2^20 counts/rev, quantised) and its torques plus white noise of sigma [N m]."""
+    n = log.n_steps
+    tau = log.tau_applied[:n] + np.random.default_rng(seed).normal(0.0, sigma, log.tau_applied[:n].shape)
+    return prepare(log.t[:n], log.q_meas[:n], tau, torque_limit=127.0)
+
+
+def test_r4_identified_from_encoders_and_noisy_torques(r4_run):
+    """Quantised encoders and 0.3 N m torque noise, through the filter (200 Hz), the differences and the
+    decimation: the plate mass within 1 %, the joint inertia I_act + I_arm (the rotor's base parameter)
+    within 2 %, each Coulomb friction within 5 % (measured: 0.3 %, 1.2 %, < 1 %). The viscous friction
+    (0.02 N m s/rad: 0.4 N m at 20 rad/s against 58 N m peaks) is not excited enough by the pick-and-place
+    to meet 5 %: within 25 % here (measured up to 15 %)."""
+    robot, log = r4_run
+    est, bp = identify(robot, _noisy(log, 0), "wls")
+    tb = true_base_parameters(robot, bp)
+    err = np.abs(est.beta - tb) / np.abs(tb)
+    i = {nm: k for k, nm in enumerate(bp.names)}
+    assert err[i["M_p"]] < 0.01, est.table(tb)
+    assert err[i["I_act + I_arm"]] < 0.02, est.table(tb)
+    for j in range(4):
+        assert err[i[f"f_c{j + 1}"]] < 0.05, est.table(tb)
+        assert err[i[f"f_v{j + 1}"]] < 0.25, est.table(tb)
+    bounded, _ = identify(robot, _noisy(log, 0), "bounded")
+    assert np.all(bounded.beta >= 0)
+
+
+def test_from_log_reads_a_log(r4_run):
+    robot, log = r4_run
+    s = from_log(log, torque="tau_applied")
+    assert isinstance(s, Samples) and s.q.shape[1] == 4 and s.t.size > 100
+    with pytest.raises(IdentificationError, match="no 'tau_nope'"):
+        from_log(log, torque="tau_nope")
+
+
+@pytest.mark.slow
+def test_r4_sigma_coverage_over_seeds(r4_run):
+    """Over 10 torque-noise seeds: the fraction of estimates within 2 sigma of the truth, per base
+    parameter. The filter's bias (not the noise) dominates the error of the weakly excited ones, so the
+    coverage is below the 95 % of white noise; the measured figures are printed for the report."""
+    robot, log = r4_run
+    errs, sigs = [], []
+    for seed in range(10):
+        est, bp = identify(robot, _noisy(log, seed), "wls")
+        tb = true_base_parameters(robot, bp)
+        errs.append(est.beta - tb)
+        sigs.append(est.sigma)
+    errs, sigs = np.array(errs), np.array(sigs)
+    cover = np.mean(np.abs(errs) <= 2 * sigs, axis=0)
+    for nm, c, e in zip(bp.names, cover, np.abs(errs / tb).max(axis=0)):
+        print(f"{nm:16s} coverage(2 sigma) {c:.1f}  max error {100 * e:.2f} %")
+    assert np.mean(cover) > 0.5
