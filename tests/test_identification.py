@@ -13,7 +13,6 @@ from pkmlab.identification import (IdentificationError, Samples, base_parameters
 from pkmlab.identification.base import find_base_parameters, random_states
 from pkmlab.identification.data import exact_samples, from_log
 from pkmlab.identification.estimators import check_excitation, idim_ols, idim_wls, idim_wls_bounded
-from pkmlab.identification.regressor import regressor_terms
 from pkmlab.plant.delta_plant import plant_acceleration
 from pkmlab.robots.delta_family import R4, Delta, DeltaFamily, r4_params
 from pkmlab.robots.par2 import Par2

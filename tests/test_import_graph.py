@@ -121,6 +121,20 @@ def test_nothing_imports_the_deprecated_experiments_package():
     assert users == []
 
 
+IDENTIFICATION_MAY_IMPORT = ("identification", "robots", "trajectories", "simulation", "plant", "estimation", "control")
+"""Identification (issue 19) sits above the models and the loops and below everything that runs,
+reports or commands: it may import those, nothing else; and none of them imports it."""
+
+
+def test_identification_imports_only_the_models_and_the_loops():
+    g = graph()
+    up = sorted((m, d) for m, ds in g.items() if _package(m) == "identification" for d in ds
+                if _package(d) and _package(d) not in IDENTIFICATION_MAY_IMPORT + ("errors", "validation"))
+    assert up == []
+    down = sorted((m, d) for m, ds in g.items() if _package(m) in LOWER for d in ds if _package(d) == "identification")
+    assert down == []
+
+
 def test_a_log_s_metrics_need_only_the_log():
     """``analysis.metrics`` is the log -> metrics step: it imports no study, analysis or report."""
     assert {d for d in graph()["pkmlab.analysis.metrics"] if _package(d) in UPPER} == set()
