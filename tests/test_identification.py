@@ -8,8 +8,8 @@ import pytest
 import tomli_w
 
 from pkmlab.errors import PkmlabError
-from pkmlab.identification import (IdentificationError, Samples, base_parameters, data_equation, identify, prepare,
-                                   regressor, standard_parameters, true_base_parameters)
+from pkmlab.identification import (IdentificationError, Samples, base_parameters, data_equation, identify,
+                                   identify_log, prepare, regressor, standard_parameters, true_base_parameters)
 from pkmlab.identification.base import find_base_parameters, random_states
 from pkmlab.identification.data import exact_samples, from_log
 from pkmlab.identification.estimators import check_excitation, idim_ols, idim_wls, idim_wls_bounded
@@ -252,13 +252,13 @@ def _rigid_r4_30g():
 def r4_run():
     b, log = _rigid_r4_30g()
     assert log.ok and not log.saturated
-    return b.true_robot, log
+    return b, log
 
 
 def test_r4_base_parameters_from_the_noise_free_log(r4_run):
     """The plant's true q, q', q'' and its applied torques: every base parameter to 1e-6 (here ~1e-11)."""
-    robot, log = r4_run
-    n = log.n_steps
+    b, log = r4_run
+    robot, n = b.true_robot, log.n_steps
     s = exact_samples(robot, log.t[:n], log.x_true[:n], log.xd_true[:n], log.xdd_true[:n], log.tau_applied[:n])
     for method in ("ols", "wls"):
         est, bp = identify(robot, s, method)
@@ -267,21 +267,32 @@ def test_r4_base_parameters_from_the_noise_free_log(r4_run):
         assert est.residual_rms < 1e-9 and est.cond < 50
 
 
-def _noisy(log, seed, sigma=0.3):
-    """The log's encoders (2^20 counts/rev, quantised) and its torques plus white noise of sigma [N m]."""
+TAU_NOISE = 0.3
+"""[N m] the torque noise of the noisy tests (white, per sample; ~0.5 % of R4's 58 N m peaks)."""
+
+
+def _noisy_tau(log, seed, sigma=TAU_NOISE):
     n = log.n_steps
-    tau = log.tau_applied[:n] + np.random.default_rng(seed).normal(0.0, sigma, log.tau_applied[:n].shape)
-    return prepare(log.t[:n], log.q_meas[:n], tau, torque_limit=127.0)
+    return log.tau_applied[:n] + np.random.default_rng(seed).normal(0.0, sigma, log.tau_applied[:n].shape)
+
+
+def _identify_noisy(b, log, seed, method="wls"):
+    """The log's encoders (2^20 counts/rev, quantised) and its drive torques plus white noise, through the
+    parallel filter (200 Hz) with the drives' current-loop time constant (``data.period_torques``)."""
+    n = log.n_steps
+    return identify_log(b.true_robot, log.t[:n], log.q_meas[:n], _noisy_tau(log, seed), method, torque_limit=127.0,
+                        drive_time_constant=b.resolved.actuator.current_loop_time_constant)
 
 
 def test_r4_identified_from_encoders_and_noisy_torques(r4_run):
-    """Quantised encoders and 0.3 N m torque noise, through the filter (200 Hz), the differences and the
-    decimation: the plate mass within 1 %, the joint inertia I_act + I_arm (the rotor's base parameter)
-    within 2 %, each Coulomb friction within 5 % (measured: 0.3 %, 1.2 %, < 1 %). The viscous friction
-    (0.02 N m s/rad: 0.4 N m at 20 rad/s against 58 N m peaks) is not excited enough by the pick-and-place
-    to meet 5 %: within 25 % here (measured up to 15 %)."""
-    robot, log = r4_run
-    est, bp = identify(robot, _noisy(log, 0), "wls")
+    """Quantised encoders and 0.3 N m torque noise: the plate mass within 1 %, the joint inertia
+    I_act + I_arm (the rotor's base parameter: the rotor alone is not identifiable) within 2 %, each
+    Coulomb friction within 5 % (measured over 10 seeds: 0.24 %, 1.2 %, 0.6 %). The viscous friction
+    (0.02 N m s/rad: 0.4 N m at 20 rad/s against 58 N m peaks) is not excited enough by the
+    pick-and-place to meet 5 % under this noise: within 25 % here (measured up to 12 %, sigma ~3 %)."""
+    b, log = r4_run
+    robot = b.true_robot
+    est, bp = _identify_noisy(b, log, 0)
     tb = true_base_parameters(robot, bp)
     err = np.abs(est.beta - tb) / np.abs(tb)
     i = {nm: k for k, nm in enumerate(bp.names)}
@@ -290,12 +301,27 @@ def test_r4_identified_from_encoders_and_noisy_torques(r4_run):
     for j in range(4):
         assert err[i[f"f_c{j + 1}"]] < 0.05, est.table(tb)
         assert err[i[f"f_v{j + 1}"]] < 0.25, est.table(tb)
-    bounded, _ = identify(robot, _noisy(log, 0), "bounded")
+    bounded, _ = _identify_noisy(b, log, 0, "bounded")
     assert np.all(bounded.beta >= 0)
 
 
+def test_the_period_torques_remove_the_aliased_current_loop_ripple(r4_run):
+    """Noise-free encoders (the plant's true q) and torques: with point torques the viscous friction
+    comes out biased by up to ~8 % (the current loop's ripple within each period, aliased); with
+    ``period_torques`` every base parameter within 0.5 %."""
+    b, log = r4_run
+    robot, n = b.true_robot, log.n_steps
+    bp = base_parameters(robot)
+    tb = true_base_parameters(robot, bp)
+    tc = b.resolved.actuator.current_loop_time_constant
+    point, _ = identify_log(robot, log.t[:n], log.q_true[:n], log.tau_applied[:n], base=bp)
+    period, _ = identify_log(robot, log.t[:n], log.q_true[:n], log.tau_applied[:n], base=bp, drive_time_constant=tc)
+    assert np.max(np.abs(point.beta - tb) / tb) > 0.03
+    assert np.max(np.abs(period.beta - tb) / tb) < 5e-3, period.table(tb)
+
+
 def test_from_log_reads_a_log(r4_run):
-    robot, log = r4_run
+    _, log = r4_run
     s = from_log(log, torque="tau_applied")
     assert isinstance(s, Samples) and s.q.shape[1] == 4 and s.t.size > 100
     with pytest.raises(IdentificationError, match="no 'tau_nope'"):
@@ -307,10 +333,11 @@ def test_r4_sigma_coverage_over_seeds(r4_run):
     """Over 10 torque-noise seeds: the fraction of estimates within 2 sigma of the truth, per base
     parameter. The filter's bias (not the noise) dominates the error of the weakly excited ones, so the
     coverage is below the 95 % of white noise; the measured figures are printed for the report."""
-    robot, log = r4_run
+    b, log = r4_run
+    robot = b.true_robot
     errs, sigs = [], []
     for seed in range(10):
-        est, bp = identify(robot, _noisy(log, seed), "wls")
+        est, bp = _identify_noisy(b, log, seed)
         tb = true_base_parameters(robot, bp)
         errs.append(est.beta - tb)
         sigs.append(est.sigma)

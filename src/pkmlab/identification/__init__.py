@@ -12,7 +12,7 @@ below imports it.
 from __future__ import annotations
 
 from .base import BaseParameters, base_parameters, true_base_parameters
-from .data import Samples, from_log, prepare
+from .data import Samples, from_log, parallel_data_equation, prepare
 from .estimators import COND_LIMIT, Estimate, check_excitation, idim_ols, idim_wls, idim_wls_bounded
 from .regressor import IdentificationError, data_equation, regressor, standard_parameters
 
@@ -35,6 +35,21 @@ def identify(robot, samples: Samples, method: str = "wls", model: str = "plant",
     return METHODS[method](Wb, y, bp.names, robot.n_joints), bp
 
 
+def identify_log(robot, t, q, tau, method: str = "wls", model: str = "plant", base: BaseParameters | None = None,
+                 cond_limit: float = COND_LIMIT, **filtering) -> tuple[Estimate, BaseParameters]:
+    """``identify`` on a log's t (N,) [s], encoder angles q (N, n) [rad] and drive torques tau (N, n)
+    [N m] through Gautier's parallel filtering (``data.parallel_data_equation``, whose keywords
+    ``filtering`` takes: cutoff_hz, diff_cutoff_hz, decimation, min_speed, torque_limit,
+    drive_time_constant, ...)."""
+    if method not in METHODS:
+        raise IdentificationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    bp = base_parameters(robot, model) if base is None else base
+    W, y, _ = parallel_data_equation(robot, t, q, tau, model=model, **filtering)
+    Wb = bp.columns(W)
+    check_excitation(Wb, cond_limit)
+    return METHODS[method](Wb, y, bp.names, robot.n_joints), bp
+
+
 __all__ = ["IdentificationError", "regressor", "data_equation", "standard_parameters", "BaseParameters",
            "base_parameters", "true_base_parameters", "Samples", "prepare", "from_log", "Estimate", "idim_ols",
-           "idim_wls", "idim_wls_bounded", "check_excitation", "identify", "METHODS"]
+           "idim_wls", "idim_wls_bounded", "check_excitation", "identify", "identify_log", "parallel_data_equation", "METHODS"]

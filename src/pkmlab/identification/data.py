@@ -37,7 +37,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+import scipy.ndimage
 import scipy.signal
 
 from .regressor import IdentificationError
@@ -135,6 +138,105 @@ def prepare(t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, order: int = ORDER, deci
     return Samples(t[keep], qf[keep], qd[keep], qdd[keep], tf[keep])
 
 
+PARALLEL_DIFF_HZ = 500.0
+"""[Hz] the differentiation low-pass of ``parallel_data_equation`` (chosen: above the cycle's content, so
+that it hardly distorts the motion, well below the 5 kHz Nyquist frequency of a 10 kHz log)."""
+
+
+def period_torques(tau, Ts: float, time_constant: float) -> np.ndarray:
+    """The torque that the second difference of the encoders sees (N, n) [N m], from the sampled torques
+    tau (N, n) of a drive whose current loop is first order (time constant ``time_constant`` [s]) under
+    a command held over each period Ts.
+
+    The compact second difference (q_{k+1} - 2 q_k + q_{k-1}) / Ts^2 is exactly the triangle-weighted
+    mean of q''(t) over [t_{k-1}, t_{k+1}], not q''(t_k). Within each period the torque follows
+    tau(t_k + s Ts) = c_k + (tau_k - c_k) e^{-a s} (a = Ts / time_constant, c_k the held command), a
+    ripple of the same shape every period that sampling at t_k aliases into a slow error ~ dtau/dt
+    Ts^2 / time_constant (R4 at 30 G, 10 kHz, 0.2 ms: ~0.03 N m, 7 % of the viscous friction's
+    torque). The held command follows from two samples, c_k = (tau_{k+1} - E tau_k) / (1 - E),
+    E = e^{-a}, and the same triangle weights applied to the exponential segments give
+
+        y_k = (c_k + c_{k-1}) / 2 + (tau_k - c_k) A_R + (tau_{k-1} - c_{k-1}) A_L
+        A_R = (a - 1 + e^{-a}) / a^2,   A_L = (1 - (1 + a) e^{-a}) / a^2.
+
+    The first and last rows stay the sampled torques (the filter's edges drop them)."""
+    tau = np.asarray(tau, dtype=float)
+    a = Ts / time_constant
+    E = math.exp(-a)
+    AR = (a - 1.0 + E) / (a * a)
+    AL = (1.0 - (1.0 + a) * E) / (a * a)
+    c = (tau[1:] - E * tau[:-1]) / (1.0 - E)  # c_k, k = 0 .. N - 2
+    y = tau.copy()
+    y[1:-1] = 0.5 * (c[1:] + c[:-1]) + (tau[1:-1] - c[1:]) * AR + (tau[:-2] - c[:-1]) * AL
+    return y
+
+
+def parallel_data_equation(robot, t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, diff_cutoff_hz: float = PARALLEL_DIFF_HZ,
+                           order: int = ORDER, decimation: int = DECIMATION, edge_s: float = EDGE_S,
+                           min_speed: float = MIN_SPEED, reversal_window_s: float = 0.0, torque_limit=None,
+                           drive_time_constant: float | None = None, model: str = "plant"):
+    """(W (M n, p), y (M n,), t (M,)): the data equation of a log with Gautier's parallel filtering.
+
+    The motion q is low-passed at ``diff_cutoff_hz`` (zero phase) and differentiated; the regressor
+    (projected for a redundant robot, ``regressor.data_equation``) is built at every sample; then the
+    *same* zero-phase Butterworth at ``cutoff_hz`` (the decimation filter) runs on every column of W
+    and on the measured torques y before the decimation. The model is linear in beta, so
+    filter(y) = filter(W) beta holds exactly whatever the nonlinearity of W in (q, q', q'') -- unlike
+    filtering q and tau and building W of the filtered q (``prepare``), which biases the estimates
+    by the nonlinear terms' content in the filter's band (on R4's 30 G cycle: the viscous friction by
+    up to 18 %, the Coulomb friction by ~1 %). The samples slower than ``min_speed`` are dropped after
+    the filter (their rows' filtered values mix the neighbours', which is what the filter is for)."""
+    from .regressor import data_equation
+
+    t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
+    fs = 1.0 / Ts
+    if not cutoff_hz < 0.5 * fs / decimation:
+        raise IdentificationError(f"cutoff {cutoff_hz:g} Hz is not below the decimated Nyquist frequency "
+                                  f"{0.5 * fs / decimation:g} Hz (fs {fs:g} Hz / 2 / decimation {decimation}): "
+                                  "lower it or decimate less")
+    if not 0 < diff_cutoff_hz < 0.5 * fs:
+        raise IdentificationError(f"diff_cutoff_hz must be in (0, {0.5 * fs:g}) Hz (below the log's Nyquist "
+                                  f"frequency), got {diff_cutoff_hz:g}")
+    if torque_limit is not None:
+        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (tau.shape[1],))
+        sat = np.any(np.abs(tau) >= (1.0 - SATURATION_MARGIN) * lim, axis=1)
+        if sat.any():
+            k = int(np.argmax(sat))
+            raise IdentificationError(f"{int(sat.sum())} samples have a saturated torque (the first at t = {t[k]:.4g} "
+                                      "s): the regressor's torque is not the one that moved the robot; cut them")
+    edge = int(round(edge_s / Ts))
+    if t.size - 2 * edge < 3 * (order + 1) * decimation:
+        raise IdentificationError(f"the log is too short: {t.size} samples, {2 * edge} of them the filter's edges "
+                                  f"({edge_s:g} s each side)")
+    b, a = scipy.signal.butter(order, diff_cutoff_hz, fs=fs)
+    qf = scipy.signal.filtfilt(b, a, q, axis=0)
+    qd = np.gradient(qf, Ts, axis=0, edge_order=2)
+    qdd = np.empty_like(qf)  # the compact second difference (``period_torques``); the ends: one-sided
+    qdd[1:-1] = (qf[2:] - 2.0 * qf[1:-1] + qf[:-2]) / (Ts * Ts)
+    qdd[0], qdd[-1] = qdd[1], qdd[-2]
+    if drive_time_constant is not None:
+        if not drive_time_constant > 0:
+            raise IdentificationError(f"drive_time_constant must be > 0 s, got {drive_time_constant}")
+        tau = period_torques(tau, Ts, drive_time_constant)
+    N, n = q.shape
+    W, y = data_equation(robot, qf, qd, qdd, tau, model)
+    p = W.shape[1]
+    b, a = scipy.signal.butter(order, cutoff_hz, fs=fs)
+    Wf = scipy.signal.filtfilt(b, a, W.reshape(N, n * p), axis=0).reshape(N, n, p)
+    yf = scipy.signal.filtfilt(b, a, y.reshape(N, n), axis=0)
+    keep = np.zeros(N, dtype=bool)
+    keep[edge:N - edge:decimation] = True
+    # a reversal's error spreads over the filter's impulse response: drop every sample within
+    # reversal_window_s of a joint slower than min_speed
+    slow = ~np.all(np.abs(qd) >= min_speed, axis=1)
+    w = int(round(reversal_window_s / Ts))
+    keep &= ~scipy.ndimage.maximum_filter1d(slow, 2 * w + 1) if w > 0 else ~slow
+    if keep.sum() * n <= p:
+        raise IdentificationError(f"only {int(keep.sum())} samples left with every joint faster than min_speed = "
+                                  f"{min_speed:g} rad/s: the motion is too slow (lower min_speed)")
+    return Wf[keep].reshape(-1, p), yf[keep].reshape(-1), t[keep]
+
+
 def from_log(log, *, torque: str = "tau_applied", **kw) -> Samples:
     """``prepare`` on a pkmlab Log (simulation/closed_loop.py): t, q_meas and ``torque`` (its
     "tau_applied", the drives' torque, or "tau_cmd"), the first n_steps rows."""
@@ -152,4 +254,4 @@ def exact_samples(robot, t, x, xd, xdd, tau) -> Samples:
     return Samples(np.asarray(t, float), Q, Qd, Qdd, np.asarray(tau, float))
 
 
-__all__ = ["CUTOFF_HZ", "ORDER", "DECIMATION", "EDGE_S", "MIN_SPEED", "Samples", "prepare", "from_log", "exact_samples"]
+__all__ = ["CUTOFF_HZ", "ORDER", "DECIMATION", "EDGE_S", "MIN_SPEED", "PARALLEL_DIFF_HZ", "Samples", "prepare", "parallel_data_equation", "period_torques", "from_log", "exact_samples"]
