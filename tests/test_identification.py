@@ -331,8 +331,8 @@ def test_from_log_reads_a_log(r4_run):
 @pytest.mark.slow
 def test_r4_sigma_coverage_over_seeds(r4_run):
     """Over 10 torque-noise seeds: the fraction of estimates within 2 sigma of the truth, per base
-    parameter. The filter's bias (not the noise) dominates the error of the weakly excited ones, so the
-    coverage is below the 95 % of white noise; the measured figures are printed for the report."""
+    parameter, sigma from the HAC covariance (the filter correlates the errors of ~5 samples; the
+    white-noise formula covers 71 % instead). Measured over 20 seeds: 93 % (1 sigma: 63 %)."""
     b, log = r4_run
     robot = b.true_robot
     errs, sigs = [], []
@@ -345,4 +345,4 @@ def test_r4_sigma_coverage_over_seeds(r4_run):
     cover = np.mean(np.abs(errs) <= 2 * sigs, axis=0)
     for nm, c, e in zip(bp.names, cover, np.abs(errs / tb).max(axis=0)):
         print(f"{nm:16s} coverage(2 sigma) {c:.1f}  max error {100 * e:.2f} %")
-    assert np.mean(cover) > 0.5
+    assert np.mean(cover) > 0.8

@@ -104,6 +104,22 @@ def _ls(W, y):
     return beta, s2, Winv @ Winv.T, r
 
 
+def hac_covariance(W, r, n_joints: int, lags: int) -> np.ndarray:
+    """The covariance of the least-squares estimate when the errors r of nearby samples are
+    correlated (Newey-West, Bartlett weights over ``lags`` samples): (W^T W)^-1 Omega (W^T W)^-1,
+    Omega = G_0 + sum_l (1 - l / (lags + 1)) (G_l + G_l^T), G_l = sum_k g_k g_{k-l}^T, g_k = W_k^T r_k
+    (the rows of sample k). A low-pass before the decimation correlates the errors of a few samples
+    (at 200 Hz and a 1 kHz data set, ~5): s^2 (W^T W)^-1 then understates sigma."""
+    m, p = W.shape
+    g = (W * r[:, None]).reshape(m // n_joints, n_joints, p).sum(axis=1)
+    omega = g.T @ g
+    for lag in range(1, lags + 1):
+        G = g[lag:].T @ g[:-lag]
+        omega += (1.0 - lag / (lags + 1.0)) * (G + G.T)
+    A = np.linalg.pinv(W.T @ W)
+    return A @ omega @ A
+
+
 def _estimate(W, y, beta, cov, names, method, n_joints, cond) -> Estimate:
     sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
     r = (y - W @ beta).reshape(-1, n_joints)
@@ -115,11 +131,13 @@ def _estimate(W, y, beta, cov, names, method, n_joints, cond) -> Estimate:
                     np.sqrt(np.mean(r * r, axis=0)), np.sqrt(np.sum(r * r, axis=0) / max(N - p, 1)), W.shape[0])
 
 
-def idim_ols(W, y, names, n_joints: int) -> Estimate:
-    """IDIM-OLS (module docstring). W (N n, r) the base observation matrix, y (N n,), rows sample-major."""
+def idim_ols(W, y, names, n_joints: int, lags: int = 0) -> Estimate:
+    """IDIM-OLS (module docstring). W (N n, r) the base observation matrix, y (N n,), rows sample-major;
+    lags > 0: sigma from ``hac_covariance`` (errors correlated over that many samples)."""
     W, y = _check(W, y, n_joints)
-    beta, s2, C, _ = _ls(W, y)
-    return _estimate(W, y, beta, s2 * C, names, "IDIM-OLS", n_joints, scaled_cond(W))
+    beta, s2, C, r = _ls(W, y)
+    cov = hac_covariance(W, r, n_joints, lags) if lags > 0 else s2 * C
+    return _estimate(W, y, beta, cov, names, "IDIM-OLS", n_joints, scaled_cond(W))
 
 
 def joint_weights(W, y, n_joints: int) -> np.ndarray:
@@ -133,17 +151,17 @@ def joint_weights(W, y, n_joints: int) -> np.ndarray:
     return 1.0 / np.sqrt(s2)
 
 
-def idim_wls(W, y, names, n_joints: int) -> Estimate:
-    """IDIM-WLS, the two-step weighted least squares (module docstring)."""
+def idim_wls(W, y, names, n_joints: int, lags: int = 0) -> Estimate:
+    """IDIM-WLS, the two-step weighted least squares (module docstring); lags as ``idim_ols``."""
     W, y = _check(W, y, n_joints)
     w = np.tile(joint_weights(W, y, n_joints), W.shape[0] // n_joints)
     Ww, yw = W * w[:, None], y * w
-    beta, s2, C, _ = _ls(Ww, yw)
-    est = _estimate(W, y, beta, s2 * C, names, "IDIM-WLS", n_joints, scaled_cond(W))
-    return est
+    beta, s2, C, r = _ls(Ww, yw)
+    cov = hac_covariance(Ww, r, n_joints, lags) if lags > 0 else s2 * C
+    return _estimate(W, y, beta, cov, names, "IDIM-WLS", n_joints, scaled_cond(W))
 
 
-def idim_wls_bounded(W, y, names, n_joints: int, lower=None, upper=None) -> Estimate:
+def idim_wls_bounded(W, y, names, n_joints: int, lower=None, upper=None, lags: int = 0) -> Estimate:
     """IDIM-WLS with bounds (physical consistency): lsq_linear on the weighted system; lower (r,)
     defaults to 0 (every base parameter of these models is a positive combination of masses,
     inertias and frictions), upper to +inf. sigma: the unbounded WLS's covariance (a bound that is
@@ -157,9 +175,10 @@ def idim_wls_bounded(W, y, names, n_joints: int, lower=None, upper=None) -> Esti
     norms = np.linalg.norm(Ww, axis=0)
     sol = scipy.optimize.lsq_linear(Ww / norms, yw, bounds=(lo * norms, hi * norms), method="bvls", tol=1e-12)
     beta = sol.x / norms
-    _, s2, C, _ = _ls(Ww, yw)
-    return _estimate(W, y, beta, s2 * C, names, "IDIM-WLS bounded", n_joints, scaled_cond(W))
+    _, s2, C, r = _ls(Ww, yw)
+    cov = hac_covariance(Ww, r, n_joints, lags) if lags > 0 else s2 * C
+    return _estimate(W, y, beta, cov, names, "IDIM-WLS bounded", n_joints, scaled_cond(W))
 
 
-__all__ = ["COND_LIMIT", "Estimate", "scaled_cond", "check_excitation", "idim_ols", "joint_weights", "idim_wls",
+__all__ = ["COND_LIMIT", "Estimate", "scaled_cond", "check_excitation", "idim_ols", "hac_covariance", "joint_weights", "idim_wls",
            "idim_wls_bounded"]
