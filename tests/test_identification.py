@@ -234,25 +234,36 @@ def test_the_estimators_on_synthetic_data_with_known_noise():
 # ---------------------------------------------------------------------------------------------------
 
 
-def _rigid_r4_30g():
-    """r4-30g on the rigid plant without cogging or passive friction (what the regressor models), the
-    adaptive controller only: the plant's truth is R4 with r4-30g's friction (f_c = 4.12 N m,
-    v_s = 0.05 rad/s)."""
-    d = Scenario.builtin("r4-30g").to_dict()
-    d["plant"] = {"model": "rigid", "Ts": 1e-4, "substeps": 4,
-                  "actuator": {"torque_limit": 127.0, "current_loop_time_constant": 0.0002, "delay_samples": 1},
-                  "encoder": {"counts_per_rev": 2 ** 20, "noise_counts": 0.0}}
+def _rigid(scenario: str, controller: str, **changes):
+    """A built-in scenario on the rigid plant without cogging or passive friction (what the regressor
+    models), one controller, no derived steps: (Built, its Log). ``changes``: top-level tables replaced
+    (e.g. robot=...) or ``cycles``."""
+    d = Scenario.builtin(scenario).to_dict()
+    pl = d["plant"]
+    d["plant"] = {"model": "rigid", "Ts": pl["Ts"], "substeps": pl["substeps"] if scenario != "r4-30g" else 4,
+                  "actuator": {k: pl["actuator"][k] for k in ("torque_limit", "current_loop_time_constant",
+                                                              "delay_samples")},
+                  "encoder": {"counts_per_rev": pl["encoder"]["counts_per_rev"], "noise_counts": 0.0}}
     d["steps"], d["comparison"] = [], {}
-    d["controllers"] = [c for c in d["controllers"] if c["name"] == "dual_space_adaptive"]
-    b = P.build(Scenario.from_text(tomli_w.dumps(d), "r4-30g rigid"))
-    return b, P.closed_loop(b, b.resolved.controllers[0])
+    d["controllers"] = [c for c in d["controllers"] if c["name"] == controller]
+    if "cycles" in changes:
+        d["trajectory"]["cycles"] = changes.pop("cycles")
+    d.update(changes)
+    b = P.build(Scenario.from_text(tomli_w.dumps(d), f"{scenario} rigid"))
+    log = P.closed_loop(b, b.resolved.controllers[0])
+    assert log.ok and not log.saturated
+    return b, log
+
+
+def _rigid_r4_30g(**changes):
+    """r4-30g's adaptive controller on the rigid plant: the plant's truth is R4 with r4-30g's friction
+    (f_c = 4.12 N m, v_s = 0.05 rad/s), the cycle 2 x the 30 G pick-and-place (1 s)."""
+    return _rigid("r4-30g", "dual_space_adaptive", **changes)
 
 
 @pytest.fixture(scope="module")
 def r4_run():
-    b, log = _rigid_r4_30g()
-    assert log.ok and not log.saturated
-    return b, log
+    return _rigid_r4_30g()
 
 
 def test_r4_base_parameters_from_the_noise_free_log(r4_run):
@@ -276,12 +287,19 @@ def _noisy_tau(log, seed, sigma=TAU_NOISE):
     return log.tau_applied[:n] + np.random.default_rng(seed).normal(0.0, sigma, log.tau_applied[:n].shape)
 
 
-def _identify_noisy(b, log, seed, method="wls"):
-    """The log's encoders (2^20 counts/rev, quantised) and its drive torques plus white noise, through the
-    parallel filter (200 Hz) with the drives' current-loop time constant (``data.period_torques``)."""
+def _identify_noisy(b, log, seed, method="wls", **kw):
+    """The log's encoders (quantised: R4 2^20 counts/rev, PAR2 2^17) and its drive torques plus white
+    noise, through the parallel filter (200 Hz by default) with the drives' current-loop time constant
+    (``data.period_torques``)."""
     n = log.n_steps
-    return identify_log(b.true_robot, log.t[:n], log.q_meas[:n], _noisy_tau(log, seed), method, torque_limit=127.0,
-                        drive_time_constant=b.resolved.actuator.current_loop_time_constant)
+    act = b.resolved.actuator
+    return identify_log(b.true_robot, log.t[:n], log.q_meas[:n], _noisy_tau(log, seed), method,
+                        torque_limit=act.torque_limit, drive_time_constant=act.current_loop_time_constant, **kw)
+
+
+def _errors(b, est, bp):
+    tb = true_base_parameters(b.true_robot, bp)
+    return {nm: abs(e - t) / abs(t) for nm, e, t in zip(bp.names, est.beta, tb)}, tb
 
 
 def test_r4_identified_from_encoders_and_noisy_torques(r4_run):
@@ -346,3 +364,53 @@ def test_r4_sigma_coverage_over_seeds(r4_run):
     for nm, c, e in zip(bp.names, cover, np.abs(errs / tb).max(axis=0)):
         print(f"{nm:16s} coverage(2 sigma) {c:.1f}  max error {100 * e:.2f} %")
     assert np.mean(cover) > 0.8
+
+
+@pytest.mark.slow
+def test_r4_viscous_friction_from_a_longer_log():
+    """Eight cycles of the 30 G pick-and-place (3.2 s) instead of two: the issue's acceptance on every
+    seed of 10 -- plate mass within 1 % (measured 0.11 %), I_act + I_arm within 2 % (0.28 %), each Coulomb
+    friction within 5 % (0.24 %) and now each viscous friction within 5 % (4.6 %)."""
+    b, log = _rigid_r4_30g(cycles=8)
+    for seed in range(10):
+        est, bp = _identify_noisy(b, log, seed)
+        err, tb = _errors(b, est, bp)
+        assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
+        assert max(err[f"f_c{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
+        assert max(err[f"f_v{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
+
+
+PENTA_TABLE = {"family": "delta", "name": "penta", "params": dict(
+    leg_angles=list(PENTA.params.leg_angles), plate_mass=0.3, plate_extra_mass=0.295, forearm_mass=0.08,
+    actuator_inertia=0.003, arm_inertia=0.005, arm_mass=0.167, arm_com_ratio=0.5, viscous_friction=0.05,
+    dry_friction=0.3, dry_friction_velocity=0.05, base_radius=0.3, plate_radius=0.05, arm_length=0.3,
+    forearm_length=0.7, joint_limits=[math.radians(-60.0), math.radians(100.0)])}
+"""The 5-leg Delta as a user's [robot] table (PENTA's parameters, every field listed)."""
+
+
+def test_a_user_five_leg_delta_from_its_log():
+    """The 5-leg Delta of a [robot] table under r4-30g's adaptive controller (2 cycles), 0.3 N m torque
+    noise: 14 base parameters (15 standard, I_act + I_arm regrouped); the plate mass within 1 %
+    (measured 0.16 %), I_act + I_arm within 2 % (0.3 %); its small friction (f_c = 0.3 N m, 1 % of the
+    torques) within 15 % (measured up to 13 % over 10 seeds, 0.9 % on this one)."""
+    b, log = _rigid_r4_30g(robot=PENTA_TABLE)
+    assert b.true_robot.n_joints == 5
+    assert np.allclose(standard_parameters(b.true_robot)[0], standard_parameters(PENTA)[0])
+    est, bp = _identify_noisy(b, log, 0)
+    err, tb = _errors(b, est, bp)
+    assert bp.rank == 14
+    assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
+    assert max(err[f"f_c{j}"] for j in range(1, 6)) < 0.15, est.table(tb)
+    assert max(err[f"f_v{j}"] for j in range(1, 6)) < 0.15, est.table(tb)
+
+
+def test_par2_from_its_log():
+    """PAR2's 20 G cycle under the dual-mode controller on the rigid plant (2 kHz, 2^17 counts/rev), 0.3
+    N m torque noise, filtered at 100 Hz into a 500 Hz data set: the 7 base parameters, the carried mass
+    M_p + M_f and the joint inertia within 0.1 % (measured 0.04 %), the friction within 5 % (3.1 %)."""
+    b, log = _rigid("par2-20g", "dual_mode")
+    est, bp = _identify_noisy(b, log, 0, cutoff_hz=100.0, decimation=4)
+    err, tb = _errors(b, est, bp)
+    assert bp.rank == 7 and est.cond < 20
+    assert err["M_p + M_f"] < 1e-3 and err[bp.names[1]] < 1e-3, est.table(tb)
+    assert max(err[nm] for nm in ("f_v1", "f_v2", "f_c1", "f_c2")) < 0.05, est.table(tb)
