@@ -1,6 +1,7 @@
 """Identification (issue 19, the numerical core): the regressor against the robots' own dynamics, the
 base parameters, and the IDIM estimators on pkmlab's own closed-loop runs with a known truth."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from pkmlab.identification import (IdentificationError, Samples, base_parameters
 from pkmlab.identification.base import find_base_parameters, random_states
 from pkmlab.identification.data import exact_samples, from_log
 from pkmlab.identification.estimators import check_excitation, idim_ols, idim_wls, idim_wls_bounded
+from pkmlab.identification.iv import idim_iv, robot_of
 from pkmlab.plant.delta_plant import plant_acceleration
 from pkmlab.robots.delta_family import R4, Delta, DeltaFamily, r4_params
 from pkmlab.robots.par2 import Par2
@@ -414,3 +416,44 @@ def test_par2_from_its_log():
     assert bp.rank == 7 and est.cond < 20
     assert err["M_p + M_f"] < 1e-3 and err[bp.names[1]] < 1e-3, est.table(tb)
     assert max(err[nm] for nm in ("f_v1", "f_v2", "f_c1", "f_c2")) < 0.05, est.table(tb)
+
+
+def _simulator(b):
+    """simulate(robot) -> (t, q_true) of the scenario's closed loop with ``robot`` as the plant's robot (the
+    same controller, its nominal model, and the same reference): IDIM-IV's instrument."""
+    rc = b.resolved.controllers[0]
+
+    def simulate(robot):
+        log = P.closed_loop(dataclasses.replace(b, true_robot=robot), rc)
+        return log.t[:log.n_steps], log.q_true[:log.n_steps]
+
+    return simulate
+
+
+def test_idim_iv_on_r4(r4_run):
+    """IDIM-IV from the WLS estimate, the simulated model as instrument (3 iterations): it converges (the
+    last step changes beta by < 1e-6 relative) and meets the same bounds as WLS; here the torque noise is
+    not fed back (added to the log), so IV and WLS agree (within 0.1 % of each other)."""
+    b, log = r4_run
+    n = log.n_steps
+    act = b.resolved.actuator
+    wls, bp = _identify_noisy(b, log, 0)
+    iv, hist = idim_iv(b.true_robot, log.t[:n], log.q_meas[:n], _noisy_tau(log, 0), _simulator(b), wls, bp, lags=5,
+                       torque_limit=act.torque_limit, drive_time_constant=act.current_loop_time_constant)
+    assert iv.method == "IDIM-IV" and len(hist) == 4
+    assert np.max(np.abs(hist[-1] - hist[-2]) / np.abs(hist[-1])) < 1e-6
+    err, tb = _errors(b, iv, bp)
+    assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, iv.table(tb)
+    assert max(err[f"f_c{j}"] for j in range(1, 5)) < 0.05, iv.table(tb)
+    assert np.allclose(iv.beta, wls.beta, rtol=1e-3)
+    assert np.all(iv.sigma > 0) and np.allclose(iv.sigma, wls.sigma, rtol=0.5)
+
+
+def test_the_iv_robot_has_the_estimated_base_parameters():
+    """``robot_of``: the robot the instrument simulates has the base parameters it was given (the
+    regrouped standard parameters at 0, the friction averaged over the motors)."""
+    for robot in (R4(), Par2(), PENTA):
+        bp = base_parameters(robot)
+        target = true_base_parameters(robot, bp) * 1.1
+        sim = robot_of(robot, bp, target)
+        assert np.allclose(true_base_parameters(sim, bp), target, rtol=1e-12)

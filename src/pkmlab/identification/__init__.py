@@ -3,7 +3,9 @@
 ``regressor`` (tau = Y(q, q', q'') beta for the Delta family, any number of legs, and PAR2; the
 standard parameter vector), ``base`` (the identifiable combinations, by pivoted QR), ``data`` (a log
 to filtered samples q, q', q'', tau), ``estimators`` (IDIM-OLS, IDIM-WLS, bounded WLS, with sigma,
-sigma %, the condition number and the residual). ``identify`` chains them.
+sigma %, the condition number and the residual), ``iv`` (IDIM-IV, the simulated model as the
+instrument, the simulation the caller's). ``identify`` (samples) and ``identify_log`` (a log, through
+the parallel filter) chain them.
 
 Layer: above the models and the loops (it imports robots/ and, for a log, nothing else); nothing
 below imports it.

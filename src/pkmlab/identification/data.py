@@ -174,7 +174,7 @@ def period_torques(tau, Ts: float, time_constant: float) -> np.ndarray:
 def parallel_data_equation(robot, t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, diff_cutoff_hz: float = PARALLEL_DIFF_HZ,
                            order: int = ORDER, decimation: int = DECIMATION, edge_s: float = EDGE_S,
                            min_speed: float = MIN_SPEED, reversal_window_s: float = 0.0, torque_limit=None,
-                           drive_time_constant: float | None = None, model: str = "plant"):
+                           drive_time_constant: float | None = None, model: str = "plant", keep=None):
     """(W (M n, p), y (M n,), t (M,)): the data equation of a log with Gautier's parallel filtering.
 
     The motion q is low-passed at ``diff_cutoff_hz`` (zero phase) and differentiated; the regressor
@@ -185,7 +185,8 @@ def parallel_data_equation(robot, t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, di
     filtering q and tau and building W of the filtered q (``prepare``), which biases the estimates
     by the nonlinear terms' content in the filter's band (on R4's 30 G cycle: the viscous friction by
     up to 18 %, the Coulomb friction by ~1 %). The samples slower than ``min_speed`` are dropped after
-    the filter (their rows' filtered values mix the neighbours', which is what the filter is for)."""
+    the filter (their rows' filtered values mix the neighbours', which is what the filter is for).
+    ``keep`` (N,) bool: use these rows instead (the decimation and the speed test skipped)."""
     from .regressor import data_equation
 
     t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
@@ -224,6 +225,11 @@ def parallel_data_equation(robot, t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, di
     b, a = scipy.signal.butter(order, cutoff_hz, fs=fs)
     Wf = scipy.signal.filtfilt(b, a, W.reshape(N, n * p), axis=0).reshape(N, n, p)
     yf = scipy.signal.filtfilt(b, a, y.reshape(N, n), axis=0)
+    if keep is not None:  # the rows another call chose (IDIM-IV: the instruments on the data's rows)
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (N,):
+            raise IdentificationError(f"keep must be a boolean mask of the log's {N} samples, got shape {keep.shape}")
+        return Wf[keep].reshape(-1, p), yf[keep].reshape(-1), t[keep]
     keep = np.zeros(N, dtype=bool)
     keep[edge:N - edge:decimation] = True
     # a reversal's error spreads over the filter's impulse response: drop every sample within

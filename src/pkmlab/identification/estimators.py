@@ -104,20 +104,22 @@ def _ls(W, y):
     return beta, s2, Winv @ Winv.T, r
 
 
-def hac_covariance(W, r, n_joints: int, lags: int) -> np.ndarray:
+def hac_covariance(W, r, n_joints: int, lags: int, Z=None) -> np.ndarray:
     """The covariance of the least-squares estimate when the errors r of nearby samples are
     correlated (Newey-West, Bartlett weights over ``lags`` samples): (W^T W)^-1 Omega (W^T W)^-1,
     Omega = G_0 + sum_l (1 - l / (lags + 1)) (G_l + G_l^T), G_l = sum_k g_k g_{k-l}^T, g_k = W_k^T r_k
     (the rows of sample k). A low-pass before the decimation correlates the errors of a few samples
-    (at 200 Hz and a 1 kHz data set, ~5): s^2 (W^T W)^-1 then understates sigma."""
+    (at 200 Hz and a 1 kHz data set, ~5): s^2 (W^T W)^-1 then understates sigma. With instruments Z
+    (IDIM-IV): (Z^T W)^-1 Omega (W^T Z)^-1, g_k = Z_k^T r_k."""
     m, p = W.shape
-    g = (W * r[:, None]).reshape(m // n_joints, n_joints, p).sum(axis=1)
+    Z = W if Z is None else Z
+    g = (Z * r[:, None]).reshape(m // n_joints, n_joints, p).sum(axis=1)
     omega = g.T @ g
     for lag in range(1, lags + 1):
         G = g[lag:].T @ g[:-lag]
         omega += (1.0 - lag / (lags + 1.0)) * (G + G.T)
-    A = np.linalg.pinv(W.T @ W)
-    return A @ omega @ A
+    A = np.linalg.pinv(Z.T @ W)
+    return A @ omega @ A.T
 
 
 def _estimate(W, y, beta, cov, names, method, n_joints, cond) -> Estimate:
