@@ -239,8 +239,8 @@ def test_the_estimators_on_synthetic_data_with_known_noise():
 def _rigid(scenario: str, controller: str, **changes):
     """A built-in scenario on the rigid plant without cogging or passive friction (what the regressor
     models), one controller, no derived steps: (Built, its Log). ``changes``: top-level tables replaced
-    (e.g. robot=...) or ``cycles``."""
-    d = Scenario.builtin(scenario).to_dict()
+    (e.g. robot=...), ``cycles``, or ``_table`` (the scenario's dict to start from)."""
+    d = changes.pop("_table", None) or Scenario.builtin(scenario).to_dict()
     pl = d["plant"]
     d["plant"] = {"model": "rigid", "Ts": pl["Ts"], "substeps": pl["substeps"] if scenario != "r4-30g" else 4,
                   "actuator": {k: pl["actuator"][k] for k in ("torque_limit", "current_loop_time_constant",
@@ -457,3 +457,26 @@ def test_the_iv_robot_has_the_estimated_base_parameters():
         target = true_base_parameters(robot, bp) * 1.1
         sim = robot_of(robot, bp, target)
         assert np.allclose(true_base_parameters(sim, bp), target, rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_idim_iv_removes_most_of_the_closed_loop_bias_of_coarse_encoders():
+    """PAR2 with 2^14-count encoders: their quantisation is fed back by the controller and is in W, so
+    WLS is biased (errors in the variables, correlated with the torques); IV's instrument is free of it.
+    Mean |error| over 5 seeds, measured: carried mass 0.10 % (WLS) -> 0.02 % (IV), joint inertia
+    0.07 % -> 0.04 %, viscous friction 1.9 / 1.1 % -> 1.2 / 0.5 %."""
+    d = Scenario.builtin("par2-20g").to_dict()
+    d["plant"]["encoder"]["counts_per_rev"] = 2 ** 14
+    b, log = _rigid("par2-20g", "dual_mode", _table=d)
+    n, act = log.n_steps, b.resolved.actuator
+    kw = dict(cutoff_hz=100.0, decimation=4, torque_limit=act.torque_limit,
+              drive_time_constant=act.current_loop_time_constant)
+    e_wls, e_iv = [], []
+    for seed in range(5):
+        tau = _noisy_tau(log, seed)
+        wls, bp = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, **kw)
+        iv, _ = idim_iv(b.true_robot, log.t[:n], log.q_meas[:n], tau, _simulator(b), wls, bp, lags=3, **kw)
+        e_wls.append(list(_errors(b, wls, bp)[0].values()))
+        e_iv.append(list(_errors(b, iv, bp)[0].values()))
+    e_wls, e_iv = np.mean(e_wls, axis=0), np.mean(e_iv, axis=0)
+    assert np.all(e_iv[:2] < e_wls[:2]) and np.all(e_iv[3:5] < e_wls[3:5]), (e_wls, e_iv)
