@@ -92,10 +92,40 @@ def test_the_par2_regressor_is_eq_1_2():
         assert np.allclose(Y @ beta, tau, rtol=0, atol=1e-10 * np.abs(tau).max())
 
 
-def test_the_model_is_linear_in_each_parameter():
-    """Each column is the model's torque with that parameter alone at 1 (and the others, and g, at 0 where
-    they enter): here checked as linearity, Y (a beta1 + b beta2) = a Y beta1 + b Y beta2 exactly, and as
-    the one-parameter torque of the lumped model for M_p (x'' only through H M_tot)."""
+DELTA_DYNAMIC_FIELDS = ("plate_mass", "plate_extra_mass", "payload_mass", "forearm_mass", "actuator_inertia",
+                        "arm_inertia", "arm_mass", "viscous_friction", "dry_friction")
+PAR2_DYNAMIC_FIELDS = ("plate_mass", "payload_mass", "rod_mass", "arm_mass", "arm_inertia", "drive_inertia",
+                       "viscous_friction", "dry_friction")
+
+
+@pytest.mark.parametrize("robot", [R4(), PENTA, Par2()], ids=["r4", "penta", "par2"])
+def test_the_robots_own_inverse_dynamics_is_linear_in_the_dynamic_parameters(robot):
+    """The premise of the regressor, checked on the robots' own code (not on Y): with the geometry, g,
+    c_a and v_s fixed, the torque of parameters a p1 + b p2 is a tau(p1) + b tau(p2) (to 1e-12), every
+    mass, inertia and friction field at once; so each enters linearly and no constant term is left
+    (gravity multiplies masses)."""
+    rng = np.random.default_rng(10)
+    fields = DELTA_DYNAMIC_FIELDS if isinstance(robot, DeltaFamily) else PAR2_DYNAMIC_FIELDS
+    p1 = {f: rng.uniform(0.01, 1.0) for f in fields}
+    p2 = {f: rng.uniform(0.01, 1.0) for f in fields}
+    a, b = 0.7, 1.9
+    r1, r2 = robot.with_params(**p1), robot.with_params(**p2)
+    r3 = robot.with_params(**{f: a * p1[f] + b * p2[f] for f in fields})
+    if isinstance(robot, DeltaFamily):
+        for x, xd, xdd, *_ in _delta_states(robot, 10, rng):
+            t1, t2, t3 = (r.inverse_dynamics_lumped(x, xd, xdd) for r in (r1, r2, r3))
+            assert np.allclose(t3, a * t1 + b * t2, rtol=0, atol=1e-12 * np.abs(t3).max())
+    else:
+        for x in robot.workspace.sample(10, rng):
+            q = robot.inverse_kinematics(x)
+            qd, qdd = rng.normal(0.0, 5.0, 2), rng.normal(0.0, 200.0, 2)
+            t1, t2, t3 = (r.inverse_dynamics(q, qd, qdd) for r in (r1, r2, r3))
+            assert np.allclose(t3, a * t1 + b * t2, rtol=0, atol=1e-12 * np.abs(t3).max())
+
+
+def test_a_column_is_the_torque_of_its_parameter_alone():
+    """Column M_p of the lumped regressor is the robot's inverse dynamics with the plate mass at 1 kg and
+    every other mass, inertia and friction at 0."""
     robot = R4()
     x, xd, xdd, q, qd, qdd = _delta_states(robot, 1, np.random.default_rng(4))[0]
     Y, _ = regressor(robot, q, qd, qdd, "lumped")
