@@ -1,49 +1,53 @@
-"""From a log to the samples of the identification model: q, q', q'', tau at the same instants.
+"""From a log to the identification model's data: q, q', q'', tau at the same instants.
 
 A robot's log holds the encoder angles q_meas (quantised, noisy) and the motor torques (the drives'
 current times the torque constant, or the commands), one row per control period Ts. The IDIM needs
-q' and q'' too, which no sensor gives; the standard recipe (Gautier & Khalil; BIRDy's
-``filtfilt`` + central differences) is:
+q' and q'' too, which no sensor gives. Two paths:
 
-1. a zero-phase low-pass on q: Butterworth of order ``order`` at ``cutoff_hz``, run forward and
-   backward (``scipy.signal.filtfilt``: no delay, the amplitude squared), so that the
-   differentiation does not amplify the encoder's quantisation (a count differentiated twice at
-   10 kHz is ~1e-6 rad x 1e8 /s^2);
-2. q' and q'' by central differences of the filtered q (``numpy.gradient``, second order);
-3. the same low-pass on tau (the "parallel" filter: the equation y = W beta holds for the filtered
-   signals too as long as both sides see the same filter, up to the model's nonlinearity within
-   the filter's band);
-4. the filter's start and end transients trimmed (``edge_s``), then decimation by slicing every
-   ``decimation``-th sample: after the low-pass the band above the new Nyquist frequency is empty
-   (refused if cutoff_hz is above it), and the rows are fewer and less correlated.
+``parallel_data_equation`` (what ``identify_log`` uses; Gautier's parallel filtering):
 
-5. the samples where a joint turns slower than ``min_speed`` dropped: around a velocity reversal
-   the Coulomb term f_c tanh(q' / v_s) switches within a few ms, faster than the filter, so the
-   filtered torque and the regressor of the filtered q' disagree there most (and the tanh model of
-   sticking is the least accurate part of any friction model).
+1. q low-passed at ``diff_cutoff_hz`` (zero-phase Butterworth, ``scipy.signal.filtfilt``: no delay)
+   so that differentiating does not amplify the quantisation (a count differentiated twice at
+   10 kHz is ~1e-6 rad x 1e8 /s^2), then q' by central differences and q'' by the compact second
+   difference;
+2. the torques as the second difference sees them (``period_torques``, when the drives' current-
+   loop time constant is given): the ripple within each period aliases into the samples otherwise;
+3. the regressor W (N n, p) at every sample, then the *same* low-pass at ``cutoff_hz`` on every
+   column of W and on y: filter(y) = filter(W) beta holds exactly, the model being linear in beta;
+4. the filter's edges trimmed (``edge_s``), decimation by slicing every ``decimation``-th sample
+   (after the low-pass the band above the new Nyquist frequency is empty; refused if cutoff_hz is
+   above it), and the samples where a joint turns slower than ``min_speed`` dropped (around a
+   reversal the Coulomb term switches within a few ms, and the tanh model of sticking is the least
+   accurate part of any friction model).
 
-Defaults (chosen on R4's 30 G pick-and-place at 10 kHz, tests/test_identification.py): cutoff
-200 Hz, order 4, decimation 10 (a 1 kHz data set, its Nyquist frequency 500 Hz above the cutoff),
-edges 0.02 s (~20 periods of the cutoff), min_speed 1 rad/s (20-50 v_s of these models). A lower
-cutoff biases the estimates: the cycle's jerk-limited accelerations have content up to ~100 Hz
-(at 40 Hz the viscous friction comes out 5x too large, the plate mass within 0.3 %).
+``prepare`` (the direct path, robot-free): the same low-pass on q and on tau, the differences,
+the decimation; W is then built from the filtered q. Simpler, but biased by the model's nonlinear
+terms within the filter's band and by the aliased ripple: on R4's 30 G cycle the viscous friction
+by up to ~20 %, against ~5 % noise-limited with the parallel path (tests/test_identification.py).
+
+Defaults (chosen on R4's 30 G pick-and-place at 10 kHz): cutoff 200 Hz, order 4, decimation 10 (a
+1 kHz data set, its Nyquist frequency 500 Hz above the cutoff), differentiation low-pass 500 Hz,
+edges 0.02 s (~4 periods of the cutoff), min_speed 1 rad/s (20-50 v_s of these models). A lower
+cutoff biases the direct path: the cycle's jerk-limited accelerations have content up to ~100 Hz
+(at 40 Hz its viscous friction comes out 5x too large, the plate mass within 0.3 %). PAR2's 2 kHz
+logs need cutoff_hz < 1000 / decimation (100 Hz and 4 in the tests).
 
 Refusals (``IdentificationError``, one line each): shapes that do not match, NaN or infinite rows,
 time that is not strictly increasing or not uniform, a log too short for the filter and the number
-of parameters, saturated torques (the regressor's torque would not be the one that moved the robot).
+of parameters, a cutoff above the decimated Nyquist frequency, saturated torques (the regressor's
+torque would not be the one that moved the robot), a motion too slow for ``min_speed``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.ndimage
 import scipy.signal
 
-from .regressor import IdentificationError
+from .regressor import IdentificationError, data_equation
 
 CUTOFF_HZ = 200.0
 ORDER = 4
@@ -95,17 +99,8 @@ def _check_log(t, q, tau, min_samples):
     return t, q, tau, Ts
 
 
-def prepare(t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, order: int = ORDER, decimation: int = DECIMATION,
-            edge_s: float = EDGE_S, min_speed: float = MIN_SPEED, torque_limit=None,
-            tau_cutoff_hz: float | None = None) -> Samples:
-    """The identification samples of a log (module docstring): t (N,) [s], q (N, n) [rad] (the
-    encoders), tau (N, n) [N m]; torque_limit [N m] (scalar or (n,)): refuse saturated samples;
-    tau_cutoff_hz: the torque's low-pass (default cutoff_hz, the parallel filter); min_speed [rad/s]
-    (0: keep every sample)."""
-    if not cutoff_hz > 0 or order < 1 or decimation < 1 or edge_s < 0:
-        raise IdentificationError(f"cutoff_hz > 0, order >= 1, decimation >= 1 and edge_s >= 0 expected, got "
-                                  f"{cutoff_hz}, {order}, {decimation}, {edge_s}")
-    t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
+def _check_filter(t, tau, Ts, cutoff_hz, order, decimation, edge_s, torque_limit) -> int:
+    """The refusals the filter and the decimation share; returns the edge trimmed, in samples."""
     fs = 1.0 / Ts
     if not cutoff_hz < 0.5 * fs / decimation:
         raise IdentificationError(f"cutoff {cutoff_hz:g} Hz is not below the decimated Nyquist frequency "
@@ -122,6 +117,22 @@ def prepare(t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, order: int = ORDER, deci
     if t.size - 2 * edge < 3 * (order + 1) * decimation:
         raise IdentificationError(f"the log is too short: {t.size} samples, {2 * edge} of them the filter's edges "
                                   f"({edge_s:g} s each side)")
+    return edge
+
+
+def prepare(t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, order: int = ORDER, decimation: int = DECIMATION,
+            edge_s: float = EDGE_S, min_speed: float = MIN_SPEED, torque_limit=None,
+            tau_cutoff_hz: float | None = None) -> Samples:
+    """The identification samples of a log (module docstring): t (N,) [s], q (N, n) [rad] (the
+    encoders), tau (N, n) [N m]; torque_limit [N m] (scalar or (n,)): refuse saturated samples;
+    tau_cutoff_hz: the torque's low-pass (default cutoff_hz, the parallel filter); min_speed [rad/s]
+    (0: keep every sample)."""
+    if not cutoff_hz > 0 or order < 1 or decimation < 1 or edge_s < 0:
+        raise IdentificationError(f"cutoff_hz > 0, order >= 1, decimation >= 1 and edge_s >= 0 expected, got "
+                                  f"{cutoff_hz}, {order}, {decimation}, {edge_s}")
+    t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
+    fs = 1.0 / Ts
+    edge = _check_filter(t, tau, Ts, cutoff_hz, order, decimation, edge_s, torque_limit)
     b, a = scipy.signal.butter(order, cutoff_hz, fs=fs)
     qf = scipy.signal.filtfilt(b, a, q, axis=0)
     qd = np.gradient(qf, Ts, axis=0, edge_order=2)
@@ -186,29 +197,16 @@ def parallel_data_equation(robot, t, q, tau, *, cutoff_hz: float = CUTOFF_HZ, di
     by the nonlinear terms' content in the filter's band (on R4's 30 G cycle: the viscous friction by
     up to 18 %, the Coulomb friction by ~1 %). The samples slower than ``min_speed`` are dropped after
     the filter (their rows' filtered values mix the neighbours', which is what the filter is for).
-    ``keep`` (N,) bool: use these rows instead (the decimation and the speed test skipped)."""
-    from .regressor import data_equation
-
+    ``drive_time_constant`` [s]: the torques through ``period_torques`` (None: the sampled torques);
+    ``reversal_window_s``: also drop the samples within this time of a slow one (0: none; tried on
+    R4, no gain). ``keep`` (N,) bool: use these rows instead (the decimation and the speed test
+    skipped: IDIM-IV's instruments on the data's rows)."""
     t, q, tau, Ts = _check_log(t, q, tau, 3 * (order + 1) + 3)
     fs = 1.0 / Ts
-    if not cutoff_hz < 0.5 * fs / decimation:
-        raise IdentificationError(f"cutoff {cutoff_hz:g} Hz is not below the decimated Nyquist frequency "
-                                  f"{0.5 * fs / decimation:g} Hz (fs {fs:g} Hz / 2 / decimation {decimation}): "
-                                  "lower it or decimate less")
+    edge = _check_filter(t, tau, Ts, cutoff_hz, order, decimation, edge_s, torque_limit)
     if not 0 < diff_cutoff_hz < 0.5 * fs:
         raise IdentificationError(f"diff_cutoff_hz must be in (0, {0.5 * fs:g}) Hz (below the log's Nyquist "
                                   f"frequency), got {diff_cutoff_hz:g}")
-    if torque_limit is not None:
-        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (tau.shape[1],))
-        sat = np.any(np.abs(tau) >= (1.0 - SATURATION_MARGIN) * lim, axis=1)
-        if sat.any():
-            k = int(np.argmax(sat))
-            raise IdentificationError(f"{int(sat.sum())} samples have a saturated torque (the first at t = {t[k]:.4g} "
-                                      "s): the regressor's torque is not the one that moved the robot; cut them")
-    edge = int(round(edge_s / Ts))
-    if t.size - 2 * edge < 3 * (order + 1) * decimation:
-        raise IdentificationError(f"the log is too short: {t.size} samples, {2 * edge} of them the filter's edges "
-                                  f"({edge_s:g} s each side)")
     b, a = scipy.signal.butter(order, diff_cutoff_hz, fs=fs)
     qf = scipy.signal.filtfilt(b, a, q, axis=0)
     qd = np.gradient(qf, Ts, axis=0, edge_order=2)
