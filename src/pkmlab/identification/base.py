@@ -28,7 +28,7 @@ from .regressor import IdentificationError, describe, regressor, standard_parame
 RANK_TOL = 1e-8
 """Relative tolerance of the numerical rank: |R_jj| > RANK_TOL |R_00| on the unit-norm columns. The
 exactly dependent columns of these models give |R_jj| ~ 1e-16; the weakest independent one (the
-forearm mass of the thin-rod R4) ~1e-2 on random states."""
+forearm mass of the thin-rod R4) ~0.1 on random states: a gap of 15 decades."""
 COEF_TOL = 1e-9
 """A regrouping coefficient below this (on the unit-norm columns) is rounding, dropped."""
 
