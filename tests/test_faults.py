@@ -1,6 +1,7 @@
-"""Fault injection (pkmlab.plant.faults): FaultyPlant in the Python loop gives the inner plant's run
-bit for bit without faults; each fault does what it says on the faulted joint, in its window only,
-and is recorded in ``events``; a payload change reaches the true robot; FaultParams are checked.
+"""Fault injection (pkmlab.plant.faults): FaultyPlant in the Python loop (the compiled loops give the same
+runs: tests/test_faults_compiled.py) gives the inner plant's run bit for bit without faults; each fault
+does what it says on the faulted joint, in its window only, and is recorded in ``events``; a payload
+change reaches the true robot; FaultParams are checked.
 
 The faults' effects are checked on the built-in scenarios' rigid twins (``pipeline.rigid_twin``; the
 fault scenarios are rigid too): there the encoders read the arm angles (the checks compare the faulty
@@ -86,8 +87,9 @@ def test_without_faults_the_wrapped_plant_gives_the_same_run_bitwise(scenario, c
     alone = _run(b, ctl, P.make_plant(b), N)
     rc = next(c for c in b.resolved.controllers if c.name == ctl)
     obs, ctrl = P.make_observer(b, rc), P.make_controller(b, rc)
-    assert compiled_loop_for(P.make_plant(b), obs, ctrl) is not None  # the bare plant would run compiled,
-    assert compiled_loop_for(FaultyPlant(P.make_plant(b)), obs, ctrl) is None  # the wrapped one in simulate
+    # the bare plant and the wrapped one run compiled (tests/test_faults_compiled.py); here, both in simulate
+    assert compiled_loop_for(P.make_plant(b), obs, ctrl) is compiled_loop_for(FaultyPlant(P.make_plant(b)), obs, ctrl)
+    assert compiled_loop_for(P.make_plant(b), obs, ctrl) is not None
     late = [FaultParams("encoder_spike", 10.0, 11.0, 0, 1.0), FaultParams("actuator_gain", 10.0, value=0.0),
             FaultParams("delay_spike", 10.0, value=3)]  # after the run's end: never active
     for faults in ([], late):

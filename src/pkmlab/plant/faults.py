@@ -40,8 +40,15 @@ what actually happened in the run, in order: {"time_s", "fault", "joint", "what"
 "ended", "value"} (an event of an actuator fault is recorded once the period it names has been
 simulated). ``reset`` restores the inner plant's payload to the one it had when wrapped.
 
-FaultyPlant is not a Par2Plant or a DeltaFamilyPlant: the dispatcher runs it in the Python loop
-``pkmlab.simulation.closed_loop.simulate``.
+Compiled: a FaultyPlant around one of pkmlab's own plants (Par2Plant, ElasticPar2Plant,
+DeltaFamilyPlant, ElasticDeltaPlant) runs in that plant's compiled loop (``simulation/dispatch.py``),
+bit for bit the Python loop's run (tests/test_faults_compiled.py). ``pack`` gives the loop the faults
+as arrays (``PackedFaults``: kind code, grid window, joint, value; the noise bursts' draws made in
+advance from ``seed`` in the order ``measure`` makes them; each mid-run payload as the plant's packed
+vectors with that payload, swapped in by the loop at its period), the loop applies them where the
+methods above do (plant/fault_kernels.py), and ``finish_compiled`` writes ``events`` (and the
+wrapper's state) as the Python loop's run would have left them. Around any other plant the run
+takes the Python loop ``pkmlab.simulation.closed_loop.simulate``.
 """
 
 from __future__ import annotations
@@ -62,6 +69,10 @@ MAX_DELAY_SPIKE = 64
 """[control periods] the longest delay spike."""
 _GRID_TOL = 1e-6
 """[periods] round-off allowed when a fault's time is put on the control grid."""
+FAULT_CODES = {k: i for i, k in enumerate(FAULT_KINDS)}
+"""The kinds' codes in ``PackedFaults.ints`` (their index in FAULT_KINDS; plant/fault_kernels.py)."""
+NO_END = 2 ** 62
+"""[periods] the end period of a packed fault that has none."""
 
 
 _VALUE_OF = {"encoder_spike": "the angle added to the reading [rad]",
@@ -241,6 +252,37 @@ class _Fault:
         return self.k0 <= k and (self.k1 is None or k < self.k1)
 
 
+@dataclass(frozen=True)
+class PackedFaults:
+    """A fault list on one run's control grid, as the compiled loops read it (``FaultyPlant.pack``).
+
+    ints (nf, 4) int64: per fault, in the list's order, its kind's code (``FAULT_CODES``), first
+    period k0, end period k1 (exclusive; ``NO_END``: none) and joint (-1: every joint). values (nf,):
+    the fault's value in its kind's unit. noise (N + 1, n) [rad]: the noise bursts' draws, row c for
+    the c-th encoder reading (0: the one the estimator is reset with, k + 1: period k's), zero where
+    no burst is active (at most one burst per joint and reading: overlaps are refused); (0, n) without
+    a burst. pay_k (np,) int64: the periods k0 > 0 of the mid-run payload changes, in increasing
+    order (one at k0 = 0 is the reset's); pay_p (np, len p), pay_e (np, len e): the plant's packed
+    robot vector and its kernels' extra vector with that payload, swapped in by the loop before it
+    advances period pay_k."""
+
+    ints: np.ndarray
+    values: np.ndarray
+    noise: np.ndarray
+    pay_k: np.ndarray
+    pay_p: np.ndarray
+    pay_e: np.ndarray
+
+    @classmethod
+    def none(cls, n: int, p: np.ndarray, e: np.ndarray) -> "PackedFaults":
+        """No fault, for a plant of n joints and packed vectors p, e."""
+        return cls(np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, n)), np.zeros(0, np.int64),
+                   np.zeros((0, p.size)), np.zeros((0, e.size)))
+
+    def arrays(self) -> tuple:
+        return self.ints, self.values, self.noise, self.pay_k, self.pay_p, self.pay_e
+
+
 class FaultyPlant:
     """``inner`` (any pkmlab plant) with ``faults`` (FaultParams, or mappings of their fields)
     applied at the plant's time; noise bursts drawn from ``seed`` (kept as ``fault_seed``). See the
@@ -268,6 +310,7 @@ class FaultyPlant:
         act = getattr(inner, "actuator", None)
         self._d = int(getattr(act, "delay_samples", 0) or 0)
         all_ = [_Fault(f, Ts, n) for f in self.faults]
+        self._all = all_
         self._enc = [f for f in all_ if f.p.kind in ENCODER_FAULTS]
         self._stale = any(f.p.kind == "encoder_stale" for f in self._enc)
         self._act = [f for f in all_ if f.p.kind in ACTUATOR_FAULTS]
@@ -424,6 +467,89 @@ class FaultyPlant:
                 v[f.joints] = f.p.value * np.clip(v[f.joints], -lim, lim)
         return v
 
+    # -- the compiled loops ---------------------------------------------------
+    def pack(self, N: int, kernel_plant, vectors) -> PackedFaults:
+        """The faults of a run of N periods as the compiled loops read them (``PackedFaults``), after
+        ``reset``. ``kernel_plant``: the plant the loop integrates (the inner plant, or the rigid
+        plant inside an elastic plant of rigid setting); ``vectors(plant)``: its (p, e), the packed
+        vectors the loop's kernels read, which a payload change replaces (computed on a copy of the
+        plant: the plant itself is not touched)."""
+        n = int(self.inner.n_joints)
+        p0, e0 = vectors(kernel_plant)
+        ints = np.array([[FAULT_CODES[f.p.kind], f.k0, NO_END if f.k1 is None else f.k1, f.p.joint]
+                         for f in self._all], dtype=np.int64).reshape(-1, 4)
+        values = np.array([float(f.p.value) for f in self._all])
+        noise = np.zeros((0, n))
+        bursts = [f for f in self._enc if f.p.kind == "encoder_noise"]
+        if bursts:
+            # measure() is called once to reset the estimator (at k = 0), then once per period: reading c
+            # is at period max(c - 1, 0); it draws, for each active burst in the list's order, one value
+            # per joint. One vectorised draw in that order (row-major over the active (reading, column)
+            # pairs) gives the same numbers: rng.normal draws loc + scale x a standard normal per element.
+            kc = np.maximum(np.arange(N + 1) - 1, 0)
+            on, scale, joint = [], [], []
+            for f in bursts:
+                a = (kc >= f.k0) & (True if f.k1 is None else kc < f.k1)
+                for j in f.joints:
+                    on.append(a)
+                    scale.append(float(f.p.value))
+                    joint.append(int(j))
+            M = np.stack(on, axis=1)
+            Z = np.zeros(M.shape)
+            Z[M] = np.random.default_rng(self.fault_seed).normal(0.0, np.broadcast_to(np.array(scale), M.shape)[M])
+            noise = np.zeros((N + 1, n))
+            for col, j in enumerate(joint):
+                noise[M[:, col], j] = Z[M[:, col], col]
+        later = sorted((f for f in self._pay if f.k0 > 0), key=lambda f: f.k0)
+        pay_p, pay_e = np.zeros((len(later), p0.size)), np.zeros((len(later), e0.size))
+        if later:
+            import copy
 
-__all__ = ["FaultParams", "FaultyPlant", "FAULT_KINDS", "MAX_DELAY_SPIKE", "as_faults", "check_overlaps", "grid_window",
+            twin = copy.deepcopy(kernel_plant)
+            for i, f in enumerate(later):
+                twin.set_payload(f.p.value)
+                p, e = vectors(twin)
+                pay_p[i], pay_e[i] = p, e
+        pay_k = np.array([f.k0 for f in later], dtype=np.int64)
+        return PackedFaults(ints, values, noise, pay_k, pay_p, pay_e)
+
+    def finish_compiled(self, n_steps: int, n_stepped: int, saturated: bool) -> None:
+        """After a compiled run of ``n_steps`` periods that stepped the plant ``n_stepped`` times
+        (n_steps - 1, or n_steps when the plant failed in the last step): ``events`` as the Python
+        loop records them (``measure`` at reset and in every period, ``step`` in every stepped period:
+        an encoder fault's events in the period they name; an actuator fault's change is seen d =
+        delay_samples periods ahead, at period max(k0, d), and recorded in the period it names; a
+        payload change when applied), the periods stepped, the commands a fault changed at the limit
+        (``saturated``), and the inner plant's payload the last one applied (as ``step`` leaves it)."""
+        keyed = []  # ((the period it is recorded in, measure 0 / command 1 / payload 2, list index), event)
+        last_read = n_steps - 1
+        last_step = n_stepped - 1
+        for i, f in enumerate(self._all):
+            kind = f.p.kind
+            if kind in ENCODER_FAULTS:
+                if f.k0 <= max(last_read, 0):
+                    keyed.append(((f.k0, 0, i), self._event(f, f.k0, "started")))
+                    if f.k1 is not None and f.k1 <= last_read:
+                        keyed.append(((f.k1, 0, i), self._event(f, f.k1, "ended")))
+            elif kind in ACTUATOR_FAULTS:
+                js = max(f.k0, self._d)
+                if (f.k1 is None or js < f.k1) and js <= last_step:
+                    keyed.append(((js, 1, i), self._event(f, js, "started")))
+                    if f.k1 is not None and f.k1 <= last_step:
+                        keyed.append(((f.k1, 1, i), self._event(f, f.k1, "ended")))
+            elif f.k0 == 0 or f.k0 <= last_step:  # payload: the reset's (k0 = 0, first), or applied in step k0
+                keyed.append(((f.k0 if f.k0 else -1, 2, i), self._event(f, f.k0, "started")))
+        keyed.sort(key=lambda t: t[0])
+        self.events = [ev for _, ev in keyed]
+        self._k = int(n_stepped)
+        self._sat = bool(saturated)
+        self._pending = []
+        applied = [f for f in self._pay if 0 < f.k0 <= last_step]
+        for f in self._pay:
+            f.active = f.applied = f.k0 == 0 or f.k0 <= last_step
+        if applied:
+            self.inner.set_payload(max(applied, key=lambda f: f.k0).p.value)
+
+
+__all__ = ["FaultParams", "FaultyPlant", "PackedFaults", "FAULT_CODES", "FAULT_KINDS", "NO_END", "MAX_DELAY_SPIKE", "as_faults", "check_overlaps", "grid_window",
            "overlap"]

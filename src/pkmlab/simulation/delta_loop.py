@@ -21,6 +21,8 @@ from ..estimation.cartesian import fk_differentiator_update
 from ..plant.base import PLANT_OK, STATUS_NAMES
 from ..plant.delta_plant import DeltaFamilyPlant, current_loop_factors, delta_advance, delta_outputs
 from ..plant.elastic import ElasticDeltaPlant
+from ..plant.fault_kernels import HISTORY, fault_command, fault_kinds, fault_reading
+from ..plant.faults import FaultyPlant, PackedFaults
 from ..plant.drive_errors import packed_end
 from ..plant.elastic_kernels import E_STRUCT, elastic_delta_advance, elastic_delta_outputs
 from ..plant.structure import S_Y, rigid_offset
@@ -58,7 +60,8 @@ def _advance(elastic, p, e, y, cmd, ftab, dt, nsub, K, yt, tau0, tau, R, W):
 @njit(cache=True)
 def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, nsub, tc, lim, delay, quantum, noise,
                       a_filt, y, Xr, Xdr, Xddr, Qr, Qdr, Qddr, sup_lim, sup_state, n_theta, th_lo, th_hi, hold_n,
-                      L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int):
+                      L_qm, L_q, L_qd, L_x, L_xd, L_xdd, L_xe, L_xde, L_u, L_tau, L_work, L_int,
+                      F_i, F_v, F_z, F_pk, F_pp, F_pe):
     """Run len(Xr) control periods from the plant state y, updated in place: rigid (elastic False:
     y = [x, x', tau, work] (7 + n,), p_true the true robot's packed vector, e its drive errors
     (``rigid_vector``), R unused; or with a passive-joint friction after the drive errors in e,
@@ -76,8 +79,12 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
     the estimator and the controller are no longer run; the stop law is applied for hold_n more
     periods, then the run ends. The L_* arrays (N rows) receive the log (L_q, L_qd: the joint
     angles and velocities, the arm's for the elastic plant; L_qm: the encoders; L_u: the
-    controller's command, NaN once stopped). Returns (code, n_steps, saturated): code 0 = ok, plant
-    statuses 1-3, LOOP_ESTOP (the stop is in sup_state)."""
+    controller's command, NaN once stopped). F_*: the injected faults (plant/faults.py,
+    ``PackedFaults.arrays``; none: empty), applied as ``FaultyPlant`` does (plant/fault_kernels.py): to
+    every reading, to the command the drives receive, and a payload change as p_true and e replaced by
+    F_pp[i], F_pe[i] (in place: pass copies) before period F_pk[i] is advanced. Returns (code, n_steps,
+    saturated, fault_saturated): code 0 = ok, plant statuses 1-3, LOOP_ESTOP (the stop is in
+    sup_state); fault_saturated: a command a fault changed reached the limit."""
     N = Xr.shape[0]
     n = Qr.shape[1]
     m = y.shape[0]
@@ -121,13 +128,26 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
             queue[j, i] = y[it + i]  # the drives start holding the plate
     head = 0
     saturated = False
+    f_enc, f_act = fault_kinds(F_i)
+    f_last = np.empty(n)  # the faults' state: the previous raw reading, the frozen readings, ...
+    f_hold = np.empty((F_i.shape[0], n))
+    f_on = np.zeros(F_i.shape[0], np.bool_)
+    f_hist = np.empty((HISTORY, n))  # ... the supervised commands
+    f_hold0 = np.empty(n)
+    f_cmd = np.empty(n)
+    for i in range(n):
+        f_hold0[i] = y[it + i]
+    f_sat = False
+    f_ip = 0  # the next payload change
     st = _outputs(elastic, p_true, e, y, R, q, qd, xdd, K, Wp)
     if st != OK:
-        return st, 0, saturated
+        return st, 0, saturated, f_sat
     enc = y[6:6 + n] if elastic else q  # what the encoders read: the motor angles, or the joint angles
     noisy = noise.shape[0] == N + 1  # row 0: the reading the estimator is reset with, row k + 1: period k
     inv_Ts = 1.0 / Ts
     quantize(enc, quantum, noise[0], qm)
+    if f_enc:
+        fault_reading(F_i, F_v, F_z, 0, 0, qm, f_last, f_hold, f_on)
     st = fk_kernel(p_model, qm, xprev, False, xe)  # estimator reset: cold-start FK, at rest on the reference
     if st != OK:
         latch_external(sup_state, SUP_ESTIMATOR_FAILED, 0.0, np.nan)
@@ -153,6 +173,8 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
             xdr[c] = Xdr[k, c]
             xddr[c] = Xddr[k, c]
         quantize(enc, quantum, nz, qm)
+        if f_enc:
+            fault_reading(F_i, F_v, F_z, k + 1, k, qm, f_last, f_hold, f_on)
         for i in range(n):
             L_qm[k, i] = qm[i]
             L_q[k, i] = q[i]
@@ -189,7 +211,7 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
                     for j in range(L_int.shape[1]):
                         L_int[k, j] = cstate[j]
         for i in range(n):
-            qd_sup[i] = (qm[i] - qm_prev[i]) * inv_Ts
+            qd_sup[i] = (qm[i] - qm_prev[i]) / Ts  # simulate's (q_m - q_prev) / Ts, bit for bit (not x inv_Ts)
         if sup_state[0] != 0.0:
             for i in range(n):
                 u[i] = 0.0  # not read by a latched supervisor
@@ -200,15 +222,33 @@ def delta_closed_loop(elastic, p_true, e, R, p_model, kind, gains, cstate, Ts, n
         if code != 0 and stop_k < 0:
             stop_k = k
         if k == N - 1 or (stop_k >= 0 and k - stop_k >= hold_n):
-            return (LOOP_ESTOP if stop_k >= 0 else OK), k + 1, saturated
-        head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
+            return (LOOP_ESTOP if stop_k >= 0 else OK), k + 1, saturated, f_sat
+        if f_act:
+            f_sat = fault_command(F_i, F_v, k, delay, lim, tau_s, f_hist, f_hold0, f_cmd) or f_sat
+            head, sat = drive_command(f_cmd, lim, delay, queue, head, cmd)
+        else:
+            head, sat = drive_command(tau_s, lim, delay, queue, head, cmd)
         saturated = saturated or sat
+        if f_ip < F_pk.shape[0] and F_pk[f_ip] == k:  # set_payload: the new vectors, their outputs (and K)
+            for i in range(p_true.shape[0]):
+                p_true[i] = F_pp[f_ip, i]
+            for i in range(e.shape[0]):
+                e[i] = F_pe[f_ip, i]
+            f_ip += 1
+            _outputs(elastic, p_true, e, y, R, q, qd, xdd, K, Wp)
         st = _advance(elastic, p_true, e, y, cmd, ftab, Ts / nsub, nsub, K, yt, tau0, taus, R, Wp)
         if st == PLANT_OK:
             st = _outputs(elastic, p_true, e, y, R, q, qd, xdd, K, Wp)
         if st != PLANT_OK:
-            return st, k + 1, saturated
-    return OK, N, saturated
+            return st, k + 1, saturated, f_sat
+    return OK, N, saturated, f_sat
+
+
+def _vectors(plant):
+    """(p, e): the packed vectors the loop's plant kernels read (``set_payload`` replaces them): the
+    arm-side robot's and the elastic vector for the elastic plant, the robot's (or with a plate mount the
+    chain's) and the drive errors' for the rigid one."""
+    return (plant._pa, plant._e) if isinstance(plant, ElasticDeltaPlant) else (plant._p, plant._e)
 
 
 def simulate_delta(plant, observer, controller, reference, supervisor=None) -> Log:
@@ -221,10 +261,16 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
     filled; for the elastic plant q_true, qd_true are the arm's, q_meas the motor encoders'; with a plate
     mount, plant/structure.py, x_true, xd_true, xdd_true are the plate body's).
     The reference is checked as by ``simulate`` (ConfigError off the plant's control grid or
-    non-finite).
+    non-finite). A FaultyPlant around one of these plants runs its faults in the loop (plant/faults.py)
+    and gets its ``events``.
     """
-    if isinstance(plant, ElasticDeltaPlant) and plant._rigid is not None:
+    faulty = plant if isinstance(plant, FaultyPlant) else None
+    if faulty is None and isinstance(plant, ElasticDeltaPlant) and plant._rigid is not None:
         return simulate_delta(plant._rigid, observer, controller, reference, supervisor)  # the rigid plant itself
+    if faulty is not None:
+        plant = faulty.inner
+        if isinstance(plant, ElasticDeltaPlant) and plant._rigid is not None:
+            plant = plant._rigid  # the rigid plant itself; the wrapper resets and re-payloads it through the elastic
     if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)):
         raise TypeError(f"simulate_delta runs a DeltaFamilyPlant or an ElasticDeltaPlant, not {type(plant).__name__}")
     elastic = isinstance(plant, ElasticDeltaPlant)
@@ -235,7 +281,7 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
         raise ConfigError(f"reference has {reference.q.shape[1]} joints, the plant {n}")
     if plant.actuator.delay_samples > 64:
         raise ValueError("delay_samples above 64 control periods is not supported")
-    plant.reset_cartesian(reference.x[0], reference.xd[0])
+    (plant if faulty is None else faulty).reset_cartesian(reference.x[0], reference.xd[0])  # (a payload at 0 first)
     controller.reset()
     enc = plant.encoder
     if enc.noise_counts > 0:
@@ -255,22 +301,28 @@ def simulate_delta(plant, observer, controller, reference, supervisor=None) -> L
     cstate = controller.state
     a = observer.params.smoothing(observer.Ts) if hasattr(observer, "params") else 0.0
     sup, sup_lim, sup_state, n_theta, lo, hi, hold_n = supervision_arguments(supervisor, plant, controller)
-    if elastic:
-        p, e, R = plant._pa, plant._e, plant._R
+    p, e = _vectors(plant)
+    R = plant._R if elastic else np.zeros((3, n))
+    if faulty is None:
+        F = PackedFaults.none(n, p, e)
     else:
-        p, e, R = plant._p, plant._e, np.zeros((3, n))  # _p: the robot's, or with a plate mount the chain's
-    code, n_steps, sat = delta_closed_loop(
+        F = faulty.pack(N, plant, _vectors)
+        if F.pay_k.size:
+            p, e = p.copy(), e.copy()  # the loop swaps the payload's vectors in place
+    code, n_steps, sat, f_sat = delta_closed_loop(
         elastic, p, e, R, controller.robot.p, controller.kind, controller._g, cstate, plant.Ts, plant.substeps,
         plant.actuator.current_loop_time_constant, plant.actuator.torque_limit, plant.actuator.delay_samples,
         enc.quantum, noise, a, plant.y, reference.x, reference.xd, reference.xdd, reference.q, reference.qd,
         reference.qdd, sup_lim, sup_state, n_theta, lo, hi, hold_n, log.q_meas, log.q_true, log.qd_true, log.x_true,
-        log.xd_true, log.xdd_true, log.x_est, log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int)
+        log.xd_true, log.xdd_true, log.x_est, log.xd_est, log.tau_cmd, log.tau_applied, log.work, L_int, *F.arrays())
     if n_int:
         (name,) = sig.keys()
         log.internals = {name: L_int}
     log.n_steps = int(n_steps)
-    log.saturated = bool(sat)
+    log.saturated = bool(sat or f_sat)
     plant.drives.saturated = bool(sat)
+    if faulty is not None:
+        faulty.finish_compiled(int(n_steps), int(n_steps) - (code in (0, LOOP_ESTOP)), bool(f_sat))
     if code < 10:
         if elastic:
             plant._status = code
