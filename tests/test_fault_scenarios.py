@@ -35,7 +35,6 @@ def test_lost_encoder_is_stopped_in_its_period_within_the_torque_limit():
         assert log.n_steps == round(e["time_s"] / Ts) + 1 + round(r.resolved.supervisor.hold_time / Ts)
 
 
-@pytest.mark.slow(reason="about 3 s on the 2-core machine")
 def test_payload_drop_the_adaptive_reconverges_the_feedforward_does_not():
     T = 0.42759  # r4-20g-payload's cycle time [s]
     r = _run("r4-payload-drop", "trajectory.cycles=3", f"plant.faults[0].start_s={0.3 + 1.5 * T:.4f}",

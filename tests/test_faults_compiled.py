@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from pkmlab.plant import elastic as E
 from pkmlab.plant.faults import FaultParams, FaultyPlant
 from pkmlab.scenarios import Scenario
 from pkmlab.simulation.closed_loop import Log, simulate
@@ -57,14 +58,15 @@ def built():
     return get
 
 
-def _both(b, ctl, faults, N, seed=3):
-    """(Python loop's log, its FaultyPlant, compiled loop's log, its FaultyPlant) over the first N periods."""
+def _both(b, ctl, faults, N, seed=3, make=None):
+    """(Python loop's log, its FaultyPlant, compiled loop's log, its FaultyPlant) over the first N periods;
+    the plant the scenario's, or ``make(b)``."""
     rc = next(c for c in b.resolved.controllers if c.name == ctl)
     ref = b.reference()
     ref = Reference(*(getattr(ref, f)[:N] for f in REF_FIELDS))
     out = []
     for compiled in (False, True):
-        fp = FaultyPlant(P.make_plant(b), faults, seed)
+        fp = FaultyPlant((make or P.make_plant)(b), faults, seed)
         obs, ctrl = P.make_observer(b, rc), P.make_controller(b, rc)
         loop = compiled_loop_for(fp, obs, ctrl) if compiled else simulate
         if not compiled and b.family == "delta":
@@ -76,8 +78,8 @@ def _both(b, ctl, faults, N, seed=3):
     return out
 
 
-def _check(b, ctl, N, faults, seed=3):
-    py, fp_py, co, fp_co = _both(b, ctl, faults, N, seed)
+def _check(b, ctl, N, faults, seed=3, make=None):
+    py, fp_py, co, fp_co = _both(b, ctl, faults, N, seed, make)
     _assert_same_log(py, co)
     assert fp_co.events == fp_py.events
     assert fp_co.saturated == fp_py.saturated and fp_co.n_steps == fp_py.n_steps
@@ -195,9 +197,8 @@ def _close(a, b, rel=1e-6) -> bool:
 
 @pytest.mark.parametrize("name, sets", [
     ("r4-encoder-fault", ("controllers.dual_space_ff.gains.k_ffc=0.7",)),
-    pytest.param("r4-payload-drop", ("trajectory.cycles=1", "plant.faults[0].start_s=0.5138",
-                                     "controllers.dual_space_ff.gains.k_ffc=0.756"),
-                 marks=pytest.mark.slow(reason="the Python loop's R4 runs: about 10 s")),
+    ("r4-payload-drop", ("trajectory.cycles=1", "plant.faults[0].start_s=0.5138",
+                         "controllers.dual_space_ff.gains.k_ffc=0.756")),
     ("par2-actuator-fault", ("trajectory.cycles=2",)),
 ])
 def test_the_builtin_fault_scenarios_run_compiled_with_the_python_loops_metrics(name, sets, monkeypatch):
@@ -229,3 +230,38 @@ def test_the_builtin_fault_scenarios_run_compiled_with_the_python_loops_metrics(
         for k, run in compiled.runs.items():
             _assert_same_log(run.log, same_start.runs[k].log)
             assert _same_value(run.metrics, same_start.runs[k].metrics), k
+
+
+@pytest.mark.parametrize("name, ctl, N", [PAR2, R4], ids=["par2", "r4"])
+def test_an_elastic_plant_of_rigid_setting_runs_its_rigid_plant_with_the_faults(built, name, ctl, N):
+    """``rigid = true``: the compiled loop integrates the rigid plant inside; the faults (a payload
+    change through the elastic plant's set_payload) are the Python loop's."""
+    b = built(name, True)
+    cls = E.ElasticPar2Plant if b.family == "five_bar" else E.ElasticDeltaPlant
+    res = b.resolved
+
+    def make(b):
+        plant = cls(b.true_robot, b.Ts, b.scenario.plant.substeps, res.actuator, res.encoder, b.scenario.protocol.seed,
+                    E.ElasticParams(rigid=True))
+        if res.passive_friction is not None:
+            plant = dataclasses.replace(plant, passive_friction=res.passive_friction)
+        return plant
+
+    assert make(b)._rigid is not None
+    n = b.model.n_joints
+    faults = [FaultParams("payload", **_win(b.Ts, 0), value=0.05), FaultParams("payload", **_win(b.Ts, 120), value=0.25),
+              FaultParams("encoder_stale", **_win(b.Ts, 50, 90), joint=n - 1),
+              FaultParams("actuator_gain", **_win(b.Ts, 60, 100), joint=0, value=0.6)]
+    _, fp = _check(b, ctl, N, faults, make=make)
+    assert fp.payload_kg == 0.25 and fp.inner.robot.params.payload_mass == 0.25
+
+
+@pytest.mark.parametrize("rigid", [True, False], ids=["rigid", "elastic"])
+def test_a_payload_change_on_a_plate_mount_swaps_the_plate_bodys_mass(built, rigid):
+    """With a plate mount the payload is on the plate body: its mass in the plant's extra vector (e) is
+    swapped with the robot's vector."""
+    b = built("r4-30g", rigid, "plant.structure.damping_ratio=0.03")
+    assert P.make_plant(b)._so  # the mount's offset in e
+    faults = [FaultParams("payload", **_win(Ts_R4, 100), value=0.3), FaultParams("payload", **_win(Ts_R4, 250), value=0.0),
+              FaultParams("encoder_noise", **_win(Ts_R4, 80, 300), joint=2, value=1e-5)]
+    _check(b, "dual_space_adaptive", 400, faults)

@@ -264,7 +264,7 @@ def make_plant(b: Built, seed: int | None = None, encoder=None, faults: bool = T
         if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant)):
             raise ConfigError(f"{sc.where}: plant.structure: not available on the {sc.plant.model} plant")
         plant = dataclasses.replace(plant, structure=res.structure)
-    # faults wrap the plant (and send the run to the Python loop); their noise has a seed of its own
+    # faults wrap the plant (the compiled loops apply them, plant/faults.py); their noise has a seed of its own
     return FaultyPlant(plant, res.faults, seed + 1) if res.faults and faults else plant
 
 
@@ -318,7 +318,7 @@ def _compiled(b: Built, rc: ResolvedController) -> bool:
     """Whether the run takes a compiled loop (built-in controller and estimator), for the estimate."""
     from ..scenarios import registry as R
 
-    return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator) and not b.resolved.faults  # faults: Python loop
+    return R.is_builtin(rc.kind) and R.is_builtin(rc.estimator)  # injected faults run compiled too
 
 
 class RunProgress(str):
