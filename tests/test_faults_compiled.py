@@ -128,8 +128,9 @@ def test_r4_each_fault_kind_compiled_is_the_python_loop_bitwise(built, rigid, ki
 
 def _combination(Ts, n):
     """Several kinds at once: from period 0 (a lost encoder, a delay spike, a payload at the reset),
-    overlapping on one joint (a spike and a noise burst, a gain under a delay spike), a second payload
-    change, a noise burst and a gain past the run's end (no end)."""
+    overlapping on one joint (a spike and a noise burst, a gain under a delay spike, a noise burst on a
+    lost encoder), two noise bursts at once (their draws interleaved), a second payload change, a noise
+    burst and a gain past the run's end (no end), a spike shorter than a period off the grid."""
     return [FaultParams("encoder_stale", **_win(Ts, 0, 40), joint=n - 1),
             FaultParams("delay_spike", **_win(Ts, 0, 12), value=5),
             FaultParams("payload", **_win(Ts, 0), value=0.1),
@@ -139,7 +140,9 @@ def _combination(Ts, n):
             FaultParams("delay_spike", **_win(Ts, 120, 124), value=64),
             FaultParams("payload", **_win(Ts, 170), value=0.0),
             FaultParams("actuator_gain", start_s=250 * Ts, joint=-1, value=0.9),
-            FaultParams("encoder_spike", start_s=1e-4 + 90 * Ts, end_s=2e-4 + 90 * Ts, joint=n - 1, value=3e-3)]
+            FaultParams("encoder_spike", start_s=1e-4 + 90 * Ts, end_s=2e-4 + 90 * Ts, joint=n - 1, value=3e-3),
+            FaultParams("encoder_noise", **_win(Ts, 100, 200), joint=n - 1, value=3e-4),  # draws interleaved
+            FaultParams("encoder_stale", **_win(Ts, 150, 170), joint=n - 1)]  # the noise added to the frozen reading
 
 
 @pytest.mark.parametrize("rigid", [True, False], ids=["rigid", "elastic"])
@@ -150,8 +153,8 @@ def test_several_fault_kinds_at_once_from_period_0_and_past_the_end(built, rigid
     n = b.model.n_joints
     py, fp = _check(b, ctl, N, _combination(b.Ts, n))
     assert py.ok
-    kinds = {(e["fault"], e["what"]) for e in fp.events}
-    assert ("encoder_noise", "started") in kinds and ("encoder_noise", "ended") not in kinds  # on past the end
+    burst = [e["what"] for e in fp.events if e["fault"] == "encoder_noise" and e["joint"] == 0]
+    assert burst == ["started"]  # on past the run's end
     assert fp.events[0]["fault"] == "payload" and fp.events[0]["time_s"] == 0.0
 
 
