@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from pkmlab.control.supervisor import Supervisor, SupervisorLimits
 from pkmlab.plant import elastic as E
 from pkmlab.plant.faults import FaultParams, FaultyPlant
 from pkmlab.scenarios import Scenario
@@ -58,9 +59,9 @@ def built():
     return get
 
 
-def _both(b, ctl, faults, N, seed=3, make=None):
+def _both(b, ctl, faults, N, seed=3, make=None, supervisor=None):
     """(Python loop's log, its FaultyPlant, compiled loop's log, its FaultyPlant) over the first N periods;
-    the plant the scenario's, or ``make(b)``."""
+    the plant the scenario's, or ``make(b)``; the supervisor the scenario's, or ``supervisor(b)``."""
     rc = next(c for c in b.resolved.controllers if c.name == ctl)
     ref = b.reference()
     ref = Reference(*(getattr(ref, f)[:N] for f in REF_FIELDS))
@@ -74,12 +75,12 @@ def _both(b, ctl, faults, N, seed=3, make=None):
             # roundoff); from the same start the two are equal bit for bit
             fp.reset = lambda q0, qd0=None, fp=fp: fp.reset_cartesian(ref.x[0], ref.xd[0])
         assert loop in ((simulate_par2, simulate_delta) if compiled else (simulate,))
-        out += [loop(fp, obs, ctrl, ref, supervisor=P.make_supervisor(b)), fp]
+        out += [loop(fp, obs, ctrl, ref, supervisor=(supervisor or P.make_supervisor)(b)), fp]
     return out
 
 
-def _check(b, ctl, N, faults, seed=3, make=None):
-    py, fp_py, co, fp_co = _both(b, ctl, faults, N, seed, make)
+def _check(b, ctl, N, faults, seed=3, make=None, supervisor=None):
+    py, fp_py, co, fp_co = _both(b, ctl, faults, N, seed, make, supervisor)
     _assert_same_log(py, co)
     assert fp_co.events == fp_py.events
     assert fp_co.saturated == fp_py.saturated and fp_co.n_steps == fp_py.n_steps
@@ -177,6 +178,23 @@ def test_a_stop_caused_by_a_fault_is_the_same_record(built):
     py, fp = _check(b, "pd", 300, faults)
     assert py.estop is not None and py.n_steps < 300
     assert [e["what"] for e in fp.events] == ["started", "started", "ended", "ended"]
+
+
+@pytest.mark.parametrize("name, ctl", [PAR2[:2], R4[:2]], ids=["par2", "r4"])
+def test_a_plant_failure_after_a_fault_ends_both_runs_alike(built, name, ctl):
+    """Lost drives under a 200 kg payload and a supervisor with only the torque limit: the plant fails
+    (non-finite state, or out of the workspace) in a step, which the events and n_steps count."""
+    b = built(name, True)
+    faults = [FaultParams("actuator_gain", **_win(b.Ts, 40), joint=-1, value=0.0),
+              FaultParams("payload", **_win(b.Ts, 50), value=200.0)]
+
+    def permissive(b):
+        lim = SupervisorLimits(torque_limit=b.resolved.actuator.torque_limit, joint_limits=(-100.0, 100.0))
+        return Supervisor(lim, b.model.n_joints, b.Ts)
+
+    py, fp = _check(b, ctl, 3000, faults, supervisor=permissive)
+    assert py.result.startswith("plant") or "then plant" in py.result
+    assert fp.n_steps == py.n_steps  # the last period was stepped (and failed)
 
 
 def test_a_fault_after_the_run_leaves_no_event(built):
