@@ -286,3 +286,21 @@ def test_a_payload_change_on_a_plate_mount_swaps_the_plate_bodys_mass(built, rig
     faults = [FaultParams("payload", **_win(Ts_R4, 100), value=0.3), FaultParams("payload", **_win(Ts_R4, 250), value=0.0),
               FaultParams("encoder_noise", **_win(Ts_R4, 80, 300), joint=2, value=1e-5)]
     _check(b, "dual_space_adaptive", 400, faults)
+
+
+@pytest.mark.parametrize("name, ctl, N", [PAR2, R4], ids=["par2", "r4"])
+def test_a_faulty_plant_run_twice_compiled_gives_the_same_run(built, name, ctl, N):
+    """reset restores the payload the plant had and the faults' state (the noise draws start again)."""
+    b = built(name, True)
+    rc = next(c for c in b.resolved.controllers if c.name == ctl)
+    ref = b.reference()
+    ref = Reference(*(getattr(ref, f)[:N] for f in REF_FIELDS))
+    fp = FaultyPlant(P.make_plant(b), _combination(b.Ts, b.model.n_joints), seed=5)
+    logs, events = [], []
+    for _ in range(2):
+        obs, ctrl = P.make_observer(b, rc), P.make_controller(b, rc)
+        logs.append(compiled_loop_for(fp, obs, ctrl)(fp, obs, ctrl, ref, supervisor=P.make_supervisor(b)))
+        events.append(list(fp.events))
+        assert fp.payload_kg == 0.0  # the last change applied (at period 170)
+    _assert_same_log(*logs)
+    assert events[0] == events[1] and events[0]
