@@ -42,13 +42,15 @@ simulated). ``reset`` restores the inner plant's payload to the one it had when 
 
 Compiled: a FaultyPlant around one of pkmlab's own plants (Par2Plant, ElasticPar2Plant,
 DeltaFamilyPlant, ElasticDeltaPlant) runs in that plant's compiled loop (``simulation/dispatch.py``),
-bit for bit the Python loop's run (tests/test_faults_compiled.py). ``pack`` gives the loop the faults
-as arrays (``PackedFaults``: kind code, grid window, joint, value; the noise bursts' draws made in
-advance from ``seed`` in the order ``measure`` makes them; each mid-run payload as the plant's packed
-vectors with that payload, swapped in by the loop at its period), the loop applies them where the
-methods above do (plant/fault_kernels.py), and ``finish_compiled`` writes ``events`` (and the
-wrapper's state) as the Python loop's run would have left them. Around any other plant the run
-takes the Python loop ``pkmlab.simulation.closed_loop.simulate``.
+bit for bit the Python loop's run (tests/test_faults_compiled.py; the Delta family's from the same
+start: ``simulate`` starts it from q_ref's FK, ``simulate_delta`` from x_ref, equal to roundoff).
+``pack`` gives the loop the faults as arrays (``PackedFaults``: kind code, grid window, joint, value;
+the noise bursts' draws made in advance from ``seed`` in the order ``measure`` makes them; each
+mid-run payload as the plant's packed vectors with that payload, swapped in by the loop at its
+period), the loop applies them where the methods above do (plant/fault_kernels.py), and
+``finish_compiled`` writes ``events`` (and the wrapper's state) as the Python loop's run would have
+left them. Around any other plant the run takes the Python loop
+``pkmlab.simulation.closed_loop.simulate``.
 """
 
 from __future__ import annotations
