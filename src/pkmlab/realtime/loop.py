@@ -79,6 +79,10 @@ DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority asked for (1-99): above the kernel's threaded interrupts (50)."""
 DEFAULT_SPIN_S = 200e-6
 """[s] the busy-spin at the end of each period (at most a quarter of the period)."""
+SPIN_WHOLE_PERIOD_S = 250e-6
+"""[s] a period this short or shorter is spun whole by default (no sleep): on the 2-core VM a
+time.sleep of tens of us wakes up late and the next period's first socket calls run on cold caches
+(a STATE's read took ~25 us after a sleep, ~5 us after a spin)."""
 DEFAULT_STALE_PERIODS = 10
 """stale_timeout_s = None: the watchdog trips after this many periods without a fresh sample."""
 DEFAULT_HOLD_S = 0.05
@@ -205,7 +209,8 @@ class ControlLoop:
 
     overrun_policy: "stop" (default: after ``max_consecutive_overruns`` overruns in a row, a
     supervised stop) or "continue" (count them and go on).
-    spin_s [s]: the last part of each period spent busy-spinning (default min(200 µs, T/4)).
+    spin_s [s]: the last part of each period spent busy-spinning (default min(200 µs, T/4); the whole
+    period when T <= 250 µs: a core is the loop's at such rates).
     realtime: ask for SCHED_FIFO (priority ``priority``) and pin the thread to ``cpu`` (default:
     the highest-numbered CPU it may run on); what was obtained is in LoopResult.scheduling.
     stale_timeout_s [s]: the watchdog: no fresh sample for longer than this (wall-clock time
@@ -255,8 +260,8 @@ class ControlLoop:
         self.overrun_policy = check_choice("ControlLoop", "overrun_policy", overrun_policy, OVERRUN_POLICIES)
         self.max_consecutive_overruns = check_int("ControlLoop", "max_consecutive_overruns",
                                                   max_consecutive_overruns, 1)
-        if spin_s is None:
-            spin_s = min(DEFAULT_SPIN_S, self.period_s / 4)
+        if spin_s is None:  # at 4 kHz and above the whole period: a sleep's wake-up and cold caches cost more
+            spin_s = self.period_s if self.period_s <= SPIN_WHOLE_PERIOD_S else min(DEFAULT_SPIN_S, self.period_s / 4)
         check_nonnegative("ControlLoop", "spin_s", spin_s, "s")
         if spin_s > self.period_s:
             raise fail("ControlLoop", "spin_s", f"at most the period ({fmt(self.period_s)} s)", spin_s)

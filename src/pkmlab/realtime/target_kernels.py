@@ -180,6 +180,17 @@ def seal(tx, end, ts, tsv) -> int:
     return end + 4
 
 
+@njit(cache=True, _nrt=False)
+def command(tx, pay, seq, echo, estop, tau) -> int:
+    """The COMMAND of ``protocol.encode_command`` in tx (pay: the float64 view of tx from byte 24),
+    header and payload, not the timestamp nor the CRC (``seal``); returns where the CRC goes."""
+    n = tau.shape[0]
+    _header(tx, P.COMMAND, seq, echo, P.F_ESTOP if estop else 0, n, n)
+    for i in range(n):
+        pay[i] = tau[i]
+    return _HDR + 8 * n
+
+
 # -- the STATE ------------------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")

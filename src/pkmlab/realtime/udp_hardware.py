@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import select
 import socket
+import sys
 import time
 from typing import Callable
 
@@ -25,6 +26,7 @@ import numpy as np
 from ..errors import PkmlabError
 from ..plant.base import STATUS_NAMES
 from . import protocol as P
+from . import target_kernels as TK
 from .address import RCVBUF, resolve_address
 from .interface import Sample
 from .lifecycle import ACTIVE, FAILURE, INACTIVE, SUCCESS, UNCONFIGURED, HardwareLifecycle
@@ -107,6 +109,20 @@ class UdpHardware(HardwareLifecycle):
         self._sent_at = np.zeros(1024)
         self._buf = bytearray(P.MAX_SIZE + 1)
         self._view = memoryview(self._buf)
+        # the compiled path (little-endian machines: the protocol's byte order): a datagram is parsed in
+        # place (target_kernels.parse into _hdr, the payload a float64 view), a COMMAND built in _tx
+        self._fast = sys.byteorder == "little"
+        self._rx = np.frombuffer(self._buf, np.uint8)
+        self._rxv = np.frombuffer(self._buf, np.float64, count=P.MAX_VALUES, offset=P.HEADER_SIZE)
+        self._rxts = np.frombuffer(self._buf, np.float64, count=1, offset=12)
+        self._hdr = np.zeros(6, np.int64)
+        self._vals = np.zeros(P.MAX_VALUES)  # the newest STATE's payload, kept past the next datagram
+        self._txb = bytearray(P.MIN_SIZE + 8 * self.n_joints)
+        self._tx = np.frombuffer(self._txb, np.uint8)
+        self._txp = np.frombuffer(self._txb, np.float64, count=self.n_joints, offset=P.HEADER_SIZE)
+        self._txts = np.frombuffer(self._txb, np.float64, count=1, offset=12)
+        self._txview = memoryview(self._txb)
+        self._ep = None
         self._same_clock = _is_loopback(self.address[0])  # the target's timestamps are on our clock
         self._age = _Ring(1 << 18)
 
@@ -190,6 +206,12 @@ class UdpHardware(HardwareLifecycle):
         sock.connect(self.address)  # the kernel drops datagrams from any other address
         sock.setblocking(False)
         self.sock = sock
+        if hasattr(select, "epoll"):  # a poll that says "nothing waiting" costs less than a recv that raises
+            self._ep = select.epoll(1)
+            self._ep.register(sock.fileno(), select.EPOLLIN)
+        if self._fast:  # the compiled functions loaded now, not in the loop's first period (milliseconds)
+            TK.seal(self._tx, TK.command(self._tx, self._txp, 0, 0, False, np.zeros(self.n_joints)), 0.0, self._txts)
+            TK.parse(self._rx, 0, self._hdr, self._rxv)
         self.stats = P.LinkStats()
         self.connected = self.session_estopped = False
         self.refused, self._refused_at, self.target_flags = 0, None, 0
@@ -205,6 +227,9 @@ class UdpHardware(HardwareLifecycle):
             for _ in range(2):
                 self._send(P.encode_bye(self._next_seq(), self._sample.seq if self._sample else 0, time.monotonic()))
         self.connected = False
+        if self._ep is not None:
+            self._ep.close()
+            self._ep = None
         try:
             self.sock.close()
         except OSError:  # pragma: no cover
@@ -293,6 +318,8 @@ class UdpHardware(HardwareLifecycle):
 
     def _drain(self) -> bool:
         """Handle the waiting datagrams; True if a new STATE came."""
+        if self._fast:
+            return self._drain_fast()
         got = None
         view = self._view
         for _ in range(self.max_drain):
@@ -337,6 +364,79 @@ class UdpHardware(HardwareLifecycle):
             self._age.add(time.monotonic() - got.timestamp)
         return True
 
+    def _drain_fast(self) -> bool:
+        """``_drain`` without a Message or a bytes object per datagram: each is parsed in place
+        (``target_kernels.parse``: ``protocol.decode``'s checks, in its order) and counted as
+        ``LinkStats.receive`` counts it; only the newest STATE becomes a Sample."""
+        ep, view, rx, hdr, vals, st = self._ep, self._view, self._rx, self._hdr, self._rxv, self.stats
+        sock, parse = self.sock, TK.parse
+        got = False
+        echo = 0
+        for _ in range(self.max_drain):
+            if ep is not None and not ep.poll(0):
+                break
+            try:
+                nbytes = sock.recv_into(view)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                self._refusal()
+                continue
+            except OSError:
+                continue
+            st.received += 1
+            code = parse(rx, nbytes, hdr, vals)
+            if code != P.OK:
+                st.count_malformed(code)
+                continue
+            st.valid += 1
+            if st.sequence(int(hdr[1])) != P._SEQ_NEW:
+                continue
+            now = time.monotonic()
+            self.last_rx = now
+            typ = hdr[0]
+            if typ == P.STATE:
+                if hdr[4] != self.n_joints and self.connected:
+                    st.count_malformed(P.BAD_PAYLOAD)
+                    continue
+                flags, echo = int(hdr[3]), int(hdr[2])
+                self.target_flags |= flags
+                e = echo % 1024
+                if echo and self._sent_at[e] > 0:  # the first STATE that answers a COMMAND
+                    st.add_latency(now - self._sent_at[e])
+                    self._sent_at[e] = 0.0
+                nv = int(hdr[5])
+                self._vals[:nv] = vals[:nv]  # the next datagram overwrites the buffer
+                got = (float(self._rxts[0]), int(hdr[1]), flags, int(hdr[4]), nv)
+            elif typ == P.BYE:
+                flags = int(hdr[3])
+                reason, status = flags & 0xFF, flags >> 8
+                self.bye = {"reason": P.BYE_REASONS.get(reason, f"reason {reason}"), "plant_status": status,
+                            "plant_status_name": STATUS_NAMES.get(status) if reason == P.BYE_PLANT_FAULT else None}
+        if not got:
+            return False
+        ts, seq, flags, n, nv = got
+        if self._last_cmd:
+            behind = (self._last_cmd - echo) % P.SEQ_MOD
+            if 0 < behind < P.SEQ_MOD // 2:  # it does not answer the newest COMMAND yet
+                st.late += 1
+        v = self._vals
+        self._target_period = float(v[1])
+        truth = None
+        if flags & P.TRUTH:  # as Message.truth: one new array, the dict's arrays views of it
+            d = P._state_dim(n, nv, flags)
+            o = 2 + n
+            arr = v[o:nv].copy()
+            truth = {"t": float(v[0]), "q": arr[0:n], "qd": arr[n:2 * n], "tau": arr[2 * n:3 * n],
+                     "u": arr[3 * n:4 * n], "x": arr[4 * n:4 * n + d], "xdd": arr[4 * n + d:4 * n + 2 * d],
+                     "work": float(v[o + 4 * n + 2 * d])}
+            if flags & P.TRUTH_XD:
+                truth["xd"] = arr[4 * n + 2 * d + 1:4 * n + 3 * d + 1]
+        self._sample = Sample(ts, v[2:2 + n].copy(), seq, True, truth)
+        if self._same_clock:
+            self._age.add(time.monotonic() - ts)
+        return True
+
     # -- HardwareInterface (while ACTIVE)
     def read(self) -> Sample:
         if self._drain():
@@ -355,7 +455,12 @@ class UdpHardware(HardwareLifecycle):
         now = time.monotonic()
         self._sent_at[seq % 1024] = now
         self._last_cmd = seq
-        self._send(P.encode_command(seq, self._sample.seq if self._sample is not None else 0, now, tau))
+        echo = self._sample.seq if self._sample is not None else 0
+        if self._fast and type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (self.n_joints,):
+            end = TK.command(self._tx, self._txp, seq, echo, False, tau)  # encode_command's bytes, in place
+            self._send(self._txview[:TK.seal(self._tx, end, now, self._txts)])
+        else:
+            self._send(P.encode_command(seq, echo, now, tau))
 
     # -- diagnosis
     @property
