@@ -64,9 +64,10 @@ SOAK_TARGETS = {"on_time": 0.999, "exec_p99_s": 50e-6, "jitter_p99_s": 20e-6, "r
 the tracking RMSE's relative distance to the simulation's."""
 
 
-def soak_verdict(r: dict) -> dict:
+def soak_verdict(r: dict, judged=None) -> dict:
     """Each of SOAK_TARGETS measured on a soak's result (``realtime.soak.soak``) and whether it holds,
-    plus "stopped" (the run did not finish): {name: {"value", "target", "holds"}}."""
+    plus "finished" (the run ended without a stop): {name: {"value", "target", "holds"}}. ``judged``:
+    the names held to their target (default all; the others report their value with holds None)."""
     t = r["timing"]
     n = max(int(t["periods_run"]), 1)
     on_time = 1.0 - t["overruns"] / n
@@ -76,13 +77,18 @@ def soak_verdict(r: dict) -> dict:
         a, b = r["metrics"]["target"][rm[0]], r["metrics"]["simulation"][rm[0]]
         rel = abs(a - b) / abs(b) if a is not None and b else None
     T = SOAK_TARGETS
-    return {"finished": {"value": r["result"], "target": "ok", "holds": r["result"] == "ok"},
+    v = {"finished": {"value": r["result"], "target": "ok", "holds": r["result"] == "ok"},
             "on_time": {"value": on_time, "target": T["on_time"], "holds": on_time >= T["on_time"]},
             "exec_p99_s": {"value": t["exec_time_s"]["p99"], "target": T["exec_p99_s"],
                            "holds": t["exec_time_s"]["p99"] <= T["exec_p99_s"]},
             "jitter_p99_s": {"value": t["start_jitter_s"]["p99"], "target": T["jitter_p99_s"],
                              "holds": t["start_jitter_s"]["p99"] <= T["jitter_p99_s"]},
             "rmse_rel": {"value": rel, "target": T["rmse_rel"], "holds": rel is not None and rel <= T["rmse_rel"]}}
+    if judged is not None:
+        for name, d in v.items():
+            if name not in judged:
+                d["holds"] = None
+    return v
 
 
 def _bench_realtime(json_path: Path | None, seconds: float, r4_seconds: float = 60.0) -> None:
@@ -95,13 +101,14 @@ def _bench_realtime(json_path: Path | None, seconds: float, r4_seconds: float = 
             _fail(ValueError(f"{name} {v!r}: expected a duration in (0, 3600] s"))
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "soaks": []}
     with _run_errors():
-        for label, kw in ((f"r4-30g, adaptive, 10 kHz, {r4_seconds:g} s",
-                           dict(scenario="r4-30g", controller="dual_space_adaptive", seconds=r4_seconds)),
-                          (f"par2-20g, Dual Mode, 2 kHz, {seconds:g} s",
-                           dict(scenario="par2-20g", controller="dual_mode", seconds=seconds))):
+        # issue 18: R4 held to every target; PAR2 to no stop, its figures reported
+        for label, kw, judged in ((f"r4-30g, adaptive, 10 kHz, {r4_seconds:g} s",
+                                   dict(scenario="r4-30g", controller="dual_space_adaptive", seconds=r4_seconds), None),
+                                  (f"par2-20g, Dual Mode, 2 kHz, {seconds:g} s",
+                                   dict(scenario="par2-20g", controller="dual_mode", seconds=seconds), ("finished",))):
             err.print(f"soak: {label} ...", highlight=False)
             r = soak(**kw)
-            r["verdict"] = soak_verdict(r)
+            r["verdict"] = soak_verdict(r, judged)
             res["soaks"].append(r)
             _print_soak(r)
     if json_path is not None:
@@ -140,9 +147,11 @@ def _print_soak(r: dict) -> None:
             if name == "rmse_rel":
                 return f"RMSE vs simulation {'-' if x is None else f'{100 * x:.2f} %'} (<= {100 * d['target']:.0f} %)"
             return f"{name} {x}"
-        bad = [show(k, d) for k, d in v.items() if not d["holds"]]
-        out.print("    verdict: " + ("every target holds" if not bad else "misses " + "; ".join(bad)) +
-                  " (" + "; ".join(show(k, d) for k, d in v.items() if d["holds"]) + ")", highlight=False)
+        bad = [show(k, d) for k, d in v.items() if d["holds"] is False]
+        ok = [show(k, d) for k, d in v.items() if d["holds"]]
+        info = [show(k, d) for k, d in v.items() if d["holds"] is None]
+        out.print("    verdict: " + ("every target judged holds" if not bad else "misses " + "; ".join(bad)) +
+                  " (" + "; ".join(ok) + ")" + (f"; reported: {'; '.join(info)}" if info else ""), highlight=False)
 
 
 def _print_bench(res: dict) -> None:

@@ -96,15 +96,21 @@ def _target_side(path: Path) -> dict | None:
             "compiled_period": rep.get("compiled_period"), "scheduling": rep.get("scheduling")}
 
 
+CHUNK_S = 100.0
+"""[s] a soak longer than this runs as back-to-back sessions of whole cycles of at most this long against
+the same target process (a scenario's trajectory is sampled whole: PAR2's at most 120 s)."""
+
+
 def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: float = 60.0, out_dir=None,
          overrun_policy: str = "continue", sets=(), watchdog_ms: float = 50.0) -> dict:
     """Run ``controller`` of ``scenario`` against the virtual target for about ``seconds`` of
     trajectory (whole cycles) and in simulation; returns {"scenario", "controller", "cycles",
-    "result", "estop", "timing", "link", "scheduling", "target" (the target's own work per period and
-    wake-up lateness [us], ``_target_side``), "metrics": {"target": ..., "simulation": ...}}.
+    "result", "estop", "timing", "link", "scheduling", "metrics": {"target": ..., "simulation": ...}}.
     ``out_dir``: the run folder of the real-time run (a temporary one if None). The overrun policy is
     "continue" by default: a soak measures the overruns (the default of a run, "stop", would end it at
-    the first burst of them)."""
+    the first burst of them). Longer than CHUNK_S: sessions of at most CHUNK_S back to back on one
+    target, the first stop ending the soak; "chunks" then lists each, the timing sums the counts and
+    takes the worst percentiles, and "metrics" holds the worst chunk's tracking."""
     from ..studies import pipeline as PL
     from ..scenarios import Scenario
     from .target_run import run_against_target
@@ -112,29 +118,71 @@ def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: flo
     sc = Scenario.builtin(scenario) if not str(scenario).endswith(".toml") else Scenario.from_toml(scenario)
     sc = sc.override(list(sets))
     cycle_s = getattr(PL.build(sc).cycle, "cycle_time", None)
-    extra = []
+    n_chunks, extra = 1, []
     if cycle_s:
-        extra = [f"trajectory.cycles={max(1, math.ceil(seconds / cycle_s))}"]
+        total = max(1, math.ceil(seconds / cycle_s))
+        per = max(1, min(total, int(CHUNK_S // cycle_s)))
+        n_chunks = math.ceil(total / per)
+        extra = [f"trajectory.cycles={per}"]
     sets = list(sets) + extra
+    chunks = []
     with tempfile.TemporaryDirectory(prefix="pkmlab-soak-") as tmp:
         folder = Path(tmp)
-        out = Path(out_dir) if out_dir is not None else folder / "run"
         proc, err, port = _start_target(str(scenario), sets, watchdog_ms, folder)
         try:
-            res = run_against_target(str(scenario), f"127.0.0.1:{port}", out, sets=sets, controller=controller,
-                                     force=out_dir is not None, overrun_policy=overrun_policy,
-                                     watchdog_s=watchdog_ms / 1e3)
+            for i in range(n_chunks):
+                out = Path(out_dir) / f"session-{i + 1}" if out_dir is not None and n_chunks > 1 else \
+                    Path(out_dir) if out_dir is not None else folder / f"run-{i + 1}"
+                res = run_against_target(str(scenario), f"127.0.0.1:{port}", out, sets=sets, controller=controller,
+                                         force=out_dir is not None, overrun_policy=overrun_policy,
+                                         watchdog_s=watchdog_ms / 1e3, rehearse_s=None if i == 0 else 0.0)
+                import json
+
+                metrics = json.loads((out / "metrics.json").read_text())["controllers"][controller]
+                chunks.append((res["runs"][controller], metrics))
+                if res["runs"][controller]["result"] != "ok":
+                    break
         finally:
             _stop_target(proc, err)
-        import json
-
-        metrics = json.loads((out / "metrics.json").read_text())["controllers"][controller]
-        target = _target_side(folder / "target-counters.json")
     sim = PL.run(sc.override(sets))
     sim_m = sim.runs[controller].metrics
-    r = res["runs"][controller]
-    return {"scenario": str(scenario), "controller": controller, "cycles": int(extra[0].split("=")[1]) if extra else None,
-            "result": r["result"], "estop": r.get("estop"), "timing": r["timing"], "link": r["link"],
-            "scheduling": r["scheduling"], "target": target,
-            "metrics": {"target": {k: metrics.get(k) for k in TRACKED if k in metrics},
-                        "simulation": {k: sim_m.get(k) for k in TRACKED if k in sim_m}}}
+    r, metrics = chunks[0] if len(chunks) == 1 else _worst(chunks, sim_m)
+    out = {"scenario": str(scenario), "controller": controller,
+           "cycles": int(extra[0].split("=")[1]) * len(chunks) if extra else None,
+           "result": r["result"], "estop": r.get("estop"), "timing": r["timing"], "link": r["link"],
+           "scheduling": r["scheduling"],
+           "metrics": {"target": {k: metrics.get(k) for k in TRACKED if k in metrics},
+                       "simulation": {k: sim_m.get(k) for k in TRACKED if k in sim_m}}}
+    if len(chunks) > 1 or n_chunks > 1:
+        out["chunks"] = [{"result": c["result"], "timing": c["timing"]} for c, _ in chunks]
+        out["sessions_planned"] = n_chunks
+    return out
+
+
+def _worst(chunks: list, sim_m: dict) -> tuple[dict, dict]:
+    """One run record of back-to-back sessions: counts summed, percentiles and maxima the worst, the
+    first failure's result (else ok), the link counters summed; the metrics of the session whose RMSE
+    is farthest from the simulation's."""
+    runs = [c for c, _ in chunks]
+    first_bad = next((c for c in runs if c["result"] != "ok"), runs[-1])
+    t = {k: v for k, v in runs[0]["timing"].items()}
+    for key in ("periods_run", "overruns", "stale_samples"):
+        t[key] = sum(c["timing"][key] for c in runs)
+    t["max_consecutive_overruns"] = max(c["timing"]["max_consecutive_overruns"] for c in runs)
+    for key in ("exec_time_s", "start_jitter_s", "period_deviation_s"):
+        t[key] = {q: max((c["timing"][key][q] for c in runs if c["timing"][key][q] is not None), default=None)
+                  for q in runs[0]["timing"][key]}
+        if "min" in t[key]:
+            t[key]["min"] = min(c["timing"][key]["min"] for c in runs)
+    for key in ("samples_logged", "samples_lost", "wall_time_s"):
+        t[key] = sum(c["timing"][key] or 0 for c in runs)
+    rate = [c["timing"]["achieved_rate_hz"] for c in runs if c["timing"]["achieved_rate_hz"] is not None]
+    t["achieved_rate_hz"] = min(rate) if rate else None
+    link = dict(runs[0]["link"])
+    for key, v in link.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and all(
+                isinstance(c["link"].get(key), (int, float)) for c in runs):
+            link[key] = sum(c["link"][key] for c in runs)
+    rm = next((k for k in ("rmse_mm", "rmse_deg") if sim_m.get(k)), None)
+    metrics = max((m for _, m in chunks), key=lambda m: abs(m.get(rm, 0.0) - sim_m[rm]) if rm else 0.0)
+    return dict(first_bad, timing=t, link=link), metrics
