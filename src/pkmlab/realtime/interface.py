@@ -54,7 +54,8 @@ class HardwareInterface(Protocol):
         """The newest encoder sample; never blocks for longer than a small fraction of a period."""
 
     def write(self, tau: np.ndarray) -> None:
-        """Send the torques [N.m] (n_joints,) to the drives; never blocks."""
+        """Send the torques [N.m] (n_joints,) to the drives; never blocks. The array is the loop's,
+        rewritten every period: copy it to keep it past the call."""
 
     def estop(self) -> None:
         """Emergency stop: the drives stop applying torque (and stay stopped)."""
