@@ -105,10 +105,11 @@ def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: flo
          overrun_policy: str = "continue", sets=(), watchdog_ms: float = 50.0) -> dict:
     """Run ``controller`` of ``scenario`` against the virtual target for about ``seconds`` of
     trajectory (whole cycles) and in simulation; returns {"scenario", "controller", "cycles",
-    "result", "estop", "timing", "link", "scheduling", "metrics": {"target": ..., "simulation": ...}}.
-    ``out_dir``: the run folder of the real-time run (a temporary one if None). The overrun policy is
-    "continue" by default: a soak measures the overruns (the default of a run, "stop", would end it at
-    the first burst of them). Longer than CHUNK_S: sessions of at most CHUNK_S back to back on one
+    "result", "estop", "timing", "link", "scheduling", "target" (the target's own work per period and
+    wake-up lateness [us], ``_target_side``, over every session), "metrics": {"target": ...,
+    "simulation": ...}}. ``out_dir``: the run folder of the real-time run (a temporary one if None).
+    The overrun policy is "continue" by default: a soak measures the overruns (the default of a run,
+    "stop", would end it at the first burst of them). Longer than CHUNK_S: sessions of at most CHUNK_S back to back on one
     target, the first stop ending the soak; "chunks" then lists each, the timing sums the counts and
     takes the worst percentiles, and "metrics" holds the worst chunk's tracking."""
     from ..studies import pipeline as PL
@@ -144,13 +145,14 @@ def soak(scenario: str = "par2-20g", controller: str = "dual_mode", seconds: flo
                     break
         finally:
             _stop_target(proc, err)
+        target = _target_side(folder / "target-counters.json")  # written at the target's exit
     sim = PL.run(sc.override(sets))
     sim_m = sim.runs[controller].metrics
     r, metrics = chunks[0] if len(chunks) == 1 else _worst(chunks, sim_m)
     out = {"scenario": str(scenario), "controller": controller,
            "cycles": int(extra[0].split("=")[1]) * len(chunks) if extra else None,
            "result": r["result"], "estop": r.get("estop"), "timing": r["timing"], "link": r["link"],
-           "scheduling": r["scheduling"],
+           "scheduling": r["scheduling"], "target": target,
            "metrics": {"target": {k: metrics.get(k) for k in TRACKED if k in metrics},
                        "simulation": {k: sim_m.get(k) for k in TRACKED if k in sim_m}}}
     if len(chunks) > 1 or n_chunks > 1:
