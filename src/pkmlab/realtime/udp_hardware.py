@@ -316,6 +316,19 @@ class UdpHardware(HardwareLifecycle):
         return (f"no answer from a target at udp://{host}:{port} within {timeout:g} s: {where}; start one with "
                 f"{serve} and wait for its 'serving' line, or give --connect-timeout more seconds")
 
+    def _recv(self, sock, view) -> int | None:
+        """One datagram into ``view``: its size; None when nothing waits (the drain ends); -1 when the
+        read failed (the port-unreachable of an earlier datagram counted; the drain goes on)."""
+        try:
+            return sock.recv_into(view)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except ConnectionRefusedError:
+            self._refusal()
+            return -1
+        except OSError:
+            return -1
+
     def _drain(self) -> bool:
         """Handle the waiting datagrams; True if a new STATE came."""
         if self._fast:
@@ -323,14 +336,10 @@ class UdpHardware(HardwareLifecycle):
         got = None
         view = self._view
         for _ in range(self.max_drain):
-            try:
-                nbytes = self.sock.recv_into(view)
-            except (BlockingIOError, InterruptedError):
+            nbytes = self._recv(self.sock, view)
+            if nbytes is None:
                 break
-            except ConnectionRefusedError:
-                self._refusal()
-                continue
-            except OSError:
+            if nbytes < 0:
                 continue
             msg = self.stats.receive(view[:nbytes])
             if msg is None:
@@ -375,14 +384,10 @@ class UdpHardware(HardwareLifecycle):
         for _ in range(self.max_drain):
             if ep is not None and not ep.poll(0):
                 break
-            try:
-                nbytes = sock.recv_into(view)
-            except (BlockingIOError, InterruptedError):
+            nbytes = self._recv(sock, view)
+            if nbytes is None:
                 break
-            except ConnectionRefusedError:
-                self._refusal()
-                continue
-            except OSError:
+            if nbytes < 0:
                 continue
             st.received += 1
             code = parse(rx, nbytes, hdr, vals)
