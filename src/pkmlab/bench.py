@@ -167,13 +167,11 @@ REALTIME_STEP_CASES = (("r4/dual_space_adaptive", "r4-30g", "dual_space_adaptive
 def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
     """One ControlLoop period of observer + controller + supervisor + the ring-log row, from Python, per
     case of REALTIME_STEP_CASES [us]: the compiled step (``realtime.step.CompiledStep``, one call) and,
-    measured alternately in the same run, the Python calls ControlLoop makes without it (the blocks'
-    methods, ``supervised_estimates``, ``Supervisor.step`` and the row's column writes). The encoder
-    readings are a closed-loop run's, replayed along its reference; p50 / p99 of each, and their ratio."""
-    from .control.supervisor import supervised_estimates
-    from .realtime.ringlog import RingLog
-    from .realtime.step import CompiledStep, reset_blocks
-    from .simulation.closed_loop import RefSample, default_supervisor, simulate
+    measured alternately in the same run, the Python calls ControlLoop makes without it
+    (``realtime.step.period_times``). The encoder readings are a closed-loop run's, replayed along its
+    reference; p50 / p99 of each, and their ratio."""
+    from .realtime.step import period_times
+    from .simulation.closed_loop import default_supervisor, simulate
     from .studies.pipeline import build, make_controller, make_observer, make_plant
     from .studies.runs import scenario_of
 
@@ -182,69 +180,17 @@ def bench_realtime_step(periods: int = 4000, repeats: int = 3) -> dict:
         b = build(scenario_of(scenario))
         rc = next(c for c in b.resolved.controllers if c.name == name)
         r = b.reference()
-        m = min(len(r), periods)
         plant, obs, ctrl = make_plant(b), make_observer(b, rc), make_controller(b, rc)
         sup = default_supervisor(plant)
-        qs = [np.ascontiguousarray(q) for q in simulate(plant, obs, ctrl, r, supervisor=sup).q_meas[:m]]
-        cart = bool(getattr(obs, "cartesian", False))
-        n = qs[0].shape[0]
-        sig = {k: int(np.size(v)) for k, v in ctrl.signals().items()}
-        ring = RingLog.for_loop(n, m, cartesian=cart, m=r.x.shape[1], internals=sig)
-        refs = [RefSample(r.x[k], r.xd[k], r.xdd[k], r.q[k], r.qd[k], r.qdd[k]) for k in range(m)]
-        A = ring.arrays
-        zeros = np.zeros(n)
-
-        def start():
-            reset_blocks(obs, ctrl, sup, qs[0], r.qd[0])
-            ring.pushed = 0
-            return qs[0].copy()
-
-        def python_pass():
-            q_prev = start()
-            ts = np.empty(m)
-            for k in range(m):
-                q = qs[k]
-                t0 = time.perf_counter_ns()
-                est = obs.update(q)
-                qd = np.zeros(n) if cart else est
-                c = ctrl.step(q, est, refs[k])
-                est_b = supervised_estimates(ctrl)
-                th, bd = (None, None) if est_b is None else (est_b[0], est_b[1:])
-                tau = sup.step(r.t[k], q, qd, r.q[k], c if c is not None else zeros, th, bd,
-                               est[:3] if cart else None)
-                q_prev[:] = q
-                i = ring.claim()
-                A["q_meas"][i] = q
-                if cart:
-                    A["x_est"][i] = est[:3]
-                    A["xd_est"][i] = est[3:]
-                else:
-                    A["qd_est"][i] = est
-                A["qd_sup"][i] = qd
-                A["tau_cmd"][i] = c
-                A["tau_out"][i] = tau
-                for key, v in ctrl.signals().items():
-                    A[key][i] = v
-                ts[k] = time.perf_counter_ns() - t0
-            return ts / 1000.0
-
-        def compiled_pass():
-            q_prev = start()
-            step = CompiledStep.build(obs, ctrl, sup, r, ring, q_prev, cart)
-            ts = np.empty(m)
-            for k in range(m):
-                q = qs[k]
-                t0 = time.perf_counter_ns()
-                step(True, r.t[k], k, q, ring.claim())
-                ts[k] = time.perf_counter_ns() - t0
-            return ts / 1000.0
-
+        readings = simulate(plant, obs, ctrl, r, supervisor=sup).q_meas
         res = {"python": [], "compiled": []}
-        for rep in range(repeats + 1):
-            for key, f in (("python", python_pass), ("compiled", compiled_pass)):
-                ts = f()
-                if rep:  # the first pass warms up
-                    res[key].append((float(np.percentile(ts, 50)), float(np.percentile(ts, 99))))
+        m = 0
+        for _ in range(repeats):
+            for key in ("python", "compiled"):
+                ts, _ = period_times(obs, ctrl, sup, r, periods, compiled=key == "compiled", readings=readings)
+                ts = ts * 1e6
+                m = ts.size
+                res[key].append((float(np.percentile(ts, 50)), float(np.percentile(ts, 99))))
         row = {"periods": m * repeats}
         for key, v in res.items():
             p50, p99 = [x[0] for x in v], [x[1] for x in v]

@@ -225,15 +225,14 @@ class CompiledStep:
                 ct = (CTRL_DUAL_MODE, controller._g, controller._a_nom, controller.theta)
                 th, lo, hi = controller.supervised_estimates()
                 sig, name = SIG_A_HAT, "a_hat"
-            head = (o._inv_Ts, *ob, *ct, getattr(controller, "Ts", sup.Ts), controller._tau, r.q, r.qd, r.qdd, *sup_args, th, lo, hi,
-                    sup._tau_prev, tau, _NONE, zeros, sig)
+            head = (o._inv_Ts, *ob, *ct, getattr(controller, "Ts", sup.Ts), controller._tau, r.q, r.qd, r.qdd,
+                    *sup_args, th, lo, hi, sup._tau_prev, tau, _NONE, zeros, sig)
             tail = (A["q_meas"], A["qd_est"], A["qd_sup"], A["tau_cmd"], A["tau_out"],
                     A[name] if name is not None else np.zeros((1, 1)))
             step = CompiledStep(par2_step, head, tail)
         else:
             return None
         step.q_prev, step.qd_diff, step.tau = q_prev, qd_diff, tau
-        step.family = "delta" if step._kernel is delta_step else "five_bar"
         return step
 
     def __call__(self, run: bool, t_k: float, j: int, q: np.ndarray, i: int) -> bool:
@@ -261,52 +260,74 @@ def reset_blocks(observer, controller, supervisor: Supervisor, q0: np.ndarray, q
     observer.reset(np.array(q0, dtype=float), qd0)
 
 
-def time_step(observer, controller, supervisor: Supervisor, reference, periods: int = 1000) -> dict:
-    """How long one ControlLoop period of these blocks takes here [s], hardware excluded: the compiled
-    step (pkmlab's own blocks) or the blocks' Python calls (observer ``update``, controller ``step``,
-    ``Supervisor.step``), replayed along ``reference``'s first ``periods`` joint angles after one
-    warm-up pass. The blocks are reset before and after. Returns {"p50", "p99", "max", "compiled",
-    "periods"}."""
+def period_times(observer, controller, supervisor: Supervisor, reference, periods: int = 1000, compiled: bool = True,
+                 readings: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """Per-period times [s] of one ControlLoop period of these blocks, hardware excluded, measured after
+    one warm-up pass: the compiled step (``compiled`` and pkmlab's own blocks), else the Python calls
+    ControlLoop makes (observer ``update``, controller ``step``, ``supervised_estimates``,
+    ``Supervisor.step`` and the log row's column writes). The encoder readings are ``readings`` (N, n)
+    [rad] (default: the reference's q_d), replayed along ``reference``'s first ``periods`` rows. The
+    blocks are reset before and after. Returns (the times, whether the compiled step ran)."""
     from ..control.supervisor import supervised_estimates
     from ..simulation.closed_loop import RefSample
     from .ringlog import RingLog
 
     r = reference
     m = int(max(2, min(len(r), periods)))
+    src = r.q if readings is None else readings
+    qs = [np.ascontiguousarray(src[k], dtype=np.float64) for k in range(m)]
     cart = bool(getattr(observer, "cartesian", False))
+    x_for_sup = cart and r.x.shape[1] == 3
     n = supervisor.n
-    qs = [np.ascontiguousarray(r.q[k], dtype=np.float64) for k in range(m)]
-
-    def reset():
-        reset_blocks(observer, controller, supervisor, qs[0], r.qd[0])
-
-    reset()
+    reset_blocks(observer, controller, supervisor, qs[0], r.qd[0])
     sig = {k: int(np.size(v)) for k, v in controller.signals().items()}
     ring = RingLog.for_loop(n, m, cartesian=cart, m=r.x.shape[1], internals=sig)
-    step = CompiledStep.build(observer, controller, supervisor, r, ring, qs[0].copy(), cart and r.x.shape[1] == 3)
-    refs = None if step is not None else [RefSample(r.x[k], r.xd[k], r.xdd[k], r.q[k], r.qd[k], r.qdd[k])
-                                          for k in range(m)]
+    A = ring.arrays
     zeros = np.zeros(n)
+    refs = None
     ts = np.empty(m)
     clock = time.perf_counter
-    for rep in range(2):  # the first pass loads every compiled function
-        reset()
-        if step is not None:
-            step = CompiledStep.build(observer, controller, supervisor, r, ring, qs[0].copy(),
-                                      cart and r.x.shape[1] == 3)
+    step = None
+    for _ in range(2):  # the first pass loads every compiled function
+        reset_blocks(observer, controller, supervisor, qs[0], r.qd[0])  # (the blocks' arrays may be new ones)
+        ring.pushed = 0
+        step = CompiledStep.build(observer, controller, supervisor, r, ring, qs[0].copy(), x_for_sup) \
+            if compiled else None
+        if step is None and refs is None:
+            refs = [RefSample(r.x[k], r.xd[k], r.xdd[k], r.q[k], r.qd[k], r.qdd[k]) for k in range(m)]
         for k in range(m):
             q = qs[k]
             t0 = clock()
             if step is not None:
-                step(True, float(r.t[k]), k, q, k)
+                step(True, float(r.t[k]), k, q, ring.claim())
             else:
                 est = observer.update(q)
+                qd = zeros if cart else est
                 u = controller.step(q, est, refs[k])
                 est_b = supervised_estimates(controller)
                 th, bd = (None, None) if est_b is None else (est_b[0], est_b[1:])
-                supervisor.step(float(r.t[k]), q, zeros if cart else est, r.q[k], u, th, bd,
-                                est[:3] if cart and r.x.shape[1] == 3 else None)
+                tau = supervisor.step(float(r.t[k]), q, qd, r.q[k], zeros if u is None else u, th, bd,
+                                      est[:3] if x_for_sup else None)
+                i = ring.claim()
+                A["q_meas"][i] = q
+                if cart:
+                    A["x_est"][i] = est[:3]
+                    A["xd_est"][i] = est[3:]
+                else:
+                    A["qd_est"][i] = est
+                A["qd_sup"][i] = qd
+                A["tau_cmd"][i] = u
+                A["tau_out"][i] = tau
+                for key, v in controller.signals().items():
+                    A[key][i] = v
             ts[k] = clock() - t0
-    reset()
+    reset_blocks(observer, controller, supervisor, qs[0], r.qd[0])
+    return ts, step is not None
+
+
+def time_step(observer, controller, supervisor: Supervisor, reference, periods: int = 1000) -> dict:
+    """``period_times`` of these blocks (compiled where they are pkmlab's own) as {"p50", "p99", "max"
+    [s], "compiled", "periods"}."""
+    ts, compiled = period_times(observer, controller, supervisor, reference, periods)
     return {"p50": float(np.percentile(ts, 50)), "p99": float(np.percentile(ts, 99)), "max": float(ts.max()),
-            "compiled": step is not None, "periods": m}
+            "compiled": compiled, "periods": int(ts.size)}
