@@ -424,13 +424,13 @@ class ControlLoop:
                         flags = FLAG_STALE
                         if has_fault and fault_seen is None:
                             fault_seen = user_hw.fault
+                    run = False  # the blocks run this period: not stopped, and no watchdog on a stale sample
+                    if not sup.stopped:
+                        if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
+                            sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
+                        else:
+                            run = True
                     if cstep is not None:  # pkmlab's own blocks: one compiled call (realtime/step.py)
-                        run = False
-                        if not sup.stopped:
-                            if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
-                                sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
-                            else:
-                                run = True
                         if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (n,) \
                                 or not q.flags.c_contiguous:
                             q = np.ascontiguousarray(q, dtype=np.float64).reshape(n)
@@ -441,26 +441,23 @@ class ControlLoop:
                         qd_diff *= inv_Ts
                         qd_sup = qd_diff
                         u = est = x_est = None
-                        if not sup.stopped:
-                            if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
-                                sup.trigger(SUP_WATCHDOG, t_k, start - last_fresh)
-                            elif isfinite(q):  # a non-finite reading is the supervisor's to catch
-                                est = obs.update(q)
-                                ok = True
-                                if cartesian:
-                                    ok = isfinite(est)
-                                    if x_for_sup:
-                                        x_est = est[:m]
+                        if run and isfinite(q):  # a non-finite reading is the supervisor's to catch
+                            est = obs.update(q)
+                            ok = True
+                            if cartesian:
+                                ok = isfinite(est)
+                                if x_for_sup:
+                                    x_est = est[:m]
+                            else:
+                                qd_sup = est
+                            if not ok:
+                                sup.trigger(SUP_ESTIMATOR_FAILED, t_k)
+                            else:
+                                c = ctrl.step(q, est, RefSample(rx[j], rxd[j], rxdd[j], rq[j], rqd[j], rqdd[j]))
+                                if getattr(ctrl, "status", 0) != 0:
+                                    sup.trigger(SUP_CONTROLLER_FAILED, t_k)
                                 else:
-                                    qd_sup = est
-                                if not ok:
-                                    sup.trigger(SUP_ESTIMATOR_FAILED, t_k)
-                                else:
-                                    c = ctrl.step(q, est, RefSample(rx[j], rxd[j], rxdd[j], rq[j], rqd[j], rqdd[j]))
-                                    if getattr(ctrl, "status", 0) != 0:
-                                        sup.trigger(SUP_CONTROLLER_FAILED, t_k)
-                                    else:
-                                        u = c
+                                    u = c
                         if sup.stopped:
                             qd_sup = qd_diff  # the observer is not trusted (nor run) once stopped
                         est_b = supervised_estimates(ctrl)
