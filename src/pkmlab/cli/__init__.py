@@ -7,6 +7,7 @@ run``), in the order ``pkmlab --help`` lists them:
 - ``studies``: sweep, tune, gains, calibrate;
 - ``robot``: robot;
 - ``bench``: bench;
+- ``identify``: dynamics, design, modes (``identify_dynamics``, ``identify_design``), as the ``identify`` group;
 - ``target``: the virtual target robot (``pkmlab.realtime.cli``), as the ``target`` group.
 
 How a command ends (the ``error:`` line, exit codes 2, 130, 143) lives below them, in
@@ -25,7 +26,9 @@ from rich.markup import escape
 
 from ..errors import PkmlabError
 from ..exits import err, out
+from . import identify_design, identify_dynamics  # noqa: F401 - their commands join identify_app
 from .bench import bench_app
+from .identify import identify_app
 from .robot import robot_app
 from .runs import runs_app
 from .studies import studies_app
@@ -57,6 +60,10 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 for _group in (runs_app, studies_app, robot_app, bench_app):
     app.add_typer(_group)
+
+
+app.add_typer(identify_app, name="identify", help="A robot's own parameters from its own logs: dynamics "
+              "(closed-chain IDIM), design (exciting trajectories), modes (FRF and modal fit).")
 
 
 def _mount_target() -> None:
