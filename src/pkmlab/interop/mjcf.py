@@ -43,6 +43,10 @@ mechanism (plant/elastic.py)."""
 LUMPED_LINK_MASS_RATIO = 1e-9
 """The lumped model's links carry this fraction of M_f (taken off the two halves): MuJoCo needs a body with
 mass, and at 1e-9 the accelerations change by ~1e-10 relative (docs/mujoco.md)."""
+SIM_LINK_MASS_RATIO = 1e-2
+"""The lumped model's links' share of M_f when MuJoCo integrates it: its soft closures drift as 1 / the links'
+mass (PAR2 over 20 ms: 1.7 mm at 1e-9, 5e-9 m at 1e-3, 5e-10 m at 1e-2); at 1e-2 the plant differs from the
+lumped model by that fraction of the rods' mass spread along them instead of at their ends (docs/mujoco.md)."""
 ROD_AXIAL_INERTIA_RATIO = 1e-3
 """A thin rod has no inertia about its own axis; MuJoCo needs one: this fraction of the transverse one. Exact
 anyway: the rods start without spin, and nothing turns them about their axis (every force on a rod acts on its
@@ -144,9 +148,11 @@ def legs(robot, x_ref=None) -> list[Leg]:
     return out
 
 
-def inertias(robot, fidelity: str, transmission: Transmission | None = None) -> Inertias:
+def inertias(robot, fidelity: str, transmission: Transmission | None = None,
+             link_mass_ratio: float = LUMPED_LINK_MASS_RATIO) -> Inertias:
     """The numbers of ``Inertias`` for ``robot`` at ``fidelity`` (``transmission``: the elastic one, default
-    the robot's nominal ``ElasticParams().resolve``). ExportError where no rigid body has them (an arm whose
+    the robot's nominal ``ElasticParams().resolve``; ``link_mass_ratio``: a lumped model's links' share of
+    M_f). ExportError where no rigid body has them (an arm whose
     inertia about its pivot is below that of its own mass at c_a L)."""
     pr = robot.params
     kind = robot_kind(robot)
@@ -168,7 +174,7 @@ def inertias(robot, fidelity: str, transmission: Transmission | None = None) -> 
     ij = rotor + arm_i - jm  # on the arm's hinge: what the rotor J_m leaves (arm_side_robot)
     rod, elbow = mf, 0.0
     if fidelity == "lumped" or kind == "five_bar":  # H2: half of M_f at the elbow, half on the plate
-        rod = LUMPED_LINK_MASS_RATIO * mf
+        rod = link_mass_ratio * mf
         elbow = 0.5 * (mf - rod)
         plate += 0.5 * (mf - rod) * (pr.n_legs if kind == "delta" else 2)
     com = pr.arm_com_ratio * pr.arm_length
@@ -194,11 +200,14 @@ def _full(I: np.ndarray) -> str:
 
 
 def mjcf(robot, fidelity: str | None = None, *, transmission: Transmission | None = None, torque_limit: float = 127.0,
-         x_ref=None, coulomb: str = "frictionloss", timestep: float = TIMESTEP, name: str | None = None) -> str:
+         x_ref=None, coulomb: str = "frictionloss", timestep: float = TIMESTEP, name: str | None = None,
+         link_mass_ratio: float = LUMPED_LINK_MASS_RATIO) -> str:
     """The MJCF text of ``robot`` (DeltaFamily or Par2, its params' payload on the plate) at ``fidelity``
     (default ``default_fidelity``), the motors limited to +-``torque_limit`` [N m], drawn at ``x_ref``
     (default ``reference_pose``). ``coulomb``: "frictionloss" (MuJoCo's dry friction f_d on the motor
-    joints) or "none". See the module docstring for the tree. Loads in plain MuJoCo."""
+    joints) or "none". ``link_mass_ratio``: the lumped model's links' share of M_f (``LUMPED_LINK_MASS_RATIO``
+    for the exact solve; MuJoCo's own integrator needs more, ``SIM_LINK_MASS_RATIO``). See the module
+    docstring for the tree. Loads in plain MuJoCo."""
     fidelity = check_fidelity(robot, fidelity or default_fidelity(robot))
     if coulomb not in ("frictionloss", "none"):
         raise ExportError(f"coulomb: expected frictionloss or none, got {coulomb!r}")
@@ -206,7 +215,7 @@ def mjcf(robot, fidelity: str | None = None, *, transmission: Transmission | Non
         raise ExportError(f"torque_limit: expected a finite value > 0 N m, got {torque_limit!r}")
     kind = robot_kind(robot)
     pr = robot.params
-    inr = inertias(robot, fidelity, transmission)
+    inr = inertias(robot, fidelity, transmission, link_mass_ratio)
     lg = legs(robot, x_ref)
     x_ref = reference_pose(robot) if x_ref is None else np.asarray(x_ref, float)
     xr = x_ref if kind == "delta" else np.array([x_ref[0], 0.0, x_ref[1]])
@@ -293,4 +302,4 @@ def mjcf(robot, fidelity: str | None = None, *, transmission: Transmission | Non
 
 
 __all__ = ["FIDELITIES", "ExportError", "mjcf", "legs", "inertias", "default_fidelity", "check_fidelity",
-           "robot_kind", "TIMESTEP", "SOLREF", "SOLIMP"]
+           "robot_kind", "SIM_LINK_MASS_RATIO", "LUMPED_LINK_MASS_RATIO", "TIMESTEP", "SOLREF", "SOLIMP"]
