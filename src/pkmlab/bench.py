@@ -18,6 +18,11 @@ Measured (each a median over repeats, with its spread, since shared machines are
                       robot control steps per second and the speed-up
   reproduce_s         `pkmlab reproduce` in a fresh process: cold (empty numba cache, so every
                       kernel compiles) and warm (cache filled)
+  mujoco              the same scenario (r4-30g's adaptive, without the passive joints' friction the
+                      MuJoCo plant does not model) on pkmlab's plant and on the MuJoCo plant
+                      (plant/mujoco_plant.py), per 10 kHz period: the plant's step alone (the same
+                      commands replayed, p50 and p99) and the whole closed loop (pkmlab's compiled,
+                      MuJoCo's in the Python loop)
 """
 
 from __future__ import annotations
@@ -481,6 +486,61 @@ def bench_supervisor_soak(n_inputs: int = 1_000_000, n_joints: int = 4, seed: in
             "outputs_outside_limits": bad_out, "nonfinite_inputs_missed": missed, "stops": stops}
 
 
+def without_passive_friction(sc):
+    """The scenario without its [plant.passive_friction] table (what the MuJoCo plant does not model)."""
+    from .scenarios.schema import Scenario
+
+    d = sc.to_dict()
+    d["plant"].pop("passive_friction", None)
+    return Scenario.from_dict(d, sc.where, sc.folder)
+
+
+def bench_mujoco_plant(scenario: str = "r4-30g", controller: str = "dual_space_adaptive", periods: int = 2000,
+                       repeats: int = 3, loop: bool = True) -> dict:
+    """Per control period [us], pkmlab's plant (the scenario's ``plant.model``) beside the MuJoCo plant
+    (``plant.model = "mujoco"``, the same [plant.params]): each plant's ``step`` on the first ``periods``
+    commands of pkmlab's closed loop (p50, p99 over ``repeats`` passes), and with ``loop`` the whole closed
+    loop once each (pkmlab's compiled loop, the MuJoCo plant in the Python loop)."""
+    from .scenarios.schema import load
+    from .studies.pipeline import build, closed_loop, make_plant
+    from .studies.runs import scenario_of
+
+    sc = without_passive_friction(load(scenario))
+    b = build(scenario_of(sc))
+    d = sc.to_dict()
+    d["plant"]["model"] = "mujoco"
+    from .scenarios.schema import Scenario
+
+    bm = build(scenario_of(Scenario.from_dict(d, sc.where, sc.folder)))
+    rc = next(c for c in b.resolved.controllers if c.name == controller)
+    b.reference()
+    log = closed_loop(b, rc)  # the commands to replay (and the compiled kernels loaded)
+    cmds = log.tau_cmd[:min(periods, log.n_steps - 1)]
+    out = {"scenario": scenario, "controller": controller, "plant": sc.plant.model, "Ts_s": b.Ts,
+           "periods": int(len(cmds))}
+    for label, bb in (("pkmlab", b), ("mujoco", bm)):
+        times = []
+        for _ in range(repeats):
+            plant = make_plant(bb)
+            plant.reset(log.q_true[0], np.zeros(plant.n_joints))
+            for u in cmds:
+                t0 = time.perf_counter()
+                plant.step(u)
+                times.append(time.perf_counter() - t0)
+        t = 1e6 * np.asarray(times)
+        out[f"{label}_step_us"] = {"p50": float(np.percentile(t, 50)), "p99": float(np.percentile(t, 99))}
+        if label == "mujoco":
+            out["mujoco_steps_per_period"] = int(plant.steps)
+    if loop:
+        for label, bb in (("pkmlab", b), ("mujoco", bm)):
+            bb.reference()
+            t0 = time.perf_counter()
+            lg = closed_loop(bb, next(c for c in bb.resolved.controllers if c.name == controller))
+            out[f"{label}_loop_us_per_period"] = 1e6 * (time.perf_counter() - t0) / lg.n_steps
+    out["step_ratio"] = out["mujoco_step_us"]["p50"] / out["pkmlab_step_us"]["p50"]
+    return out
+
+
 def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), progress=None, baseline=None) -> dict:
     tick = progress or (lambda label: None)
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
@@ -504,6 +564,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "supervisor" in parts:
         tick("supervisor soak (10^6 inputs)")
         res["supervisor_soak"] = bench_supervisor_soak()
+    if "mujoco" in parts:
+        tick("the MuJoCo plant beside pkmlab's")
+        res["mujoco"] = bench_mujoco_plant()
     if "reproduce" in parts:
         tick("reproduce (cold, then warm)")
         res["reproduce_s"] = bench_reproduce()

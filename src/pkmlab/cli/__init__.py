@@ -7,6 +7,7 @@ run``), in the order ``pkmlab --help`` lists them:
 - ``studies``: sweep, tune, gains, calibrate;
 - ``robot``: robot;
 - ``bench``: bench;
+- ``interop``: export, validate (MuJoCo, URDF);
 - ``identify``: dynamics, design, modes (``identify_dynamics``, ``identify_design``), as the ``identify`` group;
 - ``target``: the virtual target robot (``pkmlab.realtime.cli``), as the ``target`` group.
 
@@ -29,6 +30,7 @@ from ..exits import err, out
 from . import identify_design, identify_dynamics  # noqa: F401 - their commands join identify_app
 from .bench import bench_app
 from .identify import identify_app
+from .interop import interop_app
 from .robot import robot_app
 from .runs import runs_app
 from .studies import studies_app
@@ -58,7 +60,7 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
     pass
 
 
-for _group in (runs_app, studies_app, robot_app, bench_app):
+for _group in (runs_app, studies_app, robot_app, bench_app, interop_app):
     app.add_typer(_group)
 
 

@@ -33,7 +33,7 @@ def bench(
 
     if realtime:
         return _bench_realtime(json_path, seconds, r4_seconds)
-    parts = ("closed_loop", "controller_step", "realtime_step", "target_period", "batch", "supervisor") + \
+    parts = ("closed_loop", "controller_step", "realtime_step", "target_period", "batch", "supervisor", "mujoco") + \
         (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
@@ -192,6 +192,16 @@ def _print_bench(res: dict) -> None:
             t.add_row(f"{name}, {1e-3 / r['period_s']:g} kHz", f"{c['work']['p50']:.1f}", f"{c['work']['p99']:.1f}",
                       f"{c['socket']['p50']:.1f}", f"{c['own']['p50']:.1f}", f"{p['work']['p50']:.1f}",
                       f"{p['work']['p99']:.1f}", f"x{r['ratio_p50']:.1f}")
+        out.print(t)
+    if "mujoco" in res:
+        r = res["mujoco"]
+        t = Table(title=f"{r['scenario']} ({r['controller']}) on pkmlab's {r['plant']} plant and on MuJoCo, per "
+                  f"{1e-3 / r['Ts_s']:g} kHz period [us] (MuJoCo: {r['mujoco_steps_per_period']} steps a period)")
+        for c in ("plant", "step p50", "step p99", "closed loop / period"):
+            t.add_column(c)
+        for label, loop in (("pkmlab", "compiled"), ("mujoco", "Python loop")):
+            s, lp = r[f"{label}_step_us"], r.get(f"{label}_loop_us_per_period")
+            t.add_row(label, f"{s['p50']:.1f}", f"{s['p99']:.1f}", "-" if lp is None else f"{lp:.1f} ({loop})")
         out.print(t)
     if "batch" in res:
         b = res["batch"]

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .mjcf import Leg, legs, robot_kind
 
@@ -45,6 +44,7 @@ class Layout:
     rod_body: np.ndarray
     plate_body: int
     rod_site: np.ndarray
+    plate_site: np.ndarray
 
     @classmethod
     def of(cls, model, robot, x_ref) -> "Layout":
@@ -68,19 +68,42 @@ class Layout:
                    adr(elbows, "q"), adr(elbows, "v"), adr(plate, "q"), adr(plate, "v"),
                    np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"rod_{i}") for i in range(n)]),
                    mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plate"),
-                   np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"rod_end_{i}") for i in range(n)]))
+                   np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"rod_end_{i}") for i in range(n)]),
+                   np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"plate_att_{i}") for i in range(n)]))
 
     @property
     def elastic(self) -> bool:
         return bool(self.twist_q[0] >= 0)
 
 
-def _minimal_rotation(a: np.ndarray, b: np.ndarray) -> Rotation:
-    """The rotation of smallest angle taking the unit a to the unit b."""
-    ax = np.cross(a, b)
-    s = float(np.linalg.norm(ax))
-    ang = math.atan2(s, float(a @ b))
-    return Rotation.from_rotvec(ax / s * ang) if s > 1e-300 else Rotation.identity()
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _quat(axis, angle: float) -> np.ndarray:
+    """The unit quaternion (w, x, y, z) of a rotation by ``angle`` [rad] about the unit ``axis``."""
+    q = np.empty(4)
+    mujoco.mju_axisAngle2Quat(q, np.asarray(axis, float), float(angle))
+    return q
+
+
+def _minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The quaternion of the rotation of smallest angle taking the unit a to the unit b."""
+    ax = _cross(a, b)
+    s = math.sqrt(float(ax @ ax))
+    if s < 1e-300:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return _quat(ax / s, math.atan2(s, float(a @ b)))
+
+
+def _rotate(q, v) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, float), q)
+    return out
+
+
+def _conj(q) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 def set_state(lay: Layout, data, x, xd, q, qd, theta=None, thetad=None) -> None:
@@ -96,35 +119,41 @@ def set_state(lay: Layout, data, x, xd, q, qd, theta=None, thetad=None) -> None:
         data.qvel[lay.plate_v[j]] = (xd3 if lay.kind == "delta" else xd3[[0, 2]])[j]
     th = q if theta is None else theta
     thd = qd if thetad is None else thetad
+    ez = np.array([0.0, 0.0, 1.0])
     for i, leg in enumerate(lay.legs):
         data.qpos[lay.motor_q[i]] = th[i]
         data.qvel[lay.motor_v[i]] = thd[i]
         if lay.elastic:
             data.qpos[lay.twist_q[i]] = q[i] - th[i]
             data.qvel[lay.twist_v[i]] = qd[i] - thd[i]
-        L = float(np.linalg.norm(leg.elbow - leg.pivot))
-        # the radial direction u_i = w_i x e_z and the arm at q: B = A + L (cos q u - sin q e_z)
-        radial = np.cross(leg.axis, [0.0, 0.0, 1.0])
-        ez = np.array([0.0, 0.0, 1.0])
-        B = leg.pivot + L * (math.cos(q[i]) * radial - math.sin(q[i]) * ez)
-        t = L * (-math.sin(q[i]) * radial - math.cos(q[i]) * ez)
-        C = x3 + (leg.attach - xr3)
-        r = C - B
+        L = math.sqrt(float((leg.elbow - leg.pivot) @ (leg.elbow - leg.pivot)))
+        radial = _cross(leg.axis, ez)  # u_i = w_i x e_z; the arm at q: B = A + L (cos q u - sin q e_z)
+        c, sn = math.cos(q[i]), math.sin(q[i])
+        B = leg.pivot + L * (c * radial - sn * ez)
+        t = L * (-sn * radial - c * ez)
+        r = x3 + (leg.attach - xr3) - B
         rd = xd3 - t * qd[i]
-        w_rod = np.cross(r, rd) / float(r @ r)
-        R_arm = Rotation.from_rotvec(leg.axis * (q[i] - leg.q_ref))
-        d_ref = (leg.attach - leg.elbow) / np.linalg.norm(leg.attach - leg.elbow)
-        R_rod = _minimal_rotation(d_ref, r / np.linalg.norm(r))
-        w_rel = w_rod - leg.axis * qd[i]
+        w_rel = _cross(r, rd) / float(r @ r) - leg.axis * qd[i]  # the rod's (no spin) less the arm's
+        q_arm = _quat(leg.axis, q[i] - leg.q_ref)
+        d_ref = leg.attach - leg.elbow
+        d_ref = d_ref / math.sqrt(float(d_ref @ d_ref))
+        d = r / math.sqrt(float(r @ r))
         if lay.kind == "delta":
-            xyzw = (R_arm.inv() * R_rod).as_quat()
-            data.qpos[lay.elbow_q[i]:lay.elbow_q[i] + 4] = (xyzw[3], xyzw[0], xyzw[1], xyzw[2])
-            data.qvel[lay.elbow_v[i]:lay.elbow_v[i] + 3] = R_rod.inv().apply(w_rel)  # the child's frame
+            q_rod = _minimal_rotation(d_ref, d)
+            ball = np.empty(4)
+            mujoco.mju_mulQuat(ball, _conj(q_arm), q_rod)
+            data.qpos[lay.elbow_q[i]:lay.elbow_q[i] + 4] = ball
+            data.qvel[lay.elbow_v[i]:lay.elbow_v[i] + 3] = _rotate(_conj(q_rod), w_rel)  # the child's frame
         else:
-            a = R_arm.apply(d_ref)
-            b = r / np.linalg.norm(r)
-            data.qpos[lay.elbow_q[i]] = math.atan2(float(np.cross(a, b)[1]), float(a @ b))
+            a = _rotate(q_arm, d_ref)
+            data.qpos[lay.elbow_q[i]] = math.atan2(float(_cross(a, d)[1]), float(a @ d))
             data.qvel[lay.elbow_v[i]] = w_rel[1]
+
+
+def closure_residuals(data, lay: Layout) -> np.ndarray:
+    """The loop closures' residuals (n, 3) [m]: each rod's end minus its plate point (after mj_forward or
+    mj_step's kinematics)."""
+    return data.site_xpos[lay.rod_site] - data.site_xpos[lay.plate_site]
 
 
 def closure_jacobians(model, data, lay: Layout):
@@ -143,8 +172,7 @@ def closure_jacobians(model, data, lay: Layout):
         mujoco.mj_jacDot(model, data, jdp, None, p_rod, lay.plate_body)
         J[3 * i:3 * i + 3] = jr - jp
         Jdv[3 * i:3 * i + 3] = (jdr - jdp) @ data.qvel
-        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"plate_att_{i}")
-        g[3 * i:3 * i + 3] = p_rod - data.site_xpos[site]
+        g[3 * i:3 * i + 3] = p_rod - data.site_xpos[lay.plate_site[i]]
     return J, Jdv, g
 
 

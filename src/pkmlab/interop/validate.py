@@ -30,7 +30,7 @@ from ..plant.elastic import ElasticDeltaPlant, ElasticPar2Plant
 from ..plant.elastic_parts import reference_pose
 from ..robots.delta_family import DeltaFamily
 from .mjcf import TIMESTEP, LUMPED_LINK_MASS_RATIO, SIM_LINK_MASS_RATIO, ExportError, check_fidelity, mjcf, robot_kind
-from .mjstate import Layout, closure_jacobians, exact_acceleration, set_state
+from .mjstate import Layout, closure_residuals, exact_acceleration, set_state
 
 ACCEL_TOL = 1e-9
 """Largest relative acceleration error accepted (the issue's acceptance; measured ~1e-14, docs/mujoco.md)."""
@@ -247,9 +247,9 @@ def drift_run(robot, fidelity: str, duration: float, seed: int = 0, transmission
         mujoco.mj_forward(m, d)
         p0 = float((d.qfrc_actuator + d.qfrc_damper) @ d.qvel)
         mujoco.mj_step(m, d)
-        mujoco.mj_forward(m, d)  # the end of the step under the same command
+        mujoco.mj_forward(m, d)  # the step's end under the same command: the trapezoid's second point
         work += 0.5 * (p0 + float((d.qfrc_actuator + d.qfrc_damper) @ d.qvel)) * dt
-        worst = max(worst, float(np.max(np.abs(closure_jacobians(m, d, lay)[2]))))
+        worst = max(worst, float(np.max(np.abs(closure_residuals(d, lay)))))
     e1 = float(d.energy[0] + d.energy[1])
     exchanged = max(abs(work), abs(e1 - e0), 1e-300)
     return worst, abs(e1 - e0 - work) / exchanged, steps

@@ -166,11 +166,11 @@ class MujocoPlant(DrivenPlant):
         return self.status
 
     def _check(self) -> int:
-        from ..interop.mjstate import closure_jacobians
+        from ..interop.mjstate import closure_residuals
 
         if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
             return PLANT_NONFINITE
-        g = closure_jacobians(self.model, self.data, self.layout)[2]
+        g = closure_residuals(self.data, self.layout)
         self.closure_drift = max(self.closure_drift, float(np.max(np.abs(g))))
         return PLANT_OK if self.closure_drift <= CLOSURE_LIMIT else PLANT_LEFT_WORKSPACE
 
