@@ -13,8 +13,10 @@ first-order current loop (its closed form averaged over each MuJoCo step: the st
 drive errors (torque-constant error, cogging: ``drive_torque`` at the motor angle), the encoders
 (``read_encoders``, on the motor joints) and the faults (``FaultyPlant`` wraps this plant like any other).
 The joints' friction: f_v as MuJoCo's joint damping on the motor joints, f_d tanh(v / v_s) as a joint
-torque held over each step. Not modelled (refused by the scenario's checks): the passive joints' friction
-(``[plant.passive_friction]``), play and the plate mount. The run's loop-closure drift (``closure_drift``) and
+torque held over each step. The passive joints' friction of the Delta family (``[plant.passive_friction]``):
+pkmlab's generalised force on the plate coordinates (``passive_friction_force``, the same virtual power
+as its joint torques) applied to the plate's slides, held over each step. Not modelled (refused by the
+scenario's checks): the five-bar's passive friction, play and the plate mount. The run's loop-closure drift (``closure_drift``) and
 energy balance (``energy``) are kept.
 """
 
@@ -36,6 +38,7 @@ from .elastic import ElasticPlantState
 from .elastic_params import ElasticParams
 from .elastic_parts import reference_pose
 from .hardware import ActuatorParams, Drives, EncoderParams, check_timing, read_encoders
+from .passive_friction import PassiveFrictionParams, checked, passive_friction_force_kernel
 
 CLOSURE_LIMIT = 1e-4
 """[m] a loop-closure residual above this stops the run (PLANT_LEFT_WORKSPACE): the soft constraints gave way
@@ -54,6 +57,7 @@ class MujocoPlant(DrivenPlant):
     encoder: EncoderParams = field(default_factory=r4_encoder)
     seed: int = 0
     elastic: ElasticParams = field(default_factory=ElasticParams)
+    passive_friction: PassiveFrictionParams | None = None
 
     def __post_init__(self):
         import mujoco  # only this plant needs it
@@ -66,6 +70,16 @@ class MujocoPlant(DrivenPlant):
         self._delta = isinstance(self.robot, DeltaFamily)
         self.n_joints = self.robot.n_joints if self._delta else 2
         self.n_dof = 3 if self._delta else 2
+        pf = checked(self, self.passive_friction)
+        self._pf = pf if pf is not None and pf.active else None
+        if self._pf is not None and not self._delta:
+            raise ConfigError("MujocoPlant.passive_friction: not available on the five-bar's MuJoCo plant (the "
+                              "Delta family's only)")
+        if self._pf is not None:  # ``passive_friction_force``'s kernel with its vector and scratch, once
+            from ..robots.delta_family import leg_scratch
+
+            self._pf_vector = self._pf.vector()
+            self._pf_scratch = (np.empty(6), leg_scratch(self.n_joints), np.empty(3))
         self.transmission = None if self.elastic.is_rigid else self.elastic.check_against(self.robot)
         self.fidelity = "elastic" if self.transmission is not None else ("rods" if self._delta else "lumped")
         self.steps = max(int(self.substeps), math.ceil(self.Ts / TIMESTEP - 1e-9))
@@ -152,14 +166,22 @@ class MujocoPlant(DrivenPlant):
             tm = np.array([drive_torque(self._e, 0, n, i, tau[i], th[i]) for i in range(n)]) if self._errors else tau
             fr = fd * np.tanh(v / vs)
             d.qfrc_applied[lay.motor_v] = -fr
+            lp = 0.0
+            if self._pf is not None:  # the passive joints' friction on the plate coordinates, held over the step
+                sv, W, Q = self._pf_scratch
+                sv[0:3] = d.qpos[lay.plate_q]
+                sv[3:6] = d.qvel[lay.plate_v]
+                lp = -passive_friction_force_kernel(self.robot.p, self._pf_vector, sv, W, Q)
+                d.qfrc_applied[lay.plate_v] = Q
             d.ctrl[:] = tm
             p0 = float(tm @ v)
-            l0 = float(fr @ v) - float(d.qfrc_damper @ d.qvel)
+            l0 = float(fr @ v) - float(d.qfrc_damper @ d.qvel) + lp
             mj.mj_step(m, d)
             mj.mj_forward(m, d)  # the step's end (its outputs, the trapezoid's second point)
             v1 = d.qvel[lay.motor_v]
             self.work += 0.5 * dt * (p0 + float(tm @ v1))
-            self.loss += 0.5 * dt * (l0 + float(fr @ v1) - float(d.qfrc_damper @ d.qvel))
+            l1 = -float(d.qfrc_applied[lay.plate_v] @ d.qvel[lay.plate_v]) if self._pf is not None else 0.0
+            self.loss += 0.5 * dt * (l0 + float(fr @ v1) - float(d.qfrc_damper @ d.qvel) + l1)
         self.tau = tau_end
         self.t += self.Ts
         self.status = self._check()
@@ -225,7 +247,7 @@ class MujocoPlant(DrivenPlant):
         self._mj.mj_forward(self.model, self.data)
 
 
-def _build(robot, Ts, nsub, act, enc, seed, params):
+def _build(robot, Ts, nsub, act, enc, seed, params):  # [plant.passive_friction]: pipeline.make_plant replaces it
     return MujocoPlant(robot, Ts, nsub, act, enc, seed, params if params is not None else ElasticParams())
 
 

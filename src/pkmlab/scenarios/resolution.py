@@ -257,7 +257,8 @@ def _step_params(s: StepSpec, path: str, family: str) -> None:
             R.estimator(family, e, f"{path}.estimators[{j}]")
 
 
-PASSIVE_FRICTION_PLANTS = (("delta", "rigid"), ("delta", "elastic"), ("five_bar", "rigid"), ("five_bar", "elastic"))
+PASSIVE_FRICTION_PLANTS = (("delta", "rigid"), ("delta", "elastic"), ("five_bar", "rigid"), ("five_bar", "elastic"),
+                           ("delta", "mujoco"))
 """The plants (family, plant.model) that model the passive joints' friction (plant/passive_friction.py)."""
 
 
@@ -269,7 +270,7 @@ def passive_friction(family: str, plant: R.PlantKind, table: dict | None) -> Pas
     if (family, plant.kind) not in PASSIVE_FRICTION_PLANTS or not R.is_builtin(plant):
         raise ScenarioError("plant.passive_friction", f"no table: passive-joint friction is not available on the "
                             f"{family} {plant.kind!r} plant (only on the built-in rigid and elastic plants of the "
-                            "Delta family and the five-bar)", table)
+                            "Delta family and the five-bar, and the Delta family's MuJoCo plant)", table)
     return build(PassiveFrictionParams, table, "plant.passive_friction", label="passive friction")
 
 

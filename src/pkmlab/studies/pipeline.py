@@ -34,6 +34,7 @@ from ..errors import ConfigError
 from ..plant.faults import FaultyPlant
 from ..plant.delta_plant import DeltaFamilyPlant, plant_acceleration
 from ..plant.elastic import ElasticDeltaPlant, ElasticPar2Plant
+from ..plant.mujoco_plant import MujocoPlant
 from ..plant.par2_plant import Par2Plant
 from ..scenarios import Scenario, resolve
 from ..scenarios.consistency import check_run
@@ -252,7 +253,7 @@ def make_plant(b: Built, seed: int | None = None, encoder=None, faults: bool = T
     plant = res.plant.build(b.true_robot, sc.plant.Ts, sc.plant.substeps, res.actuator, encoder or res.encoder, seed,
                             res.plant_params)
     if res.passive_friction is not None:  # [plant.passive_friction]: resolve admits it on the built-in plants only
-        if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant, Par2Plant, ElasticPar2Plant)):
+        if not isinstance(plant, (DeltaFamilyPlant, ElasticDeltaPlant, Par2Plant, ElasticPar2Plant, MujocoPlant)):
             raise ConfigError(f"{sc.where}: plant.passive_friction: not available on the {sc.plant.model} plant yet")
         plant = dataclasses.replace(plant, passive_friction=res.passive_friction)
     if res.play is not None:  # [plant.play]: resolve admits it on the elastic plants only
