@@ -18,8 +18,9 @@ from pkmlab.interop.urdf import urdf
 from pkmlab.interop.validate import ACCEL_TOL, DRIFT_TOL, validate
 from pkmlab.plant.elastic import ElasticDeltaPlant, ElasticParams
 from pkmlab.plant.faults import FaultyPlant
+from pkmlab.plant.passive_friction import PassiveFrictionParams
 from pkmlab.plant.mujoco_plant import MujocoPlant
-from pkmlab.robots.delta_family import Delta, DeltaFamily, DeltaFamilyParams, R4
+from pkmlab.robots.delta_family import Delta, R4
 from pkmlab.robots.par2 import Par2
 
 runner = CliRunner()
@@ -36,18 +37,16 @@ plate_radius = 0.06
 arm_length = 0.28
 forearm_length = 0.65
 plate_mass = 0.4
+plate_extra_mass = 0.05
 forearm_mass = 0.08
-arm_mass = 0.2
+actuator_inertia = 0.002
 arm_inertia = 0.006
+arm_mass = 0.2
+arm_com_ratio = 0.45
+viscous_friction = 0.05
+dry_friction = 0.3
+joint_limits = [-1.0, 1.7]
 """
-
-
-def user_robot():
-    """The robot of USER_ROBOT: five legs on an uneven base."""
-    return DeltaFamily(DeltaFamilyParams(
-        leg_angles=tuple(2 * math.pi * i / 5 for i in range(5)), leg_heights=(0.0, 0.01, -0.01, 0.02, 0.0),
-        base_radius=0.25, plate_radius=0.06, arm_length=0.28, forearm_length=0.65, plate_mass=0.4,
-        forearm_mass=0.08, arm_mass=0.2, arm_inertia=0.006), name="user5")
 
 
 def _assert_report(rep):
@@ -62,9 +61,21 @@ def _assert_report(rep):
     assert rep.passed
 
 
-@pytest.mark.parametrize("robot", [R4(), user_robot()], ids=["r4", "user5"])
-def test_validate_agrees_with_mujoco_exact_solve(robot):
-    _assert_report(validate(robot, n_states=200))
+def test_validate_agrees_with_mujoco_exact_solve():
+    _assert_report(validate(R4(), n_states=200))
+
+
+def test_validate_a_user_robot_file(tmp_path):
+    """`pkmlab validate FILE` on a user's robot (five legs on an uneven base): every check passes."""
+    f = tmp_path / "user5.toml"
+    f.write_text(USER_ROBOT)
+    r = runner.invoke(app, ["validate", str(f), "--json", str(tmp_path / "v.json")])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "v.json").read_text())
+    assert rep["passed"] and rep["n_states"] == 200 and rep["robot"] == "user5"
+    acc = [c for c in rep["checks"] if c["name"].startswith("accelerations")]
+    assert len(acc) == 4 and all(c["worst"] <= ACCEL_TOL for c in acc)
+    assert "all checks passed" in r.output
 
 
 @pytest.mark.slow
@@ -150,14 +161,18 @@ def test_export_refuses_what_exists_and_what_mujoco_cannot_express(tmp_path):
 
 @pytest.fixture(scope="module")
 def plants():
-    """The MuJoCo plant and pkmlab's elastic plant of R4 at r4-30g's transmission, side by side."""
+    """The MuJoCo plant and pkmlab's elastic plant of R4 at r4-30g's transmission, side by side, with a passive
+    joints' friction 70x r4-30g's (so that it moves the plate by ~1 mm in 30 ms)."""
     ep = ElasticParams(first_mode_hz=69.401, damping_ratio=0.02)
-    return MujocoPlant(R4(), 1e-4, 3, elastic=ep), ElasticDeltaPlant(R4(), 1e-4, 3, elastic=ep)
+    pf = PassiveFrictionParams(elbow_coulomb=0.3, ball_coulomb=0.3)
+    return (MujocoPlant(R4(), 1e-4, 3, elastic=ep, passive_friction=pf),
+            ElasticDeltaPlant(R4(), 1e-4, 3, elastic=ep, passive_friction=pf))
 
 
 def test_mujoco_plant_follows_pkmlab_elastic_plant(plants):
     """30 ms of exciting torques (a 30 Hz sine of 10 N m on the holding torques): the plate and the motors
-    agree, the loops stay closed to 1e-8 m and MuJoCo's energy balances the motors' work and the losses."""
+    agree, so do the losses (transmissions, motors' and passive joints' friction), the loops stay closed to
+    1e-8 m and MuJoCo's energy balances the motors' work and the losses."""
     mp, pp = plants
     x0 = np.array([0.02, -0.01, -0.55])
     mp.reset_cartesian(x0)
@@ -171,7 +186,7 @@ def test_mujoco_plant_follows_pkmlab_elastic_plant(plants):
     assert moved > 1e-4  # the plate moved
     assert np.linalg.norm(sm.x - sp.x) < 1e-3 * moved
     assert np.max(np.abs(sm.theta - sp.theta)) < 1e-5
-    assert math.isclose(sm.work, sp.work, rel_tol=1e-3)
+    assert math.isclose(sm.work, sp.work, rel_tol=1e-3) and math.isclose(sm.loss, sp.loss, rel_tol=1e-3)
     assert mp.closure_drift <= DRIFT_TOL
     e = mp.energy()
     assert abs(e["residual"]) < 1e-4 * abs(e["work"]) and e["loss"] > 0

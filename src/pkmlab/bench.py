@@ -18,8 +18,7 @@ Measured (each a median over repeats, with its spread, since shared machines are
                       robot control steps per second and the speed-up
   reproduce_s         `pkmlab reproduce` in a fresh process: cold (empty numba cache, so every
                       kernel compiles) and warm (cache filled)
-  mujoco              the same scenario (r4-30g's adaptive, without the passive joints' friction the
-                      MuJoCo plant does not model) on pkmlab's plant and on the MuJoCo plant
+  mujoco              the same scenario (r4-30g's adaptive) on pkmlab's plant and on the MuJoCo plant
                       (plant/mujoco_plant.py), per 10 kHz period: the plant's step alone (the same
                       commands replayed, p50 and p99) and the whole closed loop (pkmlab's compiled,
                       MuJoCo's in the Python loop)
@@ -486,15 +485,6 @@ def bench_supervisor_soak(n_inputs: int = 1_000_000, n_joints: int = 4, seed: in
             "outputs_outside_limits": bad_out, "nonfinite_inputs_missed": missed, "stops": stops}
 
 
-def without_passive_friction(sc):
-    """The scenario without its [plant.passive_friction] table (what the MuJoCo plant does not model)."""
-    from .scenarios.schema import Scenario
-
-    d = sc.to_dict()
-    d["plant"].pop("passive_friction", None)
-    return Scenario.from_dict(d, sc.where, sc.folder)
-
-
 def bench_mujoco_plant(scenario: str = "r4-30g", controller: str = "dual_space_adaptive", periods: int = 2000,
                        repeats: int = 3, loop: bool = True) -> dict:
     """Per control period [us], pkmlab's plant (the scenario's ``plant.model``) beside the MuJoCo plant
@@ -505,7 +495,7 @@ def bench_mujoco_plant(scenario: str = "r4-30g", controller: str = "dual_space_a
     from .studies.pipeline import build, closed_loop, make_plant
     from .studies.runs import scenario_of
 
-    sc = without_passive_friction(load(scenario))
+    sc = load(scenario)
     b = build(scenario_of(sc))
     d = sc.to_dict()
     d["plant"]["model"] = "mujoco"
