@@ -190,6 +190,8 @@ def test_mujoco_plant_follows_pkmlab_elastic_plant(plants):
     assert mp.closure_drift <= DRIFT_TOL
     e = mp.energy()
     assert abs(e["residual"]) < 1e-4 * abs(e["work"]) and e["loss"] > 0
+    c = mp.run_checks()  # what a run's metrics carry
+    assert c["closure_drift_m"] == mp.closure_drift and c["energy_residual_rel"] == abs(e["residual"]) / abs(e["work"])
     assert np.array_equal(mp.measure(), mp.measure())  # noise-free encoders: the same reading
 
 
@@ -203,3 +205,16 @@ def test_faults_wrap_the_mujoco_plant(plants):
         fp.step(hold)
     assert mp.robot.params.payload_mass == 0.5
     assert mp.true_state().x[2] < -0.54 - 1e-6  # the held plate sags under the new payload
+
+
+@pytest.mark.slow
+def test_bench_part_times_both_plants_on_the_same_commands():
+    from pkmlab import bench
+    from pkmlab.cli.bench import _print_bench
+
+    r = bench.bench_mujoco_plant(periods=50, repeats=1, loop=False)
+    assert r["periods"] == 50 and r["mujoco_steps_per_period"] == 10  # 1e-5 s steps at 10 kHz
+    for k in ("pkmlab_step_us", "mujoco_step_us"):
+        assert 0 < r[k]["p50"] <= r[k]["p99"]
+    assert r["step_ratio"] == r["mujoco_step_us"]["p50"] / r["pkmlab_step_us"]["p50"]
+    _print_bench({"mujoco": r})  # the table renders

@@ -3,15 +3,13 @@
 
 from __future__ import annotations
 
-import os
-import secrets
 from pathlib import Path
 
 import typer
 
 from ..errors import ConfigError, PkmlabError
 from ..exits import fail as _fail, out
-from .common import _check_out_file, _write_json_file
+from .common import _check_out_file, _write_json_file, _write_text_file
 
 interop_app = typer.Typer()
 """`pkmlab export`, `pkmlab validate`."""
@@ -57,21 +55,6 @@ def _is_scenario(path: Path) -> bool:
         return False
 
 
-def _write_text(path: Path, text: str, force: bool, option: str = "--out") -> None:
-    """Write ``text`` to ``path`` atomically (a hidden temporary file beside it, then a rename)."""
-    _check_out_file(path, force, option)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as e:
-        raise ConfigError(f"{option} {path}: cannot write it ({e.strerror or e})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 @interop_app.command()
 def export(
     fmt: str = typer.Argument(..., metavar="FORMAT", help="mjcf (a MuJoCo model) or urdf (the spanning tree, and "
@@ -104,7 +87,7 @@ def export(
             tr = elastic.check_against(rob)
         if fmt == "mjcf":
             _check_out_file(out_path, force)
-            _write_text(out_path, mjcf(rob, fid, transmission=tr, torque_limit=limit), force)
+            _write_text_file(out_path, mjcf(rob, fid, transmission=tr, torque_limit=limit), force)
             out.print(f"wrote {out_path} (MJCF, {fid})", highlight=False)
             return
         from ..interop.urdf import urdf
@@ -113,8 +96,8 @@ def export(
         _check_out_file(out_path, force)
         _check_out_file(loops, force)
         tree, closures = urdf(rob, fid, transmission=tr, torque_limit=limit)
-        _write_text(out_path, tree, force)
-        _write_text(loops, closures, force)
+        _write_text_file(out_path, tree, force)
+        _write_text_file(loops, closures, force)
         out.print(f"wrote {out_path} (URDF spanning tree, {fid}) and {loops} (its loop closures)", highlight=False)
     except PkmlabError as e:
         _fail(e)

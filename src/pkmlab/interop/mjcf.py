@@ -291,7 +291,8 @@ def mjcf(robot, fidelity: str | None = None, *, transmission: Transmission | Non
     out.append('  </equality>')
     out.append('  <actuator>')
     for i in range(len(lg)):
-        out.append(f'    <motor name="motor_{i}" joint="motor_{i}" gear="1" ctrlrange="{_f([-torque_limit, torque_limit])}"/>')
+        lim = _f([-torque_limit, torque_limit])
+        out.append(f'    <motor name="motor_{i}" joint="motor_{i}" gear="1" ctrlrange="{lim}"/>')
     out.append('  </actuator>')
     out.append('  <sensor>')
     for i in range(len(lg)):

@@ -55,7 +55,8 @@ def urdf(robot, fidelity: str | None = None, *, transmission=None, torque_limit:
         arm = f"arm_{i}"
         if inr.stiffness is not None:
             lines.append(f'  <link name="rotor_{i}">{_inertial(1e-9, (0, 0, 0), np.eye(3) * inr.rotor)[4:]}</link>')
-            lines.append(_joint(f"motor_{i}", "revolute", "world", f"rotor_{i}", leg.pivot, leg.axis, (torque_limit, 100.0)))
+            lines.append(_joint(f"motor_{i}", "revolute", "world", f"rotor_{i}", leg.pivot, leg.axis,
+                                (torque_limit, 100.0)))
             lines.append(_joint(f"twist_{i}", "revolute", f"rotor_{i}", arm, (0, 0, 0), leg.axis))
             q_ref[f"twist_{i}"] = 0.0
         else:
@@ -84,7 +85,8 @@ def urdf(robot, fidelity: str | None = None, *, transmission=None, torque_limit:
             q_ref[f"elbow_{i}_{a}"] = 0.0
             parent = child
         axial = 1.0 if inr.elbow_mass > 0.0 else ROD_AXIAL_INERTIA_RATIO
-        lines.append(f'  <link name="rod_{i}">\n{_inertial(inr.rod_mass, 0.5 * d, _rod_inertia(d / ln, inr.rod_mass, ln, axial))}\n  </link>')
+        I_rod = _rod_inertia(d / ln, inr.rod_mass, ln, axial)
+        lines.append(f'  <link name="rod_{i}">\n{_inertial(inr.rod_mass, 0.5 * d, I_rod)}\n  </link>')
         loops.append({"name": f"loop_{i}", "type": "point_3d", "link1": f"rod_{i}", "point1": d.tolist(),
                       "link2": "plate", "point2": (leg.attach - xr).tolist()})
     parent = "world"

@@ -16,8 +16,8 @@ The joints' friction: f_v as MuJoCo's joint damping on the motor joints, f_d tan
 torque held over each step. The passive joints' friction of the Delta family (``[plant.passive_friction]``):
 pkmlab's generalised force on the plate coordinates (``passive_friction_force``, the same virtual power
 as its joint torques) applied to the plate's slides, held over each step. Not modelled (refused by the
-scenario's checks): the five-bar's passive friction, play and the plate mount. The run's loop-closure drift (``closure_drift``) and
-energy balance (``energy``) are kept.
+scenario's checks): the five-bar's passive friction, play and the plate mount. The run's loop-closure drift
+(``closure_drift``) and energy balance (``energy``) are kept.
 """
 
 from __future__ import annotations
@@ -233,6 +233,15 @@ class MujocoPlant(DrivenPlant):
         E = float(d.energy[0] + d.energy[1])
         return {"kinetic": float(d.energy[1]), "potential": float(d.energy[0]), "work": float(self.work),
                 "loss": float(self.loss), "residual": float(self.work - self.loss - (E - self._energy0))}
+
+    def run_checks(self) -> dict:
+        """What a run reports of MuJoCo's integration (the run's metrics, "plant_checks"): the largest
+        loop-closure residual [m] since reset and the energy balance's terms [J] (``energy``), its residual
+        relative to the motors' work."""
+        e = self.energy()
+        return {"engine": f"MuJoCo {self._mj.__version__}", "steps_per_period": int(self.steps),
+                "closure_drift_m": float(self.closure_drift), "energy_j": e,
+                "energy_residual_rel": abs(e["residual"]) / max(abs(e["work"]), 1e-300)}
 
     def set_payload(self, kg: float) -> None:
         """From now on the plate carries ``kg`` [kg] (a payload fault): the plate body's mass changes, the

@@ -348,6 +348,8 @@ def closed_loop(b: Built, rc: ResolvedController, gains=None, *, estimator: str 
         ctrl = obs
     log = run_closed_loop(plant, obs, ctrl, b.reference(), make_supervisor(b, encoder), progress)
     log.fault_events = list(getattr(plant, "events", ()))
+    checks = getattr(plant, "run_checks", None)  # a plant's own figures of the run (the MuJoCo plant's closure, energy)
+    log.plant_checks = checks() if callable(checks) else None
     return log
 
 
@@ -389,6 +391,8 @@ def metrics_of(b: Built, log: Log) -> dict:
     m["supervisor_warnings"] = list(log.warnings)
     if log.fault_events:
         m["faults"] = log.fault_events
+    if getattr(log, "plant_checks", None):
+        m["plant_checks"] = log.plant_checks
     return m
 
 
