@@ -212,7 +212,7 @@ def test_bench_part_times_both_plants_on_the_same_commands():
     from pkmlab import bench
     from pkmlab.cli.bench import _print_bench
 
-    r = bench.bench_mujoco_plant(periods=50, repeats=1, loop=False)
+    r = bench.bench_mujoco_plant("delta-adept", periods=50, repeats=1, loop=False)  # no derived gains: short
     assert r["periods"] == 50 and r["mujoco_steps_per_period"] == 10  # 1e-5 s steps at 10 kHz
     for k in ("pkmlab_step_us", "mujoco_step_us"):
         assert 0 < r[k]["p50"] <= r[k]["p99"]
