@@ -152,6 +152,13 @@ def test_export_refuses_what_exists_and_what_mujoco_cannot_express(tmp_path):
     assert r.exit_code == 2 and "exists" in r.output and out.read_text() == "mine"
     r = runner.invoke(app, ["export", "mjcf", "r4", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "folder" in r.output
+    r = runner.invoke(app, ["export", "mjcf", "r4-30g", "--out", str(tmp_path / "m.xml")])
+    assert r.exit_code == 0 and "(MJCF, elastic)" in r.output and "passive_friction] is not in the file" in r.output
+    sc = tmp_path / "mount.toml"
+    sc.write_text(runner.invoke(app, ["show", "r4-30g", "--set", "plant.structure.vertical_stiffness=1e6", "--set",
+                                      "plant.structure.lateral_stiffness=1e6"]).stdout)
+    r = runner.invoke(app, ["export", "mjcf", str(sc), "--out", str(tmp_path / "n.xml")])
+    assert r.exit_code == 2 and "[plant.structure] has no MuJoCo element" in r.output
     with pytest.raises(ExportError, match="no rigid body has it"):  # an arm lighter about its pivot than its mass
         mjcf(R4().with_params(arm_inertia=0.0001, actuator_inertia=0.0001), "rods")
     with pytest.raises(ExportError, match="knows the Delta family and the five-bar"):

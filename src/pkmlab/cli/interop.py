@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from ..errors import ConfigError, PkmlabError
 from ..exits import fail as _fail, out
@@ -18,32 +19,41 @@ FORMATS = ("mjcf", "urdf")
 
 
 def _robot(source: str, payload_kg: float | None):
-    """(robot, torque limit [N m], the elastic setting) of a preset, a built-in scenario or a file (as
-    `pkmlab robot`); a scenario's own [plant.params] when it names the elastic or the MuJoCo plant."""
+    """(robot, torque limit [N m], the elastic setting, notes, whether the scenario's plant is elastic) of a preset, a built-in scenario or a file (as
+    `pkmlab robot`); a scenario's own [plant.params] when it names the elastic or the MuJoCo plant.
+    ExportError for a scenario whose plant MuJoCo cannot express (a plug-in plant, play, a plate mount)."""
     import math
 
+    from ..interop.mjcf import ExportError
     from ..plant.elastic_params import ElasticParams
     from .robot import DEFAULT_TORQUE_LIMITS, _robot_and_limit
 
     rob, limit = _robot_and_limit(source)
-    elastic = ElasticParams()
-    try:
-        from ..scenarios import Scenario, builtin_names, resolve
+    elastic, notes, elastic_scenario = ElasticParams(), [], False
+    from ..scenarios import Scenario, builtin_names, resolve
 
-        sc = Scenario.builtin(source) if source in builtin_names() else (
-            Scenario.from_toml(Path(source)) if Path(source).is_file() and _is_scenario(Path(source)) else None)
-        if sc is not None:
-            res = resolve(sc, place=False)
-            if isinstance(res.plant_params, ElasticParams):
-                elastic = res.plant_params
-    except PkmlabError:
-        pass  # the robot itself was found: the nominal transmission then
+    sc = Scenario.builtin(source) if source in builtin_names() else (
+        Scenario.from_toml(Path(source)) if Path(source).is_file() and _is_scenario(Path(source)) else None)
+    if sc is not None:
+        res = resolve(sc, place=False)
+        if res.plant.kind not in ("rigid", "elastic", "mujoco"):
+            raise ExportError(f"cannot export {source}: its plant.model {res.plant.kind!r} is not one of pkmlab's "
+                              "(rigid, elastic, mujoco): MuJoCo cannot express a plant it does not know")
+        for table, value in (("[plant.play]", res.play), ("[plant.structure]", res.structure)):
+            if value is not None:
+                raise ExportError(f"cannot export {source}: {table} has no MuJoCo element here")
+        if isinstance(res.plant_params, ElasticParams):
+            elastic = res.plant_params
+            elastic_scenario = not elastic.is_rigid
+        if res.passive_friction is not None and res.passive_friction.active:
+            notes.append("[plant.passive_friction] is not in the file (no MuJoCo element has pkmlab's smooth law; "
+                         "the MuJoCo plant applies it)")
     if payload_kg is not None:
         if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
             raise ConfigError(f"--payload-kg: expected a finite mass >= 0 kg, got {payload_kg!r}")
         rob = rob.with_params(payload_mass=float(payload_kg))
     return rob, float(limit if limit is not None else DEFAULT_TORQUE_LIMITS.get(getattr(rob, "name", ""), 127.0)), \
-        elastic
+        elastic, notes, elastic_scenario
 
 
 def _is_scenario(path: Path) -> bool:
@@ -64,7 +74,8 @@ def export(
     out_path: Path = typer.Option(..., "--out", "-o", metavar="FILE", help="The file to write (must not exist)."),
     fidelity: str = typer.Option(None, "--fidelity", metavar="rods|elastic|lumped", help="What the model holds: "
                                  "rods (the Delta family's plant: thin-rod forearms), elastic (the elastic "
-                                 "transmissions on it), lumped (H2; PAR2's plant). Default: the robot's rigid plant."),
+                                 "transmissions on it), lumped (H2; PAR2's plant). Default: a scenario's plant, else "
+                                 "the robot's rigid one."),
     payload_kg: float = typer.Option(None, "--payload-kg", metavar="M", help="Payload on the plate [kg]."),
     force: bool = typer.Option(False, "--force", help="Replace --out (and its .loops.yaml) if it is a file."),
 ):
@@ -76,10 +87,12 @@ def export(
     try:
         if fmt not in FORMATS:
             raise ExportError(f"FORMAT: expected one of {', '.join(FORMATS)}, got {fmt!r}")
-        rob, limit, elastic = _robot(source, payload_kg)
+        rob, limit, elastic, notes, elastic_scenario = _robot(source, payload_kg)
+        for n in notes:
+            out.print(f"note: {escape(n)}", highlight=False)
         from ..interop.mjcf import check_fidelity, default_fidelity
 
-        fid = check_fidelity(rob, fidelity or default_fidelity(rob))
+        fid = check_fidelity(rob, fidelity or ("elastic" if elastic_scenario else default_fidelity(rob)))
         tr = None
         if fid == "elastic":
             if elastic.is_rigid:
@@ -124,7 +137,7 @@ def validate(
             raise ConfigError(f"--states: expected an integer >= 1, got {states}")
         if json_path is not None:
             _check_out_file(json_path, force, "--json")
-        rob, _, _ = _robot(source, payload_kg)
+        rob = _robot(source, payload_kg)[0]
         rep = run(rob, n_states=states, seed=seed, name=getattr(rob, "name", source))
         out.print("\n".join(rep.lines()), highlight=False)
         if json_path is not None:
