@@ -490,18 +490,19 @@ def bench_mujoco_plant(scenario: str = "r4-30g", controller: str = "dual_space_a
     """Per control period [us], pkmlab's plant (the scenario's ``plant.model``) beside the MuJoCo plant
     (``plant.model = "mujoco"``, the same [plant.params]): each plant's ``step`` on the first ``periods``
     commands of pkmlab's closed loop (p50, p99 over ``repeats`` passes), and with ``loop`` the whole closed
-    loop once each (pkmlab's compiled loop, the MuJoCo plant in the Python loop)."""
+    loop once each (pkmlab's compiled loop, the MuJoCo plant in the Python loop). The derived gains (a K_ffc
+    sweep) are those of pkmlab's plant on both."""
     from .scenarios.schema import load
     from .studies.pipeline import build, closed_loop, make_plant
     from .studies.runs import scenario_of
 
-    sc = load(scenario)
-    b = build(scenario_of(sc))
-    d = sc.to_dict()
-    d["plant"]["model"] = "mujoco"
     from .scenarios.schema import Scenario
 
-    bm = build(scenario_of(Scenario.from_dict(d, sc.where, sc.folder)))
+    sc = scenario_of(load(scenario))  # the derived gains fixed on pkmlab's plant, then the same gains on MuJoCo
+    b = build(sc)
+    d = sc.to_dict()
+    d["plant"]["model"] = "mujoco"
+    bm = build(Scenario.from_dict(d, sc.where, sc.folder))
     rc = next(c for c in b.resolved.controllers if c.name == controller)
     b.reference()
     log = closed_loop(b, rc)  # the commands to replay (and the compiled kernels loaded)

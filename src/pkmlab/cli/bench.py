@@ -196,7 +196,7 @@ def _print_bench(res: dict) -> None:
     if "mujoco" in res:
         r = res["mujoco"]
         t = Table(title=f"{r['scenario']} ({r['controller']}) on pkmlab's {r['plant']} plant and on MuJoCo, per "
-                  f"{1e-3 / r['Ts_s']:g} kHz period [us] (MuJoCo: {r['mujoco_steps_per_period']} steps a period)")
+                  f"{1e-3 / r['Ts_s']:g} kHz period \\[us] (MuJoCo: {r['mujoco_steps_per_period']} steps a period)")
         for c in ("plant", "step p50", "step p99", "closed loop / period"):
             t.add_column(c)
         for label, loop in (("pkmlab", "compiled"), ("mujoco", "Python loop")):
