@@ -21,7 +21,8 @@ FORMATS = ("mjcf", "urdf")
 def _robot(source: str, payload_kg: float | None):
     """(robot, torque limit [N m], the elastic setting, notes, whether the scenario's plant is elastic) of a
     preset, a built-in scenario or a file (as `pkmlab robot`); a scenario's own [plant.params] when it names
-    the elastic or the MuJoCo plant. ExportError for a scenario whose plant MuJoCo cannot express (a plug-in plant, play, a plate mount)."""
+    the elastic or the MuJoCo plant. ExportError for a scenario whose plant MuJoCo cannot express (a plug-in
+    plant, play, a plate mount)."""
     import math
 
     from ..interop.mjcf import ExportError
