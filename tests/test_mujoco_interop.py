@@ -225,3 +225,17 @@ def test_bench_part_times_both_plants_on_the_same_commands():
         assert 0 < r[k]["p50"] <= r[k]["p99"]
     assert r["step_ratio"] == r["mujoco_step_us"]["p50"] / r["pkmlab_step_us"]["p50"]
     _print_bench({"mujoco": r})  # the table renders
+
+
+def test_scenarios_name_the_mujoco_plant_and_what_it_refuses():
+    from pkmlab.scenarios import load, resolve
+    from pkmlab.scenarios.tables import ScenarioError
+
+    res = resolve(load("r4-30g").override(["plant.model='mujoco'"]), place=False)
+    assert res.plant.kind == "mujoco" and res.passive_friction.active  # honoured (on the plate's slides)
+    assert res.plant_params.first_mode_hz == 69.401  # the elastic plant's [plant.params]
+    with pytest.raises(ScenarioError, match="plant.passive_friction: expected no table"):
+        resolve(load("par2-20g").override(["plant.model='mujoco'", "plant.passive_friction.elbow_coulomb=0.01"]),
+                place=False)
+    with pytest.raises(ScenarioError, match="plant.play: expected no table"):
+        resolve(load("r4-30g").override(["plant.model='mujoco'", "plant.play.width=0.001"]), place=False)
