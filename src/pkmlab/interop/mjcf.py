@@ -96,6 +96,17 @@ class Inertias:
     damping: float | None = None
 
 
+def arm_inertial(leg: Leg, inr: Inertias):
+    """(mass [kg], centre of mass relative to the pivot [m], inertia about it [kg m^2]) of arm ``leg``'s body:
+    M_arm at c_a L (+ the lumped model's elbow mass at L), the inertia about the pivot I_j (+ the elbow's), put
+    about the centre on every axis (only the hinge's matters)."""
+    m_arm = inr.arm_mass + inr.elbow_mass
+    rel_com, rel_elb = leg.arm_com - leg.pivot, leg.elbow - leg.pivot
+    com = (inr.arm_mass * rel_com + inr.elbow_mass * rel_elb) / m_arm if m_arm > 0 else rel_com
+    i_axis = inr.arm_pivot_inertia + inr.elbow_mass * float(rel_elb @ rel_elb) - m_arm * float(com @ com)
+    return max(m_arm, 1e-9), com, max(i_axis, 1e-12)
+
+
 def _f(v) -> str:
     return " ".join(repr(float(a)) for a in np.atleast_1d(v))
 
@@ -250,14 +261,9 @@ def mjcf(robot, fidelity: str | None = None, *, transmission: Transmission | Non
             out.append(f'{ind}<body name="{arm_name}" pos="{_f(leg.pivot)}">')
             out.append(f'{ind}  <joint name="motor_{i}" type="hinge" axis="{_f(leg.axis)}" ref="{_f(leg.q_ref)}" '
                        f'armature="{_f(inr.rotor)}" damping="{_f(inr.viscous)}"{fl}/>')
-        # the arm: M_arm at c_a L (+ the lumped elbow mass at L), inertia about the pivot I_j (+ the elbow's)
-        m_arm = inr.arm_mass + inr.elbow_mass
-        rel_com = leg.arm_com - leg.pivot
+        m_arm, com, i_axis = arm_inertial(leg, inr)
         rel_elb = leg.elbow - leg.pivot
-        com = (inr.arm_mass * rel_com + inr.elbow_mass * rel_elb) / m_arm if m_arm > 0 else rel_com
-        i_axis = inr.arm_pivot_inertia + inr.elbow_mass * float(rel_elb @ rel_elb) - m_arm * float(com @ com)
-        i_axis = max(i_axis, 1e-12)  # about the centre, along the hinge (what matters); the same across it
-        out.append(f'{ind}  <inertial pos="{_f(com)}" mass="{_f(max(m_arm, 1e-9))}" diaginertia="{_f([i_axis] * 3)}"/>')
+        out.append(f'{ind}  <inertial pos="{_f(com)}" mass="{_f(m_arm)}" diaginertia="{_f([i_axis] * 3)}"/>')
         out.append(f'{ind}  <geom type="capsule" size="0.01" fromto="0 0 0 {_f(rel_elb)}" mass="0"/>')
         out.append(f'{ind}  <body name="rod_{i}" pos="{_f(rel_elb)}">')
         if kind == "delta":

@@ -16,7 +16,8 @@ import json
 
 import numpy as np
 
-from .mjcf import check_fidelity, default_fidelity, inertias, legs, robot_kind, _rod_inertia, ROD_AXIAL_INERTIA_RATIO
+from .mjcf import (ROD_AXIAL_INERTIA_RATIO, _rod_inertia, arm_inertial, check_fidelity, default_fidelity, inertias,
+                   legs, robot_kind)
 from ..plant.elastic_parts import reference_pose
 
 
@@ -67,11 +68,9 @@ def urdf(robot, fidelity: str | None = None, *, transmission=None, torque_limit:
                        **({"rotor_inertia_on_link": f"rotor_{i}", "twist_joint": f"twist_{i}",
                            "twist_stiffness": inr.stiffness, "twist_damping": inr.damping}
                           if inr.stiffness is not None else {})})
-        rel_com, rel_elb = leg.arm_com - leg.pivot, leg.elbow - leg.pivot
-        m_arm = inr.arm_mass + inr.elbow_mass
-        com = (inr.arm_mass * rel_com + inr.elbow_mass * rel_elb) / m_arm
-        i_axis = inr.arm_pivot_inertia + inr.elbow_mass * float(rel_elb @ rel_elb) - m_arm * float(com @ com)
-        lines.append(f'  <link name="{arm}">\n{_inertial(m_arm, com, np.eye(3) * max(i_axis, 1e-12))}\n  </link>')
+        m_arm, com, i_axis = arm_inertial(leg, inr)
+        rel_elb = leg.elbow - leg.pivot
+        lines.append(f'  <link name="{arm}">\n{_inertial(m_arm, com, np.eye(3) * i_axis)}\n  </link>')
         d = leg.attach - leg.elbow
         ln = float(np.linalg.norm(d))
         parent = arm
