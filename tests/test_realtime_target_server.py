@@ -127,3 +127,34 @@ def test_replayed_and_duplicated_commands_do_not_feed_the_watchdog():
     assert watchdog - 1e-3 <= wd[0].timestamp - t_last <= watchdog + 0.03, wd[0].timestamp - t_last
     assert all(np.array_equal(_u(m), np.zeros(2)) for m in wd)
     assert link["duplicate"] >= 20 and link["too_old"] >= 20  # the replays were seen, and rejected
+
+
+def test_a_timed_wait_for_a_datagram_has_sub_millisecond_resolution():
+    """The target waits for COMMANDs with ``_readiness``'s ``waiting(timeout)``: epoll's timeout is in
+    whole milliseconds, rounded up, so a 100 us wait slept 1 ms and a 2 kHz period started up to a period
+    late (22 % of PAR2's periods lost their STATE). Nothing arrives here: the wait must end near its
+    timeout (median of 9 well under 1 ms), and a datagram that waits is seen at once, timed or not."""
+    import socket
+    import statistics
+
+    from pkmlab.realtime.target_server import _readiness
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    waiting, close = _readiness(rx)
+    try:
+        spent = []
+        for _ in range(9):
+            t0 = time.perf_counter()
+            assert not waiting(100e-6)
+            spent.append(time.perf_counter() - t0)
+        assert 90e-6 <= statistics.median(spent) < 700e-6
+        assert not waiting(0)
+        tx.sendto(b"x", rx.getsockname())
+        time.sleep(0.01)
+        assert waiting(0) and waiting(100e-6)
+    finally:
+        close()
+        rx.close()
+        tx.close()

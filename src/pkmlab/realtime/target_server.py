@@ -51,6 +51,7 @@ once (the kernel answers the next COMMAND port-unreachable); one that freezes, a
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -470,10 +471,17 @@ class TargetServer:
         if cpu is None and self.realtime and hasattr(os, "sched_getaffinity"):
             cpu = min(os.sched_getaffinity(0))
         sched = _Scheduling(self.realtime, cpu, DEFAULT_PRIORITY)
+        gc_was_enabled = gc.isenabled()
+        collected = False
         try:
             sched.__enter__()
             while True:
                 if not self.session:  # idle: wait for a HELLO (at most IDLE_POLL_S), no period grid
+                    if not collected:  # the GC runs while no session does (a collection pauses ms: ControlLoop)
+                        gc.enable()
+                        gc.collect()
+                        gc.disable()
+                        collected = True
                     now = time.monotonic()
                     r, _, _ = select.select([self.sock], [], [], IDLE_POLL_S)
                     if r:
@@ -483,6 +491,7 @@ class TargetServer:
                         break
                     if self.session:
                         self._next = now + T
+                        collected = False
                     continue
                 self._wait(self._next)
                 now = time.monotonic()
@@ -519,6 +528,8 @@ class TargetServer:
             self.result["served_s"] = time.monotonic() - start
             self.scheduling = sched.report()
             sched.__exit__(None, None, None)
+            if gc_was_enabled:
+                gc.enable()
         return self.report()
 
     def _retune_phase(self) -> None:
@@ -590,17 +601,23 @@ class TargetServer:
 
 def _readiness(sock):
     """(waiting, close): ``waiting(timeout_s)`` is true if a datagram (or an error) waits in the socket
-    within timeout_s [s] (0: now). epoll registered once where there is one (Linux: a check costs half a
-    select's, and nothing is built per call), else select."""
+    within timeout_s [s] (0: now). The check now (timeout 0, every drained datagram) by epoll, registered
+    once where there is one (Linux: it costs half a select's, and nothing is built per call); a timed
+    wait by select, whose timeout is in microseconds: epoll's is in whole milliseconds, rounded up
+    (CPython's epoll.poll), so a wait of 30 us slept 1 ms and the period started up to 1 ms late
+    (measured: 22 % of PAR2's 2 kHz periods missed their STATE; tests/test_realtime_target.py)."""
+    readable = [sock]
     if hasattr(select, "epoll"):
         ep = select.epoll()
         ep.register(sock.fileno(), select.EPOLLIN)
 
-        def waiting(timeout_s, poll=ep.poll):
-            return poll(timeout_s, 1)  # maxevents 1: else epoll makes room for 1023 events (12 kB) each call
+        def waiting(timeout_s, poll=ep.poll, sel=select.select):
+            if timeout_s <= 0.0:
+                return poll(0, 1)  # maxevents 1: else epoll makes room for 1023 events (12 kB) each call
+            return sel(readable, (), (), timeout_s)[0]
 
         return waiting, ep.close
-    return (lambda timeout_s: select.select([sock], [], [], timeout_s)[0]), (lambda: None)
+    return (lambda timeout_s: select.select(readable, [], [], timeout_s)[0]), (lambda: None)
 
 
 def _warm_up(rcv: Receiver, cp: CompiledPeriod | None) -> None:
