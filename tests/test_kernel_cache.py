@@ -1,10 +1,12 @@
 """numba's on-disk cache is keyed to the source of every kernel module (pkmlab._kernel_cache).
 
 Stock numba checks a cached function against its own file only: ``par2_outputs`` (plant/par2_plant.py)
-compiled against ``_fk`` (robots/par2.py) keeps the old ``_fk`` after robots/par2.py is edited. The
-end-to-end test shows that on a copy of the package without pkmlab's keying, and that with it the edit
-is compiled in. Each run is a fresh process on a copy of the source (other edits of the working tree
-must not change the hash under the test) with a private NUMBA_CACHE_DIR.
+compiled against ``_fk`` (robots/par2.py) keeps the old ``_fk`` after robots/par2.py is edited (shown
+on a copy of the package without pkmlab's keying when the keying was written; that demonstration, two
+more fresh processes and a compile, is no longer rerun: it tests numba, not pkmlab). The end-to-end
+test shows that with the keying the edit is compiled in. Each run is a fresh process on a copy of the
+source (other edits of the working tree must not change the hash under the test) with a private
+NUMBA_CACHE_DIR.
 """
 
 import json
@@ -87,22 +89,14 @@ def _cache_files(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
 
 
-@pytest.mark.slow(reason="about 12 s on the 2-core machine")
+@pytest.mark.slow(reason="about 8 s on the 2-core machine")
 def test_an_edited_callee_kernel_is_recompiled_into_its_caller(tmp_path):
     t0 = time.perf_counter()
     keyed = _copy_package(tmp_path / "keyed")
-    stock = _copy_package(tmp_path / "stock")  # the same package with numba's stock caching
-    init = stock / "__init__.py"
-    text = init.read_text()
-    assert "from . import _kernel_cache" in text
-    init.write_text("".join(line for line in text.splitlines(True) if "_kernel_cache" not in line))
-    (stock / "_kernel_cache.py").unlink()
-    keyed_nc, stock_nc = tmp_path / "nc-keyed", tmp_path / "nc-stock"
+    keyed_nc = tmp_path / "nc-keyed"
 
-    # before the edit: both compile and cache par2_outputs with the original _fk
+    # before the edit: par2_outputs compiled and cached with the original _fk
     before = _run(keyed, keyed_nc)
-    stock_before = _run(stock, stock_nc)
-    assert before["x"] == stock_before["x"]
     folder = Path(before["cache_dir"])
     assert folder.parent == keyed_nc and kc._is_ours(folder.name, kc.PREFIX_USER)
     assert before["numba_cache_dir"] == str(folder)
@@ -117,15 +111,8 @@ def test_an_edited_callee_kernel_is_recompiled_into_its_caller(tmp_path):
     assert warm["cached_before"] and warm["x"] == before["x"]
     assert _cache_files(keyed_nc) == files, "the warm run compiled (or wrote) kernels"
 
-    for src in (keyed, stock):
-        with open(src / "robots" / "par2.py", "a") as f:
-            f.write(EDIT)
-
-    # stock numba: par2_outputs' cache is checked against par2_plant.py only, so the old _fk is used
-    stale = _run(stock, stock_nc)
-    assert stale["cache_dir"] is None and stale["numba_cache_dir"] == str(stock_nc)
-    assert stale["x"] == stock_before["x"], (
-        "stock numba recompiled the caller: this chain no longer shows the stale-cache problem")
+    with open(keyed / "robots" / "par2.py", "a") as f:
+        f.write(EDIT)
 
     # keyed: the edit changes the hash, so a new folder and a fresh compile with the new _fk
     after = _run(keyed, keyed_nc, order="numba-first")

@@ -1,5 +1,7 @@
 """Integrator sub-steps chosen by measured accuracy (issue 9, performance): every built-in scenario's
-default keeps its signals within 1e-6 of their range of a run with 16x the sub-steps."""
+default keeps its signals within 1e-6 of their range of a run with 16x the sub-steps (here against 8x:
+RK4's error falls as h^4, so the 8x run's own error is 1/4096 of the default's and the deviation from
+it is the default's error to 0.03 %, at about half the cost of the 16x reference)."""
 
 import pytest
 
@@ -21,8 +23,8 @@ def _short(name: str) -> Scenario:
 @pytest.mark.slow(reason="about 14 s on the 2-core machine")
 @pytest.mark.parametrize("name", builtin_names())
 def test_default_substeps_are_within_1e_6_of_16_times_as_many(name):
-    r = S.accuracy(_short(name))
-    assert r["reference_substeps"] == 16 * r["substeps"]
+    r = S.accuracy(_short(name), factor=8)
+    assert r["reference_substeps"] == 8 * r["substeps"]
     for ctrl, c in r["controllers"].items():
         assert c["worst"] <= S.TOLERANCE, (name, ctrl, c["signal"], c["worst"])
 

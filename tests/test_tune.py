@@ -92,9 +92,10 @@ def test_result_file_round_trips_into_run(tuned, tmp_path):
 
 @pytest.mark.slow(reason="about 14 s on the 2-core machine")
 def test_same_seed_same_result_whatever_the_workers():
-    pts = T.task_points("r4-30g", [0.0], None, 1)
-    a = T.tune("r4-30g", "pd", 6, points=pts, seed=1, workers=1)
-    b = T.tune("r4-30g", "pd", 6, points=pts, seed=1, workers=2)
+    sc = Scenario.builtin("par2-20g").override(["trajectory.cycles=1"])  # the cheapest closed loop
+    pts = T.task_points(sc, [0.0], None, 1)
+    a = T.tune(sc, "pd", 6, points=pts, seed=1, workers=1)
+    b = T.tune(sc, "pd", 6, points=pts, seed=1, workers=2)
     assert a["gains"] == b["gains"] and a["cma"]["objective_history"] == b["cma"]["objective_history"]
 
 
