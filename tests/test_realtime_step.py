@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pkmlab.realtime.loop import ControlLoop
-from pkmlab.realtime.ringlog import FLAG_OVERRUN, RingLog
+from pkmlab.realtime.ringlog import FLAG_OVERRUN, FLAG_STALE, RingLog
 from pkmlab.realtime.simulated import SimulatedHardware
 from pkmlab.realtime.step import CompiledStep
 from pkmlab.simulation.closed_loop import default_supervisor
@@ -127,3 +127,51 @@ def test_target_run_refuses_a_period_too_short_for_the_step_before_it_asks_the_t
         run_against_target("par2-20g", "127.0.0.1:9", tmp_path / "out", controller="dual_mode", period_s=2e-6,
                            connect_timeout_s=0.5)
     assert not (tmp_path / "out").exists()
+
+
+class _Drops(SimulatedHardware):
+    """A link that misses STATEs: at the periods in ``drops`` the read repeats the last sample, not
+    fresh (the plant still moves under every write), as UdpHardware does when no STATE came."""
+
+    drops = frozenset()
+
+    def read(self):
+        if self.reads in self.drops and self._last is not None:
+            self.reads += 1
+            last = self._last
+            return type(last)(last.t, last.q, last.seq, False, last.truth)
+        return super().read()
+
+
+def test_a_missed_sample_holds_the_estimate_instead_of_a_double_step():
+    """R4 at 30 G in full motion with one STATE in 40 missed: the observer's estimate and the backward
+    difference are held on the stale period and taken over two periods on the next one (pkmlab.realtime.
+    step, ``periods``), both paths alike. The supervisor's joint velocity stays what the link without
+    misses gives; the single-period difference of the same readings doubles it (what tripped the
+    supervisor's 40 rad/s limit at 0.34 s in the 10 kHz soak)."""
+    n = 4200  # the 0.3 s hold, then 0.12 s of the cycle (joint speeds up to ~20 rad/s)
+    s = Setup("r4-30g", "dual_space_adaptive", n)
+    drops = frozenset(range(3020, n, 40))
+    _Drops.drops = drops
+    clean = s.loop(period_s=1e-6, stale_timeout_s=1e9)[0].run()
+    runs = []
+    for compiled in (True, False):
+        plant, obs, ctrl = s.objects()
+        hw = _Drops(plant, q0=s.ref.q[0], qd0=s.ref.qd[0])
+        runs.append(ControlLoop(hw, obs, ctrl, default_supervisor(plant), s.ref, period_s=1e-6, realtime=False,
+                                hold_s=0.01, overrun_policy="continue", stale_timeout_s=1e9, compiled=compiled).run())
+    a, b = runs
+    assert a.scheduling["compiled_step"] and not b.scheduling["compiled_step"]
+    assert clean.ok and a.ok and b.ok
+    for f in FIELDS:
+        assert _equal(getattr(a.log, f), getattr(b.log, f)), f
+    for k in ("qd_sup", "tau_out"):
+        assert _equal(a.log.internals[k], b.log.internals[k]), k
+    stale = np.nonzero(a.log.internals["flags"].astype(int) & FLAG_STALE)[0]
+    assert set(stale + 1) == drops  # (the loop reads a first sample before period 0)
+    qd_sup, qd_clean = np.abs(a.log.internals["qd_sup"]), np.abs(clean.log.internals["qd_sup"])
+    peak = qd_clean[3000:].max()
+    assert peak > 10.0  # in full motion
+    assert qd_sup[3000:].max() <= 1.1 * peak
+    naive = np.abs(np.diff(a.log.q_meas, axis=0)) * 1e4  # what one-period differences of the same readings give
+    assert naive[3000:].max() > 1.7 * peak

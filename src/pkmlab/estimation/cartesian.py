@@ -100,8 +100,11 @@ class FKDifferentiator:
         self.xd[:] = 0.0 if qd0 is None else np.linalg.lstsq(self.robot.inverse_jacobian(self.x), qd0, rcond=None)[0]
         self.status = OK
 
-    def update(self, q) -> np.ndarray:
-        self.status = fk_differentiator_update(self._p, q, self._inv_Ts, self._a, self.x, self.xd, self._x_prev,
+    def update(self, q, periods: int = 1) -> np.ndarray:
+        """Take the encoder angles q [rad], ``periods`` control periods after the previous reading (a
+        real-time link may miss one: ``ControlLoop``); return z = [x, x'] [m, m/s]."""
+        inv = self._inv_Ts if periods == 1 else self._inv_Ts / periods
+        self.status = fk_differentiator_update(self._p, q, inv, self._a, self.x, self.xd, self._x_prev,
                                                *self._fk_scratch)
         if self.status != OK:
             self._z[:] = np.nan

@@ -147,9 +147,13 @@ class HighGainObserver:
             self.z[1] = qd0
         self.q_prev = np.array(q0, dtype=float)
 
-    def update(self, q) -> np.ndarray:
-        """Take the newest encoder angles q [rad]; return the velocity estimate [rad/s]."""
-        hgo_update(self.Phi, self.Gu, self.Gv, self._inv_Ts, self.z, self.q_prev, q, self._qd)
+    def update(self, q, periods: int = 1) -> np.ndarray:
+        """Take the newest encoder angles q [rad], ``periods`` control periods after the previous
+        reading (a real-time link may miss one: the difference input is then over periods Ts, the
+        observer advanced one period: an approximation for that step); return the velocity
+        estimate [rad/s]."""
+        inv = self._inv_Ts if periods == 1 else self._inv_Ts / periods
+        hgo_update(self.Phi, self.Gu, self.Gv, inv, self.z, self.q_prev, q, self._qd)
         return self._qd
 
     def discrete_poles(self) -> np.ndarray:
@@ -185,8 +189,10 @@ class BackwardDifference:
     def reset(self, q0, qd0=None) -> None:
         self.q_prev = np.array(q0, dtype=float)
 
-    def update(self, q) -> np.ndarray:
-        backward_difference_update(self._inv_Ts, self.q_prev, q, self._qd)
+    def update(self, q, periods: int = 1) -> np.ndarray:
+        """v_k = (q_k - q_prev) / (periods Ts) [rad/s] (``periods``: as the other observers')."""
+        inv = self._inv_Ts if periods == 1 else self._inv_Ts / periods
+        backward_difference_update(inv, self.q_prev, q, self._qd)
         return self._qd
 
 

@@ -21,7 +21,12 @@ order of ``pkmlab.simulation.closed_loop.simulate``:
    the hardware reports a fault, ``hw.fault`` not None -- e.g. UdpHardware's lost link -- at once,
    before the supervisor's own checks could blame the stale encoder);
 2. the observer's estimate: q'_k (joint observers) or z_k = [x_k, x'_k] (Cartesian; a
-   non-finite z_k latches SUP_ESTIMATOR_FAILED);
+   non-finite z_k latches SUP_ESTIMATOR_FAILED). On a stale sample the estimate and the backward
+   difference q'_diff are held, not recomputed from a difference of zero; the next fresh sample's
+   differences are over the m periods it spans (pkmlab's observers: ``update(q, m)``; another
+   observer is updated on fresh samples only). Otherwise one missed STATE read as a stop and then
+   a double step: at R4's joint speeds the difference jumped to twice the speed and tripped the
+   supervisor's velocity limit. On time (every sample fresh) the loop is ``simulate`` bit for bit;
 3. the controller's command tau_cmd,k from (q_k, estimate, reference row k) (a controller
    status != 0 latches SUP_CONTROLLER_FAILED);
 4. the supervisor's output tau_k from (t_k, q_k, q'_k, q_d,k, tau_cmd,k, the adaptive
@@ -70,6 +75,8 @@ from ..validation import check_choice, check_int, check_nonnegative, check_perio
 from .interface import HardwareInterface
 from .lifecycle import (ACTIVE, FINALIZED, INACTIVE, UNCONFIGURED, HardwareError, HardwareLifecycle, LegacyHardware,
                         NotActiveError)
+from ..estimation.cartesian import FKDifferentiator
+from ..estimation.velocity import BackwardDifference, HighGainObserver
 from .step import CompiledStep, reset_blocks
 from .ringlog import (FLAG_HOLD, FLAG_OVERRUN, FLAG_STALE, FLAG_STOP, ON_FULL, RingLog)
 from .timing import TimingStats
@@ -79,6 +86,10 @@ DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority asked for (1-99): above the kernel's threaded interrupts (50)."""
 DEFAULT_SPIN_S = 200e-6
 """[s] the busy-spin at the end of each period (at most a quarter of the period)."""
+_PERIODS_AWARE = (FKDifferentiator, HighGainObserver, BackwardDifference)
+"""Observers whose ``update(q, periods)`` differences over the periods a reading spans (another's
+``update(q)`` is called on fresh readings only, and differences over one period)."""
+
 SPIN_WHOLE_PERIOD_S = 250e-6
 """[s] a period this short or shorter is spun whole by default (no sleep): on the 2-core VM a
 time.sleep of tens of us wakes up late and the next period's first socket calls run on cold caches
@@ -392,6 +403,9 @@ class ControlLoop:
 
         stop_k = -1  # the period of the stop (-1: running)
         consec = stale = 0  # overruns in a row, periods on a stale sample
+        k_fresh = -1  # the period of the last fresh sample (the reset's reading counts as period -1)
+        periods_aware = type(obs) in _PERIODS_AWARE
+        est_held = None
         k = -1
         error = hw_failure = None
         gc_was_enabled = gc.isenabled()
@@ -424,6 +438,11 @@ class ControlLoop:
                         flags = FLAG_STALE
                         if has_fault and fault_seen is None:
                             fault_seen = user_hw.fault
+                    if s.fresh or k == 0:  # the periods this reading spans (module docstring, step 1)
+                        periods = k - k_fresh
+                        k_fresh = k
+                    else:
+                        periods = 0
                     run = False  # the blocks run this period: not stopped, and no watchdog on a stale sample
                     if not sup.stopped:
                         if not s.fresh and (fault_seen is not None or start - last_fresh > stale_timeout):
@@ -434,15 +453,21 @@ class ControlLoop:
                         if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (n,) \
                                 or not q.flags.c_contiguous:
                             q = np.ascontiguousarray(q, dtype=np.float64).reshape(n)
-                        cstep(run, t_k, j, q, ring.peek())  # the row is claimed after the write, as below
+                        cstep(run, t_k, j, q, ring.peek(), periods)  # the row is claimed after the write, as below
                         tau = cstep.tau
                     else:
-                        np.subtract(q, q_prev, out=qd_diff)
-                        qd_diff *= inv_Ts
+                        if periods:  # (a stale reading: held)
+                            np.subtract(q, q_prev, out=qd_diff)
+                            qd_diff *= inv_Ts if periods == 1 else inv_Ts / periods
                         qd_sup = qd_diff
                         u = est = x_est = None
                         if run and isfinite(q):  # a non-finite reading is the supervisor's to catch
-                            est = obs.update(q)
+                            if periods == 1 or (periods and not periods_aware):
+                                est = est_held = obs.update(q)
+                            elif periods:
+                                est = est_held = obs.update(q, periods)
+                            else:
+                                est = est_held if est_held is not None else obs.update(q)
                             ok = True
                             if cartesian:
                                 ok = isfinite(est)

@@ -13,6 +13,13 @@ the same kernels, so the signals are those of the Python path bit for bit (tests
    (FK + backward difference z_k = [x_k, x'_k] for the Delta family; the high-gain observer or the
    backward difference q'_k for the five-bar), a non-finite z_k latching SUP_ESTIMATOR_FAILED;
    then the controller's command (a failed dual-space step latching SUP_CONTROLLER_FAILED);
+
+   ``periods``: how many control periods the reading q_k spans since the last fresh one (1 on
+   time; ``ControlLoop`` counts them on a real link). 0: a stale reading (the hardware gave nothing
+   new): q'_diff and the observer's estimate are held, not recomputed from a difference of zero,
+   and the controller runs on them; m > 1: the differences in 1 and in the observers are over m Ts.
+   Without it one missed STATE read as a stop then a double step: at R4's joint speeds the
+   backward difference jumped to twice the speed and tripped the supervisor's velocity limit;
 3. the supervisor's output tau_k (``supervise_kernel``) into ``tau`` (the loop writes it to the
    hardware; the same array every period);
 4. row i of the ring log (i < 0: dropped): q_meas, the estimate, qd_sup, tau_cmd, tau_out and the
@@ -62,6 +69,17 @@ def _finite(a) -> bool:
 
 
 @njit(cache=True, _nrt=False)
+def _differences(periods, q, q_prev, qd_diff, inv_Ts):
+    """Step 1 over ``periods`` periods (0: q'_diff held); returns 1 / (periods Ts), the observers'."""
+    if periods <= 0:
+        return inv_Ts
+    inv = inv_Ts / periods
+    for a in range(q.shape[0]):
+        qd_diff[a] = (q[a] - q_prev[a]) * inv
+    return inv
+
+
+@njit(cache=True, _nrt=False)
 def _supervise_and_log(t_k, j, q, q_prev, qd_sup, u, ran, Qr, lim, sstate, x_sup, th, th_lo, th_hi, tau_prev, Ts,
                        tau, zeros, i, c_q, c_qdsup, c_cmd, c_out):
     """Steps 3-4 shared by both families: the supervisor on (q, qd_sup, q_d, u or zeros), tau_prev and
@@ -81,7 +99,7 @@ def _supervise_and_log(t_k, j, q, q_prev, qd_sup, u, ran, Qr, lim, sstate, x_sup
 
 
 @njit(cache=True, _nrt=False)
-def delta_step(run, t_k, j, q, q_prev, qd_diff, inv_Ts, p_obs, a_filt, ox, oxd, oxp, fC, fA, fAm, fg, fd, fx, z,
+def delta_step(run, periods, t_k, j, q, q_prev, qd_diff, inv_Ts, p_obs, a_filt, ox, oxd, oxp, fC, fA, fAm, fg, fd, fx, z,
                kind, p_ctl, g, cstate, Ts, Jm, H, u, Xr, Xdr, Xddr, Qr, Qdr, Qddr, lim, sstate, th, th_lo, th_hi,
                tau_prev, tau, x_for_sup, no_x, zeros, n_sig, i, c_q, c_x, c_xd, c_qdsup, c_cmd, c_out, c_sig):
     """One period of a Delta-family robot (module docstring): ``FKDifferentiator.update`` (p_obs,
@@ -90,20 +108,20 @@ def delta_step(run, t_k, j, q, q_prev, qd_diff, inv_Ts, p_obs, a_filt, ox, oxd, 
     estimates th within [th_lo, th_hi], tau_prev; tau its output), the first n_sig entries of cstate
     logged in c_sig. Returns 1 if the controller ran (u is this period's command), else 0."""
     n = q.shape[0]
-    for a in range(n):
-        qd_diff[a] = (q[a] - q_prev[a]) * inv_Ts
+    inv = _differences(periods, q, q_prev, qd_diff, inv_Ts)
     ran = False
     est = False
     if run and _finite(q):
         est = True
-        st = fk_differentiator_update(p_obs, q, inv_Ts, a_filt, ox, oxd, oxp, fC, fA, fAm, fg, fd, fx)
-        if st != OK:
-            for c in range(6):
-                z[c] = np.nan
-        else:
-            for c in range(3):
-                z[c] = ox[c]
-                z[3 + c] = oxd[c]
+        if periods > 0:  # a stale reading: z_k = z_{k-1}
+            st = fk_differentiator_update(p_obs, q, inv, a_filt, ox, oxd, oxp, fC, fA, fAm, fg, fd, fx)
+            if st != OK:
+                for c in range(6):
+                    z[c] = np.nan
+            else:
+                for c in range(3):
+                    z[c] = ox[c]
+                    z[3 + c] = oxd[c]
         if not _finite(z):
             latch_external(sstate, SUP_ESTIMATOR_FAILED, t_k, np.nan)
         else:
@@ -128,7 +146,7 @@ def delta_step(run, t_k, j, q, q_prev, qd_diff, inv_Ts, p_obs, a_filt, ox, oxd, 
 
 
 @njit(cache=True, _nrt=False)
-def par2_step(run, t_k, j, q, q_prev, qd_diff, inv_Ts, obs, Phi, Gu, Gv, oz, oqp, qd, kind, g, a_nom, theta, Ts, u,
+def par2_step(run, periods, t_k, j, q, q_prev, qd_diff, inv_Ts, obs, Phi, Gu, Gv, oz, oqp, qd, kind, g, a_nom, theta, Ts, u,
               Qr, Qdr, Qddr, lim, sstate, th, th_lo, th_hi, tau_prev, tau, no_x, zeros, sig, i, c_q, c_qd, c_qdsup,
               c_cmd, c_out, c_sig):
     """One period of the five-bar (module docstring): ``HighGainObserver.update`` (obs OBS_HGO: Phi,
@@ -138,14 +156,15 @@ def par2_step(run, t_k, j, q, q_prev, qd_diff, inv_Ts, obs, Phi, Gu, Gv, oz, oqp
     for the Dual Mode (its ``supervised_estimates``); sig SIG_A_HAT logs a_nom + theta. Returns 1 if
     the controller ran."""
     n = q.shape[0]
-    for a in range(n):
-        qd_diff[a] = (q[a] - q_prev[a]) * inv_Ts
+    inv = _differences(periods, q, q_prev, qd_diff, inv_Ts)
     ran = False
     if run and _finite(q):
-        if obs == OBS_HGO:
-            hgo_update(Phi, Gu, Gv, inv_Ts, oz, oqp, q, qd)
+        if periods <= 0:  # a stale reading: q'_k = q'_{k-1}
+            pass
+        elif obs == OBS_HGO:
+            hgo_update(Phi, Gu, Gv, inv, oz, oqp, q, qd)
         else:
-            backward_difference_update(inv_Ts, oqp, q, qd)
+            backward_difference_update(inv, oqp, q, qd)
         if kind == CTRL_PD:
             pd_step(g[0], g[1], q, qd, Qr[j], Qdr[j], u)
         else:
@@ -235,11 +254,11 @@ class CompiledStep:
         step.q_prev, step.qd_diff, step.tau = q_prev, qd_diff, tau
         return step
 
-    def __call__(self, run: bool, t_k: float, j: int, q: np.ndarray, i: int) -> bool:
+    def __call__(self, run: bool, t_k: float, j: int, q: np.ndarray, i: int, periods: int = 1) -> bool:
         """One period (module docstring) on the encoder reading q (n,) [rad] at t_k [s], reference row
-        j, ring row i (-1: dropped). Returns True if the controller ran (its command went to the
-        supervisor)."""
-        return bool(self._kernel(run, t_k, j, q, self.q_prev, self.qd_diff, *self._head, i, *self._tail))
+        j, ring row i (-1: dropped); ``periods`` the periods since the last fresh reading (0: this one
+        is stale). Returns True if the controller ran (its command went to the supervisor)."""
+        return bool(self._kernel(run, periods, t_k, j, q, self.q_prev, self.qd_diff, *self._head, i, *self._tail))
 
 
 STEP_SHARE = 0.5

@@ -70,7 +70,7 @@ from ..plant.base import PLANT_OK, STATUS_NAMES
 from . import protocol as P
 from .address import bind_udp, resolve_address
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
-from .loop import DEFAULT_PRIORITY, _Scheduling
+from .loop import DEFAULT_PRIORITY, SPIN_WHOLE_PERIOD_S, _Scheduling
 from .target_period import CompiledPeriod, Receiver, _seal
 
 HELD_STATE_EVERY_S = 0.01
@@ -139,9 +139,11 @@ class TargetServer:
     watchdog_s: no valid datagram from the controller for this long -> no torque (see above);
     peer: (host, port) of the only controller accepted (default: whoever sends the first HELLO);
     reset: called at each session's start to put the plant at its start point (default: none);
-    spin_s: the busy-wait before each period (default min(0.1 T, 50 us): the target's own jitter
-    matters less than the controller's, its STATE only has to reach the controller before the
-    controller's next period);
+    spin_s: the busy-wait before each period, polling the socket (default min(0.1 T, 50 us): the
+    target's own jitter matters less than the controller's, its STATE only has to reach the
+    controller before the controller's next period; the whole period at T <= 250 us, as ControlLoop
+    does: at 10 kHz a wake-up from select takes tens of us of a 100 us round trip, and a COMMAND's
+    arrival time, which the phase tracking follows, is then read to about a microsecond);
     coast_s, hello_timeout_s, phase, phase_tracking, guard_s, max_drain: see the module
     docstring (guard_s default max(20 us, T / 20));
     max_behind_s: a late period is caught up at once (the plant is stepped without waiting, as
@@ -186,7 +188,9 @@ class TargetServer:
         self.guard_s = max(20e-6, self.period / 20) if guard_s is None else float(guard_s)
         self._arrivals: list[float] = []
         self.phase_log: list[dict] = []
-        self.spin_s = min(0.1 * self.period, 50e-6) if spin_s is None else float(spin_s)
+        if spin_s is None:
+            spin_s = self.period if self.period <= SPIN_WHOLE_PERIOD_S else min(0.1 * self.period, 50e-6)
+        self.spin_s = float(spin_s)
         self.max_behind_s = float(max_behind_s)
         self.realtime = bool(realtime)
         self.cpu = cpu
@@ -364,20 +368,23 @@ class TargetServer:
 
     def _wait(self, deadline: float) -> None:
         """Until ``deadline`` (which a first COMMAND may move: ``_rephase``): handle datagrams as
-        they come, then spin for the last spin_s (only while a session runs)."""
+        they come, sleeping in select, then for the last spin_s (only while a session runs)
+        polling the socket in a busy loop."""
+        waiting = self._waiting
         while True:
             if self._rephase is not None:
                 deadline = self._next = self._rephase
                 self._rephase = None
             now = time.monotonic()
+            if now >= deadline:
+                return
             spin = self.spin_s if self.session else 0.0
             left = deadline - spin - now
-            if left <= 0:
-                break
-            if self._waiting(left):
-                self._drain(deadline - spin)
-        while time.monotonic() < deadline:
-            pass
+            if left > 0:
+                if waiting(left):
+                    self._drain(deadline - spin)
+            elif waiting(0):
+                self._drain(deadline)
 
     # -- one period
     def _tick(self, now: float) -> bool:
