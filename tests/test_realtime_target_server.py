@@ -13,6 +13,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from pkmlab.plant.base import PLANT_OK
 from pkmlab.realtime import protocol as P
@@ -158,3 +159,24 @@ def test_a_timed_wait_for_a_datagram_has_sub_millisecond_resolution():
         close()
         rx.close()
         tx.close()
+
+
+def test_the_compiled_phase_statistics_are_numpy_s():
+    """``target_kernels.phase_stats`` (the phase tracking's circular mean and 99th-percentile spread of
+    the COMMANDs' arrivals, compiled: in numpy it stalled the 10 kHz target three periods every 200
+    COMMANDs) against numpy's, arrivals bunched mid-period and wrapping round the period's start."""
+    import math
+
+    from pkmlab.realtime.target_kernels import phase_stats
+
+    T = 1e-4
+    rng = np.random.default_rng(3)
+    for centre in (0.3, 0.98):
+        a = rng.normal(centre * T, 0.1 * T, 200) % T
+        mean, spread = phase_stats(a, 200, T, np.zeros(200))
+        ang = a * 2 * math.pi / T
+        m = math.atan2(np.mean(np.sin(ang)), np.mean(np.cos(ang))) % (2 * math.pi)
+        dev = ((ang - m + math.pi) % (2 * math.pi) - math.pi) * T / (2 * math.pi)
+        assert mean == pytest.approx(m * T / (2 * math.pi), abs=1e-15)
+        assert spread == pytest.approx(np.percentile(dev, 99), abs=1e-15)
+        assert 0.0 < spread < 0.4 * T

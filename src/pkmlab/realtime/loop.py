@@ -86,6 +86,38 @@ DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority asked for (1-99): above the kernel's threaded interrupts (50)."""
 DEFAULT_SPIN_S = 200e-6
 """[s] the busy-spin at the end of each period (at most a quarter of the period)."""
+THROTTLED_SPIN_S = 40e-6
+"""[s] the busy-spin of a period <= SPIN_WHOLE_PERIOD_S under SCHED_FIFO with the kernel's RT
+throttling on (``rt_throttle``): the loop sleeps until then (a SCHED_FIFO wake-up is late by ~6 us,
+p99 13-26 us, measured on the 2-core machine under load) so that it never uses a whole core."""
+
+
+def rt_throttle() -> tuple[int, int] | None:
+    """The kernel's real-time throttling (sched_rt_runtime_us, sched_rt_period_us) [us], or None when
+    it is off (runtime -1) or unknown. With it on (Linux's default: 950000 of 1000000) a SCHED_FIFO
+    thread that never sleeps is stopped for the rest of each period (50 ms every second): a loop
+    spinning whole periods at 10 kHz then loses 500 periods at once (seen: the target silent for
+    86 ms, the link declared lost)."""
+    try:
+        with open("/proc/sys/kernel/sched_rt_runtime_us") as f:
+            runtime = int(f.read())
+        with open("/proc/sys/kernel/sched_rt_period_us") as f:
+            period = int(f.read())
+    except (OSError, ValueError):
+        return None
+    return None if runtime < 0 or runtime >= period else (runtime, period)
+
+
+def default_spin(period_s: float, realtime: bool) -> float:
+    """ControlLoop's default spin_s [s] for a period [s]: the whole period at T <= SPIN_WHOLE_PERIOD_S
+    (a sleep's wake-up and cold caches cost more than the work at such rates), but THROTTLED_SPIN_S
+    (at most T / 2) there under SCHED_FIFO with RT throttling on (``rt_throttle``); min(200 us, T / 4)
+    above."""
+    if period_s > SPIN_WHOLE_PERIOD_S:
+        return min(DEFAULT_SPIN_S, period_s / 4)
+    if realtime and rt_throttle() is not None:
+        return min(THROTTLED_SPIN_S, period_s / 2)
+    return period_s
 _PERIODS_AWARE = (FKDifferentiator, HighGainObserver, BackwardDifference)
 """Observers whose ``update(q, periods)`` differences over the periods a reading spans (another's
 ``update(q)`` is called on fresh readings only, and differences over one period)."""
@@ -220,8 +252,9 @@ class ControlLoop:
 
     overrun_policy: "stop" (default: after ``max_consecutive_overruns`` overruns in a row, a
     supervised stop) or "continue" (count them and go on).
-    spin_s [s]: the last part of each period spent busy-spinning (default min(200 µs, T/4); the whole
-    period when T <= 250 µs: a core is the loop's at such rates).
+    spin_s [s]: the last part of each period spent busy-spinning (default ``default_spin``: min(200 µs,
+    T/4); the whole period when T <= 250 µs, a core is the loop's at such rates, but 40 µs there under
+    SCHED_FIFO with the kernel's RT throttling on, which stops a thread that never sleeps).
     realtime: ask for SCHED_FIFO (priority ``priority``) and pin the thread to ``cpu`` (default:
     the highest-numbered CPU it may run on); what was obtained is in LoopResult.scheduling.
     stale_timeout_s [s]: the watchdog: no fresh sample for longer than this (wall-clock time
@@ -271,8 +304,8 @@ class ControlLoop:
         self.overrun_policy = check_choice("ControlLoop", "overrun_policy", overrun_policy, OVERRUN_POLICIES)
         self.max_consecutive_overruns = check_int("ControlLoop", "max_consecutive_overruns",
                                                   max_consecutive_overruns, 1)
-        if spin_s is None:  # at 4 kHz and above the whole period: a sleep's wake-up and cold caches cost more
-            spin_s = self.period_s if self.period_s <= SPIN_WHOLE_PERIOD_S else min(DEFAULT_SPIN_S, self.period_s / 4)
+        if spin_s is None:
+            spin_s = default_spin(self.period_s, realtime)
         check_nonnegative("ControlLoop", "spin_s", spin_s, "s")
         if spin_s > self.period_s:
             raise fail("ControlLoop", "spin_s", f"at most the period ({fmt(self.period_s)} s)", spin_s)

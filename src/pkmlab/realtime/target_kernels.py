@@ -355,3 +355,27 @@ def elastic_par2_period(off, tau, u, seq, echo, flags, fault_flags, t, head, que
     _state(tx, pay, seq, echo, flags if st == _PLANT_OK else fault_flags, cfg[C_TRUTH] != 0.0, t, cfg[C_PERIOD], qm,
            y[0:2], y[2:4], y[8:10], u, x, xdd, y[10], x, False)
     return st, head, sat
+
+
+@njit(cache=True)
+def phase_stats(arrivals, n, period, dev):
+    """The phase tracking's statistics of the COMMANDs' arrivals (``TargetServer._retune_phase``):
+    ``arrivals[:n]`` [s] after the period's start (in [0, period)), their circular mean [s] and the
+    99th percentile [s] of their deviations from it (np.percentile's linear rule), sorting in
+    ``dev`` (scratch, >= n). A compiled call: in Python (numpy on a list) it took 0.1-0.3 ms, three
+    periods at 10 kHz without a STATE every 200 COMMANDs, which the stale-encoder check stopped on."""
+    w = 2.0 * math.pi / period
+    s = 0.0
+    c = 0.0
+    for i in range(n):
+        s += math.sin(arrivals[i] * w)
+        c += math.cos(arrivals[i] * w)
+    mean = math.atan2(s / n, c / n) % (2.0 * math.pi)
+    for i in range(n):
+        dev[i] = ((arrivals[i] * w - mean + math.pi) % (2.0 * math.pi) - math.pi) / w
+    d = dev[:n]
+    d.sort()
+    x = 0.99 * (n - 1)
+    lo = int(math.floor(x))
+    hi = min(lo + 1, n - 1)
+    return mean / w, d[lo] + (x - lo) * (d[hi] - d[lo])

@@ -21,7 +21,11 @@ A session, on the target:
    (their circular mean plus the 99th percentile of their spread), so that a COMMAND is applied
    in the period it was meant for and the STATE that answers it goes out as early as possible
    (the controller must have it before its next period starts), as distributed clocks do on a
-   fieldbus.
+   fieldbus. With ``start_on_command`` (default) a period also starts as soon as the COMMAND that
+   answers the newest STATE has come, before its deadline (at most one early start per half
+   period): the grid is then the latest start, and the round trip is the two ends' work, not their
+   work plus the guard and the arrivals' spread (at 10 kHz those took half of the 100 us). The
+   plant still advances Ts per period and the periods follow the controller's clock.
 4. It ends on the controller's BYE (torque off, plant held again), or on its watchdog: no valid
    datagram from the controller for ``watchdog_s`` -> the target applies no torque from that period
    on, by itself (latched for the session; counted), keeps stepping the plant and sending STATEs
@@ -70,7 +74,8 @@ from ..plant.base import PLANT_OK, STATUS_NAMES
 from . import protocol as P
 from .address import bind_udp, resolve_address
 from .link import DEFAULT_WATCHDOG_S, _is_loopback, _Ring
-from .loop import DEFAULT_PRIORITY, SPIN_WHOLE_PERIOD_S, _Scheduling
+from .loop import DEFAULT_PRIORITY, SPIN_WHOLE_PERIOD_S, _Scheduling, rt_throttle
+from .target_kernels import phase_stats
 from .target_period import CompiledPeriod, Receiver, _seal
 
 HELD_STATE_EVERY_S = 0.01
@@ -123,6 +128,8 @@ class TargetCounters:
     lags the wall clock)"""
     phase_adjustments: int = 0
     """times the period grid was moved to follow the COMMANDs' arrivals (``phase_tracking``)"""
+    early_starts: int = 0
+    """periods started at their COMMAND's arrival, before the deadline (``start_on_command``)"""
     drain_limited: int = 0
     """times the socket still held datagrams when a drain stopped at its bound"""
     events: list = field(default_factory=list)
@@ -143,7 +150,8 @@ class TargetServer:
     target's own jitter matters less than the controller's, its STATE only has to reach the
     controller before the controller's next period; the whole period at T <= 250 us, as ControlLoop
     does: at 10 kHz a wake-up from select takes tens of us of a 100 us round trip, and a COMMAND's
-    arrival time, which the phase tracking follows, is then read to about a microsecond);
+    arrival time, which the phase tracking follows, is then read to about a microsecond; but not
+    under SCHED_FIFO with the kernel's RT throttling on: ``loop.rt_throttle``);
     coast_s, hello_timeout_s, phase, phase_tracking, guard_s, max_drain: see the module
     docstring (guard_s default max(20 us, T / 20));
     max_behind_s: a late period is caught up at once (the plant is stepped without waiting, as
@@ -153,6 +161,8 @@ class TargetServer:
     lowest-numbered CPU allowed; ControlLoop takes the highest); what was obtained is in
     ``report()["scheduling"]``;
     truth: send the true state in every STATE (for the controller side's log).
+    start_on_command: start a period at the COMMAND that answers the newest STATE, if before the
+    deadline (module docstring, step 3; counted as ``early_starts``).
     log: called with a line for each event (session, watchdog, e-stop, fault).
     compiled: parse the datagrams and run each period (the plant's step and its STATE) in numba calls
     on preallocated buffers (realtime/target_period.py), for pkmlab's own plants (any other, e.g. one
@@ -167,7 +177,7 @@ class TargetServer:
                  max_behind_s: float = 0.05, realtime: bool = True, cpu: int | None = None,
                  phase_tracking: bool = True, guard_s: float | None = None,
                  log: Callable[[str], None] | None = None, sock: socket.socket | None = None,
-                 compiled: bool = True):
+                 compiled: bool = True, start_on_command: bool = True):
         self.plant = plant
         self.n = int(plant.n_joints)
         self.period = float(plant.Ts if period_s is None else period_s)
@@ -185,11 +195,17 @@ class TargetServer:
         self.hello_timeout_s = float(hello_timeout_s)
         self.phase = float(phase)
         self.phase_tracking = bool(phase_tracking)
+        self.start_on_command = bool(start_on_command)
+        self._cmd_current = False  # the newest COMMAND answers the newest STATE
+        self._earliest = -math.inf  # an early start not before this (half a period after the last start)
         self.guard_s = max(20e-6, self.period / 20) if guard_s is None else float(guard_s)
-        self._arrivals: list[float] = []
+        self._arrivals = np.zeros(PHASE_WINDOW)  # [s] after the period's start, the last PHASE_WINDOW COMMANDs
+        self._n_arrivals = 0
+        self._dev = np.zeros(PHASE_WINDOW)
         self.phase_log: list[dict] = []
-        if spin_s is None:
-            spin_s = self.period if self.period <= SPIN_WHOLE_PERIOD_S else min(0.1 * self.period, 50e-6)
+        if spin_s is None:  # the whole period only where a thread that never sleeps is not throttled
+            whole = self.period <= SPIN_WHOLE_PERIOD_S and not (realtime and rt_throttle() is not None)
+            spin_s = self.period if whole else min(0.1 * self.period, 50e-6)
         self.spin_s = float(spin_s)
         self.max_behind_s = float(max_behind_s)
         self.realtime = bool(realtime)
@@ -242,6 +258,7 @@ class TargetServer:
         self.estopped = False
         self._new_cmd = False
         self._have_cmd = False
+        self._cmd_current = False
         self.last_rx = 0.0
         self._rephase: float | None = None
         self._hello = False
@@ -326,15 +343,18 @@ class TargetServer:
                 self.counters.commands_superseded += 1
             self._new_cmd = True
             self._have_cmd = True
-            if echo != self.seq:
+            self._cmd_current = echo == self.seq
+            if not self._cmd_current:
                 self.counters.late_commands += 1
             if not self.running:
                 self.running = True
                 self._rephase = now + self.phase * self.period
-                self._arrivals.clear()
+                self._n_arrivals = 0
                 self._event(now, "first command: the plant runs")
             elif self.phase_tracking and self._rephase is None:
-                self._arrivals.append((now - self._next) % self.period)
+                if self._n_arrivals < PHASE_WINDOW:
+                    self._arrivals[self._n_arrivals] = (now - self._next) % self.period
+                    self._n_arrivals += 1
         elif t == _ESTOP:
             self._estop(now)
         elif t == _BYE:
@@ -371,12 +391,16 @@ class TargetServer:
         they come, sleeping in select, then for the last spin_s (only while a session runs)
         polling the socket in a busy loop."""
         waiting = self._waiting
+        early = self.start_on_command
         while True:
             if self._rephase is not None:
                 deadline = self._next = self._rephase
                 self._rephase = None
             now = time.monotonic()
             if now >= deadline:
+                return
+            if early and self._new_cmd and self._cmd_current and self.running and now >= self._earliest:
+                self.counters.early_starts += 1
                 return
             spin = self.spin_s if self.session else 0.0
             left = deadline - spin - now
@@ -502,7 +526,9 @@ class TargetServer:
                     continue
                 self._wait(self._next)
                 now = time.monotonic()
-                self.wake_late.add(now - self._next)
+                if now >= self._next:  # (an early start is counted, not timed)
+                    self.wake_late.add(now - self._next)
+                self._earliest = now + 0.5 * T
                 self._drain(now + 0.25 * T)
                 if self._finished(now, start, duration_s, stop):
                     break
@@ -511,7 +537,7 @@ class TargetServer:
                 done = time.monotonic()
                 self.work.add(done - now)
                 self._next += T
-                if len(self._arrivals) >= PHASE_WINDOW:
+                if self._n_arrivals >= PHASE_WINDOW:
                     self._retune_phase()
                 if done > self._next:  # late: the next period starts at once (caught up)
                     self.counters.overruns += 1
@@ -540,19 +566,17 @@ class TargetServer:
         return self.report()
 
     def _retune_phase(self) -> None:
-        """Move the period grid half-way to ``guard_s`` after the COMMANDs' latest usual arrival."""
+        """Move the period grid half-way to ``guard_s`` after the COMMANDs' latest usual arrival (their
+        circular mean plus the 99th percentile of their deviation: ``target_kernels.phase_stats``)."""
         T = self.period
-        a = np.asarray(self._arrivals) * (2 * math.pi / T)  # arrival phases after the previous period's start
-        self._arrivals.clear()
-        mean = math.atan2(float(np.mean(np.sin(a))), float(np.mean(np.cos(a)))) % (2 * math.pi)
-        dev = ((a - mean + math.pi) % (2 * math.pi) - math.pi) * (T / (2 * math.pi))
-        hi = mean * T / (2 * math.pi) + float(np.percentile(dev, 99))  # the latest usual arrival
+        mean, spread = phase_stats(self._arrivals, self._n_arrivals, T, self._dev)
+        self._n_arrivals = 0
+        hi = mean + spread  # the latest usual arrival
         shift = (hi + self.guard_s - T + T / 2) % T - T / 2  # > 0: start the periods later
         step = max(-T / 4, min(T / 4, 0.5 * shift))
         self._next += step
         self.counters.phase_adjustments += 1
-        self.phase_log.append({"lead_us": (T - mean * T / (2 * math.pi)) * 1e6,
-                               "spread_p99_us": float(np.percentile(dev, 99)) * 1e6, "step_us": step * 1e6})
+        self.phase_log.append({"lead_us": (T - mean) * 1e6, "spread_p99_us": spread * 1e6, "step_us": step * 1e6})
         if len(self.phase_log) > 200:
             del self.phase_log[:100]
 
