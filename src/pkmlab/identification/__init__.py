@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .base import BaseParameters, base_parameters, true_base_parameters
 from .data import CUTOFF_HZ, DECIMATION, Samples, from_log, parallel_data_equation, prepare
 from .estimators import COND_LIMIT, Estimate, check_excitation, idim_ols, idim_wls, idim_wls_bounded
@@ -47,18 +49,33 @@ def identify_log(robot, t, q, tau, method: str = "wls", model: str = "plant", ba
     drive_time_constant, ...). sigma: ``estimators.hac_covariance`` over ``lags`` samples (default
     ceil(data rate / cutoff), 5 at 1 kHz and 200 Hz: measured 2-sigma coverage 93 % on R4 over 20 seeds,
     against 71 % with the white-noise formula)."""
+    est, bp, _ = identify_data(robot, t, q, tau, method, model, base, cond_limit, lags, **filtering)
+    return est, bp
+
+
+def identify_data(robot, t, q, tau, method: str = "wls", model: str = "plant", base: BaseParameters | None = None,
+                  cond_limit: float = COND_LIMIT, lags: int | None = None,
+                  **filtering) -> tuple[Estimate, BaseParameters, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``identify_log`` with its data: (estimate, base, (W_b (M n, r), y (M n,), t (M,))), the filtered
+    and decimated data equation the estimate fits (the measured torques y against W_b beta)."""
     if method not in METHODS:
         raise IdentificationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     bp = base_parameters(robot, model) if base is None else base
-    W, y, _ = parallel_data_equation(robot, t, q, tau, model=model, **filtering)
+    W, y, tk = parallel_data_equation(robot, t, q, tau, model=model, **filtering)
     Wb = bp.columns(W)
     check_excitation(Wb, cond_limit)
-    if lags is None:  # the low-pass correlates the errors over ~ (data rate / cutoff) samples
-        rate = 1.0 / (float(t[1] - t[0]) * filtering.get("decimation", DECIMATION))
-        lags = max(1, math.ceil(rate / filtering.get("cutoff_hz", CUTOFF_HZ)))
-    return METHODS[method](Wb, y, bp.names, robot.n_joints, lags=lags), bp
+    if lags is None:
+        lags = default_lags(t, filtering)
+    return METHODS[method](Wb, y, bp.names, robot.n_joints, lags=lags), bp, (Wb, y, tk)
+
+
+def default_lags(t, filtering: dict) -> int:
+    """The HAC covariance's lags: the low-pass correlates the errors over ~ (data rate / cutoff) samples."""
+    rate = 1.0 / (float(t[1] - t[0]) * filtering.get("decimation", DECIMATION))
+    return max(1, math.ceil(rate / filtering.get("cutoff_hz", CUTOFF_HZ)))
 
 
 __all__ = ["IdentificationError", "regressor", "data_equation", "standard_parameters", "BaseParameters",
            "base_parameters", "true_base_parameters", "Samples", "prepare", "from_log", "Estimate", "idim_ols",
-           "idim_wls", "idim_wls_bounded", "check_excitation", "identify", "identify_log", "parallel_data_equation", "METHODS"]
+           "idim_wls", "idim_wls_bounded", "check_excitation", "identify", "identify_log", "identify_data",
+           "default_lags", "parallel_data_equation", "METHODS"]

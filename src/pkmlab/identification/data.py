@@ -258,4 +258,15 @@ def exact_samples(robot, t, x, xd, xdd, tau) -> Samples:
     return Samples(np.asarray(t, float), Q, Qd, Qdd, np.asarray(tau, float))
 
 
-__all__ = ["CUTOFF_HZ", "ORDER", "DECIMATION", "EDGE_S", "MIN_SPEED", "PARALLEL_DIFF_HZ", "Samples", "prepare", "parallel_data_equation", "period_torques", "from_log", "exact_samples"]
+__all__ = ["CUTOFF_HZ", "ORDER", "DECIMATION", "EDGE_S", "MIN_SPEED", "PARALLEL_DIFF_HZ", "Samples", "prepare",
+           "parallel_data_equation", "period_torques", "from_log", "exact_samples", "default_filter"]
+
+
+def default_filter(rate_hz: float) -> dict:
+    """The parallel filter's defaults for a log sampled at ``rate_hz`` [Hz] (the module docstring's choice
+    at 10 kHz, scaled for slower logs): cutoff_hz = min(200, rate / 20), decimation = max(1,
+    floor(rate / (5 cutoff))) (the decimated Nyquist frequency 2.5 x the cutoff), diff_cutoff_hz =
+    min(500, rate / 4). 10 kHz: 200 Hz, 10, 500 Hz; 2 kHz (PAR2): 100 Hz, 4, 500 Hz; 1 kHz: 50 Hz, 4, 250 Hz."""
+    cutoff = min(CUTOFF_HZ, rate_hz / 20.0)
+    return {"cutoff_hz": cutoff, "decimation": max(1, int(math.floor(rate_hz / (5.0 * cutoff) + 1e-9))),
+            "diff_cutoff_hz": min(PARALLEL_DIFF_HZ, rate_hz / 4.0)}

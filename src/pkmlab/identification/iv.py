@@ -34,28 +34,15 @@ import numpy as np
 from .base import BaseParameters, base_parameters
 from .data import parallel_data_equation
 from .estimators import Estimate, _check, _estimate, hac_covariance, joint_weights, scaled_cond
-from .regressor import IdentificationError, _is_delta, standard_parameters
+from .identified import params_of_standard
+from .regressor import IdentificationError, standard_parameters
 
 
 def robot_of(robot, bp: BaseParameters, beta_b) -> object:
     """A robot with ``robot``'s geometry whose base parameters are (about) beta_b (module docstring)."""
     beta = np.zeros(len(bp.standard_names))
     beta[bp.independent] = np.maximum(np.asarray(beta_b, dtype=float), 0.0)
-    v = dict(zip(bp.standard_names, beta))
-    fv = np.mean([v[k] for k in v if k.startswith("f_v")])
-    fc = np.mean([v[k] for k in v if k.startswith("f_c")])
-    pr = robot.params
-    if _is_delta(robot):
-        ca = pr.arm_com_ratio if pr.arm_com_ratio > 0 else 0.5
-        new = pr.replace(plate_mass=v["M_p"], plate_extra_mass=0.0, payload_mass=0.0, actuator_inertia=v["I_act"],
-                         arm_inertia=v["I_arm"], arm_mass=v["mr_a"] / (ca * pr.arm_length), arm_com_ratio=ca,
-                         forearm_mass=v["M_f"], viscous_friction=fv, dry_friction=fc)
-        return replace(robot, params=new)
-    ca = pr.arm_com_ratio if pr.arm_com_ratio > 0 else 0.5
-    new = pr.replace(plate_mass=v["M_p"], payload_mass=0.0, drive_inertia=v["I_drv"], arm_inertia=v["I_a"],
-                     arm_mass=v["mr_a"] / (ca * pr.arm_length), arm_com_ratio=ca, rod_mass=v["M_f"],
-                     viscous_friction=fv, dry_friction=fc)
-    return replace(robot, params=new)
+    return replace(robot, params=params_of_standard(robot, dict(zip(bp.standard_names, beta)), keep_extra=False))
 
 
 def idim_iv(robot, t, q, tau, simulate: Callable, start: Estimate, base: BaseParameters | None = None,
