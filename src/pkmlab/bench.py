@@ -16,6 +16,8 @@ Measured (each a median over repeats, with its spread, since shared machines are
   batch               runs with different parameters over all cores (a process pool, as
                       `pkmlab sweep --backend local`) against the same runs one after another:
                       robot control steps per second and the speed-up
+  identification      `pkmlab identify dynamics`'s work on a 10 s, 10 kHz R4 log: read, filter and
+                      regressor, estimate, total [s]
   reproduce_s         `pkmlab reproduce` in a fresh process: cold (empty numba cache, so every
                       kernel compiles) and warm (cache filled)
 """
@@ -23,6 +25,7 @@ Measured (each a median over repeats, with its spread, since shared machines are
 from __future__ import annotations
 
 import functools
+import math
 import json
 import os
 import subprocess
@@ -481,6 +484,56 @@ def bench_supervisor_soak(n_inputs: int = 1_000_000, n_joints: int = 4, seed: in
             "outputs_outside_limits": bad_out, "nonfinite_inputs_missed": missed, "stops": stops}
 
 
+def _identification_log(folder: Path, seconds: float = 10.0) -> Path:
+    """A ``seconds`` long R4 log at 10 kHz as a Parquet file in ``folder``: r4-30g's pick-and-place under the
+    adaptive controller on the rigid plant (enough cycles), pkmlab's own columns, 0.3 N m torque noise."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .studies import pipeline as P
+    from .studies.identification import log_columns, rigid_scenario
+
+    b = P.build(rigid_scenario("r4-30g", "dual_space_adaptive", seconds=seconds))
+    log = P.closed_loop(b, b.resolved.controllers[0])
+    path = folder / "r4-10s.parquet"
+    pq.write_table(pa.table(log_columns(log, 0.3, n=int(round(seconds / b.Ts)))), path)
+    return path
+
+
+def bench_identification(repeats: int = 3, seconds: float = 10.0) -> dict:
+    """`pkmlab identify dynamics`'s numerical work on a ``seconds`` long 10 kHz R4 log (issue 19: <= 10 s for
+    10 s): reading the Parquet file and checking it against the robot, Gautier's parallel filter with the
+    regressor at every sample (the base parameters included), the IDIM-WLS estimate. Median of
+    ``repeats`` (the log is simulated once, not timed)."""
+    from .identification import base_parameters, check_excitation, default_lags, idim_wls
+    from .identification.data import default_filter, parallel_data_equation
+    from .identification.logs import check_robot, read_log
+    from .robots.delta_family import R4
+
+    robot = R4().with_params(dry_friction=4.1213, dry_friction_velocity=0.05)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = _identification_log(Path(tmp), seconds)
+        parts = {"read_s": [], "filter_regressor_s": [], "estimate_s": [], "total_s": []}
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            log = read_log(path)
+            check_robot(robot, log, 127.0)
+            t1 = time.perf_counter()
+            f = dict(default_filter(log.rate_hz), torque_limit=127.0, drive_time_constant=2e-4)
+            bp = base_parameters(robot)
+            W, y, _ = parallel_data_equation(robot, log.t, log.q, log.tau, **f)
+            t2 = time.perf_counter()
+            Wb = bp.columns(W)
+            check_excitation(Wb)
+            est = idim_wls(Wb, y, bp.names, robot.n_joints, lags=default_lags(log.t, f))
+            t3 = time.perf_counter()
+            for k, v in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
+                parts[k].append(v)
+    res = {k: float(np.median(v)) for k, v in parts.items()}
+    return {"log": f"R4, {seconds:g} s at 10 kHz ({log.t.size} samples, Parquet)", "samples": int(log.t.size),
+            "rows": est.rows, **res, "total_s_spread": _stats(parts["total_s"])}
+
+
 def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), progress=None, baseline=None) -> dict:
     tick = progress or (lambda label: None)
     res = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
@@ -504,6 +557,9 @@ def run_bench(parts=("closed_loop", "controller_step", "batch", "reproduce"), pr
     if "supervisor" in parts:
         tick("supervisor soak (10^6 inputs)")
         res["supervisor_soak"] = bench_supervisor_soak()
+    if "identification" in parts:
+        tick("identification of a 10 s, 10 kHz log")
+        res["identification"] = bench_identification()
     if "reproduce" in parts:
         tick("reproduce (cold, then warm)")
         res["reproduce_s"] = bench_reproduce()

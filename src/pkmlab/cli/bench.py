@@ -33,7 +33,8 @@ def bench(
 
     if realtime:
         return _bench_realtime(json_path, seconds, r4_seconds)
-    parts = ("closed_loop", "controller_step", "realtime_step", "target_period", "batch", "supervisor") + \
+    parts = ("closed_loop", "controller_step", "realtime_step", "target_period", "batch", "supervisor",
+             "identification") + \
         (() if quick else ("reproduce",))
     n_parts = len(parts) + (baseline is not None)
     with _progress() as bar:
@@ -216,6 +217,11 @@ def _print_bench(res: dict) -> None:
         out.print(f"supervisor soak: {r['inputs']:,} random and adversarial periods ({r['joints']} joints): "
                   f"{r['ns_per_period']:.0f} ns per period, {r['outputs_outside_limits']} outputs outside the limits, "
                   f"{r['nonfinite_inputs_missed']} non-finite inputs missed, {r['stops']:,} stops", highlight=False)
+    if "identification" in res:
+        r = res["identification"]
+        out.print(f"identification: {r['log']}: {r['total_s']:.2f} s (read {r['read_s']:.2f}, filter and regressor "
+                  f"{r['filter_regressor_s']:.2f}, estimate {r['estimate_s']:.2f} s; median of {r['total_s_spread']['n']})",
+                  highlight=False)
     if "reproduce_s" in res:
         r = res["reproduce_s"]
         out.print(f"pkmlab reproduce: cold (compiling) {r['cold']:.1f} s, warm {r['warm']:.1f} s", highlight=False)
