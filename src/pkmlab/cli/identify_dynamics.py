@@ -191,6 +191,7 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
     ``tick(label)`` as each step starts."""
     from ..identification import COND_LIMIT, default_lags, identify_data
     from ..identification.iv import idim_iv
+    from ..identification.identified import check_physical
     from ..identification.logs import check_robot, parse_columns, read_log
     from ..identification.regressor import MODELS, IdentificationError
 
@@ -200,6 +201,12 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
     if model not in MODELS:
         raise IdentificationError(f"--model must be one of {', '.join(MODELS)}, got {model!r}")
     cond_limit = COND_LIMIT if cond_limit is None else cond_limit
+    if robot_opt is None and not Path(source).is_dir():
+        raise IdentificationError(f"{source}: a log file needs --robot PRESET|SCENARIO|FILE (its geometry and "
+                                  "nominal values)")
+    if method == "iv" and not Path(source).is_dir():
+        raise IdentificationError("--method iv needs the closed loop that made the log, simulated with each estimate: "
+                                  "a pkmlab run folder (a log file has no scenario)")
     tick("reading the log")
     t0 = time.perf_counter()
     mapping = parse_columns(columns) if columns else None
@@ -224,9 +231,8 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
                                          cond_limit=cond_limit, **filtering)
     iv = None
     if method == "iv":
-        if src.scenario is None or log.kind != "run":
-            raise IdentificationError("--method iv needs the closed loop that made the log, simulated with each "
-                                      "estimate: a pkmlab run folder (a log file has no scenario)")
+        if src.scenario is None:
+            raise IdentificationError(f"--method iv: {log.source}'s manifest holds no scenario to simulate")
         tick(f"IDIM-IV: {iterations} closed-loop simulations")
         sim = _simulator(src.scenario, log.controller, int(log.meta.get("decimation", 1)))
         est, hist = idim_iv(robot, log.t, log.q, log.tau, sim, est, bp, iterations, model,
@@ -234,6 +240,8 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
         iv = {"iterations": iterations, "simulation": f"scenario {src.scenario.name!r}, controller {log.controller!r}",
               "history": [h.tolist() for h in hist],
               "last_change": float(np.max(np.abs(hist[-1] - hist[-2]) / np.maximum(np.abs(hist[-1]), 1e-300)))}
+    if method != "bounded":
+        check_physical(est, log.source)
     estimate_s = time.perf_counter() - t1
     n = robot.n_joints
     truth = None

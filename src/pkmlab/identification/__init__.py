@@ -60,8 +60,8 @@ def identify_data(robot, t, q, tau, method: str = "wls", model: str = "plant", b
     and decimated data equation the estimate fits (the measured torques y against W_b beta)."""
     if method not in METHODS:
         raise IdentificationError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    W, y, tk = parallel_data_equation(robot, t, q, tau, model=model, **filtering)  # its refusals first
     bp = base_parameters(robot, model) if base is None else base
-    W, y, tk = parallel_data_equation(robot, t, q, tau, model=model, **filtering)
     Wb = bp.columns(W)
     check_excitation(Wb, cond_limit)
     if lags is None:

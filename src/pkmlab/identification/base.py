@@ -89,11 +89,12 @@ def find_base_parameters(W: np.ndarray, names: list[str], tol: float = RANK_TOL)
     diag[piv] = d / d[0]
     rank = int(np.sum(d > tol * d[0]))
     keep = []
+    R0 = np.linalg.qr(Wn, mode="r")  # Wn = Q R0: the columns of R0 (p x p) have Wn's singular values, cheaply
     for j in range(p):  # greedy in the standard order: keep j if it raises the rank
         if norms[j] <= tol * norms.max():
             continue
         trial = keep + [j]
-        s = np.linalg.svd(Wn[:, trial], compute_uv=False)
+        s = np.linalg.svd(R0[:, trial], compute_uv=False)
         if s[-1] > tol * s[0] and len(trial) <= rank:
             keep = trial
     if len(keep) != rank:

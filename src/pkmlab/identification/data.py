@@ -267,6 +267,7 @@ def default_filter(rate_hz: float) -> dict:
     at 10 kHz, scaled for slower logs): cutoff_hz = min(200, rate / 20), decimation = max(1,
     floor(rate / (5 cutoff))) (the decimated Nyquist frequency 2.5 x the cutoff), diff_cutoff_hz =
     min(500, rate / 4). 10 kHz: 200 Hz, 10, 500 Hz; 2 kHz (PAR2): 100 Hz, 4, 500 Hz; 1 kHz: 50 Hz, 4, 250 Hz."""
+    rate_hz = float(f"{rate_hz:.9g}")  # a rate read from rounded time stamps: 1999.9999999 Hz is 2 kHz
     cutoff = min(CUTOFF_HZ, rate_hz / 20.0)
     return {"cutoff_hz": cutoff, "decimation": max(1, int(math.floor(rate_hz / (5.0 * cutoff) + 1e-9))),
             "diff_cutoff_hz": min(PARALLEL_DIFF_HZ, rate_hz / 4.0)}

@@ -30,7 +30,7 @@ import dataclasses
 import numpy as np
 
 from .base import BaseParameters
-from .regressor import _is_delta, standard_parameters
+from .regressor import IdentificationError, _is_delta, standard_parameters
 
 DELTA_FIELDS = {"M_p": "plate_mass", "I_act": "actuator_inertia", "mr_a": "arm_mass", "M_f": "forearm_mass",
                 "I_arm": "arm_inertia"}
@@ -101,6 +101,18 @@ def _field(name: str, fields: dict) -> str:
     return fields[name]
 
 
+def check_physical(est, source: str, k: float = 3.0) -> None:
+    """Refuse an estimate whose plate mass or joint inertia (the first two base parameters: M_p or M_p +
+    ..., I_act + ...) is negative beyond ``k`` sigma: the data were explained by a robot that cannot exist
+    (another geometry that still closes, or another robot's log). Noise alone gives a negative value
+    within a few sigma only (a poorly excited one: the bounded estimator is for that)."""
+    for j in range(min(2, len(est.beta))):
+        if est.beta[j] < -k * est.sigma[j]:
+            raise IdentificationError(f"{source}: the identified {est.names[j]} is {est.beta[j]:.4g}, a negative mass "
+                                      f"or inertia ({abs(est.beta[j]) / est.sigma[j]:.0f} sigma below 0): the robot's "
+                                      "geometry does not match the log (or the log is another robot's)")
+
+
 def robot_table(robot, params, name: str) -> dict:
     """A [robot] table (``family``, ``name``, every field in ``params``) as a scenario or robot file takes it."""
     out = {}
@@ -112,4 +124,4 @@ def robot_table(robot, params, name: str) -> dict:
     return {"family": "delta" if _is_delta(robot) else "five_bar", "name": name, "params": out}
 
 
-__all__ = ["standard_of_base", "params_of_standard", "robot_params", "robot_table"]
+__all__ = ["standard_of_base", "params_of_standard", "robot_params", "check_physical", "robot_table"]

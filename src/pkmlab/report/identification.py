@@ -79,14 +79,13 @@ def write_identification(folder: Path, doc: dict, fits: dict, robot_toml: str) -
     figures = {}
     t, y, yh = fits["fit"]
     what = "torques projected on the range of J_m" if doc.get("projected") else "torques"
-    torque_figure(t, y, yh, folder / "figures" / "torques.png", f"{doc['robot']}: measured vs identified {what}")
-    torque_figure(t, y, yh, folder / "figures" / "residuals.png", f"{doc['robot']}: residuals ({what})", residual=True)
-    figures["measured vs predicted torques"] = "figures/torques.png"
-    figures["residuals"] = "figures/residuals.png"
+    torque_figure(t, y, yh, folder / "figures" / "torques.png",
+                  f"{doc['robot']}: measured vs identified {what} (left), residuals (right)")
+    figures["measured vs predicted torques, residuals"] = "figures/torques.png"
     if fits.get("validation") is not None:
         tv, yv, yvh = fits["validation"]
         torque_figure(tv, yv, yvh, folder / "figures" / "validation.png",
-                      f"{doc['robot']}: held-out log, measured vs predicted {what}")
+                      f"{doc['robot']}: held-out log, measured vs predicted {what} (left), errors (right)")
         figures["validation (held-out log)"] = "figures/validation.png"
     doc = {**doc, "figures": figures}
     (folder / "estimate.json").write_text(json.dumps(doc, indent=2, default=lambda o: np.asarray(o).tolist()) + "\n")

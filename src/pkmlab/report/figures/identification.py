@@ -1,5 +1,5 @@
-"""`pkmlab identify dynamics`'s figures: the measured torques against the identified model's, and the
-residuals, one panel per joint (the filtered, decimated data equation; for a redundant robot the
+"""`pkmlab identify dynamics`'s figures: per joint, the measured torques against the identified model's
+(left) and the residuals (right), on the filtered, decimated data equation (for a redundant robot the
 torques projected on the range of J_m, the part that moves the plate)."""
 
 from __future__ import annotations
@@ -12,23 +12,26 @@ import numpy as np
 from .style import _save
 
 
-def torque_figure(t, y, y_hat, path: Path, title: str, residual: bool = False) -> Path:
-    """t (M,) [s]; y, y_hat (M, n) [N m] measured and predicted; ``residual``: draw y - y_hat instead."""
+def torque_figure(t, y, y_hat, path: Path, title: str) -> Path:
+    """t (M,) [s]; y, y_hat (M, n) [N m] measured and predicted."""
     t, y, y_hat = np.asarray(t), np.asarray(y), np.asarray(y_hat)
     n = y.shape[1]
-    fig, axs = plt.subplots(n, 1, figsize=(7.5, 1.5 + 1.3 * n), sharex=True, squeeze=False)
-    for j, ax in enumerate(axs[:, 0]):
-        if residual:
-            r = y[:, j] - y_hat[:, j]
-            ax.plot(t, r, ".", ms=1.5, color="tab:red")
-            ax.set_title(f"joint {j + 1}: RMS {np.sqrt(np.mean(r * r)):.3g} N.m", fontsize=8, loc="left")
-        else:
-            ax.plot(t, y[:, j], ".", ms=1.5, color="0.35", label="measured (filtered)")
-            ax.plot(t, y_hat[:, j], ".", ms=1.0, color="tab:blue", label="identified model")
-        ax.set_ylabel(f"tau {j + 1} [N.m]")
-    axs[-1, 0].set_xlabel("t [s]")
-    if not residual:
-        axs[0, 0].legend(loc="upper right", fontsize=7, markerscale=5)
+    fig, axs = plt.subplots(n, 2, figsize=(10.0, 1.4 + 1.3 * n), sharex=True, squeeze=False)
+    fig.set_layout_engine("none")  # fixed margins: tight or constrained layout would triple the drawing time
+    fig.subplots_adjust(left=0.08, right=0.985, bottom=0.5 / (1.4 + 1.3 * n), top=1 - 0.55 / (1.4 + 1.3 * n),
+                        hspace=0.35, wspace=0.22)
+    for j in range(n):
+        a, b = axs[j]
+        a.plot(t, y[:, j], ".", ms=3.0, color="0.6", label="measured (filtered)")
+        a.plot(t, y_hat[:, j], ".", ms=1.0, color="tab:blue", label="identified model")
+        a.set_ylabel(f"tau {j + 1} [N.m]")
+        r = y[:, j] - y_hat[:, j]
+        b.plot(t, r, ".", ms=1.5, color="tab:red")
+        b.set_ylabel(f"residual {j + 1} [N.m]")
+        b.set_title(f"RMS {np.sqrt(np.mean(r * r)):.3g} N.m", fontsize=8, loc="right")
+    for ax in axs[-1]:
+        ax.set_xlabel("t [s]")
+    axs[0, 0].legend(loc="upper right", fontsize=7, markerscale=5)
     fig.suptitle(title, fontsize=9)
     return _save(fig, path)
 
