@@ -69,7 +69,7 @@ def r4(tmp_path_factory):
     run = _run_folder(tmp / "run", sc, {"dual_space_adaptive": P.closed_loop(b, b.resolved.controllers[0])})
     hb = P.build(_held_out(sc))
     held = _run_folder(tmp / "held", hb.scenario, {"dual_space_adaptive": P.closed_loop(hb, hb.resolved.controllers[0])},
-                       noise=TAU_NOISE)
+                       TAU_NOISE)
     return {"tmp": tmp, "sc": sc, "b": b, "run": run, "held": held}
 
 
@@ -177,7 +177,8 @@ def _drop_column(col: int):
 
 REFUSALS = {
     "nan": (lambda d: [_csv(d / "a.csv", edit=_set_cell(500, 3, "nan")), *EXAMPLE_ARGS], "NaN"),
-    "time back": (lambda d: [_csv(d / "a.csv", edit=_set_cell(600, 0, "0.1000")), *EXAMPLE_ARGS], "strictly increasing"),
+    "time back": (lambda d: [_csv(d / "a.csv", edit=_set_cell(600, 0, "0.1000")), *EXAMPLE_ARGS],
+                  "strictly increasing"),
     "missing column": (lambda d: [_csv(d / "a.csv", edit=_drop_column(7)), *EXAMPLE_ARGS], "numbered 1..3"),
     "text cell": (lambda d: [_csv(d / "a.csv", edit=_set_cell(9, 2, "oops")), *EXAMPLE_ARGS], "not numeric"),
     "too short": (lambda d: [_csv(d / "a.csv", rows=60), *EXAMPLE_ARGS], "too short"),
@@ -261,3 +262,21 @@ def test_the_rigid_model_s_bias_on_the_elastic_robot(tmp_path):
     assert all(math.isfinite(v) for v in bias.values())
     assert abs(bias["M_p"]) > 5 and abs(bias["I_act + I_arm"]) > 20
     assert doc["residual_rms_nm"] > 3 * TAU_NOISE
+
+
+@pytest.mark.slow
+def test_a_user_five_leg_delta_reproduces_its_source_on_a_held_out_scenario(tmp_path):
+    """The 5-leg Delta of tests/test_identification.py as a user's [robot] table: identified from its run
+    folder (torque noise 0.3 N m), its robot.toml runs the held-out trajectory within 5 % of the source's
+    closed-loop RMSE (measured: ratio 1.007)."""
+    from test_identification import PENTA_TABLE
+
+    sc = rigid_scenario("r4-30g", "dual_space_adaptive", robot=PENTA_TABLE)
+    b = P.build(sc)
+    run = _run_folder(tmp_path / "run", sc, {"dual_space_adaptive": P.closed_loop(b, b.resolved.controllers[0])})
+    doc, _, text = identify_dynamics(str(run), None)
+    assert len(doc["parameters"]) == 14 and abs(doc["parameters"][0]["bias_pct"]) < 1
+    (tmp_path / "robot.toml").write_text(text)
+    src, ident = _rmse_mm(_held_out(sc)), _rmse_mm(_held_out(Scenario.from_toml(tmp_path / "robot.toml")))
+    print(f"5-leg Delta held-out RMSE: source {src:.4f} mm, identified {ident:.4f} mm, ratio {ident / src:.4f}")
+    assert abs(ident / src - 1) < 0.05

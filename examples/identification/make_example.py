@@ -31,7 +31,8 @@ def main(path: Path = Path(__file__).with_name("r4-log.csv")) -> Path:
     rows = [cols["t"][::EVERY]]
     rows += [np.degrees(cols[f"q_meas_{j}"][::EVERY]) for j in range(1, n + 1)]
     rows += [cols[f"tau_applied_{j}"][::EVERY] for j in range(1, n + 1)]
-    header = ",".join(["time_s"] + [f"enc{j}_deg" for j in range(1, n + 1)] + [f"torque{j}_Nm" for j in range(1, n + 1)])
+    joints = range(1, n + 1)
+    header = ",".join(["time_s"] + [f"enc{j}_deg" for j in joints] + [f"torque{j}_Nm" for j in joints])
     # 1e-6 deg is below the encoders' count (360 / 2^20 = 3.4e-4 deg); 1e-4 N.m below the noise
     fmt = ["%.4f"] + ["%.6f"] * n + ["%.4f"] * n
     np.savetxt(path, np.column_stack(rows), fmt=fmt, delimiter=",", header=header, comments="")

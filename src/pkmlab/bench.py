@@ -25,7 +25,6 @@ Measured (each a median over repeats, with its spread, since shared machines are
 from __future__ import annotations
 
 import functools
-import math
 import json
 import os
 import subprocess

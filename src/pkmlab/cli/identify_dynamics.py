@@ -66,7 +66,8 @@ def _source(log, robot_opt: str | None) -> Source:
         b = P.build(sc)
         src = Source(b.model, b.resolved.actuator.torque_limit, b.resolved.actuator.current_loop_time_constant, sc)
     else:
-        raise ConfigError(f"{log.source}: a log file needs --robot PRESET|SCENARIO|FILE (its geometry and nominal values)")
+        raise ConfigError(f"{log.source}: a log file needs --robot PRESET|SCENARIO|FILE (its geometry and nominal "
+                          "values)")
     if log.kind == "run" and sc is not None:  # pkmlab's own run: the plant's robot is the truth
         b = P.build(sc)
         same = type(b.true_robot) is type(src.robot) and b.true_robot.n_joints == src.robot.n_joints
@@ -147,8 +148,9 @@ def _robot_toml(robot, bp, beta, src: Source, log, method: str) -> tuple[str, di
     table = robot_table(robot, params, name)
     fields = {k: table["params"][k] for k in notes}
     head = [f"# The robot identified by `pkmlab identify dynamics` ({method}) from {log.source}.",
-            "# Its dynamic parameters (robot.params):"] + [f"#   {k} = {fields[k]:.6g}: {v}" for k, v in notes.items()] + \
-           ["# Geometry, gravity, v_s and the joint limits: the nominal robot's (identification assumes them)."]
+            "# Its dynamic parameters (robot.params):"]
+    head += [f"#   {k} = {fields[k]:.6g}: {v}" for k, v in notes.items()]
+    head += ["# Geometry, gravity, v_s and the joint limits: the nominal robot's (identification assumes them)."]
     if src.scenario is not None:
         d = src.scenario.to_dict()
         d["name"] = f"{src.scenario.name}-identified"

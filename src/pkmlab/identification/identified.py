@@ -34,7 +34,8 @@ from .regressor import IdentificationError, _is_delta, standard_parameters
 
 DELTA_FIELDS = {"M_p": "plate_mass", "I_act": "actuator_inertia", "mr_a": "arm_mass", "M_f": "forearm_mass",
                 "I_arm": "arm_inertia"}
-PAR2_FIELDS = {"M_p": "plate_mass", "I_drv": "drive_inertia", "mr_a": "arm_mass", "M_f": "rod_mass", "I_a": "arm_inertia"}
+PAR2_FIELDS = {"M_p": "plate_mass", "I_drv": "drive_inertia", "mr_a": "arm_mass", "M_f": "rod_mass",
+               "I_a": "arm_inertia"}
 
 
 def standard_of_base(robot, bp: BaseParameters, beta_b) -> tuple[np.ndarray, list[str]]:

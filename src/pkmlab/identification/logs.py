@@ -208,7 +208,8 @@ def read_run(folder, controller: str | None = None) -> RobotLog:
     here = root / under if under else root
     logs = {p.name[len("signals-"):-len(".parquet")]: p for p in sorted(here.glob("signals-*.parquet"))}
     if not logs:
-        raise IdentificationError(f"{folder}: the run folder holds no signals-<controller>.parquet: nothing to identify")
+        raise IdentificationError(f"{folder}: the run folder holds no signals-<controller>.parquet: nothing to "
+                                  "identify")
     if controller is None:
         if len(logs) > 1:
             raise IdentificationError(f"{folder} holds the logs of {len(logs)} controllers ({', '.join(logs)}): choose "
@@ -266,7 +267,8 @@ def check_robot(robot, log: RobotLog, torque_limit=None, samples: int = 200) -> 
     if out.any():
         k, j = np.argwhere(out)[0]
         raise IdentificationError(f"{log.source}: joint {j + 1} at {math.degrees(log.q[k, j]):.4g} deg (row {k}) is "
-                                  f"outside {name}'s joint limits [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg: "
+                                  f"outside {name}'s joint limits [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] "
+                                  "deg: "
                                   "another robot's log, another zero, or degrees read as radians")
     rows = np.unique(np.linspace(0, log.t.size - 1, min(samples, log.t.size)).astype(int))
     z = np.zeros((rows.size, n))

@@ -23,7 +23,8 @@ def parameter_table(doc: dict) -> list[str]:
     head = "| base parameter | what it is | estimate | sigma | sigma % |" + (" truth | bias % |" if truth else "")
     rows = [head, "|" + "---|" * (5 + 2 * truth)]
     for p in doc["parameters"]:
-        r = f"| `{p['name']}` | {p['words']} | {_g(p['value'])} | {_g(p['sigma'], '.2g')} | {_g(p['sigma_pct'], '.2g')} |"
+        r = (f"| `{p['name']}` | {p['words']} | {_g(p['value'])} | {_g(p['sigma'], '.2g')} | "
+             f"{_g(p['sigma_pct'], '.2g')} |")
         if truth:
             r += f" {_g(p.get('truth'))} | {_g(p.get('bias_pct'), '+.2f')} |"
         rows.append(r)
@@ -33,11 +34,13 @@ def parameter_table(doc: dict) -> list[str]:
 def report_text(doc: dict, figures: dict) -> str:
     f = doc["filter"]
     src = doc["source"]
+    ctrl = f", controller {src['controller']}" if src.get("controller") else ""
     lines = [f"# Dynamic identification: {doc['robot']} ({doc['method']}, model \"{doc['model']}\")", "",
-             f"Data: `{src['path']}` ({src['kind']}{', controller ' + src['controller'] if src.get('controller') else ''}): "
+             f"Data: `{src['path']}` ({src['kind']}{ctrl}): "
              f"{src['samples']} samples at {src['rate_hz']:.6g} Hz ({src['duration_s']:.4g} s), "
              f"{doc['rows']} rows of the data equation after filtering.", "",
-             f"Filter (Gautier's parallel filtering, docs/identification.md): q low-passed at {f['diff_cutoff_hz']:g} Hz "
+             "Filter (Gautier's parallel filtering, docs/identification.md): q low-passed at "
+             f"{f['diff_cutoff_hz']:g} Hz "
              f"and differentiated; every column of the regressor and the torques low-passed at {f['cutoff_hz']:g} Hz "
              f"(zero-phase Butterworth of order {f['order']}), decimated by {f['decimation']}, {f['edge_s']:g} s edges "
              f"trimmed, samples with a joint slower than {f['min_speed']:g} rad/s dropped; drives' time constant "

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.layout_engine import PlaceHolderLayoutEngine
 
 from .style import _save
 
@@ -17,7 +18,8 @@ def torque_figure(t, y, y_hat, path: Path, title: str) -> Path:
     t, y, y_hat = np.asarray(t), np.asarray(y), np.asarray(y_hat)
     n = y.shape[1]
     fig, axs = plt.subplots(n, 2, figsize=(10.0, 1.4 + 1.3 * n), sharex=True, squeeze=False)
-    fig.set_layout_engine("none")  # fixed margins: tight or constrained layout would triple the drawing time
+    # fixed margins (a placeholder engine, so that _save does not call tight_layout: it tripled the drawing time)
+    fig.set_layout_engine(PlaceHolderLayoutEngine(adjust_compatible=True, colorbar_gridspec=True))
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.5 / (1.4 + 1.3 * n), top=1 - 0.55 / (1.4 + 1.3 * n),
                         hspace=0.35, wspace=0.22)
     for j in range(n):
