@@ -198,6 +198,12 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
     from ..identification.regressor import MODELS, IdentificationError
 
     tick = tick or (lambda label: None)
+    for option, v, low in (("--cutoff-hz", cutoff_hz, 0.0), ("--diff-cutoff-hz", diff_cutoff_hz, 0.0),
+                           ("--drive-time-constant", drive_time_constant, 0.0), ("--torque-limit", torque_limit, 0.0),
+                           ("--cond-limit", cond_limit, 1.0), ("--min-speed", min_speed, None),
+                           ("--decimation", decimation, 0)):
+        if v is not None and not (math.isfinite(v) and (v >= 0 if low is None else v > low)):
+            raise IdentificationError(f"{option} must be a number {'>= 0' if low is None else f'> {low:g}'}, got {v}")
     if method not in METHOD_NAMES:
         raise IdentificationError(f"--method must be one of {', '.join(METHOD_NAMES)}, got {method!r}")
     if model not in MODELS:
