@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import typer
 
 from ..errors import ConfigError
@@ -170,6 +169,8 @@ def _robot_toml(robot, bp, beta, src: Source, log, method: str) -> tuple[str, di
 
 
 def _validation(robot, bp, est, vlog, model, filtering) -> tuple[dict, tuple]:
+    import numpy as np
+
     from ..identification import parallel_data_equation
 
     W, y, tk = parallel_data_equation(robot, vlog.t, vlog.q, vlog.tau, model=model, **filtering)
@@ -191,6 +192,8 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
                       tick=None) -> tuple[dict, dict, str]:
     """Every step but the writing: (estimate.json's doc, the figures' arrays, robot.toml's text).
     ``tick(label)`` as each step starts."""
+    import numpy as np
+
     from ..identification import COND_LIMIT, default_lags, identify_data
     from ..identification.iv import idim_iv
     from ..identification.identified import check_physical

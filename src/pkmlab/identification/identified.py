@@ -70,27 +70,30 @@ def robot_params(robot, bp: BaseParameters, beta_b) -> tuple[object, dict[str, s
     beta, nominal = standard_of_base(robot, bp, beta_b)
     names = bp.standard_names
     fields = DELTA_FIELDS if _is_delta(robot) else PAR2_FIELDS
+    raw = dict(zip(names, (float(v) for v in beta)))
+    values = {nm: max(v, 0.0) for nm, v in raw.items()}
+    clipped = {nm: v for nm, v in raw.items() if v < 0}
+    extra = {}
+    if _is_delta(robot):
+        extra = {"arm_mass": " / (c_a L), arm_com_ratio nominal",
+                 "plate_mass": ", minus the nominal plate_extra_mass; the payload with the plate"}
     notes: dict[str, str] = {}
-    values = {}
-    for nm, v in zip(names, beta):
-        if v < 0:
-            notes[_field(nm, fields)] = f"{nm} came out {v:.4g} < 0, set to 0 (poorly excited; try --method bounded)"
-            v = 0.0
-        values[nm] = float(v)
     for nm in names:
         f = _field(nm, fields)
         if f in notes:
             continue
-        if nm in nominal:
+        if nm.startswith(("f_v", "f_c")):
+            per = [k for k in names if k[:3] == nm[:3]]
+            notes[f] = "identified: the mean of the motors' " + ", ".join(f"{values[k]:.4g}" for k in per)
+            neg = [k for k in per if k in clipped]
+            if neg:
+                notes[f] += f" ({', '.join(f'{k} = {clipped[k]:.3g}' for k in neg)} < 0 taken as 0: poorly excited)"
+        elif nm in clipped:
+            notes[f] = f"{nm} came out {clipped[nm]:.4g} < 0, set to 0 (poorly excited; try --method bounded)"
+        elif nm in nominal:
             notes[f] = f"nominal: {nm} is not identifiable on its own (regrouped into another base parameter)"
-        elif nm.startswith(("f_v", "f_c")):
-            per = ", ".join(f"{values[k]:.4g}" for k in names if k[:3] == nm[:3])
-            notes[f] = f"identified: the mean of the motors' {per}"
         else:
-            notes.setdefault(f, f"identified ({nm})")
-    if _is_delta(robot):
-        notes["arm_mass"] = notes["arm_mass"] + " / (c_a L), arm_com_ratio nominal"
-        notes["plate_mass"] = notes["plate_mass"] + ", minus the nominal plate_extra_mass; the payload with the plate"
+            notes[f] = f"identified ({nm})" + extra.get(f, "")
     return params_of_standard(robot, values), notes
 
 
