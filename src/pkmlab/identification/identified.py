@@ -17,8 +17,9 @@ Then the robot's parameter fields (``robot_params``):
 * PAR2: ``plate_mass`` = M_p, ``drive_inertia``, ``arm_inertia``, ``arm_mass``, ``rod_mass``;
 * both: the robots' models have one viscous and one Coulomb friction for every motor: the mean of
   the per-motor estimates (each in the notes);
-* a value below 0 (a poorly excited parameter under noise) is set to 0 and said so: the parameters
-  must be physical (``--method bounded`` keeps the base parameters >= 0 in the first place).
+* a standard value below 0 (a poorly excited parameter under noise, or a model error: the rigid model
+  on an elastic robot) keeps the nominal value, and the note says so: the parameters must be physical
+  (``--method bounded`` keeps the base parameters >= 0 in the first place).
 
 The geometry, g, v_s and the joint limits are the nominal robot's (identification assumes them).
 """
@@ -71,7 +72,8 @@ def robot_params(robot, bp: BaseParameters, beta_b) -> tuple[object, dict[str, s
     names = bp.standard_names
     fields = DELTA_FIELDS if _is_delta(robot) else PAR2_FIELDS
     raw = dict(zip(names, (float(v) for v in beta)))
-    values = {nm: max(v, 0.0) for nm, v in raw.items()}
+    nominal_values = dict(zip(names, standard_parameters(robot)[0]))
+    values = {nm: v if v >= 0 else float(nominal_values[nm]) for nm, v in raw.items()}
     clipped = {nm: v for nm, v in raw.items() if v < 0}
     extra = {}
     if _is_delta(robot):
@@ -87,9 +89,11 @@ def robot_params(robot, bp: BaseParameters, beta_b) -> tuple[object, dict[str, s
             notes[f] = "identified: the mean of the motors' " + ", ".join(f"{values[k]:.4g}" for k in per)
             neg = [k for k in per if k in clipped]
             if neg:
-                notes[f] += f" ({', '.join(f'{k} = {clipped[k]:.3g}' for k in neg)} < 0 taken as 0: poorly excited)"
+                notes[f] += (f" ({', '.join(f'{k} = {clipped[k]:.3g}' for k in neg)} < 0: the nominal value taken; "
+                             "poorly excited or a model error)")
         elif nm in clipped:
-            notes[f] = f"{nm} came out {clipped[nm]:.4g} < 0, set to 0 (poorly excited; try --method bounded)"
+            notes[f] = (f"nominal: {nm} came out {clipped[nm]:.4g} < 0 (poorly excited, or a model error): the "
+                        "nominal value kept")
         elif nm in nominal:
             notes[f] = f"nominal: {nm} is not identifiable on its own (regrouped into another base parameter)"
         else:
