@@ -212,7 +212,8 @@ def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, case):
 
 def test_run_folder_refusals(r4, tmp_path):
     """--out . and --out a file; a run folder without signals; several controllers and no --controller;
-    --columns given for a run folder: each refused in one line, nothing written, the user's file intact."""
+    --columns given for a run folder; --out the source itself (with --force): each refused in one line, nothing
+    written, the user's file and the source intact."""
     afile = tmp_path / "afile.txt"
     afile.write_text("a user's file\n")
     empty = _run_folder(tmp_path / "empty", r4["sc"], {})
@@ -220,11 +221,13 @@ def test_run_folder_refusals(r4, tmp_path):
     cases = [([r4["run"], "--out", "."], "--out"), ([r4["run"], "--out", afile], "not a folder"),
              ([empty, "--out", tmp_path / "o"], "no signals"), ([two, "--out", tmp_path / "o"], "--controller"),
              ([r4["run"], "--columns", "q=x*", "--out", tmp_path / "o"], "is for a log file"),
-             ([two, "--controller", "c", "--out", tmp_path / "o"], "no log of controller")]
+             ([two, "--controller", "c", "--out", tmp_path / "o"], "no log of controller"),
+             ([r4["run"], "--out", r4["run"], "--force"], "would replace it")]
     for args, match in cases:
         r, text = _invoke(args)
         assert r.exit_code == 2 and match in text and "Traceback" not in text, (args, text)
         assert not (tmp_path / "o").exists() and afile.read_text() == "a user's file\n"
+    assert rundir.verify_run_dir(r4["run"]) == []
 
 
 def _log(r4):

@@ -314,7 +314,13 @@ def dynamics(
     from ..report.identification import write_identification
 
     with run_errors():
-        rundir.check_out_dir(out_dir, force)  # before any work
+        target = rundir.check_out_dir(out_dir, force)  # before any work
+        for given in (source, validate):
+            if given is not None and Path(given).exists():
+                p = Path(given).resolve()
+                if p == target or target in p.parents:
+                    raise ConfigError(f"--out {out_dir} holds the log {given}: writing there would replace it; choose "
+                                      "another folder")
         started = time.time()
         with _progress() as bar:
             task = bar.add_task("starting", total=4 + (validate is not None) + (method == "iv"))
