@@ -68,8 +68,8 @@ def r4(tmp_path_factory):
     b = P.build(sc)
     run = _run_folder(tmp / "run", sc, {"dual_space_adaptive": P.closed_loop(b, b.resolved.controllers[0])})
     hb = P.build(_held_out(sc))
-    held = _run_folder(tmp / "held", hb.scenario, {"dual_space_adaptive": P.closed_loop(hb, hb.resolved.controllers[0])},
-                       TAU_NOISE)
+    held_log = P.closed_loop(hb, hb.resolved.controllers[0])
+    held = _run_folder(tmp / "held", hb.scenario, {"dual_space_adaptive": held_log})
     return {"tmp": tmp, "sc": sc, "b": b, "run": run, "held": held}
 
 

@@ -38,6 +38,20 @@ class Source:
     truth_source: str = ""
 
 
+def _run_scenario(folder: Path) -> str:
+    """A pkmlab run folder's scenario (its manifest's; ConfigError for a folder pkmlab did not write). A
+    combined folder's (``pkmlab reproduce``) manifest holds every scenario, each after a ``# ---- name ----``
+    line: the one of this sub-folder."""
+    import re
+
+    from ..report import rundir
+
+    root, under = rundir.find_run(folder)
+    text = rundir.read_manifest(root).get("scenario_toml") or ""
+    parts = re.split(r"^# ---- (\S+) ----$", text, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2])).get(under, "") if len(parts) > 1 else text
+
+
 def _scenario_of(text: str, where: str):
     from ..scenarios import Scenario
 
@@ -222,7 +236,7 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
     t0 = time.perf_counter()
     mapping = parse_columns(columns) if columns else None
     units = dict(angle_unit=angle_unit, torque_unit=torque_unit, time_unit=time_unit)
-    log = read_log(source, controller=controller, columns=mapping, **units)
+    log = read_log(source, controller=controller, columns=mapping, scenario_of=_run_scenario, **units)
     src = _source(log, robot_opt)
     robot = src.robot
     check_robot(robot, log, src.torque_limit if torque_limit is None else torque_limit)
@@ -231,7 +245,7 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
         same = log.controller is not None and (Path(validate) / f"signals-{log.controller}.parquet").is_file()
         vlog = read_log(validate, controller=log.controller if same else None,
                         columns=mapping if not Path(validate).is_dir() else None,
-                        **(units if not Path(validate).is_dir() else {}))
+                        scenario_of=_run_scenario, **(units if not Path(validate).is_dir() else {}))
         check_robot(robot, vlog, src.torque_limit if torque_limit is None else torque_limit)
     read_s = time.perf_counter() - t0
     filtering = _filtering(log, src, cutoff_hz, decimation, diff_cutoff_hz, min_speed, drive_time_constant,

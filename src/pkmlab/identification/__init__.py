@@ -7,7 +7,8 @@ sigma %, the condition number and the residual), ``iv`` (IDIM-IV, the simulated 
 instrument, the simulation the caller's). ``identify`` (samples) and ``identify_log`` (a log, through
 the parallel filter) chain them.
 
-Layer: above the models and the loops (it imports robots/ and, for a log, nothing else); nothing
+Layer: above the models and the loops (it imports robots/ and, for a log, nothing else; ``logs`` reads a run
+folder's signals, the caller its manifest); nothing
 below imports it.
 """
 

@@ -187,26 +187,13 @@ def _checked(log: RobotLog) -> RobotLog:
     return log
 
 
-def _scenario_part(text: str, under: str) -> str:
-    """A combined run folder's (``pkmlab reproduce``) manifest holds every scenario, each after a
-    ``# ---- name ----`` line: the one of sub-folder ``under``."""
-    parts = re.split(r"^# ---- (\S+) ----$", text, flags=re.M)
-    if len(parts) == 1:
-        return text
-    named = dict(zip(parts[1::2], parts[2::2]))
-    return named.get(under, "")
-
-
-def read_run(folder, controller: str | None = None) -> RobotLog:
-    """One controller's log of a pkmlab run folder (module docstring), with its scenario."""
-    from ..report.rundir import find_run, read_manifest  # the run folder's own reader (a leaf module)
+def read_run(folder, controller: str | None = None, scenario_toml: str | None = None) -> RobotLog:
+    """One controller's log of a pkmlab run folder (module docstring); ``scenario_toml``: its scenario (the
+    caller reads the manifest: ``report.rundir`` is above identification)."""
     import pyarrow.parquet as pq
 
     folder = Path(folder)
-    root, under = find_run(folder)  # ConfigError: not a pkmlab run folder
-    man = read_manifest(root)
-    here = root / under if under else root
-    logs = {p.name[len("signals-"):-len(".parquet")]: p for p in sorted(here.glob("signals-*.parquet"))}
+    logs = {p.name[len("signals-"):-len(".parquet")]: p for p in sorted(folder.glob("signals-*.parquet"))}
     if not logs:
         raise IdentificationError(f"{folder}: the run folder holds no signals-<controller>.parquet: nothing to "
                                   "identify")
@@ -223,24 +210,25 @@ def read_run(folder, controller: str | None = None) -> RobotLog:
     except Exception as e:  # noqa: BLE001 - pyarrow's many error types: one line
         raise IdentificationError(f"{path}: cannot read it ({type(e).__name__}: {e})") from None
     t, q, tau, used = _arrays(table, DEFAULT_COLUMNS, str(path))
-    toml = _scenario_part(man.get("scenario_toml") or "", under)
-    log = RobotLog(t, q, tau, str(folder), "run", used, controller, toml or None, _pkmlab_meta(table))
+    log = RobotLog(t, q, tau, str(folder), "run", used, controller, scenario_toml or None, _pkmlab_meta(table))
     return _checked(log)
 
 
 def read_log(source, *, controller: str | None = None, columns: dict | None = None, angle_unit: str = "rad",
-             torque_unit: str = "N.m", time_unit: str = "s") -> RobotLog:
+             torque_unit: str = "N.m", time_unit: str = "s", scenario_of=None) -> RobotLog:
     """A run folder (``read_run``) or a log file (``read_file``); the mapping and units are for files only
-    (a run folder's are pkmlab's own)."""
+    (a run folder's are pkmlab's own). ``scenario_of(folder) -> str``: a run folder's scenario (and the
+    check that pkmlab wrote it: the command's ``rundir``), None: not read."""
     p = Path(source)
     if p.is_dir():
+        toml = scenario_of(p) if scenario_of is not None else None  # first: refuses a folder pkmlab did not write
         changed = [o for o, v, d in (("--columns", columns, None), ("--angle-unit", angle_unit, "rad"),
                                      ("--torque-unit", torque_unit, "N.m"), ("--time-unit", time_unit, "s"))
                    if v not in (d, DEFAULT_COLUMNS)]
         if changed:
             raise IdentificationError(f"{source} is a pkmlab run folder (pkmlab's own columns, SI units): "
                                       f"{', '.join(changed)} is for a log file")
-        return read_run(p, controller)
+        return read_run(p, controller, toml)
     if not p.exists():
         raise IdentificationError(f"{source}: no such file or folder (a pkmlab run folder, or a .parquet/.csv log)")
     if controller is not None:
