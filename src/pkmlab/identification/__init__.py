@@ -4,8 +4,10 @@
 standard parameter vector), ``base`` (the identifiable combinations, by pivoted QR), ``data`` (a log
 to filtered samples q, q', q'', tau), ``estimators`` (IDIM-OLS, IDIM-WLS, bounded WLS, with sigma,
 sigma %, the condition number and the residual), ``iv`` (IDIM-IV, the simulated model as the
-instrument, the simulation the caller's). ``identify`` (samples) and ``identify_log`` (a log, through
-the parallel filter) chain them.
+instrument, the simulation the caller's). ``identify`` (samples) and ``identify_log`` / ``identify_data`` (a
+log, through the parallel filter) chain them. ``logs`` reads a log (a run folder's signals, a Parquet or
+CSV file with a column mapping) and refuses one that is not the robot's; ``identified`` maps an estimate
+back to the robot's parameters and a [robot] table (`pkmlab identify dynamics`, docs/identification.md).
 
 Layer: above the models and the loops (it imports robots/ and, for a log, nothing else; ``logs`` reads a run
 folder's signals, the caller its manifest); nothing

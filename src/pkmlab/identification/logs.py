@@ -2,8 +2,9 @@
 
 Two sources (``read_log``):
 
-* a **pkmlab run folder** (``pkmlab run --out DIR``): its ``manifest.json`` (the scenario that made
-  it, ``scenario_toml``) and one ``signals-<controller>.parquet`` per controller. One controller's log
+* a **pkmlab run folder** (``pkmlab run --out DIR``): one ``signals-<controller>.parquet`` per
+  controller, and the scenario that made it (its ``manifest.json``'s ``scenario_toml``, which the caller
+  reads with ``report.rundir`` and passes: ``read_log(scenario_of=...)``). One controller's log
   is identified: the only one, or the one ``controller`` names (a folder with several and no choice is
   refused with the list: each controller's run is a different experiment, and a user picks one as
   they would pick a log file). Its columns are pkmlab's own (``DEFAULT_COLUMNS``), in SI units.
