@@ -75,10 +75,9 @@ def robot_params(robot, bp: BaseParameters, beta_b) -> tuple[object, dict[str, s
     nominal_values = dict(zip(names, standard_parameters(robot)[0]))
     values = {nm: v if v >= 0 else float(nominal_values[nm]) for nm, v in raw.items()}
     clipped = {nm: v for nm, v in raw.items() if v < 0}
-    extra = {}
+    extra = {"arm_mass": " / (c_a L), arm_com_ratio nominal"}
     if _is_delta(robot):
-        extra = {"arm_mass": " / (c_a L), arm_com_ratio nominal",
-                 "plate_mass": ", minus the nominal plate_extra_mass; the payload with the plate"}
+        extra["plate_mass"] = ", minus the nominal plate_extra_mass; the payload with the plate"
     notes: dict[str, str] = {}
     for nm in names:
         f = _field(nm, fields)
