@@ -283,3 +283,34 @@ def test_a_user_five_leg_delta_reproduces_its_source_on_a_held_out_scenario(tmp_
     src, ident = _rmse_mm(_held_out(sc)), _rmse_mm(_held_out(Scenario.from_toml(tmp_path / "robot.toml")))
     print(f"5-leg Delta held-out RMSE: source {src:.4f} mm, identified {ident:.4f} mm, ratio {ident / src:.4f}")
     assert abs(ident / src - 1) < 0.05
+
+
+@pytest.mark.parametrize("robot", ["r4", "par2"])
+def test_the_identified_robot_file_has_the_identified_base_parameters(tmp_path, robot):
+    """``identified.robot_params`` and ``robot_table``: a [robot] table written as a robot file, read back
+    by `pkmlab robot`'s loader, whose base parameters are the given ones (the frictions: their mean over
+    the motors; the regrouped standard parameters keep the nominal values), and a negative one keeps
+    the nominal value."""
+    import tomli_w
+
+    from pkmlab.identification.identified import robot_params, robot_table
+
+    nominal, _ = _robot_and_limit(robot)
+    bp = base_parameters(nominal)
+    rng = np.random.default_rng(3)
+    target = true_base_parameters(nominal, bp) * rng.uniform(0.8, 1.2, bp.rank)
+    params, notes = robot_params(nominal, bp, target)
+    (tmp_path / "robot.toml").write_text(tomli_w.dumps({"robot": robot_table(nominal, params, "x")}))
+    back, _ = _robot_and_limit(str(tmp_path / "robot.toml"))
+    got = dict(zip(bp.names, true_base_parameters(back, bp)))
+    want = dict(zip(bp.names, target))
+    for name in bp.names:
+        if name[:3] in ("f_v", "f_c"):
+            assert got[name] == pytest.approx(np.mean([want[k] for k in bp.names if k[:3] == name[:3]]), rel=1e-9)
+        else:
+            assert got[name] == pytest.approx(want[name], rel=1e-9), name
+    assert any(v.startswith("nominal") for v in notes.values())
+    low = target.copy()
+    low[0] = -1.0  # a plate mass that came out negative
+    params, notes = robot_params(nominal, bp, low)
+    assert params.plate_mass == nominal.params.plate_mass and "< 0" in notes["plate_mass"]
