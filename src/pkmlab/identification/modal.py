@@ -290,9 +290,9 @@ class ModalFit:
                 "motor_inertia": float(self.Jm)}
 
 
-def _residuals(theta, mech, blocks):
+def _residuals(theta, mech, blocks, b_fixed=None):
     k, c, Jm = np.exp(theta[:3])
-    b = theta[3]
+    b = theta[3] if b_fixed is None else b_fixed
     out = []
     for bl in blocks:
         H = model_frf(mech, bl.f, k, c, Jm, b)
@@ -301,28 +301,35 @@ def _residuals(theta, mech, blocks):
     return np.concatenate(out)
 
 
-def fit_transmission(robot, pose, blocks: list[Block], k_guess: float | None = None) -> ModalFit:
-    """The fit of step 2 and the modes of step 3 (module docstring). k_guess [N m/rad]: the centre of the
-    grid over k (default the robot's chosen parts, ``ElasticParams().resolve``)."""
+def fit_transmission(robot, pose, blocks: list[Block], fit_friction: bool = False,
+                     k_guess: float | None = None) -> ModalFit:
+    """The fit of step 2 and the modes of step 3 (module docstring) at the held plate position ``pose``.
+    ``fit_friction``: fit the motor friction's slope b too (data whose friction was not taken off,
+    ``without_friction``); else b = 0. k_guess [N m/rad]: the centre of the grid over k (default the
+    robot's chosen parts, ``ElasticParams().resolve``)."""
     mech = mechanism(robot, pose)
     nominal = ElasticParams().resolve(robot)
     k0 = nominal.stiffness if k_guess is None else float(k_guess)
-    J0 = mech.rotor
-    def start(k):
+    fixed = None if fit_friction else 0.0
+
+    def start(k):  # c from a 2 % damping ratio of the nominal first mode scaled to k, J_m the rotor
         w1 = 2.0 * math.pi * nominal.first_mode_hz * math.sqrt(k / nominal.stiffness)
-        return np.array([math.log(k), math.log(2.0 * 0.02 * k / w1), math.log(J0), 0.0])
+        x = [math.log(k), math.log(2.0 * 0.02 * k / w1), math.log(mech.rotor)]
+        return np.array(x + [0.0] if fit_friction else x)
 
     grid = k0 * np.logspace(-1.0, 1.0, 25)
-    costs = [float(np.sum(_residuals(start(k), mech, blocks) ** 2)) for k in grid]
-    sol = scipy.optimize.least_squares(_residuals, start(grid[int(np.argmin(costs))]), args=(mech, blocks),
-                                       bounds=([-np.inf] * 3 + [0.0], [np.inf] * 4), x_scale=[1.0, 1.0, 1.0, 1.0],
-                                       method="trf", max_nfev=400)
+    costs = [float(np.sum(_residuals(start(k), mech, blocks, fixed) ** 2)) for k in grid]
+    x0 = start(grid[int(np.argmin(costs))])
+    lo = [-np.inf] * 3 + ([0.0] if fit_friction else [])
+    sol = scipy.optimize.least_squares(_residuals, x0, args=(mech, blocks, fixed), bounds=(lo, np.inf), method="trf",
+                                       max_nfev=400)
     k, c, Jm = (float(v) for v in np.exp(sol.x[:3]))
-    b = float(sol.x[3])
+    b = float(sol.x[3]) if fit_friction else 0.0
     rel = float(np.sqrt(np.mean(sol.fun ** 2)))
-    if not Jm <= mech.rotor + (robot.params.arm_inertia if hasattr(robot.params, "arm_inertia") else 0.0):
+    top = mech.rotor + robot.params.arm_inertia
+    if not Jm <= top:
         raise IdentificationError(f"the fit put J_m = {Jm:.4g} kg m^2 on the motor side, more than the rotor and arm "
-                                  "inertia: the data do not show the transmission (excite a wider band)")
+                                  f"inertia {top:.4g} kg m^2: the data do not show the transmission (excite a wider band)")
     tr = ElasticParams(stiffness=k, damping=c, motor_inertia=Jm).resolve(robot)
     lk = model_modes(robot, tr, pose, "locked", "none")
     fr = model_modes(robot, tr, pose, "free", "none")
@@ -330,5 +337,18 @@ def fit_transmission(robot, pose, blocks: list[Block], k_guess: float | None = N
                     tr.first_mode_hz, tr.damping_ratio)
 
 
-__all__ = ["DriveLog", "check_drive_log", "read_drive_log", "Block", "frf_blocks", "Mechanism", "mechanism",
-           "model_frf", "ModalFit", "fit_transmission"]
+def identify_modes(log: DriveLog, robot, pose, period_s: float, periods: int = 2, f_band=None,
+                   friction: bool = True) -> tuple[list[Block], ModalFit]:
+    """Steps 1-3 (module docstring) on a drive log: ``robot`` the robot's model (its geometry, masses and
+    friction: known or identified), ``pose`` the plate position it was held at, the excitation's
+    ``period_s`` [s] and ``periods`` per realization, ``f_band`` (lo, hi) [Hz] the lines used;
+    ``friction``: take the robot's own motor friction off the torques (``without_friction``) and fit no
+    friction slope; False: fit its linear slope b instead (the Coulomb friction's distortion then stays
+    in the data)."""
+    data = without_friction(log, robot) if friction else log
+    blocks = frf_blocks(data, period_s, periods, f_band)
+    return blocks, fit_transmission(robot, pose, blocks, fit_friction=not friction)
+
+
+__all__ = ["DriveLog", "check_drive_log", "read_drive_log", "without_friction", "Block", "frf_blocks", "Mechanism",
+           "mechanism", "model_frf", "ModalFit", "fit_transmission", "identify_modes"]

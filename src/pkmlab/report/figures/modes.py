@@ -80,3 +80,41 @@ def plot_first_mode_map(robot, transmission: Transmission, path, n: int = 41, ti
 # ---------------------------------------------------------------------------
 # Modes the model leaves out: estimates from the chosen parts
 # ---------------------------------------------------------------------------
+
+
+def plot_drive_frf(blocks, fit, mech, path) -> "Path":
+    """The drive FRFs of a modal identification (``identification.modal``): per excited drive, the
+    magnitude [rad/(N m)] and phase [deg] of H1 (torque -> its own encoder, the others under the hold's
+    feedback), the coherence, and the fitted model's prediction of the same ratio (its response to the
+    measured torques of every drive, over the drive's own torque, averaged over the realizations),
+    with the fitted locked modes marked. Saved to ``path``; returns it."""
+    import matplotlib.pyplot as plt
+
+    from ...identification.modal import model_frf
+    from .style import _save
+
+    fig, axs = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True, gridspec_kw={"height_ratios": [2, 1, 1]})
+    seen = {}
+    for bl in blocks:
+        seen.setdefault(bl.drive, []).append(bl)
+    for e, bls in seen.items():
+        f = bls[0].f
+        pred = np.mean([np.einsum("lj,lj->l", model_frf(mech, f, fit.k, fit.c, fit.Jm, fit.b)[:, e, :], b.U) / b.U[:, e]
+                        for b in bls], axis=0)
+        line, = axs[0].loglog(f, np.abs(bls[0].h1), lw=1.0, label=f"drive {e + 1}: H1")
+        axs[0].loglog(f, np.abs(pred), "--", color=line.get_color(), lw=0.9, label=f"drive {e + 1}: fitted model")
+        axs[1].semilogx(f, np.degrees(np.angle(bls[0].h1)), lw=1.0, color=line.get_color())
+        axs[1].semilogx(f, np.degrees(np.angle(pred)), "--", lw=0.9, color=line.get_color())
+        axs[2].semilogx(f, bls[0].coherence, lw=1.0, color=line.get_color())
+    for ax in axs:
+        for j, fn in enumerate(np.unique(np.round(fit.locked_hz, 6))):
+            ax.axvline(fn, color="0.5", lw=0.6, ls=":", label="locked modes (fit)" if ax is axs[0] and j == 0 else None)
+    axs[0].set_ylabel("|H| [rad/(N m)]")
+    axs[1].set_ylabel("phase [deg]")
+    axs[2].set_ylabel("coherence")
+    axs[2].set_ylim(0.0, 1.05)
+    axs[2].set_xlabel("frequency [Hz]")
+    axs[0].legend(fontsize=7, ncol=2)
+    axs[0].set_title(f"drive torque -> encoder: f_1 = {fit.first_mode_hz:.2f} Hz, zeta_1 = {fit.damping_ratio:.4f} "
+                     f"(locked, fitted)")
+    return _save(fig, path)
