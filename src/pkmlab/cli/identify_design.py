@@ -37,9 +37,10 @@ DEFAULT_BOX = {"delta": (0.10, 0.10, 0.04), "five_bar": (0.20, 0.08)}
 """[m] the design's half-widths when the supervisor states no workspace box."""
 DEFAULT_VELOCITY_LIMIT = 40.0
 """[rad/s] the joint velocity bound's base when the supervisor has none (the built-in scenarios' limit)."""
-MODAL_AMPLITUDE = 0.45
-"""The drive excitation's peak: this fraction of the drives' torque limit (the hold's own torque and the
-current loop's lag stay inside the rest; r4-30g: peak applied torque 0.37 of the limit)."""
+MODAL_AMPLITUDE = 0.3
+"""The drive excitation's peak: this fraction of the drives' torque limit (r4-30g: 38 N m, its peak applied
+torque 33 N m; at 0.45 the rotors' internal mode deflects the encoders beyond what the forward kinematics
+closes and the estimator stops the run)."""
 
 
 def _base(source: str) -> tuple[dict, str]:

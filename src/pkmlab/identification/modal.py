@@ -145,12 +145,24 @@ def read_drive_log(path) -> tuple[DriveLog, str | None]:
                            _columns(cols, "excitation")), scenario
 
 
-def without_friction(log: DriveLog, robot) -> DriveLog:
+VELOCITY_BAND = 5.0
+"""The encoders are low-passed (zero phase, 2nd-order Butterworth) at this multiple of the excitation's
+highest line before their difference gives the friction's velocity (``without_friction``): it keeps the
+motion's first harmonics and drops the quantisation's noise, whose sign errors near a reversal the
+Coulomb term turns into torque errors. Measured on r4-30g (38 N m, every drive): f_1 / zeta_1 errors
++4.4 % / -11 % at 3x, +0.9 % / +2.5 % at 5x, +0.2 % / +13 % at 8x, -0.1 % / +27 % unfiltered."""
+
+
+def without_friction(log: DriveLog, robot, f_max_hz: float) -> DriveLog:
     """The log with the motors' friction taken off the drive torques, u - f_v y' - f_c tanh(y' / v_s)
     (the robot's own friction model (E4) and parameters: known, or identified by ``identify dynamics``;
-    y' the encoders' central difference): what then drives the motor and its transmission is linear."""
+    y' the derivative of the encoders low-passed at VELOCITY_BAND f_max_hz [Hz], the excitation's highest
+    line): what then drives the motor and its transmission is linear."""
     pr = robot.params
-    v = np.gradient(log.y, log.t, axis=0)
+    Ts = float(log.t[1] - log.t[0])
+    cut = min(VELOCITY_BAND * f_max_hz, 0.4 / Ts)
+    y = scipy.signal.filtfilt(*scipy.signal.butter(2, cut, fs=1.0 / Ts), log.y, axis=0)
+    v = np.gradient(y, Ts, axis=0)
     f = pr.viscous_friction * v + pr.dry_friction * np.tanh(v / pr.dry_friction_velocity)
     return DriveLog(log.t, log.u - f, log.y, log.r)
 
@@ -345,7 +357,13 @@ def identify_modes(log: DriveLog, robot, pose, period_s: float, periods: int = 2
     ``friction``: take the robot's own motor friction off the torques (``without_friction``) and fit no
     friction slope; False: fit its linear slope b instead (the Coulomb friction's distortion then stays
     in the data)."""
-    data = without_friction(log, robot) if friction else log
+    if friction:  # the excitation's highest line, from the first excited drive's first period
+        M = int(round(period_s / float(log.t[1] - log.t[0])))
+        e = int(np.flatnonzero(np.any(log.r != 0.0, axis=0))[0]) if np.any(log.r != 0.0) else 0
+        k0 = int(np.flatnonzero(log.r[:, e] != 0.0)[0]) if np.any(log.r[:, e] != 0.0) else 0
+        R = np.abs(np.fft.rfft(log.r[k0:k0 + M, e]))
+        f_max = float(np.fft.rfftfreq(M, log.t[1] - log.t[0])[np.flatnonzero(R > 1e-3 * R.max())[-1]])
+    data = without_friction(log, robot, f_max) if friction else log
     blocks = frf_blocks(data, period_s, periods, f_band)
     return blocks, fit_transmission(robot, pose, blocks, fit_friction=not friction)
 

@@ -585,6 +585,8 @@ def effective_parameters(true_robot, ref: Reference, samples: int = 2000) -> tup
             Ainv[:, c] = plant_acceleration(rob, x, xd, H[:, c]) - a0
         F.append(np.linalg.solve(Ainv, xdd - a0))
         Y.append(np.column_stack([xdd, rob.inverse_jacobian(x).T @ ref.qdd[k]]))
+    if not Y:  # a reference that never accelerates (a hold): nothing to fit
+        return math.nan, math.nan
     th = np.linalg.lstsq(np.vstack(Y), np.concatenate(F), rcond=None)[0]
     return float(th[0]), float(th[1])
 
