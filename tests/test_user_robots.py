@@ -388,7 +388,8 @@ def five_bar_run(tmp_path_factory):
 
 
 def _family_controllers(family: str) -> set[str]:
-    return {k for (f, k), rec in R.CONTROLLERS.items() if f == family and R.is_builtin(rec)}
+    """The family's built-in tracking controllers (the drive excitation holds a point: not one of them)."""
+    return {k for (f, k), rec in R.CONTROLLERS.items() if f == family and R.is_builtin(rec) and k != "drive_excitation"}
 
 
 def _all_finished(m: dict, names) -> None:

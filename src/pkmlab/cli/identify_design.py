@@ -35,6 +35,11 @@ BOX_FRACTION = 0.7
 """The design's box: this fraction of the supervisor's workspace box about the centre (and of its radius)."""
 DEFAULT_BOX = {"delta": (0.10, 0.10, 0.04), "five_bar": (0.20, 0.08)}
 """[m] the design's half-widths when the supervisor states no workspace box."""
+BAND = (0.5, 4.0)
+"""The drive excitation's band, in units of the plant's first mode f_1: the antiresonances of the locked
+modes and, above, the drives' own resonances (R4's rotors at ~3.6 f_1). Measured: up to 4 f_1 the fit's
+relative residual stays below 0.1 on r4-30g and par2-20g; with PAR2's lines up to 5 f_1 (its 2 kHz
+samples, its 2^17-count encoders) the model no longer fits (0.9)."""
 DEFAULT_VELOCITY_LIMIT = 40.0
 """[rad/s] the joint velocity bound's base when the supervisor has none (the built-in scenarios' limit)."""
 MODAL_AMPLITUDE = 0.3
@@ -132,7 +137,7 @@ def _write_text(path: Path, text: str, force: bool) -> None:
 
 def modal_gains(d: dict, family: str, res, seconds: float | None, seed: int) -> dict:
     """The drive excitation's gains for the base scenario ``d`` (resolved ``res``): the hold PD of its
-    joint PD controller, the band [0.5, 5] f_1 of its elastic plant (the plant's own f_1, else the
+    joint PD controller, the band BAND x f_1 of its elastic plant (the plant's own f_1, else the
     robot's parts'), 0.25 s periods (4 Hz lines), 2 periods per realization, ``seconds`` of data over
     the drives (default 6 realizations each), the peak MODAL_AMPLITUDE of the torque limit."""
     from ..control.excitation import ExcitationGains
@@ -149,7 +154,7 @@ def modal_gains(d: dict, family: str, res, seconds: float | None, seed: int) -> 
     real = 6 if seconds is None else max(1, int(round((seconds - start) / per_real)))
     return {"kp": float(kp), "kd": float(kd), "signal": "multisine",
             "amplitude": round(MODAL_AMPLITUDE * float(res.actuator.torque_limit), 3),
-            "f_min_hz": round(0.5 * f1, 1), "f_max_hz": round(5.0 * f1, 1), "period_s": period, "periods": periods,
+            "f_min_hz": round(BAND[0] * f1, 1), "f_max_hz": round(BAND[1] * f1, 1), "period_s": period, "periods": periods,
             "realizations": real, "seed": int(seed), "start_s": start}
 
 
@@ -239,7 +244,7 @@ def design(
 
 
 def _excitation_of(scenario_text: str, where: str):
-    """(robot, pose, ExcitationGains, torque limit) of a drive-excitation scenario's text."""
+    """(robot, pose, ExcitationGains, ActuatorParams) of a drive-excitation scenario's text."""
     from ..scenarios import Scenario, resolve
 
     sc = Scenario.from_text(scenario_text, where)
@@ -249,7 +254,7 @@ def _excitation_of(scenario_text: str, where: str):
         raise ConfigError(f"{where}: no drive_excitation controller: not a `pkmlab identify design --modal` scenario")
     pose = np.asarray(sc.trajectory.params.get("centre", _centre(res)), dtype=float)
     robot = res.robot.with_params(payload_mass=sc.protocol.payload_kg) if sc.protocol.payload_kg else res.robot
-    return robot, pose, rc.gains, float(res.actuator.torque_limit)
+    return robot, pose, rc.gains, res.actuator
 
 
 def _report(fit, blocks, truth_note: str, src: str) -> str:
@@ -311,12 +316,13 @@ def modes(
         if text is None:
             raise ConfigError(f"{source}: no scenario to read the excitation from: give --scenario FILE (the scenario "
                               "the log ran)")
-        robot, pose, g, limit = _excitation_of(text, where)
+        robot, pose, g, act = _excitation_of(text, where)
         started = time.time()
         from ..identification.modal import check_drive_log
 
-        check_drive_log(log.t, log.u, log.y, log.r, limit)
-        blocks, fit = identify_modes(log, robot, pose, g.period_s, g.periods, f_band, friction=not fit_friction)
+        check_drive_log(log.t, log.u, log.y, log.r, act.torque_limit)
+        blocks, fit = identify_modes(log, robot, pose, g.period_s, g.periods, f_band, friction=not fit_friction,
+                                     time_constant=act.current_loop_time_constant)
         doc = {"source": str(source), "robot": robot.name, "pose_m": pose.tolist(),
                "frf": "H1 = S_uy / S_uu, u = tau_applied (drive torque), y = q_meas (encoder, motor side)",
                "drives_excited": sorted({b.drive + 1 for b in blocks}), "realizations": len(blocks),

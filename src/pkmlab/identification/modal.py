@@ -55,6 +55,9 @@ from ..plant.linearised import linear_model
 from ..plant.modes import modes as model_modes
 from .regressor import IdentificationError
 
+MAX_RESIDUAL = 0.5
+"""The fit's relative residual (RMS over the lines) above which it is refused: the model does not describe
+the data (measured: 0.02-0.18 on the elastic robots' runs, ~0.9 when it locks on a wrong solution)."""
 MIN_PERIODS = 2
 """Periods per block: one transient, at least one steady."""
 
@@ -172,6 +175,31 @@ def without_friction(log: DriveLog, robot, f_max_hz: float) -> DriveLog:
 # ---------------------------------------------------------------------------------------------------
 
 
+def held_torque_factor(f, Ts: float, time_constant: float) -> np.ndarray:
+    """F (L,): the continuous drive torque's Fourier coefficient at the frequencies f (L,) [Hz] per unit
+    DFT coefficient of its samples, for a drive whose current loop is first order (``time_constant`` [s],
+    0: none) under a command held over each period Ts [s] (the plants' drives, docs/elastic.md).
+
+    Within period k the torque is u(t_k + s) = c_k + (u_k - c_k) e^{-s / tau}, the held command
+    c_k = (u_{k+1} - E u_k) / (1 - E), E = e^{-Ts / tau} (``data.period_torques``), so over whole periods
+    of periodic data its integral against e^{-i w t} is A DFT(c) + B DFT(u - c), with
+    A = (1 - e^{-i w Ts}) / (i w), B = (1 - e^{-(1 / tau + i w) Ts}) / (1 / tau + i w) and
+    DFT(c) = g DFT(u), g = (e^{i w Ts} - E) / (1 - E). So F = (A g + B (1 - g)) / Ts: the sampled torque
+    lags the one that acts by about half a period (2 kHz, 65 Hz: 0.1 rad of phase, which a damping ratio
+    would absorb)."""
+    w = 2.0 * math.pi * np.asarray(f, dtype=float)
+    z = np.exp(1j * w * Ts)
+    A = (1.0 - 1.0 / z) / (1j * w)
+    if time_constant > 0:
+        a = 1.0 / time_constant
+        E = math.exp(-a * Ts)
+        g = (z - E) / (1.0 - E)
+        B = (1.0 - np.exp(-(a + 1j * w) * Ts)) / (a + 1j * w)
+    else:
+        g, B = z, 0.0
+    return (A * g + B * (1.0 - g)) / Ts
+
+
 @dataclass(frozen=True)
 class Block:
     """One excited drive's steady data at the excited lines: f (L,) [Hz], U, Y (L, n) (mean DFT over
@@ -186,11 +214,14 @@ class Block:
     periods: int
 
 
-def frf_blocks(log: DriveLog, period_s: float, periods: int = 2, f_band=None) -> list[Block]:
+def frf_blocks(log: DriveLog, period_s: float, periods: int = 2, f_band=None,
+               time_constant: float | None = None) -> list[Block]:
     """The blocks of ``log`` (module docstring, step 1), one per drive and realization: each drive whose
     excitation is non-zero, from its first non-zero sample, realizations of ``periods`` periods of
     ``period_s`` [s] each (the first period of each dropped); lines in ``f_band`` (lo, hi) [Hz] only
-    (default all excited lines). A drive's H1 and coherence average over all its steady periods."""
+    (default all excited lines). A drive's H1 and coherence average over all its steady periods.
+    ``time_constant`` [s]: the drives' current-loop time constant; given, the torque lines are the
+    continuous torque's (``held_torque_factor``), else the samples'."""
     Ts = float(log.t[1] - log.t[0])
     M = int(round(period_s / Ts))
     if not M >= 8 or abs(M * Ts - period_s) > 1e-6 * period_s:
@@ -225,11 +256,13 @@ def frf_blocks(log: DriveLog, period_s: float, periods: int = 2, f_band=None) ->
             S[0] += scipy.signal.csd(ue, ye, **kw)[1]
             S[1] += scipy.signal.welch(ue, **kw)[1]
             S[2] += scipy.signal.welch(ye, **kw)[1]
-        h1 = S[0, lines] / S[1, lines]
+        F = held_torque_factor(f[lines], Ts, time_constant) if time_constant is not None else np.ones(lines.size)
+        h1 = S[0, lines] / S[1, lines] / F
         coh = np.abs(S[0, lines]) ** 2 / (S[1, lines].real * S[2, lines].real)
         for s0, s1 in steady:
             P = (s1 - s0) // M
             U, Y = (np.fft.rfft(a[s0:s1].reshape(P, M, -1), axis=1)[:, lines].mean(axis=0) for a in (log.u, log.y))
+            U = U * F[:, None]
             blocks.append(Block(e, f[lines], U, Y, h1, coh, P))
     if not blocks and short:
         raise IdentificationError(f"the log is too short: {short[0]}, at least {MIN_PERIODS} periods of {period_s:g} s "
@@ -329,19 +362,22 @@ def fit_transmission(robot, pose, blocks: list[Block], fit_friction: bool = Fals
         x = [math.log(k), math.log(2.0 * 0.02 * k / w1), math.log(mech.rotor)]
         return np.array(x + [0.0] if fit_friction else x)
 
+    top = mech.rotor + robot.params.arm_inertia  # J_m is part of the rotor + arm inertia (E3)
     grid = k0 * np.logspace(-1.0, 1.0, 25)
     costs = [float(np.sum(_residuals(start(k), mech, blocks, fixed) ** 2)) for k in grid]
     x0 = start(grid[int(np.argmin(costs))])
-    lo = [-np.inf] * 3 + ([0.0] if fit_friction else [])
-    sol = scipy.optimize.least_squares(_residuals, x0, args=(mech, blocks, fixed), bounds=(lo, np.inf), method="trf",
+    lo = [-np.inf, -np.inf, math.log(0.01 * mech.rotor)] + ([0.0] if fit_friction else [])
+    hi = [np.inf, np.inf, math.log(top)] + ([np.inf] if fit_friction else [])
+    x0[2] = min(x0[2], hi[2] - 1e-9)
+    sol = scipy.optimize.least_squares(_residuals, x0, args=(mech, blocks, fixed), bounds=(lo, hi), method="trf",
                                        max_nfev=400)
     k, c, Jm = (float(v) for v in np.exp(sol.x[:3]))
     b = float(sol.x[3]) if fit_friction else 0.0
     rel = float(np.sqrt(np.mean(sol.fun ** 2)))
-    top = mech.rotor + robot.params.arm_inertia
-    if not Jm <= top:
-        raise IdentificationError(f"the fit put J_m = {Jm:.4g} kg m^2 on the motor side, more than the rotor and arm "
-                                  f"inertia {top:.4g} kg m^2: the data do not show the transmission (excite a wider band)")
+    if not rel < MAX_RESIDUAL:
+        raise IdentificationError(f"the elastic model does not fit the FRFs (relative residual {rel:.3g} RMS, above "
+                                  f"{MAX_RESIDUAL:g}): a transmission other than (E1)-(E3), or a band the data do not "
+                                  "show (try --band around the first mode)")
     tr = ElasticParams(stiffness=k, damping=c, motor_inertia=Jm).resolve(robot)
     lk = model_modes(robot, tr, pose, "locked", "none")
     fr = model_modes(robot, tr, pose, "free", "none")
@@ -350,13 +386,13 @@ def fit_transmission(robot, pose, blocks: list[Block], fit_friction: bool = Fals
 
 
 def identify_modes(log: DriveLog, robot, pose, period_s: float, periods: int = 2, f_band=None,
-                   friction: bool = True) -> tuple[list[Block], ModalFit]:
+                   friction: bool = True, time_constant: float | None = None) -> tuple[list[Block], ModalFit]:
     """Steps 1-3 (module docstring) on a drive log: ``robot`` the robot's model (its geometry, masses and
     friction: known or identified), ``pose`` the plate position it was held at, the excitation's
     ``period_s`` [s] and ``periods`` per realization, ``f_band`` (lo, hi) [Hz] the lines used;
     ``friction``: take the robot's own motor friction off the torques (``without_friction``) and fit no
     friction slope; False: fit its linear slope b instead (the Coulomb friction's distortion then stays
-    in the data)."""
+    in the data); ``time_constant`` [s]: the drives' current loop (``frf_blocks``)."""
     if friction:  # the excitation's highest line, from the first excited drive's first period
         M = int(round(period_s / float(log.t[1] - log.t[0])))
         e = int(np.flatnonzero(np.any(log.r != 0.0, axis=0))[0]) if np.any(log.r != 0.0) else 0
@@ -364,7 +400,7 @@ def identify_modes(log: DriveLog, robot, pose, period_s: float, periods: int = 2
         R = np.abs(np.fft.rfft(log.r[k0:k0 + M, e]))
         f_max = float(np.fft.rfftfreq(M, log.t[1] - log.t[0])[np.flatnonzero(R > 1e-3 * R.max())[-1]])
     data = without_friction(log, robot, f_max) if friction else log
-    blocks = frf_blocks(data, period_s, periods, f_band)
+    blocks = frf_blocks(data, period_s, periods, f_band, time_constant)
     return blocks, fit_transmission(robot, pose, blocks, fit_friction=not friction)
 
 
