@@ -177,5 +177,6 @@ def test_modal_identification_recovers_r4_30g_first_mode(tmp_path):
     assert isinstance(resolve(Scenario.from_text(tomli_w.dumps(d)), place=False).plant_params, ElasticParams)
     g = b.resolved.controllers[0].gains
     _, fit = identify_modes(check_drive_log(log.t, log.tau_applied, log.q_meas, log.internals["excitation"]),
-                            b.model, np.array([0.0, 0.0, -0.54]), g.period_s, g.periods)
+                            b.model, np.array([0.0, 0.0, -0.54]), g.period_s, g.periods,
+                            time_constant=b.resolved.actuator.current_loop_time_constant)
     assert fit.first_mode_hz == pytest.approx(f1, rel=1e-9)
