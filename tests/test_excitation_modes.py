@@ -107,7 +107,8 @@ def test_the_written_scenario_shows_and_runs(r4_design, tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "run" / "signals-dual_space_ff.parquet").is_file()
     other = tmp_path / "other.toml"
-    assert runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "20"]).exit_code == 0
+    r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "20"])
+    assert r.exit_code == 0
     r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "30", "--force"])
     assert r.exit_code == 0 and Scenario.from_toml(other).trajectory.kind == "fourier"
 
@@ -132,7 +133,7 @@ def test_bad_drive_logs_are_refused_in_one_line():
     r[500:, 0] = np.sin(2 * np.pi * 50 * t[500:])
     cases = [
         ((t[:10], u[:10], y[:10], r[:10]), "too short"),
-        ((t, u, y[:, :1], r), "mismatched columns"),
+        ((t, u, y[:, :1], r), "mismatched"),
         ((t, np.where(t[:, None] > 0.1, np.nan, u), y, r), "NaN"),
         ((np.r_[t[:1000], t[:1000]], u, y, r), "not strictly increasing"),
         ((t, u, y, np.zeros_like(r)), "not exciting"),
@@ -162,8 +163,8 @@ def test_modal_identification_recovers_r4_30g_first_mode(tmp_path):
     assert log.ok and np.abs(log.tau_applied).max() < b.resolved.actuator.torque_limit
     cols = log.columns()
     path = tmp_path / "log.parquet"
-    pq.write_table(pa.table({k: v for k, v in cols.items() if k == "t" or k.split("_")[0] in ("tau", "q", "excitation")}),
-                   path)
+    keep = {k: v for k, v in cols.items() if k == "t" or k.split("_")[0] in ("tau", "q", "excitation")}
+    pq.write_table(pa.table(keep), path)
     out = tmp_path / "modes"
     r = runner.invoke(app, ["identify", "modes", str(path), "--scenario", str(src), "--out", str(out)])
     assert r.exit_code == 0, r.output

@@ -136,9 +136,7 @@ def _check_out_file(path: Path, force: bool, option: str = "--out") -> None:
 
 
 def _write_json_file(path: Path, doc: dict, force: bool) -> None:
-    """Write ``doc`` to ``path`` atomically (a hidden temporary file beside it, then a rename): a
-    reader never sees half a file; non-finite numbers are written as null."""
-    import secrets
+    """Write ``doc`` to ``path`` atomically (``_write_text_file``); non-finite numbers are written as null."""
 
     def clean(v):
         if isinstance(v, float) and not math.isfinite(v):
@@ -149,17 +147,38 @@ def _write_json_file(path: Path, doc: dict, force: bool) -> None:
             return [clean(x) for x in v]
         return v
 
+    _write_text_file(path, json.dumps(clean(doc), indent=2,
+                                      default=lambda o: o.tolist() if hasattr(o, "tolist") else float(o)) + "\n", force)
+
+
+def _write_text_file(path: Path, text: str, force: bool) -> None:
+    """Write ``text`` to ``path`` atomically (a hidden temporary file beside it, then a rename): a reader
+    never sees half a file; refused as ``_check_out_file`` refuses."""
+    import secrets
+
     _check_out_file(path, force)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps(clean(doc), indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else float(o)) + "\n")
+        tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
     except OSError as e:
         raise ConfigError(f"--out {path}: cannot write it ({e.strerror or e})") from None
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _read_toml(path: Path, label: str) -> dict:
+    """The TOML document in ``path``; a ConfigError naming ``label`` if it cannot be read or is not TOML."""
+    import tomllib
+
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{label}: cannot read it ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{label}: not valid TOML: {e}") from None
 
 
 def _num(v, fmt: str) -> str:

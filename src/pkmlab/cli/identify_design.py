@@ -11,8 +11,6 @@ elastic plant's [plant.params] (plant-params.toml).
 from __future__ import annotations
 
 import math
-import os
-import secrets
 import sys
 import time
 from pathlib import Path
@@ -22,7 +20,7 @@ import typer
 
 from ..errors import ConfigError
 from ..exits import err, out, run_errors
-from .common import _check_out_file, _progress
+from .common import _check_out_file, _progress, _read_toml, _write_text_file
 from .identify import identify_app
 
 FAMILY_SCENARIO = {"r4": "r4-30g", "par2": "par2-20g", "delta": "delta-adept"}
@@ -51,8 +49,6 @@ closes and the estimator stops the run)."""
 def _base(source: str) -> tuple[dict, str]:
     """(the scenario dict a design starts from, its robot's name) of a preset, a built-in scenario, a
     scenario file or a robot file."""
-    import tomllib
-
     from ..scenarios import Scenario, builtin_names, registry as R
 
     if source in R.ROBOT_PRESETS:
@@ -65,12 +61,7 @@ def _base(source: str) -> tuple[dict, str]:
     if not path.is_file():
         raise ConfigError(f"--robot {source}: not a robot ({', '.join(R.ROBOT_PRESETS)}), a built-in scenario "
                           f"({', '.join(builtin_names())}) or a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"--robot {path}: cannot read it ({e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"--robot {path}: not valid TOML: {e}") from None
+    data = _read_toml(path, f"--robot {path}")
     if "trajectory" in data:
         return Scenario.from_toml(path).to_dict(), path.stem
     if not isinstance(data.get("robot"), dict):
@@ -120,21 +111,6 @@ def _limits(res, family: str, centre):
                         joint_velocity_limit=VELOCITY_FRACTION * vlim)
 
 
-def _write_text(path: Path, text: str, force: bool) -> None:
-    """``text`` to ``path`` atomically (a hidden temporary file beside it, then a rename)."""
-    _check_out_file(path, force)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as e:
-        raise ConfigError(f"--out {path}: cannot write it ({e.strerror or e})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def modal_gains(d: dict, family: str, res, seconds: float | None, seed: int) -> dict:
     """The drive excitation's gains for the base scenario ``d`` (resolved ``res``): the hold PD of its
     joint PD controller, the band BAND x f_1 of its elastic plant (the plant's own f_1, else the
@@ -154,7 +130,8 @@ def modal_gains(d: dict, family: str, res, seconds: float | None, seed: int) -> 
     real = 6 if seconds is None else max(1, int(round((seconds - start) / per_real)))
     return {"kp": float(kp), "kd": float(kd), "signal": "multisine",
             "amplitude": round(MODAL_AMPLITUDE * float(res.actuator.torque_limit), 3),
-            "f_min_hz": round(BAND[0] * f1, 1), "f_max_hz": round(BAND[1] * f1, 1), "period_s": period, "periods": periods,
+            "f_min_hz": round(BAND[0] * f1, 1), "f_max_hz": round(BAND[1] * f1, 1), "period_s": period,
+            "periods": periods,
             "realizations": real, "seed": int(seed), "start_s": start}
 
 
@@ -199,11 +176,13 @@ def design(
             dur = ExcitationGains(**g).duration(res.robot.n_joints) + 0.01
             d["name"] = f"{name}-modal"
             d["description"] = (f"drive excitation of {res.robot_name} for modal identification: a multisine of "
-                                f"{g['amplitude']:g} N m peak over {g['f_min_hz']:g}-{g['f_max_hz']:g} Hz on one drive at "
+                                f"{g['amplitude']:g} N m peak over {g['f_min_hz']:g}-{g['f_max_hz']:g} Hz on one drive "
+                                f"at "
                                 f"a time, held at {centre} m (`pkmlab identify modes RUN_DIR`)")
             d["controllers"] = [{"name": "excitation", "kind": "drive_excitation", "description": "joint PD hold + "
                                  "multisine on one drive at a time", "gains": g, **({"estimator": est} if est else {})}]
-            d["trajectory"] = {"kind": "hold", "peak_acceleration_g": 1.0, "params": {"duration": dur, "centre": centre}}
+            d["trajectory"] = {"kind": "hold", "peak_acceleration_g": 1.0,
+                               "params": {"duration": dur, "centre": centre}}
             d["protocol"] = dict(d["protocol"], settle_time_s=0.0)
             head = (f"# written by `pkmlab identify design --modal` (seed {seed}): {d['description']}\n"
                     f"# {g['realizations']} realizations x {g['periods']} periods of {g['period_s']:g} s per drive, "
@@ -224,7 +203,8 @@ def design(
             d["description"] = (f"exciting trajectory of {res.robot_name} for dynamic identification: cond(W_b) "
                                 f"{dz.cond:.3g}, {cycles} periods of {1 / frequency:g} s")
             d["controllers"] = [ctrl]
-            d["trajectory"] = {"kind": "fourier", "peak_acceleration_g": float(dz.peak_acceleration_g), "cycles": cycles,
+            d["trajectory"] = {"kind": "fourier", "peak_acceleration_g": float(dz.peak_acceleration_g),
+                               "cycles": cycles,
                                "params": {"frequency_hz": float(frequency), "harmonics": int(harmonics),
                                           "a": [float(v) for v in tr.a.ravel()], "b": [float(v) for v in tr.b.ravel()],
                                           "centre": centre}}
@@ -234,7 +214,7 @@ def design(
                     f"# limits used: {used} (box {list(lim.box)} m, torque {lim.torque_fraction:g} x "
                     f"{lim.torque_limit:g} N m, joint velocity {lim.joint_velocity_limit:g} rad/s)\n")
         sc = Scenario.from_dict(d, str(out_file))  # what is written loads
-        _write_text(out_file, head + sc.to_toml(), force)
+        _write_text_file(out_file, head + sc.to_toml(), force)
     out.print(f"wrote {out_file}: " + head.splitlines()[0].split(": ", 1)[1], highlight=False)
 
 
@@ -329,8 +309,8 @@ def modes(
                "lowest_coherence": min(float(np.min(b.coherence)) for b in blocks),
                "transmission": {"stiffness_nm_per_rad": fit.k, "damping_nms_per_rad": fit.c,
                                 "motor_inertia_kgm2": fit.Jm, "motor_friction_slope_nms_per_rad": fit.b,
-                                "per_joint": [{"joint": i + 1, "stiffness_nm_per_rad": fit.k, "damping_nms_per_rad": fit.c}
-                                              for i in range(robot.n_joints)]},
+                                "per_joint": [{"joint": i + 1, "stiffness_nm_per_rad": fit.k,
+                                               "damping_nms_per_rad": fit.c} for i in range(robot.n_joints)]},
                "fit_relative_residual": fit.residual,
                "modes_locked": [{"f_hz": float(f), "zeta": float(z)} for f, z in zip(fit.locked_hz, fit.locked_zeta)],
                "modes_free": [{"f_hz": float(f), "zeta": float(z)} for f, z in zip(fit.free_hz, fit.free_zeta)],

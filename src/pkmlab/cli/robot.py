@@ -8,7 +8,7 @@ import typer
 
 from ..errors import ConfigError, PkmlabError
 from ..exits import fail as _fail, out
-from .common import _floats_n
+from .common import _floats_n, _read_toml
 
 robot_app = typer.Typer()
 """`pkmlab robot`."""
@@ -17,8 +17,6 @@ robot_app = typer.Typer()
 def _robot_and_limit(source: str):
     """(robot model, motor torque limit or None) of a preset name, a built-in scenario, a scenario file
     or a robot file (a TOML file with a [robot] table as in a scenario)."""
-    import tomllib
-
     from ..scenarios import Scenario, builtin_names, registry as R
     from ..scenarios.schema import RobotSpec, _from_pydantic, resolve_robot
 
@@ -34,12 +32,7 @@ def _robot_and_limit(source: str):
     if not path.is_file():
         raise ConfigError(f"{source}: not a robot ({', '.join(R.ROBOT_PRESETS)}), a built-in scenario "
                           f"({', '.join(builtin_names())}) or a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: cannot read it ({e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    data = _read_toml(path, str(path))
     if "trajectory" in data:
         from ..scenarios import resolve
 

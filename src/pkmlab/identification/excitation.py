@@ -162,7 +162,8 @@ def design_excitation(robot, centre, limits: DesignLimits, *, frequency_hz: floa
     import cma
 
     if int(harmonics) != harmonics or harmonics < 2:
-        raise IdentificationError(f"harmonics must be an integer >= 2 (one is spent on starting at rest), got {harmonics}")
+        raise IdentificationError(f"harmonics must be an integer >= 2 (one is spent on starting at rest), got "
+                                  f"{harmonics}")
     pb = _Problem(robot, centre, frequency_hz, int(harmonics), limits, int(samples), model)
     if not robot.workspace.contains(pb.centre):
         raise IdentificationError(f"the centre {pb.centre.tolist()} m is outside {robot.name}'s workspace")

@@ -75,26 +75,16 @@ class DriveLog:
 def check_drive_log(t, u, y, r, torque_limit: float | None = None) -> DriveLog:
     """The refusals of a drive log (one line each): shapes, NaN rows, time not strictly increasing or
     not uniform, too short, no excitation, saturated torques."""
-    t = np.asarray(t, dtype=float).reshape(-1)
-    u, y, r = (np.asarray(a, dtype=float) for a in (u, y, r))
-    if not (u.ndim == y.ndim == r.ndim == 2 and u.shape == y.shape == r.shape and u.shape[0] == t.size):
-        raise IdentificationError(f"mismatched columns: t {t.shape}, torques {u.shape}, encoders {y.shape}, excitation "
-                                  f"{r.shape} (one row per sample, one column per drive)")
-    bad = ~(np.isfinite(t) & np.all(np.isfinite(u), axis=1) & np.all(np.isfinite(y), axis=1)
-            & np.all(np.isfinite(r), axis=1))
-    if bad.any():
-        raise IdentificationError(f"{int(bad.sum())} rows hold NaN or infinite values (the first at row "
-                                  f"{int(np.argmax(bad))}): cut the log to a clean window")
-    if t.size < 16:
-        raise IdentificationError(f"the log is too short: {t.size} samples")
-    dt = np.diff(t)
-    if not np.all(dt > 0):
-        k = int(np.argmax(~(dt > 0)))
-        raise IdentificationError(f"time is not strictly increasing (row {k + 1}: t = {t[k + 1]:.6g} s after "
-                                  f"{t[k]:.6g} s)")
-    Ts = float(np.median(dt))
-    if np.max(np.abs(dt - Ts)) > 1e-6 * Ts + 1e-12:
-        raise IdentificationError(f"time is not uniformly sampled (steps from {dt.min():.6g} to {dt.max():.6g} s)")
+    from .data import _check_log
+
+    r = np.asarray(r, dtype=float)
+    if np.shape(u) != r.shape:
+        raise IdentificationError(f"mismatched columns: torques {np.shape(u)}, excitation {r.shape} (one row per "
+                                  "sample, one column per drive)")
+    if not np.all(np.isfinite(r)):
+        bad = int(np.sum(~np.all(np.isfinite(r), axis=1)))
+        raise IdentificationError(f"{bad} rows hold NaN or infinite excitation values: cut the log to a clean window")
+    t, y, u, _ = _check_log(t, y, u, 16)  # shapes, NaN rows, too short, time strictly increasing and uniform
     if not np.any(r != 0.0):
         raise IdentificationError("not exciting: the excitation columns are all zero (run a `pkmlab identify design "
                                   "--modal` scenario)")
@@ -228,7 +218,8 @@ def frf_blocks(log: DriveLog, period_s: float, periods: int = 2, f_band=None,
         raise IdentificationError(f"the period {period_s:g} s is not a whole number (>= 8) of the log's sampling "
                                   f"period {Ts:g} s")
     if int(periods) != periods or periods < MIN_PERIODS:
-        raise IdentificationError(f"periods must be an integer >= {MIN_PERIODS} (the first is the transient), got {periods}")
+        raise IdentificationError(f"periods must be an integer >= {MIN_PERIODS} (the first is the transient), got "
+                                  f"{periods}")
     blocks, short = [], []
     f = np.fft.rfftfreq(M, Ts)
     kw = dict(fs=1.0 / Ts, window="boxcar", nperseg=M, noverlap=0, detrend=False)

@@ -92,8 +92,9 @@ class FourierTrajectory:
         acc = np.linalg.norm(self.sample(t)[2], axis=1)
         k = int(np.argmax(acc))
         dt = t[1] - t[0]
-        res = minimize_scalar(lambda v: -np.linalg.norm(self.sample([v])[2][0]), bounds=(max(t[k] - dt, 0.0), t[k] + dt),
-                              method="bounded", options={"xatol": 1e-12 * self.period})
+        res = minimize_scalar(lambda v: -np.linalg.norm(self.sample([v])[2][0]),
+                              bounds=(max(t[k] - dt, 0.0), t[k] + dt), method="bounded",
+                              options={"xatol": 1e-12 * self.period})
         return float(max(acc[k], -res.fun))
 
 
@@ -126,8 +127,9 @@ def _fourier(peak_acceleration_g, n_cycles, frequency_hz, harmonics, a, b, centr
         raise ValueError("a and b are all zero: no motion (a `hold` trajectory rests at a point)")
     v0, a0 = rest_residuals(A, B)
     if max(np.abs(v0).max(), np.abs(a0).max()) > REST_TOL * scale:
-        raise ValueError(f"the series does not start at rest: sum_l a_jl = {np.round(v0, 9).tolist()} and sum_l l b_jl = "
-                         f"{np.round(a0, 9).tolist()} must be 0 for every coordinate j (x'(0) = x''(0) = 0)")
+        raise ValueError(f"the series does not start at rest: sum_l a_jl = {np.round(v0, 9).tolist()} and "
+                         f"sum_l l b_jl = {np.round(a0, 9).tolist()} must be 0 for every coordinate j "
+                         "(x'(0) = x''(0) = 0)")
     if isinstance(n_cycles, bool) or int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"cycles must be an integer >= 1, got {n_cycles}")
     unit = FourierTrajectory(c, float(frequency_hz), A, B, 1)
@@ -188,12 +190,13 @@ def hold_par2(peak_acceleration_g: float = 1.0, duration: float = 1.0, centre=(0
     return _hold(centre, duration, 2)
 
 
+HOLD_WORDS = "the plate at rest at a point (drive excitation)"
 BLOCKS = (
     TrajectoryKind("delta", "fourier", fourier_delta, True, "cycle",
                    "periodic finite Fourier series of the plate position (exciting trajectory, identification)"),
     TrajectoryKind("five_bar", "fourier", fourier_par2, True, "cycle",
                    "periodic finite Fourier series of the plate position (exciting trajectory, identification)"),
-    TrajectoryKind("delta", "hold", hold_delta, False, "oscillation", "the plate at rest at a point (drive excitation)"),
-    TrajectoryKind("five_bar", "hold", hold_par2, False, "oscillation", "the plate at rest at a point (drive excitation)"),
+    TrajectoryKind("delta", "hold", hold_delta, False, "oscillation", HOLD_WORDS),
+    TrajectoryKind("five_bar", "hold", hold_par2, False, "oscillation", HOLD_WORDS),
 )
 """What a scenario may name here (see pkmlab.blocks)."""

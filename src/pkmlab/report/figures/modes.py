@@ -82,7 +82,7 @@ def plot_first_mode_map(robot, transmission: Transmission, path, n: int = 41, ti
 # ---------------------------------------------------------------------------
 
 
-def plot_drive_frf(blocks, fit, mech, path) -> "Path":
+def plot_drive_frf(blocks, fit, mech, path):
     """The drive FRFs of a modal identification (``identification.modal``): per excited drive, the
     magnitude [rad/(N m)] and phase [deg] of H1 (torque -> its own encoder, the others under the hold's
     feedback), the coherence, and the fitted model's prediction of the same ratio (its response to the
