@@ -181,3 +181,34 @@ def test_modal_identification_recovers_r4_30g_first_mode(tmp_path):
                             b.model, np.array([0.0, 0.0, -0.54]), g.period_s, g.periods,
                             time_constant=b.resolved.actuator.current_loop_time_constant)
     assert fit.first_mode_hz == pytest.approx(f1, rel=1e-9)
+
+
+def test_the_drive_excitation_runs_unchanged_in_the_real_time_loop(tmp_path):
+    """`identify design --modal` for par2-20g, through the real-time ControlLoop on the simulated hardware
+    (200 periods at a relaxed 1 ms): the same signals as the simulation, the excitation among them."""
+    from pkmlab.realtime.loop import ControlLoop
+    from pkmlab.realtime.simulated import SimulatedHardware
+    from pkmlab.simulation.closed_loop import default_supervisor, simulate
+    from pkmlab.trajectories import Reference
+
+    src = tmp_path / "p.toml"
+    r = runner.invoke(app, ["identify", "design", "--robot", "par2-20g", "--modal", "--out", str(src)])
+    assert r.exit_code == 0, r.output
+    sc = Scenario.from_toml(src).override(["controllers.excitation.gains.start_s=0.0"])
+    b = P.build(sc)
+    rc = b.resolved.controllers[0]
+    ref = Reference(*(getattr(b.reference(), f)[:200] for f in ("t", "x", "xd", "xdd", "q", "qd", "qdd")))
+
+    def objects():
+        return P.make_plant(b), P.make_observer(b, rc), P.make_controller(b, rc)
+
+    sim = simulate(*objects(), ref)
+    plant, obs, ctrl = objects()
+    hw = SimulatedHardware(plant, q0=ref.q[0], qd0=ref.qd[0])
+    res = ControlLoop(hw, obs, ctrl, default_supervisor(plant), ref, period_s=1e-3, realtime=False, hold_s=0.01,
+                      overrun_policy="continue").run()
+    assert sim.ok and res.ok
+    assert np.abs(sim.internals["excitation"][:, 0]).max() > 0
+    for f in ("q_meas", "tau_cmd", "tau_applied"):
+        np.testing.assert_allclose(getattr(res.log, f)[:200], getattr(sim, f)[:200], rtol=0, atol=1e-12, err_msg=f)
+    np.testing.assert_allclose(res.log.internals["excitation"][:200], sim.internals["excitation"][:200], atol=1e-12)
