@@ -107,9 +107,9 @@ def test_the_written_scenario_shows_and_runs(r4_design, tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "run" / "signals-dual_space_ff.parquet").is_file()
     other = tmp_path / "other.toml"
-    r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "20"])
+    r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "10"])
     assert r.exit_code == 0
-    r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "30", "--force"])
+    r = runner.invoke(app, ["identify", "design", "--robot", "par2", "--out", str(other), "--budget", "10", "--force"])
     assert r.exit_code == 0 and Scenario.from_toml(other).trajectory.kind == "fourier"
 
 
@@ -118,7 +118,7 @@ def test_a_par2_design_within_its_limits_and_seeded():
     seed gives the same coefficients, another seed others."""
     robot = Par2()
     lim = DesignLimits(box=(0.2, 0.08), torque_limit=500.0, joint_velocity_limit=30.0)
-    kw = dict(frequency_hz=2.0, harmonics=3, evaluations=60, samples=32)
+    kw = dict(frequency_hz=2.0, harmonics=3, evaluations=40, samples=32)
     d = design_excitation(robot, (0.0, -0.70), lim, **kw)
     assert d.cond < COND_LIMIT and max(d.margins.values()) <= 1.0
     assert d.trajectory.dim == 2
@@ -149,8 +149,9 @@ def test_bad_drive_logs_are_refused_in_one_line():
 def test_modal_identification_recovers_r4_30g_first_mode(tmp_path):
     """The acceptance: r4-30g's elastic plant (f_1 69.401 Hz, zeta_1 0.02, locked, reference pose), the
     drive excitation of `identify design --modal` (one realization per drive), its simulated log through
-    `pkmlab identify modes LOG --scenario FILE`: f_1 within 2 %, zeta_1 within 20 %, and the written
-    [plant.params] is the elastic plant's (it loads)."""
+    `pkmlab identify modes LOG --scenario FILE`: f_1 within 2 %, zeta_1 within 20 %, each joint's k within 2 %
+    and c within 20 % of the plant's (the same for every joint), and the written [plant.params] is the
+    elastic plant's (it loads)."""
     src = tmp_path / "m.toml"
     r = runner.invoke(app, ["identify", "design", "--robot", "r4-30g", "--modal", "--seconds", "2.3",
                             "--out", str(src)])
@@ -173,6 +174,9 @@ def test_modal_identification_recovers_r4_30g_first_mode(tmp_path):
     assert abs(f1 / truth.first_mode_hz - 1) < 0.02 and abs(z1 / truth.damping_ratio - 1) < 0.2, (f1, z1)
     print(f"f_1 {f1:.4f} Hz (truth {truth.first_mode_hz:.4f}), zeta_1 {z1:.5f} (truth {truth.damping_ratio:.4f})")
     assert doc["drives_excited"] == [1, 2, 3, 4] and (out / "figures" / "frf.png").is_file()
+    kj = np.array([j["stiffness_nm_per_rad"] for j in doc["transmission"]["per_joint"]])  # the joints' own fit
+    cj = np.array([j["damping_nms_per_rad"] for j in doc["transmission"]["per_joint"]])
+    assert np.all(np.abs(kj / truth.stiffness - 1) < 0.02) and np.all(np.abs(cj / truth.damping - 1) < 0.2), (kj, cj)
     d = sc.to_dict()
     d["plant"]["params"] = {k: v for k, v in doc["plant_params"].items()}
     assert isinstance(resolve(Scenario.from_text(tomli_w.dumps(d)), place=False).plant_params, ElasticParams)

@@ -245,7 +245,9 @@ def _report(fit, blocks, truth_note: str, src: str) -> str:
              "| transmission | value |", "|---|---|",
              f"| stiffness k | {fit.k:.6g} N m/rad |", f"| damping c | {fit.c:.6g} N m s/rad |",
              f"| motor-side inertia J_m | {fit.Jm:.6g} kg m^2 |", f"| motor friction slope b | {fit.b:.4g} N m s/rad |",
-             f"| fit's relative residual (RMS) | {fit.residual:.3g} |", "",
+             f"| fit's relative residual (RMS) | {fit.residual:.3g} |",
+             f"| per joint k_i [N m/rad] | {', '.join(f'{v:.5g}' for v in fit.k_joint)} |",
+             f"| per joint c_i [N m s/rad] | {', '.join(f'{v:.4g}' for v in fit.c_joint)} |", "",
              "| mode | locked f_n [Hz] | zeta | free f_n [Hz] | zeta |", "|---|---|---|---|---|"]
     for j in range(max(len(fit.locked_hz), len(fit.free_hz))):
         lk = (f"{fit.locked_hz[j]:.3f} | {fit.locked_zeta[j]:.4f}" if j < len(fit.locked_hz) else " | ")
@@ -262,7 +264,9 @@ def _report(fit, blocks, truth_note: str, src: str) -> str:
 
 
 def _snippet(fit) -> str:
-    return (f"[plant.params]\n# identified: k = {fit.k:.6g} N m/rad, c = {fit.c:.6g} N m s/rad per joint\n"
+    kj = ", ".join(f"{v:.5g}" for v in fit.k_joint)
+    return (f"[plant.params]\n# identified: k = {fit.k:.6g} N m/rad, c = {fit.c:.6g} N m s/rad (every joint; "
+            f"per joint k_i = {kj})\n"
             f"first_mode_hz = {fit.first_mode_hz:.6g}\ndamping_ratio = {fit.damping_ratio:.6g}\n"
             f"motor_inertia = {fit.Jm:.6g}\n")
 
@@ -309,8 +313,9 @@ def modes(
                "lowest_coherence": min(float(np.min(b.coherence)) for b in blocks),
                "transmission": {"stiffness_nm_per_rad": fit.k, "damping_nms_per_rad": fit.c,
                                 "motor_inertia_kgm2": fit.Jm, "motor_friction_slope_nms_per_rad": fit.b,
-                                "per_joint": [{"joint": i + 1, "stiffness_nm_per_rad": fit.k,
-                                               "damping_nms_per_rad": fit.c} for i in range(robot.n_joints)]},
+                                "per_joint": [{"joint": i + 1, "stiffness_nm_per_rad": float(fit.k_joint[i]),
+                                               "damping_nms_per_rad": float(fit.c_joint[i])}
+                                              for i in range(robot.n_joints)]},
                "fit_relative_residual": fit.residual,
                "modes_locked": [{"f_hz": float(f), "zeta": float(z)} for f, z in zip(fit.locked_hz, fit.locked_zeta)],
                "modes_free": [{"f_hz": float(f), "zeta": float(z)} for f, z in zip(fit.free_hz, fit.free_zeta)],

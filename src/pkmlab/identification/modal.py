@@ -285,20 +285,26 @@ def mechanism(robot, pose) -> Mechanism:
     return Mechanism(lm.M[:nd, :nd], -lm.K[nd:, :nd], rotor)
 
 
-def model_frf(mech: Mechanism, f, k: float, c: float, Jm: float, b: float) -> np.ndarray:
+def _stiffness(G: np.ndarray, k) -> np.ndarray:
+    """[[G^T k G, -G^T k], [-k G, k]] with k = diag(k_i) (k a scalar or (n,)): the springs of (E1) in z = (xi, theta)."""
+    n = G.shape[0]
+    kd = np.diag(np.broadcast_to(np.asarray(k, dtype=float), (n,)))
+    return np.block([[G.T @ kd @ G, -G.T @ kd], [-kd @ G, kd]])
+
+
+def model_frf(mech: Mechanism, f, k, c, Jm: float, b: float) -> np.ndarray:
     """H (L, n, n) [rad / N m]: the motors' angles per unit motor torque of the linearised elastic robot
-    (module docstring, step 2) at the frequencies f (L,) [Hz]."""
+    (module docstring, step 2) at the frequencies f (L,) [Hz]; k, c scalars (every joint's) or (n,) (one
+    per joint)."""
     G = mech.G
     n, nd = G.shape
-    A = mech.A0 + (mech.rotor - Jm) * G.T @ G
-    S = np.block([[G.T @ G, -G.T], [-G, np.eye(n)]])
     M = np.zeros((nd + n, nd + n))
-    M[:nd, :nd] = A
+    M[:nd, :nd] = mech.A0 + (mech.rotor - Jm) * G.T @ G
     M[nd:, nd:] = Jm * np.eye(n)
-    C = c * S
+    C = _stiffness(G, c)
     C[nd:, nd:] += b * np.eye(n)
     w = 2.0 * math.pi * np.asarray(f, dtype=float)
-    D = k * S[None] - (w * w)[:, None, None] * M[None] + 1j * w[:, None, None] * C[None]
+    D = _stiffness(G, k)[None] - (w * w)[:, None, None] * M[None] + 1j * w[:, None, None] * C[None]
     return np.linalg.inv(D)[:, nd:, nd:]
 
 
@@ -306,7 +312,7 @@ def model_frf(mech: Mechanism, f, k: float, c: float, Jm: float, b: float) -> np
 class ModalFit:
     """The fitted transmission (k [N m/rad], c [N m s/rad], J_m [kg m^2], b [N m s/rad]), the fit's relative
     residual RMS, the locked and free modes (frequencies [Hz], damping ratios), f_1 and zeta_1 as the
-    plant's [plant.params] define them (locked, at the reference pose)."""
+    plant's [plant.params] define them (locked, at the reference pose), and per joint k_i, c_i."""
 
     k: float
     c: float
@@ -319,6 +325,10 @@ class ModalFit:
     free_zeta: np.ndarray
     first_mode_hz: float
     damping_ratio: float
+    k_joint: np.ndarray
+    """(n,) [N m/rad] each joint's stiffness, fitted with the others when every drive was excited (else k)."""
+    c_joint: np.ndarray
+    """(n,) [N m s/rad] each joint's damping, likewise."""
 
     def plant_params(self) -> dict:
         """The elastic plant's [plant.params] of this fit."""
@@ -369,11 +379,28 @@ def fit_transmission(robot, pose, blocks: list[Block], fit_friction: bool = Fals
         raise IdentificationError(f"the elastic model does not fit the FRFs (relative residual {rel:.3g} RMS, above "
                                   f"{MAX_RESIDUAL:g}): a transmission other than (E1)-(E3), or a band the data do not "
                                   "show (try --band around the first mode)")
+    kj, cj = np.full(mech.G.shape[0], k), np.full(mech.G.shape[0], c)
+    if {bl.drive for bl in blocks} == set(range(mech.G.shape[0])):
+        kj, cj = _per_joint(mech, blocks, k, c, Jm, fixed if fixed is not None else b)
     tr = ElasticParams(stiffness=k, damping=c, motor_inertia=Jm).resolve(robot)
     lk = model_modes(robot, tr, pose, "locked", "none")
     fr = model_modes(robot, tr, pose, "free", "none")
     return ModalFit(k, c, Jm, b, rel, lk.frequencies_hz, lk.damping_ratios, fr.frequencies_hz, fr.damping_ratios,
-                    tr.first_mode_hz, tr.damping_ratio)
+                    tr.first_mode_hz, tr.damping_ratio, kj, cj)
+
+
+def _per_joint(mech, blocks, k, c, Jm, b):
+    """(k_i, c_i) (n each): the same fit with one stiffness and one damping per joint (J_m and b kept),
+    from the common fit (every drive excited: each joint's transmission is seen from its own drive)."""
+    n = mech.G.shape[0]
+
+    def res(theta):
+        H = [model_frf(mech, bl.f, np.exp(theta[:n]), np.exp(theta[n:]), Jm, b) for bl in blocks]
+        E = [(np.einsum("lij,lj->li", h, bl.U) - bl.Y) / np.abs(bl.Y) for h, bl in zip(H, blocks)]
+        return np.concatenate([np.r_[e.real.ravel(), e.imag.ravel()] for e in E])
+
+    sol = scipy.optimize.least_squares(res, np.log(np.r_[np.full(n, k), np.full(n, c)]), method="trf", max_nfev=200)
+    return np.exp(sol.x[:n]), np.exp(sol.x[n:])
 
 
 def identify_modes(log: DriveLog, robot, pose, period_s: float, periods: int = 2, f_band=None,
