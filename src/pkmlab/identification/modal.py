@@ -286,7 +286,8 @@ def mechanism(robot, pose) -> Mechanism:
 
 
 def _stiffness(G: np.ndarray, k) -> np.ndarray:
-    """[[G^T k G, -G^T k], [-k G, k]] with k = diag(k_i) (k a scalar or (n,)): the springs of (E1) in z = (xi, theta)."""
+    """[[G^T k G, -G^T k], [-k G, k]] with k = diag(k_i) (k a scalar or (n,)): the springs of (E1) in
+    z = (xi, theta)."""
     n = G.shape[0]
     kd = np.diag(np.broadcast_to(np.asarray(k, dtype=float), (n,)))
     return np.block([[G.T @ kd @ G, -G.T @ kd], [-kd @ G, kd]])
