@@ -126,7 +126,7 @@ def test_a_par2_design_within_its_limits_and_seeded():
     assert not np.array_equal(design_excitation(robot, (0.0, -0.70), lim, seed=1, **kw).trajectory.a, d.trajectory.a)
 
 
-def test_bad_drive_logs_are_refused_in_one_line():
+def test_bad_drive_logs_are_refused_in_one_line(tmp_path):
     t = np.arange(2000) * 1e-4
     u, y = np.zeros((2000, 2)), np.zeros((2000, 2))
     r = np.zeros((2000, 2))
@@ -143,6 +143,14 @@ def test_bad_drive_logs_are_refused_in_one_line():
         with pytest.raises(IdentificationError, match=match) as e:
             check_drive_log(tt, uu, yy, rr, torque_limit=127.0)
         assert "\n" not in str(e.value)
+    (tmp_path / "empty").mkdir()
+    for args, match in ((["identify", "modes", str(tmp_path / "empty"), "--out", str(tmp_path / "o")],
+                         "not a pkmlab run"),
+                        (["identify", "design", "--robot", "nonsense", "--out", str(tmp_path / "x.toml")],
+                         "not a robot")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and match in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "o").exists() and not (tmp_path / "x.toml").exists()
 
 
 @pytest.mark.slow

@@ -187,6 +187,9 @@ def design(
             head = (f"# written by `pkmlab identify design --modal` (seed {seed}): {d['description']}\n"
                     f"# {g['realizations']} realizations x {g['periods']} periods of {g['period_s']:g} s per drive, "
                     f"{dur:.2f} s in all\n")
+            if d["plant"].get("model") != "elastic":  # a real robot is its own plant; a rigid simulated one has none
+                head += ("# the simulated plant is rigid (no transmission to identify): run this on a robot, or set "
+                         "plant.model = \"elastic\"\n")
         else:
             from ..identification.excitation import design_excitation
 
