@@ -5,27 +5,31 @@ torque constant), the encoders y = q_meas (N, n) [rad] (the motor side, theta of
 docs/elastic.md) and the excitation r (N, n) [N m] (``control/excitation.py``: one drive at a time, a
 periodic multisine or chirp, the robot held at a pose by a joint PD).
 
-1. **FRF.** Per excited drive e, the steady periods of its block (the first period, the transient,
-   dropped): the DFT of u and y over each period at the excited lines f_l = l / period (periodic data
-   in a whole number of periods: no leakage, no window), averaged over the periods, U_e(f), Y_e(f)
-   (n each). The drive's own FRF is H1 = S_uy / S_uu (``scipy.signal.csd`` / ``welch``, a boxcar
-   window of one period, no overlap), from its torque u_e to its encoder y_e, with the ordinary
-   coherence |S_uy|^2 / (S_uu S_yy) (1 for noise-free linear data; noise, a nonlinearity (the
-   motors' Coulomb friction) and what is not periodic lower it). The other drives are held by the PD
-   meanwhile: their torques are not zero, so this H1 is the drive's FRF *with the others under
-   feedback*, not one entry of the open-loop matrix.
-2. **Model fit.** The open-loop FRF matrix of the linearised elastic robot at the held pose
-   (L1-L3 of ``plant/modes.py``, motors free): H(w) = [K - w^2 M + i w C]^-1 restricted to the motor
-   coordinates, M = diag(A, J_m I), K = [[G^T k G, -G^T k], [-k G, k]], C = c-weighted alike +
-   diag(0, b), with the mechanism's inertia A and Jacobian G from the robot's own (known) geometry
-   and masses (A is taken with the rotor's share J_m moved to the motor side). Its unknowns, the
-   transmission stiffness k [N m/rad], damping c [N m s/rad], the motor-side inertia J_m [kg m^2] and
-   the motor friction's slope b [N m s/rad] (the linear part of the Coulomb friction at this
-   excitation), are fitted by least squares on every drive's response to *all* measured torques,
-   Y_e = H U_e (the output error, each line weighted by 1 / |Y_e|: the antiresonances, where the
-   motors hardly move, carry c), from a grid over k then ``scipy.optimize.least_squares``. Using the
-   measured u of every drive makes the fit independent of the hold controller.
-3. **Modes.** The fitted model's modes (``plant.modes.modes``): with the motors *locked* (the
+1. **FRF.** Per excited drive e and realization, the steady periods (the first period of each
+   realization, the transient, dropped): the DFT of u and y over each period at the excited lines
+   f_l = l / period (periodic data in a whole number of periods: no leakage, no window), averaged over
+   the periods, U(f), Y(f) (n each). The torque lines are the continuous torque's
+   (``held_torque_factor``: the drive's current loop under a held command). The drive's own FRF is
+   H1 = S_uy / S_uu (``scipy.signal.csd`` / ``welch``, a boxcar window of one period, no overlap), from
+   its torque u_e to its encoder y_e, with the ordinary coherence |S_uy|^2 / (S_uu S_yy) (1 for
+   noise-free linear data; noise, a nonlinearity and what is not periodic lower it). The other drives
+   are held by the PD meanwhile: their torques are not zero, so this H1 is the drive's FRF *with the
+   others under feedback*, not one entry of the open-loop matrix.
+2. **Friction.** The motors' friction is taken off the torques with the robot's own model and
+   parameters (``without_friction``): its Coulomb part would otherwise distort the data (on r4-30g's
+   4.12 N m motors the fit's f_1 +4.5 %, zeta +60 %).
+3. **Model fit.** The open-loop FRF matrix of the linearised elastic robot at the held pose (L1-L3 of
+   ``plant/modes.py``, motors free): H(w) = [K - w^2 M + i w C]^-1 restricted to the motor
+   coordinates, M = diag(A, J_m I), K = [[G^T k G, -G^T k], [-k G, k]], C = c-weighted alike
+   (+ diag(0, b) with ``fit_friction``), with the mechanism's inertia A and Jacobian G from the robot's
+   own (known) geometry and masses (A with the rotor's share J_m moved to the motor side). The
+   transmission stiffness k [N m/rad], damping c [N m s/rad] and motor-side inertia J_m [kg m^2] are
+   fitted by least squares on every drive's response to *all* measured torques, Y = H U (the output
+   error, each line weighted by 1 / |Y|: the antiresonances, where the motors hardly move, carry c),
+   from a grid over k then ``scipy.optimize.least_squares``. Using the measured u of every drive makes
+   the fit independent of the hold controller. With every drive excited, the same fit with one k_i,
+   c_i per joint follows (``_per_joint``).
+4. **Modes.** The fitted model's modes (``plant.modes.modes``): with the motors *locked* (the
    definition of ``first_mode_hz`` / ``damping_ratio`` of ``[plant.params]``: the plate swinging on
    the transmissions, omega^2 = k lambda(G^T G, A), zeta = c omega / (2 k)) and *free* (the resonances
    of the drive's own FRF: for a redundant R4 the lowest is the rotors' internal mode,
