@@ -95,6 +95,7 @@ def test_a_run_folder_to_a_robot_that_reproduces_its_source_on_a_held_out_scenar
     assert all(abs(p[f"f_c{j}"]["bias_pct"]) < 5 for j in range(1, 5)), text
     assert all(q["sigma_pct"] > 0 for q in doc["parameters"]) and doc["cond"] < 100
     assert doc["residual_rms_nm"] < 2 * TAU_NOISE and doc["validation"]["relative_pct"] < 3
+    assert doc["residual_pct"] < 5 and "model_warning" not in doc
     report = (out / "report.md").read_text()
     for fig in doc["figures"].values():
         assert (out / fig).is_file() and f"({fig})" in report
@@ -265,6 +266,8 @@ def test_the_rigid_model_s_bias_on_the_elastic_robot(tmp_path):
     assert all(math.isfinite(v) for v in bias.values())
     assert abs(bias["M_p"]) > 5 and abs(bias["I_act + I_arm"]) > 20
     assert doc["residual_rms_nm"] > 3 * TAU_NOISE
+    # and the command says so: a residual above MODEL_FIT_PCT of the torques is a model that does not fit
+    assert doc["residual_pct"] > 5 and "unexplained" in doc["model_warning"]
 
 
 @pytest.mark.slow

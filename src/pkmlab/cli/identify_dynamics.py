@@ -18,7 +18,7 @@ from pathlib import Path
 import typer
 
 from ..errors import ConfigError
-from ..exits import out, run_errors
+from ..exits import err, out, run_errors
 from .common import _progress
 from .identify import identify_app
 
@@ -292,8 +292,20 @@ def identify_dynamics(source: str, robot_opt: str | None, method: str = "wls", m
         "seconds": {"read": read_s, "identify": estimate_s},
     }
     y_hat = Wb @ est.beta
+    doc["residual_pct"] = 100.0 * est.residual_rms / max(float(np.sqrt(np.mean(y * y))), 1e-300)
+    if doc["residual_pct"] > MODEL_FIT_PCT:
+        doc["model_warning"] = (
+            f"the model leaves {doc['residual_pct']:.3g} % of the torques' RMS unexplained (above {MODEL_FIT_PCT:g} %): "
+            "the robot has dynamics the rigid model does not hold (transmission elasticity, cogging, passive-joint "
+            "friction: docs/identification.md), the estimates are biased by them and sigma % covers the noise only")
     fits = {"fit": (tk, y.reshape(-1, n), y_hat.reshape(-1, n)), "validation": vfit}
     return doc, fits, text
+
+
+MODEL_FIT_PCT = 5.0
+"""[%] a torque residual above this share of the torques' RMS is reported as a model that does not fit
+(measured: 0.09 % on the rigid R4 without cogging, 9.7 % with pkmlab's default R4's cogging and passive
+friction on the design's trajectory, where the plate mass came out 44 % high with sigma 1.5 %)."""
 
 
 @identify_app.command("dynamics")
@@ -367,6 +379,8 @@ def _print(doc: dict, out_dir: Path) -> None:
         if truth:
             line += f"   truth {p['truth']:.6g}, bias {p['bias_pct']:+.2f} %"
         out.print(line, highlight=False)
+    if doc.get("model_warning"):
+        err.print(f"warning: {doc['model_warning']}", highlight=False)
     v = doc.get("validation")
     if v:
         out.print(f"  validation on {v['path']}: torque error RMS {v['rms_nm']:.4g} N.m ({v['relative_pct']:.3g} % of "

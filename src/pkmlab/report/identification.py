@@ -48,6 +48,8 @@ def report_text(doc: dict, figures: dict) -> str:
              f"Excitation: cond(W) = {doc['cond']:.3g} on unit-norm columns (limit {doc['cond_limit']:g}). Torque "
              f"residual RMS {doc['residual_rms_nm']:.4g} N.m (per joint: "
              f"{', '.join(_g(v) for v in doc['joint_rms_nm'])} N.m).", ""]
+    if doc.get("model_warning"):
+        lines += [f"**Warning:** {doc['model_warning']}.", ""]
     v = doc.get("validation")
     if v:
         lines += [f"Validation on the held-out log `{v['path']}`: torque error RMS {v['rms_nm']:.4g} N.m, "
