@@ -492,21 +492,25 @@ def test_the_iv_robot_has_the_estimated_base_parameters():
 @pytest.mark.slow
 def test_idim_iv_removes_most_of_the_closed_loop_bias_of_coarse_encoders():
     """PAR2 with 2^14-count encoders: their quantisation is fed back by the controller and is in W, so
-    WLS is biased (errors in the variables, correlated with the torques); IV's instrument is free of it.
-    Mean |error| over 5 seeds, measured: carried mass 0.10 % (WLS) -> 0.02 % (IV), joint inertia
-    0.07 % -> 0.04 %, viscous friction 1.9 / 1.1 % -> 1.2 / 0.5 %."""
+    OLS and WLS are biased (errors in the variables, correlated with the torques); IV's instrument is free
+    of it. Mean |error| over 5 seeds, measured: carried mass 0.108 % (OLS), 0.102 % (WLS) -> 0.018 % (IV),
+    joint inertia 0.073 / 0.066 -> 0.036 %, viscous friction 1.94 / 1.85 -> 1.16 % and 1.20 / 1.11 ->
+    0.48 %."""
     d = Scenario.builtin("par2-20g").to_dict()
     d["plant"]["encoder"]["counts_per_rev"] = 2 ** 14
     b, log = _rigid("par2-20g", "dual_mode", _table=d)
     n, act = log.n_steps, b.resolved.actuator
     kw = dict(cutoff_hz=100.0, decimation=4, torque_limit=act.torque_limit,
               drive_time_constant=act.current_loop_time_constant)
-    e_wls, e_iv = [], []
+    e_ols, e_wls, e_iv = [], [], []
     for seed in range(5):
         tau = _noisy_tau(log, seed)
-        wls, bp = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, **kw)
+        ols, bp = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, method="ols", **kw)
+        wls, _ = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, base=bp, **kw)
         iv, _ = idim_iv(b.true_robot, log.t[:n], log.q_meas[:n], tau, _simulator(b), wls, bp, lags=3, **kw)
-        e_wls.append(list(_errors(b, wls, bp)[0].values()))
-        e_iv.append(list(_errors(b, iv, bp)[0].values()))
-    e_wls, e_iv = np.mean(e_wls, axis=0), np.mean(e_iv, axis=0)
-    assert np.all(e_iv[:2] < e_wls[:2]) and np.all(e_iv[3:5] < e_wls[3:5]), (e_wls, e_iv)
+        for errs, est in ((e_ols, ols), (e_wls, wls), (e_iv, iv)):
+            errs.append(list(_errors(b, est, bp)[0].values()))
+    e_ols, e_wls, e_iv = np.mean(e_ols, axis=0), np.mean(e_wls, axis=0), np.mean(e_iv, axis=0)
+    print("mean |error| %: OLS", np.round(e_ols, 3), "WLS", np.round(e_wls, 3), "IV", np.round(e_iv, 3))
+    for e in (e_ols, e_wls):
+        assert np.all(e_iv[:2] < e[:2]) and np.all(e_iv[3:5] < e[3:5]), (e, e_iv)

@@ -270,8 +270,7 @@ def bench_target_period(periods: int = 3000, repeats: int = 3, realtime: bool = 
                     srv._tick(now)
                     t4 = time.perf_counter_ns()
                     srv._next += srv.period
-                    if len(srv._arrivals) >= 200:
-                        srv._arrivals.clear()
+                    srv._n_arrivals = 0  # (no phase retune inside the timed periods)
                     while select.select([c], [], [], 0)[0]:
                         c.recv(4096)
                     if k:  # the first period starts the plant (and the grid): not a usual one
