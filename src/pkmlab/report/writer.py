@@ -66,10 +66,27 @@ def write_figures(result: Result, folder: Path, problems: list[dict] | None = No
                 figs["faults"] = "figures/faults.png"
 
             guarded(problems, "fault figure", faults)
+    guarded(problems, "animation", lambda: figs.update(write_animation(result, folder)))
     fig_dir = folder / "figures"
     if fig_dir.is_dir() and not any(fig_dir.iterdir()):  # nothing to draw (every run stopped in the hold)
         fig_dir.rmdir()
     return figs
+
+
+def write_animation(result: Result, folder: Path) -> dict[str, str]:
+    """figures/animation.gif (``figures.animation``) as the scenario's ``[outputs]`` asks: {"animation": path
+    relative to ``folder``}, or {} when it is off or no run reached the trajectory."""
+    from ..analysis.comparison import plottable
+
+    out = result.scenario.outputs
+    if not out.animation or not plottable(result):
+        return {}
+    from .figures.animation import write_animation as draw
+
+    (folder / "figures").mkdir(exist_ok=True)
+    draw(result, folder / "figures" / "animation.gif", out.animation_controller, out.animation_frames,
+         out.animation_error_scale)
+    return {"animation": "figures/animation.gif"}
 
 
 def guarded(problems: list[dict], what: str, fn):
@@ -152,6 +169,8 @@ def report_section(result: Result, figures: dict, prefix: str = "", problems: li
 
 def _caption(result: Result, key: str) -> str:
     """A figure's caption: the robot's name and what it draws."""
+    if key == "animation":
+        return f"{result.resolved.robot_name}: animation of the robot following its trajectory"
     return f"{result.resolved.robot_name}: {key.replace('_', ' ')}"
 
 

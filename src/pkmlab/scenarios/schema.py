@@ -19,7 +19,7 @@ A scenario describes, top to bottom of the data flow:
   "estimator_study" (a controller with each velocity estimator over encoder resolutions);
 - ``comparison``: which entry of the paper's results to set beside, the paper's table and figure
   numbers, which paper column each controller stands beside, and ratios to derive;
-- ``outputs``: signal decimation, figure formats.
+- ``outputs``: signal decimation, figure formats, the animation (on/off, frames, error scale, controller).
 
 Python: ``Scenario.from_toml(path)``, ``Scenario.builtin("r4-30g")``, ``scenario.replace(...)``,
 ``scenario.override(["trajectory.peak_acceleration_g=25"])``, ``scenario.to_toml()``.
@@ -447,6 +447,10 @@ def resolve(sc: Scenario, place: bool = True) -> Resolved:
         if k not in names:
             raise ScenarioError(f"comparison.columns.{k}", "the name of a controller of the scenario", k,
                                 hint=closest(k, names))
+    shown = sc.outputs.animation_controller
+    if shown is not None and shown not in names:
+        raise ScenarioError("outputs.animation_controller", "the name of a controller of the scenario", shown,
+                            hint=closest(shown, names))
     for i, r in enumerate(sc.comparison.ratios):
         for end in ("num", "den"):
             ref = getattr(r, end)

@@ -113,3 +113,11 @@ class MetricsSpec(Spec):
 class OutputSpec(Spec):
     signals_decimation: int = Field(default=1, ge=1, le=10_000)
     figure_formats: list[Literal["png", "pdf", "svg"]] = Field(default_factory=lambda: ["png"])
+    animation: bool = True
+    """figures/animation.gif, the robot following its trajectory (report/figures/animation.py, docs/animation.md)."""
+    animation_frames: int = Field(default=60, ge=2, le=500)
+    """Frames of the animation (20 a second of the GIF: 60 play in 3 s)."""
+    animation_error_scale: float | None = Field(default=None, gt=0.0, le=1e6)
+    """N: the errors drawn x N (absent: chosen so the error shows, 1, 2 or 5 x 10^k)."""
+    animation_controller: str | None = Field(default=None, pattern=NAME_RE, max_length=64)
+    """The controller animated (absent: the comparison's first column, else the first controller)."""

@@ -8,6 +8,7 @@
 - ``timing``: a real-time run's execution-time histogram;
 - ``faults``: a run with injected faults;
 - ``calibration``: a calibration's predicted-vs-paper scatter;
+- ``animation``: the robot following its trajectory, a GIF (``figures/animation.gif`` of a run folder);
 - ``sets``: which of these a run gets (by its robot, trajectory and controllers);
 - ``style``: what they share (labels, styles, output formats, saving).
 
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import importlib
 
-SUBMODULES = ("style", "tracking", "torques", "estimates", "modes", "timing", "faults", "calibration", "sets")
+SUBMODULES = ("style", "tracking", "torques", "estimates", "modes", "timing", "faults", "calibration", "sets", "animation")
 
 
 def __getattr__(name: str):
