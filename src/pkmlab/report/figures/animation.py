@@ -11,8 +11,9 @@ What is drawn, per frame (``Frames``, pure arrays; ``Canvas`` draws them):
 - right, the path's plane (the two axes the reference moves most along over the window, in mm): the
   reference path, the reference point, the true plate with its error from the reference magnified
   x N (``error_scale``), the magnified true path so far;
-- the text: the robot, the controller, the time [s], "slowed x M" (real time against the GIF's
-  playing time), "errors x N", and once the supervisor stopped the run, "stopped at ... s".
+- the text: the scenario, the robot, the controller, the time [s], "slowed x M" (the GIF's playing
+  time against real time), "errors x N", once a fault has started its kind and start, and once the
+  supervisor stopped the run, the stop's time.
 
 The window: one cycle of a pick-and-place (the cycle in which the first fault starts, or the
 supervisor stopped the run; else the first), three periods of an oscillation around its largest
@@ -84,6 +85,7 @@ class Frames:
     error_scale: float  # N: the drawn error is N (plate - ref)
     slowed: float  # M: playing time / real time
     stopped_at: float | None  # [s] the supervisor's stop, or None
+    faults: tuple  # ((start [s], kind), ...) of the scenario's injected faults
     scenario: str
     robot: str
     controller: str
@@ -187,7 +189,8 @@ def frames(result, controller: str | None = None, n_frames: int = FRAMES, error_
     slowed = n_frames * frame_ms / 1000.0 / max(t1 - t0, 1e-9)
     return Frames(t, rows, plate, log.x_ref[np.searchsorted(log.t, t - 1e-12).clip(0, len(log.t) - 1)], pivots,
                   elbows, attach, path, true_path, log.t[prow], projection, axes, (names[axes[0]], names[axes[1]]),
-                  float(error_scale), float(slowed), stopped, result.scenario.name, result.resolved.robot_name,
+                  float(error_scale), float(slowed), stopped,
+                  tuple((f.start_s, f.kind) for f in result.resolved.faults), result.scenario.name, result.resolved.robot_name,
                   readable(name), frame_ms)
 
 
@@ -285,6 +288,9 @@ class Canvas:
     def clock(self, k: int) -> str:
         fr = self.fr
         text = f"t = {fr.t[k]:.4f} s"
+        for start, kind in fr.faults:
+            if fr.t[k] >= start:
+                text += f"   {kind.replace('_', ' ')} fault from {start:.4g} s"
         if fr.stopped_at is not None and fr.t[k] >= fr.stopped_at:
             text += f"   (supervisor stop at {fr.stopped_at:.4f} s)"
         return text
