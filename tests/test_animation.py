@@ -135,7 +135,8 @@ def test_a_broken_log_costs_the_animation_only(par2, tmp_path):
     assert len(probs) == 1 and "no finite true state" in probs[0]["error"] and "\n" not in probs[0]["error"]
     assert json.loads((tmp_path / "metrics.json").read_text())["problems"] == w["problems"]
     assert "Not written: animation" in (tmp_path / "report.md").read_text()
-    assert not (tmp_path / "figures" / "animation.gif").exists() and (tmp_path / "figures" / "fig08_tracking.png").exists()
+    assert not (tmp_path / "figures" / "animation.gif").exists()
+    assert (tmp_path / "figures" / "fig08_tracking.png").exists()  # the other figures are written
 
 
 def test_a_good_run_folder_links_its_animation(par2, tmp_path):

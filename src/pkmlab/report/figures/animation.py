@@ -180,18 +180,20 @@ def frames(result, controller: str | None = None, n_frames: int = FRAMES, error_
         axes, names, projection = (0, 1), ("X", "Z"), np.eye(2)
     stopped = log.estop["time_s"] if log.estop else None
     if error_scale is None:
-        live = prow[prow <= last] if stopped is None else prow[log.t[prow] <= stopped]
-        err = np.linalg.norm((log.x_true[live] - log.x_ref[live])[:, list(axes)], axis=1) if live.size else np.zeros(1)
+        live = prow[(prow <= last) & (log.t[prow] <= (np.inf if stopped is None else stopped))]  # the tracking
+        err = np.linalg.norm((log.x_true[live] - log.x_ref[live])[:, list(axes)], axis=1)
         err = err[np.isfinite(err)]
         p95 = float(np.percentile(err, 95)) if err.size else 0.0
         span = max(float(np.ptp(path[:, list(axes)], axis=0).max()), 0.01)
         error_scale = nice_scale(ERROR_FRACTION * span / p95) if p95 > 0 else 1.0
     slowed = n_frames * frame_ms / 1000.0 / max(t1 - t0, 1e-9)
-    return Frames(t, rows, plate, log.x_ref[np.searchsorted(log.t, t - 1e-12).clip(0, len(log.t) - 1)], pivots,
-                  elbows, attach, path, true_path, log.t[prow], projection, axes, (names[axes[0]], names[axes[1]]),
-                  float(error_scale), float(slowed), stopped,
-                  tuple((f.start_s, f.kind) for f in result.resolved.faults), result.scenario.name, result.resolved.robot_name,
-                  readable(name), frame_ms)
+    ref = log.x_ref[np.searchsorted(log.t, t - 1e-12).clip(0, len(log.t) - 1)]  # the reference goes on after a stop
+    return Frames(t=t, rows=rows, plate=plate, ref=ref, pivots=pivots, elbows=elbows, attach=attach, path=path,
+                  true_path=true_path, path_t=log.t[prow], projection=projection, axes=axes,
+                  axis_names=(names[axes[0]], names[axes[1]]), error_scale=float(error_scale), slowed=float(slowed),
+                  stopped_at=stopped, faults=tuple((f.start_s, f.kind) for f in result.resolved.faults),
+                  scenario=result.scenario.name, robot=result.resolved.robot_name, controller=readable(name),
+                  frame_ms=frame_ms)
 
 
 def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -315,7 +317,8 @@ class Canvas:
             self.robot_ax.draw_artist(a)
         for a in (self.trail, self.err, self.ref_dot):
             self.path_ax.draw_artist(a)
-        im = self.Image.fromarray(np.asarray(self.canvas.buffer_rgba())[..., :3])
+        w, h = self.canvas.get_width_height()
+        im = self.Image.frombuffer("RGBA", (w, h), self.canvas.buffer_rgba(), "raw", "RGBA", 0, 1).convert("RGB")
         self.ImageDraw.Draw(im).text((4, 20), self.clock(k), fill=(0, 0, 0), font=self.font)
         return im
 
@@ -328,7 +331,7 @@ def write_gif(images: list, path: Path, frame_ms: int = FRAME_MS, colors: int = 
     sample = Image.new("RGB", (images[0].width, 3 * images[0].height))
     for n, im in enumerate((images[0], images[len(images) // 2], images[-1])):
         sample.paste(im, (0, n * im.height))
-    palette = sample.quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    palette = sample.quantize(colors=colors, method=Image.Quantize.FASTOCTREE)
     frames_p = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     path = Path(path)
     try:  # optimize=False: Pillow's palette optimisation per frame triples the time for 2.5x smaller files
@@ -336,7 +339,8 @@ def write_gif(images: list, path: Path, frame_ms: int = FRAME_MS, colors: int = 
                          optimize=False)
     except (OSError, ValueError) as e:
         path.unlink(missing_ok=True)  # no half-written file left in the run folder
-        raise RendererMissing(f"animation: the GIF {path.name} could not be written ({type(e).__name__}: {e})") from None
+        raise RendererMissing(f"animation: the GIF {path.name} could not be written "
+                              f"({type(e).__name__}: {e})") from None
     return path
 
 
