@@ -120,6 +120,10 @@ def test_animation_off_or_a_missing_renderer(par2, tmp_path, monkeypatch):
     with pytest.raises(A.RendererMissing, match="Pillow") as e:
         A.write_animation(par2, tmp_path / "a.gif", n_frames=4)
     assert "\n" not in str(e.value) and not (tmp_path / "a.gif").exists()
+    problems = []  # in a run folder: one line in its problems, the run's other files unaffected
+    W.guarded(problems, "animation", lambda: W.write_animation(par2, tmp_path))
+    assert [p["what"] for p in problems] == ["animation"] and problems[0]["error"].startswith(
+        "RendererMissing: animation: Pillow (PIL) is not installed")
 
 
 def test_a_broken_log_costs_the_animation_only(par2, tmp_path):
