@@ -164,3 +164,4 @@ def test_a_bad_animation_option_is_one_line_naming_it(setting, field):
     with pytest.raises(ConfigError) as e:
         Scenario.builtin("par2-20g").override([setting])
     assert field in str(e.value) and "\n" not in str(e.value)
+    assert Scenario.builtin("par2-20g").outputs.animation_frames == A.FRAMES  # the schema's default is the module's
