@@ -317,4 +317,5 @@ FAULTS_HEADING = ("## Faults and the safety supervisor (beyond the paper)\n\n"
 
 RIGID_HEADING = ("## The same scenarios on the rigid robot\n\n"
                  "The paper's scenarios with `plant.model=\"rigid\"` and the same gains: the rigid column of the "
-                 "prediction table above.\n")
+                 "prediction table above. Their folders hold the signals, metrics and report without figures: "
+                 "`pkmlab run NAME --set 'plant.model=\"rigid\"' --set 'plant.params={}'` draws them.\n")

@@ -126,7 +126,10 @@ def reproduce(
     with _run_errors():
         t0 = time.perf_counter()
         scs = [Scenario.builtin(n) for n in builtin_names()]
-        scs += [rigid_twin(s) for s in scs if s.comparison.paper and s.plant.model != "rigid"]
+        # the rigid twins feed the prediction table: their figures (a quarter of reproduce's time) are left to
+        # `pkmlab run NAME --set 'plant.model="rigid"' --set 'plant.params={}'` (RIGID_HEADING says so)
+        scs += [rigid_twin(s).override(["outputs.figures=false"]) for s in scs
+                if s.comparison.paper and s.plant.model != "rigid"]
         res = _run_scenarios(scs, out_dir, force, combined=True, workers=workers or os.cpu_count() or 1, cached=cached)
     busy = sum(r.get("seconds", 0.0) for r in res)
     writing = sum(r.get("write_seconds", 0.0) for r in res)

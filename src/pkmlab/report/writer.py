@@ -56,6 +56,8 @@ def write_figures(result: Result, folder: Path, problems: list[dict] | None = No
 
     problems = [] if problems is None else problems
     figs: dict[str, str] = {}
+    if not result.scenario.outputs.figures:
+        return figs
     with output_formats(tuple(result.scenario.outputs.figure_formats)):
         guarded(problems, "figures", lambda: figs.update(run_figures(result, folder)))
         if result.resolved.faults and any(r.log.n_steps > 1 for r in result.runs.values()):

@@ -113,6 +113,10 @@ class MetricsSpec(Spec):
 class OutputSpec(Spec):
     signals_decimation: int = Field(default=1, ge=1, le=10_000)
     figure_formats: list[Literal["png", "pdf", "svg"]] = Field(default_factory=lambda: ["png"])
+    figures: bool = True
+    """false: no figures and no animation (the run folder holds its signals, metrics and report:
+    ``pkmlab reproduce``'s rigid twins, whose figures ``pkmlab run NAME --set 'plant.model="rigid"' --set
+    'plant.params={}'`` draws)."""
     animation: bool = True
     """figures/animation.gif, the robot following its trajectory (report/figures/animation.py, docs/animation.md)."""
     animation_frames: int = Field(default=60, ge=2, le=500)
