@@ -412,6 +412,20 @@ def test_r4_viscous_friction_from_a_longer_log():
         assert max(err[f"f_v{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
 
 
+@pytest.mark.slow
+def test_a_user_five_leg_delta_meets_the_acceptance_on_a_longer_log():
+    """The 5-leg Delta's friction is small (f_c = 0.3 N m, about 1 % of its torques): 16 cycles (6.4 s at
+    10 kHz) bring every item of the issue's acceptance within its bound on every seed, as R4's 8 do (worst
+    of 10 seeds measured: M_p 0.10 %, I_act + I_arm 0.38 %, Coulomb 3.4 %, viscous 2.0 %; 3 seeds here)."""
+    b, log = _rigid_r4_30g(robot=PENTA_TABLE, cycles=16)
+    for seed in range(3):
+        est, bp = _identify_noisy(b, log, seed)
+        err, tb = _errors(b, est, bp)
+        assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
+        assert max(err[f"f_c{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
+        assert max(err[f"f_v{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
+
+
 PENTA_TABLE = {"family": "delta", "name": "penta", "params": dict(
     leg_angles=list(PENTA.params.leg_angles), plate_mass=0.3, plate_extra_mass=0.295, forearm_mass=0.08,
     actuator_inertia=0.003, arm_inertia=0.005, arm_mass=0.167, arm_com_ratio=0.5, viscous_friction=0.05,
