@@ -412,6 +412,20 @@ def test_r4_viscous_friction_from_a_longer_log():
         assert max(err[f"f_v{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
 
 
+@pytest.mark.slow
+def test_a_user_five_leg_delta_meets_the_acceptance_on_a_longer_log():
+    """The 5-leg Delta's friction is small (f_c = 0.3 N m, about 1 % of its torques): 16 cycles (6.4 s at
+    10 kHz) bring every item of the issue's acceptance within its bound on every seed, as R4's 8 do (worst
+    of 10 seeds measured: M_p 0.10 %, I_act + I_arm 0.38 %, Coulomb 3.4 %, viscous 2.0 %; 3 seeds here)."""
+    b, log = _rigid_r4_30g(robot=PENTA_TABLE, cycles=16)
+    for seed in range(3):
+        est, bp = _identify_noisy(b, log, seed)
+        err, tb = _errors(b, est, bp)
+        assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
+        assert max(err[f"f_c{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
+        assert max(err[f"f_v{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
+
+
 PENTA_TABLE = {"family": "delta", "name": "penta", "params": dict(
     leg_angles=list(PENTA.params.leg_angles), plate_mass=0.3, plate_extra_mass=0.295, forearm_mass=0.08,
     actuator_inertia=0.003, arm_inertia=0.005, arm_mass=0.167, arm_com_ratio=0.5, viscous_friction=0.05,
@@ -492,21 +506,25 @@ def test_the_iv_robot_has_the_estimated_base_parameters():
 @pytest.mark.slow
 def test_idim_iv_removes_most_of_the_closed_loop_bias_of_coarse_encoders():
     """PAR2 with 2^14-count encoders: their quantisation is fed back by the controller and is in W, so
-    WLS is biased (errors in the variables, correlated with the torques); IV's instrument is free of it.
-    Mean |error| over 5 seeds, measured: carried mass 0.10 % (WLS) -> 0.02 % (IV), joint inertia
-    0.07 % -> 0.04 %, viscous friction 1.9 / 1.1 % -> 1.2 / 0.5 %."""
+    OLS and WLS are biased (errors in the variables, correlated with the torques); IV's instrument is free
+    of it. Mean |error| over 5 seeds, measured: carried mass 0.108 % (OLS), 0.102 % (WLS) -> 0.018 % (IV),
+    joint inertia 0.073 / 0.066 -> 0.036 %, viscous friction 1.94 / 1.85 -> 1.16 % and 1.20 / 1.11 ->
+    0.48 %."""
     d = Scenario.builtin("par2-20g").to_dict()
     d["plant"]["encoder"]["counts_per_rev"] = 2 ** 14
     b, log = _rigid("par2-20g", "dual_mode", _table=d)
     n, act = log.n_steps, b.resolved.actuator
     kw = dict(cutoff_hz=100.0, decimation=4, torque_limit=act.torque_limit,
               drive_time_constant=act.current_loop_time_constant)
-    e_wls, e_iv = [], []
+    e_ols, e_wls, e_iv = [], [], []
     for seed in range(5):
         tau = _noisy_tau(log, seed)
-        wls, bp = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, **kw)
+        ols, bp = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, method="ols", **kw)
+        wls, _ = identify_log(b.true_robot, log.t[:n], log.q_meas[:n], tau, base=bp, **kw)
         iv, _ = idim_iv(b.true_robot, log.t[:n], log.q_meas[:n], tau, _simulator(b), wls, bp, lags=3, **kw)
-        e_wls.append(list(_errors(b, wls, bp)[0].values()))
-        e_iv.append(list(_errors(b, iv, bp)[0].values()))
-    e_wls, e_iv = np.mean(e_wls, axis=0), np.mean(e_iv, axis=0)
-    assert np.all(e_iv[:2] < e_wls[:2]) and np.all(e_iv[3:5] < e_wls[3:5]), (e_wls, e_iv)
+        for errs, est in ((e_ols, ols), (e_wls, wls), (e_iv, iv)):
+            errs.append(list(_errors(b, est, bp)[0].values()))
+    e_ols, e_wls, e_iv = np.mean(e_ols, axis=0), np.mean(e_wls, axis=0), np.mean(e_iv, axis=0)
+    print("mean |error| %: OLS", np.round(e_ols, 3), "WLS", np.round(e_wls, 3), "IV", np.round(e_iv, 3))
+    for e in (e_ols, e_wls):
+        assert np.all(e_iv[:2] < e[:2]) and np.all(e_iv[3:5] < e[3:5]), (e, e_iv)

@@ -169,6 +169,18 @@ def _write_text_file(path: Path, text: str, force: bool, option: str = "--out") 
             tmp.unlink()
 
 
+def _read_toml(path: Path, label: str) -> dict:
+    """The TOML document in ``path``; a ConfigError naming ``label`` if it cannot be read or is not TOML."""
+    import tomllib
+
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{label}: cannot read it ({e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{label}: not valid TOML: {e}") from None
+
+
 def _num(v, fmt: str) -> str:
     """A number for the terminal; "-" for what a stopped run did not measure (None, NaN)."""
     return "-" if v is None or not math.isfinite(v) else format(v, fmt)
