@@ -403,13 +403,19 @@ def test_r4_viscous_friction_from_a_longer_log():
     """Eight cycles of the 30 G pick-and-place (3.2 s) instead of two: the issue's acceptance on every
     seed of 10 -- plate mass within 1 % (measured 0.11 %), I_act + I_arm within 2 % (0.28 %), each Coulomb
     friction within 5 % (0.24 %) and now each viscous friction within 5 % (4.6 %)."""
-    b, log = _rigid_r4_30g(cycles=8)
-    for seed in range(10):
+    _meets_the_acceptance(*_rigid_r4_30g(cycles=8), seeds=10)
+
+
+def _meets_the_acceptance(b, log, seeds: int):
+    """The issue's acceptance on each seed's noisy torques: the plate mass within 1 %, I_act + I_arm within
+    2 %, every motor's Coulomb and viscous friction within 5 %."""
+    n = b.true_robot.n_joints
+    for seed in range(seeds):
         est, bp = _identify_noisy(b, log, seed)
         err, tb = _errors(b, est, bp)
         assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
-        assert max(err[f"f_c{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
-        assert max(err[f"f_v{j}"] for j in range(1, 5)) < 0.05, est.table(tb)
+        assert max(err[f"f_c{j}"] for j in range(1, n + 1)) < 0.05, est.table(tb)
+        assert max(err[f"f_v{j}"] for j in range(1, n + 1)) < 0.05, est.table(tb)
 
 
 @pytest.mark.slow
@@ -417,13 +423,7 @@ def test_a_user_five_leg_delta_meets_the_acceptance_on_a_longer_log():
     """The 5-leg Delta's friction is small (f_c = 0.3 N m, about 1 % of its torques): 16 cycles (6.4 s at
     10 kHz) bring every item of the issue's acceptance within its bound on every seed, as R4's 8 do (worst
     of 10 seeds measured: M_p 0.10 %, I_act + I_arm 0.38 %, Coulomb 3.4 %, viscous 2.0 %; 3 seeds here)."""
-    b, log = _rigid_r4_30g(robot=PENTA_TABLE, cycles=16)
-    for seed in range(3):
-        est, bp = _identify_noisy(b, log, seed)
-        err, tb = _errors(b, est, bp)
-        assert err["M_p"] < 0.01 and err["I_act + I_arm"] < 0.02, est.table(tb)
-        assert max(err[f"f_c{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
-        assert max(err[f"f_v{j}"] for j in range(1, 6)) < 0.05, est.table(tb)
+    _meets_the_acceptance(*_rigid_r4_30g(robot=PENTA_TABLE, cycles=16), seeds=3)
 
 
 PENTA_TABLE = {"family": "delta", "name": "penta", "params": dict(

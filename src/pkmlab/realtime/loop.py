@@ -218,7 +218,9 @@ class _Scheduling:
 
     def report(self) -> dict:
         """What was requested and what the kernel says was obtained."""
-        d = {"requested": self.requested, "policy": "unknown", "priority": None, "cpus": None, "notes": self.notes}
+        thr = rt_throttle()
+        d = {"requested": self.requested, "policy": "unknown", "priority": None, "cpus": None, "notes": self.notes,
+             "rt_throttle_us": None if thr is None else {"runtime": thr[0], "period": thr[1]}}
         try:
             p = os.sched_getscheduler(0)
             d["policy"] = _POLICY_NAMES.get(p, str(p))
