@@ -158,7 +158,8 @@ def _without_nonfinite_causes(text: str) -> str:
     return re.sub(r"non-finite [a-z ]+: [\w\[\] -]+ = [-+]?(nan|inf)", "", text)
 
 BASES = {"par2-20g": ["trajectory.cycles=1", "steps=[]"], "delta-adept": ["trajectory.cycles=1"],
-         "r4-100g": [], "r4-payload-drop": []}
+         "r4-100g": ["trajectory.params.duration=2.0"],  # the swell over 2 s: still 100 G at its middle
+         "r4-payload-drop": []}
 
 
 @pytest.mark.slow
