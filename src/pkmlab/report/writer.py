@@ -1,4 +1,5 @@
-"""One writer for every run folder: signals-<controller>.parquet, figures/, metrics.json, report.md.
+"""One writer for every run folder: signals-<controller>.parquet, figures/, metrics.json, report.md,
+report.html (``report/html.py``).
 
 Figures are chosen by the kind of robot, trajectory and controller (never by the scenario's name):
 five-bar robots get the joint-space figures (Figs 8-10 style), the estimator study's figures when
@@ -183,14 +184,18 @@ def problem_lines(problems: list[dict]) -> list[str]:
             "the signals files; please report this." for p in problems]
 
 
-def write_run(result: Result, folder: Path, extra: dict | None = None) -> dict:
+def write_run(result: Result, folder: Path, extra: dict | None = None, html: bool = True, tail: str = "") -> dict:
     """Write ``result`` into ``folder`` (which exists and is empty: a staging folder); ``extra`` keys
-    go into metrics.json (e.g. the gains file a run applied). Returns {"metrics", "section",
-    "figures", "problems"}.
+    go into metrics.json (e.g. the gains file a run applied); ``tail``: more of report.md after the
+    run's section (e.g. the real-time run's). Returns {"metrics", "section", "figures", "problems",
+    "plots"} ("plots": the interactive plots of report.html, ``html.run_plots``, for a combined
+    report.html; None when they failed).
 
     The results come first: the signals, scenario.toml and metrics.json are written before any
     figure or report section, and a figure or section that fails is left out, named in report.md and
-    in metrics.json's "problems", never fatal."""
+    in metrics.json's "problems", never fatal. ``html``: also write report.html (``report/html.py``;
+    False: a combined report's sub-folder, whose plots go into the combined page)."""
+    from . import html as H
     from .paper_sections import HEADER
 
     folder = Path(folder)
@@ -201,15 +206,21 @@ def write_run(result: Result, folder: Path, extra: dict | None = None) -> dict:
     write_json(metrics, folder / "metrics.json")
     problems: list[dict] = []
     figs = write_figures(result, folder, problems)
+    renderer = guarded(problems, "report.html", H.check_renderer) if html else None
+    plots = guarded(problems, "interactive plots", lambda: H.run_plots(result))  # before report.md: a failure is said there
     section = report_section(result, figs, problems=problems)
     if extra and "gains_file" in extra:  # the heading's run used a gains file: say so under it
         g = extra["gains_file"]
         used = ", ".join(f"{k} = {v:.6g}" for k, v in g.get("used", g["file"]).items())
         head, _, rest = section.partition("\n")
         section = f"{head}\n\nGains from `{g['path']}` (tuned on {g.get('tuned_on') or 'an unnamed scenario'}): {used}.\n{rest}"
+    text = HEADER + "\n" + section + "\n" + (f"\n{tail}\n" if tail else "")
+    (folder / "report.md").write_text(text)
+    if renderer:
+        guarded(problems, "report.html", lambda: H.write_html(folder, text, [(section, plots or [])],
+                                                              f"pkmlab: {result.scenario.name}"))
     metrics["figures"] = figs
     if problems:
         metrics["problems"] = problems
     write_json(metrics, folder / "metrics.json")
-    (folder / "report.md").write_text(HEADER + "\n" + section + "\n")
-    return {"metrics": metrics, "section": section, "figures": figs, "problems": problems}
+    return {"metrics": metrics, "section": section, "figures": figs, "problems": problems, "plots": plots}
