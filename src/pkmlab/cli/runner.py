@@ -84,7 +84,7 @@ def _run_group(scenarios: list, root, combined: bool, yes: bool, queue, extra: d
             queue.put((sc.name, None))
             continue
         t1 = time.perf_counter()
-        res = W.write_run(result, target, extra)
+        res = W.write_run(result, target, extra, html=not combined)  # combined: one report.html, at the top
         res.update(name=sc.name, seconds=time.perf_counter() - t0, write_seconds=time.perf_counter() - t1,
                    code=result.code, unfinished=result.unfinished,
                    seed=sc.protocol.seed, toml=sc.to_toml(), faults=bool(result.resolved.faults))
@@ -294,8 +294,14 @@ def _run_scenarios(scenarios: list, out_dir: Path, force: bool, combined: bool, 
             evidence = guarded(problems, "evidence table", lambda: evidence_section(results)) or ""
             calib = guarded(problems, "calibration section", lambda: calibration_section(tmp)) or ""
             head = "\n".join(x for x in (head, evidence, calib) if x)
-            (tmp / "report.md").write_text(HEADER + "\n" + "\n".join(problem_lines(problems)) + "\n"
-                                           + combined_body(results, head) + "\n")
+            from ..report import html as H
+
+            renderer = guarded(problems, "report.html", H.check_renderer)
+            text = HEADER + "\n" + "\n".join(problem_lines(problems)) + "\n" + combined_body(results, head) + "\n"
+            (tmp / "report.md").write_text(text)
+            if renderer:  # one page for every scenario: plotly.js once (the sub-folders have none)
+                guarded(problems, "report.html", lambda: H.write_html(
+                    tmp, text, [(r["section"], r.get("plots") or []) for r in results], "pkmlab: reproduce"))
             guarded(problems, "measured.json", lambda: measured.write(tmp, results, time.time() - started_at,
                                                                       cached_at_start))
             for p in problems:

@@ -187,7 +187,6 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
     from ..studies import pipeline as PL
     from ..report import rundir
     from ..report import writer as W
-    from ..report.paper_sections import HEADER
     from .loop import ControlLoop
     from ..report.figures.timing import histogram
 
@@ -300,9 +299,7 @@ def run_against_target(scenario, target, out_dir, *, sets=None, controller: str 
                               "note": "the controllers ran against the virtual target (pkmlab target serve) over "
                                       "UDP; the plant's truth in the signals came in its STATE packets"},
                  "estop": {k: v["estop"] for k, v in rt.items()}}
-        res = W.write_run(result, tmp, extra)
-        section = _realtime_section(rt, figs, f"{host}:{port}", watchdog_s)
-        (tmp / "report.md").write_text(HEADER + "\n" + res["section"] + "\n\n" + section + "\n")
+        W.write_run(result, tmp, extra, tail=_realtime_section(rt, figs, f"{host}:{port}", watchdog_s))
         rundir.write_manifest(tmp, scenario_toml=sc.to_toml(), seed=sc.protocol.seed,
                               command=list(command if command is not None else sys.argv), started=started,
                               ended=time.time(), extra={"result": result.code, "realtime_target": f"{host}:{port}"})

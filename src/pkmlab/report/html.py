@@ -176,7 +176,8 @@ def run_plots(result) -> list[dict]:
         tau["layout"]["yaxis" if i == 0 else f"yaxis{i + 1}"]["range"] = [-1.12 * limit, 1.12 * limit]
     _stops(tau["layout"], result, names, t0)
     err["caption"] = ("One trace per controller: click a controller in the legend to hide or show it in every "
-                      "panel; drag to zoom (time is shared by the panels), double-click to reset. Grey: the stop points.")
+                      "panel; drag to zoom (time is shared by the panels), double-click to reset."
+                      + (" Grey: the stop points." if getattr(result.cycle, "stop_windows", ()) else ""))
     tau["caption"] = f"The torques the drives applied; the dash-dotted lines are the ±{limit:g} N.m limit."
     return [err, tau]
 
