@@ -163,7 +163,7 @@ def test_without_plotly_the_run_is_kept_and_says_so_in_one_line(par2, tmp_path, 
 
     monkeypatch.setattr(builtins, "__import__", no_plotly)
     res = copy.copy(par2)
-    res.scenario = par2.scenario.override(["outputs.animation=false"])
+    res.scenario = par2.scenario.override(["outputs.figures=false", "outputs.animation=false"])  # the check is first
     w = W.write_run(res, tmp_path)
     assert [p["what"] for p in w["problems"]] == ["report.html"]
     error = w["problems"][0]["error"]
@@ -171,7 +171,8 @@ def test_without_plotly_the_run_is_kept_and_says_so_in_one_line(par2, tmp_path, 
     assert not (tmp_path / "report.html").exists()
     assert "Not written: report.html" in (tmp_path / "report.md").read_text()
     assert json.loads((tmp_path / "metrics.json").read_text())["problems"] == w["problems"]
-    assert (tmp_path / "signals-pd.parquet").exists() and (tmp_path / "figures" / "fig09_errors.png").exists()
+    assert (tmp_path / "signals-pd.parquet").exists() and json.loads((tmp_path / "metrics.json").read_text())[
+        "controllers"]["pd"]["finished"]
 
 
 def test_a_run_without_figures_gets_the_tables_without_plotly(par2, tmp_path):

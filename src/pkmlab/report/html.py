@@ -115,6 +115,25 @@ def _stops(layout: dict, result, names, t0: float) -> None:
                                           "xanchor": "left", "yanchor": "bottom"})
 
 
+def _flat_rows(layout: dict, spreads, rows: list[str]) -> None:
+    """A panel whose errors are float rounding (an axis the robot does not move along: the PNGs'
+    ``_flat_panels``) drawn flat, at the other panels' scale, with a note, not autoscaled to 1e-13 mm."""
+    from .figures.style import NEAR_ZERO_TAG, NOISE_FLOOR_M, _power_above, is_float_noise
+
+    flat = [is_float_noise(sp, [o for k, o in enumerate(spreads) if k != j], 1000.0 * NOISE_FLOOR_M)
+            for j, sp in enumerate(spreads)]
+    half = 1.1 * max((sp for sp, f in zip(spreads, flat) if not f), default=1.0)
+    for j, (sp, f) in enumerate(zip(spreads, flat)):
+        if f:
+            axis = "y" if j == 0 else f"y{j + 1}"
+            layout["yaxis" if j == 0 else f"yaxis{j + 1}"]["range"] = [-half, half]
+            bound = "exactly 0" if sp <= 0 else f"below {_power_above(sp)} mm"
+            layout["annotations"].append({"xref": "x domain", "yref": f"{axis} domain", "x": 0.01, "y": 0.95,
+                                          "showarrow": False, "xanchor": "left", "yanchor": "top",
+                                          "text": f"{rows[j].split(' ')[0]}: {NEAR_ZERO_TAG} ({bound}, float rounding)",
+                                          "bgcolor": "white", "bordercolor": "#999", "font": {"size": 11}})
+
+
 def run_plots(result) -> list[dict]:
     """The interactive plots of ``result``: [{"id", "title", "caption", "data", "layout"}], plotly.js
     figures as JSON-able dicts; [] when the scenario draws no figures or no run reached its
@@ -147,13 +166,18 @@ def run_plots(result) -> list[dict]:
         what = "x_d - FK(encoders)"
     err = {"id": f"plot-{slug}-errors", "title": f"{result.scenario.name}: tracking errors ({what})",
            "data": [], "layout": _stacked(rows, t_title)}
+    spreads = np.zeros(len(rows))
     for name in names:
         log = result.runs[name].log
         sl, t = windows[name]
         for j in range(len(rows)):
             e = (np.degrees(log.q_ref[sl, j] - log.q_meas[sl, j]) if five_bar
                  else 1000.0 * (log.x_ref[sl, j] - log.x_est[sl, j]))
+            finite = np.abs(e[np.isfinite(e)])
+            spreads[j] = max(spreads[j], float(finite.max(initial=0.0)))
             err["data"].append(_trace(name, labels[name], t, e, style(name), j))
+    if not five_bar:
+        _flat_rows(err["layout"], spreads, rows)
     for a, b in getattr(result.cycle, "stop_windows", ()):  # trajectory time, as the PNGs shade them
         err["layout"]["shapes"].append({"type": "rect", "xref": "x", "yref": "paper", "x0": float(a), "x1": float(b),
                                         "y0": 0, "y1": 1, "fillcolor": "#e5e5e5", "opacity": 0.6, "layer": "below",
