@@ -15,7 +15,6 @@ import json
 import os
 import shutil
 import tempfile
-from pathlib import Path
 from urllib.parse import unquote, urlparse
 
 import numpy as np
@@ -55,9 +54,9 @@ def _browser_or_fail():
     if path is None:
         pytest.fail("report.html's browser test needs Debian's chromium: apt-get install -y chromium "
                     "(or PKMLAB_NO_BROWSER=1 to skip it)", pytrace=False)
-    try:
-        import playwright.sync_api  # noqa: F401
-    except ImportError:
+    import importlib.util
+
+    if importlib.util.find_spec("playwright") is None:
         pytest.fail("report.html's browser test needs playwright: pip install '.[test]' (no `playwright install`: "
                     "it drives the system chromium)", pytrace=False)
     return path
