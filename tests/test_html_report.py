@@ -29,7 +29,7 @@ CHROMIUM = "chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 NOT_BLANK_STD = 8.0
-"""Grey-level standard deviation of a plot's screenshot: a blank (white) one is 0, a drawn one ~40."""
+"""Grey-level standard deviation of a plot's screenshot: a blank (white) one is 0, a drawn one about 20."""
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +93,7 @@ def test_the_page_loads_with_no_error(browser_page):
     assert page.title() == "pkmlab: par2-20g"
     assert page.locator("table").count() >= 2  # report.md's tables as HTML tables
     assert page.locator("th", has_text="Dual Mode (pkmlab)").count() == 1
+    assert page.locator("figure.image figcaption", has_text="animation of the robot").count() == 1
 
 
 def test_every_plot_draws_its_traces(browser_page):
@@ -140,7 +141,9 @@ def test_the_legend_hides_a_controller_and_a_drag_zooms(browser_page):
 
     x_range = f"document.getElementById('{pid}')._fullLayout.xaxis.range"
     before = page.evaluate(x_range)
-    box = page.locator(f"#{pid} .nsewdrag").first.bounding_box()
+    drag = page.locator(f"#{pid} .nsewdrag").first  # the first panel's drag layer
+    drag.scroll_into_view_if_needed()
+    box = drag.bounding_box()
     y = box["y"] + 0.5 * box["height"]
     page.mouse.move(box["x"] + 0.3 * box["width"], y)
     page.mouse.down()

@@ -222,6 +222,8 @@ tr:nth-child(even) td { background: #fafafa; }
 blockquote { margin: .8rem 0; padding: .4rem .9rem; border-left: 4px solid #e0a100; background: #fff8e6; }
 code { background: #f3f4f6; padding: 0 .25rem; border-radius: 3px; font-size: .9em; }
 img { max-width: 100%; height: auto; display: block; margin: .6rem 0; }
+figure.image { margin: 1rem 0; }
+figure.image figcaption { font-size: .85rem; color: #555; }
 nav.toc { background: #f7f7f9; border: 1px solid #e3e3e3; padding: .5rem 1rem; font-size: .9rem; }
 nav.toc ul { margin: .2rem 0; padding-left: 1.2rem; }
 figure.plot { margin: 1rem 0 1.6rem; border: 1px solid #e3e3e3; padding: .4rem; }
@@ -244,6 +246,10 @@ def _toc(tokens) -> str:
         sub = _toc(tok["children"]) if tok["level"] < 3 and tok.get("children") else ""
         items.append(f'<li><a href="#{tok["id"]}">{tok["name"]}</a>{sub}</li>')
     return "<ul>" + "".join(items) + "</ul>" if items else ""
+
+
+_IMAGE = re.compile(r'<p>(<img alt="([^"]*)" src="[^"]*">)</p>')
+"""A figure of report.md alone in its paragraph (``![caption](figures/x.png)``), as markdown renders it."""
 
 
 def _marker(i: int) -> str:
@@ -272,6 +278,7 @@ def page(text: str, runs: list[tuple[str, list[dict]]], title: str) -> str:
     lines += [x for i in tail for x in ("", _marker(i), "")]
     md = markdown.Markdown(extensions=["tables", "toc", "fenced_code"], output_format="html")
     body = md.convert("\n".join(lines))
+    body = _IMAGE.sub(r'<figure class="image">\1<figcaption>\2</figcaption></figure>', body)  # the caption shown
     all_plots = []
     for i, (_, plots) in enumerate(runs):
         if not plots:
