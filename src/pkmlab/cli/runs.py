@@ -89,7 +89,7 @@ def run(
     variant: str = typer.Option(None, "--variant", metavar="NAME", help="Run on a named robot variant instead of the default robot: r4-rigid, r4-soft-30.8hz (the elastic R4 before issue 17's calibration), par2-rigid, par2-zeta-0.033 (analysis/inference.py's BASELINES); --set applies after it."),
     formats: str = typer.Option(None, "--format", metavar="pdf,svg", help="Also write every figure in these formats (shorthand for --set outputs.figure_formats=[...]); PNG is always written."),
 ):
-    """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md, manifest.json.
+    """Run one scenario in simulation and write DIR: metrics.json, signals-*.parquet, figures/, report.md, report.html, manifest.json.
 
     Exit codes: 0 every controller's run finished; 3 one did not (see report.md); 2 bad input."""
     legacy = {"trajectory.peak_acceleration_g": peak_acceleration_g, "protocol.payload_kg": payload_kg,
@@ -101,7 +101,8 @@ def run(
         sc, extra = _scenario(scenario, config, set_, legacy, gains_file, variant)
         res = _run_scenarios([sc], out_dir, force, combined=False, yes=yes, extra=extra)
     r = res[0]
-    out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md, figures/, manifest.json")
+    html = ", report.html" if (out_dir / "report.html").exists() else ""  # not written without plotly: report.md says so
+    out.print(f"wrote {out_dir} ({r['seconds']:.1f} s): metrics.json, report.md{html}, figures/, manifest.json")
     _summary(r)
     if r["code"] != "ok":
         err.print("[bold red]not finished:[/] " + "; ".join(f"{k}: {v}" for k, v in r["unfinished"].items()), highlight=False)

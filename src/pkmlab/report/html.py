@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import re
+from html import escape  # the standard library's (absolute import), not this module
 from pathlib import Path
 
 import numpy as np
@@ -106,7 +108,7 @@ def _stops(layout: dict, result, names, t0: float) -> None:
     """The supervisor's stops as vertical lines across every panel (as the PNGs' ``mark_stops``)."""
     for name in names:
         stop = result.runs[name].log.estop
-        if stop and stop.get("time_s") is not None:
+        if stop and stop.get("time_s") is not None and math.isfinite(stop["time_s"]):
             x = float(stop["time_s"]) - t0
             layout["shapes"].append({"type": "line", "xref": "x", "yref": "paper", "x0": x, "x1": x, "y0": 0, "y1": 1,
                                      "line": {"color": "#d62728", "width": 1, "dash": "dashdot"}})
@@ -192,7 +194,7 @@ def run_plots(result) -> list[dict]:
         sl, t = windows[name]
         for i in range(n_motors):
             tau["data"].append(_trace(name, labels[name], t, result.runs[name].log.tau_applied[sl, i], style(name), i))
-    for i in range(n_motors):
+    for i in range(n_motors if math.isfinite(limit) else 0):  # an unlimited drive: autoscaled, no lines
         for s in (1.0, -1.0):
             tau["layout"]["shapes"].append({"type": "line", "xref": "x domain", "x0": 0, "x1": 1,
                                             "yref": "y" if i == 0 else f"y{i + 1}", "y0": s * limit, "y1": s * limit,
@@ -202,7 +204,8 @@ def run_plots(result) -> list[dict]:
     err["caption"] = ("One trace per controller: click a controller in the legend to hide or show it in every "
                       "panel; drag to zoom (time is shared by the panels), double-click to reset."
                       + (" Grey: the stop points." if getattr(result.cycle, "stop_windows", ()) else ""))
-    tau["caption"] = f"The torques the drives applied; the dash-dotted lines are the ±{limit:g} N.m limit."
+    tau["caption"] = "The torques the drives applied" + (
+        f"; the dash-dotted lines are the ±{limit:g} N.m limit." if math.isfinite(limit) else ".")
     return [err, tau]
 
 
@@ -283,7 +286,7 @@ def page(text: str, runs: list[tuple[str, list[dict]]], title: str) -> str:
     for i, (_, plots) in enumerate(runs):
         if not plots:
             continue
-        figs = "\n".join(f'<figure class="plot"><figcaption><strong>{p["title"]}</strong>. {p["caption"]}'
+        figs = "\n".join(f'<figure class="plot"><figcaption><strong>{escape(p["title"])}</strong>. {escape(p["caption"])}'
                          f'</figcaption><div class="plotly-plot" id="{p["id"]}"></div></figure>' for p in plots)
         body = body.replace(_marker(i), figs)
         all_plots += [{k: p[k] for k in ("id", "data", "layout")} for p in plots]
@@ -296,7 +299,7 @@ def page(text: str, runs: list[tuple[str, list[dict]]], title: str) -> str:
     first, _, rest = body.partition("\n")  # the report's title, then the contents
     return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-            f'<link rel="icon" href="data:,">\n<title>{title}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main>\n'
+            f'<link rel="icon" href="data:,">\n<title>{escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n<main>\n'
             f"{first}\n{toc}\n{rest}\n</main>\n{scripts}\n</body>\n</html>\n")
 
 
