@@ -11,6 +11,7 @@ from pkmlab.realtime.ringlog import FLAG_OVERRUN, FLAG_STALE, RingLog
 from pkmlab.realtime.simulated import SimulatedHardware
 from pkmlab.realtime.step import CompiledStep
 from pkmlab.simulation.closed_loop import default_supervisor
+from pkmlab.studies.pipeline import make_supervisor
 from test_realtime_loop import FIELDS, Setup
 
 CASES = [("par2-20g", "dual_mode", 240), ("par2-20g", "pd", 240), ("r4-20g-payload", "dual_space_adaptive", 120),
@@ -175,3 +176,37 @@ def test_a_missed_sample_holds_the_estimate_instead_of_a_double_step():
     assert qd_sup[3000:].max() <= 1.1 * peak
     naive = np.abs(np.diff(a.log.q_meas, axis=0)) * 1e4  # what one-period differences of the same readings give
     assert naive[3000:].max() > 1.7 * peak
+
+
+def test_a_missed_sample_is_not_a_stale_encoder_but_a_frozen_one_is():
+    """The supervisor's stale-encoder check (stale_samples = 2 on par2-20g: a third identical reading while
+    the reference moves away stops) judges the sensor, not the link: readings the hardware marks not fresh
+    hold its count (ControlLoop, both paths), so three missed STATEs in a row during PAR2's motion do not
+    stop the run (without the hold: a stale-encoder stop at t = 0.4475 s); fresh readings that repeat one
+    value (a frozen encoder) still do."""
+    n = 1400  # the first cycle's motion
+    s = Setup("par2-20g", "dual_mode", n)
+    assert make_supervisor(s.b).limits.stale_samples == 2
+    drops = frozenset(k for a in range(700, n - 50, 97) for k in range(a, a + 3))  # three in a row, every 97
+    _Drops.drops = drops
+    for compiled in (True, False):
+        plant, obs, ctrl = s.objects()
+        hw = _Drops(plant, q0=s.ref.q[0], qd0=s.ref.qd[0])
+        res = ControlLoop(hw, obs, ctrl, make_supervisor(s.b), s.ref, period_s=1e-6, realtime=False,
+                          hold_s=0.01, overrun_policy="continue", stale_timeout_s=1e9, compiled=compiled).run()
+        assert res.ok and res.estop is None, res.estop
+
+    class _Frozen(SimulatedHardware):  # fresh readings of one value from period 900 on: the sensor froze
+        def read(self):
+            s = super().read()
+            if self.reads > 900:
+                s.q = self._frozen
+            else:
+                self._frozen = s.q.copy()
+            return s
+
+    plant, obs, ctrl = s.objects()
+    res = ControlLoop(_Frozen(plant, q0=s.ref.q[0], qd0=s.ref.qd[0]), obs, ctrl, make_supervisor(s.b), s.ref,
+                      period_s=1e-6, realtime=False, hold_s=0.01, overrun_policy="continue",
+                      stale_timeout_s=1e9).run()
+    assert res.estop is not None and "stale encoder" in res.estop["cause"]

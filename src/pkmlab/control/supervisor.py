@@ -26,7 +26,10 @@ the controller's command and the previous applied command) and writes the torque
      reversal), never stops; a reading that changes restarts the count and the anchor; the first
      period after a reset has no previous reading and counts nothing. With stale_samples = N the
      stop comes at the earliest in the period where N such periods in a row have been seen, i.e.
-     the (N+1)-th identical reading;
+     the (N+1)-th identical reading. A reading the hardware reports as not fresh (a STATE the link
+     missed: ``hold_stale_count``, set by ControlLoop for that period) holds the count and the
+     anchor: the loop's link watchdog (stale_timeout_s) judges missing readings, this check a sensor
+     that keeps sending one value;
 3. otherwise clips the command to +-torque_limit, then (if torque_rate_limit > 0) to
    tau_prev +- torque_rate_limit * Ts, then once more to +-torque_limit (so the output is inside
    the torque limit whatever tau_prev is, and the rate limit holds whenever tau_prev was inside it,
@@ -123,6 +126,9 @@ BRAKES = ("zero", "damping")
 # then per adaptive estimate the time it became pinned (NaN: not pinned).
 S_CODE, S_TIME, S_ARG, S_INDEX, S_VALUE, S_WARN, S_HAS_PREV = range(7)
 N_HEADER = 7
+HOLD_STALE = 2.0
+"""state[S_HAS_PREV] for one period: this reading is the link's repeat, not the sensor's (the stale
+count holds); the kernel puts it back to 1 (``hold_stale_count``)."""
 
 
 def state_size(n_joints: int, n_theta: int = 0) -> int:
@@ -338,13 +344,14 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_
         pc = N_HEADER + 2 * n
         has_prev = state[S_HAS_PREV] != 0.0
         code = SUP_OK
-        for j in range(n):
-            if has_prev and q_meas[j] == state[pq + j]:
-                state[pc + j] += 1.0
-            else:  # a new reading (or the first one): the count and the anchor restart
-                state[pc + j] = 0.0
-                state[pr + j] = abs(q_ref[j] - q_meas[j])
-            state[pq + j] = q_meas[j]
+        if state[S_HAS_PREV] != HOLD_STALE:  # (a repeat of the link's: count and anchor held)
+            for j in range(n):
+                if has_prev and q_meas[j] == state[pq + j]:
+                    state[pc + j] += 1.0
+                else:  # a new reading (or the first one): the count and the anchor restart
+                    state[pc + j] = 0.0
+                    state[pr + j] = abs(q_ref[j] - q_meas[j])
+                state[pq + j] = q_meas[j]
         state[S_HAS_PREV] = 1.0
         for j in range(n):
             if state[pc + j] >= stale and abs(q_ref[j] - q_meas[j]) - state[pr + j] > lim[L_STALE_MOTION]:
@@ -353,6 +360,14 @@ def _checks(lim, state, t, q_meas, qd_est, q_ref, x_est, theta, theta_lo, theta_
         if code != SUP_OK:
             return code
     return SUP_OK
+
+
+@njit(cache=True, _nrt=False)
+def hold_stale_count(state) -> None:
+    """Mark this period's reading as the link's repeat (not fresh) for the stale-encoder check
+    (module docstring): once there is a previous reading, the next ``supervise_kernel`` holds the count."""
+    if state[S_HAS_PREV] != 0.0:
+        state[S_HAS_PREV] = HOLD_STALE
 
 
 @njit(cache=True, _nrt=False)

@@ -69,7 +69,7 @@ import numpy as np
 from numba import njit
 
 from ..control.supervisor import (SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, SUP_OVERRUN, SUP_WATCHDOG, Supervisor,
-                                  supervised_estimates)
+                                  hold_stale_count, supervised_estimates)
 from ..simulation.closed_loop import RESULT_ESTOP, RESULT_OK, Log, RefSample, finish_supervised
 from ..validation import check_choice, check_int, check_nonnegative, check_period, check_reference, fail, fmt
 from .interface import HardwareInterface
@@ -522,6 +522,8 @@ class ControlLoop:
                             qd_sup = qd_diff  # the observer is not trusted (nor run) once stopped
                         est_b = supervised_estimates(ctrl)
                         theta, bounds = (None, None) if est_b is None else (est_b[0], est_b[1:])
+                        if not periods:  # the link's repeat: the stale-encoder check holds its count
+                            hold_stale_count(sup.state)
                         tau = sup.step(t_k, q, qd_sup, rq[j], zeros if u is None else u, theta, bounds, x_est)
                         q_prev[:] = q
                     if sup.stopped:

@@ -46,8 +46,8 @@ from numba import njit
 from ..control.dual_mode import DualModeController, dual_mode_step
 from ..control.dual_space import _DualSpaceBase, dual_space_step
 from ..control.pd import JointPD, pd_step
-from ..control.supervisor import SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, latch_external, \
-    supervise_kernel
+from ..control.supervisor import SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, hold_stale_count, \
+    latch_external, supervise_kernel
 from ..estimation.cartesian import FKDifferentiator, fk_differentiator_update
 from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
 from ..robots.delta_parameters import OK
@@ -80,11 +80,14 @@ def _differences(periods, q, q_prev, qd_diff, inv_Ts):
 
 
 @njit(cache=True, _nrt=False)
-def _supervise_and_log(t_k, j, q, q_prev, qd_sup, u, ran, Qr, lim, sstate, x_sup, th, th_lo, th_hi, tau_prev, Ts,
-                       tau, zeros, i, c_q, c_qdsup, c_cmd, c_out):
-    """Steps 3-4 shared by both families: the supervisor on (q, qd_sup, q_d, u or zeros), tau_prev and
-    q_prev moved on, and the ring's q_meas, qd_sup, tau_cmd, tau_out columns."""
+def _supervise_and_log(periods, t_k, j, q, q_prev, qd_sup, u, ran, Qr, lim, sstate, x_sup, th, th_lo, th_hi, tau_prev,
+                       Ts, tau, zeros, i, c_q, c_qdsup, c_cmd, c_out):
+    """Steps 3-4 shared by both families: the supervisor on (q, qd_sup, q_d, u or zeros; a stale reading,
+    periods 0, holding its stale-encoder count), tau_prev and q_prev moved on, and the ring's q_meas,
+    qd_sup, tau_cmd, tau_out columns."""
     n = q.shape[0]
+    if periods <= 0:
+        hold_stale_count(sstate)
     supervise_kernel(lim, sstate, t_k, q, qd_sup, Qr[j], x_sup, th, th_lo, th_hi, u if ran else zeros, tau_prev, Ts,
                      tau)
     for a in range(n):
@@ -134,8 +137,8 @@ def delta_step(run, periods, t_k, j, q, q_prev, qd_diff, inv_Ts, p_obs, a_filt, 
             else:
                 ran = True
     x_sup = z[0:3] if (est and x_for_sup) else no_x
-    _supervise_and_log(t_k, j, q, q_prev, qd_diff, u, ran, Qr, lim, sstate, x_sup, th, th_lo, th_hi, tau_prev, Ts,
-                       tau, zeros, i, c_q, c_qdsup, c_cmd, c_out)
+    _supervise_and_log(periods, t_k, j, q, q_prev, qd_diff, u, ran, Qr, lim, sstate, x_sup, th, th_lo, th_hi,
+                       tau_prev, Ts, tau, zeros, i, c_q, c_qdsup, c_cmd, c_out)
     if i >= 0:
         for c in range(3):
             c_x[i, c] = z[c] if est else np.nan
@@ -175,8 +178,8 @@ def par2_step(run, periods, t_k, j, q, q_prev, qd_diff, inv_Ts, obs, Phi, Gu, Gv
         for a in range(theta.shape[0]):
             s += theta[a] * theta[a]
         th[0] = math.sqrt(s)
-    _supervise_and_log(t_k, j, q, q_prev, qd if ran else qd_diff, u, ran, Qr, lim, sstate, no_x, th, th_lo, th_hi,
-                       tau_prev, Ts, tau, zeros, i, c_q, c_qdsup, c_cmd, c_out)
+    _supervise_and_log(periods, t_k, j, q, q_prev, qd if ran else qd_diff, u, ran, Qr, lim, sstate, no_x, th, th_lo,
+                       th_hi, tau_prev, Ts, tau, zeros, i, c_q, c_qdsup, c_cmd, c_out)
     if i >= 0:
         for a in range(n):
             c_qd[i, a] = qd[a] if ran else np.nan
