@@ -78,8 +78,10 @@ class TargetProcess:
         self.err = open(self.err_path, "w")
         t0 = time.monotonic()
         self.proc = subprocess.Popen(
+            # --no-realtime: a SCHED_FIFO target pinned to CPU 0 and draining a flood takes that core from the
+            # test runner (its client and the other xdist worker), which then cannot read the target's answers
             [sys.executable, "-m", "pkmlab.realtime.cli", "serve", "par2-20g", "--port", "0", "--watchdog-ms",
-             str(WATCHDOG_S * 1e3), "--counters", str(self.counters)],
+             str(WATCHDOG_S * 1e3), "--counters", str(self.counters), "--no-realtime"],
             stdout=subprocess.PIPE, stderr=self.err, bufsize=0,
             preexec_fn=functools.partial(die_with_parent, os.getpid()))
         self.lines = Lines(self.proc.stdout, t0)
