@@ -210,3 +210,28 @@ def test_a_missed_sample_is_not_a_stale_encoder_but_a_frozen_one_is():
                       period_s=1e-6, realtime=False, hold_s=0.01, overrun_policy="continue",
                       stale_timeout_s=1e9).run()
     assert res.estop is not None and "stale encoder" in res.estop["cause"]
+
+
+def test_the_high_gain_observer_runs_over_a_gap_of_missed_readings():
+    """PAR2's HGO after seven missed STATEs in a row (every 97 periods of the motion): it runs one period
+    per missed reading on readings interpolated to the fresh one (``hgo_update_over``, both loop paths
+    alike), so its error to the true joint speed stays what it is without misses (measured: 2.02 against
+    1.78 rad/s; one update over the whole gap gave 15.6 rad/s)."""
+    n = 1400
+    s = Setup("par2-20g", "dual_mode", n)
+
+    def run(drops, compiled=True):
+        _Drops.drops = drops
+        plant, obs, ctrl = s.objects()
+        hw = _Drops(plant, q0=s.ref.q[0], qd0=s.ref.qd[0])
+        res = ControlLoop(hw, obs, ctrl, make_supervisor(s.b), s.ref, period_s=1e-6, realtime=False, hold_s=0.01,
+                          overrun_policy="continue", stale_timeout_s=1e9, compiled=compiled).run()
+        assert res.ok
+        return res.log.qd_est, np.nanmax(np.abs(res.log.qd_est - res.log.qd_true))
+
+    gaps = frozenset(k for a in range(700, n - 50, 97) for k in range(a, a + 7))
+    _, clean = run(frozenset())
+    qd_a, err = run(gaps)
+    qd_b, _ = run(gaps, compiled=False)
+    assert np.array_equal(qd_a, qd_b, equal_nan=True)
+    assert err <= 1.5 * clean

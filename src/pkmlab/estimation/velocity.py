@@ -111,6 +111,31 @@ def hgo_update(Phi, Gu, Gv, inv_Ts, z, q_prev, q, qd_out):
         qd_out[j] = z1
 
 
+@njit(cache=True, _nrt=False)
+def hgo_update_over(Phi, Gu, Gv, inv_Ts, z, q_prev, q, qd_out, periods):
+    """``periods`` observer periods ending on the reading q (a real-time link missed the periods - 1
+    readings before it): one ``hgo_update`` per period on the readings interpolated linearly from
+    q_prev to q. One update over the whole gap (the difference over periods Ts, the observer advanced
+    one period) put the estimate 15.6 rad/s off PAR2's true joint speed after 7 missed readings."""
+    for j in range(q.shape[0]):
+        q0 = q_prev[j]
+        dq = (q[j] - q0) / periods
+        qp = q0
+        z0 = z[0, j]
+        z1 = z[1, j]
+        for i in range(1, periods + 1):
+            qi = q[j] if i == periods else q0 + i * dq
+            v = (qi - qp) * inv_Ts
+            a = Phi[0, 0] * z0 + Phi[0, 1] * z1 + Gu[0] * qp + Gv[0] * v
+            z1 = Phi[1, 0] * z0 + Phi[1, 1] * z1 + Gu[1] * qp + Gv[1] * v
+            z0 = a
+            qp = qi
+        z[0, j] = z0
+        z[1, j] = z1
+        q_prev[j] = q[j]
+        qd_out[j] = z1
+
+
 @dataclass
 class HighGainObserver:
     """High-gain velocity observer: gains (frozen) + state (z, last sample). One ``update`` per period."""
@@ -149,11 +174,12 @@ class HighGainObserver:
 
     def update(self, q, periods: int = 1) -> np.ndarray:
         """Take the newest encoder angles q [rad], ``periods`` control periods after the previous
-        reading (a real-time link may miss one: the difference input is then over periods Ts, the
-        observer advanced one period: an approximation for that step); return the velocity
-        estimate [rad/s]."""
-        inv = self._inv_Ts if periods == 1 else self._inv_Ts / periods
-        hgo_update(self.Phi, self.Gu, self.Gv, inv, self.z, self.q_prev, q, self._qd)
+        reading (a real-time link may miss some: ``hgo_update_over`` then runs the observer over each
+        missed period on interpolated readings); return the velocity estimate [rad/s]."""
+        if periods == 1:
+            hgo_update(self.Phi, self.Gu, self.Gv, self._inv_Ts, self.z, self.q_prev, q, self._qd)
+        else:
+            hgo_update_over(self.Phi, self.Gu, self.Gv, self._inv_Ts, self.z, self.q_prev, q, self._qd, int(periods))
         return self._qd
 
     def discrete_poles(self) -> np.ndarray:

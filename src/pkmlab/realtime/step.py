@@ -49,7 +49,8 @@ from ..control.pd import JointPD, pd_step
 from ..control.supervisor import SUP_CONTROLLER_FAILED, SUP_ESTIMATOR_FAILED, Supervisor, hold_stale_count, \
     latch_external, supervise_kernel
 from ..estimation.cartesian import FKDifferentiator, fk_differentiator_update
-from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update
+from ..estimation.velocity import BackwardDifference, HighGainObserver, backward_difference_update, hgo_update, \
+    hgo_update_over
 from ..robots.delta_parameters import OK
 
 OBS_HGO, OBS_BD = 0, 1
@@ -165,7 +166,10 @@ def par2_step(run, periods, t_k, j, q, q_prev, qd_diff, inv_Ts, obs, Phi, Gu, Gv
         if periods <= 0:  # a stale reading: q'_k = q'_{k-1}
             pass
         elif obs == OBS_HGO:
-            hgo_update(Phi, Gu, Gv, inv, oz, oqp, q, qd)
+            if periods == 1:
+                hgo_update(Phi, Gu, Gv, inv, oz, oqp, q, qd)
+            else:  # each missed period on interpolated readings (hgo_update_over)
+                hgo_update_over(Phi, Gu, Gv, inv_Ts, oz, oqp, q, qd, periods)
         else:
             backward_difference_update(inv, oqp, q, qd)
         if kind == CTRL_PD:
