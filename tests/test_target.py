@@ -252,16 +252,15 @@ def _flood(targets):
         c.drain()
         elapsed = time.monotonic() - t0
         during = [m for _, m in c.states[n_start:]]
-        # the target kept serving (its 2 kHz) despite about 25 garbage datagrams per valid one; a quarter of
-        # the rate at least: beside the other test worker on two cores the sender is slowed too
-        assert len(during) >= 0.25 * elapsed / 5e-4, (len(during), elapsed)
+        # the target kept its rate (2 kHz) despite about 25 garbage datagrams per valid one
+        assert len(during) >= 0.5 * elapsed / 5e-4, (len(during), elapsed)
         running = [m for m in during if m.flags & P.RUNNING]
         assert len(running) >= 0.9 * len(during)
         assert not any(m.flags & (P.WATCHDOG | P.ESTOPPED | P.PLANT_FAULT) for m in during)
         # the valid commands were applied: the drives got the holding torque every period
         for m in running[5:]:
             assert np.allclose(m.truth()["u"], hold)
-        assert max(m.echo for m in during) > 0.7 * sent["valid"]  # the newest valid COMMANDs are seen
+        assert max(m.echo for m in during) > 0.9 * sent["valid"]  # the newest valid COMMAND is seen
         assert sum(sent.values()) > max(10 * sent["valid"], 5000)
     finally:
         c.close()

@@ -245,6 +245,9 @@ class TargetServer:
             reset()
         if compiled:
             _warm_up(self._rcv, self._cp)
+        # the phase tracking's statistics, loaded (or compiled) now: at the first retune of a cold run the
+        # compile stalled the target 1-2 s, 200 COMMANDs into its first session
+        phase_stats(np.zeros(2), 2, 1.0, np.zeros(2))
         self._end_session()
         self.seq = 0
         self._t0 = time.monotonic()
